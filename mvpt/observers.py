@@ -1,0 +1,267 @@
+"""Observers (camera + film + shutter) and rigs that build lists of them.
+
+An observer is one integral to estimate: a pinhole (``aperture_radius == 0``)
+or thin-lens camera, its film and its exposure interval ``[t0, t1]`` with a
+box shutter.  Observers are plain host-side data; :mod:`mvpt.camera` packs a
+list of them into Dr.Jit arrays for the kernels.
+
+Conventions follow Mitsuba's ``perspective`` / ``thinlens`` sensors: the camera
+looks from ``origin`` to ``target`` with ``up`` roughly up, ``fov`` is the
+horizontal field of view in degrees, pixel (0, 0) is the top-left corner.
+
+Rigs build observer lists around one base observer (the scene's camera):
+
+=========================  ====================================================
+``single``                 the base camera
+``stereo:IOD[:CONV]``      two cameras IOD apart along the camera's right
+                           axis; parallel axes, or toed in to meet at CONV
+``grid:NxM:SPACING``       an N (columns) x M (rows) light-field array in the
+                           camera's image plane, parallel optical axes (a
+                           thin-lens base keeps its focus distance, so all
+                           share one focus plane)
+``orbit:N:DEGREES``        N cameras on an arc of DEGREES around the target,
+                           about the up axis, centred on the base camera
+``frames:F[:FPS[:SHUT]]``  F frames of the base camera (or of a keyframed
+                           camera path), frame i exposed over
+                           [i/FPS, (i + SHUT)/FPS]; SHUT > 1 overlaps frames
+=========================  ====================================================
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .errors import MvptError
+
+Vec3 = tuple[float, float, float]
+
+PIXEL_FILTERS = ("box", "tent")
+
+
+@dataclass(frozen=True)
+class Observer:
+    """One camera with its film and shutter."""
+
+    name: str
+    origin: Vec3
+    target: Vec3
+    up: Vec3 = (0.0, 1.0, 0.0)
+    fov: float = 39.3077
+    width: int = 256
+    height: int = 256
+    aperture_radius: float = 0.0
+    focus_distance: float = 1.0
+    t0: float = 0.0
+    t1: float = 1.0
+    pixel_filter: str = "box"
+    near_clip: float = 1e-2
+
+    @property
+    def is_thin_lens(self) -> bool:
+        return self.aperture_radius > 0.0
+
+    @property
+    def pixel_count(self) -> int:
+        return self.width * self.height
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(right, up, forward) unit vectors in world space (Mitsuba's look_at)."""
+        o, t, u = (np.asarray(v, dtype=np.float64) for v in (self.origin, self.target, self.up))
+        forward = t - o
+        forward /= np.linalg.norm(forward)
+        left = np.cross(u, forward)
+        left /= np.linalg.norm(left)
+        up = np.cross(forward, left)
+        return -left, up, forward
+
+    def validate(self, key: str = "observer") -> Observer:
+        """Raise MvptError naming the bad field; return self when all is well."""
+
+        def bad(field: str, msg: str) -> MvptError:
+            return MvptError(msg, key=f"{key}.{field}" if key else field)
+
+        if not self.name or not re.fullmatch(r"[A-Za-z0-9_.-]+", self.name):
+            raise bad("name", f"{self.name!r} is not a usable observer name (letters, digits, _ . -)")
+        for field in ("origin", "target", "up"):
+            v = getattr(self, field)
+            if len(v) != 3 or not all(math.isfinite(float(c)) for c in v):
+                raise bad(field, f"needs three finite numbers, got {v!r}")
+        if not (0.0 < self.fov < 180.0):
+            raise bad("fov", f"must lie in (0, 180) degrees, got {self.fov}")
+        if self.width < 1 or self.height < 1:
+            raise bad("resolution", f"film is empty ({self.width}x{self.height}); use e.g. 256x256")
+        if self.aperture_radius < 0.0:
+            raise bad("aperture_radius", f"must be >= 0, got {self.aperture_radius}")
+        if self.is_thin_lens and not self.focus_distance > 0.0:
+            raise bad("focus_distance", f"must be > 0 for a thin lens, got {self.focus_distance}")
+        if not self.t1 >= self.t0:
+            raise bad("shutter", f"closes ({self.t1}) before it opens ({self.t0})")
+        if self.pixel_filter not in PIXEL_FILTERS:
+            raise bad("pixel_filter", f"unknown filter {self.pixel_filter!r}; use one of {PIXEL_FILTERS}")
+        o, t = np.asarray(self.origin), np.asarray(self.target)
+        if np.linalg.norm(t - o) == 0.0:
+            raise bad("target", "coincides with the origin; the camera has no viewing direction")
+        fwd = (t - o) / np.linalg.norm(t - o)
+        if np.linalg.norm(np.cross(np.asarray(self.up, dtype=float), fwd)) < 1e-9:
+            raise bad("up", "is parallel to the viewing direction; pick another up vector")
+        return self
+
+    def moved(self, offset: np.ndarray, name: str) -> Observer:
+        """The same camera translated by ``offset`` (target moves too: parallel axes)."""
+        o = np.asarray(self.origin) + offset
+        t = np.asarray(self.target) + offset
+        return replace(self, name=name, origin=_vec(o), target=_vec(t))
+
+
+def _vec(a) -> Vec3:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+# ---------------------------------------------------------------------------
+# Rigs
+# ---------------------------------------------------------------------------
+
+
+def rig_single(base: Observer) -> list[Observer]:
+    return [base]
+
+
+def rig_stereo(base: Observer, iod: float, convergence: float | None = None) -> list[Observer]:
+    """Left and right eye ``iod`` apart; parallel unless a convergence distance is given."""
+    if not iod > 0:
+        raise MvptError(f"interocular distance must be > 0, got {iod}", key="rig")
+    right, _, forward = base.basis()
+    out = []
+    for name, sign in (("left", -1.0), ("right", 1.0)):
+        cam = base.moved(sign * 0.5 * iod * right, f"{base.name}-{name}" if base.name else name)
+        if convergence is not None:
+            if not convergence > 0:
+                raise MvptError(f"convergence distance must be > 0, got {convergence}", key="rig")
+            focus = np.asarray(base.origin) + convergence * forward
+            cam = replace(cam, target=_vec(focus))
+        out.append(cam)
+    return out
+
+
+def rig_grid(base: Observer, columns: int, rows: int, spacing: float) -> list[Observer]:
+    """An N x M camera array in the base camera's image plane, row-major from the top left."""
+    if columns < 1 or rows < 1:
+        raise MvptError(f"grid needs at least 1x1 cameras, got {columns}x{rows}", key="rig")
+    if columns * rows > 1 and not spacing > 0:
+        raise MvptError(f"grid spacing must be > 0, got {spacing}", key="rig")
+    right, up, _ = base.basis()
+    out = []
+    for r in range(rows):
+        for c in range(columns):
+            dx = (c - 0.5 * (columns - 1)) * spacing
+            dy = (0.5 * (rows - 1) - r) * spacing
+            out.append(base.moved(dx * right + dy * up, f"{base.name}-r{r}c{c}"))
+    return out
+
+
+def rig_orbit(base: Observer, count: int, degrees: float) -> list[Observer]:
+    """``count`` cameras on an arc of ``degrees`` around the target, centred on the base."""
+    if count < 1:
+        raise MvptError(f"orbit needs at least 1 camera, got {count}", key="rig")
+    if not (0 <= degrees <= 360):
+        raise MvptError(f"orbit arc must lie in [0, 360] degrees, got {degrees}", key="rig")
+    _, up, _ = base.basis()
+    axis = np.asarray(base.up, dtype=float)
+    axis /= np.linalg.norm(axis)
+    t = np.asarray(base.target, dtype=float)
+    rel = np.asarray(base.origin, dtype=float) - t
+    out = []
+    for i in range(count):
+        a = 0.0 if count == 1 else math.radians(-0.5 * degrees + degrees * i / (count - 1))
+        # Rodrigues' rotation of the camera offset about the up axis through the target.
+        rot = (
+            rel * math.cos(a)
+            + np.cross(axis, rel) * math.sin(a)
+            + axis * np.dot(axis, rel) * (1 - math.cos(a))
+        )
+        out.append(replace(base, name=f"{base.name}-orbit{i:02d}", origin=_vec(t + rot)))
+    return out
+
+
+def rig_frames(
+    base: Observer, frames: int, fps: float = 24.0, shutter: float = 0.5, camera_path=None
+) -> list[Observer]:
+    """``frames`` observers of one camera, frame i open over [i/fps, (i + shutter)/fps].
+
+    ``camera_path`` (optional) maps a time to an Observer pose (used by animated
+    jobs); the pose at the frame's mid-exposure is taken.
+    """
+    if frames < 1:
+        raise MvptError(f"frames needs at least 1 frame, got {frames}", key="rig")
+    if not fps > 0:
+        raise MvptError(f"fps must be > 0, got {fps}", key="rig")
+    if not shutter > 0:
+        raise MvptError(f"shutter fraction must be > 0, got {shutter}", key="rig")
+    out = []
+    for i in range(frames):
+        t0, t1 = i / fps, (i + shutter) / fps
+        cam = base if camera_path is None else camera_path(0.5 * (t0 + t1))
+        out.append(replace(cam, name=f"{base.name}-frame{i:04d}", t0=t0, t1=t1))
+    return out
+
+
+RIG_SYNTAX = {
+    "single": "single",
+    "stereo": "stereo:IOD[:CONVERGENCE]",
+    "grid": "grid:NxM:SPACING",
+    "orbit": "orbit:N:DEGREES",
+    "frames": "frames:F[:FPS[:SHUTTER]]",
+}
+
+
+def parse_rig(spec: str, base: Observer) -> list[Observer]:
+    """Build the observers of a rig spec such as ``grid:3x3:0.05`` around ``base``."""
+    spec = spec.strip()
+    kind, _, rest = spec.partition(":")
+    args = rest.split(":") if rest else []
+
+    def fail(msg: str) -> MvptError:
+        syntax = RIG_SYNTAX.get(kind)
+        hint = f"expected {syntax}" if syntax else "use one of: " + ", ".join(RIG_SYNTAX.values())
+        return MvptError(f"{msg} in {spec!r}; {hint}", key="rig")
+
+    def num(s: str, cast=float):
+        try:
+            return cast(s)
+        except ValueError:
+            raise fail(f"{s!r} is not a number") from None
+
+    if kind == "single" and not args:
+        return rig_single(base)
+    if kind == "stereo" and 1 <= len(args) <= 2:
+        return rig_stereo(base, num(args[0]), num(args[1]) if len(args) > 1 else None)
+    if kind == "grid" and len(args) == 2:
+        m = re.fullmatch(r"(\d+)x(\d+)", args[0])
+        if not m:
+            raise fail(f"{args[0]!r} is not NxM")
+        return rig_grid(base, int(m.group(1)), int(m.group(2)), num(args[1]))
+    if kind == "orbit" and len(args) == 2:
+        return rig_orbit(base, num(args[0], int), num(args[1]))
+    if kind == "frames" and 1 <= len(args) <= 3:
+        fps = num(args[1]) if len(args) > 1 else 24.0
+        shutter = num(args[2]) if len(args) > 2 else 0.5
+        return rig_frames(base, num(args[0], int), fps, shutter)
+    if kind in RIG_SYNTAX:
+        raise fail("wrong number of fields")
+    raise fail(f"unknown rig {kind!r}")
+
+
+def validate_observers(observers: list[Observer]) -> list[Observer]:
+    if not observers:
+        raise MvptError("no observers: give a rig or a scene with at least one sensor", key="rig")
+    names = set()
+    for i, obs in enumerate(observers):
+        obs.validate(key=f"observers[{i}]")
+        if obs.name in names:
+            raise MvptError(f"observer name {obs.name!r} is used twice", key=f"observers[{i}].name")
+        names.add(obs.name)
+    return observers

@@ -1,0 +1,1 @@
+"""Scenes: built-in scenes made in code, and Mitsuba XML files."""
