@@ -85,7 +85,9 @@ class Observer:
             return MvptError(msg, key=f"{key}.{field}" if key else field)
 
         if not self.name or not re.fullmatch(r"[A-Za-z0-9_.-]+", self.name):
-            raise bad("name", f"{self.name!r} is not a usable observer name (letters, digits, _ . -)")
+            raise bad(
+                "name", f"{self.name!r} is not a usable observer name (letters, digits, _ . -)"
+            )
         for field in ("origin", "target", "up"):
             v = getattr(self, field)
             if len(v) != 3 or not all(math.isfinite(float(c)) for c in v):
@@ -101,7 +103,9 @@ class Observer:
         if not self.t1 >= self.t0:
             raise bad("shutter", f"closes ({self.t1}) before it opens ({self.t0})")
         if self.pixel_filter not in PIXEL_FILTERS:
-            raise bad("pixel_filter", f"unknown filter {self.pixel_filter!r}; use one of {PIXEL_FILTERS}")
+            raise bad(
+                "pixel_filter", f"unknown filter {self.pixel_filter!r}; use one of {PIXEL_FILTERS}"
+            )
         o, t = np.asarray(self.origin), np.asarray(self.target)
         if np.linalg.norm(t - o) == 0.0:
             raise bad("target", "coincides with the origin; the camera has no viewing direction")

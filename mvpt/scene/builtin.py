@@ -8,8 +8,8 @@ built around that camera.  The geometry is Mitsuba's own ``cornell_box()``
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from ..errors import MvptError
 from ..observers import Observer
@@ -45,7 +45,10 @@ def _cornell_base(floor_bsdf: dict | None = None, back_bsdf: dict | None = None)
         "green": {"type": "diffuse", "reflectance": _rgb(0.105421, 0.37798, 0.076425)},
         "light": {
             "type": "rectangle",
-            "to_world": T().translate([0, 0.99, 0.01]).rotate([1, 0, 0], 90).scale([0.23, 0.19, 0.19]),
+            "to_world": T()
+            .translate([0, 0.99, 0.01])
+            .rotate([1, 0, 0], 90)
+            .scale([0.23, 0.19, 0.19]),
             "bsdf": {"type": "ref", "id": "white"},
             "emitter": {"type": "area", "radiance": _rgb(18.387, 13.9873, 6.75357)},
         },
@@ -85,7 +88,10 @@ def _boxes(large_bsdf: dict | None = None, small_bsdf: dict | None = None) -> di
     return {
         "large-box": {
             "type": "cube",
-            "to_world": T().translate([-0.33, -0.4, -0.28]).rotate([0, 1, 0], 18.25).scale([0.3, 0.61, 0.3]),
+            "to_world": T()
+            .translate([-0.33, -0.4, -0.28])
+            .rotate([0, 1, 0], 18.25)
+            .scale([0.3, 0.61, 0.3]),
             "bsdf": large_bsdf or {"type": "ref", "id": "white"},
         },
         "small-box": {
@@ -158,7 +164,12 @@ def cornell_moving_cubes() -> dict:
 BUILTIN_SCENES: dict[str, BuiltinScene] = {
     s.name: s
     for s in (
-        BuiltinScene("cornell-box", "classic diffuse Cornell box, one area light", cornell_box, CORNELL_CAMERA),
+        BuiltinScene(
+            "cornell-box",
+            "classic diffuse Cornell box, one area light",
+            cornell_box,
+            CORNELL_CAMERA,
+        ),
         BuiltinScene(
             "cornell-glossy",
             "Cornell box, GGX conductor floor, objects of roughness 0.5 / 0.1 / 0.01",

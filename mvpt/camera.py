@@ -1,0 +1,217 @@
+"""Observers packed into Dr.Jit arrays: primary rays, projection, film Jacobians.
+
+The camera model is Mitsuba's ``perspective`` / ``thinlens`` sensor, written
+out so that every observer of a job can be evaluated in one kernel (the
+observer index is a per-lane value, parameters are gathered from arrays).
+
+Camera frame (Mitsuba's ``look_at``): x = left, y = up, z = forward.  A film
+position ``(fx, fy)`` in pixels (``0 <= fx < W``) maps to the point
+
+    a = (1 - 2 fx / W) tan(fov_x / 2),   b = (1 - 2 fy / H) tan(fov_x / 2) / aspect
+
+on the plane z = 1 (aspect = W / H).  A pinhole ray goes from the camera
+origin through ``(a, b, 1)``.  A thin lens of radius R and focus distance F
+starts at the lens point ``L = R * disk(u)`` (u the canonical 2D aperture
+sample, disk = Shirley's concentric map) and passes through the focus point
+``F * (a, b, 1)``.  Both sensors weight the ray by 1: with film points drawn
+uniformly per pixel and u uniformly, the pixel value is the plain average.
+
+Projection (the shift of the multi-view method): given a world point y and
+the canonical lens sample u, observer k's lens point is ``L_k = R_k disk(u)``
+(so lens offsets scale by R_k / R_l, paper eq. 3) and its film point is where
+the ray from L_k through y crosses k's focus plane, seen from the centre:
+``(a, b) = (L + q F / q_z).xy / F`` with ``q = y_local - L``.
+
+Film Jacobian (derived in docs/derivations.md, checked by finite differences
+in tests/test_camera.py): at fixed u, the film-area density per unit surface
+area at y is
+
+    g = |d film / d A_y| = s^2 |q| |cos_y| / q_z^3,   s = W / (2 tan(fov_x / 2))
+
+in pixels^2 per unit area; cos_y is the cosine between the surface normal at
+y and q.  It does not depend on F.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .observers import Observer
+
+
+@dataclass
+class Projection:
+    """Where a world point lands on observer films (per lane)."""
+
+    film: mi.Point2f  # film position in pixels
+    lens_point: mi.Point3f  # world-space lens point L_k
+    direction: mi.Vector3f  # unit vector from y towards L_k (world)
+    distance: mi.Float  # |y - L_k|
+    q_z: mi.Float  # depth of y along the optical axis, from L_k
+    valid: mi.Bool  # in front (beyond the near clip) and inside the film
+    scale2: mi.Float  # s^2 = (W / (2 tan(fov_x/2)))^2
+
+
+class CameraArray:
+    """All observers of a job as Dr.Jit arrays of length K (one entry each)."""
+
+    def __init__(self, observers: list[Observer]):
+        self.observers = list(observers)
+        K = len(observers)
+        self.count = K
+        left, up, fwd, org = (np.zeros((K, 3)) for _ in range(4))
+        for i, o in enumerate(observers):
+            r, u, f = o.basis()
+            left[i], up[i], fwd[i], org[i] = -r, u, f, o.origin
+        tan_x = np.array([math.tan(math.radians(o.fov) / 2) for o in observers])
+        width = np.array([o.width for o in observers], dtype=np.uint32)
+        height = np.array([o.height for o in observers], dtype=np.uint32)
+        pixels = width.astype(np.int64) * height
+        offsets = np.concatenate([[0], np.cumsum(pixels)[:-1]]).astype(np.uint32)
+        self.pixel_offsets_host = offsets
+        self.pixel_total = int(pixels.sum())
+
+        def v3(a):
+            return mi.Vector3f(a[:, 0], a[:, 1], a[:, 2])
+
+        self.left, self.up, self.forward = v3(left), v3(up), v3(fwd)
+        self.origin = mi.Point3f(org[:, 0], org[:, 1], org[:, 2])
+        self.tan_x = mi.Float(tan_x)
+        self.aspect = mi.Float(width / height)
+        self.width = mi.UInt32(width)
+        self.height = mi.UInt32(height)
+        self.pixel_offset = mi.UInt32(offsets)
+        self.radius = mi.Float([o.aperture_radius for o in observers])
+        self.focus = mi.Float([o.focus_distance if o.is_thin_lens else 1.0 for o in observers])
+        self.near = mi.Float([o.near_clip for o in observers])
+        self.t0 = mi.Float([o.t0 for o in observers])
+        self.t1 = mi.Float([o.t1 for o in observers])
+        self.has_lens = any(o.is_thin_lens for o in observers)
+
+    # -- helpers -----------------------------------------------------------
+    def _g(self, tp, arr, k):
+        return dr.gather(tp, arr, k)
+
+    def frame(self, k: mi.UInt32):
+        g = self._g
+        return (
+            g(mi.Vector3f, self.left, k),
+            g(mi.Vector3f, self.up, k),
+            g(mi.Vector3f, self.forward, k),
+            g(mi.Point3f, self.origin, k),
+        )
+
+    def lens_offset(self, k: mi.UInt32, lens_u: mi.Point2f) -> mi.Point2f:
+        """Lens point in the camera frame (x, y; z = 0): R_k * concentric_disk(u)."""
+        if not self.has_lens:
+            return mi.Point2f(0.0)
+        r = self._g(mi.Float, self.radius, k)
+        return mi.warp.square_to_uniform_disk_concentric(lens_u) * r
+
+    def pixel_of(self, global_pixel: mi.UInt32):
+        """(observer index, x, y) of a global pixel index (observers' pixels concatenated)."""
+        offsets = self.pixel_offset
+        k = dr.binary_search(
+            0, self.count, lambda i: dr.gather(mi.UInt32, offsets, i) <= global_pixel
+        )
+        k = dr.maximum(k, 1) - 1
+        local = global_pixel - dr.gather(mi.UInt32, offsets, k)
+        w = dr.gather(mi.UInt32, self.width, k)
+        y = local // w
+        x = local - y * w
+        return k, x, y
+
+    # -- primary rays ----------------------------------------------------
+    def sample_ray(self, k: mi.UInt32, film: mi.Point2f, lens_u: mi.Point2f, time=0.0):
+        """Primary ray of observer k through film position ``film`` (pixels)."""
+        left, up, fwd, org = self.frame(k)
+        tan_x = self._g(mi.Float, self.tan_x, k)
+        aspect = self._g(mi.Float, self.aspect, k)
+        w = mi.Float(self._g(mi.UInt32, self.width, k))
+        h = mi.Float(self._g(mi.UInt32, self.height, k))
+        a = (1.0 - 2.0 * film.x / w) * tan_x
+        b = (1.0 - 2.0 * film.y / h) * tan_x / aspect
+        focus = self._g(mi.Float, self.focus, k)
+        lens = self.lens_offset(k, lens_u)
+        # Local direction from the lens point to the focus point F (a, b, 1).
+        d_local = dr.normalize(mi.Vector3f(a * focus - lens.x, b * focus - lens.y, focus))
+        o = org + left * lens.x + up * lens.y
+        d = left * d_local.x + up * d_local.y + fwd * d_local.z
+        near = self._g(mi.Float, self.near, k)
+        near_t = near / d_local.z
+        ray = mi.Ray3f(o + d * near_t, d, time=mi.Float(time))
+        return ray
+
+    # -- projection ------------------------------------------------------
+    def project(self, k: mi.UInt32, y: mi.Point3f, lens_u: mi.Point2f) -> Projection:
+        """Film point of y seen by observer k through lens sample u (the shift)."""
+        left, up, fwd, org = self.frame(k)
+        tan_x = self._g(mi.Float, self.tan_x, k)
+        aspect = self._g(mi.Float, self.aspect, k)
+        w = mi.Float(self._g(mi.UInt32, self.width, k))
+        h = mi.Float(self._g(mi.UInt32, self.height, k))
+        lens = self.lens_offset(k, lens_u)
+        rel = y - org
+        # q = y_local - L (camera frame)
+        q = mi.Vector3f(dr.dot(rel, left) - lens.x, dr.dot(rel, up) - lens.y, dr.dot(rel, fwd))
+        inv_qz = dr.rcp(q.z)
+        focus = self._g(mi.Float, self.focus, k)
+        # Point on the focus plane, divided by F: (L + q F / q_z).xy / F
+        a = lens.x / focus + q.x * inv_qz
+        b = lens.y / focus + q.y * inv_qz
+        fx = 0.5 * w * (1.0 - a / tan_x)
+        fy = 0.5 * h * (1.0 - b * aspect / tan_x)
+        near = self._g(mi.Float, self.near, k)
+        dist = dr.norm(q)
+        # Primary rays start on the plane z = near_clip of the camera frame.
+        in_front = q.z > near
+        inside = (fx >= 0) & (fx < w) & (fy >= 0) & (fy < h)
+        lens_world = org + left * lens.x + up * lens.y
+        direction = (lens_world - y) / dist
+        s = 0.5 * w / tan_x
+        return Projection(
+            film=mi.Point2f(fx, fy),
+            lens_point=lens_world,
+            direction=direction,
+            distance=dist,
+            q_z=q.z,
+            valid=in_front & inside & dr.isfinite(fx) & dr.isfinite(fy),
+            scale2=s * s,
+        )
+
+    @staticmethod
+    def film_density(proj: Projection, normal: mi.Vector3f) -> mi.Float:
+        """g = |d film / d A_y| = s^2 |q| |cos_y| / q_z^3 (pixels^2 per unit area)."""
+        cos_y = dr.abs(dr.dot(normal, proj.direction))
+        return proj.scale2 * proj.distance * cos_y / (proj.q_z * proj.q_z * proj.q_z)
+
+
+def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> dict:
+    """A Mitsuba sensor dict for ``obs`` (same camera), for comparisons with Mitsuba's ``path``."""
+    d = {
+        "type": "thinlens" if obs.is_thin_lens else "perspective",
+        "fov": obs.fov,
+        "fov_axis": "x",
+        "near_clip": obs.near_clip,
+        "far_clip": 1e4,
+        "to_world": mi.ScalarTransform4f().look_at(
+            origin=list(obs.origin), target=list(obs.target), up=list(obs.up)
+        ),
+        "film": {
+            "type": "hdrfilm",
+            "width": obs.width,
+            "height": obs.height,
+            "rfilter": {"type": "box"},
+            "pixel_format": "rgb",
+        },
+        "sampler": {"type": sampler, "sample_count": spp},
+    }
+    if obs.is_thin_lens:
+        d["aperture_radius"] = obs.aperture_radius
+        d["focus_distance"] = obs.focus_distance
+    return d

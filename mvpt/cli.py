@@ -1,0 +1,360 @@
+"""The ``mvpt`` command line: a thin layer over :mod:`mvpt.api`.
+
+Module-level imports stay light (no Mitsuba, no Dr.Jit) so that ``mvpt --help``
+is fast; the backend is chosen with :func:`mvpt.backend.set_backend` before
+:mod:`mvpt.api` (and with it Mitsuba) is imported inside a command.
+
+Every :class:`~mvpt.errors.MvptError` is printed as ``mvpt: error: MESSAGE``
+on one line of stderr with exit status 2; Ctrl-C exits with status 130.
+"""
+
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from . import __version__
+from .errors import MvptError
+from .observers import RIG_SYNTAX
+
+#: One line on what each rig does (the syntax itself comes from RIG_SYNTAX).
+RIG_DESCRIPTIONS = {
+    "single": "the scene's camera alone",
+    "stereo": "two eyes IOD apart; parallel, or toed in to meet at CONVERGENCE",
+    "grid": "N columns x M rows, SPACING apart in the image plane",
+    "orbit": "N cameras on an arc of DEGREES around the target",
+    "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS]",
+}
+
+RIG_LIST = ", ".join(RIG_SYNTAX.values())
+
+
+def _rig_table() -> str:
+    width = max(len(s) for s in RIG_SYNTAX.values())
+    lines = [
+        f"  {syntax:<{width}}  {RIG_DESCRIPTIONS.get(kind, '')}".rstrip()
+        for kind, syntax in RIG_SYNTAX.items()
+    ]
+    return "\b\nRigs (--rig SPEC, distances in scene units):\n" + "\n".join(lines)
+
+
+APP_HELP = """\
+mvpt renders many views of one scene -- stereo pairs, light-field camera
+grids, turntables, animation frames -- with a Mitsuba 3 path tracer.  Give a
+built-in scene or a Mitsuba XML file, a camera rig around the scene's camera
+and a sample budget; mvpt writes an EXR and a PNG per view, a contact sheet and
+stats.json.
+
+\b
+Examples:
+  mvpt render --scene cornell-box --rig grid:3x3:0.05 --spp 64
+  mvpt render --scene room.xml -D spp=64 -D light=2.5 --rig stereo:0.065
+  mvpt render jobs/grid.toml --method independent --out out/grid
+"""
+
+APP_EPILOG = (
+    _rig_table() + "\n\nRun 'mvpt render --help' for every render option, 'mvpt scenes' for the"
+    " built-in scenes."
+)
+
+RENDER_HELP = """\
+Render a scene from every observer of a rig (or of a job file).
+
+Settings come from JOB.toml if given, then the flags override them.  Output:
+OUT/views/NAME.exr (linear RGB), OUT/views/NAME.png (sRGB preview),
+OUT/contact-sheet.png and OUT/stats.json.
+"""
+
+app = typer.Typer(
+    name="mvpt",
+    help=APP_HELP,
+    epilog=APP_EPILOG,
+    rich_markup_mode=None,
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+)
+
+
+# ---------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------
+
+
+def _report(message: str) -> None:
+    typer.echo("mvpt: error: " + " ".join(message.splitlines()), err=True)
+
+
+@contextmanager
+def _user_errors() -> Iterator[None]:
+    """Turn MvptError into one stderr line and exit 2; Ctrl-C into exit 130."""
+    try:
+        yield
+    except MvptError as e:
+        _report(str(e))
+        raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        typer.echo("mvpt: interrupted", err=True)
+        raise typer.Exit(130) from None
+
+
+def _set_backend(name: str | None) -> None:
+    from . import backend
+
+    backend.set_backend(name)
+
+
+def _parse_defines(defines: list[str] | None) -> dict[str, str]:
+    params: dict[str, str] = {}
+    for item in defines or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise MvptError(f"expected NAME=VALUE, got {item!r}", key="-D")
+        params[name.strip()] = value
+    return params
+
+
+def _summary(views: int, out_dir: str, stats: dict) -> str:
+    line = f"wrote {views} view{'' if views == 1 else 's'} to {out_dir}"
+    seconds = stats.get("seconds")
+    if isinstance(seconds, int | float):
+        line += f" in {seconds:.1f} s"
+    rate = stats.get("msamples_per_s")
+    if isinstance(rate, int | float):
+        line += f" ({rate:.2f} Msamples/s)"
+    return line
+
+
+def _written_files(written: Any, out_dir: str) -> list[str]:
+    """What render_demo reports it wrote, else the files now under out_dir."""
+    if isinstance(written, dict):
+        return [f"{k}: {v}" for k, v in written.items()]
+    if isinstance(written, list | tuple):
+        return [str(p) for p in written]
+    found = []
+    for root, _dirs, files in os.walk(out_dir):
+        found += [os.path.join(root, f) for f in files]
+    return sorted(found)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"mvpt {__version__}")
+        raise typer.Exit()
+
+
+# ---------------------------------------------------------------------------
+# Commands
+# ---------------------------------------------------------------------------
+
+
+@app.callback()
+def _root(
+    ctx: typer.Context,
+    backend: Annotated[
+        str | None,
+        typer.Option(
+            "--backend",
+            metavar="llvm|cuda",
+            help="Dr.Jit backend for every command: llvm (CPU, the default, or $MVPT_BACKEND)"
+            " or cuda (NVIDIA GPU).",
+        ),
+    ] = None,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    ctx.obj = {"backend": backend}
+
+
+@app.command(help=RENDER_HELP, epilog=_rig_table(), no_args_is_help=False)
+def render(
+    ctx: typer.Context,
+    job_file: Annotated[
+        Path | None,
+        typer.Argument(
+            metavar="JOB.toml",
+            help="TOML job file (scene, rig, [render], [[observers]], ...); its relative"
+            " paths are relative to its folder.",
+            show_default=False,
+        ),
+    ] = None,
+    scene: Annotated[
+        str | None,
+        typer.Option(
+            "--scene",
+            metavar="NAME|FILE.xml",
+            help="Built-in scene name (see 'mvpt scenes'; default cornell-box) or a Mitsuba"
+            " XML file.",
+        ),
+    ] = None,
+    rig: Annotated[
+        str | None,
+        typer.Option(
+            "--rig",
+            metavar="SPEC",
+            help=f"Camera rig around the scene's camera, one of: {RIG_LIST}."
+            " Example: grid:3x3:0.05.  Default: the scene's own camera(s).",
+        ),
+    ] = None,
+    method: Annotated[
+        str | None,
+        typer.Option(
+            "--method",
+            metavar="independent|multiview",
+            help="independent: one path per sample per view (default); multiview: paths"
+            " shared between views.",
+        ),
+    ] = None,
+    spp: Annotated[
+        int | None,
+        typer.Option("--spp", metavar="N", help="Samples per pixel per view, N >= 1 (default 16)."),
+    ] = None,
+    time: Annotated[
+        float | None,
+        typer.Option(
+            "--time",
+            metavar="SECONDS",
+            help="Render for this many seconds instead of a fixed --spp.",
+        ),
+    ] = None,
+    resolution: Annotated[
+        str | None,
+        typer.Option(
+            "--resolution",
+            metavar="WxH",
+            help="Film size of every view in pixels, e.g. 256x256.",
+        ),
+    ] = None,
+    max_depth: Annotated[
+        int | None,
+        typer.Option(
+            "--max-depth", metavar="D", help="Longest path in bounces, D >= 1 (default 8)."
+        ),
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", metavar="S", help="Random seed, a whole number >= 0 (default 0)."),
+    ] = None,
+    sampler: Annotated[
+        str | None,
+        typer.Option(
+            "--sampler",
+            metavar="NAME",
+            help="Mitsuba sampler: independent, stratified, multijitter (default), orthogonal"
+            " or ldsampler.",
+        ),
+    ] = None,
+    backend: Annotated[
+        str | None,
+        typer.Option(
+            "--backend",
+            metavar="llvm|cuda",
+            help="Dr.Jit backend: llvm (CPU, default) or cuda (NVIDIA GPU).",
+        ),
+    ] = None,
+    out: Annotated[
+        str | None,
+        typer.Option(
+            "--out",
+            metavar="DIR",
+            help="Output folder (default: the job file's 'out', else out/SCENE).",
+        ),
+    ] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress bar; only the summary line.")
+    ] = False,
+    define: Annotated[
+        list[str] | None,
+        typer.Option(
+            "-D",
+            "--define",
+            metavar="NAME=VALUE",
+            help="Set the XML scene parameter $NAME (repeatable), like 'mitsuba -D'.",
+        ),
+    ] = None,
+) -> None:
+    from .job import Job, load_job
+
+    with _user_errors():
+        if spp is not None and time is not None:
+            raise MvptError("give either --spp N or --time SECONDS, not both", key="--spp")
+        job = load_job(job_file) if job_file is not None else Job()
+        global_backend = (ctx.obj or {}).get("backend")
+        job = job.with_overrides(
+            scene=scene,
+            rig=rig,
+            method=method,
+            spp=spp,
+            time=time,
+            resolution=resolution,
+            max_depth=max_depth,
+            seed=seed,
+            sampler=sampler,
+            backend=backend or global_backend,
+            out=out,
+            params=_parse_defines(define) or None,
+            quiet=quiet or None,
+        )
+        job.validate()
+        out_dir = job.out or os.path.join("out", job.scene_stem)
+        job.out = out_dir
+
+        _set_backend(job.settings.backend)
+        from . import api
+
+        result = api.render(job, progress=not quiet)
+        result.save(out_dir)
+        typer.echo(_summary(len(result.images), out_dir, dict(result.stats or {})))
+
+
+@app.command(
+    help='List the built-in scenes (usable as --scene NAME, or scene = "NAME" in a job file).',
+    short_help="List the built-in scenes.",
+)
+def scenes() -> None:
+    from .scene.builtin import BUILTIN_SCENES
+
+    width = max(len(name) for name in BUILTIN_SCENES)
+    for s in BUILTIN_SCENES.values():
+        typer.echo(f"{s.name:<{width}}  {s.description}")
+
+
+@app.command(
+    help="Render a small demonstration (several rigs of the built-in scenes) into DIR and"
+    " list the files written.",
+    short_help="Render a small demonstration into DIR.",
+)
+def demo(
+    ctx: typer.Context,
+    out: Annotated[str, typer.Option("--out", metavar="DIR", help="Output folder.")] = "demo-out",
+) -> None:
+    with _user_errors():
+        _set_backend((ctx.obj or {}).get("backend"))
+        from . import api
+
+        written = api.render_demo(out, progress=True)
+        files = _written_files(written, out)
+        typer.echo(f"demo written to {out}" + (":" if files else ""))
+        for f in files:
+            typer.echo(f"  {f}")
+
+
+def main() -> None:
+    """Entry point of the ``mvpt`` script and of ``python -m mvpt``."""
+    try:
+        app(prog_name="mvpt")
+    except MvptError as e:  # raised outside a command (should not happen)
+        _report(str(e))
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("mvpt: interrupted", file=sys.stderr)
+        sys.exit(130)

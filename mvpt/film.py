@@ -1,0 +1,73 @@
+"""One accumulation buffer for every pixel of every observer.
+
+The films of all observers are concatenated into one flat RGB buffer (pixel
+``p`` of observer ``k`` at ``offset_k + p``) so that a wavefront mixing
+observers splats with one scatter.  Contributions are *density-normalised*:
+each splatted value is ``f / D`` with ``D`` the sample density per pixel area,
+expressed in units of one sample per pixel per pass.  The image is the sum
+divided by the number of passes' worth of samples recorded with
+:meth:`Film.add_samples` (for the independent method: the spp), never by a
+sum of weights (a ratio estimator would be biased at edges; method.md).
+
+Pixel filter: box (each film point belongs to exactly one pixel).
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .camera import CameraArray
+
+
+class Film:
+    def __init__(self, cameras: CameraArray):
+        self.cameras = cameras
+        self.pixel_total = cameras.pixel_total
+        self.data = dr.zeros(mi.Float, 3 * self.pixel_total)
+        self.nonfinite = dr.zeros(mi.UInt32, 1)
+        #: Samples per pixel recorded so far (the divisor of the image).
+        self.spp = 0.0
+
+    def pixel_index(self, k: mi.UInt32, film: mi.Point2f) -> tuple[mi.UInt32, mi.Bool]:
+        """Global pixel index of film position ``film`` of observer k (box filter)."""
+        cams = self.cameras
+        w = dr.gather(mi.UInt32, cams.width, k)
+        h = dr.gather(mi.UInt32, cams.height, k)
+        x = mi.UInt32(dr.clip(mi.Int32(dr.floor(film.x)), 0, mi.Int32(w) - 1))
+        y = mi.UInt32(dr.clip(mi.Int32(dr.floor(film.y)), 0, mi.Int32(h) - 1))
+        inside = (film.x >= 0) & (film.y >= 0) & (film.x < mi.Float(w)) & (film.y < mi.Float(h))
+        return dr.gather(mi.UInt32, cams.pixel_offset, k) + y * w + x, inside
+
+    def splat(self, k: mi.UInt32, film: mi.Point2f, value: mi.Spectrum, active=True) -> None:
+        """Add ``value`` (already divided by its sample density) at ``film`` of observer k.
+
+        Non-finite values never reach the film: they are counted and dropped.
+        """
+        index, inside = self.pixel_index(k, film)
+        active = mi.Bool(active) & inside
+        finite = dr.isfinite(value.x) & dr.isfinite(value.y) & dr.isfinite(value.z)
+        dr.scatter_add(self.nonfinite, mi.UInt32(1), mi.UInt32(0), active & ~finite)
+        active &= finite
+        base = index * 3
+        dr.scatter_add(self.data, value.x, base, active)
+        dr.scatter_add(self.data, value.y, base + 1, active)
+        dr.scatter_add(self.data, value.z, base + 2, active)
+
+    def add_samples(self, spp: float) -> None:
+        self.spp += spp
+
+    def nonfinite_count(self) -> int:
+        return int(self.nonfinite[0])
+
+    def images(self) -> dict[str, np.ndarray]:
+        """Per observer: linear RGB, float32, shape (height, width, 3)."""
+        data = np.array(self.data, dtype=np.float32).reshape(-1, 3)
+        if self.spp > 0:
+            data = data / np.float32(self.spp)
+        out = {}
+        for obs, off in zip(self.cameras.observers, self.cameras.pixel_offsets_host, strict=True):
+            n = obs.width * obs.height
+            out[obs.name] = data[int(off) : int(off) + n].reshape(obs.height, obs.width, 3)
+        return out

@@ -1,0 +1,33 @@
+"""The independent method: one ordinary path per native sample, every observer at once.
+
+This is the baseline every speed-up is measured against, and what the
+multi-view method reduces to with sharing off.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+from ..camera import CameraArray
+from ..film import Film
+from .pathcore import PathSettings, trace_path
+from .wavefront import NativeSamples
+
+
+def render_chunk(
+    scene: mi.Scene,
+    cameras: CameraArray,
+    film: Film,
+    sampler: mi.Sampler,
+    samples: NativeSamples,
+    path: PathSettings,
+    stats: dict,
+) -> None:
+    """Trace one path per native sample and splat L into its own pixel (D = 1 per pass)."""
+    ray = cameras.sample_ray(samples.observer, samples.film, samples.lens)
+    L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
+    film.splat(samples.observer, samples.film, L)
+    dr.eval(film.data, film.nonfinite)
+    stats["paths"] = stats.get("paths", 0) + samples.count
+    stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

@@ -1,0 +1,65 @@
+"""Native samples: the wavefront of (observer, pixel, sample) lanes.
+
+Lane ``i`` of the global index space ``[0, total_pixels * spp)`` belongs to the
+global pixel ``i // spp`` (observers' pixels concatenated, see
+:class:`~mvpt.camera.CameraArray`) and is its sample ``i % spp``; Mitsuba's
+samplers stratify over the ``spp`` consecutive lanes of a pixel, exactly as in
+Mitsuba's own ``render``.  A pass is split into chunks of whole pixels to
+bound memory; each chunk reseeds the sampler.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from ..camera import CameraArray
+
+SAMPLER_DIMENSION_HINT = "independent, stratified, multijitter, orthogonal or ldsampler"
+
+
+def make_sampler(name: str, spp: int) -> mi.Sampler:
+    return mi.load_dict({"type": name, "sample_count": spp})
+
+
+@dataclass
+class NativeSamples:
+    """One chunk of native samples (all arrays have one entry per lane)."""
+
+    observer: mi.UInt32
+    pixel: mi.UInt32  # global pixel index
+    film: mi.Point2f  # film position in pixels
+    lens: mi.Point2f  # canonical aperture sample in [0, 1)^2
+    count: int
+
+
+def chunks(total_lanes: int, spp: int, max_lanes: int) -> Iterator[tuple[int, int]]:
+    """(start, count) ranges of whole pixels covering ``total_lanes``."""
+    per_chunk = max(spp, (max_lanes // spp) * spp)
+    for start in range(0, total_lanes, per_chunk):
+        yield start, min(per_chunk, total_lanes - start)
+
+
+def chunk_seed(seed: int, pass_index: int, chunk_index: int) -> int:
+    """A 32-bit seed for one chunk of one pass (distinct for every triple)."""
+    x = (seed * 0x9E3779B1 + pass_index * 0x85EBCA77 + chunk_index * 0xC2B2AE3D) & 0xFFFFFFFF
+    x ^= x >> 16
+    x = (x * 0x7FEB352D) & 0xFFFFFFFF
+    x ^= x >> 15
+    return x
+
+
+def native_samples(
+    cameras: CameraArray, sampler: mi.Sampler, spp: int, start: int, count: int, seed: int
+) -> NativeSamples:
+    """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples."""
+    sampler.seed(dr.opaque(mi.UInt32, seed), count)
+    lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
+    pixel = lane // dr.opaque(mi.UInt32, spp)
+    k, x, y = cameras.pixel_of(pixel)
+    film = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
+    lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
+    return NativeSamples(observer=k, pixel=pixel, film=film, lens=lens, count=count)

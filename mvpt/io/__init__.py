@@ -1,0 +1,16 @@
+"""Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json."""
+
+from mvpt.io.contact import contact_sheet
+from mvpt.io.exr import read_exr, write_exr
+from mvpt.io.png import to_srgb8, write_png
+from mvpt.io.stats import read_stats, write_stats
+
+__all__ = [
+    "contact_sheet",
+    "read_exr",
+    "read_stats",
+    "to_srgb8",
+    "write_exr",
+    "write_png",
+    "write_stats",
+]

@@ -1,0 +1,474 @@
+"""Jobs: a scene, its observers and the render settings.
+
+A job can be built in code, read from a TOML job file (:func:`load_job`) or
+from CLI flags; all three end up as one :class:`Job`.
+
+A job file looks like this (every key but ``scene`` is optional)::
+
+    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml"
+    rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
+    resolution = [256, 256]        # or "256x256"
+    out = "out/grid"               # output folder
+
+    [params]                       # XML $name substitutions
+    spp = "64"
+
+    [render]
+    method = "independent"         # or "multiview"
+    spp = 64                       # or: time = 30.0 (seconds)
+    max_depth = 8
+    seed = 0
+    sampler = "multijitter"
+    backend = "llvm"               # or "cuda"
+
+    [render.multiview]             # free-form options of the multi-view method
+
+    [[observers]]                  # explicit observers instead of a rig
+    name = "left"
+    origin = [0, 0, 3.9]
+    target = [0, 0, 0]
+    fov = 40
+
+Relative paths (``scene`` files and ``out``) are relative to the job file's
+folder.  Every mistake raises :class:`~mvpt.errors.MvptError` naming the key
+(``render.spq``, ``observers[1].fov``) and the file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from .errors import MvptError
+from .observers import Observer, parse_rig, validate_observers
+
+METHODS = ("independent", "multiview")
+SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
+BACKENDS = ("llvm", "cuda")
+
+
+@dataclass
+class RenderSettings:
+    """How to render.  ``spp`` and ``time`` exclude each other (time wins if set)."""
+
+    method: str = "independent"
+    spp: int = 16
+    time: float | None = None
+    max_depth: int = 8
+    rr_depth: int = 5
+    seed: int = 0
+    sampler: str = "multijitter"
+    backend: str | None = None
+    #: Largest number of samples in one wavefront (bounds memory).
+    wavefront_size: int = 1 << 22
+    quiet: bool = False
+    #: Multi-view options (issue 3): see mvpt.integrators.multiview.
+    multiview: dict = field(default_factory=dict)
+
+    def validate(self) -> RenderSettings:
+        if self.method not in METHODS:
+            raise MvptError(
+                f"unknown method {self.method!r}; use one of {', '.join(METHODS)}", key="method"
+            )
+        if self.sampler not in SAMPLERS:
+            raise MvptError(
+                f"unknown sampler {self.sampler!r}; use one of {', '.join(SAMPLERS)}", key="sampler"
+            )
+        if self.time is None and not (isinstance(self.spp, int) and self.spp >= 1):
+            raise MvptError(f"must be a whole number >= 1, got {self.spp!r}", key="spp")
+        if self.time is not None and not self.time > 0:
+            raise MvptError(f"must be > 0 seconds, got {self.time!r}", key="time")
+        if not (isinstance(self.max_depth, int) and self.max_depth >= 1):
+            raise MvptError(f"must be a whole number >= 1, got {self.max_depth!r}", key="max_depth")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise MvptError(f"must be a whole number >= 0, got {self.seed!r}", key="seed")
+        if self.wavefront_size < 1024:
+            raise MvptError(f"must be >= 1024, got {self.wavefront_size}", key="wavefront_size")
+        return self
+
+
+_SETTINGS_FIELDS = tuple(f.name for f in fields(RenderSettings))
+
+#: A camera used only to check that a rig spec parses (the real base is the scene's).
+_PROBE_CAMERA = Observer(name="cam", origin=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0))
+
+
+@dataclass
+class Job:
+    """Everything needed to render: scene, observers (rig or explicit), settings.
+
+    ``scene`` is a built-in scene name or a path to a Mitsuba XML file;
+    ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``).
+    Observers come from ``observers`` if given, else from ``rig`` applied to the
+    scene's camera (or to each of the XML file's sensors' first one), else from
+    the scene's own sensors.  ``resolution`` overrides every observer's film.
+    """
+
+    scene: str = "cornell-box"
+    params: dict[str, str] = field(default_factory=dict)
+    rig: str | None = None
+    observers: list[Observer] | None = None
+    resolution: tuple[int, int] | None = None
+    settings: RenderSettings = field(default_factory=RenderSettings)
+    out: str | None = None
+
+    def with_overrides(self, **overrides: Any) -> Job:
+        """A copy with every given non-None value replaced.
+
+        Keys are Job fields (``scene``, ``rig``, ``resolution``, ``out``,
+        ``params``, ``observers``, ``settings``) or RenderSettings fields
+        (``spp``, ``time``, ``method``, ``seed``, ...).  ``params`` are merged
+        into the job's own (like ``-D`` on top of a job file); ``resolution``
+        may be ``"WxH"``; a ``rig`` drops the job's explicit observers and an
+        ``spp`` drops its time budget, so the override is what takes effect.
+        """
+        job_fields = {f.name for f in fields(Job)}
+        unknown = [k for k in overrides if k not in job_fields and k not in _SETTINGS_FIELDS]
+        if unknown:
+            raise TypeError(f"Job.with_overrides() got unknown keys: {', '.join(unknown)}")
+        given = {k: v for k, v in overrides.items() if v is not None}
+
+        settings = given.pop("settings", self.settings)
+        settings_changes = {k: given.pop(k) for k in list(given) if k in _SETTINGS_FIELDS}
+        if "spp" in settings_changes and "time" not in settings_changes:
+            settings_changes["time"] = None
+        settings = replace(settings, multiview=dict(settings.multiview), **settings_changes)
+
+        changes: dict[str, Any] = {"settings": settings, "params": dict(self.params)}
+        if "params" in given:
+            changes["params"].update({str(k): str(v) for k, v in given.pop("params").items()})
+        if "resolution" in given:
+            given["resolution"] = parse_resolution(given["resolution"])
+        if "rig" in given and "observers" not in given:
+            changes["observers"] = None
+        elif self.observers is not None:
+            changes["observers"] = list(self.observers)
+        changes.update(given)
+        return replace(self, **changes)
+
+    def validate(self) -> Job:
+        """Raise MvptError naming the first bad key; return self when all is well."""
+        _check_scene(self.scene)
+        if not isinstance(self.params, dict):
+            raise MvptError(f"must be a table of NAME = VALUE, got {self.params!r}", key="params")
+        for name, value in self.params.items():
+            if not isinstance(value, str):
+                raise MvptError(f"must be a string, got {value!r}", key=f"params.{name}")
+        if self.resolution is not None:
+            parse_resolution(self.resolution)
+        if self.rig is not None and self.observers is not None:
+            raise MvptError("give either a rig or explicit [[observers]], not both", key="rig")
+        if self.rig is not None:
+            if not isinstance(self.rig, str):
+                raise MvptError(f"must be a rig spec string, got {self.rig!r}", key="rig")
+            parse_rig(self.rig, _PROBE_CAMERA)
+        if self.observers is not None:
+            if not self.observers:
+                raise MvptError(
+                    "is empty: give at least one [[observers]] table, or a rig instead",
+                    key="observers",
+                )
+            observers = self.observers
+            if self.resolution is not None:
+                w, h = parse_resolution(self.resolution)
+                observers = [replace(o, width=w, height=h) for o in observers]
+            validate_observers(observers)
+        if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
+            raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
+        backend = self.settings.backend
+        if backend is not None and backend not in BACKENDS:
+            raise MvptError(
+                f"unknown backend {backend!r}; use one of: {', '.join(BACKENDS)}", key="backend"
+            )
+        self.settings.validate()
+        return self
+
+    @property
+    def scene_stem(self) -> str:
+        """The scene's short name: the built-in name or the XML file's stem."""
+        return Path(self.scene).stem if self.scene.endswith(".xml") else self.scene
+
+
+def _check_scene(scene: Any) -> None:
+    from .scene.builtin import BUILTIN_SCENES, get_builtin
+
+    if not isinstance(scene, str) or not scene.strip():
+        raise MvptError(
+            f"must be a built-in scene name or an .xml file, got {scene!r}", key="scene"
+        )
+    if scene in BUILTIN_SCENES:
+        return
+    if scene.lower().endswith(".xml"):
+        if not Path(scene).is_file():
+            raise MvptError(f"scene file {scene} does not exist", key="scene")
+        return
+    get_builtin(scene)  # raises the "unknown scene ... built-in scenes are ..." error
+
+
+# ---------------------------------------------------------------------------
+# Parsing helpers
+# ---------------------------------------------------------------------------
+
+
+def parse_resolution(value: Any, key: str = "resolution") -> tuple[int, int]:
+    """``"WxH"`` or ``[W, H]`` -> ``(W, H)``; both at least 1."""
+    w = h = None
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", value)
+        if m:
+            w, h = int(m.group(1)), int(m.group(2))
+    elif isinstance(value, list | tuple) and len(value) == 2:
+        if all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            w, h = value
+    if w is None or h is None:
+        raise MvptError(f"expected WxH (e.g. 256x256) or [W, H], got {value!r}", key=key)
+    if w < 1 or h < 1:
+        raise MvptError(f"film is empty ({w}x{h}); use e.g. 256x256", key=key)
+    return (int(w), int(h))
+
+
+def _type_name(value: Any) -> str:
+    return {
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "an array",
+        dict: "a table",
+    }.get(type(value), type(value).__name__)
+
+
+def _bad_type(value: Any, expected: str, key: str, source: str | None) -> MvptError:
+    return MvptError(
+        f"must be {expected}, got {value!r} ({_type_name(value)})", key=key, source=source
+    )
+
+
+def _as_int(value: Any, key: str, source: str | None) -> int:
+    if isinstance(value, int) and not isinstance(value, bool):
+        return value
+    raise _bad_type(value, "a whole number", key, source)
+
+
+def _as_float(value: Any, key: str, source: str | None) -> float:
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+        return float(value)
+    raise _bad_type(value, "a finite number", key, source)
+
+
+def _as_str(value: Any, key: str, source: str | None) -> str:
+    if isinstance(value, str):
+        return value
+    raise _bad_type(value, "a string", key, source)
+
+
+def _as_bool(value: Any, key: str, source: str | None) -> bool:
+    if isinstance(value, bool):
+        return value
+    raise _bad_type(value, "true or false", key, source)
+
+
+def _as_vec3(value: Any, key: str, source: str | None) -> tuple[float, float, float]:
+    if isinstance(value, list) and len(value) == 3:
+        return tuple(_as_float(v, f"{key}[{i}]", source) for i, v in enumerate(value))  # type: ignore[return-value]
+    raise _bad_type(value, "three numbers [x, y, z]", key, source)
+
+
+def _as_table(value: Any, key: str, source: str | None) -> dict:
+    if isinstance(value, dict):
+        return value
+    raise _bad_type(value, "a table", key, source)
+
+
+def _check_keys(table: dict, known: tuple[str, ...], prefix: str, source: str | None) -> None:
+    for name in table:
+        if name not in known:
+            key = f"{prefix}{name}"
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            where = f"[{prefix.rstrip('.')}]" if prefix else "the top level"
+            raise MvptError(
+                f"unknown key; {hint}known keys in {where}: {', '.join(known)}",
+                key=key,
+                source=source,
+            )
+
+
+def _rekey(err: MvptError, key_prefix: str, source: str | None) -> MvptError:
+    """The same error with ``key_prefix`` in front of its key and ``source`` set."""
+    message = str(err)
+    if err.source and message.startswith(f"{err.source}: "):
+        message = message[len(err.source) + 2 :]
+    if err.key and message.startswith(f"{err.key}: "):
+        message = message[len(err.key) + 2 :]
+    key = f"{key_prefix}{err.key}" if err.key else key_prefix.rstrip(".") or None
+    return MvptError(message, key=key, source=source)
+
+
+# ---------------------------------------------------------------------------
+# Job files
+# ---------------------------------------------------------------------------
+
+TOP_KEYS = ("scene", "rig", "resolution", "out", "params", "render", "observers")
+RENDER_KEYS = (
+    "method",
+    "spp",
+    "time",
+    "max_depth",
+    "rr_depth",
+    "seed",
+    "sampler",
+    "backend",
+    "wavefront_size",
+    "multiview",
+)
+OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
+
+_RENDER_TYPES = {
+    "method": _as_str,
+    "spp": _as_int,
+    "time": _as_float,
+    "max_depth": _as_int,
+    "rr_depth": _as_int,
+    "seed": _as_int,
+    "sampler": _as_str,
+    "backend": _as_str,
+    "wavefront_size": _as_int,
+    "multiview": _as_table,
+}
+
+_OBSERVER_TYPES = {
+    "name": _as_str,
+    "origin": _as_vec3,
+    "target": _as_vec3,
+    "up": _as_vec3,
+    "fov": _as_float,
+    "width": _as_int,
+    "height": _as_int,
+    "aperture_radius": _as_float,
+    "focus_distance": _as_float,
+    "t0": _as_float,
+    "t1": _as_float,
+    "pixel_filter": _as_str,
+    "near_clip": _as_float,
+}
+
+_TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
+_TOML_END = re.compile(r"\s*\(at end of document\)\s*$")
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise MvptError("job file not found", source=str(path)) from None
+    except OSError as e:
+        raise MvptError(f"cannot read job file: {e.strerror}", source=str(path)) from None
+    try:
+        return tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise MvptError("job file is not UTF-8 text", source=str(path)) from None
+    except tomllib.TOMLDecodeError as e:
+        message = str(e)
+        m = _TOML_POSITION.search(message)
+        if m:
+            line, column = m.group(1), m.group(2)
+            message = _TOML_POSITION.sub("", message)
+            raise MvptError(f"{message} (column {column})", source=f"{path}:{line}") from None
+        if _TOML_END.search(message):
+            last = text.decode("utf-8").count("\n") + 1
+            message = _TOML_END.sub("", message)
+            raise MvptError(
+                f"{message} (at the end of the file)", source=f"{path}:{last}"
+            ) from None
+        raise MvptError(message, source=str(path)) from None
+
+
+def _resolve_path(value: str, folder: Path) -> str:
+    p = Path(value).expanduser()
+    return str(p if p.is_absolute() else folder / p)
+
+
+def _parse_observer(table: Any, i: int, source: str) -> Observer:
+    key = f"observers[{i}]"
+    table = _as_table(table, key, source)
+    _check_keys(table, OBSERVER_KEYS, f"{key}.", source)
+    for required in ("origin", "target"):
+        if required not in table:
+            raise MvptError(
+                "is missing (every observer needs origin and target)",
+                key=f"{key}.{required}",
+                source=source,
+            )
+    values = {name: _OBSERVER_TYPES[name](v, f"{key}.{name}", source) for name, v in table.items()}
+    values.setdefault("name", f"view{i}")
+    obs = Observer(**values)
+    try:
+        return obs.validate(key=key)
+    except MvptError as e:
+        raise _rekey(e, "", source) from None
+
+
+def load_job(path: str | Path) -> Job:
+    """Read a TOML job file into a validated :class:`Job`."""
+    path = Path(path)
+    source = str(path)
+    data = _read_toml(path)
+    folder = path.parent
+
+    _check_keys(data, TOP_KEYS, "", source)
+    job = Job()
+
+    if "scene" in data:
+        scene = _as_str(data["scene"], "scene", source)
+        if scene.lower().endswith(".xml") or "/" in scene or "\\" in scene:
+            scene = _resolve_path(scene, folder)
+        job.scene = scene
+    if "rig" in data:
+        job.rig = _as_str(data["rig"], "rig", source)
+    if "resolution" in data:
+        try:
+            job.resolution = parse_resolution(data["resolution"])
+        except MvptError as e:
+            raise _rekey(e, "", source) from None
+    if "out" in data:
+        job.out = _resolve_path(_as_str(data["out"], "out", source), folder)
+
+    if "params" in data:
+        params = _as_table(data["params"], "params", source)
+        for name, value in params.items():
+            if isinstance(value, bool):
+                value = "true" if value else "false"
+            elif isinstance(value, int | float):
+                value = str(value)
+            job.params[name] = _as_str(value, f"params.{name}", source)
+
+    if "render" in data:
+        render = _as_table(data["render"], "render", source)
+        _check_keys(render, RENDER_KEYS, "render.", source)
+        values = {
+            name: _RENDER_TYPES[name](v, f"render.{name}", source) for name, v in render.items()
+        }
+        if "spp" in values and "time" in values:
+            raise MvptError(
+                "give either render.spp or render.time, not both", key="render.time", source=source
+            )
+        job.settings = RenderSettings(**values)
+
+    if "observers" in data:
+        tables = data["observers"]
+        if not isinstance(tables, list):
+            raise _bad_type(tables, "an array of [[observers]] tables", "observers", source)
+        job.observers = [_parse_observer(t, i, source) for i, t in enumerate(tables)]
+
+    try:
+        job.validate()
+    except MvptError as e:
+        prefix = "render." if e.key in _SETTINGS_FIELDS else ""
+        raise _rekey(e, prefix, source) from None
+    return job

@@ -1,0 +1,237 @@
+"""Loading a scene: a built-in name or a Mitsuba 3 XML file.
+
+:func:`load_scene` returns a :class:`LoadedScene`: the Mitsuba scene, the
+cameras it defines (as :class:`~mvpt.observers.Observer`), and where it came
+from.  XML parameters are passed like ``mitsuba -D name=value``; relative paths
+inside the file (meshes, textures) resolve from the file's folder (Mitsuba's
+``load_file`` puts that folder on its file resolver while it loads).
+
+Mitsuba reports problems as ``RuntimeError("[parser.cpp:1718] At FILE (line L,
+col C): ...")``; :func:`_xml_error` turns them into one-line :class:`MvptError`
+messages of the form ``FILE:LINE: reason``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..errors import MvptError
+from ..observers import Observer
+from .builtin import BUILTIN_SCENES, get_builtin
+
+if TYPE_CHECKING:  # pragma: no cover
+    import mitsuba as mi
+
+#: Mitsuba class names of the sensors mvpt can turn into observers.
+SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thinlens"}
+
+#: Keyword arguments of ``mi.load_file`` itself; they cannot be XML parameters.
+_RESERVED_PARAMS = ("path", "parallel", "optimize")
+
+
+@dataclass
+class LoadedScene:
+    """A loaded scene and the cameras it defines."""
+
+    name: str  # built-in name or file stem
+    source: str  # "builtin:NAME" or the absolute XML path
+    scene: mi.Scene
+    cameras: list[Observer]  # the built-in's camera, or one per XML <sensor>
+    scene_dict: dict | None = None  # built-ins: the dict the scene was built from
+
+
+def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
+    """Load a built-in scene by name, or a Mitsuba ``.xml`` file by path.
+
+    ``params`` replace ``<default>`` values / ``$name`` references in an XML file
+    (values are strings, as with ``mitsuba -D name=value``); built-ins take none.
+    """
+    import mitsuba as mi
+
+    if spec in BUILTIN_SCENES:
+        if params:
+            raise MvptError(f"built-in scene {spec!r} takes no parameters", key="params")
+        builtin = get_builtin(spec)
+        scene_dict = builtin.build()
+        return LoadedScene(
+            spec, f"builtin:{spec}", mi.load_dict(scene_dict), [builtin.camera], scene_dict
+        )
+
+    path = Path(spec).expanduser()
+    if path.suffix.lower() != ".xml" and not path.exists() and os.sep not in spec:
+        get_builtin(spec)  # raises: unknown built-in, mentioning .xml files
+    path = path.resolve()
+    if not path.is_file():
+        raise MvptError(f"no such file: {path}", key="scene")
+    if path.suffix.lower() != ".xml":
+        raise MvptError(
+            f"{path} is not an .xml file (give a Mitsuba scene .xml or a built-in name)",
+            key="scene",
+        )
+    params = {str(k): str(v) for k, v in (params or {}).items()}
+    for k in params:
+        if k in _RESERVED_PARAMS:
+            raise MvptError(
+                f"parameter name {k!r} is reserved by Mitsuba's loader; rename it", key="params"
+            )
+    try:
+        scene = mi.load_file(str(path), **params)
+        if len({s.ptr for s in scene.sensors()}) < len(scene.sensors()):
+            # Mitsuba's optimize pass merges identical sensors (ids and all); keep them apart.
+            scene = mi.load_file(str(path), optimize=False, **params)
+    except RuntimeError as exc:
+        raise _xml_error(path, exc) from None
+
+    cameras: list[Observer] = []
+    for i, sensor in enumerate(scene.sensors()):
+        name = _sensor_name(sensor.id(), i)
+        while any(c.name == name for c in cameras):
+            name += f"-{i}"
+        cameras.append(observer_from_sensor(sensor, name, source=str(path)))
+    return LoadedScene(path.stem, str(path), scene, cameras, None)
+
+
+def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None) -> Observer:
+    """The :class:`Observer` that reproduces a Mitsuba perspective or thinlens sensor."""
+    import drjit as dr
+    import mitsuba as mi
+
+    kind = SUPPORTED_SENSORS.get(sensor.class_name())
+    if kind is None:
+        raise MvptError(
+            f"sensor {name!r} (Mitsuba {sensor.class_name()}) is not supported; "
+            "use a perspective or thinlens sensor",
+            source=source,
+        )
+    p = mi.traverse(sensor)
+
+    def scalar(key: str, default: float = 0.0) -> float:
+        return _f32(dr.ravel(p[key])[0]) if key in p else default
+
+    if scalar("principal_point_offset_x") or scalar("principal_point_offset_y"):
+        raise MvptError(
+            f"sensor {name!r}: principal point offsets are not supported", source=source
+        )
+    film = sensor.film()
+    size, crop = tuple(film.size()), tuple(film.crop_size())
+    if size != crop:
+        raise MvptError(
+            f"sensor {name!r}: film crop windows are not supported (crop {crop} of {size})",
+            source=source,
+        )
+
+    m = np.array(sensor.world_transform().matrix, dtype=np.float64).reshape(4, 4)
+    if np.linalg.det(m[:3, :3]) < 0:
+        raise MvptError(
+            f"sensor {name!r}: to_world mirrors the image (negative scale); remove it",
+            source=source,
+        )
+    origin = m[:3, 3]
+    forward = m[:3, 2] / np.linalg.norm(m[:3, 2])
+    up = m[:3, 1] / np.linalg.norm(m[:3, 1])
+    t0 = _f32(sensor.shutter_open())
+    return Observer(
+        name=name,
+        origin=_vec(origin),
+        target=_vec(origin + forward),
+        up=_vec(up),
+        fov=scalar("x_fov"),
+        width=int(size[0]),
+        height=int(size[1]),
+        aperture_radius=scalar("aperture_radius") if kind == "thinlens" else 0.0,
+        focus_distance=scalar("focus_distance", 1.0) if kind == "thinlens" else 1.0,
+        t0=t0,
+        t1=_f32(t0 + sensor.shutter_open_time()),
+        near_clip=_f32(sensor.near_clip()),
+    )
+
+
+def _f32(x) -> float:
+    """A single-precision value as the shortest float that rounds to it (0.1, not 0.10000000149)."""
+    return float(str(np.float32(x)))
+
+
+def _vec(a) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _sensor_name(sensor_id: str, index: int) -> str:
+    """The sensor's id made into an observer name, or ``sensorN`` when it has none."""
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", sensor_id or "").strip("_")
+    return name or f"sensor{index}"
+
+
+# ---------------------------------------------------------------------------
+# Mitsuba's error messages -> one line
+# ---------------------------------------------------------------------------
+
+_NOISE = re.compile(r"\[[A-Za-z_][\w.]*(?::\d+)?\]\s*")  # "[parser.cpp:1718] ", "[PLYMesh] "
+_AT = re.compile(
+    r'(?:At|Error while loading) "?(?P<file>[^"(]+?)"? '
+    r"\(line (?P<line>\d+), col (?P<col>\d+)\):\s*(?P<why>.*)"
+)
+_PARSE = re.compile(
+    r'Parsing of XML file "(?P<file>[^"]+)" failed: '
+    r"(?P<why>.*?)\s*\(line (?P<line>\d+), col (?P<col>\d+)\)"
+)
+_UNSET = re.compile(r"undefined parameter: \$(?P<name>\w+)")
+_PLUGIN = re.compile(r'failed to instantiate (?P<kind>\w+) plugin of type "(?P<type>[^"]+)"')
+_MISSING = re.compile(
+    r'(?:^|[\s:])"(?P<file>[^"]+)"[^"]*?(?:file not found|No such file or directory|does not exist)'
+)
+
+
+def _xml_error(path: Path, exc: Exception) -> MvptError:
+    """One-line MvptError ``FILE:LINE: reason`` for an exception from ``mi.load_file``."""
+    text = " ".join(str(exc).split())
+    if m := _PARSE.search(text):
+        src = f"{m['file']}:{m['line']}"
+        return MvptError(
+            f"XML parse error: {_NOISE.sub('', m['why'])} (column {m['col']})", source=src
+        )
+    m = _AT.search(text)
+    src = f"{m['file']}:{m['line']}" if m else str(path)
+    why = _NOISE.sub("", m["why"] if m else text)
+    if u := _UNSET.search(why):
+        n = u["name"]
+        return MvptError(
+            f"parameter ${n} is not set; pass it with -D {n}=VALUE "
+            f'(or add <default name="{n}" value="..."/>)',
+            source=src,
+        )
+    if missing := _MISSING.search(why):
+        folder = Path(m["file"]).parent if m else path.parent
+        wanted = _filename_in_xml(Path(m["file"]) if m else path, missing["file"])
+        plugin = _PLUGIN.search(why)
+        what = f"{plugin['kind']} {plugin['type']!r}" if plugin else "the scene"
+        return MvptError(
+            f"{what} needs file {wanted!r}, which does not exist (looked for {folder / wanted}; "
+            "relative paths resolve from the XML file's folder)",
+            source=src,
+        )
+    return MvptError(why, source=src)
+
+
+def _filename_in_xml(xml: Path, reported: str) -> str:
+    """The filename value written in ``xml`` that Mitsuba reported as ``reported``.
+
+    Mitsuba's mesh loaders name only the base name; the XML has the path the
+    user wrote, which is what they need to fix.
+    """
+    try:
+        tags = re.findall(r"<string\b[^>]*>", xml.read_text(errors="replace"))
+    except OSError:
+        return reported
+    values = [
+        v[0] for t in tags if 'name="filename"' in t and (v := re.findall(r'value="([^"]+)"', t))
+    ]
+    for v in values:
+        if v == reported or os.path.basename(v) == os.path.basename(reported):
+            return v
+    return reported

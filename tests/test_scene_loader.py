@@ -1,0 +1,213 @@
+"""Scene loading: built-ins, Mitsuba XML files, sensors -> observers, error messages."""
+
+import math
+import re
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from mvpt.errors import MvptError
+from mvpt.scene.builtin import CORNELL_CAMERA
+from mvpt.scene.loader import load_scene
+
+EMITTER = '<shape type="rectangle"><emitter type="area"/></shape>'
+
+
+def perspective(
+    attrs: str = "",
+    fov_axis: str = "x",
+    fov: float = 45.0,
+    w: int = 64,
+    h: int = 48,
+    extra: str = "",
+):
+    return f"""
+    <sensor type="perspective" {attrs}>
+      <float name="fov" value="{fov}"/>
+      <string name="fov_axis" value="{fov_axis}"/>
+      <transform name="to_world">
+        <lookat origin="1, 2, 3" target="0, 0, 0" up="0, 1, 0"/>
+      </transform>
+      {extra}
+      <film type="hdrfilm">
+        <integer name="width" value="{w}"/><integer name="height" value="{h}"/>
+      </film>
+    </sensor>"""
+
+
+THINLENS = """
+    <sensor type="thinlens" id="lens">
+      <float name="fov" value="30"/>
+      <string name="fov_axis" value="smaller"/>
+      <float name="aperture_radius" value="0.05"/>
+      <float name="focus_distance" value="2.5"/>
+      <float name="near_clip" value="0.1"/>
+      <float name="shutter_open" value="0.25"/>
+      <float name="shutter_close" value="0.75"/>
+      <transform name="to_world">
+        <lookat origin="-2, 1, 4" target="0.5, 0, 0" up="0, 1, 0.2"/>
+      </transform>
+      <film type="hdrfilm">
+        <integer name="width" value="72"/><integer name="height" value="40"/>
+      </film>
+    </sensor>"""
+
+
+def write_xml(tmp_path, body: str, name: str = "scene.xml"):
+    path = tmp_path / name
+    path.write_text(f'<scene version="3.0.0">\n{body}\n</scene>\n')
+    return path
+
+
+def ray_dir(sensor, x: float, y: float) -> np.ndarray:
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(x, y), mi.Point2f(0.5, 0.5))
+    return np.array([dr.ravel(c)[0] for c in (ray.d.x, ray.d.y, ray.d.z)], dtype=np.float64)
+
+
+def test_builtin():
+    loaded = load_scene("cornell-box")
+    assert loaded.name == "cornell-box" and loaded.source == "builtin:cornell-box"
+    assert loaded.cameras == [CORNELL_CAMERA]
+    assert isinstance(loaded.scene_dict, dict) and len(loaded.scene.shapes()) > 0
+
+
+def test_unknown_builtin():
+    with pytest.raises(MvptError, match="unknown scene 'nope'"):
+        load_scene("nope")
+
+
+def test_builtin_with_params():
+    with pytest.raises(MvptError) as e:
+        load_scene("cornell-box", {"res": "32"})
+    assert e.value.key == "params"
+
+
+def test_xml_one_camera(tmp_path):
+    path = write_xml(tmp_path, perspective() + EMITTER)
+    loaded = load_scene(str(path))
+    assert loaded.name == "scene" and loaded.source == str(path.resolve())
+    assert loaded.scene_dict is None
+    (cam,) = loaded.cameras
+    assert (cam.name, cam.width, cam.height, cam.aperture_radius) == ("sensor0", 64, 48, 0.0)
+    assert cam.fov == pytest.approx(45.0, abs=1e-4)
+    assert np.allclose(cam.origin, (1, 2, 3)) and cam.validate() is cam
+
+
+def test_two_sensors_and_names(tmp_path):
+    # Identical sensors: Mitsuba's optimize pass would merge them into one object.
+    body = perspective('id="main cam"') + perspective() + perspective('id="b"', fov=30) + EMITTER
+    cams = load_scene(str(write_xml(tmp_path, body))).cameras
+    names = [c.name for c in cams]
+    assert names == ["main_cam", "sensor1", "b"]
+    assert cams[2].fov == pytest.approx(30.0, abs=1e-4)
+    assert all(re.fullmatch(r"[A-Za-z0-9_.-]+", n) for n in names)
+
+
+def test_no_sensor(tmp_path):
+    assert load_scene(str(write_xml(tmp_path, EMITTER))).cameras == []
+
+
+def test_thinlens_values(tmp_path):
+    (cam,) = load_scene(str(write_xml(tmp_path, THINLENS + EMITTER))).cameras
+    assert cam.name == "lens" and (cam.width, cam.height) == (72, 40)
+    assert cam.fov > 40  # fov_axis "smaller" is y here: 30 degrees vertically
+    assert (cam.aperture_radius, cam.focus_distance, cam.near_clip) == (0.05, 2.5, 0.1)
+    assert (cam.t0, cam.t1) == (0.25, 0.75)
+
+
+@pytest.mark.parametrize(
+    "body", [perspective(fov_axis="y", w=64, h=40), THINLENS], ids=["perspective", "thinlens"]
+)
+def test_observer_reproduces_sensor(tmp_path, body):
+    """Same basis and horizontal fov as Mitsuba's own rays through the film."""
+    loaded = load_scene(str(write_xml(tmp_path, body + EMITTER)))
+    sensor, cam = loaded.scene.sensors()[0], loaded.cameras[0]
+    right, up, forward = cam.basis()
+    assert np.allclose(ray_dir(sensor, 0.5, 0.5), forward, atol=1e-5)
+    left_edge, top_edge = ray_dir(sensor, 0.0, 0.5), ray_dir(sensor, 0.5, 0.0)
+    assert math.degrees(math.acos(np.dot(left_edge, forward))) == pytest.approx(
+        cam.fov / 2, abs=1e-3
+    )
+    assert np.dot(left_edge, right) < 0 and abs(np.dot(left_edge, up)) < 1e-5
+    assert np.dot(top_edge, up) > 0 and abs(np.dot(top_edge, right)) < 1e-5
+    # Vertical fov follows from the aspect ratio, so the film's aspect is carried too.
+    tan_half_y = math.tan(math.radians(cam.fov / 2)) * cam.height / cam.width
+    assert math.atan(tan_half_y) == pytest.approx(math.acos(np.dot(top_edge, forward)), abs=1e-5)
+
+
+def test_params_substitution(tmp_path):
+    body = '<default name="res" value="32"/>' + perspective(w="$res", h="$res") + EMITTER
+    path = write_xml(tmp_path, body)
+    assert load_scene(str(path)).cameras[0].width == 32
+    cam = load_scene(str(path), {"res": "20"}).cameras[0]
+    assert (cam.width, cam.height) == (20, 20)
+
+
+def test_unset_param(tmp_path):
+    path = write_xml(tmp_path, perspective(w="$res") + EMITTER)
+    with pytest.raises(MvptError, match=r"\$res is not set; pass it with -D res=VALUE") as e:
+        load_scene(str(path))
+    line = next(i for i, t in enumerate(path.read_text().splitlines(), 1) if "$res" in t)
+    assert e.value.source == f"{path.resolve()}:{line}"
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(MvptError, match="no such file: .*missing.xml"):
+        load_scene(str(tmp_path / "missing.xml"))
+
+
+def test_not_xml(tmp_path):
+    path = tmp_path / "scene.obj"
+    path.write_text("v 0 0 0\n")
+    with pytest.raises(MvptError, match=r"is not an \.xml file"):
+        load_scene(str(path))
+
+
+def test_malformed_xml(tmp_path):
+    path = write_xml(tmp_path, '<shape type="rectangle">\n<emitter type="area">\n</shape>')
+    with pytest.raises(MvptError) as e:
+        load_scene(str(path))
+    msg = str(e.value)
+    assert msg.startswith(f"{path.resolve()}:") and re.match(
+        r"\d+$", e.value.source.rsplit(":", 1)[1]
+    )
+    assert "XML parse error" in msg and "[parser.cpp" not in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("kind", ["ply", "obj"])
+def test_missing_mesh(tmp_path, kind):
+    rel = f"meshes/nope.{kind}"
+    path = write_xml(
+        tmp_path, f'<shape type="{kind}"><string name="filename" value="{rel}"/></shape>'
+    )
+    with pytest.raises(MvptError) as e:
+        load_scene(str(path))
+    msg = str(e.value)
+    assert e.value.source == f"{path.resolve()}:2"
+    assert f"needs file '{rel}', which does not exist" in msg and str(tmp_path / rel) in msg
+    assert "relative paths resolve from the XML file's folder" in msg and "[" not in msg
+
+
+def test_relative_mesh_from_xml_folder(tmp_path, monkeypatch):
+    (tmp_path / "scene").mkdir()
+    (tmp_path / "scene" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    path = write_xml(
+        tmp_path / "scene", '<shape type="obj"><string name="filename" value="tri.obj"/></shape>'
+    )
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    loaded = load_scene(str(path))
+    assert len(loaded.scene.shapes()) == 1
+    assert mi.file_resolver().resolve("tri.obj") == mi.filesystem.path(
+        "tri.obj"
+    )  # resolver left as it was
+
+
+def test_unsupported_sensor(tmp_path):
+    path = write_xml(tmp_path, '<sensor type="orthographic" id="ortho"/>')
+    with pytest.raises(
+        MvptError, match=r"sensor 'ortho' \(Mitsuba OrthographicCamera\) is not supported"
+    ):
+        load_scene(str(path))
