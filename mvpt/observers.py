@@ -173,14 +173,18 @@ def rig_orbit(base: Observer, count: int, degrees: float) -> list[Observer]:
         raise MvptError(f"orbit needs at least 1 camera, got {count}", key="rig")
     if not (0 <= degrees <= 360):
         raise MvptError(f"orbit arc must lie in [0, 360] degrees, got {degrees}", key="rig")
-    _, up, _ = base.basis()
     axis = np.asarray(base.up, dtype=float)
     axis /= np.linalg.norm(axis)
     t = np.asarray(base.target, dtype=float)
     rel = np.asarray(base.origin, dtype=float) - t
     out = []
+    # A full circle spaces the cameras degrees / count apart (no duplicate at
+    # both ends); a partial arc puts cameras at both of its ends.
+    full_circle = degrees >= 360.0
+    step = degrees / count if full_circle else degrees / max(count - 1, 1)
+    start = 0.0 if full_circle else -0.5 * degrees
     for i in range(count):
-        a = 0.0 if count == 1 else math.radians(-0.5 * degrees + degrees * i / (count - 1))
+        a = 0.0 if count == 1 else math.radians(start + step * i)
         # Rodrigues' rotation of the camera offset about the up axis through the target.
         rot = (
             rel * math.cos(a)
@@ -235,9 +239,13 @@ def parse_rig(spec: str, base: Observer) -> list[Observer]:
 
     def num(s: str, cast=float):
         try:
-            return cast(s)
+            value = cast(s)
         except ValueError:
-            raise fail(f"{s!r} is not a number") from None
+            what = "a whole number" if cast is int else "a number"
+            raise fail(f"{s!r} is not {what}") from None
+        if not math.isfinite(value):
+            raise fail(f"{s!r} is not a finite number")
+        return value
 
     if kind == "single" and not args:
         return rig_single(base)

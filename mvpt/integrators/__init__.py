@@ -25,9 +25,17 @@ TIME_MODE_PASS_SPP = 4
 
 
 def render_job(
-    scene: mi.Scene, observers: list[Observer], settings: RenderSettings, progress: bool = False
+    scene: mi.Scene,
+    observers: list[Observer],
+    settings: RenderSettings,
+    progress: bool = False,
+    path: PathSettings | None = None,
 ) -> tuple[dict, dict]:
-    """Render all observers; returns (images by name, stats)."""
+    """Render all observers; returns (images by name, stats).
+
+    ``path`` overrides the path-tracing settings derived from ``settings``
+    (tests use it to build deliberately broken estimators).
+    """
     if settings.method == "multiview":
         raise MvptError(
             "the multiview method is not available yet; use --method independent", key="method"
@@ -36,11 +44,14 @@ def render_job(
         raise MvptError("only the box pixel filter is available yet", key="pixel_filter")
     cameras = CameraArray(observers)
     film = Film(cameras)
-    path = PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
+    if path is None:
+        path = PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
     stats: dict = {"passes": 0}
     timed = settings.time is not None
     spp_pass = TIME_MODE_PASS_SPP if timed else settings.spp
     sampler = make_sampler(settings.sampler, spp_pass)
+    # Some samplers round the count (multijitter: 32 -> 35); use what they give.
+    spp_pass = sampler.sample_count()
     total_lanes = cameras.pixel_total * spp_pass
     pass_chunks = list(chunks(total_lanes, spp_pass, settings.wavefront_size))
 

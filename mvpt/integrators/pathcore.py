@@ -29,9 +29,10 @@ import mitsuba as mi
 class PathSettings:
     max_depth: int = 8
     rr_depth: int = 5
-    #: Multiply light-sample contributions by their MIS weight (False only for
-    #: the deliberately broken estimator the tests use).
-    mis_light: bool = True
+    #: A deliberately broken estimator, for tests that must fail on it:
+    #: "no-light-mis" (light samples unweighted) or "no-bsdf-mis" (emission hit
+    #: by BSDF samples unweighted).  None in every real render.
+    broken: str | None = None
 
 
 def power_heuristic(pdf_a, pdf_b):
@@ -82,7 +83,8 @@ def trace_path(
     prev_delta = mi.Bool(True) if prev_delta is None else mi.Bool(prev_delta)
     max_depth = settings.max_depth
     rr_depth = settings.rr_depth
-    mis_light = settings.mis_light
+    mis_light = settings.broken != "no-light-mis"
+    mis_bsdf = settings.broken != "no-bsdf-mis"
 
     while dr.hint(active, max_iterations=-1, label="mvpt path"):
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=depth == 0, active=active)
@@ -90,7 +92,7 @@ def trace_path(
         # Emission hit by this ray, weighted against light sampling at prev_si.
         ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
         p_light = scene.pdf_emitter_direction(prev_si, ds, ~prev_delta)
-        w_bsdf = dr.select(prev_delta, 1.0, power_heuristic(prev_pdf, p_light))
+        w_bsdf = dr.select(prev_delta | (not mis_bsdf), 1.0, power_heuristic(prev_pdf, p_light))
         L += beta * w_bsdf * ds.emitter.eval(si, active)
 
         active_next = active & si.is_valid() & (depth + 1 < max_depth)

@@ -22,7 +22,14 @@ SAMPLER_DIMENSION_HINT = "independent, stratified, multijitter, orthogonal or ld
 
 
 def make_sampler(name: str, spp: int) -> mi.Sampler:
-    return mi.load_dict({"type": name, "sample_count": spp})
+    """A Mitsuba sampler; multijitter and ldsampler round spp to a count they can
+    stratify (the caller reads it back with ``sample_count()``)."""
+    level = mi.log_level()
+    mi.set_log_level(mi.LogLevel.Error)  # silence "Sample count rounded up to ..."
+    try:
+        return mi.load_dict({"type": name, "sample_count": spp})
+    finally:
+        mi.set_log_level(level)
 
 
 @dataclass

@@ -1,0 +1,85 @@
+"""The independent path tracer agrees with Mitsuba's own ``path`` integrator.
+
+Both are rendered R times with independent seeds at 64x64; the per-view means
+and the 4x4 block means must agree within the standard error measured from the
+runs.  A deliberately broken variant of ours (emission found by BSDF sampling
+added without its MIS weight, i.e. direct light counted twice) fails the same
+check, so the check has teeth.
+"""
+
+from dataclasses import replace
+
+import mitsuba as mi
+import numpy as np
+import pytest
+from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+
+from mvpt.camera import sensor_dict
+from mvpt.integrators import render_job
+from mvpt.integrators.pathcore import PathSettings
+from mvpt.job import RenderSettings
+from mvpt.scene.builtin import get_builtin
+
+RUNS = 10
+SPP = 36  # multijitter stratifies 6 x 6 exactly
+
+
+def _ours(scene, obs, seed, broken=None):
+    settings = RenderSettings(spp=SPP, seed=seed, sampler="multijitter", max_depth=8)
+    path = PathSettings(max_depth=8, broken=broken)
+    images, _ = render_job(scene, [obs], settings, path=path)
+    return images[obs.name]
+
+
+def _check(runs, ref_runs):
+    """(max |z| of the view means, chi2 per dof of 4x4 block means, its limit)."""
+    zv = zscores(runs.mean(axis=(1, 2)), ref_runs.mean(axis=(1, 2)))
+    blocks = np.stack([block_means(r, 4) for r in runs])
+    ref_blocks = np.stack([block_means(r, 4) for r in ref_runs])
+    zb = zscores(blocks, ref_blocks)
+    return float(np.abs(zv).max()), chi2_per_dof(zb), chi2_limit(zb.size)
+
+
+@pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])
+def test_matches_mitsuba_path(name):
+    builtin = get_builtin(name)
+    scene = mi.load_dict(builtin.build())
+    obs = replace(builtin.camera, width=64, height=64)
+    integrator = mi.load_dict({"type": "path", "max_depth": 8})
+    sensor = mi.load_dict(sensor_dict(obs, SPP, "multijitter"))
+    ref = np.stack(
+        [
+            np.array(mi.render(scene, sensor=sensor, integrator=integrator, seed=1000 + s))
+            for s in range(RUNS)
+        ]
+    )
+    ours = np.stack([_ours(scene, obs, s) for s in range(RUNS)])
+    z_view, chi2, limit = _check(ours, ref)
+    assert z_view < 4.0, f"view mean differs from Mitsuba by {z_view:.1f} sigma"
+    assert chi2 < limit, f"block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
+
+    broken = np.stack([_ours(scene, obs, s, broken="no-bsdf-mis") for s in range(RUNS)])
+    z_view_b, chi2_b, _ = _check(broken, ref)
+    assert z_view_b > 8.0 and chi2_b > limit, (
+        f"broken estimator not detected: z {z_view_b:.1f}, chi2 {chi2_b:.2f}"
+    )
+
+
+def test_deterministic_for_a_seed():
+    builtin = get_builtin("cornell-box")
+    scene = mi.load_dict(builtin.build())
+    obs = replace(builtin.camera, width=32, height=24)
+    a, b, c = (_ours(scene, obs, seed) for seed in (3, 3, 4))
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_time_budget_renders_whole_passes():
+    builtin = get_builtin("cornell-box")
+    scene = mi.load_dict(builtin.build())
+    obs = replace(builtin.camera, width=32, height=32)
+    settings = RenderSettings(time=1.0, sampler="independent")
+    images, stats = render_job(scene, [obs], settings)
+    assert stats["passes"] >= 1
+    assert stats["spp"][obs.name] == 4 * stats["passes"]
+    assert np.isfinite(images[obs.name]).all() and images[obs.name].mean() > 0
