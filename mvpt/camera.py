@@ -119,7 +119,7 @@ class CameraArray:
         k = dr.binary_search(
             0, self.count, lambda i: dr.gather(mi.UInt32, offsets, i) <= global_pixel
         )
-        k = dr.maximum(k, 1) - 1
+        k = mi.UInt32(dr.maximum(k, 1) - 1)
         local = global_pixel - dr.gather(mi.UInt32, offsets, k)
         w = dr.gather(mi.UInt32, self.width, k)
         y = local // w

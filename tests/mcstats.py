@@ -45,12 +45,14 @@ def chi2_per_dof(z: np.ndarray) -> float:
     return float(np.mean(z * z))
 
 
-def chi2_limit(n: int, sigmas: float = 5.0, tail_allowance: float = 0.25) -> float:
-    """Upper bound for chi2_per_dof of n near-normal z scores.
+def chi2_limit(n: int, runs: int, sigmas: float = 5.0) -> float:
+    """Upper bound for chi2_per_dof of n z scores from ``runs`` runs per estimator.
 
-    The z scores use a standard error estimated from few runs of a
-    heavy-tailed estimator, so their spread is somewhat wider than N(0, 1);
-    ``tail_allowance`` absorbs that (measured on correct estimators), while
-    ``sigmas`` bounds the chi-square fluctuation sqrt(2 / n).
+    With the standard error estimated from R runs, z is Student-t like with
+    nu = R - 1 degrees of freedom (conservatively; Welch's nu is larger), so
+    E[z^2] = nu / (nu - 2); ``sigmas`` bounds the fluctuation of the mean of
+    n squares, sqrt(2 / n) relative.
     """
-    return 1.0 + tail_allowance + sigmas * float(np.sqrt(2.0 / n))
+    nu = runs - 1
+    expected = nu / (nu - 2)
+    return expected * (1.0 + sigmas * float(np.sqrt(2.0 / n)))

@@ -37,7 +37,7 @@ def _check(runs, ref_runs):
     blocks = np.stack([block_means(r, 4) for r in runs])
     ref_blocks = np.stack([block_means(r, 4) for r in ref_runs])
     zb = zscores(blocks, ref_blocks)
-    return float(np.abs(zv).max()), chi2_per_dof(zb), chi2_limit(zb.size)
+    return float(np.abs(zv).max()), chi2_per_dof(zb), chi2_limit(zb.size, RUNS)
 
 
 @pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])

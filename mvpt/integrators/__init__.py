@@ -16,7 +16,7 @@ from ..errors import MvptError
 from ..film import Film
 from ..job import RenderSettings
 from ..observers import Observer
-from . import independent
+from . import independent, multiview
 from .pathcore import PathSettings
 from .wavefront import chunk_seed, chunks, make_sampler, native_samples
 
@@ -36,10 +36,6 @@ def render_job(
     ``path`` overrides the path-tracing settings derived from ``settings``
     (tests use it to build deliberately broken estimators).
     """
-    if settings.method == "multiview":
-        raise MvptError(
-            "the multiview method is not available yet; use --method independent", key="method"
-        )
     if any(o.pixel_filter != "box" for o in observers):
         raise MvptError("only the box pixel filter is available yet", key="pixel_filter")
     cameras = CameraArray(observers)
@@ -53,7 +49,13 @@ def render_job(
     # Some samplers round the count (multijitter: 32 -> 35); use what they give.
     spp_pass = sampler.sample_count()
     total_lanes = cameras.pixel_total * spp_pass
-    pass_chunks = list(chunks(total_lanes, spp_pass, settings.wavefront_size))
+    max_lanes = settings.wavefront_size
+    if settings.method == "multiview":
+        # P prefixes expand to P * K pair lanes: bound those.
+        options = multiview.MultiviewSettings.from_dict(settings.multiview)
+        materials = multiview.MaterialTable(scene)
+        max_lanes = max(spp_pass, settings.wavefront_size // len(observers))
+    pass_chunks = list(chunks(total_lanes, spp_pass, max_lanes))
 
     from ..api import _progress
 
@@ -72,7 +74,21 @@ def render_job(
             for ci, (start, count) in enumerate(pass_chunks):
                 seed = chunk_seed(settings.seed, pass_index, ci)
                 samples = native_samples(cameras, sampler, spp_pass, start, count, seed)
-                independent.render_chunk(scene, cameras, film, sampler, samples, path, stats)
+                if settings.method == "multiview":
+                    multiview.render_chunk(
+                        scene,
+                        cameras,
+                        film,
+                        sampler,
+                        samples,
+                        path,
+                        options,
+                        materials,
+                        seed ^ 0x5BD1E995,
+                        stats,
+                    )
+                else:
+                    independent.render_chunk(scene, cameras, film, sampler, samples, path, stats)
                 if bar is not None and not timed:
                     bar.update(task, advance=1)
             film.add_samples(spp_pass)
@@ -86,6 +102,8 @@ def render_job(
             if not timed or elapsed + last_pass > budget:
                 break
     stats["passes"] = pass_index
+    if "contributions" in stats:
+        stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
     stats["spp"] = {o.name: film.spp for o in observers}
     stats["nonfinite_samples"] = film.nonfinite_count()
     return film.images(), stats

@@ -1,0 +1,260 @@
+"""The multi-view method: one path per native sample, shared with every observer that can use it.
+
+Per chunk of P native samples (prefixes) and K observers (``P * K`` pair lanes):
+
+1. prefix (P lanes): native observer l, film point, lens sample u; primary
+   ray; hit y; is y shareable (:mod:`mvpt.sharing.materials`)?
+2. shift + cheap tests (pair lanes, :mod:`mvpt.sharing.shift`), film
+   densities g_k, and one shadow ray per candidate (visibility V_k);
+3. selection (pair lanes): one Russian roulette on p_jac * p_mat (paper
+   eqs. 13-17) decides the set S of observers that receive the path (l always);
+4. MIS denominators (pair lanes, :mod:`mvpt.sharing.weights`);
+5. the shared vertex (P lanes): the bounce is sampled from the uniform mixture
+   of the lobes of S (pick one member, sample its lobe; pdf = mean of the
+   members' pdfs, paper eq. 18); one light sample, MIS-weighted against the
+   mixture; the rest of the path by :func:`~mvpt.integrators.pathcore.trace_path`;
+   prefixes whose y is not shareable continue there from the camera ray;
+6. splat (pair lanes): each k in S gets
+   ``g_k / denom_k * (Le_k + f_k(w_L) Le G / p_L * w_L + f_k(w_o) / p_mix(w_o) * L_i)``.
+
+Sharing off (``share = False``) makes every y unshareable: the estimator is
+then the independent method exactly.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from ..camera import CameraArray
+from ..errors import MvptError
+from ..film import Film
+from ..sharing.materials import GLOSSY, NONE, MaterialTable
+from ..sharing.selection import lobe_peak, p_jacobian, p_material
+from ..sharing.shift import shift_to_observers, visible
+from ..sharing.weights import WEIGHT_MODES, denominators
+from .pathcore import PathSettings, power_heuristic, trace_path
+from .wavefront import NativeSamples
+
+
+@dataclass(frozen=True)
+class MultiviewSettings:
+    """Study switches (job table ``[render.multiview]``)."""
+
+    share: bool = True
+    jacobian_selection: bool = True
+    material_selection: bool = True
+    share_emitters: bool = True
+    weights: str = "unbiased"
+
+    @staticmethod
+    def from_dict(options: dict) -> MultiviewSettings:
+        known = MultiviewSettings.__dataclass_fields__
+        for key in options:
+            if key not in known:
+                raise MvptError(
+                    f"unknown option; known: {', '.join(known)}", key=f"render.multiview.{key}"
+                )
+        s = MultiviewSettings(**options)
+        if s.weights not in WEIGHT_MODES:
+            raise MvptError(
+                f"unknown weights {s.weights!r}; use one of {', '.join(WEIGHT_MODES)}",
+                key="render.multiview.weights",
+            )
+        return s
+
+
+STAT_KEYS = (
+    "paths",
+    "shareable_paths",
+    "candidate_shifts",
+    "passed_cheap_tests",
+    "visible",
+    "kept_by_roulette",
+    "contributions",
+    "camera_rays",
+    "visibility_rays",
+)
+TIME_KEYS = ("prefix", "visibility", "selection", "suffix", "splat")
+
+
+def _add(stats: dict, key: str, value) -> None:
+    stats[key] = stats.get(key, 0) + value
+
+
+def _count(mask) -> int:
+    return int(dr.count(mask)[0]) if dr.width(mask) else 0
+
+
+class Timer:
+    """Wall time per stage; each stage ends with the kernels it launched."""
+
+    def __init__(self, stats: dict):
+        self.stats = stats.setdefault("seconds_split", dict.fromkeys(TIME_KEYS, 0.0))
+        self.t = time.perf_counter()
+
+    def lap(self, key: str, *arrays) -> None:
+        dr.eval(*arrays)
+        dr.sync_thread()
+        now = time.perf_counter()
+        self.stats[key] += now - self.t
+        self.t = now
+
+
+def render_chunk(
+    scene: mi.Scene,
+    cameras: CameraArray,
+    film: Film,
+    sampler: mi.Sampler,
+    samples: NativeSamples,
+    path: PathSettings,
+    options: MultiviewSettings,
+    materials: MaterialTable,
+    seed: int,
+    stats: dict,
+) -> None:
+    K = cameras.count
+    P = samples.count
+    timer = Timer(stats)
+    ctx = mi.BSDFContext()
+
+    # 1. Prefix ------------------------------------------------------------
+    ray = cameras.sample_ray(samples.observer, samples.film, samples.lens)
+    si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
+    mat_mode, alpha = materials.lookup(si, True)
+    shareable = si.is_valid() & (mat_mode != NONE)
+    if not options.share or K == 1:
+        shareable &= False
+    if not options.share_emitters:
+        shareable &= si.emitter(scene) == None  # noqa: E711 (Dr.Jit pointer comparison)
+    timer.lap("prefix", si, mat_mode, alpha, shareable)
+
+    # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
+    p, k, sh = shift_to_observers(
+        cameras, si, samples.observer, samples.film, samples.lens, shareable, K
+    )
+    mode_k = dr.gather(mi.UInt32, mat_mode, p)
+    alpha_k = dr.gather(mi.Float, alpha, p)
+    shared_pair = sh.candidate & ~sh.native
+    vis = sh.native | (shared_pair & visible(scene, sh, shared_pair))
+    # rho_k(w_k): k's own lobe at its peak, for the material selection.
+    glossy = sh.candidate & (mode_k >= GLOSSY)
+    rho_kk = sh.si.bsdf().pdf(ctx, sh.si, lobe_peak(sh.si.wi), glossy)
+    wi = mi.Vector3f(sh.si.wi)
+    timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate)
+
+    # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
+    l_e = p * K + dr.gather(mi.UInt32, samples.observer, p)
+    p_sel = mi.Float(1.0)
+    if options.jacobian_selection:
+        p_sel *= p_jacobian(dr.gather(mi.Float, sh.g, l_e), sh.g)
+    if options.material_selection:
+        w_l = lobe_peak(dr.gather(mi.Vector3f, wi, l_e))
+        rho_l = sh.si.bsdf().pdf(ctx, sh.si, w_l, glossy & ~sh.native)
+        p_sel *= p_material(rho_l, rho_kk, alpha_k, mode_k)
+    rng = mi.PCG32(
+        size=P * K, initstate=mi.UInt64(seed), initseq=mi.UInt64(dr.arange(mi.UInt32, P * K))
+    )
+    selected = sh.native | (vis & ~sh.native & (rng.next_float32() < p_sel))
+
+    # 4. MIS denominators ---------------------------------------------------
+    if options.weights == "unbiased":
+        eligible = vis
+    elif options.weights == "paper":
+        eligible = sh.candidate
+    else:
+        eligible = selected
+    on = selected & dr.gather(mi.Bool, shareable, p)  # k receives a shared contribution
+    dr.eval(eligible, selected, on)
+    denom = denominators(
+        p,
+        k,
+        K,
+        sh.si,
+        sh.g,
+        wi,
+        eligible,
+        rho_kk,
+        mode_k,
+        alpha_k,
+        options.jacobian_selection,
+        options.material_selection,
+        on,
+    )
+    weight = dr.select(on, sh.g / denom, 0.0)
+    timer.lap("selection", weight, selected)
+
+    # 5. Shared vertex: member choice, mixture bounce, NEE, suffix (P lanes) --
+    n_sel = dr.block_sum(mi.UInt32(selected), K)
+    rank = dr.prefix_sum(mi.UInt32(selected))
+    rank = rank - dr.gather(mi.UInt32, rank, p * K)
+    u_member = sampler.next_1d()
+    pick = dr.minimum(mi.UInt32(u_member * mi.Float(n_sel)), n_sel - 1)
+    chosen = selected & (rank == dr.gather(mi.UInt32, pick, p))
+    member = dr.zeros(mi.UInt32, P)
+    dr.scatter(member, k, p, chosen)
+    si_m = mi.SurfaceInteraction3f(si)
+    si_m.wi = dr.gather(mi.Vector3f, wi, dr.arange(mi.UInt32, P) * K + member)
+    bsdf = si.bsdf()
+    bs, bs_weight = bsdf.sample(ctx, si_m, sampler.next_1d(), sampler.next_2d(), si.is_valid())
+    depth_ok = path.max_depth > 1
+    active_em = shareable & depth_ok & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+    ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
+    active_em &= ds.pdf != 0.0
+    wo_light = si.to_local(ds.d)
+    dr.eval(bs, bs_weight, ds, em_weight, active_em, member)
+
+    # Members' lobes at the two shared directions (pair lanes).
+    bsdf_k = sh.si.bsdf()
+    wo_k = dr.gather(mi.Vector3f, bs.wo, p)
+    f_bounce, pdf_bounce = bsdf_k.eval_pdf(ctx, sh.si, wo_k, on)
+    em_on = on & dr.gather(mi.Bool, active_em, p)
+    f_light, pdf_light = bsdf_k.eval_pdf(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on)
+    p_mix = dr.block_sum(dr.select(on, pdf_bounce, 0.0), K) / mi.Float(n_sel)
+    p_mix_light = dr.block_sum(dr.select(em_on, pdf_light, 0.0), K) / mi.Float(n_sel)
+    dr.eval(f_bounce, f_light, p_mix, p_mix_light)
+
+    # The suffix: shareable prefixes continue from y along the mixture sample,
+    # the others are ordinary paths from their camera ray.
+    start_ray = mi.Ray3f(ray)
+    bounce_ray = si.spawn_ray(si.to_world(bs.wo))
+    start_ray = dr.select(shareable, bounce_ray, start_ray)
+    go = ~shareable | (depth_ok & (p_mix > 0) & (bs.pdf > 0))
+    L_i = trace_path(
+        scene,
+        sampler,
+        start_ray,
+        path,
+        active=go,
+        depth=dr.select(shareable, mi.UInt32(1), mi.UInt32(0)),
+        prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
+        prev_pdf=dr.select(shareable, p_mix, 1.0),
+        prev_delta=~shareable,
+    )
+    w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
+    timer.lap("suffix", L_i, w_light)
+
+    # 6. Splat --------------------------------------------------------------
+    film.splat(samples.observer, samples.film, L_i, ~shareable)
+    emitter = sh.si.emitter(scene)
+    Le = emitter.eval(sh.si, on & (emitter != None))  # noqa: E711
+    L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
+    direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
+    indirect = f_bounce * L_i_k / dr.gather(mi.Float, p_mix, p, on)
+    value = weight * (Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0))
+    film.splat(k, sh.film, value, on)
+    timer.lap("splat", film.data, film.nonfinite)
+
+    shareable_n = _count(shareable)
+    _add(stats, "paths", P)
+    _add(stats, "camera_rays", P)
+    _add(stats, "shareable_paths", shareable_n)
+    _add(stats, "candidate_shifts", shareable_n * (K - 1))
+    _add(stats, "passed_cheap_tests", _count(shared_pair))
+    _add(stats, "visibility_rays", _count(shared_pair))
+    _add(stats, "visible", _count(vis & ~sh.native))
+    _add(stats, "kept_by_roulette", _count(selected & ~sh.native))
+    _add(stats, "contributions", _count(selected))

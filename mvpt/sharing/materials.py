@@ -1,0 +1,128 @@
+"""Which surfaces can share a path, and how sharp their lobes are.
+
+A BSDF at the shared vertex y decides two things (method.md, "Selection
+probabilities"): whether y is shared at all (never for BSDFs with a delta
+lobe, nor for plugins we do not know), and the GGX/Beckmann roughness alpha
+that sets the material selection exponent 1 / alpha.  Both are looked up per
+lane from small tables indexed by the BSDF's registry id.
+
+=================  =========================================================
+plugin             treatment
+=================  =========================================================
+diffuse            DIFFUSE: delta = 0, p_mat = 1
+roughconductor,    GLOSSY: alpha from ``eval_attribute_1("alpha")`` (textured
+roughplastic,      alphas work), lobe peak = mirror direction of the view
+roughdielectric    direction about the shading normal
+principled         GLOSSY: alpha = roughness^2 (``eval_attribute_1("roughness")``)
+twosided           as the BSDF it wraps (Mitsuba forwards the attribute)
+blendbsdf          GLOSSY with the smallest alpha of its parts (conservative:
+                   the sharper lobe shares less); DIFFUSE if both are diffuse
+delta lobes        NONE (smooth conductor/dielectric/plastic, thindielectric)
+anything else      NONE, with one warning naming the plugin
+=================  =========================================================
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+
+import drjit as dr
+import mitsuba as mi
+
+NONE, DIFFUSE, GLOSSY, GLOSSY_ROUGHNESS = 0, 1, 2, 3
+
+_GLOSSY_PLUGINS = {"RoughConductor", "RoughPlastic", "RoughDielectric"}
+_DIFFUSE_PLUGINS = {"SmoothDiffuse"}
+_TWOSIDED = {"TwoSidedBRDF", "TwoSided"}
+_PRINCIPLED = {"Principled", "PrincipledThin"}
+_BLEND = {"BlendBSDF"}
+
+
+def plugin_name(bsdf: mi.BSDF) -> str:
+    return str(bsdf).split("[", 1)[0].strip()
+
+
+def _alphas(bsdf: mi.BSDF) -> list[float]:
+    """Scalar alpha values found among a BSDF's parameters (for blendbsdf)."""
+    out = []
+    params = mi.traverse(bsdf)
+    for key in params.keys():
+        if re.search(r"alpha(_u|_v)?(\.value)?$", key):
+            v = params[key]
+            try:
+                out.append(float(dr.min(v)[0] if dr.width(v) > 0 else v))
+            except (TypeError, IndexError):
+                pass
+    return out
+
+
+def classify(bsdf: mi.BSDF) -> tuple[int, float]:
+    """(mode, constant alpha or -1 to read it per lane) for one BSDF instance."""
+    flags = bsdf.flags()
+    if flags & mi.BSDFFlags.Delta:
+        return NONE, -1.0
+    name = plugin_name(bsdf)
+    if name in _DIFFUSE_PLUGINS:
+        return DIFFUSE, 0.0
+    if name in _GLOSSY_PLUGINS:
+        return GLOSSY, -1.0
+    if name in _PRINCIPLED:
+        return GLOSSY_ROUGHNESS, -1.0
+    if name in _TWOSIDED:
+        glossy = bool(flags & mi.BSDFFlags.Glossy)
+        return (GLOSSY, -1.0) if glossy else (DIFFUSE, 0.0)
+    if name in _BLEND:
+        if not flags & mi.BSDFFlags.Glossy:
+            return DIFFUSE, 0.0
+        alphas = _alphas(bsdf)
+        return (GLOSSY, min(alphas)) if alphas else (NONE, -1.0)
+    return NONE, -1.0
+
+
+class MaterialTable:
+    """Per-BSDF sharing mode and alpha, gathered per lane by BSDF registry id."""
+
+    def __init__(self, scene: mi.Scene):
+        entries: dict[int, tuple[int, float]] = {}
+        unknown = set()
+        for shape in scene.shapes():
+            bsdf = shape.bsdf()
+            if bsdf is None:
+                continue
+            rid = int(dr.reinterpret_array(mi.UInt32, mi.BSDFPtr(bsdf))[0])
+            mode, alpha = classify(bsdf)
+            name = plugin_name(bsdf)
+            known = _GLOSSY_PLUGINS | _DIFFUSE_PLUGINS | _TWOSIDED | _PRINCIPLED | _BLEND
+            if mode == NONE and not (bsdf.flags() & mi.BSDFFlags.Delta) and name not in known:
+                unknown.add(name)
+            entries[rid] = (mode, alpha)
+        for name in sorted(unknown):
+            warnings.warn(
+                f"BSDF plugin {name!r} is not known to mvpt's material selection; "
+                "paths on it are not shared (rendered as by the independent method)",
+                stacklevel=2,
+            )
+        size = max(entries, default=0) + 1
+        modes, alphas = [NONE] * size, [-1.0] * size
+        for rid, (mode, alpha) in entries.items():
+            modes[rid], alphas[rid] = mode, alpha
+        self.mode = mi.UInt32(modes)
+        self.alpha = mi.Float(alphas)
+        self.entries = entries
+
+    def lookup(self, si: mi.SurfaceInteraction3f, active) -> tuple[mi.UInt32, mi.Float]:
+        """(mode, alpha) of the BSDF at each lane's surface point (NONE where invalid)."""
+        bsdf = si.bsdf()
+        rid = dr.reinterpret_array(mi.UInt32, bsdf)
+        active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self.mode))
+        mode = dr.gather(mi.UInt32, self.mode, rid, active)
+        alpha_const = dr.gather(mi.Float, self.alpha, rid, active)
+        alpha_attr = bsdf.eval_attribute_1("alpha", si, active & (mode == GLOSSY))
+        rough = bsdf.eval_attribute_1("roughness", si, active & (mode == GLOSSY_ROUGHNESS))
+        alpha = dr.select(alpha_const >= 0, alpha_const, alpha_attr)
+        alpha = dr.select(mode == GLOSSY_ROUGHNESS, rough * rough, alpha)
+        mode = dr.select(active, mode, NONE)
+        # A glossy lobe with alpha 0 would be a mirror: do not share it.
+        mode = dr.select((mode >= GLOSSY) & ~(alpha > 0), NONE, mode)
+        return mode, alpha

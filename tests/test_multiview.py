@@ -1,0 +1,166 @@
+"""The multi-view estimator is unbiased; broken weights are caught.
+
+Every case renders R independent runs of the multi-view method and R runs of
+a higher-spp independent reference (ours, itself checked against Mitsuba's
+``path`` in test_independent.py), at 32x32.  Per view and per 4x4 block, the
+difference of the means divided by the standard error measured from the runs
+must look like N(0, 1): every view mean within 4.5 sigma (27 to 75 of them
+per case) and the block chi-square per degree of freedom under its limit.
+
+The broken variants below (visibility left out of the denominator, the sum
+over the selected observers only) fail the same check: see
+test_broken_weights_are_detected.
+"""
+
+from dataclasses import replace
+from functools import lru_cache
+
+import mitsuba as mi
+import numpy as np
+import pytest
+from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+
+from mvpt.integrators import render_job
+from mvpt.job import RenderSettings
+from mvpt.observers import Observer, parse_rig
+from mvpt.scene.builtin import get_builtin
+
+RUNS = 8
+SPP_MULTIVIEW = 16
+SPP_REFERENCE = 144
+RES = 32
+
+
+@lru_cache(maxsize=4)
+def _scene(name: str):
+    return mi.load_dict(get_builtin(name).build())
+
+
+def _rig(name: str, rig: str) -> tuple[Observer, ...]:
+    return tuple(
+        replace(o, width=RES, height=RES) for o in parse_rig(rig, get_builtin(name).camera)
+    )
+
+
+def _runs(name, observers, method, spp, seed0, **multiview) -> np.ndarray:
+    """(runs, views, H, W, 3) for views of equal size, else a list per run."""
+    out = []
+    for r in range(RUNS):
+        settings = RenderSettings(
+            method=method, spp=spp, seed=seed0 + r, sampler="multijitter", multiview=multiview
+        )
+        images, _ = render_job(_scene(name), list(observers), settings)
+        out.append([images[o.name] for o in observers])
+    return out
+
+
+@lru_cache(maxsize=16)
+def _reference(name, observers):
+    return _runs(name, observers, "independent", SPP_REFERENCE, 1000)
+
+
+def _compare(name, observers, **multiview):
+    """(max |z| over view means, block chi2 per dof, its limit)."""
+    ref = _reference(name, observers)
+    runs = _runs(name, observers, "multiview", SPP_MULTIVIEW, 0, **multiview)
+    z_views, z_blocks = [], []
+    for v in range(len(observers)):
+        a = np.stack([r[v] for r in runs])
+        b = np.stack([r[v] for r in ref])
+        z_views.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
+        z_blocks.append(
+            zscores(
+                np.stack([block_means(x, 4) for x in a]), np.stack([block_means(x, 4) for x in b])
+            ).ravel()
+        )
+    zb = np.concatenate(z_blocks)
+    return float(np.abs(np.concatenate(z_views)).max()), chi2_per_dof(zb), chi2_limit(zb.size, RUNS)
+
+
+def _assert_unbiased(name, observers, **multiview):
+    z_view, chi2, limit = _compare(name, observers, **multiview)
+    assert z_view < 4.5, f"a view mean is off by {z_view:.1f} sigma"
+    assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
+
+
+@pytest.mark.parametrize("rig", ["stereo:0.065", "grid:3x3:0.05"])
+@pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])
+def test_unbiased(name, rig):
+    _assert_unbiased(name, _rig(name, rig))
+
+
+@pytest.mark.parametrize("weights", ["paper", "selected"])
+def test_broken_weights_are_detected(weights):
+    """The approximate weights are biased, and the unbiasedness check sees it."""
+    z_view, chi2, limit = _compare(
+        "cornell-box", _rig("cornell-box", "grid:3x3:0.05"), weights=weights
+    )
+    assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def test_sharing_off_is_the_independent_method():
+    _assert_unbiased("cornell-glossy", _rig("cornell-glossy", "stereo:0.065"), share=False)
+
+
+def test_one_observer_rig():
+    _assert_unbiased("cornell-glossy", _rig("cornell-glossy", "single"))
+
+
+def test_selection_switched_off():
+    """Every visible candidate shares (p_sel = 1): still unbiased."""
+    _assert_unbiased(
+        "cornell-glossy",
+        _rig("cornell-glossy", "stereo:0.065"),
+        jacobian_selection=False,
+        material_selection=False,
+    )
+
+
+def test_thin_lenses_with_different_radii():
+    base = replace(get_builtin("cornell-box").camera, width=RES, height=RES)
+    observers = (
+        replace(base, name="pinhole"),
+        replace(
+            base,
+            name="lens-small",
+            origin=(0.05, 0, 3.9),
+            target=(0.05, 0, 0),
+            aperture_radius=0.02,
+            focus_distance=3.9,
+        ),
+        replace(
+            base,
+            name="lens-large",
+            origin=(-0.05, 0.03, 3.9),
+            target=(-0.05, 0.03, 0),
+            aperture_radius=0.08,
+            focus_distance=3.0,
+        ),
+    )
+    _assert_unbiased("cornell-box", observers)
+
+
+def test_observers_of_different_resolutions_and_fovs():
+    base = get_builtin("cornell-glossy").camera
+    observers = (
+        replace(base, name="square", width=32, height=32),
+        replace(
+            base,
+            name="tall",
+            origin=(0.06, 0, 3.9),
+            target=(0.06, 0, 0),
+            width=24,
+            height=40,
+            fov=50,
+        ),
+        replace(
+            base,
+            name="wide",
+            origin=(-0.06, 0, 3.9),
+            target=(-0.06, 0, 0),
+            width=40,
+            height=24,
+            fov=30,
+        ),
+    )
+    _assert_unbiased("cornell-glossy", observers)
