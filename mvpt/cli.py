@@ -272,6 +272,46 @@ def render(
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="No progress bar; only the summary line.")
     ] = False,
+    share: Annotated[
+        bool | None,
+        typer.Option(
+            "--share/--no-share",
+            help="multiview: share paths between views (default on; off = independent"
+            " method in distribution).",
+        ),
+    ] = None,
+    jacobian_selection: Annotated[
+        bool | None,
+        typer.Option(
+            "--jacobian-selection/--no-jacobian-selection",
+            help="multiview: roulette on the shift's Jacobian, paper eq. 13 (default on).",
+        ),
+    ] = None,
+    material_selection: Annotated[
+        bool | None,
+        typer.Option(
+            "--material-selection/--no-material-selection",
+            help="multiview: roulette on the BSDF lobe overlap, paper eqs. 15-17 (default on).",
+        ),
+    ] = None,
+    share_emitters: Annotated[
+        bool | None,
+        typer.Option(
+            "--share-emitters/--no-share-emitters",
+            help="multiview: share points on emitters seen directly (default on; off is the"
+            " teaching code's rule).",
+        ),
+    ] = None,
+    weights: Annotated[
+        str | None,
+        typer.Option(
+            "--weights",
+            metavar="unbiased|paper|selected",
+            help="multiview MIS weights: unbiased (default), or the biased approximations"
+            " 'paper' (eq. 19, no visibility in the denominator) and 'selected' (sum over"
+            " the selected views only), for studies.",
+        ),
+    ] = None,
     define: Annotated[
         list[str] | None,
         typer.Option(
@@ -304,6 +344,16 @@ def render(
             params=_parse_defines(define) or None,
             quiet=quiet or None,
         )
+        study = {
+            "share": share,
+            "jacobian_selection": jacobian_selection,
+            "material_selection": material_selection,
+            "share_emitters": share_emitters,
+            "weights": weights,
+        }
+        job.settings.multiview = job.settings.multiview | {
+            k: v for k, v in study.items() if v is not None
+        }
         job.validate()
         out_dir = job.out or os.path.join("out", job.scene_stem)
         job.out = out_dir

@@ -48,8 +48,37 @@ from .errors import MvptError
 from .observers import Observer, parse_rig, validate_observers
 
 METHODS = ("independent", "multiview")
+#: MIS weights of the multi-view method (see mvpt.sharing.weights).
+WEIGHT_MODES = ("unbiased", "paper", "selected")
 SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 BACKENDS = ("llvm", "cuda")
+
+
+@dataclass(frozen=True)
+class MultiviewSettings:
+    """Study switches (job table ``[render.multiview]``)."""
+
+    share: bool = True
+    jacobian_selection: bool = True
+    material_selection: bool = True
+    share_emitters: bool = True
+    weights: str = "unbiased"
+
+    @staticmethod
+    def from_dict(options: dict) -> MultiviewSettings:
+        known = MultiviewSettings.__dataclass_fields__
+        for key in options:
+            if key not in known:
+                raise MvptError(
+                    f"unknown option; known: {', '.join(known)}", key=f"render.multiview.{key}"
+                )
+        s = MultiviewSettings(**options)
+        if s.weights not in WEIGHT_MODES:
+            raise MvptError(
+                f"unknown weights {s.weights!r}; use one of {', '.join(WEIGHT_MODES)}",
+                key="render.multiview.weights",
+            )
+        return s
 
 
 @dataclass
@@ -71,6 +100,9 @@ class RenderSettings:
     multiview: dict = field(default_factory=dict)
 
     def validate(self) -> RenderSettings:
+        if not isinstance(self.multiview, dict):
+            raise MvptError("must be a table of options", key="render.multiview")
+        MultiviewSettings.from_dict(self.multiview)
         if self.method not in METHODS:
             raise MvptError(
                 f"unknown method {self.method!r}; use one of {', '.join(METHODS)}", key="method"

@@ -24,48 +24,19 @@ then the independent method exactly.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
 
 from ..camera import CameraArray
-from ..errors import MvptError
 from ..film import Film
+from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, NONE, MaterialTable
 from ..sharing.selection import lobe_peak, p_jacobian, p_material
 from ..sharing.shift import shift_to_observers, visible
-from ..sharing.weights import WEIGHT_MODES, denominators
+from ..sharing.weights import denominators
 from .pathcore import PathSettings, power_heuristic, trace_path
 from .wavefront import NativeSamples
-
-
-@dataclass(frozen=True)
-class MultiviewSettings:
-    """Study switches (job table ``[render.multiview]``)."""
-
-    share: bool = True
-    jacobian_selection: bool = True
-    material_selection: bool = True
-    share_emitters: bool = True
-    weights: str = "unbiased"
-
-    @staticmethod
-    def from_dict(options: dict) -> MultiviewSettings:
-        known = MultiviewSettings.__dataclass_fields__
-        for key in options:
-            if key not in known:
-                raise MvptError(
-                    f"unknown option; known: {', '.join(known)}", key=f"render.multiview.{key}"
-                )
-        s = MultiviewSettings(**options)
-        if s.weights not in WEIGHT_MODES:
-            raise MvptError(
-                f"unknown weights {s.weights!r}; use one of {', '.join(WEIGHT_MODES)}",
-                key="render.multiview.weights",
-            )
-        return s
-
 
 STAT_KEYS = (
     "paths",

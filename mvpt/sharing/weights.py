@@ -29,9 +29,8 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from ..job import WEIGHT_MODES  # noqa: F401  (re-exported: the modes documented above)
 from .selection import lobe_peak, p_jacobian, p_material
-
-WEIGHT_MODES = ("unbiased", "paper", "selected")
 
 
 @dr.syntax
