@@ -123,10 +123,121 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     return RenderResult(observers=observers, images=images, stats=stats)
 
 
-def render_demo(out_dir: str | Path = "demo-out", progress: bool = True) -> RenderResult:
-    """The built-in demo: ``cornell-box`` seen by a 3x3 camera grid at 256x256."""
+def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:
+    """Render ``job`` for ``seconds`` as two independent halves (seeds s and s + 1).
+
+    The image is the mean of the halves; for an unbiased estimator the
+    per-pixel variance of that mean is E[(h1 - h2)^2] / 4, so
+    ``stats["rmse_estimate"]`` (per view) measures the error without a reference.
+    """
+    halves = []
+    for i in range(2):
+        half = replace(
+            job, settings=replace(job.settings, time=seconds / 2, seed=job.settings.seed + i)
+        )
+        halves.append(render(half, progress=progress))
+    a, b = halves
+    images = {n: 0.5 * (a.images[n] + b.images[n]) for n in a.images}
+    rmse = {n: float(np.sqrt(np.mean((a.images[n] - b.images[n]) ** 2) / 4.0)) for n in a.images}
+
+    # The same after a fixed tone map (clip to [0, 1], gamma 2.2): approximate,
+    # since the tone map is not linear, but insensitive to fireflies.
+    def tone(x):
+        return np.clip(x, 0.0, 1.0) ** (1 / 2.2)
+
+    rmse_tm = {
+        n: float(np.sqrt(np.mean((tone(a.images[n]) - tone(b.images[n])) ** 2) / 4.0))
+        for n in a.images
+    }
+    stats = dict(a.stats)
+    stats["seconds"] = a.stats["seconds"] + b.stats["seconds"]
+    stats["spp"] = {n: a.stats["spp"][n] + b.stats["spp"][n] for n in a.stats["spp"]}
+    stats["halves"] = [a.stats, b.stats]
+    stats["rmse_estimate"] = rmse
+    stats["rmse_estimate_tonemapped"] = rmse_tm
+    return RenderResult(observers=a.observers, images=images, stats=stats)
+
+
+DEMO_SECONDS = 20.0
+
+
+def render_demo(
+    out_dir: str | Path = "demo-out", progress: bool = True, seconds: float = DEMO_SECONDS
+) -> RenderResult:
+    """The built-in demo: ``cornell-box`` seen by a 3x3 camera grid at 256x256.
+
+    Renders the multi-view method and, for the same wall time, the independent
+    method; writes the multi-view views plus ``comparison.png`` (the centre view,
+    independent | multi-view) and ``comparison.md`` / ``comparison.json`` (RMSE per
+    view, estimated from two independent halves of each render).
+    """
+    from .io import to_srgb8, write_stats
+
     job = Job(scene="cornell-box", rig="grid:3x3:0.05", resolution=(256, 256))
-    job.settings.spp = 64
-    result = render(job, progress=progress)
-    result.save(out_dir)
-    return result
+    job.settings.method = "multiview"
+    multiview = render_halves(job, seconds, progress)
+    independent = render_halves(
+        replace(job, settings=replace(job.settings, method="independent")), seconds, progress
+    )
+    multiview.save(out_dir)
+    out = Path(out_dir)
+    rows = []
+    for o in multiview.observers:
+        ri = independent.stats["rmse_estimate"][o.name]
+        rm = multiview.stats["rmse_estimate"][o.name]
+        ti = independent.stats["rmse_estimate_tonemapped"][o.name]
+        tm = multiview.stats["rmse_estimate_tonemapped"][o.name]
+        rows.append(
+            {
+                "view": o.name,
+                "rmse_independent": ri,
+                "rmse_multiview": rm,
+                "mse_ratio": (ri / rm) ** 2 if rm > 0 else float("inf"),
+                "mse_ratio_tonemapped": (ti / tm) ** 2 if tm > 0 else float("inf"),
+                "spp_independent": independent.stats["spp"][o.name],
+                "spp_multiview": multiview.stats["spp"][o.name],
+            }
+        )
+    centre = multiview.observers[len(multiview.observers) // 2].name
+    from PIL import Image
+
+    side = np.concatenate(
+        [to_srgb8(independent.images[centre]), to_srgb8(multiview.images[centre])], axis=1
+    )
+    Image.fromarray(side).save(out / "comparison.png")
+    lines = [
+        f"# Equal-time comparison: cornell-box, grid:3x3:0.05, 256x256, {seconds:g} s per method",
+        "",
+        "RMSE of linear radiance, estimated from two independent halves of each render",
+        "(sqrt(mean((h1 - h2)^2) / 4); valid for unbiased estimators, no reference needed).",
+        "MSE ratio = independent / multiview = the time-to-equal-quality speed-up; the",
+        "tone-mapped ratio (clip to [0, 1], gamma 2.2) is approximate and ignores fireflies.",
+        "",
+        "| view | spp independent | spp multiview (native) | RMSE independent | RMSE multiview"
+        " | MSE ratio | MSE ratio, tone-mapped |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['view']} | {r['spp_independent']:.0f} | {r['spp_multiview']:.0f} |"
+            f" {r['rmse_independent']:.5f} | {r['rmse_multiview']:.5f} | {r['mse_ratio']:.2f} |"
+            f" {r['mse_ratio_tonemapped']:.2f} |"
+        )
+    mean_ratio = float(np.mean([r["mse_ratio"] for r in rows]))
+    mean_tm = float(np.mean([r["mse_ratio_tonemapped"] for r in rows]))
+    lines += [
+        "",
+        f"Mean MSE ratio over views: {mean_ratio:.2f} (tone-mapped: {mean_tm:.2f})",
+        "",
+    ]
+    (out / "comparison.md").write_text("\n".join(lines))
+    write_stats(
+        out / "comparison.json",
+        {
+            "seconds_per_method": seconds,
+            "views": rows,
+            "mean_mse_ratio": mean_ratio,
+            "mean_mse_ratio_tonemapped": mean_tm,
+        },
+    )
+    return multiview

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 
+import drjit as dr
 import mitsuba as mi
 
 from ..camera import CameraArray
@@ -89,6 +90,9 @@ def render_job(
                     )
                 else:
                     independent.render_chunk(scene, cameras, film, sampler, samples, path, stats)
+                # Kernel launches are asynchronous: wait, so that time budgets
+                # and the progress bar measure finished work.
+                dr.sync_thread()
                 if bar is not None and not timed:
                     bar.update(task, advance=1)
             film.add_samples(spp_pass)
