@@ -6,7 +6,30 @@ point at the same time.  See README.md for the CLI; the Python API::
 
     import mvpt
     job = mvpt.Job(scene="cornell-box", rig="grid:3x3:0.05", resolution=(128, 128))
-    result = mvpt.render(job)
+    job.settings.method = "multiview"
+    result = mvpt.render(job)          # selects the backend (llvm unless told otherwise)
+
+Names are imported lazily so that ``import mvpt`` (and ``mvpt --help``) does
+not load Mitsuba.
 """
 
 __version__ = "0.1.0"
+
+_LAZY = {
+    "Job": ("mvpt.job", "Job"),
+    "RenderSettings": ("mvpt.job", "RenderSettings"),
+    "load_job": ("mvpt.job", "load_job"),
+    "render": ("mvpt.api", "render"),
+    "RenderResult": ("mvpt.api", "RenderResult"),
+    "set_backend": ("mvpt.backend", "set_backend"),
+    "MvptError": ("mvpt.errors", "MvptError"),
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'mvpt' has no attribute {name!r}")

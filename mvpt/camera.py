@@ -121,7 +121,10 @@ class CameraArray:
         )
         k = mi.UInt32(dr.maximum(k, 1) - 1)
         local = global_pixel - dr.gather(mi.UInt32, offsets, k)
-        w = dr.gather(mi.UInt32, self.width, k)
+        # max(w, 1): Dr.Jit's LLVM backend computes integer division on the
+        # padding lanes of a partial SIMD packet too, where a gathered w is 0
+        # (SIGFPE for wavefront sizes that are not a multiple of the width).
+        w = dr.maximum(dr.gather(mi.UInt32, self.width, k), 1)
         y = local // w
         x = local - y * w
         return k, x, y

@@ -83,3 +83,21 @@ def test_time_budget_renders_whole_passes():
     assert stats["passes"] >= 1
     assert stats["spp"][obs.name] == 4 * stats["passes"]
     assert np.isfinite(images[obs.name]).all() and images[obs.name].mean() > 0
+
+
+@pytest.mark.parametrize("method", ["independent", "multiview"])
+def test_odd_sizes_and_partial_chunks(method):
+    """Wavefronts that are not a multiple of the SIMD width, split into uneven chunks."""
+    builtin = get_builtin("cornell-box")
+    scene = mi.load_dict(builtin.build())
+    observers = [
+        replace(builtin.camera, name="a", width=33, height=17),
+        replace(
+            builtin.camera, name="b", origin=(0.1, 0, 3.9), target=(0.1, 0, 0), width=7, height=5
+        ),
+    ]
+    settings = RenderSettings(method=method, spp=1, sampler="independent", wavefront_size=1031 * 2)
+    images, stats = render_job(scene, observers, settings)
+    assert stats["paths"] == 33 * 17 + 7 * 5
+    assert images["a"].shape == (17, 33, 3) and images["b"].shape == (5, 7, 3)
+    assert np.isfinite(images["a"]).all() and images["a"].mean() > 0

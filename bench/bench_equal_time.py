@@ -1,0 +1,1078 @@
+"""Equal time: the independent method against the multi-view method.
+
+For each config (scene x rig) both methods render the same observers for the
+same wall-clock budget (``RenderSettings(time=SECONDS)``), both with the
+``multijitter`` sampler (the independent method's best sampler; the
+multi-view method's prefixes are stratified the same way).  Each method first
+renders one untimed warm-up pass (it includes JIT compilation); then the timed
+renders alternate in order (the order flips per config and per repetition).
+Both methods use the same seeds (repetition ``r`` has seed ``r``).
+
+Reference: a long independent render (multijitter) in TWO halves with
+different seeds, cached in ``bench/cache/`` as ``.npz`` keyed by a hash of
+(scene, rig, resolution, spp, max depth, sampler, seeds, mvpt version).  Its
+spp is at least ``--reference-factor`` (4) times the spp the independent
+method reached in the timed render, rounded up to the next value
+``2 x (4m)^2`` (so that caches are reused; see the notes below), unless
+``--reference-spp`` sets it.  With
+``ref = (h1 + h2) / 2`` an unbiased estimate of the true MSE of an image x is
+``mean((x - ref)^2) - mean((h1 - h2)^2) / 4``: the reference's own variance is
+removed.  Both the raw and the corrected values are reported; ratios use the
+corrected ones.
+
+Metrics per view, then averaged over views:
+
+* linear MSE (RGB);
+* relative MSE: mean of ``(x - ref)^2 / (ref^2 + 1e-2)`` (per channel, averaged),
+  corrected the same way (approximately: the denominator holds the noisy ref);
+* MSE after a fixed tone map ``clip(v, 0, 1)^(1/2.2)`` on x and ref, per pixel,
+  corrected with ``mean((t(h1) - t(h2))^2) / 4`` (approximate: the tone map is
+  not linear, so this only holds when the reference noise is small);
+* fireflies: pixels whose luminance error exceeds 10 x the reference's
+  luminance + 0.1.
+
+Per config: the ratios independent / multi-view of each metric (the
+time-to-equal-quality speed-up when MSE ~ 1 / time), the spp each method
+reached and the multi-view statistics (contributions per path, the selection
+funnel, the seconds per stage).  Targets (corrected linear MSE ratio):
+cornell-box stereo >= 1.5, grid 3x3 >= 3, grid 5x5 >= 5; cornell-glossy 3x3 >= 2.
+
+Two further series (``--parts``):
+
+* ``contributions``: contributions per path and the sharing overhead per path
+  against the number of observers (cornell-box, grid:NxN:0.05, N = 1..5, 64x64,
+  4 spp, not timed against anything), plotted to
+  ``bench/results/multiview-contributions.png``;
+* ``bias``: cornell-box grid:3x3:0.05 at 64x64, multi-view with weights
+  ``paper``, ``selected`` and the default (``unbiased``), 256 spp each, against
+  a high-spp independent reference: the mean relative difference of each
+  view's mean and the mean over 8x8 blocks of |diff| / ref (a figure, not a
+  pass/fail; an independent render with the same spp gives the noise floor).
+
+Results: ``bench/results/equal-time-<backend>.json``, ``.md`` and ``.png``
+(a bar plot of the ratios).  The full run is ``--resolution 256 --seconds 60``.
+
+    .venv/bin/python bench/bench_equal_time.py                          # full run
+    .venv/bin/python bench/bench_equal_time.py --resolution 128 --seconds 20
+    .venv/bin/python bench/bench_equal_time.py --configs cornell-box:stereo:0.065 --parts equal-time
+
+Notes.  The time budget is checked between passes, so every pass must have
+finished when it is checked; on the LLVM backend kernel launches are
+asynchronous.  ``render_job`` now waits after each chunk; this script also
+makes every pass end with ``dr.sync_thread()`` (harmless when already done;
+``--no-pass-sync`` turns it off) and records each render's real wall time.
+Reference halves use ``(4m)^2`` spp: on the LLVM backend a wavefront whose
+size is not a multiple of 16 lanes crashes with SIGFPE (an integer division
+by a gathered width, zero in the masked tail lanes, in
+``CameraArray.pixel_of``), and multijitter rounds other counts to sizes that
+can hit it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from common import (
+    BENCH_DIR,
+    RESULTS_DIR,
+    machine_info,
+    markdown_table,
+    peak_rss_mib,
+    read_json,
+    select_backend,
+    timed,
+    write_json,
+    write_text,
+)
+
+CACHE_DIR = BENCH_DIR / "cache"
+SAMPLER = "multijitter"
+DEFAULT_CONFIGS = (
+    "cornell-box:stereo:0.065",
+    "cornell-box:grid:3x3:0.05",
+    "cornell-box:grid:5x5:0.05",
+    "cornell-box:orbit:9:20",
+    "cornell-glossy:grid:3x3:0.05",
+)
+#: Targets on the corrected linear MSE ratio independent / multi-view.
+TARGETS = {
+    "cornell-box:stereo:0.065": 1.5,
+    "cornell-box:grid:3x3:0.05": 3.0,
+    "cornell-box:grid:5x5:0.05": 5.0,
+    "cornell-glossy:grid:3x3:0.05": 2.0,
+}
+FULL_RESOLUTION = 256
+FULL_SECONDS = 60.0
+PARTS = ("equal-time", "contributions", "bias")
+METHODS = ("independent", "multiview")
+WARMUP_SEED = 10_000
+REFERENCE_SEEDS = (1_000_001, 1_000_002)
+#: A warm-up is one pass: a time budget this small stops after the first pass.
+WARMUP_TIME = 1e-6
+REL_EPS = 1e-2
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+FIREFLY_FACTOR, FIREFLY_OFFSET = 10.0, 0.1
+FUNNEL = ("candidate_shifts", "passed_cheap_tests", "visible", "kept_by_roulette")
+STAGES = ("prefix", "visibility", "selection", "suffix", "splat")
+#: The stages the independent method has no counterpart of.
+OVERHEAD_STAGES = ("visibility", "selection", "splat")
+METRICS = ("mse", "relmse", "tonemap_mse")
+CONTRIB_GRIDS = (1, 2, 3, 4, 5)
+BIAS_RIG = "grid:3x3:0.05"
+BIAS_WEIGHTS = ("paper", "selected", "unbiased")
+BIAS_BLOCK = 8
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description="Equal-time comparison of the independent and the multi-view method.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
+    p.add_argument(
+        "--configs",
+        nargs="+",
+        default=list(DEFAULT_CONFIGS),
+        metavar="SCENE:RIG",
+        help="configs to run, e.g. cornell-box:stereo:0.065",
+    )
+    p.add_argument(
+        "--resolution",
+        type=int,
+        default=FULL_RESOLUTION,
+        help="width = height of each view (below 256 is a reduced run)",
+    )
+    p.add_argument(
+        "--seconds",
+        type=float,
+        default=FULL_SECONDS,
+        help="time budget per method and config (below 60 is a reduced run)",
+    )
+    p.add_argument("--repeats", type=int, default=1, help="timed renders per method and config")
+    p.add_argument("--max-depth", type=int, default=8)
+    p.add_argument(
+        "--reference-spp",
+        type=int,
+        default=None,
+        help="total spp of each reference (both halves; rounded up to 2 x (4m)^2); default: "
+        "the smallest such value >= --reference-factor x the independent method's spp",
+    )
+    p.add_argument("--reference-factor", type=float, default=4.0)
+    p.add_argument("--no-cache", action="store_true", help="re-render references, ignore cache")
+    p.add_argument(
+        "--parts",
+        nargs="+",
+        default=list(PARTS),
+        choices=PARTS,
+        help="which parts to run (the others are kept from an earlier results file)",
+    )
+    p.add_argument("--contrib-resolution", type=int, default=64)
+    p.add_argument("--contrib-spp", type=int, default=4)
+    p.add_argument("--bias-resolution", type=int, default=64)
+    p.add_argument("--bias-spp", type=int, default=256)
+    p.add_argument(
+        "--bias-reference-spp",
+        type=int,
+        default=4096,
+        help="both halves together, rounded up to 2 x (4m)^2",
+    )
+    p.add_argument(
+        "--no-pass-sync",
+        action="store_true",
+        help="do not make each render pass wait for its kernels (see the module docstring)",
+    )
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR, help="where results go")
+    p.add_argument("--no-write", action="store_true", help="print only, write no files")
+    args = p.parse_args(argv)
+    if args.repeats < 1:
+        p.error("--repeats must be >= 1")
+    if args.seconds <= 0:
+        p.error("--seconds must be > 0")
+    if args.reference_spp is not None and args.reference_spp < 2:
+        p.error("--reference-spp must be >= 2 (two halves)")
+    for c in args.configs:
+        scene, _, rig = c.partition(":")
+        if not scene or not rig:
+            p.error(f"config {c!r} is not SCENE:RIG (e.g. cornell-box:stereo:0.065)")
+    return args
+
+
+# --------------------------------------------------------------------------- setup
+
+
+def install_pass_sync() -> None:
+    """Make every render pass wait for its kernels, so the time budget sees real time.
+
+    ``render_job`` calls ``Film.add_samples`` once per pass; waiting there makes the
+    elapsed time it checks include the pass's (asynchronously launched) work.
+    """
+    import drjit as dr
+
+    from mvpt.film import Film
+
+    if getattr(Film.add_samples, "_bench_synced", False):
+        return
+    original = Film.add_samples
+
+    def add_samples(self, spp: float) -> None:
+        dr.eval(self.data, self.nonfinite)
+        dr.sync_thread()
+        original(self, spp)
+
+    add_samples._bench_synced = True
+    Film.add_samples = add_samples
+
+
+def load_config(scene_name: str, rig: str, resolution: int):
+    """(Mitsuba scene, observers at resolution x resolution) of a built-in scene and rig."""
+    import mitsuba as mi
+
+    from mvpt.observers import parse_rig
+    from mvpt.scene.builtin import get_builtin
+
+    builtin = get_builtin(scene_name)
+    scene = mi.load_dict(builtin.build())
+    observers = [
+        replace(o, width=resolution, height=resolution) for o in parse_rig(rig, builtin.camera)
+    ]
+    return scene, observers
+
+
+def render(scene, observers, log_name: str | None = None, **settings) -> dict:
+    """One ``render_job``; returns images as (K, H, W, 3) float32, stats and wall seconds."""
+    from mvpt.integrators import render_job
+    from mvpt.job import RenderSettings
+
+    s = RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
+    seconds, (images, stats) = timed(lambda: render_job(scene, observers, s))
+    stack = np.stack([images[o.name] for o in observers])
+    return {"images": stack, "stats": stats, "seconds": seconds, "spp": _spp(stats)}
+
+
+def _spp(stats: dict) -> float:
+    return float(max(stats["spp"].values())) if stats.get("spp") else 0.0
+
+
+# ----------------------------------------------------------------------- reference
+
+
+def spp_ladder(n: float) -> int:
+    """The smallest total reference spp >= n of the form 2 * (4m)^2 (two halves).
+
+    Each half's spp is a square of a multiple of 4: multijitter stratifies it
+    exactly (no rounding), and it is a multiple of 16, which keeps every
+    wavefront chunk a multiple of 16 lanes (see the note in the module docstring).
+    """
+    m = max(1, math.ceil(math.sqrt(max(n, 2) / 2) / 4))
+    return 2 * (4 * m) ** 2
+
+
+def ladder_values(lo: float, hi: float) -> list[int]:
+    out, v = [], spp_ladder(lo)
+    while v <= hi:
+        out.append(v)
+        v = spp_ladder(v + 1)
+    return out
+
+
+def reference_key(scene: str, rig: str, resolution: int, spp: int, max_depth: int) -> dict:
+    import mvpt
+
+    return {
+        "scene": scene,
+        "rig": rig,
+        "resolution": resolution,
+        "spp": spp,
+        "max_depth": max_depth,
+        "sampler": SAMPLER,
+        "seeds": list(REFERENCE_SEEDS),
+        "mvpt": mvpt.__version__,
+    }
+
+
+def reference_path(key: dict) -> Path:
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return CACHE_DIR / f"reference-{key['scene']}-{digest}.npz"
+
+
+def load_reference(key: dict) -> dict | None:
+    path = reference_path(key)
+    if not path.exists():
+        return None
+    try:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("key") != key:
+                return None
+            return {"h1": z["h1"], "h2": z["h2"], **meta, "cached": True, "path": str(path)}
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def get_reference(
+    scene,
+    observers,
+    scene_name: str,
+    rig: str,
+    resolution: int,
+    spp: int,
+    max_depth: int,
+    log,
+    *,
+    reuse_up_to: int | None = None,
+    no_cache: bool = False,
+    estimate_s: float | None = None,
+) -> dict:
+    """A two-half independent reference of ``spp`` total (cached); reuses a cached one
+    with more spp, up to ``reuse_up_to``."""
+    if not no_cache:
+        candidates = [spp] + [v for v in ladder_values(spp, reuse_up_to or spp) if v != spp]
+        for s in candidates:
+            ref = load_reference(reference_key(scene_name, rig, resolution, s, max_depth))
+            if ref is not None:
+                log(f"  reference: cached, {ref['spp_actual']:.0f} spp ({ref['path']})")
+                return ref
+    key = reference_key(scene_name, rig, resolution, spp, max_depth)
+    half = spp // 2
+    eta = f", estimated {estimate_s:.0f} s" if estimate_s else ""
+    log(f"  reference: rendering 2 x {half} spp{eta} ...")
+    halves, seconds, spp_actual = [], 0.0, 0.0
+    for seed in REFERENCE_SEEDS:
+        r = render(scene, observers, method="independent", spp=half, max_depth=max_depth, seed=seed)
+        halves.append(r["images"])
+        seconds += r["seconds"]
+        spp_actual += r["spp"]
+    log(f"  reference: {spp_actual:.0f} spp took {seconds:.1f} s")
+    meta = {"key": key, "spp_actual": spp_actual, "seconds": seconds}
+    ref = {"h1": halves[0], "h2": halves[1], **meta, "cached": False}
+    path = reference_path(key)
+    if not no_cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, h1=halves[0], h2=halves[1], meta=json.dumps(meta))
+        ref["path"] = str(path)
+    return ref
+
+
+# ------------------------------------------------------------------------- metrics
+
+
+def tonemap(v: np.ndarray) -> np.ndarray:
+    return np.clip(v, 0.0, 1.0) ** (1.0 / 2.2)
+
+
+def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
+    """Metrics of one view x (H, W, 3) against the two-half reference (h1, h2)."""
+    x, h1, h2 = (a.astype(np.float64) for a in (x, h1, h2))
+    ref = 0.5 * (h1 + h2)
+    err2 = (x - ref) ** 2
+    ref_var = (h1 - h2) ** 2 / 4.0  # per-pixel variance estimate of ref
+    denom = ref**2 + REL_EPS
+    tm_err2 = (tonemap(x) - tonemap(ref)) ** 2
+    tm_var = (tonemap(h1) - tonemap(h2)) ** 2 / 4.0
+    y_ref = ref @ LUMA
+    fireflies = np.abs(x @ LUMA - y_ref) > FIREFLY_FACTOR * y_ref + FIREFLY_OFFSET
+    out = {
+        "mse_raw": err2.mean(),
+        "mse_ref_var": ref_var.mean(),
+        "relmse_raw": (err2 / denom).mean(),
+        "relmse_ref_var": (ref_var / denom).mean(),
+        "tonemap_mse_raw": tm_err2.mean(),
+        "tonemap_mse_ref_var": tm_var.mean(),
+        "fireflies": float(fireflies.sum()),
+        "mean_rel_diff": x.mean() / ref.mean() - 1.0 if ref.mean() else float("nan"),
+    }
+    for m in METRICS:
+        out[m] = out[f"{m}_raw"] - out[f"{m}_ref_var"]
+    return {k: float(v) for k, v in out.items()}
+
+
+def image_metrics(images: np.ndarray, ref: dict) -> dict:
+    """Per-view metrics (K views) averaged over the views; ``per_view`` keeps them."""
+    per_view = [view_metrics(x, a, b) for x, a, b in zip(images, ref["h1"], ref["h2"], strict=True)]
+    mean = {k: float(np.mean([v[k] for v in per_view])) for k in per_view[0]}
+    return {**mean, "per_view": per_view}
+
+
+def ratio(a: float, b: float) -> float | None:
+    """a / b, or None when it means nothing (b <= 0, or both zero)."""
+    if b > 0 and a >= 0:
+        return a / b
+    if a > 0 and b == 0:
+        return math.inf
+    return None
+
+
+# ---------------------------------------------------------------------- equal time
+
+
+def summarize_multiview(stats_list: list[dict], seconds: float) -> dict:
+    """The multi-view statistics of the timed renders, summed over repetitions."""
+    total: dict = {}
+    split = dict.fromkeys(STAGES, 0.0)
+    for st in stats_list:
+        for k in ("paths", "shareable_paths", "contributions", "visibility_rays", *FUNNEL):
+            total[k] = total.get(k, 0) + int(st.get(k, 0))
+        for k in STAGES:
+            split[k] += float(st.get("seconds_split", {}).get(k, 0.0))
+    paths = max(total.get("paths", 0), 1)
+    cand = max(total.get("candidate_shifts", 0), 1)
+    split_sum = sum(split.values()) or 1.0
+    return {
+        "contributions_per_path": total.get("contributions", 0) / paths,
+        "shareable_fraction": total.get("shareable_paths", 0) / paths,
+        "funnel": {k: total.get(k, 0) for k in FUNNEL},
+        "funnel_fraction_of_candidates": {k: total.get(k, 0) / cand for k in FUNNEL},
+        "counts": total,
+        "seconds_split": split,
+        "seconds_split_fraction": {k: v / split_sum for k, v in split.items()},
+        "seconds_split_total": sum(split.values()),
+        "render_seconds": seconds,
+    }
+
+
+def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
+    scene_name, _, rig = config.partition(":")
+    scene, observers = load_config(scene_name, rig, args.resolution)
+    K = len(observers)
+    log(f"equal time: {config}, {K} views at {args.resolution}^2, {args.seconds:g} s per method")
+    common = {"max_depth": args.max_depth}
+
+    warmup = {}
+    for method in METHODS:
+        r = render(scene, observers, method=method, time=WARMUP_TIME, seed=WARMUP_SEED, **common)
+        warmup[method] = r["seconds"]
+        log(f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.0f} spp)")
+
+    runs: dict[str, list[dict]] = {m: [] for m in METHODS}
+    for rep in range(args.repeats):
+        order = METHODS if (index + rep) % 2 == 0 else METHODS[::-1]
+        for method in order:
+            r = render(scene, observers, method=method, time=args.seconds, seed=rep, **common)
+            runs[method].append(r)
+            log(f"  rep {rep} {method:11s} {r['seconds']:6.2f} s, {r['spp']:.0f} spp")
+            if r["seconds"] > 1.25 * args.seconds + 5:
+                log(
+                    f"  WARNING: {method} took {r['seconds']:.1f} s for a {args.seconds:g} s budget"
+                )
+
+    spp_ind = max(r["spp"] for r in runs["independent"])
+    s_ind = float(np.mean([r["seconds"] for r in runs["independent"]]))
+    if args.reference_spp:
+        ref_spp = spp_ladder(args.reference_spp)
+        reuse = ref_spp
+    else:
+        ref_spp = spp_ladder(args.reference_factor * spp_ind)
+        reuse = 2 * ref_spp
+    factor = ref_spp / spp_ind if spp_ind else math.inf
+    if factor < args.reference_factor:
+        log(f"  note: reference has only {factor:.1f}x the independent spp (the correction helps)")
+    ref = get_reference(
+        scene,
+        observers,
+        scene_name,
+        rig,
+        args.resolution,
+        ref_spp,
+        args.max_depth,
+        log,
+        reuse_up_to=reuse,
+        no_cache=args.no_cache,
+        estimate_s=s_ind * ref_spp / spp_ind if spp_ind else None,
+    )
+
+    methods = {}
+    for method in METHODS:
+        reps = [image_metrics(r["images"], ref) for r in runs[method]]
+        keys = [k for k in reps[0] if k != "per_view"]
+        mean = {k: float(np.mean([m[k] for m in reps])) for k in keys}
+        methods[method] = {
+            **mean,
+            "spp": [r["spp"] for r in runs[method]],
+            "seconds": [r["seconds"] for r in runs[method]],
+            "warmup_s": warmup[method],
+            "per_view_rep0": reps[0]["per_view"],
+        }
+    ind, mv = methods["independent"], methods["multiview"]
+    ratios = {m: ratio(ind[m], mv[m]) for m in METRICS}
+    ratios.update({f"{m}_raw": ratio(ind[f"{m}_raw"], mv[f"{m}_raw"]) for m in METRICS})
+    ratios["fireflies"] = ratio(ind["fireflies"], mv["fireflies"])
+    # MSE ~ 1 / time: the speed-up with the small differences in render time removed.
+    t_ind, t_mv = np.mean(ind["seconds"]), np.mean(mv["seconds"])
+    ratios["mse_time_normalized"] = (
+        ratios["mse"] * t_ind / t_mv if ratios["mse"] not in (None, math.inf) else ratios["mse"]
+    )
+    target = TARGETS.get(config)
+    mv_stats = summarize_multiview([r["stats"] for r in runs["multiview"]], float(t_mv))
+    entry = {
+        "config": config,
+        "scene": scene_name,
+        "rig": rig,
+        "observers": K,
+        "repeats": args.repeats,
+        "independent": ind,
+        "multiview": mv,
+        "ratios": ratios,
+        "target": target,
+        "target_met": None if target is None or ratios["mse"] is None else ratios["mse"] >= target,
+        "multiview_stats": mv_stats,
+        "reference": {
+            "spp": ref["spp_actual"],
+            "spp_over_independent": ref["spp_actual"] / spp_ind if spp_ind else None,
+            "seconds": ref["seconds"],
+            "cached": ref["cached"],
+            "path": ref.get("path"),
+            "ref_var_over_multiview_mse_raw": mv["mse_ref_var"] / mv["mse_raw"]
+            if mv["mse_raw"]
+            else None,
+        },
+        "peak_rss_mib": peak_rss_mib(),
+        "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    log(
+        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {_fmt(ratios['mse'])}; "
+        f"relMSE {_fmt(ratios['relmse'])}; tonemap {_fmt(ratios['tonemap_mse'])}; "
+        f"contributions/path {mv_stats['contributions_per_path']:.2f}"
+    )
+    return entry
+
+
+# ------------------------------------------------------------------ contributions
+
+
+def run_contributions(args: argparse.Namespace, log) -> dict:
+    """Contributions per path and sharing overhead per path vs the number of observers."""
+    res, spp = args.contrib_resolution, args.contrib_spp
+    log(f"contributions: cornell-box grid:NxN:0.05, N = 1..5, {res}^2, {spp} spp")
+    rows = []
+    for n in CONTRIB_GRIDS:
+        rig = f"grid:{n}x{n}:0.05"
+        scene, observers = load_config("cornell-box", rig, res)
+        common = {"spp": spp, "max_depth": args.max_depth}
+        row = {"rig": rig, "observers": len(observers)}
+        for method in METHODS:
+            render(scene, observers, method=method, seed=WARMUP_SEED, **common)  # warm-up
+            r = render(scene, observers, method=method, seed=0, **common)
+            st = r["stats"]
+            paths = max(int(st.get("paths", 0)), 1)
+            row[f"{method}_seconds"] = r["seconds"]
+            row[f"{method}_us_per_path"] = 1e6 * r["seconds"] / paths
+            if method == "multiview":
+                split = st.get("seconds_split", {})
+                row["paths"] = paths
+                row["contributions_per_path"] = float(st.get("contributions_per_path", 0.0))
+                row["us_per_path_by_stage"] = {k: 1e6 * split.get(k, 0.0) / paths for k in STAGES}
+                row["overhead_us_per_path"] = sum(
+                    row["us_per_path_by_stage"][k] for k in OVERHEAD_STAGES
+                )
+                row["funnel"] = {k: int(st.get(k, 0)) for k in FUNNEL}
+        row["us_per_contribution"] = row["multiview_us_per_path"] / max(
+            row["contributions_per_path"], 1e-9
+        )
+        log(
+            f"  {rig:14s} K={row['observers']:2d}  contributions/path "
+            f"{row['contributions_per_path']:5.2f}  overhead {row['overhead_us_per_path']:6.2f} "
+            f"us/path  mv {row['multiview_us_per_path']:6.2f} us/path  "
+            f"ind {row['independent_us_per_path']:6.2f} us/path"
+        )
+        rows.append(row)
+    return {
+        "scene": "cornell-box",
+        "resolution": res,
+        "spp": spp,
+        "max_depth": args.max_depth,
+        "overhead_stages": list(OVERHEAD_STAGES),
+        "rows": rows,
+    }
+
+
+# --------------------------------------------------------------------------- bias
+
+
+def block_means(lum: np.ndarray, b: int) -> np.ndarray:
+    h, w = (lum.shape[0] // b) * b, (lum.shape[1] // b) * b
+    return lum[:h, :w].reshape(h // b, b, w // b, b).mean(axis=(1, 3))
+
+
+def bias_figures(images: np.ndarray, ref: np.ndarray) -> dict:
+    """Mean relative difference of the views' means; mean over 8x8 blocks of |diff| / ref."""
+    view_rel, block_rel = [], []
+    for x, r in zip(images.astype(np.float64), ref, strict=True):
+        view_rel.append(x.mean() / r.mean() - 1.0)
+        bx, br = block_means(x @ LUMA, BIAS_BLOCK), block_means(r @ LUMA, BIAS_BLOCK)
+        ok = br > 1e-6
+        block_rel.append(float(np.mean(np.abs(bx[ok] - br[ok]) / br[ok])))
+    return {
+        "view_mean_rel_diff": float(np.mean(view_rel)),
+        "view_mean_rel_diff_max_abs": float(np.max(np.abs(view_rel))),
+        "view_mean_rel_diff_per_view": [float(v) for v in view_rel],
+        "block_abs_rel_diff": float(np.mean(block_rel)),
+    }
+
+
+def run_bias(args: argparse.Namespace, log) -> dict:
+    res, spp = args.bias_resolution, args.bias_spp
+    log(f"bias: cornell-box {BIAS_RIG} at {res}^2, {spp} spp per render")
+    scene, observers = load_config("cornell-box", BIAS_RIG, res)
+    ref = get_reference(
+        scene,
+        observers,
+        "cornell-box",
+        BIAS_RIG,
+        res,
+        spp_ladder(args.bias_reference_spp),
+        args.max_depth,
+        log,
+        no_cache=args.no_cache,
+    )
+    ref_img = 0.5 * (ref["h1"].astype(np.float64) + ref["h2"].astype(np.float64))
+    # The reference's own noise in the same figures (half against half).
+    ref_noise = bias_figures(ref["h1"], ref["h2"].astype(np.float64))
+    rows = []
+    cases = [("independent", {}, "independent (noise floor)")]
+    cases += [("multiview", {"weights": w}, f"multiview weights={w}") for w in BIAS_WEIGHTS[:2]]
+    cases += [("multiview", {}, "multiview default (unbiased)")]
+    for method, options, label in cases:
+        common = {"spp": spp, "max_depth": args.max_depth, "multiview": options}
+        render(scene, observers, method=method, seed=WARMUP_SEED, **{**common, "spp": 4})
+        r = render(scene, observers, method=method, seed=1, **common)
+        fig = bias_figures(r["images"], ref_img)
+        rows.append(
+            {
+                "case": label,
+                "method": method,
+                "options": options,
+                "spp": r["spp"],
+                "seconds": r["seconds"],
+                **fig,
+            }
+        )
+        log(
+            f"  {label:30s} view-mean diff {100 * fig['view_mean_rel_diff']:+.2f} % "
+            f"(max |.| {100 * fig['view_mean_rel_diff_max_abs']:.2f} %), "
+            f"8x8 blocks |diff|/ref {100 * fig['block_abs_rel_diff']:.2f} %  ({r['seconds']:.1f} s)"
+        )
+    return {
+        "scene": "cornell-box",
+        "rig": BIAS_RIG,
+        "resolution": res,
+        "spp": spp,
+        "max_depth": args.max_depth,
+        "block": BIAS_BLOCK,
+        "reference": {
+            "spp": ref["spp_actual"],
+            "seconds": ref["seconds"],
+            "cached": ref["cached"],
+            "half_vs_half": ref_noise,
+        },
+        "rows": rows,
+    }
+
+
+# --------------------------------------------------------------------------- output
+
+
+def _fmt(v, digits: int = 2) -> str:
+    if v is None:
+        return "n/a"
+    if v == math.inf:
+        return "inf"
+    return f"{v:.{digits}f}"
+
+
+def _e(v: float) -> str:
+    return f"{v:.3e}"
+
+
+def _pct(v: float, digits: int = 1) -> str:
+    return f"{100 * v:.{digits}f} %"
+
+
+def is_reduced(data: dict) -> bool:
+    return data["resolution"] < FULL_RESOLUTION or data["seconds"] < FULL_SECONDS
+
+
+def render_markdown(data: dict) -> str:
+    m = data["machine"]
+    out = [f"### Equal time: independent vs multi-view, {data['backend']} ({m['variant']})\n\n"]
+    et = data.get("equal_time")
+    if et:
+        if is_reduced(et):
+            out.append(
+                f"**Reduced run**: `--resolution {et['resolution']} --seconds {et['seconds']:g}` "
+                f"(the full run is `--resolution {FULL_RESOLUTION} --seconds {FULL_SECONDS:g}`); "
+                "the ratios at full size may differ.\n\n"
+            )
+        out.append(
+            f"Each method renders every view of a config at {et['resolution']}x{et['resolution']} "
+            f"for {et['seconds']:g} s (`RenderSettings(time=...)`, sampler {SAMPLER}, max depth "
+            f"{et['max_depth']}, {et['repeats']} repetition(s), after one untimed warm-up pass "
+            "each). Metrics per view against a two-half independent reference, averaged over "
+            "views; *corrected* = the reference's own variance removed "
+            "(`mean((x-ref)^2) - mean((h1-h2)^2)/4`). Ratio = independent / multi-view "
+            "(> 1: multi-view better; with MSE ~ 1/time it is the time-to-equal-quality "
+            "speed-up). Targets apply to the corrected linear MSE ratio.\n\n"
+        )
+        headers = [
+            "config",
+            "views",
+            "spp ind",
+            "spp mv",
+            "s ind / mv",
+            "MSE ratio",
+            "MSE ratio (raw)",
+            "MSE x time ratio",
+            "relMSE ratio",
+            "tonemapped MSE ratio",
+            "fireflies ind / mv",
+            "target",
+            "met?",
+        ]
+        rows = []
+        for e in et["configs"]:
+            r, ind, mv = e["ratios"], e["independent"], e["multiview"]
+            met = "—" if e["target_met"] is None else ("met" if e["target_met"] else "NOT met")
+            rows.append(
+                [
+                    f"`{e['config']}`",
+                    str(e["observers"]),
+                    f"{np.mean(ind['spp']):.0f}",
+                    f"{np.mean(mv['spp']):.0f}",
+                    f"{np.mean(ind['seconds']):.1f} / {np.mean(mv['seconds']):.1f}",
+                    _fmt(r["mse"]),
+                    _fmt(r["mse_raw"]),
+                    _fmt(r["mse_time_normalized"]),
+                    _fmt(r["relmse"]),
+                    _fmt(r["tonemap_mse"]),
+                    f"{ind['fireflies']:.1f} / {mv['fireflies']:.1f}",
+                    "—" if e["target"] is None else f">= {e['target']:g}",
+                    met,
+                ]
+            )
+        out.append(markdown_table(headers, rows))
+
+        out.append("\nAbsolute values (mean over views; fireflies per view):\n\n")
+        headers = [
+            "config",
+            "method",
+            "MSE raw",
+            "ref var",
+            "MSE corrected",
+            "relMSE corr.",
+            "tonemapped MSE raw",
+            "tonemapped MSE corr.",
+            "fireflies",
+            "mean vs ref",
+        ]
+        rows = []
+        for e in et["configs"]:
+            for method in METHODS:
+                x = e[method]
+                rows.append(
+                    [
+                        f"`{e['config']}`",
+                        method,
+                        _e(x["mse_raw"]),
+                        _e(x["mse_ref_var"]),
+                        _e(x["mse"]),
+                        _e(x["relmse"]),
+                        _e(x["tonemap_mse_raw"]),
+                        _e(x["tonemap_mse"]),
+                        f"{x['fireflies']:.1f}",
+                        f"{100 * x['mean_rel_diff']:+.2f} %",
+                    ]
+                )
+        out.append(markdown_table(headers, rows))
+
+        out.append(
+            "\nMulti-view statistics of the timed renders (funnel as a fraction of the "
+            "candidate shifts = shareable paths x (K - 1); time split over the stages):\n\n"
+        )
+        headers = [
+            "config",
+            "contrib. / path",
+            "shareable",
+            "candidate shifts",
+            "passed cheap tests",
+            "visible",
+            "kept by roulette",
+            *[f"{s} s" for s in STAGES],
+        ]
+        rows = []
+        for e in et["configs"]:
+            s = e["multiview_stats"]
+            f = s["funnel_fraction_of_candidates"]
+            rows.append(
+                [
+                    f"`{e['config']}`",
+                    f"{s['contributions_per_path']:.2f}",
+                    _pct(s["shareable_fraction"]),
+                    f"{s['funnel']['candidate_shifts']:,}",
+                    _pct(f["passed_cheap_tests"]),
+                    _pct(f["visible"]),
+                    _pct(f["kept_by_roulette"]),
+                    *[
+                        f"{s['seconds_split'][k]:.1f} ({_pct(s['seconds_split_fraction'][k], 0)})"
+                        for k in STAGES
+                    ],
+                ]
+            )
+        out.append(markdown_table(headers, rows))
+
+        out.append("\nReferences (independent, two halves with different seeds):\n\n")
+        headers = [
+            "config",
+            "spp",
+            "x independent spp",
+            "render s",
+            "cached",
+            "ref var / mv raw MSE",
+        ]
+        rows = [
+            [
+                f"`{e['config']}`",
+                f"{e['reference']['spp']:.0f}",
+                _fmt(e["reference"]["spp_over_independent"], 1),
+                f"{e['reference']['seconds']:.1f}",
+                "yes" if e["reference"]["cached"] else "no",
+                _pct(e["reference"]["ref_var_over_multiview_mse_raw"] or 0.0),
+            ]
+            for e in et["configs"]
+        ]
+        out.append(markdown_table(headers, rows))
+        out.append(
+            "\nThe correction is exact in expectation for the linear MSE. For the relative MSE "
+            "the denominator holds the noisy reference and for the tone-mapped MSE the tone map "
+            "is not linear, so there the correction is approximate (good while the reference "
+            "variance is a small part of the raw value: see the last column). "
+            "'MSE x time ratio' rescales the MSE ratio by the render times actually used.\n"
+        )
+
+    ct = data.get("contributions")
+    if ct:
+        out.append(
+            f"\n#### Contributions per path vs observers\n\n{ct['scene']}, grid:NxN:0.05, "
+            f"{ct['resolution']}x{ct['resolution']}, {ct['spp']} spp (one render each after a "
+            "warm-up; not an equal-time run). Overhead = "
+            f"{' + '.join(ct['overhead_stages'])} stages per path.\n\n"
+        )
+        headers = [
+            "rig",
+            "K",
+            "contrib. / path",
+            "overhead us / path",
+            *[f"{s} us" for s in STAGES],
+            "mv us / path",
+            "ind us / path",
+            "mv us / contribution",
+        ]
+        rows = [
+            [
+                f"`{r['rig']}`",
+                str(r["observers"]),
+                f"{r['contributions_per_path']:.2f}",
+                f"{r['overhead_us_per_path']:.2f}",
+                *[f"{r['us_per_path_by_stage'][s]:.2f}" for s in STAGES],
+                f"{r['multiview_us_per_path']:.2f}",
+                f"{r['independent_us_per_path']:.2f}",
+                f"{r['us_per_contribution']:.2f}",
+            ]
+            for r in ct["rows"]
+        ]
+        out.append(markdown_table(headers, rows))
+        out.append("\nPlot: `multiview-contributions.png`.\n")
+
+    bi = data.get("bias")
+    if bi:
+        ref = bi["reference"]
+        out.append(
+            f"\n#### Bias of the approximate weights\n\n{bi['scene']} `{bi['rig']}` at "
+            f"{bi['resolution']}x{bi['resolution']}, {bi['spp']} spp per render, against an "
+            f"independent reference of {ref['spp']:.0f} spp. A figure, not a pass/fail: the "
+            "independent row is the noise floor of the same figures.\n\n"
+        )
+        headers = [
+            "render",
+            "spp",
+            "s",
+            "mean rel. diff of view means",
+            "max \\|.\\| over views",
+            f"mean over {bi['block']}x{bi['block']} blocks of \\|diff\\|/ref",
+        ]
+        rows = [
+            [
+                r["case"],
+                f"{r['spp']:.0f}",
+                f"{r['seconds']:.1f}",
+                f"{100 * r['view_mean_rel_diff']:+.2f} %",
+                f"{100 * r['view_mean_rel_diff_max_abs']:.2f} %",
+                f"{100 * r['block_abs_rel_diff']:.2f} %",
+            ]
+            for r in bi["rows"]
+        ]
+        hh = ref["half_vs_half"]
+        rows.append(
+            [
+                "reference half vs half",
+                f"{ref['spp'] / 2:.0f}",
+                f"{ref['seconds']:.1f}",
+                f"{100 * hh['view_mean_rel_diff']:+.2f} %",
+                f"{100 * hh['view_mean_rel_diff_max_abs']:.2f} %",
+                f"{100 * hh['block_abs_rel_diff']:.2f} %",
+            ]
+        )
+        out.append(markdown_table(headers, rows))
+
+    out.append(
+        f"\nMachine: {m['cpu_count']} CPUs ({m['drjit_threads']} Dr.Jit threads), "
+        f"{m['platform']}, Python {m['python']}, Mitsuba {m['mitsuba']}, Dr.Jit {m['drjit']}"
+        + (f", GPU {m['gpu']}" if m.get("gpu") else "")
+        + (
+            ". Every render pass waited for its kernels (pass sync on)."
+            if data.get("pass_sync")
+            else "."
+        )
+        + "\n"
+    )
+    return "".join(out)
+
+
+def plot_ratios(data: dict, path: Path) -> Path | None:
+    et = data.get("equal_time")
+    if not et or not et["configs"]:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    configs = et["configs"]
+    labels = [e["config"].replace(":", "\n", 1) for e in configs]
+    series = [("mse", "linear MSE"), ("relmse", "relative MSE"), ("tonemap_mse", "tone-mapped MSE")]
+    x = np.arange(len(configs))
+    width = 0.8 / len(series)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(configs)), 4.2))
+    for i, (key, label) in enumerate(series):
+        vals = [e["ratios"][key] for e in configs]
+        vals = [v if v is not None and math.isfinite(v) else 0.0 for v in vals]
+        ax.bar(x + (i - (len(series) - 1) / 2) * width, vals, width, label=label)
+    for xi, e in zip(x, configs, strict=True):
+        if e["target"] is not None:
+            ax.hlines(e["target"], xi - 0.45, xi + 0.45, colors="k", linestyles="--", lw=1.2)
+    ax.axhline(1.0, color="grey", lw=0.8)
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_ylabel("independent / multi-view (corrected)")
+    title = f"Equal time ({et['seconds']:g} s, {et['resolution']}^2, {data['backend']})"
+    if is_reduced(et):
+        title += " - reduced run"
+    ax.set_title(title)
+    ax.plot([], [], "k--", lw=1.2, label="target (linear MSE)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_contributions(data: dict, path: Path) -> Path | None:
+    ct = data.get("contributions")
+    if not ct:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = ct["rows"]
+    k = [r["observers"] for r in rows]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    a1.plot(k, [r["contributions_per_path"] for r in rows], "o-", label="measured")
+    a1.plot(k, k, ":", color="grey", label="K (all observers)")
+    a1.set_xlabel("observers K")
+    a1.set_ylabel("contributions per path")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot(k, [r["overhead_us_per_path"] for r in rows], "o-", label="sharing overhead")
+    a2.plot(k, [r["multiview_us_per_path"] for r in rows], "s-", label="multi-view total")
+    a2.plot(k, [r["independent_us_per_path"] for r in rows], "^-", label="independent total")
+    a2.set_xlabel("observers K")
+    a2.set_ylabel("microseconds per path")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    fig.suptitle(
+        f"{ct['scene']} grid:NxN:0.05, {ct['resolution']}^2, {ct['spp']} spp, {data['backend']}"
+    )
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    variant = select_backend(args.backend)
+    if not args.no_pass_sync:
+        install_pass_sync()
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+
+    t_start = time.perf_counter()
+    json_path = args.out_dir / f"equal-time-{args.backend}.json"
+    old = read_json(json_path) or {}
+    data = {
+        "benchmark": "equal-time",
+        "backend": args.backend,
+        "variant": variant,
+        "sampler": SAMPLER,
+        "pass_sync": not args.no_pass_sync,
+        "machine": machine_info(variant),
+    }
+    for part in ("equal_time", "contributions", "bias"):
+        if part in old and old.get("backend") == args.backend:
+            data[part] = old[part]
+
+    if "equal-time" in args.parts:
+        configs = []
+        for i, config in enumerate(args.configs):
+            configs.append(run_config(i, config, args, log))
+        data["equal_time"] = {
+            "resolution": args.resolution,
+            "seconds": args.seconds,
+            "repeats": args.repeats,
+            "max_depth": args.max_depth,
+            "reference_factor": args.reference_factor,
+            "reference_spp_option": args.reference_spp,
+            "reduced": args.resolution < FULL_RESOLUTION or args.seconds < FULL_SECONDS,
+            "configs": configs,
+        }
+    if "contributions" in args.parts:
+        data["contributions"] = run_contributions(args, log)
+    if "bias" in args.parts:
+        data["bias"] = run_bias(args, log)
+    data["wall_seconds_last_run"] = time.perf_counter() - t_start
+    data["timestamp"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+    md = render_markdown(data)
+    if not args.no_write:
+        stem = f"equal-time-{args.backend}"
+        write_json(json_path, data)
+        write_text(args.out_dir / f"{stem}.md", md)
+        plot_ratios(data, args.out_dir / f"{stem}.png")
+        plot_contributions(data, args.out_dir / "multiview-contributions.png")
+        log(f"wrote {json_path}, {stem}.md, {stem}.png, multiview-contributions.png")
+    print("\n" + md, flush=True)
+    log(f"total {time.perf_counter() - t_start:.0f} s")
+    return data
+
+
+if __name__ == "__main__":
+    main()
