@@ -40,7 +40,9 @@ _BLEND = {"BlendBSDF"}
 
 
 def plugin_name(bsdf: mi.BSDF) -> str:
-    return str(bsdf).split("[", 1)[0].strip()
+    """The class name at the start of a BSDF description ("RoughConductor[...")."""
+    m = re.match(r"\s*([A-Za-z0-9_]+)", str(bsdf))
+    return m.group(1) if m else "?"
 
 
 def _alphas(bsdf: mi.BSDF) -> list[float]:

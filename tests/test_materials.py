@@ -1,0 +1,110 @@
+"""Material classification for sharing (mvpt.sharing.materials) and selection formulas."""
+
+import warnings
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from mvpt.sharing.materials import DIFFUSE, GLOSSY, GLOSSY_ROUGHNESS, NONE, MaterialTable, classify
+from mvpt.sharing.selection import p_jacobian, p_material
+
+GGX = {"distribution": "ggx", "alpha": 0.2}
+CASES = [
+    ({"type": "diffuse"}, DIFFUSE),
+    ({"type": "roughconductor", **GGX}, GLOSSY),
+    ({"type": "roughconductor", "distribution": "beckmann", "alpha": 0.3}, GLOSSY),
+    ({"type": "roughplastic", **GGX}, GLOSSY),
+    ({"type": "roughdielectric", **GGX}, GLOSSY),
+    ({"type": "principled", "roughness": 0.4}, GLOSSY_ROUGHNESS),
+    ({"type": "twosided", "bsdf": {"type": "roughconductor", **GGX}}, GLOSSY),
+    ({"type": "twosided", "bsdf": {"type": "diffuse"}}, DIFFUSE),
+    (
+        {
+            "type": "blendbsdf",
+            "weight": 0.5,
+            "a": {"type": "roughconductor", "alpha": 0.05},
+            "b": {"type": "diffuse"},
+        },
+        GLOSSY,
+    ),
+    ({"type": "conductor"}, NONE),
+    ({"type": "dielectric"}, NONE),
+    ({"type": "plastic"}, NONE),
+    ({"type": "thindielectric"}, NONE),
+]
+
+
+@pytest.mark.parametrize("bsdf,mode", CASES, ids=[c[0]["type"] for c in CASES])
+def test_classify(bsdf, mode):
+    assert classify(mi.load_dict(bsdf))[0] == mode
+
+
+def _scene_with(bsdf: dict) -> mi.Scene:
+    return mi.load_dict({"type": "scene", "plane": {"type": "rectangle", "bsdf": bsdf}})
+
+
+def _hit(scene):
+    ray = mi.Ray3f(mi.Point3f(0.1, 0.2, 2.0), mi.Vector3f(0, 0, -1))
+    return scene.ray_intersect(ray)
+
+
+@pytest.mark.parametrize(
+    "bsdf,alpha",
+    [
+        ({"type": "roughconductor", **GGX}, 0.2),
+        ({"type": "twosided", "bsdf": {"type": "roughplastic", "alpha": 0.3}}, 0.3),
+        ({"type": "principled", "roughness": 0.5}, 0.25),
+        (
+            {
+                "type": "blendbsdf",
+                "weight": 0.5,
+                "a": {"type": "roughconductor", "alpha": 0.05},
+                "b": {"type": "roughconductor", "alpha": 0.4},
+            },
+            0.05,
+        ),
+        ({"type": "diffuse"}, None),
+    ],
+)
+def test_lookup_reads_alpha_per_lane(bsdf, alpha):
+    scene = _scene_with(bsdf)
+    mode, a = MaterialTable(scene).lookup(_hit(scene), True)
+    if alpha is None:
+        assert mode[0] == DIFFUSE
+    else:
+        assert mode[0] >= GLOSSY
+        assert abs(a[0] - alpha) < 1e-6
+
+
+def test_delta_and_missed_rays_are_not_shared():
+    scene = _scene_with({"type": "conductor"})
+    mode, _ = MaterialTable(scene).lookup(_hit(scene), True)
+    assert mode[0] == NONE
+    miss = scene.ray_intersect(mi.Ray3f(mi.Point3f(0, 0, 2), mi.Vector3f(0, 0, 1)))
+    mode, _ = MaterialTable(scene).lookup(miss, True)
+    assert mode[0] == NONE
+
+
+def test_unknown_plugin_warns_and_is_not_shared():
+    bitmap = {"type": "bitmap", "data": mi.TensorXf(np.full((2, 2, 3), 0.5, dtype=np.float32))}
+    scene = _scene_with({"type": "normalmap", "normalmap": bitmap, "bsdf": {"type": "diffuse"}})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        table = MaterialTable(scene)
+    assert any("NormalMap" in str(w.message) and "not known" in str(w.message) for w in caught)
+    mode, _ = table.lookup(_hit(scene), True)
+    assert mode[0] == NONE
+
+
+def test_selection_probabilities():
+    g = mi.Float([1.0, 2.0, 0.5, 0.0])
+    p = p_jacobian(mi.Float(1.0), g)
+    assert np.allclose(np.array(p), [1.0, 0.5, 0.5, 0.0])
+    assert np.allclose(np.array(p_jacobian(g, mi.Float(1.0))), np.array(p))  # symmetric
+    # Glossy: (rho_k(w_j) / rho_k(w_k))^(1/alpha); diffuse: 1.
+    pm = p_material(mi.Float(0.5), mi.Float(1.0), mi.Float(0.25), mi.UInt32(GLOSSY))
+    assert abs(pm[0] - 0.5**4) < 1e-6
+    assert p_material(mi.Float(0.5), mi.Float(1.0), mi.Float(0.25), mi.UInt32(DIFFUSE))[0] == 1.0
+    assert dr.all(p_material(mi.Float(0.0), mi.Float(1.0), mi.Float(0.1), mi.UInt32(GLOSSY)) == 0)
