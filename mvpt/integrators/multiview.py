@@ -89,6 +89,8 @@ def render_chunk(
 ) -> None:
     K = cameras.count
     P = samples.count
+    # p_mat = 1 on diffuse surfaces: skip its BSDF evaluations in diffuse scenes.
+    use_material = options.material_selection and materials.has_glossy
     timer = Timer(stats)
     ctx = mi.BSDFContext()
 
@@ -113,7 +115,9 @@ def render_chunk(
     vis = sh.native | (shared_pair & visible(scene, sh, shared_pair))
     # rho_k(w_k): k's own lobe at its peak, for the material selection.
     glossy = sh.candidate & (mode_k >= GLOSSY)
-    rho_kk = sh.si.bsdf().pdf(ctx, sh.si, lobe_peak(sh.si.wi), glossy)
+    rho_kk = (
+        sh.si.bsdf().pdf(ctx, sh.si, lobe_peak(sh.si.wi), glossy) if use_material else mi.Float(1)
+    )
     wi = mi.Vector3f(sh.si.wi)
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate)
 
@@ -122,7 +126,7 @@ def render_chunk(
     p_sel = mi.Float(1.0)
     if options.jacobian_selection:
         p_sel *= p_jacobian(dr.gather(mi.Float, sh.g, l_e), sh.g)
-    if options.material_selection:
+    if use_material:
         w_l = lobe_peak(dr.gather(mi.Vector3f, wi, l_e))
         rho_l = sh.si.bsdf().pdf(ctx, sh.si, w_l, glossy & ~sh.native)
         p_sel *= p_material(rho_l, rho_kk, alpha_k, mode_k)
@@ -152,7 +156,7 @@ def render_chunk(
         mode_k,
         alpha_k,
         options.jacobian_selection,
-        options.material_selection,
+        use_material,
         on,
     )
     weight = dr.select(on, sh.g / denom, 0.0)
@@ -170,13 +174,13 @@ def render_chunk(
     si_m = mi.SurfaceInteraction3f(si)
     si_m.wi = dr.gather(mi.Vector3f, wi, dr.arange(mi.UInt32, P) * K + member)
     bsdf = si.bsdf()
-    bs, bs_weight = bsdf.sample(ctx, si_m, sampler.next_1d(), sampler.next_2d(), si.is_valid())
+    bs, _ = bsdf.sample(ctx, si_m, sampler.next_1d(), sampler.next_2d(), si.is_valid())
     depth_ok = path.max_depth > 1
     active_em = shareable & depth_ok & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
     ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
     active_em &= ds.pdf != 0.0
     wo_light = si.to_local(ds.d)
-    dr.eval(bs, bs_weight, ds, em_weight, active_em, member)
+    dr.eval(bs, ds, em_weight, active_em, member)
 
     # Members' lobes at the two shared directions (pair lanes).
     bsdf_k = sh.si.bsdf()

@@ -112,6 +112,8 @@ class MaterialTable:
         self.mode = mi.UInt32(modes)
         self.alpha = mi.Float(alphas)
         self.entries = entries
+        #: Whether any surface has a glossy lobe (else p_mat = 1 everywhere).
+        self.has_glossy = any(mode >= GLOSSY for mode, _ in entries.values())
 
     def lookup(self, si: mi.SurfaceInteraction3f, active) -> tuple[mi.UInt32, mi.Float]:
         """(mode, alpha) of the BSDF at each lane's surface point (NONE where invalid)."""
