@@ -32,6 +32,8 @@ class RenderResult:
     observers: list[Observer]
     images: dict[str, np.ndarray]
     stats: dict
+    #: Adaptive renders: {"samples": {name: (H, W)}, "error": {name: (H, W)}}.
+    maps: dict | None = None
 
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png and OUT/stats.json."""
@@ -49,7 +51,38 @@ class RenderResult:
         contact_sheet([(o.name, self.images[o.name]) for o in self.observers], sheet)
         stats_path = out / "stats.json"
         write_stats(stats_path, self.stats)
-        return written + [sheet, stats_path]
+        written += [sheet, stats_path]
+        if self.maps:
+            written += save_adaptive_maps(out / "adaptive", self.maps)
+        return written
+
+
+def save_adaptive_maps(folder: Path, maps: dict) -> list[Path]:
+    """Per view: NAME-samples.png (native samples per pixel, colour scale) and
+    NAME-error.exr (the relative error estimate that drove the map)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import write_exr
+
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, counts in maps["samples"].items():
+        h, w = counts.shape
+        fig, ax = plt.subplots(figsize=(4.5, 4.5 * h / w + 0.3), dpi=100)
+        im = ax.imshow(counts, cmap="viridis", interpolation="nearest")
+        ax.set_title(f"{name}: native samples per pixel", fontsize=9)
+        ax.axis("off")
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+        path = folder / f"{name}-samples.png"
+        fig.savefig(path, bbox_inches="tight")
+        plt.close(fig)
+        err = folder / f"{name}-error.exr"
+        write_exr(err, maps["error"][name].astype(np.float32))
+        written += [path, err]
+    return written
 
 
 def resolve_observers(job: Job, cameras: list[Observer]) -> list[Observer]:
@@ -104,6 +137,7 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     show = (not settings.quiet) if progress is None else progress
     t_start = time.perf_counter()
     images, stats = render_job(loaded.scene, observers, settings, progress=show)
+    maps = stats.pop("_maps", None)
     seconds = time.perf_counter() - t_start
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     stats = {
@@ -113,6 +147,7 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
         "sampler": settings.sampler,
         "seed": settings.seed,
         "max_depth": settings.max_depth,
+        "adaptive": settings.adaptive,
         "observers": len(observers),
         "resolution": {o.name: [o.width, o.height] for o in observers},
         **stats,
@@ -120,7 +155,7 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
         "seconds": seconds,
         "msamples_per_s": native / seconds / 1e6 if seconds > 0 else 0.0,
     }
-    return RenderResult(observers=observers, images=images, stats=stats)
+    return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
 
 
 def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:

@@ -58,6 +58,14 @@ class Film:
     def add_samples(self, spp: float) -> None:
         self.spp += spp
 
+    def merged_with(self, other: Film) -> Film:
+        """One film holding the sums and sample counts of both."""
+        out = Film(self.cameras)
+        out.data = self.data + other.data
+        out.nonfinite = self.nonfinite + other.nonfinite
+        out.spp = self.spp + other.spp
+        return out
+
     def nonfinite_count(self) -> int:
         return int(self.nonfinite[0])
 

@@ -96,6 +96,10 @@ class RenderSettings:
     #: Largest number of samples in one wavefront (bounds memory).
     wavefront_size: int = 1 << 22
     quiet: bool = False
+    #: Adaptive sampling (mvpt.adaptive): pilot passes, then a sample map.
+    adaptive: bool = False
+    #: Stop once the mean relative error estimate is below this (adaptive only).
+    target_error: float | None = None
     #: Multi-view options (issue 3): see mvpt.integrators.multiview.
     multiview: dict = field(default_factory=dict)
 
@@ -119,6 +123,11 @@ class RenderSettings:
             raise MvptError(f"must be a whole number >= 1, got {self.max_depth!r}", key="max_depth")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise MvptError(f"must be a whole number >= 0, got {self.seed!r}", key="seed")
+        if self.target_error is not None:
+            if not self.adaptive:
+                raise MvptError("needs adaptive sampling (--adaptive)", key="target_error")
+            if not self.target_error > 0:
+                raise MvptError(f"must be > 0, got {self.target_error!r}", key="target_error")
         if self.wavefront_size < 1024:
             raise MvptError(f"must be >= 1024, got {self.wavefront_size}", key="wavefront_size")
         return self
@@ -357,6 +366,8 @@ RENDER_KEYS = (
     "sampler",
     "backend",
     "wavefront_size",
+    "adaptive",
+    "target_error",
     "multiview",
 )
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
@@ -371,6 +382,8 @@ _RENDER_TYPES = {
     "sampler": _as_str,
     "backend": _as_str,
     "wavefront_size": _as_int,
+    "adaptive": _as_bool,
+    "target_error": _as_float,
     "multiview": _as_table,
 }
 

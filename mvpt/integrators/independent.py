@@ -24,10 +24,13 @@ def render_chunk(
     path: PathSettings,
     stats: dict,
 ) -> None:
-    """Trace one path per native sample and splat L into its own pixel (D = 1 per pass)."""
+    """Trace one path per native sample and splat L / D into its own pixel.
+
+    D = n(p) / n_ref is the native density of the pixel (1 for uniform passes).
+    """
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
-    film.splat(samples.observer, samples.film, L)
+    film.splat(samples.observer, samples.film, L / samples.density)
     dr.eval(film.data, film.nonfinite)
     stats["paths"] = stats.get("paths", 0) + samples.count
     stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

@@ -86,7 +86,13 @@ def render_chunk(
     materials: MaterialTable,
     seed: int,
     stats: dict,
+    density_map: mi.Float | None = None,
 ) -> None:
+    """Trace one chunk of shared paths and splat every contribution.
+
+    ``density_map`` holds the native density n(p) / n_ref of every global
+    pixel for adaptive passes (None: uniform, D = 1).
+    """
     K = cameras.count
     P = samples.count
     # p_mat = 1 on diffuse surfaces: skip its BSDF evaluations in diffuse scenes.
@@ -119,7 +125,14 @@ def render_chunk(
         sh.si.bsdf().pdf(ctx, sh.si, lobe_peak(sh.si.wi), glossy) if use_material else mi.Float(1)
     )
     wi = mi.Vector3f(sh.si.wi)
-    timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate)
+    # D_k: native density of the pixel of k that y lands in (exact in the weights).
+    if density_map is None:
+        density = dr.full(mi.Float, 1.0, dr.width(sh.g))
+    else:
+        pix_k, _ = film.pixel_index(k, sh.film)
+        density = dr.gather(mi.Float, density_map, pix_k, sh.candidate)
+        density = dr.select(sh.native, dr.gather(mi.Float, samples.density, p), density)
+    timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
     l_e = p * K + dr.gather(mi.UInt32, samples.observer, p)
@@ -150,6 +163,7 @@ def render_chunk(
         K,
         sh.si,
         sh.g,
+        density,
         wi,
         eligible,
         rho_kk,
@@ -213,7 +227,7 @@ def render_chunk(
     timer.lap("suffix", L_i, w_light)
 
     # 6. Splat --------------------------------------------------------------
-    film.splat(samples.observer, samples.film, L_i, ~shareable)
+    film.splat(samples.observer, samples.film, L_i / samples.density, ~shareable)
     emitter = sh.si.emitter(scene)
     Le = emitter.eval(sh.si, on & (emitter != None))  # noqa: E711
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)

@@ -41,6 +41,8 @@ class NativeSamples:
     film: mi.Point2f  # film position in pixels
     lens: mi.Point2f  # canonical aperture sample in [0, 1)^2
     count: int
+    #: Native density of each lane's pixel, n(p) / n_ref (1 for uniform passes).
+    density: mi.Float | float = 1.0
 
 
 def chunks(total_lanes: int, spp: int, max_lanes: int) -> Iterator[tuple[int, int]]:
@@ -70,3 +72,36 @@ def native_samples(
     film = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
     lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
     return NativeSamples(observer=k, pixel=pixel, film=film, lens=lens, count=count)
+
+
+def mapped_samples(
+    cameras: CameraArray,
+    sampler: mi.Sampler,
+    cumulative: mi.UInt32,
+    density: mi.Float,
+    start: int,
+    count: int,
+    seed: int,
+) -> NativeSamples:
+    """Native samples of an adaptive pass: global pixel p owns lanes
+    [C(p), C(p) + n(p)), with C the exclusive prefix sum of the sample map.
+
+    The sampler must not assume a fixed count per pixel (use ``independent``).
+    """
+    sampler.seed(dr.opaque(mi.UInt32, seed), count)
+    lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
+    n = dr.width(cumulative)
+    # Largest p with C(p) <= lane.
+    pixel = dr.binary_search(0, n, lambda i: dr.gather(mi.UInt32, cumulative, i) <= lane)
+    pixel = mi.UInt32(dr.maximum(pixel, 1) - 1)
+    k, x, y = cameras.pixel_of(pixel)
+    film = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
+    lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
+    return NativeSamples(
+        observer=k,
+        pixel=pixel,
+        film=film,
+        lens=lens,
+        count=count,
+        density=dr.gather(mi.Float, density, pixel),
+    )

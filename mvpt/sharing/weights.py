@@ -40,6 +40,7 @@ def denominators(
     K: int,
     si_k: mi.SurfaceInteraction3f,
     g: mi.Float,
+    density: mi.Float,
     wi: mi.Vector3f,
     eligible: mi.Bool,
     rho_peak_k: mi.Float,
@@ -51,7 +52,8 @@ def denominators(
 ) -> mi.Float:
     """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, k).
 
-    ``g``, ``wi`` and ``eligible`` are pair-lane arrays (index p * K + j);
+    ``g``, ``density`` (D_j at j's pixel), ``wi`` and ``eligible`` are pair-lane
+    arrays (index p * K + j);
     ``eligible`` is "j could have produced this prefix" (or its approximation).
     A symbolic loop over j: one compiled kernel, no Python loop per observer.
     """
@@ -64,6 +66,7 @@ def denominators(
         e_j = p * K + j
         ok = active & dr.gather(mi.Bool, eligible, e_j, active)
         g_j = dr.gather(mi.Float, g, e_j, ok)
+        d_j = dr.gather(mi.Float, density, e_j, ok)
         p_sel = mi.Float(1.0)
         if use_jacobian:
             p_sel *= p_jacobian(g_j, g_k)
@@ -73,6 +76,6 @@ def denominators(
             rho = bsdf.pdf(bsdf_ctx, si_k, w_j, glossy)
             p_sel *= p_material(rho, rho_peak_k, alpha, mode)
         p_sel = dr.select(j == k, 1.0, p_sel)
-        total += dr.select(ok, g_j * p_sel, 0.0)
+        total += dr.select(ok, d_j * g_j * p_sel, 0.0)
         j += 1
     return total

@@ -1,0 +1,123 @@
+"""Adaptive sampling: unbiased with the sample map, and the map follows the error.
+
+The unbiasedness cases reuse the multi-view tests' machinery (R independent
+runs against a higher-spp independent reference, view means and 4x4 block
+means).  The broken variant keeps the non-uniform map but puts uniform
+densities into the weights, and fails the same check.
+"""
+
+from dataclasses import replace
+
+import mitsuba as mi
+import numpy as np
+from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from test_multiview import RUNS, _reference, _rig, _scene
+
+from mvpt.api import RenderResult
+from mvpt.integrators import render_job
+from mvpt.io import read_exr
+from mvpt.job import RenderSettings
+from mvpt.observers import Observer
+
+SPP = 16
+
+
+def _adaptive_runs(name, observers, method, broken=False):
+    runs, stats = [], None
+    for r in range(RUNS):
+        settings = RenderSettings(
+            method=method, spp=SPP, seed=r, sampler="multijitter", adaptive=True
+        )
+        images, stats = render_job(_scene(name), list(observers), settings, broken_density=broken)
+        runs.append([images[o.name] for o in observers])
+    return runs, stats
+
+
+def _compare(name, rig, method, broken=False):
+    observers = _rig(name, rig)
+    ref = _reference(name, observers)
+    runs, stats = _adaptive_runs(name, observers, method, broken)
+    counts = stats["_maps"]["samples"][observers[0].name]
+    assert counts.max() > 2 * counts.min(), "the sample map did not adapt"
+    zv, zb = [], []
+    for v in range(len(observers)):
+        a = np.stack([r[v] for r in runs])
+        b = np.stack([r[v] for r in ref])
+        zv.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
+        blocks_a = np.stack([block_means(x, 4) for x in a])
+        blocks_b = np.stack([block_means(x, 4) for x in b])
+        zb.append(zscores(blocks_a, blocks_b).ravel())
+    zb = np.concatenate(zb)
+    return float(np.abs(np.concatenate(zv)).max()), chi2_per_dof(zb), chi2_limit(zb.size, RUNS)
+
+
+def test_adaptive_multiview_is_unbiased():
+    z_view, chi2, limit = _compare("cornell-glossy", "grid:3x3:0.05", "multiview")
+    assert z_view < 4.5 and chi2 < limit, f"z {z_view:.1f}, chi2 {chi2:.2f} >= {limit:.2f}"
+
+
+def test_adaptive_independent_is_unbiased():
+    z_view, chi2, limit = _compare("cornell-box", "stereo:0.065", "independent")
+    assert z_view < 4.5 and chi2 < limit, f"z {z_view:.1f}, chi2 {chi2:.2f} >= {limit:.2f}"
+
+
+def test_uniform_densities_with_an_adaptive_map_are_detected():
+    z_view, chi2, limit = _compare("cornell-glossy", "grid:3x3:0.05", "multiview", broken=True)
+    assert z_view > 4.5 or chi2 > limit, f"broken weights passed: z {z_view:.1f}, chi2 {chi2:.2f}"
+
+
+def _bokeh_scene():
+    """A flat wall in focus under a uniform sky, and a tiny bright bulb far out of focus.
+
+    The bulb's bokeh disk is noisy (lens samples hit or miss it), the wall is not.
+    """
+    T = mi.ScalarTransform4f
+    return mi.load_dict(
+        {
+            "type": "scene",
+            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [1, 1, 1]}},
+            "wall": {"type": "rectangle", "to_world": T().scale(3), "bsdf": {"type": "diffuse"}},
+            "bulb": {
+                "type": "sphere",
+                "center": [0.5, 0.3, 1.5],
+                "radius": 0.02,
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [400, 400, 400]}},
+            },
+        }
+    )
+
+
+def test_the_map_follows_the_error():
+    cam = Observer(
+        "cam",
+        (0, 0, 3),
+        (0, 0, 0),
+        fov=40,
+        width=48,
+        height=48,
+        aperture_radius=0.08,
+        focus_distance=3.0,
+    )
+    other = replace(cam, name="cam2", origin=(0.05, 0, 3), target=(0.05, 0, 0))
+    settings = RenderSettings(method="multiview", spp=32, sampler="independent", adaptive=True)
+    images, stats = render_job(_bokeh_scene(), [cam, other], settings)
+    counts = stats["_maps"]["samples"]["cam"]
+    value = images["cam"].mean(axis=-1)
+    bokeh, wall = value > 1.5, value < 1.2
+    assert bokeh.sum() >= 10 and wall.sum() > 1000
+    assert counts[bokeh].mean() > 2.0 * counts[wall].mean()
+    errors = stats["adaptive_sampling"]["errors_per_pass"]
+    assert len(errors) == stats["passes"] - 1 and all(e > 0 for e in errors)
+
+
+def test_target_error_stops_early_and_maps_are_written(tmp_path):
+    scene = _scene("cornell-box")
+    obs = list(_rig("cornell-box", "stereo:0.065"))
+    settings = RenderSettings(spp=400, adaptive=True, target_error=10.0)
+    images, stats = render_job(scene, obs, settings)
+    assert stats["passes"] == 2  # the pilot's estimate already meets the target
+    maps = stats.pop("_maps")
+    RenderResult(observers=obs, images=images, stats=stats, maps=maps).save(tmp_path)
+    err = read_exr(tmp_path / "adaptive" / f"{obs[0].name}-error.exr")
+    assert err.shape == (obs[0].height, obs[0].width, 3) and np.isfinite(err).all()
+    assert (tmp_path / "adaptive" / f"{obs[0].name}-samples.png").stat().st_size > 1000
