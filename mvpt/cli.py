@@ -398,6 +398,129 @@ def demo(
             typer.echo(f"  {f}")
 
 
+COMPARE_HELP = """\
+Does it help on my scene?  Render the job at equal wall time with Mitsuba's
+'path' (its better sampler of multijitter and ldsampler), the independent and
+the multi-view method; measure their errors against a reference (a long
+independent render, cached by a hash of the job under $MVPT_CACHE or
+~/.cache/mvpt, or --reference DIR) and write OUT/report.html (one
+self-contained page), OUT/summary.json, OUT/summary.md, plots and the images.
+"""
+
+
+@app.command(help=COMPARE_HELP, short_help="Equal-time comparison with an HTML report.")
+def compare(
+    ctx: typer.Context,
+    job_file: Annotated[
+        Path | None,
+        typer.Argument(
+            metavar="JOB.toml", help="TOML job file (as for 'mvpt render').", show_default=False
+        ),
+    ] = None,
+    time: Annotated[
+        float | None,
+        typer.Option(
+            "--time",
+            metavar="SECONDS",
+            help="Equal wall time per method (default: the job's render.time).",
+        ),
+    ] = None,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            metavar="DIR",
+            help="Use this reference (a folder from an earlier compare, OUT/reference,"
+            " or an 'mvpt render' output) instead of rendering one.",
+        ),
+    ] = None,
+    reference_spp: Annotated[
+        int | None,
+        typer.Option(
+            "--reference-spp",
+            metavar="N",
+            help="Render the reference with N spp (two halves) instead of for"
+            " --reference-factor x SECONDS.",
+        ),
+    ] = None,
+    reference_factor: Annotated[
+        float,
+        typer.Option("--reference-factor", metavar="F", help="Reference time = F x SECONDS."),
+    ] = 8.0,
+    curves: Annotated[
+        bool,
+        typer.Option(
+            "--curves/--no-curves",
+            help="Also render at SECONDS/4 and SECONDS/2 for the convergence plot.",
+        ),
+    ] = True,
+    cache: Annotated[
+        bool,
+        typer.Option("--cache/--no-cache", help="Reuse and store references in the cache."),
+    ] = True,
+    adaptive: Annotated[
+        bool,
+        typer.Option("--adaptive", help="Also compare the adaptive multi-view method."),
+    ] = False,
+    scene: Annotated[
+        str | None,
+        typer.Option("--scene", metavar="NAME|FILE.xml", help="Built-in scene or XML file."),
+    ] = None,
+    rig: Annotated[
+        str | None, typer.Option("--rig", metavar="SPEC", help=f"Camera rig: {RIG_LIST}.")
+    ] = None,
+    resolution: Annotated[
+        str | None, typer.Option("--resolution", metavar="WxH", help="Film size of every view.")
+    ] = None,
+    max_depth: Annotated[
+        int | None, typer.Option("--max-depth", metavar="D", help="Longest path in bounces.")
+    ] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="S", help="Random seed.")] = None,
+    out: Annotated[
+        str | None,
+        typer.Option("--out", metavar="DIR", help="Output folder (default out/compare-SCENE)."),
+    ] = None,
+    define: Annotated[
+        list[str] | None,
+        typer.Option("-D", "--define", metavar="NAME=VALUE", help="XML scene parameter."),
+    ] = None,
+) -> None:
+    from .job import Job, load_job
+
+    with _user_errors():
+        job = load_job(job_file) if job_file is not None else Job()
+        job = job.with_overrides(
+            scene=scene,
+            rig=rig,
+            resolution=resolution,
+            max_depth=max_depth,
+            seed=seed,
+            backend=(ctx.obj or {}).get("backend"),
+            params=_parse_defines(define) or None,
+        )
+        job.validate()
+        _set_backend(job.settings.backend)
+        from .compare import CompareOptions
+        from .compare import compare as run_compare
+
+        options = CompareOptions(
+            seconds=time,
+            out=out,
+            reference_dir=reference,
+            reference_spp=reference_spp,
+            reference_factor=reference_factor,
+            curves=curves,
+            adaptive=adaptive,
+            use_cache=cache,
+        )
+        summary = run_compare(job, options)
+        for key, m in summary["methods"].items():
+            line = f"{m['label']}: RMSE {m['rmse']:.4g}"
+            if key != "path":
+                line += f", speed-up over path {m['speedup']:.2f}x"
+            typer.echo(line)
+
+
 def main() -> None:
     """Entry point of the ``mvpt`` script and of ``python -m mvpt``."""
     try:

@@ -27,7 +27,7 @@ sampler = "stratified"
 backend = "llvm"
 
 [render.multiview]
-radius = 0.1
+weights = "paper"
 """
 
 
@@ -57,7 +57,7 @@ def test_valid_job_parses(tmp_path):
     assert job.observers is None
     s = job.settings
     assert (s.method, s.spp, s.time, s.max_depth, s.seed) == ("independent", 64, None, 6, 3)
-    assert (s.sampler, s.backend, s.multiview) == ("stratified", "llvm", {"radius": 0.1})
+    assert (s.sampler, s.backend, s.multiview) == ("stratified", "llvm", {"weights": "paper"})
 
 
 def test_minimal_job_uses_defaults(tmp_path):
@@ -245,3 +245,11 @@ def test_job_validate():
     with pytest.raises(MvptError) as info:
         Job(rig="orbit:0:90").validate()
     assert info.value.key == "rig"
+
+
+def test_unknown_multiview_option_is_refused(tmp_path):
+    path = tmp_path / "job.toml"
+    path.write_text('[render]\nmethod = "multiview"\n[render.multiview]\nradius = 0.1\n')
+    with pytest.raises(MvptError) as e:
+        load_job(path)
+    assert "render.multiview.radius" in str(e.value) and "share" in str(e.value)

@@ -21,6 +21,7 @@ from ..job import RenderSettings
 from ..observers import Observer
 from . import independent, multiview
 from .pathcore import PathSettings
+from .timing import needs_time, steps_per_pass, time_steps
 from .wavefront import chunk_seed, chunks, make_sampler, mapped_samples, native_samples
 
 #: Samples per pixel of one pass in time-budget mode.
@@ -34,6 +35,8 @@ def render_job(
     progress: bool = False,
     path: PathSettings | None = None,
     broken_density: bool = False,
+    animation=None,
+    broken_time: bool = False,
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
 
@@ -43,130 +46,216 @@ def render_job(
     average, the first two uniform and the others from the sample map
     (mvpt.adaptive), until the spp budget, the time or the target error.
 
-    ``path`` and ``broken_density`` build deliberately broken estimators for
-    tests (``broken_density``: uniform densities in the weights whatever the map).
+    Motion (``animation`` moves geometry, or the shutters differ): every pass
+    is a sequence of time steps (mvpt.integrators.timing); the geometry is set
+    to each step's time and put back as loaded when rendering ends.
+
+    ``path``, ``broken_density`` and ``broken_time`` build deliberately broken
+    estimators for tests (uniform densities in the weights whatever the map;
+    sharing with observers whose shutter is closed).
     """
-    if any(o.pixel_filter != "box" for o in observers):
-        raise MvptError("only the box pixel filter is available yet", key="pixel_filter")
-    cameras = CameraArray(observers)
-    # Even and odd passes go to two half films: their difference is the error estimate.
-    halves = (Film(cameras), Film(cameras))
-    if path is None:
-        path = PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
-    stats: dict = {"passes": 0}
-    timed = settings.time is not None
-    adaptive = settings.adaptive
-    spp_pass = TIME_MODE_PASS_SPP if (timed or adaptive) else settings.spp
-    sampler = make_sampler(settings.sampler, spp_pass)
-    # Some samplers round the count (multijitter: 32 -> 35); use what they give.
-    spp_pass = sampler.sample_count()
-    # Adaptive passes have a varying count per pixel: only the independent sampler fits.
-    map_sampler = make_sampler("independent", 1) if adaptive else None
-    passes_wanted = max(1, -(-settings.spp // spp_pass)) if adaptive and not timed else 1
-    max_lanes = settings.wavefront_size
-    if settings.method == "multiview":
-        # P prefixes expand to P * K pair lanes: bound those.
-        options = multiview.MultiviewSettings.from_dict(settings.multiview)
-        materials = multiview.MaterialTable(scene)
-        max_lanes = max(spp_pass, settings.wavefront_size // len(observers))
-    sample_map = SampleMap(cameras)
-    errors: list[float] = []
+    renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
+    bound = animation.bind(scene) if animation is not None and not animation.is_static else None
+    renderer.set_motion(bound)
+    try:
+        renderer.run(progress)
+    finally:
+        if bound is not None:
+            bound.restore()
+    return renderer.finish()
 
-    from ..api import _progress
 
-    t0 = time.perf_counter()
-    budget = settings.time or 0.0
-    with _progress(progress, 0, "render") as bar:
-        task = None
-        if bar is not None:
-            total = budget if timed else passes_wanted
-            task = bar.add_task(f"{settings.method} [{len(observers)} views]", total=total)
-        pass_index = 0
-        while True:
-            t_pass = time.perf_counter()
-            film = halves[pass_index % 2]
-            mapped = adaptive and pass_index >= PILOT_PASSES
-            if mapped:
-                rel = relative_error(halves[0].images(), halves[1].images(), cameras)
-                sample_map.set_from_error(rel, spp_pass)
-            else:
-                sample_map.set_uniform(spp_pass)
-            sample_map.record()
-            if mapped:
-                counts = sample_map.counts
-                cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]))
-                density_host = counts.astype(np.float32) / np.float32(spp_pass)
-                density = mi.Float(np.ones_like(density_host) if broken_density else density_host)
-                pass_chunks = list(chunks(sample_map.lanes, 1, max_lanes))
-            else:
-                density = None
-                pass_chunks = list(chunks(cameras.pixel_total * spp_pass, spp_pass, max_lanes))
-            for ci, (start, count) in enumerate(pass_chunks):
-                seed = chunk_seed(settings.seed, pass_index, ci)
-                if mapped:
-                    samples = mapped_samples(
-                        cameras, map_sampler, cumulative, density, start, count, seed
-                    )
-                    chunk_sampler = map_sampler
-                else:
-                    samples = native_samples(cameras, sampler, spp_pass, start, count, seed)
-                    chunk_sampler = sampler
-                if settings.method == "multiview":
-                    multiview.render_chunk(
-                        scene,
-                        cameras,
-                        film,
-                        chunk_sampler,
-                        samples,
-                        path,
-                        options,
-                        materials,
-                        seed ^ 0x5BD1E995,
-                        stats,
-                        density_map=density,
-                    )
-                else:
-                    independent.render_chunk(
-                        scene, cameras, film, chunk_sampler, samples, path, stats
-                    )
-                # Kernel launches are asynchronous: wait, so that time budgets
-                # and the progress bar measure finished work.
-                dr.sync_thread()
-            film.add_samples(spp_pass)
-            pass_index += 1
-            last_pass = time.perf_counter() - t_pass
-            elapsed = time.perf_counter() - t0
-            error = None
-            if adaptive and pass_index >= PILOT_PASSES:
-                rel = relative_error(halves[0].images(), halves[1].images(), cameras)
-                error = float(np.mean(rel))
-                errors.append(error)
+class Renderer:
+    """Passes of native samples over all observers, with either method."""
+
+    def __init__(self, scene, observers, settings, path, broken_density, broken_time):
+        if any(o.pixel_filter != "box" for o in observers):
+            raise MvptError("only the box pixel filter is available yet", key="pixel_filter")
+        self.scene, self.observers, self.settings = scene, observers, settings
+        self.cameras = CameraArray(observers)
+        # Even and odd passes go to two half films: their difference is the error estimate.
+        self.halves = (Film(self.cameras), Film(self.cameras))
+        self.path = path or PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
+        self.broken_density, self.broken_time = broken_density, broken_time
+        self.stats: dict = {"passes": 0}
+        self.timed = settings.time is not None
+        self.adaptive = settings.adaptive
+        spp = TIME_MODE_PASS_SPP if (self.timed or self.adaptive) else settings.spp
+        self.sampler = make_sampler(settings.sampler, spp)
+        # Some samplers round the count (multijitter: 32 -> 35); use what they give.
+        self.spp_pass = self.sampler.sample_count()
+        self.passes_wanted = 1
+        if self.adaptive and not self.timed:
+            self.passes_wanted = max(1, -(-settings.spp // self.spp_pass))
+        self.max_lanes = settings.wavefront_size
+        if settings.method == "multiview":
+            self.options = multiview.MultiviewSettings.from_dict(settings.multiview)
+            self.materials = multiview.MaterialTable(scene)
+            # P prefixes expand to P * K pair lanes: bound those.
+            self.max_lanes = max(self.spp_pass, settings.wavefront_size // len(observers))
+        self.sample_map = SampleMap(self.cameras)
+        self.errors: list[float] = []
+        self.pixels_per_view = np.array([o.pixel_count for o in observers])
+        # Adaptive and motion passes have varying counts per pixel: the
+        # independent sampler fits them (Mitsuba's stratified samplers do not).
+        self.map_sampler = make_sampler("independent", 1)
+        self.set_motion(None)
+
+    def set_motion(self, bound) -> None:
+        self.bound = bound
+        self.motion = needs_time(self.observers, bound is not None)
+        if self.motion and self.adaptive:
+            raise MvptError(
+                "adaptive sampling of animations or of differing shutters is not available yet",
+                key="adaptive",
+            )
+        self.n_steps = steps_per_pass(self.observers, 1) * self.spp_pass if self.motion else 0
+
+    # -- the pass loop ----------------------------------------------------------
+    def run(self, progress: bool) -> None:
+        from ..api import _progress
+
+        settings = self.settings
+        t0 = time.perf_counter()
+        budget = settings.time or 0.0
+        with _progress(progress, 0, "render") as bar:
+            task = None
             if bar is not None:
-                spp_now = halves[0].spp + halves[1].spp
-                text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
-                done = min(elapsed, budget) if timed else pass_index
-                bar.update(task, completed=done, description=text)
-            if timed:
-                if elapsed + last_pass > budget:
+                total = budget if self.timed else self.passes_wanted
+                task = bar.add_task(f"{settings.method} [{len(self.observers)} views]", total=total)
+            pass_index = 0
+            while True:
+                t_pass = time.perf_counter()
+                self.render_pass(pass_index)
+                pass_index += 1
+                self.stats["passes"] = pass_index
+                last_pass = time.perf_counter() - t_pass
+                elapsed = time.perf_counter() - t0
+                error = None
+                if self.adaptive and pass_index >= PILOT_PASSES:
+                    error = float(np.mean(self.relative_error()))
+                    self.errors.append(error)
+                if bar is not None:
+                    spp_now = self.halves[0].spp + self.halves[1].spp
+                    text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
+                    done = min(elapsed, budget) if self.timed else pass_index
+                    bar.update(task, completed=done, description=text)
+                if self.timed:
+                    if elapsed + last_pass > budget:
+                        break
+                elif pass_index >= self.passes_wanted:
                     break
-            elif pass_index >= passes_wanted:
-                break
-            if settings.target_error is not None and error is not None:
-                if error <= settings.target_error:
-                    break
-    film = halves[0].merged_with(halves[1])
-    stats["passes"] = pass_index
-    if "contributions" in stats:
-        stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
-    per_view_spp = sample_map.per_observer(sample_map.total)
-    stats["spp"] = {o.name: float(per_view_spp[o.name].mean()) for o in observers}
-    stats["nonfinite_samples"] = film.nonfinite_count()
-    images = film.images()
-    if adaptive:
-        stats["adaptive_sampling"] = {"errors_per_pass": errors, "pilot_passes": PILOT_PASSES}
-        rel = relative_error(halves[0].images(), halves[1].images(), cameras)
-        stats["_maps"] = {
-            "samples": per_view_spp,
-            "error": sample_map.per_observer(rel.astype(np.float32)),
-        }
-    return images, stats
+                if settings.target_error is not None and error is not None:
+                    if error <= settings.target_error:
+                        break
+
+    def relative_error(self) -> np.ndarray:
+        a, b = self.halves
+        return relative_error(a.images(), b.images(), self.cameras)
+
+    def render_pass(self, pass_index: int) -> None:
+        """One pass: uniform, from the sample map, or a sequence of time steps."""
+        film = self.halves[pass_index % 2]
+        mapped = self.adaptive and pass_index >= PILOT_PASSES
+        if mapped:
+            self.sample_map.set_from_error(self.relative_error(), self.spp_pass)
+        if self.motion:
+            rng = np.random.default_rng([self.settings.seed, pass_index])
+            steps = time_steps(self.observers, self.n_steps, rng, self.broken_time)
+        else:
+            steps = [None]
+        for step_index, step in enumerate(steps):
+            if step is not None:
+                if self.bound is not None:
+                    self.bound.set_time(step.t)
+                # One native sample per pixel of every open observer.
+                open_pixels = np.repeat(step.open_host, self.pixels_per_view)
+                self.sample_map.counts = open_pixels.astype(np.uint32)
+            elif not mapped:
+                self.sample_map.set_uniform(self.spp_pass)
+            self.sample_map.record()
+            seed_base = (pass_index, step_index)
+            if mapped or step is not None:
+                self.render_mapped(film, seed_base, step, mapped)
+            else:
+                self.render_uniform(film, seed_base)
+        film.add_samples(1 if self.motion else self.spp_pass)
+
+    def render_uniform(self, film: Film, seed_base) -> None:
+        """spp_pass samples in every pixel, stratified by the configured sampler."""
+        total = self.cameras.pixel_total * self.spp_pass
+        for ci, (start, count) in enumerate(chunks(total, self.spp_pass, self.max_lanes)):
+            seed = self.seed(seed_base, ci)
+            samples = native_samples(self.cameras, self.sampler, self.spp_pass, start, count, seed)
+            self.render_chunk(film, self.sampler, samples, seed, None, None)
+
+    def render_mapped(self, film: Film, seed_base, step, mapped: bool) -> None:
+        """sample_map.counts samples per pixel (adaptive map or the open observers)."""
+        counts = self.sample_map.counts
+        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]))
+        # D = n(p) / n_ref: the native density each estimator divides by.
+        n_ref = self.spp_pass if mapped else 1
+        density_host = counts.astype(np.float32) / np.float32(n_ref)
+        if self.broken_density:
+            density_host = np.ones_like(density_host)
+        density = mi.Float(np.maximum(density_host, 1e-30))
+        for ci, (start, count) in enumerate(chunks(self.sample_map.lanes, 1, self.max_lanes)):
+            seed = self.seed(seed_base, ci)
+            samples = mapped_samples(
+                self.cameras, self.map_sampler, cumulative, density, start, count, seed
+            )
+            self.render_chunk(
+                film, self.map_sampler, samples, seed, density if mapped else None, step
+            )
+
+    def seed(self, seed_base, chunk_index: int) -> int:
+        pass_index, step_index = seed_base
+        return chunk_seed(self.settings.seed, pass_index, chunk_index + 7919 * step_index)
+
+    def render_chunk(self, film, sampler, samples, seed, density_map, step) -> None:
+        if self.settings.method == "multiview":
+            multiview.render_chunk(
+                self.scene,
+                self.cameras,
+                film,
+                sampler,
+                samples,
+                self.path,
+                self.options,
+                self.materials,
+                seed ^ 0x5BD1E995,
+                self.stats,
+                density_map=density_map,
+                step=step,
+            )
+        else:
+            independent.render_chunk(
+                self.scene, self.cameras, film, sampler, samples, self.path, self.stats, step
+            )
+        # Kernel launches are asynchronous: wait, so that time budgets and the
+        # progress bar measure finished work.
+        dr.sync_thread()
+
+    # -- results ----------------------------------------------------------------
+    def finish(self) -> tuple[dict, dict]:
+        stats = self.stats
+        film = self.halves[0].merged_with(self.halves[1])
+        if self.bound is not None:
+            stats["seconds_setting_geometry"] = self.bound.seconds_spent()
+        if self.motion:
+            stats["time_steps_per_pass"] = self.n_steps
+        if "contributions" in stats:
+            stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
+        per_view_spp = self.sample_map.per_observer(self.sample_map.total)
+        stats["spp"] = {o.name: float(per_view_spp[o.name].mean()) for o in self.observers}
+        stats["nonfinite_samples"] = film.nonfinite_count()
+        if self.adaptive:
+            stats["adaptive_sampling"] = {
+                "errors_per_pass": self.errors,
+                "pilot_passes": PILOT_PASSES,
+            }
+            stats["_maps"] = {
+                "samples": per_view_spp,
+                "error": self.sample_map.per_observer(self.relative_error().astype(np.float32)),
+            }
+        return film.images(), stats

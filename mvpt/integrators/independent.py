@@ -12,6 +12,7 @@ import mitsuba as mi
 from ..camera import CameraArray
 from ..film import Film
 from .pathcore import PathSettings, trace_path
+from .timing import TimeStep
 from .wavefront import NativeSamples
 
 
@@ -23,14 +24,18 @@ def render_chunk(
     samples: NativeSamples,
     path: PathSettings,
     stats: dict,
+    step: TimeStep | None = None,
 ) -> None:
     """Trace one path per native sample and splat L / D into its own pixel.
 
-    D = n(p) / n_ref is the native density of the pixel (1 for uniform passes).
+    D = n(p) / n_ref is the native density of the pixel (1 for uniform passes);
+    a motion pass also multiplies by the time weight w_l(t) (mvpt.integrators.timing).
     """
-    ray = cameras.sample_ray(samples.observer, samples.film, samples.lens)
+    t = 0.0 if step is None else step.t
+    ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
-    film.splat(samples.observer, samples.film, L / samples.density)
+    w = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
+    film.splat(samples.observer, samples.film, L * (w / samples.density))
     dr.eval(film.data, film.nonfinite)
     stats["paths"] = stats.get("paths", 0) + samples.count
     stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

@@ -36,6 +36,7 @@ from ..sharing.selection import lobe_peak, p_jacobian, p_material
 from ..sharing.shift import shift_to_observers, visible
 from ..sharing.weights import denominators
 from .pathcore import PathSettings, power_heuristic, trace_path
+from .timing import TimeStep
 from .wavefront import NativeSamples
 
 STAT_KEYS = (
@@ -87,11 +88,13 @@ def render_chunk(
     seed: int,
     stats: dict,
     density_map: mi.Float | None = None,
+    step: TimeStep | None = None,
 ) -> None:
     """Trace one chunk of shared paths and splat every contribution.
 
     ``density_map`` holds the native density n(p) / n_ref of every global
-    pixel for adaptive passes (None: uniform, D = 1).
+    pixel for adaptive passes (None: uniform, D = 1).  ``step`` (motion
+    passes): the time of this chunk, who is open, the time weights.
     """
     K = cameras.count
     P = samples.count
@@ -101,7 +104,9 @@ def render_chunk(
     ctx = mi.BSDFContext()
 
     # 1. Prefix ------------------------------------------------------------
-    ray = cameras.sample_ray(samples.observer, samples.film, samples.lens)
+    ray = cameras.sample_ray(
+        samples.observer, samples.film, samples.lens, 0.0 if step is None else step.t
+    )
     si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
     mat_mode, alpha = materials.lookup(si, True)
     shareable = si.is_valid() & (mat_mode != NONE)
@@ -115,6 +120,9 @@ def render_chunk(
     p, k, sh = shift_to_observers(
         cameras, si, samples.observer, samples.film, samples.lens, shareable, K
     )
+    if step is not None:
+        # Share only with observers open at this time.
+        sh.candidate &= sh.native | dr.gather(mi.Bool, step.shares, k)
     mode_k = dr.gather(mi.UInt32, mat_mode, p)
     alpha_k = dr.gather(mi.Float, alpha, p)
     shared_pair = sh.candidate & ~sh.native
@@ -227,12 +235,15 @@ def render_chunk(
     timer.lap("suffix", L_i, w_light)
 
     # 6. Splat --------------------------------------------------------------
-    film.splat(samples.observer, samples.film, L_i / samples.density, ~shareable)
+    w_native = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
+    film.splat(samples.observer, samples.film, L_i * (w_native / samples.density), ~shareable)
     emitter = sh.si.emitter(scene)
     Le = emitter.eval(sh.si, on & (emitter != None))  # noqa: E711
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
     direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
     indirect = f_bounce * L_i_k / dr.gather(mi.Float, p_mix, p, on)
+    if step is not None:
+        weight *= dr.gather(mi.Float, step.weight, k)
     value = weight * (Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0))
     film.splat(k, sh.film, value, on)
     timer.lap("splat", film.data, film.nonfinite)
@@ -247,3 +258,6 @@ def render_chunk(
     _add(stats, "visible", _count(vis & ~sh.native))
     _add(stats, "kept_by_roulette", _count(selected & ~sh.native))
     _add(stats, "contributions", _count(selected))
+    if step is not None:
+        closed = ~dr.gather(mi.Bool, step.open, k)
+        _add(stats, "shared_outside_shutter", _count(on & ~sh.native & closed))

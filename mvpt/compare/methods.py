@@ -1,0 +1,138 @@
+"""The methods compared, each rendered for a time budget (or an spp count).
+
+* :class:`MitsubaPath`: Mitsuba's ``path`` integrator, one ``mi.render`` per
+  observer with a sensor from :func:`mvpt.camera.sensor_dict`.  In time mode it
+  renders passes of a few spp (different seeds) and averages them until the
+  time is spent; the pass size doubles (up to :data:`MAX_PASS_SPP`) while a pass
+  takes under 1/32 of the budget, so that per-call overhead does not dominate.
+  ``np.array(img)`` inside the timed region forces Dr.Jit's asynchronous
+  kernels to finish.
+* :func:`render_ours`: our methods through :func:`mvpt.integrators.render_job`
+  (it returns NumPy images, so it has finished when it returns).
+
+Both stop like ``render_job`` does: before a pass that would overrun the budget.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from ..job import RenderSettings
+from ..observers import Observer
+
+#: The samplers tried for Mitsuba's ``path``; the better one is kept.
+MITSUBA_SAMPLERS = ("multijitter", "ldsampler")
+PASS_SPP = 4
+MAX_PASS_SPP = 64
+
+
+@dataclass
+class Run:
+    """One finished render: images by view name, wall seconds, spp per view, stats."""
+
+    method: str
+    images: dict[str, np.ndarray]
+    seconds: float
+    spp: dict[str, float]
+    stats: dict = field(default_factory=dict)
+
+
+def has_adaptive() -> bool:
+    """Whether :class:`RenderSettings` has an ``adaptive`` switch yet."""
+    return "adaptive" in {f.name for f in fields(RenderSettings)}
+
+
+class MitsubaPath:
+    """Mitsuba's ``path`` integrator with one sampler, for every observer."""
+
+    def __init__(self, scene, observers: list[Observer], sampler: str, max_depth: int, rr_depth):
+        import mitsuba as mi
+
+        self.scene = scene
+        self.observers = observers
+        self.sampler = sampler
+        self.integrator = mi.load_dict(
+            {"type": "path", "max_depth": max_depth, "rr_depth": rr_depth}
+        )
+        self._sensors: dict = {}
+
+    def _sensor(self, i: int, spp: int):
+        """(sensor, the spp its sampler really takes) for observer i; cached."""
+        import mitsuba as mi
+
+        from ..camera import sensor_dict
+
+        if (i, spp) not in self._sensors:
+            sensor = mi.load_dict(sensor_dict(self.observers[i], spp, self.sampler))
+            self._sensors[(i, spp)] = (sensor, int(sensor.sampler().sample_count()))
+        return self._sensors[(i, spp)]
+
+    def render(self, seconds: float | None = None, spp: int = PASS_SPP, seed: int = 0) -> Run:
+        """Render every observer for ``seconds`` (passes), or once with ``spp``."""
+        import mitsuba as mi
+
+        n = len(self.observers)
+        sums = [np.zeros((o.height, o.width, 3)) for o in self.observers]
+        counts = [0] * n
+        pass_spp = PASS_SPP if seconds is not None else spp
+        t0 = time.perf_counter()
+        pass_index = 0
+        while True:
+            t_pass = time.perf_counter()
+            for i in range(n):
+                sensor, taken = self._sensor(i, pass_spp)
+                s = (seed * 0x9E3779B1 + pass_index * n + i) & 0x7FFFFFFF
+                img = mi.render(
+                    self.scene, sensor=sensor, integrator=self.integrator, spp=taken, seed=s
+                )
+                sums[i] += np.array(img)[..., :3] * taken
+                counts[i] += taken
+            pass_index += 1
+            last = time.perf_counter() - t_pass
+            elapsed = time.perf_counter() - t0
+            if seconds is None:
+                break
+            if last < seconds / 32 and pass_spp < MAX_PASS_SPP:
+                pass_spp, last = 2 * pass_spp, 2 * last
+            if elapsed + last > seconds:
+                break
+        seconds_used = time.perf_counter() - t0
+        names = [o.name for o in self.observers]
+        images = {
+            k: (s / c).astype(np.float32) for k, s, c in zip(names, sums, counts, strict=True)
+        }
+        spp_used = dict(zip(names, map(float, counts), strict=True))
+        stats = {"passes": pass_index, "sampler": self.sampler}
+        return Run("path", images, seconds_used, spp_used, stats)
+
+
+def render_ours(
+    scene,
+    observers: list[Observer],
+    base: RenderSettings,
+    method: str,
+    seconds: float | None = None,
+    spp: int | None = None,
+    seed: int = 0,
+    adaptive: bool = False,
+) -> Run:
+    """Our ``method`` ('independent' or 'multiview') for ``seconds`` or ``spp``."""
+    from ..integrators import render_job
+
+    changes = {"method": method, "time": seconds, "seed": seed, "quiet": True}
+    if spp is not None:
+        changes["spp"] = spp
+    if adaptive:
+        changes["adaptive"] = True
+    settings = replace(base, multiview=dict(base.multiview), **changes).validate()
+    t0 = time.perf_counter()
+    images, stats = render_job(scene, observers, settings)
+    elapsed = time.perf_counter() - t0
+    name = f"{method}-adaptive" if adaptive else method
+    spp_used = {k: float(v) for k, v in stats["spp"].items()}
+    return Run(
+        name, {k: np.asarray(v, np.float32) for k, v in images.items()}, elapsed, spp_used, stats
+    )

@@ -1,0 +1,199 @@
+"""``compare(job, options)``: render every method at equal time, measure, write the report.
+
+Steps: load the scene and observers; check a given reference (before any
+render, so a wrong one fails fast); warm up every method (one untimed pass,
+which includes JIT compilation); get the reference (given, cached, or a long
+independent render of ``reference_factor`` x S, or ``reference_spp``); a short
+trial of Mitsuba's samplers at the first budget keeps the better one; then each
+method renders at every budget (S/4, S/2, S, or only S), interleaved by
+budget; errors, speed-ups, plots, ``summary.json``/``.md`` and ``report.html``.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import backend
+from ..errors import MvptError
+from ..job import Job
+from . import metrics, reference
+from .methods import MITSUBA_SAMPLERS, MitsubaPath, Run, has_adaptive, render_ours
+
+LABELS = {
+    "path": "Mitsuba path",
+    "independent": "mvpt independent",
+    "multiview": "mvpt multi-view",
+    "multiview-adaptive": "mvpt multi-view, adaptive",
+}
+#: Stats of our methods carried into the summary.
+STAT_KEYS = (
+    "candidate_shifts",
+    "passed_cheap_tests",
+    "visible",
+    "kept_by_roulette",
+    "paths",
+    "contributions",
+    "contributions_per_path",
+    "seconds_split",
+    "passes",
+    "nonfinite_samples",
+)
+WARMUP_SECONDS = 1e-6  # a budget this small stops after the first pass
+
+
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+@dataclass
+class CompareOptions:
+    """``seconds``: the equal time budget S (default: the job's ``render.time``)."""
+
+    seconds: float | None = None
+    out: str | None = None
+    reference_dir: str | None = None
+    reference_spp: int | None = None
+    reference_factor: float = 8.0
+    curves: bool = True
+    adaptive: bool = False
+    use_cache: bool = True
+
+
+def _budgets(seconds: float, curves: bool) -> list[float]:
+    return [seconds / 4, seconds / 2, seconds] if curves else [seconds]
+
+
+def _evaluate(run: Run, ref: reference.Reference, observers) -> dict:
+    per_view = {}
+    for o in observers:
+        halves = (ref.halves[0][o.name], ref.halves[1][o.name]) if ref.halves else None
+        per_view[o.name] = metrics.view_errors(run.images[o.name], ref.images[o.name], halves)
+        per_view[o.name]["spp"] = run.spp[o.name]
+    pixels = {o.name: o.pixel_count for o in observers}
+    return {"per_view": per_view, "overall": metrics.overall(per_view, pixels)}
+
+
+def _get_reference(options, scene, observers, settings, key, seconds, log):
+    if options.reference_spp is not None:
+        budget = {"spp": int(options.reference_spp)}
+    else:
+        budget = {"seconds": options.reference_factor * seconds}
+    if options.use_cache:
+        ref = reference.cached(key, budget)
+        if ref is not None:
+            log(f"reference: cached ({ref.path}, {ref.meta.get('spp', 0):.0f} spp)")
+            return ref
+    what = f"{budget['spp']} spp" if "spp" in budget else f"{budget['seconds']:g} s"
+    log(f"reference: rendering {what} with the independent method ...")
+    ref = reference.render(scene, observers, settings, key, budget, log)
+    if options.use_cache:
+        ref.path = reference.save(reference.cache_root() / reference.job_hash(key), ref)
+    return ref
+
+
+def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
+    """Run the comparison; writes into ``options.out`` and returns the summary dict."""
+    settings = job.settings.validate()
+    seconds = options.seconds if options.seconds is not None else settings.time
+    if seconds is None or not seconds > 0:
+        raise MvptError("give the equal time budget in seconds, e.g. --time 10", key="--time")
+    if options.reference_spp is not None and options.reference_spp < 2:
+        raise MvptError("must be >= 2 (two halves)", key="--reference-spp")
+    if not options.reference_factor > 0:
+        raise MvptError("must be > 0", key="--reference-factor")
+    variant = backend.set_backend(settings.backend)
+    from ..api import resolve_observers
+    from ..scene.loader import load_scene
+
+    loaded = load_scene(job.scene, job.params)
+    observers = resolve_observers(job, loaded.cameras)
+    key = reference.job_key(loaded.source, job.params, observers, settings.max_depth)
+    given = None
+    if options.reference_dir:
+        folder = Path(options.reference_dir)
+        if not folder.is_dir():
+            raise MvptError(f"{folder} is not a folder", key="--reference")
+        given = reference.load(folder)
+        reference.check(given, key, observers)
+
+    notes = []
+    adaptive = options.adaptive and has_adaptive()
+    if options.adaptive and not adaptive:
+        notes.append("--adaptive: the adaptive multi-view method is not available yet")
+        log("mvpt: note: " + notes[-1])
+    scene = loaded.scene
+    ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
+
+    def run_ours(name: str, budget: float, seed: int) -> Run:
+        method = name.removesuffix("-adaptive")
+        return render_ours(
+            scene, observers, settings, method, seconds=budget, seed=seed, adaptive="-" in name
+        )
+
+    paths = {
+        s: MitsubaPath(scene, observers, s, settings.max_depth, settings.rr_depth)
+        for s in MITSUBA_SAMPLERS
+    }
+    log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
+    for name in ours:
+        run_ours(name, WARMUP_SECONDS, 10_000)
+    for p in paths.values():
+        p.render(spp=4, seed=10_000)
+
+    ref = given or _get_reference(options, scene, observers, settings, key, seconds, log)
+    budgets = _budgets(seconds, options.curves)
+    runs: dict[str, list[Run]] = {n: [] for n in ["path", *ours]}
+    evals: dict[str, list[dict]] = {n: [] for n in runs}
+
+    # Mitsuba's sampler: a short trial at the first budget keeps the better one.
+    trial = {}
+    for s, p in paths.items():
+        r = p.render(seconds=budgets[0], seed=settings.seed)
+        trial[s] = (r, _evaluate(r, ref, observers))
+    best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
+    log(
+        "compare: Mitsuba samplers at {:.3g} s: {}; keeping {}".format(
+            budgets[0],
+            ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial),
+            best,
+        )
+    )
+    for j, b in enumerate(budgets):
+        if j == 0:
+            r, e = trial[best]
+        else:
+            r = paths[best].render(seconds=b, seed=settings.seed + j)
+            e = _evaluate(r, ref, observers)
+        runs["path"].append(r)
+        evals["path"].append(e)
+        for name in ours:
+            r = run_ours(name, b, settings.seed + j)
+            runs[name].append(r)
+            evals[name].append(_evaluate(r, ref, observers))
+        log(f"compare: budget {b:.3g} s done")
+
+    from .summary import build, write
+
+    summary = build(
+        job=job,
+        loaded=loaded,
+        observers=observers,
+        variant=variant,
+        seconds=seconds,
+        budgets=budgets,
+        runs=runs,
+        evals=evals,
+        ref=ref,
+        key=key,
+        sampler_trial={s: trial[s][1]["overall"] for s in trial},
+        best_sampler=best,
+        labels=LABELS,
+        stat_keys=STAT_KEYS,
+        notes=notes,
+    )
+    out = Path(options.out or Path("out") / f"compare-{loaded.name}")
+    write(out, summary, runs, ref, observers)
+    log(f"compare: wrote {out}/report.html, summary.json, summary.md")
+    return summary

@@ -1,0 +1,181 @@
+"""The summary of a comparison: a dict (``summary.json``), ``summary.md``, and the
+files written beside them (method images as EXR, the reference, the plots, the report)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..io import write_exr, write_stats
+from . import metrics, plots, reference
+
+
+def _curve(budgets, runs, evals) -> list[dict]:
+    return [
+        {
+            "budget": b,
+            "seconds": r.seconds,
+            "mse": e["overall"]["mse"],
+            "rmse": e["overall"]["rmse"],
+            "relmse": e["overall"]["relmse"],
+        }
+        for b, r, e in zip(budgets, runs, evals, strict=True)
+    ]
+
+
+def build(
+    *, job, loaded, observers, variant, seconds, budgets, runs, evals, ref, key, sampler_trial,
+    best_sampler, labels, stat_keys, notes,
+) -> dict:  # fmt: skip
+    """Everything the report shows, as plain data (the final budget S for the tables)."""
+    base_run, base = runs["path"][-1], evals["path"][-1]
+    methods = {}
+    for name, method_runs in runs.items():
+        run, ev = method_runs[-1], evals[name][-1]
+        per_view = {}
+        for view, e in ev["per_view"].items():
+            b = base["per_view"][view]
+            per_view[view] = {
+                **e,
+                **metrics.speedup(b["mse"], base_run.seconds, e["mse"], run.seconds),
+            }
+        label = labels.get(name, name) + (f" ({best_sampler})" if name == "path" else "")
+        methods[name] = {
+            "label": label,
+            "seconds": run.seconds,
+            "spp_mean": float(np.mean(list(run.spp.values()))),
+            **ev["overall"],
+            **metrics.speedup(
+                base["overall"]["mse"], base_run.seconds, ev["overall"]["mse"], run.seconds
+            ),
+            "per_view": per_view,
+            "curve": _curve(budgets, method_runs, evals[name]),
+            "stats": {k: run.stats[k] for k in stat_keys if k in run.stats},
+        }
+    return {
+        "scene": loaded.name,
+        "scene_source": loaded.source,
+        "job_hash": reference.job_hash(key),
+        "variant": variant,
+        "time": seconds,
+        "budgets": budgets,
+        "observers": [o.name for o in observers],
+        "resolution": {o.name: [o.width, o.height] for o in observers},
+        "max_depth": job.settings.max_depth,
+        "sampler": job.settings.sampler,
+        "mitsuba_sampler": best_sampler,
+        "mitsuba_sampler_trial": {
+            s: {"rmse": v["rmse"], "mse": v["mse"]} for s, v in sampler_trial.items()
+        },
+        "reference": {
+            "source": ref.source,
+            "path": str(ref.path) if ref.path else None,
+            "spp": ref.meta.get("spp"),
+            "seconds": ref.meta.get("seconds"),
+            "halves": ref.halves is not None,
+        },
+        "reference_cached": ref.source != "rendered",
+        "methods": methods,
+        "notes": notes,
+    }
+
+
+def _fmt(v, spec=".4g") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def headline_row(s: dict) -> str:
+    """One Markdown table row: scene, views, resolution, S, path RMSE, speed-ups."""
+    m = s["methods"]
+    w, h = next(iter(s["resolution"].values()))
+    cells = [
+        s["scene"],
+        str(len(s["observers"])),
+        f"{w}x{h}",
+        f"{s['time']:g}",
+        f"{m['path']['rmse']:.4g} ({s['mitsuba_sampler']})",
+        *(f"{m[k]['rmse']:.4g} / {m[k]['speedup']:.2f}x" for k in m if k != "path"),
+        _fmt(m.get("multiview", {}).get("stats", {}).get("contributions_per_path"), ".2f"),
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def headline_header(s: dict) -> str:
+    ours = [f"{s['methods'][k]['label']}: RMSE / speed-up" for k in s["methods"] if k != "path"]
+    cols = ["scene", "views", "resolution", "S [s]", "Mitsuba path RMSE", *ours, "contrib./path"]
+    return "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols)
+
+
+def markdown(s: dict) -> str:
+    m = s["methods"]
+    ref = s["reference"]
+    lines = [
+        f"# Equal-time comparison: {s['scene']}, {len(s['observers'])} views, {s['time']:g} s"
+        " per method",
+        "",
+        headline_header(s),
+        headline_row(s),
+        "",
+        f"Reference: {ref['source']}, {_fmt(ref['spp'], '.0f')} spp"
+        f" ({'two halves, its noise subtracted' if ref['halves'] else 'no halves'}).",
+        f"Mitsuba `path` sampler: {s['mitsuba_sampler']} (trial: "
+        + ", ".join(f"{k} RMSE {v['rmse']:.4g}" for k, v in s["mitsuba_sampler_trial"].items())
+        + ").",
+        "Speed-up = (MSE x seconds of path) / (MSE x seconds of the method): the time-to-equal-"
+        "quality ratio when MSE ~ 1/time.",
+        "",
+        "| method | seconds | spp/view | RMSE | relMSE | MSE ratio | speed-up |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for v in m.values():
+        lines.append(
+            f"| {v['label']} | {v['seconds']:.2f} | {v['spp_mean']:.0f} | {v['rmse']:.4g} |"
+            f" {v['relmse']:.4g} | {v['mse_ratio']:.2f} | {v['speedup']:.2f} |"
+        )
+    lines += ["", "| view | " + " | ".join(f"{v['label']} RMSE" for v in m.values()) + " |"]
+    lines.append("|---|" + "---|" * len(m))
+    for view in s["observers"]:
+        cells = [f"{v['per_view'][view]['rmse']:.4g}" for v in m.values()]
+        lines.append(f"| {view} | " + " | ".join(cells) + " |")
+    mv = m.get("multiview", {}).get("stats", {})
+    if "candidate_shifts" in mv:
+        lines += [
+            "",
+            "Multi-view selection funnel: "
+            + " -> ".join(f"{k} {mv[k]:,.0f}" for k in plots.FUNNEL if k in mv)
+            + f"; contributions per path {_fmt(mv.get('contributions_per_path'), '.3f')}.",
+        ]
+        split = mv.get("seconds_split") or {}
+        if split:
+            total = sum(split.values()) or 1.0
+            lines.append(
+                "Seconds split: "
+                + ", ".join(f"{k} {t:.2f} s ({100 * t / total:.0f} %)" for k, t in split.items())
+                + "."
+            )
+    if any(v["reference_noise_limited"] for v in m.values()):
+        lines += ["", "Warning: the reference is too noisy for some errors; give a longer one."]
+    lines += [f"Note: {n}" for n in s["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def write(out: Path, s: dict, runs: dict, ref, observers) -> None:
+    """Write the method images, the reference, the plots, the summaries and the report."""
+    from .report import html
+
+    out.mkdir(parents=True, exist_ok=True)
+    for name, method_runs in runs.items():
+        for o in observers:
+            write_exr(out / "images" / name / f"{o.name}.exr", method_runs[-1].images[o.name])
+    reference.save(out / "reference", ref)
+    curves = {k: v["curve"] for k, v in s["methods"].items()}
+    labels = {k: v["label"] for k, v in s["methods"].items()}
+    s["plots"] = ["convergence.png"]
+    plots.convergence(curves, labels, out / "convergence.png")
+    if plots.funnel(s["methods"].get("multiview", {}).get("stats", {}), out / "funnel.png"):
+        s["plots"].append("funnel.png")
+    write_stats(out / "summary.json", s)
+    (out / "summary.md").write_text(markdown(s))
+    images = {k: r[-1].images for k, r in runs.items()}
+    (out / "report.html").write_text(html(s, images, ref.images, observers, out))

@@ -1,0 +1,236 @@
+"""``mvpt compare``: equal-time comparison, reference cache, the HTML report in Chromium.
+
+The renders are tiny (16x16, well under a second per method); the Chromium
+tests skip, with the reason, only when no ``chromium`` binary is installed
+(``scripts/setup.sh`` installs Debian's package).
+"""
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from mvpt.cli import app
+from mvpt.compare import metrics, reference
+from mvpt.errors import MvptError
+from mvpt.observers import Observer
+
+SCENE_XML = """<scene version="3.0.0">
+  <bsdf type="diffuse" id="white"><rgb name="reflectance" value="0.8, 0.8, 0.8"/></bsdf>
+  <bsdf type="diffuse" id="red"><rgb name="reflectance" value="0.8, 0.1, 0.1"/></bsdf>
+  <shape type="rectangle"><transform name="to_world"><rotate x="1" angle="-90"/>
+    <translate y="-1"/></transform><ref id="white"/></shape>
+  <shape type="rectangle"><transform name="to_world"><rotate x="1" angle="90"/>
+    <translate y="1"/></transform><ref id="white"/></shape>
+  <shape type="rectangle"><transform name="to_world"><translate z="-1"/></transform>
+    <ref id="white"/></shape>
+  <shape type="rectangle"><transform name="to_world"><rotate y="1" angle="90"/>
+    <translate x="-1"/></transform><ref id="red"/></shape>
+  <shape type="rectangle"><transform name="to_world"><rotate y="1" angle="-90"/>
+    <translate x="1"/></transform><ref id="white"/></shape>
+  <shape type="rectangle">
+    <transform name="to_world"><scale value="0.3"/><rotate x="1" angle="90"/>
+      <translate y="0.99"/></transform>
+    <ref id="white"/><emitter type="area"><rgb name="radiance" value="12, 12, 12"/></emitter>
+  </shape>
+  <sensor type="perspective" id="cam">
+    <float name="fov" value="45"/>
+    <transform name="to_world">
+      <lookat origin="0, 0, 3.5" target="0, 0, 0" up="0, 1, 0"/></transform>
+    <film type="hdrfilm">
+      <integer name="width" value="16"/><integer name="height" value="16"/></film>
+  </sensor>
+</scene>
+"""
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+needs_chromium = pytest.mark.skipif(
+    CHROMIUM is None, reason="no chromium binary (scripts/setup.sh installs Debian's chromium)"
+)
+
+
+def _compare(*args):
+    result = CliRunner().invoke(app, ["compare", *args])
+    return result
+
+
+def _ok(*args):
+    result = _compare(*args)
+    assert result.exit_code == 0, result.output
+    return result
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    folder = tmp_path_factory.mktemp("cache")
+    mp.setenv("MVPT_CACHE", str(folder))
+    yield folder
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def xml_job(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("xml")
+    (folder / "box.xml").write_text(SCENE_XML)
+    (folder / "job.toml").write_text('scene = "box.xml"\n\n[render]\nmax_depth = 4\n')
+    return folder
+
+
+@pytest.fixture(scope="module")
+def xml_run(xml_job, cache):
+    out = xml_job / "out"
+    result = _ok(
+        str(xml_job / "job.toml"), "--time", "1", "--reference-spp", "128", "--out", str(out)
+    )
+    return out, json.loads((out / "summary.json").read_text()), result.output
+
+
+@pytest.fixture(scope="module")
+def builtin_run(tmp_path_factory, cache):
+    folder = tmp_path_factory.mktemp("builtin")
+    (folder / "job.toml").write_text('scene = "cornell-box"\nrig = "stereo:0.065"\n')
+    out = folder / "out"
+    _ok(str(folder / "job.toml"), "--time", "0.5", "--resolution", "16x16", "--reference-spp",
+        "64", "--out", str(out))  # fmt: skip
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_xml_scene_writes_every_output(xml_run):
+    out, s, output = xml_run
+    for name in ("report.html", "summary.json", "summary.md", "convergence.png", "funnel.png"):
+        assert (out / name).is_file(), name
+    assert set(s["methods"]) >= {"path", "independent", "multiview"}
+    assert s["mitsuba_sampler"] in ("multijitter", "ldsampler")
+    assert s["observers"] == ["cam"] and s["resolution"] == {"cam": [16, 16]}
+    for key, m in s["methods"].items():
+        assert (out / "images" / key / "cam.exr").is_file()
+        assert m["rmse"] > 0 and np.isfinite(m["speedup"]) and len(m["curve"]) == 3
+        assert m["seconds"] < 3
+    assert s["methods"]["path"]["speedup"] == pytest.approx(1.0)
+    mv = s["methods"]["multiview"]["stats"]
+    for k in ("candidate_shifts", "passed_cheap_tests", "visible", "kept_by_roulette"):
+        assert k in mv
+    assert "contributions_per_path" in mv and "seconds_split" in mv
+    assert s["reference_cached"] is False and s["reference"]["halves"]
+    assert "speed-up over path" in output
+    assert "| box |" in (out / "summary.md").read_text()
+
+
+def test_second_run_reuses_the_cached_reference(xml_run, xml_job):
+    out = xml_job / "out2"
+    result = _ok(str(xml_job / "job.toml"), "--time", "0.5", "--no-curves", "--reference-spp",
+                 "128", "--adaptive", "--out", str(out))  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert s["reference_cached"] is True and s["reference"]["source"] == "cache"
+    assert "reference: cached" in result.output
+    assert s["job_hash"] == xml_run[1]["job_hash"]
+    if "multiview-adaptive" not in s["methods"]:
+        assert any("not available yet" in n for n in s["notes"])
+
+
+def test_builtin_scene(builtin_run):
+    out, s = builtin_run
+    assert s["scene"] == "cornell-box" and s["observers"] == ["cam-left", "cam-right"]
+    assert 1.0 < s["methods"]["multiview"]["stats"]["contributions_per_path"] <= 2.0
+    assert (out / "reference" / "reference.json").is_file()
+
+
+def test_reference_of_other_observers_is_refused(xml_job, builtin_run, cache):
+    result = _compare(str(xml_job / "job.toml"), "--time", "0.5",
+                      "--reference", str(builtin_run[0] / "reference"))  # fmt: skip
+    assert result.exit_code == 2
+    assert "mvpt: error: --reference: reference" in result.output
+    assert "cam-left, cam-right but the job's observers are cam" in result.output
+
+
+def test_reference_of_other_resolution_is_refused(xml_job, xml_run, cache):
+    result = _compare(str(xml_job / "job.toml"), "--time", "0.5", "--resolution", "8x8",
+                      "--reference", str(xml_run[0] / "reference"))  # fmt: skip
+    assert result.exit_code == 2
+    assert "view 'cam' is 16x16 but the job renders it at 8x8" in result.output
+    assert result.output.count("\n") == 1  # one line
+
+
+def _chromium(tmp_path, *args):
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}"]  # fmt: skip
+    done = subprocess.run([CHROMIUM, *flags, *args], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+@needs_chromium
+def test_report_screenshot_is_not_blank(builtin_run, tmp_path):
+    shot = tmp_path / "shot.png"
+    url = (builtin_run[0] / "report.html").resolve().as_uri()
+    _chromium(tmp_path, f"--screenshot={shot}", "--window-size=1200,900", url)
+    img = np.asarray(Image.open(shot).convert("RGB"), dtype=np.float64)
+    assert img.shape[:2] == (900, 1200)
+    assert img.std() > 10 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+
+
+@needs_chromium
+def test_report_slider_changes_what_is_shown(builtin_run, tmp_path):
+    url = (builtin_run[0] / "report.html").resolve().as_uri()
+    clip = {}
+    for value in (25, 75):
+        dom = _chromium(tmp_path, "--dump-dom", f"{url}#slider={value}&method=path")
+        assert 'data-ready="1"' in dom
+        import re
+
+        found = re.findall(r'data-slider="(\d+)" data-method="(\w+)" data-clip-px="(\d+)"', dom)
+        assert len(found) == 2 and all(f[:2] == (str(value), "path") for f in found)
+        clip[value] = int(found[0][2])
+    # The stage is 320 px wide (16 px views enlarged 20x): the clip moves by half of it.
+    assert clip[75] - clip[25] == pytest.approx(160, abs=3)
+
+
+def test_report_is_self_contained(builtin_run):
+    html = (builtin_run[0] / "report.html").read_text()
+    assert 'type="range"' in html and "data:image/png;base64," in html
+    assert "http://" not in html and "https://" not in html and "<link" not in html
+
+
+def test_metrics_subtract_reference_noise():
+    rng = np.random.default_rng(0)
+    truth = np.full((32, 32, 3), 0.5)
+    h1, h2 = (truth + rng.normal(0, 0.1, truth.shape) for _ in range(2))
+    x = truth + rng.normal(0, 0.2, truth.shape)
+    e = metrics.view_errors(x, 0.5 * (h1 + h2), (h1, h2))
+    assert e["mse_raw"] == pytest.approx(0.04 + 0.005, rel=0.1)
+    assert e["mse"] == pytest.approx(0.04, rel=0.1)
+    assert metrics.speedup(0.04, 1.0, 0.01, 1.0) == {"speedup": 4.0, "mse_ratio": 4.0}
+
+
+def test_worst_region_finds_the_error():
+    ref = np.full((16, 16, 3), 0.5)
+    err = np.zeros_like(ref)
+    err[9:13, 2:6] = 1.0
+    assert metrics.worst_region([err], ref, 4) == (2, 9)
+
+
+def test_reference_key_and_check(tmp_path):
+    scene = tmp_path / "s.xml"
+    scene.write_text(SCENE_XML)
+    cam = Observer(name="cam", origin=(0.0, 0.0, 3.5), target=(0.0, 0.0, 0.0), width=16, height=16)
+    key = reference.job_key(str(scene), {}, [cam], 8)
+    scene.write_text(SCENE_XML.replace("12, 12, 12", "10, 10, 10"))
+    changed = reference.job_key(str(scene), {}, [cam], 8)
+    assert reference.job_hash(key) != reference.job_hash(changed)
+    img = {"cam": np.zeros((16, 16, 3), np.float32)}
+    ref = reference.Reference(img, None, {"key": key})
+    reference.check(ref, key, [cam])
+    with pytest.raises(MvptError, match="scene file changed"):
+        reference.check(ref, changed, [cam])
+    moved = Observer(
+        name="cam", origin=(0.0, 0.5, 3.5), target=(0.0, 0.0, 0.0), width=16, height=16
+    )
+    with pytest.raises(MvptError, match="has origin"):
+        reference.check(ref, reference.job_key(str(scene), {}, [moved], 8) | {
+            "scene_sha256": key["scene_sha256"]}, [moved])  # fmt: skip
