@@ -147,7 +147,7 @@ class CameraArray:
         d = left * d_local.x + up * d_local.y + fwd * d_local.z
         near = self._g(mi.Float, self.near, k)
         near_t = near / d_local.z
-        ray = mi.Ray3f(o + d * near_t, d, time=mi.Float(time))
+        ray = mi.Ray3f(o + d * near_t, d, time=dr.opaque(mi.Float, time))
         return ray
 
     # -- projection ------------------------------------------------------
