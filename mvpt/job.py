@@ -29,6 +29,10 @@ A job file looks like this (every key but ``scene`` is optional)::
     target = [0, 0, 0]
     fov = 40
 
+    [[animation]]                  # keyframed motion (see mvpt.scene.animation);
+    id = "cube-translating"        # also [[deform]] meshes and [[camera_path]] keys
+    keys = [ { t = 0.0 }, { t = 1.0, translate = [0.8, 0, 0] } ]
+
 Relative paths (``scene`` files and ``out``) are relative to the job file's
 folder.  Every mistake raises :class:`~mvpt.errors.MvptError` naming the key
 (``render.spq``, ``observers[1].fov``) and the file.
@@ -46,6 +50,7 @@ from typing import Any
 
 from .errors import MvptError
 from .observers import Observer, parse_rig, validate_observers
+from .scene.animation import Animation, parse_animation
 
 METHODS = ("independent", "multiview")
 #: MIS weights of the multi-view method (see mvpt.sharing.weights).
@@ -157,6 +162,9 @@ class Job:
     resolution: tuple[int, int] | None = None
     settings: RenderSettings = field(default_factory=RenderSettings)
     out: str | None = None
+    #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
+    #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
+    animation: Animation | None = None
 
     def with_overrides(self, **overrides: Any) -> Job:
         """A copy with every given non-None value replaced.
@@ -355,7 +363,19 @@ def _rekey(err: MvptError, key_prefix: str, source: str | None) -> MvptError:
 # Job files
 # ---------------------------------------------------------------------------
 
-TOP_KEYS = ("scene", "rig", "resolution", "out", "params", "render", "observers")
+TOP_KEYS = (
+    "scene",
+    "rig",
+    "resolution",
+    "out",
+    "params",
+    "render",
+    "observers",
+    "animation",
+    "deform",
+    "camera_path",
+)
+ANIMATION_KEYS = ("animation", "deform", "camera_path")
 RENDER_KEYS = (
     "method",
     "spp",
@@ -510,6 +530,11 @@ def load_job(path: str | Path) -> Job:
         if not isinstance(tables, list):
             raise _bad_type(tables, "an array of [[observers]] tables", "observers", source)
         job.observers = [_parse_observer(t, i, source) for i, t in enumerate(tables)]
+
+    if any(k in data for k in ANIMATION_KEYS):
+        job.animation = parse_animation(
+            {k: data[k] for k in ANIMATION_KEYS if k in data}, source, folder
+        )
 
     try:
         job.validate()

@@ -1,9 +1,10 @@
-"""Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json."""
+"""Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json, MP4."""
 
 from mvpt.io.contact import contact_sheet
 from mvpt.io.exr import read_exr, write_exr
 from mvpt.io.png import to_srgb8, write_png
 from mvpt.io.stats import read_stats, write_stats
+from mvpt.io.video import write_mp4
 
 __all__ = [
     "contact_sheet",
@@ -11,6 +12,7 @@ __all__ = [
     "read_stats",
     "to_srgb8",
     "write_exr",
+    "write_mp4",
     "write_png",
     "write_stats",
 ]

@@ -10,7 +10,9 @@ from mvpt.errors import MvptError
 from mvpt.io.png import to_srgb8
 
 
-def write_mp4(path: str | Path, frames: list[np.ndarray], fps: float, exposure: float = 0.0) -> Path:
+def write_mp4(
+    path: str | Path, frames: list[np.ndarray], fps: float, exposure: float = 0.0
+) -> Path:
     """Write linear HxWx3 frames as an sRGB H.264 MP4 at ``fps``; returns the path.
 
     H.264 with 4:2:0 chroma needs even sizes: an odd width or height is padded
@@ -26,8 +28,11 @@ def write_mp4(path: str | Path, frames: list[np.ndarray], fps: float, exposure: 
     shape = images[0].shape
     for i, im in enumerate(images):
         if im.shape != shape:
-            raise MvptError(f"frame {i} is {im.shape[1]}x{im.shape[0]}, frame 0 is "
-                            f"{shape[1]}x{shape[0]}; all frames need one size", source=str(path))
+            raise MvptError(
+                f"frame {i} is {im.shape[1]}x{im.shape[0]}, frame 0 is "
+                f"{shape[1]}x{shape[0]}; all frames need one size",
+                source=str(path),
+            )
     h, w = shape[:2]
     pad = ((0, h % 2), (0, w % 2), (0, 0))
     path = Path(path)

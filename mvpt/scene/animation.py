@@ -180,7 +180,9 @@ class Track:
         _check_increasing([k.t for k in self.keys], "keys[{i}].t")
         for i, k in enumerate(self.keys):
             if np.linalg.norm(np.asarray(k.rotate[:3], dtype=float)) == 0.0:
-                raise MvptError("rotation axis is zero; give e.g. [0, 1, 0, DEG]", key=f"keys[{i}].rotate")
+                raise MvptError(
+                    "rotation axis is zero; give e.g. [0, 1, 0, DEG]", key=f"keys[{i}].rotate"
+                )
 
     def transform(self, t: float, pivot=None) -> np.ndarray:
         """The 4x4 world-space transform at time ``t`` (constant outside the keys).
@@ -193,14 +195,19 @@ class Track:
         translate = _lerp(a.translate, b.translate, u)
         scale = _lerp(a.scale, b.scale, u)
         if self.interpolation == "slerp":
-            q = slerp(quaternion(a.rotate[:3], a.rotate[3]), quaternion(b.rotate[:3], b.rotate[3]), u)
+            q = slerp(
+                quaternion(a.rotate[:3], a.rotate[3]), quaternion(b.rotate[:3], b.rotate[3]), u
+            )
             rot = quaternion_matrix(q)
         else:
             axis = _lerp(a.rotate[:3], b.rotate[:3], u)
             if np.linalg.norm(axis) < 1e-12:  # opposite axes cancel halfway
                 axis = np.asarray(a.rotate[:3], dtype=np.float64)
             rot = axis_angle_matrix(axis, (1 - u) * a.rotate[3] + u * b.rotate[3])
-        p = np.asarray(self.pivot if self.pivot is not None else (pivot if pivot is not None else (0, 0, 0)), dtype=np.float64)
+        p = np.asarray(
+            self.pivot if self.pivot is not None else (pivot if pivot is not None else (0, 0, 0)),
+            dtype=np.float64,
+        )
         m = np.eye(4)
         m[:3, :3] = rot * scale[None, :]  # R S
         m[:3, 3] = p + translate - m[:3, :3] @ p
@@ -551,7 +558,9 @@ def parse_animation(
             p = Path(_as_str(f, f"{key}.files[{j}]", source)).expanduser()
             p = p if p.is_absolute() else folder / p
             if not p.is_file():
-                raise MvptError(f"mesh file {p} does not exist", key=f"{key}.files[{j}]", source=source)
+                raise MvptError(
+                    f"mesh file {p} does not exist", key=f"{key}.files[{j}]", source=source
+                )
             paths.append(str(p))
         seq = build(
             MeshSequence,

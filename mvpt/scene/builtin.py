@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from ..errors import MvptError
 from ..observers import Observer
+from .animation import Animation, Keyframe, Track
 
 
 @dataclass(frozen=True)
@@ -21,6 +22,8 @@ class BuiltinScene:
     description: str
     build: Callable[[], dict]
     camera: Observer
+    #: Builds the scene's animation (None: a static scene).
+    animation: Callable[[], Animation] | None = None
 
 
 CORNELL_CAMERA = Observer(
@@ -143,22 +146,44 @@ def cornell_glossy() -> dict:
 
 
 def cornell_moving_cubes() -> dict:
-    """The box with two glossy GGX cubes (static here; the animation work moves them)."""
+    """The box with two glossy GGX cubes; :func:`cornell_moving_cubes_animation` moves them.
+
+    Roughness from 0.5 down to 0.001: gold cube alpha 0.5, back wall alpha 0.05,
+    red plastic cube alpha 0.001.  The loaded pose is the pose at t = 0.
+    """
     import mitsuba as mi
 
     T = mi.ScalarTransform4f
     scene = _cornell_base(back_bsdf=_ggx_plastic(0.05, (0.6, 0.6, 0.6)))
     scene["cube-translating"] = {
         "type": "cube",
-        "to_world": T().translate([-0.45, -0.75, 0.1]).scale(0.25),
+        "to_world": T().translate([-0.6, -0.75, 0.5]).scale(0.25),
         "bsdf": _ggx_conductor(0.5, "Au"),
     }
     scene["cube-rotating"] = {
         "type": "cube",
-        "to_world": T().translate([0.4, -0.65, -0.2]).rotate([0, 1, 0], 30).scale(0.3),
+        "to_world": T().translate([0.4, -0.7, -0.2]).rotate([0, 1, 0], 30).scale(0.3),
         "bsdf": _ggx_plastic(0.001, (0.7, 0.2, 0.2)),
     }
     return scene
+
+
+def cornell_moving_cubes_animation() -> Animation:
+    """One second (24 frames at 24 fps): the gold cube crosses the box from x = -0.6
+    to x = 0.6 in front of the red cube, which turns 180 degrees about y (slerp)."""
+    return Animation(
+        tracks=(
+            Track(
+                "cube-translating",
+                (Keyframe(0.0), Keyframe(1.0, translate=(1.2, 0.0, 0.0))),
+            ),
+            Track(
+                "cube-rotating",
+                (Keyframe(0.0), Keyframe(1.0, rotate=(0.0, 1.0, 0.0, 180.0))),
+                interpolation="slerp",
+            ),
+        )
+    )
 
 
 BUILTIN_SCENES: dict[str, BuiltinScene] = {
@@ -178,9 +203,11 @@ BUILTIN_SCENES: dict[str, BuiltinScene] = {
         ),
         BuiltinScene(
             "cornell-moving-cubes",
-            "Cornell box with two glossy GGX cubes (roughness 0.5 and 0.001)",
+            "Cornell box with two glossy GGX cubes (roughness 0.5 and 0.001), "
+            "animated over t in [0, 1] (render with rig frames:24:24)",
             cornell_moving_cubes,
             CORNELL_CAMERA,
+            cornell_moving_cubes_animation,
         ),
     )
 }

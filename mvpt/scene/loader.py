@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import MvptError
 from ..observers import Observer
+from .animation import Animation
 from .builtin import BUILTIN_SCENES, get_builtin
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -44,6 +45,7 @@ class LoadedScene:
     scene: mi.Scene
     cameras: list[Observer]  # the built-in's camera, or one per XML <sensor>
     scene_dict: dict | None = None  # built-ins: the dict the scene was built from
+    animation: Animation | None = None  # built-ins: their animation (XML scenes: None)
 
 
 def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
@@ -59,8 +61,14 @@ def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
             raise MvptError(f"built-in scene {spec!r} takes no parameters", key="params")
         builtin = get_builtin(spec)
         scene_dict = builtin.build()
+        animation = builtin.animation() if builtin.animation else None
         return LoadedScene(
-            spec, f"builtin:{spec}", mi.load_dict(scene_dict), [builtin.camera], scene_dict
+            spec,
+            f"builtin:{spec}",
+            mi.load_dict(scene_dict),
+            [builtin.camera],
+            scene_dict,
+            animation,
         )
 
     path = Path(spec).expanduser()
