@@ -71,6 +71,7 @@ can hit it.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import hashlib
 import json
 import math
@@ -469,7 +470,7 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
         reuse = ref_spp
     else:
         ref_spp = spp_ladder(args.reference_factor * spp_ind)
-        reuse = 2 * ref_spp
+        reuse = 64 * ref_spp  # any cached reference with more spp will do
     factor = ref_spp / spp_ind if spp_ind else math.inf
     if factor < args.reference_factor:
         log(f"  note: reference has only {factor:.1f}x the independent spp (the correction helps)")
@@ -886,7 +887,12 @@ def render_markdown(data: dict) -> str:
             for r in ct["rows"]
         ]
         out.append(markdown_table(headers, rows))
-        out.append("\nPlot: `multiview-contributions.png`.\n")
+        smallest = min(ct["rows"], key=lambda r: r["observers"])
+        out.append(
+            "\nPer-path times of the small rigs are dominated by fixed per-kernel costs "
+            f"(K = {smallest['observers']}: {smallest.get('paths', 0):,} paths per render). "
+            "Plot: `multiview-contributions.png`.\n"
+        )
 
     bi = data.get("bias")
     if bi:
@@ -1002,8 +1008,9 @@ def plot_contributions(data: dict, path: Path) -> Path | None:
     a2.plot(k, [r["overhead_us_per_path"] for r in rows], "o-", label="sharing overhead")
     a2.plot(k, [r["multiview_us_per_path"] for r in rows], "s-", label="multi-view total")
     a2.plot(k, [r["independent_us_per_path"] for r in rows], "^-", label="independent total")
+    a2.set_yscale("log")
     a2.set_xlabel("observers K")
-    a2.set_ylabel("microseconds per path")
+    a2.set_ylabel("microseconds per path (log)")
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     fig.suptitle(
@@ -1016,8 +1023,27 @@ def plot_contributions(data: dict, path: Path) -> Path | None:
     return path
 
 
+#: Settings that must match for equal-time entries of one results file to be merged.
+EQUAL_TIME_KEYS = ("resolution", "seconds", "repeats", "max_depth", "reference_factor")
+
+
+def write_all(data: dict, args: argparse.Namespace, log) -> str:
+    """Write the JSON, Markdown and plots (all of ``data`` so far); returns the Markdown."""
+    md = render_markdown(data)
+    if not args.no_write:
+        stem = f"equal-time-{args.backend}"
+        write_json(args.out_dir / f"{stem}.json", data)
+        write_text(args.out_dir / f"{stem}.md", md)
+        plot_ratios(data, args.out_dir / f"{stem}.png")
+        plot_contributions(data, args.out_dir / "multiview-contributions.png")
+        log(f"  wrote {args.out_dir}/{stem}.json, .md, .png, multiview-contributions.png")
+    return md
+
+
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
+    # A crash in a kernel (SIGFPE, SIGSEGV) should at least say where it happened.
+    faulthandler.enable()
     variant = select_backend(args.backend)
     if not args.no_pass_sync:
         install_pass_sync()
@@ -1041,10 +1067,7 @@ def main(argv: list[str] | None = None) -> dict:
             data[part] = old[part]
 
     if "equal-time" in args.parts:
-        configs = []
-        for i, config in enumerate(args.configs):
-            configs.append(run_config(i, config, args, log))
-        data["equal_time"] = {
+        settings = {
             "resolution": args.resolution,
             "seconds": args.seconds,
             "repeats": args.repeats,
@@ -1052,23 +1075,26 @@ def main(argv: list[str] | None = None) -> dict:
             "reference_factor": args.reference_factor,
             "reference_spp_option": args.reference_spp,
             "reduced": args.resolution < FULL_RESOLUTION or args.seconds < FULL_SECONDS,
-            "configs": configs,
         }
+        # Configs of an earlier run with the same settings are kept (a subset can be rerun).
+        prev = data.get("equal_time") or {}
+        same = all(prev.get(k) == settings[k] for k in EQUAL_TIME_KEYS)
+        by_config = {e["config"]: e for e in prev.get("configs", [])} if same else {}
+        data["equal_time"] = {**settings, "configs": list(by_config.values())}
+        for i, config in enumerate(args.configs):
+            by_config[config] = run_config(i, config, args, log)
+            order = [c for c in DEFAULT_CONFIGS if c in by_config]
+            order += [c for c in by_config if c not in order]
+            data["equal_time"]["configs"] = [by_config[c] for c in order]
+            write_all(data, args, log)
     if "contributions" in args.parts:
         data["contributions"] = run_contributions(args, log)
+        write_all(data, args, log)
     if "bias" in args.parts:
         data["bias"] = run_bias(args, log)
     data["wall_seconds_last_run"] = time.perf_counter() - t_start
     data["timestamp"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-
-    md = render_markdown(data)
-    if not args.no_write:
-        stem = f"equal-time-{args.backend}"
-        write_json(json_path, data)
-        write_text(args.out_dir / f"{stem}.md", md)
-        plot_ratios(data, args.out_dir / f"{stem}.png")
-        plot_contributions(data, args.out_dir / "multiview-contributions.png")
-        log(f"wrote {json_path}, {stem}.md, {stem}.png, multiview-contributions.png")
+    md = write_all(data, args, log)
     print("\n" + md, flush=True)
     log(f"total {time.perf_counter() - t_start:.0f} s")
     return data

@@ -15,6 +15,7 @@ The CLI (:mod:`mvpt.cli`) is a thin layer over :func:`render`.
 from __future__ import annotations
 
 import contextlib
+import re
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,8 +36,18 @@ class RenderResult:
     #: Adaptive renders: {"samples": {name: (H, W)}, "error": {name: (H, W)}}.
     maps: dict | None = None
 
+    def save_movie(self, path: Path) -> Path | None:
+        """An MP4 of the frames, in order, for frame sequences; None otherwise."""
+        fps = _frame_rate(self.observers)
+        if fps is None:
+            return None
+        from .io import write_mp4
+
+        return write_mp4(path, [self.images[o.name] for o in self.observers], fps)
+
     def save(self, out_dir: str | Path) -> list[Path]:
-        """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png and OUT/stats.json."""
+        """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
+        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/."""
         from .io import contact_sheet, write_exr, write_png, write_stats
 
         out = Path(out_dir)
@@ -52,9 +63,20 @@ class RenderResult:
         stats_path = out / "stats.json"
         write_stats(stats_path, self.stats)
         written += [sheet, stats_path]
+        movie = self.save_movie(out / "movie.mp4")
+        if movie is not None:
+            written.append(movie)
         if self.maps:
             written += save_adaptive_maps(out / "adaptive", self.maps)
         return written
+
+
+def _frame_rate(observers: list[Observer]) -> float | None:
+    """Frames per second if the observers are the frames of one sequence (frames rig)."""
+    if len(observers) < 2 or not all(re.search(r"-frame\d{4}$", o.name) for o in observers):
+        return None
+    step = observers[1].t0 - observers[0].t0
+    return 1.0 / step if step > 0 else None
 
 
 def save_adaptive_maps(folder: Path, maps: dict) -> list[Path]:
@@ -85,7 +107,7 @@ def save_adaptive_maps(folder: Path, maps: dict) -> list[Path]:
     return written
 
 
-def resolve_observers(job: Job, cameras: list[Observer]) -> list[Observer]:
+def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list[Observer]:
     """Explicit observers, else the rig around the scene camera, else the scene cameras."""
     if job.observers:
         observers = list(job.observers)
@@ -95,7 +117,14 @@ def resolve_observers(job: Job, cameras: list[Observer]) -> list[Observer]:
                 "the scene has no camera: add a <sensor> to the XML file or give observers",
                 key="observers",
             )
-        observers = parse_rig(job.rig, cameras[0]) if job.rig else list(cameras)
+        path = None
+        if animation is not None and animation.camera is not None:
+            base = cameras[0]
+
+            def path(t):
+                return animation.camera.at(base, t)
+
+        observers = parse_rig(job.rig, cameras[0], path) if job.rig else list(cameras)
     if job.resolution is not None:
         w, h = job.resolution
         observers = [replace(o, width=w, height=h) for o in observers]
@@ -133,10 +162,14 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     from .scene.loader import load_scene
 
     loaded = load_scene(job.scene, job.params)
-    observers = resolve_observers(job, loaded.cameras)
+    # The job file's animation replaces the built-in scene's own.
+    animation = job.animation or loaded.animation
+    observers = resolve_observers(job, loaded.cameras, animation)
     show = (not settings.quiet) if progress is None else progress
     t_start = time.perf_counter()
-    images, stats = render_job(loaded.scene, observers, settings, progress=show)
+    images, stats = render_job(
+        loaded.scene, observers, settings, progress=show, animation=animation
+    )
     maps = stats.pop("_maps", None)
     seconds = time.perf_counter() - t_start
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)

@@ -272,6 +272,24 @@ def render(
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="No progress bar; only the summary line.")
     ] = False,
+    adaptive: Annotated[
+        bool | None,
+        typer.Option(
+            "--adaptive/--no-adaptive",
+            help="Adaptive sampling: two uniform pilot passes, then native samples where the"
+            " estimated error is (all views' pixels at once).  Stops at --spp (on average),"
+            " --time or --target-error.",
+        ),
+    ] = None,
+    target_error: Annotated[
+        float | None,
+        typer.Option(
+            "--target-error",
+            metavar="E",
+            help="With --adaptive: stop once the mean relative error estimate is below E"
+            " (e.g. 0.02).",
+        ),
+    ] = None,
     share: Annotated[
         bool | None,
         typer.Option(
@@ -343,6 +361,8 @@ def render(
             out=out,
             params=_parse_defines(define) or None,
             quiet=quiet or None,
+            adaptive=adaptive,
+            target_error=target_error,
         )
         study = {
             "share": share,

@@ -226,8 +226,12 @@ RIG_SYNTAX = {
 }
 
 
-def parse_rig(spec: str, base: Observer) -> list[Observer]:
-    """Build the observers of a rig spec such as ``grid:3x3:0.05`` around ``base``."""
+def parse_rig(spec: str, base: Observer, camera_path=None) -> list[Observer]:
+    """Build the observers of a rig spec such as ``grid:3x3:0.05`` around ``base``.
+
+    ``camera_path`` (a function of time returning an Observer pose) moves the
+    camera of a ``frames`` rig; other rigs ignore it.
+    """
     spec = spec.strip()
     kind, _, rest = spec.partition(":")
     args = rest.split(":") if rest else []
@@ -261,7 +265,7 @@ def parse_rig(spec: str, base: Observer) -> list[Observer]:
     if kind == "frames" and 1 <= len(args) <= 3:
         fps = num(args[1]) if len(args) > 1 else 24.0
         shutter = num(args[2]) if len(args) > 2 else 0.5
-        return rig_frames(base, num(args[0], int), fps, shutter)
+        return rig_frames(base, num(args[0], int), fps, shutter, camera_path=camera_path)
     if kind in RIG_SYNTAX:
         raise fail("wrong number of fields")
     raise fail(f"unknown rig {kind!r}")

@@ -68,3 +68,11 @@ else
     "$VENV/bin/python" -m pip install -e '.[dev]'
     touch "$STAMP"
 fi
+
+# 4. Chromium (Debian's package), for the headless-browser tests of the report that
+#    `mvpt compare` writes; without it those tests are skipped, so a failed install warns only.
+if command -v chromium >/dev/null; then
+    say "chromium present"
+else
+    ( apt_install chromium ) || say "warning: could not install chromium; the report's browser tests will be skipped"
+fi

@@ -205,7 +205,12 @@ def test_metrics_subtract_reference_noise():
     e = metrics.view_errors(x, 0.5 * (h1 + h2), (h1, h2))
     assert e["mse_raw"] == pytest.approx(0.04 + 0.005, rel=0.1)
     assert e["mse"] == pytest.approx(0.04, rel=0.1)
-    assert metrics.speedup(0.04, 1.0, 0.01, 1.0) == {"speedup": 4.0, "mse_ratio": 4.0}
+    base, better = {"mse": 0.04, "relmse": 0.1}, {"mse": 0.01, "relmse": 0.05}
+    assert metrics.speedup(base, 1.0, better, 2.0) == {
+        "speedup": 2.0,
+        "speedup_relmse": 1.0,
+        "mse_ratio": 4.0,
+    }
 
 
 def test_worst_region_finds_the_error():

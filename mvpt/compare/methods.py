@@ -48,7 +48,15 @@ def has_adaptive() -> bool:
 class MitsubaPath:
     """Mitsuba's ``path`` integrator with one sampler, for every observer."""
 
-    def __init__(self, scene, observers: list[Observer], sampler: str, max_depth: int, rr_depth):
+    def __init__(
+        self,
+        scene,
+        observers: list[Observer],
+        sampler: str,
+        max_depth: int,
+        rr_depth: int,
+        max_pass_spp: int = MAX_PASS_SPP,
+    ):
         import mitsuba as mi
 
         self.scene = scene
@@ -58,6 +66,7 @@ class MitsubaPath:
             {"type": "path", "max_depth": max_depth, "rr_depth": rr_depth}
         )
         self._sensors: dict = {}
+        self.max_pass_spp = max_pass_spp
 
     def _sensor(self, i: int, spp: int):
         """(sensor, the spp its sampler really takes) for observer i; cached."""
@@ -95,7 +104,7 @@ class MitsubaPath:
             elapsed = time.perf_counter() - t0
             if seconds is None:
                 break
-            if last < seconds / 32 and pass_spp < MAX_PASS_SPP:
+            if last < seconds / 32 and pass_spp < self.max_pass_spp:
                 pass_spp, last = 2 * pass_spp, 2 * last
             if elapsed + last > seconds:
                 break

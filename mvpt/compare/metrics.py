@@ -10,7 +10,9 @@ reference then shows as ``reference_noise_limited``).  Relative MSE is
 Speed-up of a method over Mitsuba's ``path``: with MSE ~ 1 / time, the time
 Mitsuba needs to reach the method's error, over the method's time:
 ``(mse_path * seconds_path) / (mse_method * seconds_method)``; at equal time
-this is the MSE ratio ``mse_path / mse_method`` (also reported).
+this is the MSE ratio ``mse_path / mse_method`` (also reported).  Linear MSE is
+dominated by the brightest pixels (the edges of lights seen directly), so the
+same ratio of relative MSE x time is reported too (``speedup_relmse``).
 """
 
 from __future__ import annotations
@@ -64,11 +66,19 @@ def overall(per_view: dict[str, dict], pixels: dict[str, int]) -> dict:
     return out
 
 
-def speedup(base_mse: float, base_s: float, mse: float, seconds: float) -> dict:
-    """Time-to-equal-quality speed-up (MSE x time ratio) and the plain MSE ratio."""
-    ratio = base_mse / mse if mse > 0 else float("inf")
-    denom = mse * seconds
-    return {"speedup": base_mse * base_s / denom if denom > 0 else float("inf"), "mse_ratio": ratio}
+def speedup(base: dict, base_s: float, errors: dict, seconds: float) -> dict:
+    """Time-to-equal-quality speed-ups over ``base`` (errors with ``mse`` and ``relmse``):
+    ``speedup`` from MSE x time, ``speedup_relmse`` from relative MSE x time, and the
+    plain ``mse_ratio``."""
+
+    def ratio(a: float, b: float) -> float:
+        return a / b if b > 0 else float("inf")
+
+    return {
+        "speedup": ratio(base["mse"] * base_s, errors["mse"] * seconds),
+        "speedup_relmse": ratio(base["relmse"] * base_s, errors["relmse"] * seconds),
+        "mse_ratio": ratio(base["mse"], errors["mse"]),
+    }
 
 
 def crop_size(width: int, height: int) -> int:

@@ -137,10 +137,11 @@ def _view(s: dict, o, images: dict, ref: np.ndarray) -> str:
             f"{v['per_view'][o.name]['rmse']:.4g}",
             f"{v['per_view'][o.name]['relmse']:.4g}",
             f"{v['per_view'][o.name]['speedup']:.2f}",
+            f"{v['per_view'][o.name]['speedup_relmse']:.2f}",
         ]
         for v in methods.values()
     ]
-    table = _table(["method", "spp", "RMSE", "relMSE", "speed-up vs path"], rows)
+    table = _table(["method", "spp", "RMSE", "relMSE", "speed-up (MSE)", "speed-up (relMSE)"], rows)
     return f"""<section class="view" id="view-{escape(o.name)}"><h3>{escape(o.name)}</h3>
 <div class="cmp" data-view="{escape(o.name)}"><div class="controls"><label>method
 <select>{options}</select></label> <input class="slider" type="range" min="0" max="100" value="50"
@@ -185,11 +186,22 @@ def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
     """The whole report as one HTML string."""
     rows = [
         [v["label"], f"{v['seconds']:.2f}", f"{v['spp_mean']:.0f}", f"{v['rmse']:.4g}",
-         f"{v['relmse']:.4g}", f"{v['mse_ratio']:.2f}", f"{v['speedup']:.2f}"]
+         f"{v['relmse']:.4g}", f"{v['mse_ratio']:.2f}", f"{v['speedup']:.2f}",
+         f"{v['speedup_relmse']:.2f}"]
         for v in s["methods"].values()
     ]  # fmt: skip
     overall = _table(
-        ["method", "seconds", "spp/view", "RMSE", "relMSE", "MSE ratio", "speed-up"], rows
+        [
+            "method",
+            "seconds",
+            "spp/view",
+            "RMSE",
+            "relMSE",
+            "MSE ratio",
+            "speed-up (MSE)",
+            "speed-up (relMSE)",
+        ],
+        rows,
     )
     plots = "".join(f'<img src="{file_uri(out / p)}" alt="{p}"> ' for p in s.get("plots", []))
     ref = s["reference"]
@@ -202,7 +214,8 @@ def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
 {escape(s["variant"])}.
 Reference: {escape(ref["source"])}, {ref["spp"] or 0:.0f} spp. Mitsuba <code>path</code> sampler:
 {escape(s["mitsuba_sampler"])}. Speed-up = time-to-equal-quality ratio over Mitsuba's path
-((MSE x seconds) of path / of the method).</p>{notes}
+((MSE x seconds) of path / of the method; the relMSE column uses relative MSE, which the
+edges of directly seen lights do not dominate).</p>{notes}
 <h2>Overall</h2>{overall}<h2>Plots</h2>{plots}{_stats(s)}<h2>Views</h2>{views}
 <script>{JS}</script></body></html>
 """

@@ -97,8 +97,10 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     """Run the comparison; writes into ``options.out`` and returns the summary dict."""
     settings = job.settings.validate()
     seconds = options.seconds if options.seconds is not None else settings.time
-    if seconds is None or not seconds > 0:
+    if seconds is None:
         raise MvptError("give the equal time budget in seconds, e.g. --time 10", key="--time")
+    if not seconds > 0:
+        raise MvptError(f"must be > 0 seconds, got {seconds:g}", key="--time")
     if options.reference_spp is not None and options.reference_spp < 2:
         raise MvptError("must be >= 2 (two halves)", key="--reference-spp")
     if not options.reference_factor > 0:

@@ -38,7 +38,7 @@ def build(
             b = base["per_view"][view]
             per_view[view] = {
                 **e,
-                **metrics.speedup(b["mse"], base_run.seconds, e["mse"], run.seconds),
+                **metrics.speedup(b, base_run.seconds, e, run.seconds),
             }
         label = labels.get(name, name) + (f" ({best_sampler})" if name == "path" else "")
         methods[name] = {
@@ -46,9 +46,7 @@ def build(
             "seconds": run.seconds,
             "spp_mean": float(np.mean(list(run.spp.values()))),
             **ev["overall"],
-            **metrics.speedup(
-                base["overall"]["mse"], base_run.seconds, ev["overall"]["mse"], run.seconds
-            ),
+            **metrics.speedup(base["overall"], base_run.seconds, ev["overall"], run.seconds),
             "per_view": per_view,
             "curve": _curve(budgets, method_runs, evals[name]),
             "stats": {k: run.stats[k] for k in stat_keys if k in run.stats},
@@ -95,14 +93,22 @@ def headline_row(s: dict) -> str:
         f"{w}x{h}",
         f"{s['time']:g}",
         f"{m['path']['rmse']:.4g} ({s['mitsuba_sampler']})",
-        *(f"{m[k]['rmse']:.4g} / {m[k]['speedup']:.2f}x" for k in m if k != "path"),
+        *(
+            f"{m[k]['rmse']:.4g} / {m[k]['speedup']:.2f}x / {m[k]['speedup_relmse']:.2f}x"
+            for k in m
+            if k != "path"
+        ),
         _fmt(m.get("multiview", {}).get("stats", {}).get("contributions_per_path"), ".2f"),
     ]
     return "| " + " | ".join(cells) + " |"
 
 
 def headline_header(s: dict) -> str:
-    ours = [f"{s['methods'][k]['label']}: RMSE / speed-up" for k in s["methods"] if k != "path"]
+    ours = [
+        f"{s['methods'][k]['label']}: RMSE / speed-up (MSE) / (relMSE)"
+        for k in s["methods"]
+        if k != "path"
+    ]
     cols = ["scene", "views", "resolution", "S [s]", "Mitsuba path RMSE", *ours, "contrib./path"]
     return "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols)
 
@@ -123,15 +129,18 @@ def markdown(s: dict) -> str:
         + ", ".join(f"{k} RMSE {v['rmse']:.4g}" for k, v in s["mitsuba_sampler_trial"].items())
         + ").",
         "Speed-up = (MSE x seconds of path) / (MSE x seconds of the method): the time-to-equal-"
-        "quality ratio when MSE ~ 1/time.",
+        "quality ratio when MSE ~ 1/time; (relMSE) is the same with relative MSE, which the"
+        " bright edges of directly seen lights do not dominate.",
         "",
-        "| method | seconds | spp/view | RMSE | relMSE | MSE ratio | speed-up |",
-        "|---|---|---|---|---|---|---|",
+        "| method | seconds | spp/view | RMSE | relMSE | MSE ratio | speed-up (MSE) |"
+        " speed-up (relMSE) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for v in m.values():
         lines.append(
             f"| {v['label']} | {v['seconds']:.2f} | {v['spp_mean']:.0f} | {v['rmse']:.4g} |"
             f" {v['relmse']:.4g} | {v['mse_ratio']:.2f} | {v['speedup']:.2f} |"
+            f" {v['speedup_relmse']:.2f} |"
         )
     lines += ["", "| view | " + " | ".join(f"{v['label']} RMSE" for v in m.values()) + " |"]
     lines.append("|---|" + "---|" * len(m))

@@ -136,7 +136,7 @@ class Renderer:
                     error = float(np.mean(self.relative_error()))
                     self.errors.append(error)
                 if bar is not None:
-                    spp_now = self.halves[0].spp + self.halves[1].spp
+                    spp_now = self.sample_map.total.sum() / self.cameras.pixel_total
                     text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
                     done = min(elapsed, budget) if self.timed else pass_index
                     bar.update(task, completed=done, description=text)

@@ -152,7 +152,9 @@ def render_chunk(
         rho_l = sh.si.bsdf().pdf(ctx, sh.si, w_l, glossy & ~sh.native)
         p_sel *= p_material(rho_l, rho_kk, alpha_k, mode_k)
     rng = mi.PCG32(
-        size=P * K, initstate=mi.UInt64(seed), initseq=mi.UInt64(dr.arange(mi.UInt32, P * K))
+        size=P * K,
+        initstate=dr.opaque(mi.UInt64, seed),
+        initseq=mi.UInt64(dr.arange(mi.UInt32, P * K)),
     )
     selected = sh.native | (vis & ~sh.native & (rng.next_float32() < p_sel))
 

@@ -65,6 +65,9 @@ def native_samples(
     cameras: CameraArray, sampler: mi.Sampler, spp: int, start: int, count: int, seed: int
 ) -> NativeSamples:
     """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples."""
+    # The sampler stratifies over the spp consecutive lanes of a pixel only if
+    # told how many there are (as Mitsuba's own render does).
+    sampler.set_samples_per_wavefront(spp)
     sampler.seed(dr.opaque(mi.UInt32, seed), count)
     lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
     pixel = lane // dr.opaque(mi.UInt32, spp)
@@ -88,6 +91,7 @@ def mapped_samples(
 
     The sampler must not assume a fixed count per pixel (use ``independent``).
     """
+    sampler.set_samples_per_wavefront(1)
     sampler.seed(dr.opaque(mi.UInt32, seed), count)
     lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
     n = dr.width(cumulative)
