@@ -35,9 +35,12 @@ def _sliding_quad():
     scene = mi.load_dict(
         {
             "type": "scene",
+            # A mesh (a very flat cube), so that moving it rewrites vertex arrays:
+            # shapes moved through to_world (rectangle, sphere) are baked into
+            # the kernels and would recompile them at every time step.
             "quad": {
-                "type": "rectangle",
-                "to_world": T().translate([-0.5, 0, 0]).scale(HALF),
+                "type": "cube",
+                "to_world": T().translate([-0.5, 0, 0]).scale([HALF, HALF, 1e-4]),
                 "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0, 0, 0]}},
                 "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [RADIANCE] * 3}},
             },

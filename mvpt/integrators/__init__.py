@@ -95,6 +95,8 @@ class Renderer:
             self.max_lanes = max(self.spp_pass, settings.wavefront_size // len(observers))
         self.sample_map = SampleMap(self.cameras)
         self.errors: list[float] = []
+        #: Wall time of the adaptive sampler itself (error estimates, maps).
+        self.sampler_seconds = 0.0
         self.pixels_per_view = np.array([o.pixel_count for o in observers])
         # Adaptive and motion passes have varying counts per pixel: the
         # independent sampler fits them (Mitsuba's stratified samplers do not).
@@ -133,8 +135,10 @@ class Renderer:
                 elapsed = time.perf_counter() - t0
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
+                    t_err = time.perf_counter()
                     error = float(np.mean(self.relative_error()))
                     self.errors.append(error)
+                    self.sampler_seconds += time.perf_counter() - t_err
                 if bar is not None:
                     spp_now = self.sample_map.total.sum() / self.cameras.pixel_total
                     text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
@@ -158,7 +162,9 @@ class Renderer:
         film = self.halves[pass_index % 2]
         mapped = self.adaptive and pass_index >= PILOT_PASSES
         if mapped:
+            t_map = time.perf_counter()
             self.sample_map.set_from_error(self.relative_error(), self.spp_pass)
+            self.sampler_seconds += time.perf_counter() - t_map
         if self.motion:
             rng = np.random.default_rng([self.settings.seed, pass_index])
             steps = time_steps(self.observers, self.n_steps, rng, self.broken_time)
@@ -253,6 +259,7 @@ class Renderer:
             stats["adaptive_sampling"] = {
                 "errors_per_pass": self.errors,
                 "pilot_passes": PILOT_PASSES,
+                "sampler_seconds": self.sampler_seconds,
             }
             stats["_maps"] = {
                 "samples": per_view_spp,
