@@ -219,7 +219,15 @@ class Renderer:
         return chunk_seed(self.settings.seed, pass_index, chunk_index + 7919 * step_index)
 
     def render_chunk(self, film, sampler, samples, seed, density_map, step) -> None:
-        if self.settings.method == "multiview":
+        # A time at which at most one observer is open has nobody to share with:
+        # the multi-view method is then exactly path tracing, at its cost.
+        alone = step is not None and int(step.open_host.sum()) <= 1 and not self.broken_time
+        if self.settings.method == "multiview" and alone:
+            for key in (*multiview.STAT_KEYS, "shared_outside_shutter"):
+                self.stats.setdefault(key, 0)
+            self.stats.setdefault("seconds_split", dict.fromkeys(multiview.TIME_KEYS, 0.0))
+            self.stats["contributions"] += samples.count  # each path reaches its own view
+        if self.settings.method == "multiview" and not alone:
             multiview.render_chunk(
                 self.scene,
                 self.cameras,
