@@ -125,6 +125,13 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     if options.adaptive and not adaptive:
         notes.append("--adaptive: the adaptive multi-view method is not available yet")
         log("mvpt: note: " + notes[-1])
+    animation = job.animation or loaded.animation
+    if animation is not None and not animation.is_static:
+        notes.append(
+            "the scene is animated; Mitsuba's path cannot replay mvpt's keyframes, so every"
+            " method is compared on the scene as loaded (no motion)"
+        )
+        log("mvpt: note: " + notes[-1])
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 
