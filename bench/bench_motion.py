@@ -1,0 +1,367 @@
+"""Motion: the independent method against the multi-view method on an animation.
+
+cornell-moving-cubes (two cubes moving over t in [0, 1]) seen through the rig
+``frames:8:24:SHUTTER``: 8 frames of the scene camera, frame i open over
+[i/24, (i + SHUTTER)/24].  For SHUTTER > 1 the exposures of neighbouring
+frames overlap and the multi-view method can share a path with every frame
+whose shutter is open at the path's time; for SHUTTER <= 1 it shares nothing
+(each time is seen by one frame only), so it should be no better than the
+independent method there.
+
+For each shutter fraction (``--shutters``, default 0.5 1 2 4) both methods
+render the same observers for the same wall time (``RenderSettings(time=S)``,
+``--seconds``, default 12 s) with the ``independent`` sampler (motion passes
+use it anyway: their counts per pixel vary with the open frames), after one
+untimed warm-up each (it includes JIT compilation).  The order of the two
+timed renders flips per fraction.  Every ``render_job`` gets the scene's
+animation.
+
+Reference per fraction: a long independent render in TWO halves with
+different seeds, ``RenderSettings(spp=N)`` each half N/2, N the smallest
+multiple of 8 >= ``--reference-factor`` (6) x the spp the timed independent
+render reached (or ``--reference-spp``); cached in ``bench/cache/`` as
+``.npz`` keyed by a hash of the config.  The MSE is corrected by the
+reference's noise as in ``bench_equal_time.py``:
+``mean((x - ref)^2) - mean((h1 - h2)^2) / 4``; the relative MSE likewise
+(approximately).
+
+Reported per fraction: the spp each method reached, the corrected MSE and
+relMSE ratios independent / multi-view (the time-to-equal-quality speed-up;
+target >= 1.5 at SHUTTER = 2), the multi-view contributions per path,
+``shared_outside_shutter`` (must be 0: no path is shared with a frame whose
+shutter is closed at its time) and the share of each render's wall time spent
+setting the geometry to the time steps.  Results:
+``bench/results/motion-<backend>.json`` and ``.md``.
+
+    .venv/bin/python bench/bench_motion.py
+    .venv/bin/python bench/bench_motion.py --seconds 6 --resolution 48 --shutters 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import faulthandler
+import hashlib
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from bench_equal_time import _e, _fmt, image_metrics, ratio
+from common import (
+    BENCH_DIR,
+    RESULTS_DIR,
+    machine_info,
+    markdown_table,
+    peak_rss_mib,
+    select_backend,
+    timed,
+    write_json,
+    write_text,
+)
+
+CACHE_DIR = BENCH_DIR / "cache"
+SCENE = "cornell-moving-cubes"
+FRAMES, FPS = 8, 24
+SAMPLER = "independent"
+DEFAULT_SHUTTERS = (0.5, 1.0, 2.0, 4.0)
+TARGET_SHUTTER, TARGET_RATIO = 2.0, 1.5
+METHODS = ("independent", "multiview")
+WARMUP_SEED = 10_000
+WARMUP_TIME = 1e-6  # one pass
+REFERENCE_SEEDS = (2_000_001, 2_000_002)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description="Equal-time comparison of the two methods on an animation (motion blur).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
+    p.add_argument("--shutters", nargs="+", type=float, default=list(DEFAULT_SHUTTERS))
+    p.add_argument("--resolution", type=int, default=64, help="width = height of each frame")
+    p.add_argument("--seconds", type=float, default=12.0, help="time budget per method")
+    p.add_argument("--max-depth", type=int, default=8)
+    p.add_argument("--reference-factor", type=float, default=6.0)
+    p.add_argument("--reference-spp", type=int, default=None, help="total of both halves")
+    p.add_argument("--no-cache", action="store_true")
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p.add_argument("--no-write", action="store_true")
+    args = p.parse_args(argv)
+    if args.seconds <= 0:
+        p.error("--seconds must be > 0")
+    if any(not s > 0 for s in args.shutters):
+        p.error("shutter fractions must be > 0")
+    return args
+
+
+def load(shutter: float, resolution: int):
+    import mitsuba as mi
+
+    from mvpt.observers import parse_rig
+    from mvpt.scene.builtin import get_builtin
+
+    builtin = get_builtin(SCENE)
+    scene = mi.load_dict(builtin.build())
+    base = replace(builtin.camera, width=resolution, height=resolution)
+    observers = parse_rig(f"frames:{FRAMES}:{FPS}:{shutter:g}", base)
+    return builtin, scene, observers
+
+
+def render(builtin, scene, observers, **settings) -> dict:
+    from mvpt.integrators import render_job
+    from mvpt.job import RenderSettings
+
+    s = RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
+    seconds, (images, stats) = timed(
+        lambda: render_job(scene, observers, s, animation=builtin.animation())
+    )
+    stack = np.stack([images[o.name] for o in observers])
+    spp = float(np.mean(list(stats["spp"].values()))) if stats.get("spp") else 0.0
+    return {"images": stack, "stats": stats, "seconds": seconds, "spp": spp}
+
+
+def reference_key(shutter: float, resolution: int, spp: int, max_depth: int) -> dict:
+    import mvpt
+
+    return {
+        "benchmark": "motion",
+        "scene": SCENE,
+        "rig": f"frames:{FRAMES}:{FPS}:{shutter:g}",
+        "resolution": resolution,
+        "spp": spp,
+        "max_depth": max_depth,
+        "sampler": SAMPLER,
+        "seeds": list(REFERENCE_SEEDS),
+        "mvpt": mvpt.__version__,
+    }
+
+
+def reference_path(key: dict) -> Path:
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return CACHE_DIR / f"reference-motion-{digest}.npz"
+
+
+def get_reference(builtin, scene, observers, key: dict, no_cache: bool, log) -> dict:
+    path = reference_path(key)
+    if not no_cache and path.exists():
+        try:
+            with np.load(path) as z:
+                meta = json.loads(str(z["meta"]))
+                if meta.get("key") == key:
+                    log(f"  reference: cached ({path.name})")
+                    return {"h1": z["h1"], "h2": z["h2"], **meta, "cached": True}
+        except (OSError, ValueError, KeyError):
+            pass
+    half = key["spp"] // 2
+    log(f"  reference: rendering 2 x {half} spp ...")
+    halves, seconds, spp = [], 0.0, 0.0
+    for seed in REFERENCE_SEEDS:
+        r = render(
+            builtin, scene, observers, method="independent", spp=half,
+            max_depth=key["max_depth"], seed=seed,
+        )  # fmt: skip
+        halves.append(r["images"])
+        seconds += r["seconds"]
+        spp += r["spp"]
+    log(f"  reference: {spp:.0f} spp took {seconds:.1f} s")
+    meta = {"key": key, "spp_actual": spp, "seconds": seconds}
+    if not no_cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, h1=halves[0], h2=halves[1], meta=json.dumps(meta))
+    return {"h1": halves[0], "h2": halves[1], **meta, "cached": False}
+
+
+def run_shutter(index: int, shutter: float, args, log) -> dict:
+    builtin, scene, observers = load(shutter, args.resolution)
+    log(f"shutter {shutter:g}: {len(observers)} frames at {args.resolution}^2, {args.seconds:g} s")
+    common = {"max_depth": args.max_depth}
+    warmup = {}
+    for method in METHODS:
+        r = render(builtin, scene, observers, method=method, time=WARMUP_TIME, seed=WARMUP_SEED,
+                   **common)  # fmt: skip
+        warmup[method] = r["seconds"]
+        log(f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.1f} spp)")
+    runs = {}
+    order = METHODS if index % 2 == 0 else METHODS[::-1]
+    for method in order:
+        r = render(
+            builtin, scene, observers, method=method, time=args.seconds, seed=index, **common
+        )
+        runs[method] = r
+        log(f"  {method:11s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
+
+    spp_ind = runs["independent"]["spp"]
+    want = args.reference_spp or args.reference_factor * spp_ind
+    ref_spp = max(8, 8 * math.ceil(want / 8))
+    ref = get_reference(
+        builtin, scene, observers,
+        reference_key(shutter, args.resolution, ref_spp, args.max_depth), args.no_cache, log,
+    )  # fmt: skip
+
+    methods = {}
+    for method in METHODS:
+        r = runs[method]
+        m = image_metrics(r["images"], ref)
+        st = r["stats"]
+        geo = float(st.get("seconds_setting_geometry", 0.0))
+        methods[method] = {
+            **{k: v for k, v in m.items() if k != "per_view"},
+            "spp": r["spp"],
+            "spp_per_frame": st.get("spp"),
+            "seconds": r["seconds"],
+            "warmup_s": warmup[method],
+            "passes": st.get("passes"),
+            "time_steps_per_pass": st.get("time_steps_per_pass"),
+            "seconds_setting_geometry": geo,
+            "geometry_share": geo / r["seconds"] if r["seconds"] else None,
+            "contributions_per_path": st.get("contributions_per_path"),
+            "shared_outside_shutter": st.get("shared_outside_shutter"),
+            "kept_by_roulette": st.get("kept_by_roulette"),
+            "nonfinite_samples": st.get("nonfinite_samples"),
+        }
+    ind, mv = methods["independent"], methods["multiview"]
+    ratios = {k: ratio(ind[k], mv[k]) for k in ("mse", "relmse", "mse_raw", "relmse_raw")}
+    entry = {
+        "shutter": shutter,
+        "rig": f"frames:{FRAMES}:{FPS}:{shutter:g}",
+        "observers": len(observers),
+        "independent": ind,
+        "multiview": mv,
+        "ratios": ratios,
+        "target": TARGET_RATIO if shutter == TARGET_SHUTTER else None,
+        "reference": {
+            "spp": ref["spp_actual"],
+            "spp_over_independent": ref["spp_actual"] / spp_ind if spp_ind else None,
+            "seconds": ref["seconds"],
+            "cached": ref["cached"],
+            "ref_var_over_multiview_mse_raw": mv["mse_ref_var"] / mv["mse_raw"]
+            if mv["mse_raw"]
+            else None,
+        },
+        "peak_rss_mib": peak_rss_mib(),
+    }
+    if entry["target"] is not None and ratios["mse"] is not None:
+        entry["target_met"] = ratios["mse"] >= entry["target"]
+    log(
+        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {_fmt(ratios['mse'])}, relMSE "
+        f"ratio {_fmt(ratios['relmse'])}, contrib/path {mv['contributions_per_path']}, "
+        f"outside shutter {mv['shared_outside_shutter']}"
+    )
+    return entry
+
+
+def render_markdown(data: dict) -> str:
+    m = data["machine"]
+    out = [
+        f"### Motion: independent vs multi-view, {data['backend']} ({m['variant']})\n\n",
+        f"{SCENE}, rig `frames:{FRAMES}:{FPS}:SHUTTER`, {data['resolution']}x"
+        f"{data['resolution']} per frame, {data['seconds']:g} s per method (after an untimed "
+        f"warm-up), sampler `{SAMPLER}`, max depth {data['max_depth']}. Reference: independent, "
+        f"two halves with different seeds, about {data['reference_factor']:g} x the "
+        "independent spp. MSE corrected: `mean((x-ref)^2) - mean((h1-h2)^2)/4`, mean over "
+        "the frames. Ratio = independent / multi-view (> 1: multi-view better). "
+        f"Target: MSE ratio >= {TARGET_RATIO:g} at SHUTTER = {TARGET_SHUTTER:g}. "
+        "Geometry share = seconds setting the geometry / wall time of that render.\n\n",
+    ]
+    headers = [
+        "shutter",
+        "spp ind",
+        "spp mv",
+        "s ind / mv",
+        "MSE ratio",
+        "relMSE ratio",
+        "MSE ratio (raw)",
+        "contrib. / path",
+        "shared outside shutter",
+        "geometry share ind / mv",
+        "target",
+    ]
+    rows = []
+    for e in data["shutters"]:
+        ind, mv, r = e["independent"], e["multiview"], e["ratios"]
+        tgt = "—"
+        if e["target"] is not None:
+            tgt = f">= {e['target']:g}: " + ("met" if e.get("target_met") else "NOT met")
+        rows.append(
+            [
+                f"{e['shutter']:g}",
+                f"{ind['spp']:.1f}",
+                f"{mv['spp']:.1f}",
+                f"{ind['seconds']:.1f} / {mv['seconds']:.1f}",
+                _fmt(r["mse"]),
+                _fmt(r["relmse"]),
+                _fmt(r["mse_raw"]),
+                _fmt(mv["contributions_per_path"]),
+                str(mv["shared_outside_shutter"]),
+                f"{100 * ind['geometry_share']:.1f} % / {100 * mv['geometry_share']:.1f} %",
+                tgt,
+            ]
+        )
+    out.append(markdown_table(headers, rows))
+    out.append("\nAbsolute values and references:\n\n")
+    headers = ["shutter", "method", "MSE raw", "ref var", "MSE corr.", "relMSE corr.",
+               "ref spp", "ref s", "cached"]  # fmt: skip
+    rows = []
+    for e in data["shutters"]:
+        for method in METHODS:
+            x = e[method]
+            rows.append(
+                [
+                    f"{e['shutter']:g}", method, _e(x["mse_raw"]), _e(x["mse_ref_var"]),
+                    _e(x["mse"]), _e(x["relmse"]), f"{e['reference']['spp']:.0f}",
+                    f"{e['reference']['seconds']:.1f}", "yes" if e["reference"]["cached"] else "no",
+                ]
+            )  # fmt: skip
+    out.append(markdown_table(headers, rows))
+    out.append(
+        f"\nMachine: {m['cpu_count']} CPUs ({m['drjit_threads']} Dr.Jit threads), "
+        f"{m['platform']}, Python {m['python']}, Mitsuba {m['mitsuba']}, Dr.Jit {m['drjit']}"
+        + (f", GPU {m['gpu']}" if m.get("gpu") else "")
+        + ".\n"
+    )
+    return "".join(out)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    faulthandler.enable()
+    variant = select_backend(args.backend)
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+
+    t_start = time.perf_counter()
+    data = {
+        "benchmark": "motion",
+        "backend": args.backend,
+        "variant": variant,
+        "scene": SCENE,
+        "frames": FRAMES,
+        "fps": FPS,
+        "sampler": SAMPLER,
+        "resolution": args.resolution,
+        "seconds": args.seconds,
+        "max_depth": args.max_depth,
+        "reference_factor": args.reference_factor,
+        "machine": machine_info(variant),
+        "shutters": [],
+    }
+    stem = f"motion-{args.backend}"
+    for i, shutter in enumerate(args.shutters):
+        data["shutters"].append(run_shutter(i, shutter, args, log))
+        data["wall_seconds"] = time.perf_counter() - t_start
+        data["timestamp"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        if not args.no_write:
+            write_json(args.out_dir / f"{stem}.json", data)
+            write_text(args.out_dir / f"{stem}.md", render_markdown(data))
+    md = render_markdown(data)
+    print("\n" + md, flush=True)
+    log(f"total {time.perf_counter() - t_start:.0f} s")
+    return data
+
+
+if __name__ == "__main__":
+    main()
