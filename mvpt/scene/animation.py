@@ -43,6 +43,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -363,6 +364,13 @@ class BoundAnimation:
                         key=f"animation[{i}].id",
                     )
                 self._to_world[tr.id] = mi.Transform4f(self.params[f"{tr.id}.to_world"])
+                # Dr.Jit bakes such a shape's transform into the kernels: every
+                # time step then recompiles them (measured: 40x slower than a mesh).
+                warnings.warn(
+                    f"shape {tr.id!r} moves through its to_world transform, which recompiles "
+                    "the kernels at every time step; a mesh (obj, ply, cube) moves fast",
+                    stacklevel=2,
+                )
 
         for i, seq in enumerate(animation.meshes):
             shape(seq.id, f"deform[{i}].id")
