@@ -272,7 +272,15 @@ def render_demo(
     side = np.concatenate(
         [to_srgb8(independent.images[centre]), to_srgb8(multiview.images[centre])], axis=1
     )
-    Image.fromarray(side).save(out / "comparison.png")
+    picture = Image.fromarray(side)
+    from PIL import ImageDraw
+
+    draw = ImageDraw.Draw(picture)
+    width = side.shape[1] // 2
+    for i, (label, result) in enumerate((("independent", independent), ("multi-view", multiview))):
+        spp = result.stats["spp"][centre]
+        draw.text((i * width + 6, 4), f"{label}, {seconds:g} s, {spp:.0f} spp", fill=(255, 255, 0))
+    picture.save(out / "comparison.png")
     lines = [
         f"# Equal-time comparison: cornell-box, grid:3x3:0.05, 256x256, {seconds:g} s per method",
         "",
