@@ -11,6 +11,7 @@ Call :func:`set_backend` once, before any other mvpt module touches Mitsuba.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import re
@@ -128,6 +129,22 @@ def set_backend(backend: str | None = None) -> str:
 
 def current_variant() -> str | None:
     return _selected
+
+
+@contextlib.contextmanager
+def mitsuba_warnings_off():
+    """Silence Mitsuba's warnings (e.g. "Sample count rounded up to 35") inside the block.
+
+    For plugins whose adjustments mvpt reads back and reports itself.
+    """
+    import mitsuba as mi
+
+    level = mi.log_level()
+    mi.set_log_level(mi.LogLevel.Error)
+    try:
+        yield
+    finally:
+        mi.set_log_level(level)
 
 
 def _main() -> None:  # pragma: no cover - debugging aid: python -m mvpt.backend

@@ -72,10 +72,12 @@ class MitsubaPath:
         """(sensor, the spp its sampler really takes) for observer i; cached."""
         import mitsuba as mi
 
+        from ..backend import mitsuba_warnings_off
         from ..camera import sensor_dict
 
         if (i, spp) not in self._sensors:
-            sensor = mi.load_dict(sensor_dict(self.observers[i], spp, self.sampler))
+            with mitsuba_warnings_off():  # the rounded spp is read back below
+                sensor = mi.load_dict(sensor_dict(self.observers[i], spp, self.sampler))
             self._sensors[(i, spp)] = (sensor, int(sensor.sampler().sample_count()))
         return self._sensors[(i, spp)]
 

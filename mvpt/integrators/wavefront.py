@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
 
 SAMPLER_DIMENSION_HINT = "independent, stratified, multijitter, orthogonal or ldsampler"
@@ -24,12 +25,8 @@ SAMPLER_DIMENSION_HINT = "independent, stratified, multijitter, orthogonal or ld
 def make_sampler(name: str, spp: int) -> mi.Sampler:
     """A Mitsuba sampler; multijitter and ldsampler round spp to a count they can
     stratify (the caller reads it back with ``sample_count()``)."""
-    level = mi.log_level()
-    mi.set_log_level(mi.LogLevel.Error)  # silence "Sample count rounded up to ..."
-    try:
+    with mitsuba_warnings_off():
         return mi.load_dict({"type": name, "sample_count": spp})
-    finally:
-        mi.set_log_level(level)
 
 
 @dataclass
