@@ -42,15 +42,6 @@ def power_heuristic(pdf_a, pdf_b):
     return dr.select(dr.isfinite(w), w, 0.0)
 
 
-def sample_light(scene: mi.Scene, si: mi.SurfaceInteraction3f, sample: mi.Point2f, active):
-    """One light sample from ``si`` with its visibility tested.
-
-    Returns (ds, emitter_weight) where emitter_weight = Le * G / p_light (0 if occluded).
-    """
-    ds, em_weight = scene.sample_emitter_direction(si, sample, True, active)
-    return ds, em_weight
-
-
 @dr.syntax
 def trace_path(
     scene: mi.Scene,
@@ -100,7 +91,8 @@ def trace_path(
 
         # Next-event estimation.
         active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-        ds, em_weight = sample_light(scene, si, sampler.next_2d(), active_em)
+        # One light sample; em_weight = Le G / p_light, 0 if occluded.
+        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
         active_em &= ds.pdf != 0.0
         wo = si.to_local(ds.d)
         f_em, pdf_em = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)

@@ -19,8 +19,6 @@ import mitsuba as mi
 from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
 
-SAMPLER_DIMENSION_HINT = "independent, stratified, multijitter, orthogonal or ldsampler"
-
 
 def make_sampler(name: str, spp: int) -> mi.Sampler:
     """A Mitsuba sampler; multijitter and ldsampler round spp to a count they can
