@@ -128,6 +128,8 @@ def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list
     if job.resolution is not None:
         w, h = job.resolution
         observers = [replace(o, width=w, height=h) for o in observers]
+    if job.pixel_filter is not None:
+        observers = [replace(o, pixel_filter=job.pixel_filter) for o in observers]
     return validate_observers(observers)
 
 

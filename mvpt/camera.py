@@ -92,6 +92,9 @@ class CameraArray:
         self.t0 = mi.Float([o.t0 for o in observers])
         self.t1 = mi.Float([o.t1 for o in observers])
         self.has_lens = any(o.is_thin_lens for o in observers)
+        #: Tent pixel filter per observer (radius 1 pixel); box otherwise.
+        self.tent = mi.Bool([o.pixel_filter == "tent" for o in observers])
+        self.any_tent = any(o.pixel_filter == "tent" for o in observers)
 
     # -- helpers -----------------------------------------------------------
     def _g(self, tp, arr, k):
@@ -105,6 +108,14 @@ class CameraArray:
             g(mi.Vector3f, self.forward, k),
             g(mi.Point3f, self.origin, k),
         )
+
+    def film_offset(self, k: mi.UInt32, u: mi.Point2f) -> mi.Point2f:
+        """Film sample inside a pixel from a canonical 2D sample: uniform (box) or,
+        for tent observers, the pixel centre plus a tent-distributed offset in [-1, 1]^2."""
+        if not self.any_tent:
+            return mi.Point2f(u)
+        tent = self._g(mi.Bool, self.tent, k)
+        return dr.select(tent, 0.5 + mi.warp.square_to_tent(u), u)
 
     def lens_offset(self, k: mi.UInt32, lens_u: mi.Point2f) -> mi.Point2f:
         """Lens point in the camera frame (x, y; z = 0): R_k * concentric_disk(u)."""
@@ -173,7 +184,9 @@ class CameraArray:
         dist = dr.norm(q)
         # Primary rays start on the plane z = near_clip of the camera frame.
         in_front = q.z > near
-        inside = (fx >= 0) & (fx < w) & (fy >= 0) & (fy < h)
+        # Native film samples cover [0, W) (box) or [-1/2, W + 1/2) (tent).
+        m = dr.select(self._g(mi.Bool, self.tent, k), 0.5, 0.0) if self.any_tent else 0.0
+        inside = (fx >= -m) & (fx < w + m) & (fy >= -m) & (fy < h + m)
         lens_world = org + left * lens.x + up * lens.y
         direction = (lens_world - y) / dist
         s = 0.5 * w / tan_x

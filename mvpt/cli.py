@@ -240,6 +240,15 @@ def render(
             "--max-depth", metavar="D", help="Longest path in bounces, D >= 1 (default 8)."
         ),
     ] = None,
+    pixel_filter: Annotated[
+        str | None,
+        typer.Option(
+            "--pixel-filter",
+            metavar="box|tent",
+            help="Pixel filter of every view: box (default) or tent (radius 1 pixel, as the"
+            " paper uses for motion blur).",
+        ),
+    ] = None,
     seed: Annotated[
         int | None,
         typer.Option("--seed", metavar="S", help="Random seed, a whole number >= 0 (default 0)."),
@@ -354,6 +363,7 @@ def render(
             spp=spp,
             time=time,
             resolution=resolution,
+            pixel_filter=pixel_filter,
             max_depth=max_depth,
             seed=seed,
             sampler=sampler,

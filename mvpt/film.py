@@ -9,7 +9,14 @@ divided by the number of passes' worth of samples recorded with
 :meth:`Film.add_samples` (for the independent method: the spp), never by a
 sum of weights (a ratio estimator would be biased at edges; method.md).
 
-Pixel filter: box (each film point belongs to exactly one pixel).
+Pixel filters: box (each film point belongs to exactly one pixel) and tent
+(radius one pixel): a contribution at film point x adds tent(x - c_q) * value
+to each of the (up to) four pixels q around it.  Native film points of a tent
+observer are drawn as c_p + tent offset, so their density at x is
+n * cover(x) with cover(x) = sum_p tent(x - c_p) = cx(x) cy(y),
+cx = clip(min(x + 1/2, W + 1/2 - x), 0, 1) (1 away from the border); every
+estimator divides by it (:meth:`Film.coverage`).  This keeps the tent-filtered
+pixel integrals unbiased up to the image border.
 """
 
 from __future__ import annotations
@@ -40,20 +47,52 @@ class Film:
         inside = (film.x >= 0) & (film.y >= 0) & (film.x < mi.Float(w)) & (film.y < mi.Float(h))
         return dr.gather(mi.UInt32, cams.pixel_offset, k) + y * w + x, inside
 
+    def coverage(self, k: mi.UInt32, film: mi.Point2f) -> mi.Float | float:
+        """Native film-sample density at ``film`` per sample per pixel: 1 (box) or cover(x)."""
+        cams = self.cameras
+        if not cams.any_tent:
+            return 1.0
+        w = mi.Float(dr.gather(mi.UInt32, cams.width, k))
+        h = mi.Float(dr.gather(mi.UInt32, cams.height, k))
+        cx = dr.clip(dr.minimum(film.x + 0.5, w + 0.5 - film.x), 0.0, 1.0)
+        cy = dr.clip(dr.minimum(film.y + 0.5, h + 0.5 - film.y), 0.0, 1.0)
+        return dr.select(dr.gather(mi.Bool, cams.tent, k), cx * cy, 1.0)
+
+    def _add(self, index: mi.UInt32, value: mi.Spectrum, active: mi.Bool) -> None:
+        base = index * 3
+        dr.scatter_add(self.data, value.x, base, active)
+        dr.scatter_add(self.data, value.y, base + 1, active)
+        dr.scatter_add(self.data, value.z, base + 2, active)
+
     def splat(self, k: mi.UInt32, film: mi.Point2f, value: mi.Spectrum, active=True) -> None:
         """Add ``value`` (already divided by its sample density) at ``film`` of observer k.
 
         Non-finite values never reach the film: they are counted and dropped.
         """
-        index, inside = self.pixel_index(k, film)
-        active = mi.Bool(active) & inside
+        active = mi.Bool(active)
         finite = dr.isfinite(value.x) & dr.isfinite(value.y) & dr.isfinite(value.z)
         dr.scatter_add(self.nonfinite, mi.UInt32(1), mi.UInt32(0), active & ~finite)
         active &= finite
-        base = index * 3
-        dr.scatter_add(self.data, value.x, base, active)
-        dr.scatter_add(self.data, value.y, base + 1, active)
-        dr.scatter_add(self.data, value.z, base + 2, active)
+        cams = self.cameras
+        tent = dr.gather(mi.Bool, cams.tent, k) if cams.any_tent else mi.Bool(False)
+        index, inside = self.pixel_index(k, film)
+        self._add(index, value, active & inside & ~tent)
+        if not cams.any_tent:
+            return
+        # Tent: the four pixels whose centres are within one pixel of x.
+        w = dr.gather(mi.UInt32, cams.width, k)
+        h = dr.gather(mi.UInt32, cams.height, k)
+        offset = dr.gather(mi.UInt32, cams.pixel_offset, k)
+        x0 = mi.Int32(dr.floor(film.x - 0.5))
+        y0 = mi.Int32(dr.floor(film.y - 0.5))
+        for dx in (0, 1):
+            for dy in (0, 1):
+                qx, qy = x0 + dx, y0 + dy
+                wx = dr.maximum(1.0 - dr.abs(film.x - (mi.Float(qx) + 0.5)), 0.0)
+                wy = dr.maximum(1.0 - dr.abs(film.y - (mi.Float(qy) + 0.5)), 0.0)
+                ok = active & tent & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
+                q = offset + mi.UInt32(dr.maximum(qy, 0)) * w + mi.UInt32(dr.maximum(qx, 0))
+                self._add(q, value * (wx * wy), ok)
 
     def add_samples(self, spp: float) -> None:
         self.spp += spp

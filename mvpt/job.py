@@ -160,6 +160,8 @@ class Job:
     rig: str | None = None
     observers: list[Observer] | None = None
     resolution: tuple[int, int] | None = None
+    #: Pixel filter of every observer ("box" or "tent"), overriding theirs.
+    pixel_filter: str | None = None
     settings: RenderSettings = field(default_factory=RenderSettings)
     out: str | None = None
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
@@ -367,6 +369,7 @@ TOP_KEYS = (
     "scene",
     "rig",
     "resolution",
+    "pixel_filter",
     "out",
     "params",
     "render",
@@ -501,6 +504,8 @@ def load_job(path: str | Path) -> Job:
             job.resolution = parse_resolution(data["resolution"])
         except MvptError as e:
             raise _rekey(e, "", source) from None
+    if "pixel_filter" in data:
+        job.pixel_filter = _as_str(data["pixel_filter"], "pixel_filter", source)
     if "out" in data:
         job.out = _resolve_path(_as_str(data["out"], "out", source), folder)
 

@@ -69,8 +69,11 @@ class Renderer:
     """Passes of native samples over all observers, with either method."""
 
     def __init__(self, scene, observers, settings, path, broken_density, broken_time):
-        if any(o.pixel_filter != "box" for o in observers):
-            raise MvptError("only the box pixel filter is available yet", key="pixel_filter")
+        if settings.adaptive and any(o.pixel_filter != "box" for o in observers):
+            raise MvptError(
+                "adaptive sampling with the tent filter is not available yet; use the box filter",
+                key="pixel_filter",
+            )
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)
         # Even and odd passes go to two half films: their difference is the error estimate.

@@ -35,7 +35,8 @@ def render_chunk(
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
     w = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
-    film.splat(samples.observer, samples.film, L * (w / samples.density))
+    density = samples.density * film.coverage(samples.observer, samples.film)
+    film.splat(samples.observer, samples.film, L * (w / density))
     dr.eval(film.data, film.nonfinite)
     stats["paths"] = stats.get("paths", 0) + samples.count
     stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

@@ -140,6 +140,8 @@ def render_chunk(
         pix_k, _ = film.pixel_index(k, sh.film)
         density = dr.gather(mi.Float, density_map, pix_k, sh.candidate)
         density = dr.select(sh.native, dr.gather(mi.Float, samples.density, p), density)
+    # Tent observers: the native density at x_k also holds the filter's cover(x_k).
+    density = density * film.coverage(k, sh.film)
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
@@ -238,7 +240,8 @@ def render_chunk(
 
     # 6. Splat --------------------------------------------------------------
     w_native = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
-    film.splat(samples.observer, samples.film, L_i * (w_native / samples.density), ~shareable)
+    native_density = samples.density * film.coverage(samples.observer, samples.film)
+    film.splat(samples.observer, samples.film, L_i * (w_native / native_density), ~shareable)
     emitter = sh.si.emitter(scene)
     Le = emitter.eval(sh.si, on & (emitter != None))  # noqa: E711
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)

@@ -67,7 +67,7 @@ def native_samples(
     lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
     pixel = lane // dr.opaque(mi.UInt32, spp)
     k, x, y = cameras.pixel_of(pixel)
-    film = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
+    film = mi.Point2f(mi.Float(x), mi.Float(y)) + cameras.film_offset(k, sampler.next_2d())
     lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
     return NativeSamples(observer=k, pixel=pixel, film=film, lens=lens, count=count)
 
@@ -94,7 +94,7 @@ def mapped_samples(
     pixel = dr.binary_search(0, n, lambda i: dr.gather(mi.UInt32, cumulative, i) <= lane)
     pixel = mi.UInt32(dr.maximum(pixel, 1) - 1)
     k, x, y = cameras.pixel_of(pixel)
-    film = mi.Point2f(mi.Float(x), mi.Float(y)) + sampler.next_2d()
+    film = mi.Point2f(mi.Float(x), mi.Float(y)) + cameras.film_offset(k, sampler.next_2d())
     lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
     return NativeSamples(
         observer=k,
