@@ -72,8 +72,6 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
-import hashlib
-import json
 import math
 import time
 from dataclasses import replace
@@ -81,19 +79,19 @@ from pathlib import Path
 
 import numpy as np
 from common import (
-    BENCH_DIR,
     RESULTS_DIR,
+    load_reference,
     machine_info,
     markdown_table,
     peak_rss_mib,
     read_json,
+    render_reference,
     select_backend,
     timed,
     write_json,
     write_text,
 )
 
-CACHE_DIR = BENCH_DIR / "cache"
 SAMPLER = "multijitter"
 DEFAULT_CONFIGS = (
     "cornell-box:stereo:0.065",
@@ -298,25 +296,6 @@ def reference_key(scene: str, rig: str, resolution: int, spp: int, max_depth: in
     }
 
 
-def reference_path(key: dict) -> Path:
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    return CACHE_DIR / f"reference-{key['scene']}-{digest}.npz"
-
-
-def load_reference(key: dict) -> dict | None:
-    path = reference_path(key)
-    if not path.exists():
-        return None
-    try:
-        with np.load(path) as z:
-            meta = json.loads(str(z["meta"]))
-            if meta.get("key") != key:
-                return None
-            return {"h1": z["h1"], "h2": z["h2"], **meta, "cached": True, "path": str(path)}
-    except (OSError, ValueError, KeyError):
-        return None
-
-
 def get_reference(
     scene,
     observers,
@@ -336,29 +315,20 @@ def get_reference(
     if not no_cache:
         candidates = [spp] + [v for v in ladder_values(spp, reuse_up_to or spp) if v != spp]
         for s in candidates:
-            ref = load_reference(reference_key(scene_name, rig, resolution, s, max_depth))
+            key = reference_key(scene_name, rig, resolution, s, max_depth)
+            ref = load_reference(key, scene_name)
             if ref is not None:
                 log(f"  reference: cached, {ref['spp_actual']:.0f} spp ({ref['path']})")
                 return ref
     key = reference_key(scene_name, rig, resolution, spp, max_depth)
-    half = spp // 2
     eta = f", estimated {estimate_s:.0f} s" if estimate_s else ""
-    log(f"  reference: rendering 2 x {half} spp{eta} ...")
-    halves, seconds, spp_actual = [], 0.0, 0.0
-    for seed in REFERENCE_SEEDS:
-        r = render(scene, observers, method="independent", spp=half, max_depth=max_depth, seed=seed)
-        halves.append(r["images"])
-        seconds += r["seconds"]
-        spp_actual += r["spp"]
-    log(f"  reference: {spp_actual:.0f} spp took {seconds:.1f} s")
-    meta = {"key": key, "spp_actual": spp_actual, "seconds": seconds}
-    ref = {"h1": halves[0], "h2": halves[1], **meta, "cached": False}
-    path = reference_path(key)
-    if not no_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, h1=halves[0], h2=halves[1], meta=json.dumps(meta))
-        ref["path"] = str(path)
-    return ref
+
+    def render_half(seed):
+        return render(
+            scene, observers, method="independent", spp=spp // 2, max_depth=max_depth, seed=seed
+        )
+
+    return render_reference(key, scene_name, render_half, REFERENCE_SEEDS, log, no_cache, eta)
 
 
 # ------------------------------------------------------------------------- metrics

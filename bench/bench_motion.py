@@ -41,8 +41,6 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
-import hashlib
-import json
 import math
 import time
 from dataclasses import replace
@@ -51,18 +49,18 @@ from pathlib import Path
 import numpy as np
 from bench_equal_time import _e, _fmt, image_metrics, ratio
 from common import (
-    BENCH_DIR,
     RESULTS_DIR,
+    load_reference,
     machine_info,
     markdown_table,
     peak_rss_mib,
+    render_reference,
     select_backend,
     timed,
     write_json,
     write_text,
 )
 
-CACHE_DIR = BENCH_DIR / "cache"
 SCENE = "cornell-moving-cubes"
 FRAMES, FPS = 8, 24
 SAMPLER = "independent"
@@ -139,39 +137,19 @@ def reference_key(shutter: float, resolution: int, spp: int, max_depth: int) -> 
     }
 
 
-def reference_path(key: dict) -> Path:
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    return CACHE_DIR / f"reference-motion-{digest}.npz"
-
-
 def get_reference(builtin, scene, observers, key: dict, no_cache: bool, log) -> dict:
-    path = reference_path(key)
-    if not no_cache and path.exists():
-        try:
-            with np.load(path) as z:
-                meta = json.loads(str(z["meta"]))
-                if meta.get("key") == key:
-                    log(f"  reference: cached ({path.name})")
-                    return {"h1": z["h1"], "h2": z["h2"], **meta, "cached": True}
-        except (OSError, ValueError, KeyError):
-            pass
-    half = key["spp"] // 2
-    log(f"  reference: rendering 2 x {half} spp ...")
-    halves, seconds, spp = [], 0.0, 0.0
-    for seed in REFERENCE_SEEDS:
-        r = render(
-            builtin, scene, observers, method="independent", spp=half,
+    ref = None if no_cache else load_reference(key, "motion")
+    if ref is not None:
+        log(f"  reference: cached ({Path(ref['path']).name})")
+        return ref
+
+    def render_half(seed):
+        return render(
+            builtin, scene, observers, method="independent", spp=key["spp"] // 2,
             max_depth=key["max_depth"], seed=seed,
         )  # fmt: skip
-        halves.append(r["images"])
-        seconds += r["seconds"]
-        spp += r["spp"]
-    log(f"  reference: {spp:.0f} spp took {seconds:.1f} s")
-    meta = {"key": key, "spp_actual": spp, "seconds": seconds}
-    if not no_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, h1=halves[0], h2=halves[1], meta=json.dumps(meta))
-    return {"h1": halves[0], "h2": halves[1], **meta, "cached": False}
+
+    return render_reference(key, "motion", render_half, REFERENCE_SEEDS, log, no_cache)
 
 
 def run_shutter(index: int, shutter: float, args, log) -> dict:

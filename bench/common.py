@@ -22,6 +22,7 @@ from pathlib import Path
 
 BENCH_DIR = Path(__file__).resolve().parent
 RESULTS_DIR = BENCH_DIR / "results"
+CACHE_DIR = BENCH_DIR / "cache"
 
 
 def select_backend(name: str) -> str:
@@ -106,3 +107,60 @@ def markdown_table(headers: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- reference cache
+#
+# A reference is two independent halves (h1, h2) of a long independent render,
+# so that its own noise can be removed from every MSE.  It is cached as .npz
+# under bench/cache/, named by a prefix and a hash of its key (a dict of every
+# setting it depends on).
+
+
+def reference_path(key: dict, prefix: str) -> Path:
+    import hashlib
+
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return CACHE_DIR / f"reference-{prefix}-{digest}.npz"
+
+
+def load_reference(key: dict, prefix: str) -> dict | None:
+    """The cached reference for ``key``, or None (missing, unreadable or another key)."""
+    import numpy as np
+
+    path = reference_path(key, prefix)
+    if not path.exists():
+        return None
+    try:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("key") != key:
+                return None
+            return {"h1": z["h1"], "h2": z["h2"], **meta, "cached": True, "path": str(path)}
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def render_reference(
+    key: dict, prefix: str, render_half, seeds, log, no_cache: bool = False, note: str = ""
+) -> dict:
+    """Render the two halves with ``render_half(seed)`` (a dict with "images",
+    "seconds", "spp", each half ``key["spp"] // 2`` spp) and cache them."""
+    import numpy as np
+
+    log(f"  reference: rendering 2 x {key['spp'] // 2} spp{note} ...")
+    halves, seconds, spp = [], 0.0, 0.0
+    for seed in seeds:
+        r = render_half(seed)
+        halves.append(r["images"])
+        seconds += r["seconds"]
+        spp += r["spp"]
+    log(f"  reference: {spp:.0f} spp took {seconds:.1f} s")
+    meta = {"key": key, "spp_actual": spp, "seconds": seconds}
+    ref = {"h1": halves[0], "h2": halves[1], **meta, "cached": False}
+    if not no_cache:
+        path = reference_path(key, prefix)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, h1=halves[0], h2=halves[1], meta=json.dumps(meta))
+        ref["path"] = str(path)
+    return ref
