@@ -60,16 +60,9 @@ def native_samples(
     cameras: CameraArray, sampler: mi.Sampler, spp: int, start: int, count: int, seed: int
 ) -> NativeSamples:
     """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples."""
-    # The sampler stratifies over the spp consecutive lanes of a pixel only if
-    # told how many there are (as Mitsuba's own render does).
-    sampler.set_samples_per_wavefront(spp)
-    sampler.seed(dr.opaque(mi.UInt32, seed), count)
-    lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
+    lane = _seeded_lanes(sampler, spp, start, count, seed)
     pixel = lane // dr.opaque(mi.UInt32, spp)
-    k, x, y = cameras.pixel_of(pixel)
-    film = mi.Point2f(mi.Float(x), mi.Float(y)) + cameras.film_offset(k, sampler.next_2d())
-    lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
-    return NativeSamples(observer=k, pixel=pixel, film=film, lens=lens, count=count)
+    return _samples_in(cameras, sampler, pixel, count, 1.0)
 
 
 def mapped_samples(
@@ -86,21 +79,30 @@ def mapped_samples(
 
     The sampler must not assume a fixed count per pixel (use ``independent``).
     """
-    sampler.set_samples_per_wavefront(1)
-    sampler.seed(dr.opaque(mi.UInt32, seed), count)
-    lane = dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
+    lane = _seeded_lanes(sampler, 1, start, count, seed)
     n = dr.width(cumulative)
     # Largest p with C(p) <= lane.
     pixel = dr.binary_search(0, n, lambda i: dr.gather(mi.UInt32, cumulative, i) <= lane)
     pixel = mi.UInt32(dr.maximum(pixel, 1) - 1)
+    return _samples_in(cameras, sampler, pixel, count, dr.gather(mi.Float, density, pixel))
+
+
+def _seeded_lanes(sampler: mi.Sampler, per_pixel: int, start: int, count: int, seed: int):
+    """Seed ``sampler`` for lanes [start, start + count); return the lane indices.
+
+    The sampler stratifies over the ``per_pixel`` consecutive lanes of a pixel
+    only if told how many there are (as Mitsuba's own render does).
+    """
+    sampler.set_samples_per_wavefront(per_pixel)
+    sampler.seed(dr.opaque(mi.UInt32, seed), count)
+    return dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
+
+
+def _samples_in(cameras: CameraArray, sampler: mi.Sampler, pixel, count: int, density):
+    """Film point (in the pixel, by its observer's filter) and lens sample per lane."""
     k, x, y = cameras.pixel_of(pixel)
     film = mi.Point2f(mi.Float(x), mi.Float(y)) + cameras.film_offset(k, sampler.next_2d())
     lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
     return NativeSamples(
-        observer=k,
-        pixel=pixel,
-        film=film,
-        lens=lens,
-        count=count,
-        density=dr.gather(mi.Float, density, pixel),
+        observer=k, pixel=pixel, film=film, lens=lens, count=count, density=density
     )
