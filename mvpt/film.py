@@ -27,6 +27,21 @@ import numpy as np
 
 from .camera import CameraArray
 
+#: Largest film copy set (bytes, all threads together) for expanded splats.
+EXPAND_BUDGET_BYTES = 1 << 30
+
+
+def _reduce_mode(floats: int) -> dr.ReduceMode:
+    """How splats add into the film.  On the LLVM backend, atomic additions are
+    about 3x slower than ``Expand`` (one private film copy per thread, added up
+    once per kernel; measured on 4M splats into a 25-view 128x128 film) as long
+    as the copies are small enough to keep."""
+    if dr.backend_v(mi.Float) == dr.JitBackend.LLVM:
+        threads = max(1, dr.thread_count())
+        if 4 * floats * threads <= EXPAND_BUDGET_BYTES:
+            return dr.ReduceMode.Expand
+    return dr.ReduceMode.Auto
+
 
 class Film:
     def __init__(self, cameras: CameraArray):
@@ -34,6 +49,7 @@ class Film:
         self.pixel_total = cameras.pixel_total
         self.data = dr.zeros(mi.Float, 3 * self.pixel_total)
         self.nonfinite = dr.zeros(mi.UInt32, 1)
+        self.reduce_mode = _reduce_mode(3 * self.pixel_total)
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
 
@@ -60,9 +76,10 @@ class Film:
 
     def _add(self, index: mi.UInt32, value: mi.Spectrum, active: mi.Bool) -> None:
         base = index * 3
-        dr.scatter_add(self.data, value.x, base, active)
-        dr.scatter_add(self.data, value.y, base + 1, active)
-        dr.scatter_add(self.data, value.z, base + 2, active)
+        mode = self.reduce_mode
+        dr.scatter_add(self.data, value.x, base, active, mode=mode)
+        dr.scatter_add(self.data, value.y, base + 1, active, mode=mode)
+        dr.scatter_add(self.data, value.z, base + 2, active, mode=mode)
 
     def splat(self, k: mi.UInt32, film: mi.Point2f, value: mi.Spectrum, active=True) -> None:
         """Add ``value`` (already divided by its sample density) at ``film`` of observer k.

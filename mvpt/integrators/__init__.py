@@ -19,6 +19,7 @@ from ..errors import MvptError
 from ..film import Film
 from ..job import RenderSettings
 from ..observers import Observer
+from ..sharing.shift import Members
 from . import independent, multiview
 from .pathcore import PathSettings
 from .timing import needs_time, steps_per_pass, time_steps
@@ -244,6 +245,7 @@ class Renderer:
                 self.stats,
                 density_map=density_map,
                 step=step,
+                members=None if step is None else Members.of(step.shares_host),
             )
         else:
             independent.render_chunk(

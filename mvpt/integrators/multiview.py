@@ -1,6 +1,8 @@
 """The multi-view method: one path per native sample, shared with every observer that can use it.
 
-Per chunk of P native samples (prefixes) and K observers (``P * K`` pair lanes):
+Per chunk of P native samples (prefixes) and its M member observers (all K
+observers of a static scene; the ones open at the chunk's time in motion
+passes), ``P * M`` pair lanes:
 
 1. prefix (P lanes): native observer l, film point, lens sample u; primary
    ray; hit y; is y shareable (:mod:`mvpt.sharing.materials`)?
@@ -27,13 +29,14 @@ import time
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from ..camera import CameraArray
 from ..film import Film
 from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, NONE, MaterialTable
 from ..sharing.selection import lobe_peak, p_jacobian, p_material
-from ..sharing.shift import shift_to_observers, visible
+from ..sharing.shift import Members, shift_to_observers, visible
 from ..sharing.weights import denominators
 from .pathcore import PathSettings, power_heuristic, trace_path
 from .timing import TimeStep
@@ -89,14 +92,18 @@ def render_chunk(
     stats: dict,
     density_map: mi.Float | None = None,
     step: TimeStep | None = None,
+    members: Members | None = None,
 ) -> None:
     """Trace one chunk of shared paths and splat every contribution.
 
     ``density_map`` holds the native density n(p) / n_ref of every global
     pixel for adaptive passes (None: uniform, D = 1).  ``step`` (motion
     passes): the time of this chunk, who is open, the time weights.
+    ``members``: the observers that share paths here (default: all).
     """
-    K = cameras.count
+    if members is None:
+        members = Members.of(np.ones(cameras.count, dtype=bool))
+    M = members.count
     P = samples.count
     # p_mat = 1 on diffuse surfaces: skip its BSDF evaluations in diffuse scenes.
     use_material = options.material_selection and materials.has_glossy
@@ -110,19 +117,18 @@ def render_chunk(
     si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
     mat_mode, alpha = materials.lookup(si, True)
     shareable = si.is_valid() & (mat_mode != NONE)
-    if not options.share or K == 1:
+    if not options.share or M == 1:
         shareable &= False
+    emitter = si.emitter(scene)
+    on_emitter = emitter != None  # noqa: E711 (Dr.Jit pointer comparison)
     if not options.share_emitters:
-        shareable &= si.emitter(scene) == None  # noqa: E711 (Dr.Jit pointer comparison)
-    timer.lap("prefix", si, mat_mode, alpha, shareable)
+        shareable &= ~on_emitter
+    timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter)
 
     # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
-    p, k, sh = shift_to_observers(
-        cameras, si, samples.observer, samples.film, samples.lens, shareable, K
+    p, slot, k, sh = shift_to_observers(
+        cameras, si, samples.observer, samples.film, samples.lens, shareable, members
     )
-    if step is not None:
-        # Share only with observers open at this time.
-        sh.candidate &= sh.native | dr.gather(mi.Bool, step.shares, k)
     mode_k = dr.gather(mi.UInt32, mat_mode, p)
     alpha_k = dr.gather(mi.Float, alpha, p)
     shared_pair = sh.candidate & ~sh.native
@@ -145,7 +151,7 @@ def render_chunk(
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
-    l_e = p * K + dr.gather(mi.UInt32, samples.observer, p)
+    l_e = p * M + dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, samples.observer, p))
     p_sel = mi.Float(1.0)
     if options.jacobian_selection:
         p_sel *= p_jacobian(dr.gather(mi.Float, sh.g, l_e), sh.g)
@@ -154,9 +160,9 @@ def render_chunk(
         rho_l = sh.si.bsdf().pdf(ctx, sh.si, w_l, glossy & ~sh.native)
         p_sel *= p_material(rho_l, rho_kk, alpha_k, mode_k)
     rng = mi.PCG32(
-        size=P * K,
+        size=P * M,
         initstate=dr.opaque(mi.UInt64, seed),
-        initseq=mi.UInt64(dr.arange(mi.UInt32, P * K)),
+        initseq=mi.UInt64(dr.arange(mi.UInt32, P * M)),
     )
     selected = sh.native | (vis & ~sh.native & (rng.next_float32() < p_sel))
 
@@ -171,8 +177,8 @@ def render_chunk(
     dr.eval(eligible, selected, on)
     denom = denominators(
         p,
-        k,
-        K,
+        slot,
+        M,
         sh.si,
         sh.g,
         density,
@@ -189,16 +195,16 @@ def render_chunk(
     timer.lap("selection", weight, selected)
 
     # 5. Shared vertex: member choice, mixture bounce, NEE, suffix (P lanes) --
-    n_sel = dr.block_sum(mi.UInt32(selected), K)
+    n_sel = dr.block_sum(mi.UInt32(selected), M)
     rank = dr.prefix_sum(mi.UInt32(selected))
-    rank = rank - dr.gather(mi.UInt32, rank, p * K)
+    rank = rank - dr.gather(mi.UInt32, rank, p * M)
     u_member = sampler.next_1d()
     pick = dr.minimum(mi.UInt32(u_member * mi.Float(n_sel)), n_sel - 1)
     chosen = selected & (rank == dr.gather(mi.UInt32, pick, p))
     member = dr.zeros(mi.UInt32, P)
-    dr.scatter(member, k, p, chosen)
+    dr.scatter(member, slot, p, chosen)
     si_m = mi.SurfaceInteraction3f(si)
-    si_m.wi = dr.gather(mi.Vector3f, wi, dr.arange(mi.UInt32, P) * K + member)
+    si_m.wi = dr.gather(mi.Vector3f, wi, dr.arange(mi.UInt32, P) * M + member)
     bsdf = si.bsdf()
     bs, _ = bsdf.sample(ctx, si_m, sampler.next_1d(), sampler.next_2d(), si.is_valid())
     depth_ok = path.max_depth > 1
@@ -214,8 +220,8 @@ def render_chunk(
     f_bounce, pdf_bounce = bsdf_k.eval_pdf(ctx, sh.si, wo_k, on)
     em_on = on & dr.gather(mi.Bool, active_em, p)
     f_light, pdf_light = bsdf_k.eval_pdf(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on)
-    p_mix = dr.block_sum(dr.select(on, pdf_bounce, 0.0), K) / mi.Float(n_sel)
-    p_mix_light = dr.block_sum(dr.select(em_on, pdf_light, 0.0), K) / mi.Float(n_sel)
+    p_mix = dr.block_sum(dr.select(on, pdf_bounce, 0.0), M) / mi.Float(n_sel)
+    p_mix_light = dr.block_sum(dr.select(em_on, pdf_light, 0.0), M) / mi.Float(n_sel)
     dr.eval(f_bounce, f_light, p_mix, p_mix_light)
 
     # The suffix: shareable prefixes continue from y along the mixture sample,
@@ -242,8 +248,9 @@ def render_chunk(
     w_native = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
     native_density = samples.density * film.coverage(samples.observer, samples.film)
     film.splat(samples.observer, samples.film, L_i * (w_native / native_density), ~shareable)
-    emitter = sh.si.emitter(scene)
-    Le = emitter.eval(sh.si, on & (emitter != None))  # noqa: E711
+    # Emission of y towards k (only where y is on an emitter: one shape lookup per prefix).
+    emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
+    Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
     direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
     indirect = f_bounce * L_i_k / dr.gather(mi.Float, p_mix, p, on)
@@ -257,7 +264,7 @@ def render_chunk(
     _add(stats, "paths", P)
     _add(stats, "camera_rays", P)
     _add(stats, "shareable_paths", shareable_n)
-    _add(stats, "candidate_shifts", shareable_n * (K - 1))
+    _add(stats, "candidate_shifts", shareable_n * (M - 1))
     _add(stats, "passed_cheap_tests", _count(shared_pair))
     _add(stats, "visibility_rays", _count(shared_pair))
     _add(stats, "visible", _count(vis & ~sh.native))

@@ -16,7 +16,7 @@ w_k(t_i) = s_k(t_i) Delta / N_t (0 where k is closed).  N_t is chosen so that
 every observer gets about ``spp_pass`` native samples per pixel per pass.
 In the multi-view weights the time density N_t / Delta is common to all open
 observers and cancels; closed observers are neither candidates nor terms of
-the denominator.
+the denominator: the pair lanes of a step hold its open observers only.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class TimeStep:
     t: float
     open_host: np.ndarray  # (K,) bool
     open: mi.Bool  # (K,) shutter contains t
-    shares: mi.Bool  # (K,) who may take part in sharing at t (the open ones)
+    shares_host: np.ndarray  # (K,) bool: who may take part in sharing at t (the open ones)
     weight: mi.Float  # (K,) w_k(t) = s_k(t) * Delta / N_t, 0 where closed
 
 
@@ -90,7 +90,7 @@ def time_steps(
                 t=float(t),
                 open_host=is_open,
                 open=mi.Bool(is_open),
-                shares=mi.Bool(shares),
+                shares_host=shares,
                 weight=mi.Float(weight.astype(np.float32)),
             )
         )

@@ -1,7 +1,10 @@
 """The shift of a prefix to every observer, and the cheap tests (pair lanes).
 
-Pair lane ``e = p * K + k`` holds prefix p (native observer l, hit y, lens
-sample u) seen by observer k.  The shift keeps y, the time and the canonical
+The observers that take part in a chunk are its *members* (all observers for
+a static scene; those whose shutter is open at the chunk's time in motion
+passes), M of them.  Pair lane ``e = p * M + i`` holds prefix p (native
+observer l, hit y, lens sample u) seen by member i, observer ``k = ids[i]``.
+The shift keeps y, the time and the canonical
 lens sample u, and moves the film point to where the ray from k's lens point
 through y lands on k's film (:meth:`CameraArray.project`).  Cheap tests: y in
 front of k, inside k's film, on the same side of the surface as l's lens
@@ -14,8 +17,26 @@ from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from ..camera import CameraArray
+
+
+@dataclass
+class Members:
+    """The observers sharing paths in one chunk: ``ids[i]`` for slot i < count;
+    ``slot[k]`` is the slot of observer k (``count`` for non-members)."""
+
+    ids: mi.UInt32
+    slot: mi.UInt32
+    count: int
+
+    @staticmethod
+    def of(member_mask: np.ndarray) -> Members:
+        ids = np.flatnonzero(member_mask).astype(np.uint32)
+        slot = np.full(len(member_mask), len(ids), dtype=np.uint32)
+        slot[ids] = np.arange(len(ids), dtype=np.uint32)
+        return Members(ids=mi.UInt32(ids), slot=mi.UInt32(slot), count=len(ids))
 
 
 @dataclass
@@ -36,13 +57,17 @@ def shift_to_observers(
     native_film: mi.Point2f,
     lens: mi.Point2f,
     shareable: mi.Bool,
-    K: int,
-) -> tuple[mi.UInt32, mi.UInt32, PairShift]:
-    """Expand P prefixes to P * K pair lanes; returns (p, k, shift)."""
-    P = dr.width(native)
-    e = dr.arange(mi.UInt32, P * K)
-    p = e // K
-    k = e - p * K
+    members: Members,
+) -> tuple[mi.UInt32, mi.UInt32, mi.UInt32, PairShift]:
+    """Expand P prefixes to P * M pair lanes; returns (p, slot i, observer k, shift).
+
+    Every native observer must be a member.
+    """
+    P, M = dr.width(native), members.count
+    e = dr.arange(mi.UInt32, P * M)
+    p = e // M
+    i = e - p * M
+    k = dr.gather(mi.UInt32, members.ids, i)
     si_k = dr.gather(mi.SurfaceInteraction3f, si, p)
     l = dr.gather(mi.UInt32, native, p)
     u = dr.gather(mi.Point2f, lens, p)
@@ -67,7 +92,7 @@ def shift_to_observers(
         lens_point=proj.lens_point,
         near_point=near_point,
     )
-    return p, k, shift
+    return p, i, k, shift
 
 
 def visible(scene: mi.Scene, shift: PairShift, active: mi.Bool) -> mi.Bool:

@@ -30,14 +30,14 @@ import drjit as dr
 import mitsuba as mi
 
 from ..job import WEIGHT_MODES  # noqa: F401  (re-exported: the modes documented above)
+from .materials import GLOSSY
 from .selection import lobe_peak, p_jacobian, p_material
 
 
-@dr.syntax
 def denominators(
     p: mi.UInt32,
-    k: mi.UInt32,
-    K: int,
+    slot: mi.UInt32,
+    M: int,
     si_k: mi.SurfaceInteraction3f,
     g: mi.Float,
     density: mi.Float,
@@ -50,32 +50,68 @@ def denominators(
     use_material: bool,
     active: mi.Bool,
 ) -> mi.Float:
-    """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, k).
+    """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, slot).
 
     ``g``, ``density`` (D_j at j's pixel), ``wi`` and ``eligible`` are pair-lane
-    arrays (index p * K + j);
-    ``eligible`` is "j could have produced this prefix" (or its approximation).
-    A symbolic loop over j: one compiled kernel, no Python loop per observer.
+    arrays (index p * M + j over the M members of the chunk); ``eligible`` is
+    "j could have produced this prefix" (or its approximation).
+
+    Where every p_sel(j -> k) is 1 (no Jacobian selection, and a diffuse y or
+    no material selection) the sum is the same for every k of a prefix: one
+    block sum over its M pair lanes, O(M).  Otherwise it is a symbolic loop
+    over j, O(M^2), run on the lanes that need it only (compacted).
     """
+    a = dr.select(eligible, density * g, 0.0)  # D_j g_j [j eligible]
+    total = dr.gather(mi.Float, dr.block_sum(a, M), p)
+    if not use_jacobian and not use_material:
+        return total
+    pairwise = active
+    if not use_jacobian:
+        pairwise &= mode >= GLOSSY
+    lanes = dr.compress(pairwise)
+    if dr.width(lanes) == 0:
+        return total
+    loop_total = _pairwise_sums(
+        dr.gather(mi.UInt32, p, lanes),
+        dr.gather(mi.UInt32, slot, lanes),
+        M,
+        dr.gather(mi.SurfaceInteraction3f, si_k, lanes) if use_material else None,
+        g,
+        a,
+        wi,
+        dr.gather(mi.Float, g, lanes),
+        dr.gather(mi.Float, rho_peak_k, lanes) if use_material else None,
+        dr.gather(mi.UInt32, mode, lanes),
+        dr.gather(mi.Float, alpha, lanes),
+        use_jacobian,
+        use_material,
+    )
+    dr.scatter(total, loop_total, lanes)
+    return total
+
+
+@dr.syntax
+def _pairwise_sums(
+    p, slot, M, si_k, g, a, wi, g_k, rho_peak_k, mode, alpha, use_jacobian, use_material
+):
+    """sum_j a_j p_sel(j -> k), a_j = D_j g_j [j eligible], by a symbolic loop over j:
+    one compiled kernel, no Python loop per observer."""
     bsdf_ctx = mi.BSDFContext()
-    bsdf = si_k.bsdf()
-    g_k = dr.gather(mi.Float, g, p * K + k, active)
+    bsdf = si_k.bsdf() if use_material else None
     total = mi.Float(0.0)
     j = mi.UInt32(0)
-    while dr.hint(j < K, label="mvpt denominator"):
-        e_j = p * K + j
-        ok = active & dr.gather(mi.Bool, eligible, e_j, active)
-        g_j = dr.gather(mi.Float, g, e_j, ok)
-        d_j = dr.gather(mi.Float, density, e_j, ok)
+    while dr.hint(j < M, label="mvpt denominator"):
+        e_j = p * M + j
+        a_j = dr.gather(mi.Float, a, e_j)
+        ok = a_j > 0
         p_sel = mi.Float(1.0)
         if use_jacobian:
-            p_sel *= p_jacobian(g_j, g_k)
+            p_sel *= p_jacobian(dr.gather(mi.Float, g, e_j, ok), g_k)
         if use_material:
-            glossy = ok & (mode >= 2) & (j != k)
+            glossy = ok & (mode >= GLOSSY) & (j != slot)
             w_j = lobe_peak(dr.gather(mi.Vector3f, wi, e_j, glossy))
             rho = bsdf.pdf(bsdf_ctx, si_k, w_j, glossy)
             p_sel *= p_material(rho, rho_peak_k, alpha, mode)
-        p_sel = dr.select(j == k, 1.0, p_sel)
-        total += dr.select(ok, d_j * g_j * p_sel, 0.0)
+        total += dr.select(j == slot, a_j, a_j * p_sel)
         j += 1
     return total
