@@ -45,14 +45,20 @@ def chi2_per_dof(z: np.ndarray) -> float:
     return float(np.mean(z * z))
 
 
-def chi2_limit(n: int, runs: int, sigmas: float = 5.0) -> float:
+def chi2_limit(n: int, runs: int, sigmas: float = 4.0) -> float:
     """Upper bound for chi2_per_dof of n z scores from ``runs`` runs per estimator.
 
     With the standard error estimated from R runs, z is Student-t like with
     nu = R - 1 degrees of freedom (conservatively; Welch's nu is larger), so
-    E[z^2] = nu / (nu - 2); ``sigmas`` bounds the fluctuation of the mean of
-    n squares, sqrt(2 / n) relative.
+    E[z^2] = nu / (nu - 2) and Var[z^2] = 2 nu^2 (nu - 1) / ((nu - 2)^2 (nu - 4));
+    the bound is the mean plus ``sigmas`` standard deviations of the mean of n
+    such squares.  (With nu = 7, Var[z^2] = 7.8, four times the chi-square
+    value 2: a bound from the chi-square variance is only ~2.5 sigma and fails
+    correct estimators on one seed in ~50.)
     """
     nu = runs - 1
+    if nu <= 4:
+        raise ValueError("chi2_limit needs at least 6 runs (finite variance of t^2)")
     expected = nu / (nu - 2)
-    return expected * (1.0 + sigmas * float(np.sqrt(2.0 / n)))
+    variance = 2.0 * nu * nu * (nu - 1) / ((nu - 2) ** 2 * (nu - 4))
+    return expected + sigmas * float(np.sqrt(variance / n))

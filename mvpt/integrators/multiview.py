@@ -126,9 +126,10 @@ def render_chunk(
     timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter)
 
     # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
-    p, slot, k, sh = shift_to_observers(
+    pairs, k, sh = shift_to_observers(
         cameras, si, samples.observer, samples.film, samples.lens, shareable, members
     )
+    p = pairs.p
     mode_k = dr.gather(mi.UInt32, mat_mode, p)
     alpha_k = dr.gather(mi.Float, alpha, p)
     shared_pair = sh.candidate & ~sh.native
@@ -151,7 +152,9 @@ def render_chunk(
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
-    l_e = p * M + dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, samples.observer, p))
+    l_e = pairs.index(
+        p, dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, samples.observer, p))
+    )
     p_sel = mi.Float(1.0)
     if options.jacobian_selection:
         p_sel *= p_jacobian(dr.gather(mi.Float, sh.g, l_e), sh.g)
@@ -176,9 +179,7 @@ def render_chunk(
     on = selected & dr.gather(mi.Bool, shareable, p)  # k receives a shared contribution
     dr.eval(eligible, selected, on)
     denom = denominators(
-        p,
-        slot,
-        M,
+        pairs,
         sh.si,
         sh.g,
         density,
@@ -195,16 +196,9 @@ def render_chunk(
     timer.lap("selection", weight, selected)
 
     # 5. Shared vertex: member choice, mixture bounce, NEE, suffix (P lanes) --
-    n_sel = dr.block_sum(mi.UInt32(selected), M)
-    rank = dr.prefix_sum(mi.UInt32(selected))
-    rank = rank - dr.gather(mi.UInt32, rank, p * M)
-    u_member = sampler.next_1d()
-    pick = dr.minimum(mi.UInt32(u_member * mi.Float(n_sel)), n_sel - 1)
-    chosen = selected & (rank == dr.gather(mi.UInt32, pick, p))
-    member = dr.zeros(mi.UInt32, P)
-    dr.scatter(member, slot, p, chosen)
+    n_sel, member = pairs.choose(selected, sampler.next_1d())
     si_m = mi.SurfaceInteraction3f(si)
-    si_m.wi = dr.gather(mi.Vector3f, wi, dr.arange(mi.UInt32, P) * M + member)
+    si_m.wi = dr.gather(mi.Vector3f, wi, pairs.index(dr.arange(mi.UInt32, P), member))
     bsdf = si.bsdf()
     bs, _ = bsdf.sample(ctx, si_m, sampler.next_1d(), sampler.next_2d(), si.is_valid())
     depth_ok = path.max_depth > 1
@@ -220,8 +214,11 @@ def render_chunk(
     f_bounce, pdf_bounce = bsdf_k.eval_pdf(ctx, sh.si, wo_k, on)
     em_on = on & dr.gather(mi.Bool, active_em, p)
     f_light, pdf_light = bsdf_k.eval_pdf(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on)
-    p_mix = dr.block_sum(dr.select(on, pdf_bounce, 0.0), M) / mi.Float(n_sel)
-    p_mix_light = dr.block_sum(dr.select(em_on, pdf_light, 0.0), M) / mi.Float(n_sel)
+    sum_bounce, sum_light = pairs.member_sums(
+        dr.select(on, pdf_bounce, 0.0), dr.select(em_on, pdf_light, 0.0)
+    )
+    p_mix = sum_bounce / mi.Float(n_sel)
+    p_mix_light = sum_light / mi.Float(n_sel)
     dr.eval(f_bounce, f_light, p_mix, p_mix_light)
 
     # The suffix: shareable prefixes continue from y along the mixture sample,

@@ -2,8 +2,9 @@
 
 The observers that take part in a chunk are its *members* (all observers for
 a static scene; those whose shutter is open at the chunk's time in motion
-passes), M of them.  Pair lane ``e = p * M + i`` holds prefix p (native
-observer l, hit y, lens sample u) seen by member i, observer ``k = ids[i]``.
+passes), M of them.  Pair lane ``e = i * P + p`` (:mod:`mvpt.sharing.pairs`)
+holds prefix p (native observer l, hit y, lens sample u) seen by member i,
+observer ``k = ids[i]``.
 The shift keeps y, the time and the canonical
 lens sample u, and moves the film point to where the ray from k's lens point
 through y lands on k's film (:meth:`CameraArray.project`).  Cheap tests: y in
@@ -20,6 +21,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..camera import CameraArray
+from .pairs import PairLanes
 
 
 @dataclass
@@ -58,16 +60,14 @@ def shift_to_observers(
     lens: mi.Point2f,
     shareable: mi.Bool,
     members: Members,
-) -> tuple[mi.UInt32, mi.UInt32, mi.UInt32, PairShift]:
-    """Expand P prefixes to P * M pair lanes; returns (p, slot i, observer k, shift).
+) -> tuple[PairLanes, mi.UInt32, PairShift]:
+    """Expand P prefixes to P * M pair lanes; returns (pair lanes, observer k, shift).
 
     Every native observer must be a member.
     """
-    P, M = dr.width(native), members.count
-    e = dr.arange(mi.UInt32, P * M)
-    p = e // M
-    i = e - p * M
-    k = dr.gather(mi.UInt32, members.ids, i)
+    pairs = PairLanes.make(dr.width(native), members.count)
+    p = pairs.p
+    k = dr.gather(mi.UInt32, members.ids, pairs.slot)
     si_k = dr.gather(mi.SurfaceInteraction3f, si, p)
     l = dr.gather(mi.UInt32, native, p)
     u = dr.gather(mi.Point2f, lens, p)
@@ -92,7 +92,7 @@ def shift_to_observers(
         lens_point=proj.lens_point,
         near_point=near_point,
     )
-    return p, i, k, shift
+    return pairs, k, shift
 
 
 def visible(scene: mi.Scene, shift: PairShift, active: mi.Bool) -> mi.Bool:

@@ -31,13 +31,12 @@ import mitsuba as mi
 
 from ..job import WEIGHT_MODES  # noqa: F401  (re-exported: the modes documented above)
 from .materials import GLOSSY
+from .pairs import PairLanes
 from .selection import lobe_peak, p_jacobian, p_material
 
 
 def denominators(
-    p: mi.UInt32,
-    slot: mi.UInt32,
-    M: int,
+    pairs: PairLanes,
     si_k: mi.SurfaceInteraction3f,
     g: mi.Float,
     density: mi.Float,
@@ -50,19 +49,20 @@ def denominators(
     use_material: bool,
     active: mi.Bool,
 ) -> mi.Float:
-    """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, slot).
+    """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, k).
 
     ``g``, ``density`` (D_j at j's pixel), ``wi`` and ``eligible`` are pair-lane
-    arrays (index p * M + j over the M members of the chunk); ``eligible`` is
-    "j could have produced this prefix" (or its approximation).
+    arrays over the M members j of the chunk (:mod:`mvpt.sharing.pairs`);
+    ``eligible`` is "j could have produced this prefix" (or its approximation).
 
     Where every p_sel(j -> k) is 1 (no Jacobian selection, and a diffuse y or
     no material selection) the sum is the same for every k of a prefix: one
-    block sum over its M pair lanes, O(M).  Otherwise it is a symbolic loop
+    sum over its M pair lanes, O(M).  Otherwise it is a symbolic loop
     over j, O(M^2), run on the lanes that need it only (compacted).
     """
     a = dr.select(eligible, density * g, 0.0)  # D_j g_j [j eligible]
-    total = dr.gather(mi.Float, dr.block_sum(a, M), p)
+    (sums,) = pairs.member_sums(a)
+    total = dr.gather(mi.Float, sums, pairs.p)
     if not use_jacobian and not use_material:
         return total
     pairwise = active
@@ -72,9 +72,9 @@ def denominators(
     if dr.width(lanes) == 0:
         return total
     loop_total = _pairwise_sums(
-        dr.gather(mi.UInt32, p, lanes),
-        dr.gather(mi.UInt32, slot, lanes),
-        M,
+        pairs,
+        dr.gather(mi.UInt32, pairs.p, lanes),
+        dr.gather(mi.UInt32, pairs.slot, lanes),
         dr.gather(mi.SurfaceInteraction3f, si_k, lanes) if use_material else None,
         g,
         a,
@@ -92,7 +92,7 @@ def denominators(
 
 @dr.syntax
 def _pairwise_sums(
-    p, slot, M, si_k, g, a, wi, g_k, rho_peak_k, mode, alpha, use_jacobian, use_material
+    pairs, p, slot, si_k, g, a, wi, g_k, rho_peak_k, mode, alpha, use_jacobian, use_material
 ):
     """sum_j a_j p_sel(j -> k), a_j = D_j g_j [j eligible], by a symbolic loop over j:
     one compiled kernel, no Python loop per observer."""
@@ -100,8 +100,8 @@ def _pairwise_sums(
     bsdf = si_k.bsdf() if use_material else None
     total = mi.Float(0.0)
     j = mi.UInt32(0)
-    while dr.hint(j < M, label="mvpt denominator"):
-        e_j = p * M + j
+    while dr.hint(j < pairs.M, label="mvpt denominator"):
+        e_j = pairs.index(p, j)
         a_j = dr.gather(mi.Float, a, e_j)
         ok = a_j > 0
         p_sel = mi.Float(1.0)
