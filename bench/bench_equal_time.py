@@ -607,7 +607,17 @@ def run_bias(args: argparse.Namespace, log) -> dict:
     ref_noise = bias_figures(ref["h1"], ref["h2"].astype(np.float64))
     rows = []
     cases = [("independent", {}, "independent (noise floor)")]
-    cases += [("multiview", {"weights": w}, f"multiview weights={w}") for w in BIAS_WEIGHTS[:2]]
+    # The approximate weights with the paper's roulette (p_jac * p_mat): without a
+    # roulette the teaching code's "selected" sum is the unbiased one.
+    cases += [
+        (
+            "multiview",
+            {"weights": w, "jacobian_selection": True},
+            f"multiview weights={w}, p_jac on",
+        )
+        for w in BIAS_WEIGHTS[:2]
+    ]
+    cases += [("multiview", {"jacobian_selection": True}, "multiview unbiased, p_jac on")]
     cases += [("multiview", {}, "multiview default (unbiased)")]
     for method, options, label in cases:
         common = {"spp": spp, "max_depth": args.max_depth, "multiview": options}

@@ -311,7 +311,8 @@ def render(
         bool | None,
         typer.Option(
             "--jacobian-selection/--no-jacobian-selection",
-            help="multiview: roulette on the shift's Jacobian, paper eq. 13 (default on).",
+            help="multiview: roulette on the shift's Jacobian, paper eq. 13 (default off: the"
+            " unbiased weight bounds every contribution by the native estimate).",
         ),
     ] = None,
     material_selection: Annotated[

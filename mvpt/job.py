@@ -64,7 +64,11 @@ class MultiviewSettings:
     """Study switches (job table ``[render.multiview]``)."""
 
     share: bool = True
-    jacobian_selection: bool = True
+    #: Off by default: with the unbiased weight a contribution is at most the
+    #: native estimate f_k / D_k (the denominator holds D_k g_k), so the
+    #: Jacobian roulette is not needed against fireflies; it only adds roulette
+    #: noise and an O(M^2) denominator (docs/derivations.md, "Selection").
+    jacobian_selection: bool = False
     material_selection: bool = True
     share_emitters: bool = True
     weights: str = "unbiased"

@@ -91,9 +91,17 @@ def test_unbiased(name, rig):
 
 @pytest.mark.parametrize("weights", ["paper", "selected"])
 def test_broken_weights_are_detected(weights):
-    """The approximate weights are biased, and the unbiasedness check sees it."""
+    """The approximate weights are biased, and the unbiasedness check sees it.
+
+    With the paper's Jacobian roulette on: without any roulette (p_sel = 1 on
+    diffuse surfaces) the selected observers are the visible ones and the
+    teaching code's sum happens to be the unbiased one.
+    """
     z_view, chi2, limit = _compare(
-        "cornell-box", _rig("cornell-box", "grid:3x3:0.05"), weights=weights
+        "cornell-box",
+        _rig("cornell-box", "grid:3x3:0.05"),
+        weights=weights,
+        jacobian_selection=True,
     )
     assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
@@ -104,6 +112,17 @@ def test_sharing_off_is_the_independent_method():
 
 def test_one_observer_rig():
     _assert_unbiased("cornell-glossy", _rig("cornell-glossy", "single"))
+
+
+def test_jacobian_selection_on():
+    """The paper's roulette on p_jac * p_mat: the O(M^2) denominator loop on every lane.
+
+    (The default, p_sel = p_mat only, runs that loop on the glossy lanes alone:
+    test_unbiased on cornell-glossy covers it.)
+    """
+    _assert_unbiased(
+        "cornell-glossy", _rig("cornell-glossy", "grid:3x3:0.05"), jacobian_selection=True
+    )
 
 
 def test_selection_switched_off():

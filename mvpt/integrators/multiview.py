@@ -180,7 +180,7 @@ def render_chunk(
     dr.eval(eligible, selected, on)
     denom = denominators(
         pairs,
-        sh.si,
+        si,
         sh.g,
         density,
         wi,

@@ -37,7 +37,7 @@ from .selection import lobe_peak, p_jacobian, p_material
 
 def denominators(
     pairs: PairLanes,
-    si_k: mi.SurfaceInteraction3f,
+    si: mi.SurfaceInteraction3f,
     g: mi.Float,
     density: mi.Float,
     wi: mi.Vector3f,
@@ -51,8 +51,9 @@ def denominators(
 ) -> mi.Float:
     """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, k).
 
-    ``g``, ``density`` (D_j at j's pixel), ``wi`` and ``eligible`` are pair-lane
-    arrays over the M members j of the chunk (:mod:`mvpt.sharing.pairs`);
+    ``si`` is the prefixes' hit (P lanes); ``g``, ``density`` (D_j at j's
+    pixel), ``wi`` (the local direction towards j at y) and ``eligible`` are
+    pair-lane arrays over the M members j of the chunk (:mod:`mvpt.sharing.pairs`);
     ``eligible`` is "j could have produced this prefix" (or its approximation).
 
     Where every p_sel(j -> k) is 1 (no Jacobian selection, and a diffuse y or
@@ -65,17 +66,23 @@ def denominators(
     total = dr.gather(mi.Float, sums, pairs.p)
     if not use_jacobian and not use_material:
         return total
-    pairwise = active
-    if not use_jacobian:
-        pairwise &= mode >= GLOSSY
+    # (A new mask: `&=` would change the caller's `active` in place.)
+    pairwise = active if use_jacobian else active & (mode >= GLOSSY)
     lanes = dr.compress(pairwise)
     if dr.width(lanes) == 0:
         return total
+    p = dr.gather(mi.UInt32, pairs.p, lanes)
+    si_k = None
+    if use_material:
+        # Gathered from the P prefix lanes (a gather from the pair-lane view
+        # would first materialise every field of it, one kernel each).
+        si_k = dr.gather(mi.SurfaceInteraction3f, si, p)
+        si_k.wi = dr.gather(mi.Vector3f, wi, lanes)
     loop_total = _pairwise_sums(
         pairs,
-        dr.gather(mi.UInt32, pairs.p, lanes),
+        p,
         dr.gather(mi.UInt32, pairs.slot, lanes),
-        dr.gather(mi.SurfaceInteraction3f, si_k, lanes) if use_material else None,
+        si_k,
         g,
         a,
         wi,
