@@ -142,7 +142,7 @@ def render_chunk(
     wi = mi.Vector3f(sh.si.wi)
     # D_k: native density of the pixel of k that y lands in (exact in the weights).
     if density_map is None:
-        density = dr.full(mi.Float, 1.0, dr.width(sh.g))
+        density = mi.Float(1.0)  # uniform passes: a literal, not a stored array
     else:
         pix_k, _ = film.pixel_index(k, sh.film)
         density = dr.gather(mi.Float, density_map, pix_k, sh.candidate)
