@@ -79,7 +79,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
     p.add_argument("--shutters", nargs="+", type=float, default=list(DEFAULT_SHUTTERS))
-    p.add_argument("--resolution", type=int, default=64, help="width = height of each frame")
+    p.add_argument("--resolution", type=int, default=128, help="width = height of each frame")
     p.add_argument("--seconds", type=float, default=12.0, help="time budget per method")
     p.add_argument("--max-depth", type=int, default=8)
     p.add_argument("--reference-factor", type=float, default=6.0)

@@ -27,8 +27,9 @@ import numpy as np
 
 from .camera import CameraArray
 
-#: Largest film copy set (bytes, all threads together) for expanded splats.
-EXPAND_BUDGET_BYTES = 1 << 30
+#: Largest film copy set (bytes, all threads together) for expanded splats
+#: (64 views at 512x512 on 2 threads would take 400 MB more: atomics there).
+EXPAND_BUDGET_BYTES = 256 << 20
 
 
 def _reduce_mode(floats: int) -> dr.ReduceMode:

@@ -8,8 +8,9 @@ passes), ``P * M`` pair lanes:
    ray; hit y; is y shareable (:mod:`mvpt.sharing.materials`)?
 2. shift + cheap tests (pair lanes, :mod:`mvpt.sharing.shift`), film
    densities g_k, and one shadow ray per candidate (visibility V_k);
-3. selection (pair lanes): one Russian roulette on p_jac * p_mat (paper
-   eqs. 13-17) decides the set S of observers that receive the path (l always);
+3. selection (pair lanes): one Russian roulette on p_mat (paper eqs. 15-17;
+   times p_jac, eq. 13, with ``jacobian_selection``) decides the set S of
+   observers that receive the path (l always);
 4. MIS denominators (pair lanes, :mod:`mvpt.sharing.weights`);
 5. the shared vertex (P lanes): the bounce is sampled from the uniform mixture
    of the lobes of S (pick one member, sample its lobe; pdf = mean of the
