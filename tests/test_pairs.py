@@ -8,10 +8,25 @@ from mvpt.sharing.pairs import PairLanes
 
 
 @pytest.mark.parametrize(
-    "P, M", [(1, 1), (1, 9), (7, 3), (16, 2), (1000, 25), (123_457, 9), (1_048_579, 3)]
+    "P, M",
+    [
+        (1, 1),
+        (1, 9),
+        (7, 3),
+        (16, 2),
+        (1000, 25),
+        (123_457, 9),
+        (1_048_579, 3),
+        (3, 1_398_101),
+        (41, 64),
+    ],
 )
 def test_lane_indices_are_exact(P, M):
-    """lane e = slot * P + p, computed without integer division: every lane exact."""
+    """lane e = slot * P + p, computed without integer division: every lane exact.
+
+    (41, 64) needs the upward correction: the float estimate of e // P falls
+    one short there for some lanes.
+    """
     pairs = PairLanes.make(P, M)
     e = np.arange(P * M, dtype=np.int64)
     assert np.array_equal(np.array(pairs.p), e % P)
