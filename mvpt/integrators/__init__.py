@@ -95,6 +95,8 @@ class Renderer:
         if settings.method == "multiview":
             self.options = multiview.MultiviewSettings.from_dict(settings.multiview)
             self.materials = multiview.MaterialTable(scene)
+            #: Static passes share among every observer.
+            self.all_members = Members.of(np.ones(len(observers), dtype=bool))
             # P prefixes expand to P * K pair lanes: bound those.
             self.max_lanes = max(self.spp_pass, settings.wavefront_size // len(observers))
         self.sample_map = SampleMap(self.cameras)
@@ -245,7 +247,7 @@ class Renderer:
                 self.stats,
                 density_map=density_map,
                 step=step,
-                members=None if step is None else Members.of(step.shares_host),
+                members=self.all_members if step is None else Members.of(step.shares_host),
             )
         else:
             independent.render_chunk(

@@ -30,7 +30,6 @@ import time
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 from ..camera import CameraArray
 from ..film import Film
@@ -91,19 +90,17 @@ def render_chunk(
     materials: MaterialTable,
     seed: int,
     stats: dict,
+    members: Members,
     density_map: mi.Float | None = None,
     step: TimeStep | None = None,
-    members: Members | None = None,
 ) -> None:
     """Trace one chunk of shared paths and splat every contribution.
 
     ``density_map`` holds the native density n(p) / n_ref of every global
     pixel for adaptive passes (None: uniform, D = 1).  ``step`` (motion
     passes): the time of this chunk, who is open, the time weights.
-    ``members``: the observers that share paths here (default: all).
+    ``members``: the observers that share paths here (all, or those open at t).
     """
-    if members is None:
-        members = Members.of(np.ones(cameras.count, dtype=bool))
     M = members.count
     P = samples.count
     # p_mat = 1 on diffuse surfaces: skip its BSDF evaluations in diffuse scenes.

@@ -62,10 +62,14 @@ def denominators(
     over j, O(M^2), run on the lanes that need it only (compacted).
     """
     a = dr.select(eligible, density * g, 0.0)  # D_j g_j [j eligible]
-    (sums,) = pairs.member_sums(a)
-    total = dr.gather(mi.Float, sums, pairs.p)
-    if not use_jacobian and not use_material:
-        return total
+    if use_jacobian:
+        # Every active lane takes the pairwise loop: no separable sum needed.
+        total = dr.zeros(mi.Float, dr.width(a))
+    else:
+        (sums,) = pairs.member_sums(a)
+        total = dr.gather(mi.Float, sums, pairs.p)
+        if not use_material:
+            return total
     # (A new mask: `&=` would change the caller's `active` in place.)
     pairwise = active if use_jacobian else active & (mode >= GLOSSY)
     lanes = dr.compress(pairwise)
