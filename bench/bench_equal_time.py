@@ -221,7 +221,7 @@ def install_pass_sync() -> None:
     original = Film.add_samples
 
     def add_samples(self, spp: float) -> None:
-        dr.eval(self.data, self.nonfinite)
+        dr.eval(self.data, self.weight_sum, self.nonfinite)
         dr.sync_thread()
         original(self, spp)
 

@@ -173,6 +173,7 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
         loaded.scene, observers, settings, progress=show, animation=animation
     )
     maps = stats.pop("_maps", None)
+    stats.pop("_weight_sums", None)  # per-pixel arrays, for tests
     seconds = time.perf_counter() - t_start
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     stats = {

@@ -96,6 +96,14 @@ class CameraArray:
         self.tent = mi.Bool([o.pixel_filter == "tent" for o in observers])
         self.any_tent = any(o.pixel_filter == "tent" for o in observers)
 
+    def split_pixels(self, data: np.ndarray) -> dict[str, np.ndarray]:
+        """Per observer name: its rows of a (pixel_total, C) host array as (H, W, C)."""
+        out = {}
+        for obs, off in zip(self.observers, self.pixel_offsets_host, strict=True):
+            n = obs.width * obs.height
+            out[obs.name] = data[int(off) : int(off) + n].reshape(obs.height, obs.width, -1)
+        return out
+
     # -- helpers -----------------------------------------------------------
     def _g(self, tp, arr, k):
         return dr.gather(tp, arr, k)

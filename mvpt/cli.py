@@ -299,6 +299,17 @@ def render(
             " (e.g. 0.02).",
         ),
     ] = None,
+    control_variate: Annotated[
+        bool | None,
+        typer.Option(
+            "--control-variate/--no-control-variate",
+            help="Correct each pixel by how far its sum of sample weights fell from its"
+            " expectation (unbiased; default on).  It removes the noise in how many shared"
+            " samples land in a pixel (multiview), of the tent filter's splats and of the"
+            " time steps (motion).  Needs two passes: in --spp mode those renders run in"
+            " passes of 4 spp.",
+        ),
+    ] = None,
     share: Annotated[
         bool | None,
         typer.Option(
@@ -374,6 +385,7 @@ def render(
             quiet=quiet or None,
             adaptive=adaptive,
             target_error=target_error,
+            control_variate=control_variate,
         )
         study = {
             "share": share,

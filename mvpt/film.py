@@ -9,6 +9,15 @@ divided by the number of passes' worth of samples recorded with
 :meth:`Film.add_samples` (for the independent method: the spp), never by a
 sum of weights (a ratio estimator would be biased at edges; method.md).
 
+Each splat also adds its weight W (the value per unit radiance, f / D with f
+= 1, times the filter weight) to a per-pixel weight sum C.  For any unbiased
+estimator E[C_q] = 1 per sample per pixel (the MIS weights of all techniques
+sum to one; the filter integrates to one).  :func:`combine_halves` uses it as
+a control variate: the image of half A is ``S_A - beta (C_A - n_A)`` with beta
+the pixel estimate of the independent half B, and vice versa, which removes
+the noise in how many shared samples a pixel receives (docs/derivations.md,
+"The weight-sum control variate") and stays exactly unbiased.
+
 Pixel filters: box (each film point belongs to exactly one pixel) and tent
 (radius one pixel): a contribution at film point x adds tent(x - c_q) * value
 to each of the (up to) four pixels q around it.  Native film points of a tent
@@ -49,6 +58,8 @@ class Film:
         self.cameras = cameras
         self.pixel_total = cameras.pixel_total
         self.data = dr.zeros(mi.Float, 3 * self.pixel_total)
+        #: Sum of the splatted weights W per pixel (the control variate's C).
+        self.weight_sum = dr.zeros(mi.Float, self.pixel_total)
         self.nonfinite = dr.zeros(mi.UInt32, 1)
         self.reduce_mode = _reduce_mode(3 * self.pixel_total)
         #: Samples per pixel recorded so far (the divisor of the image).
@@ -75,26 +86,34 @@ class Film:
         cy = dr.clip(dr.minimum(film.y + 0.5, h + 0.5 - film.y), 0.0, 1.0)
         return dr.select(dr.gather(mi.Bool, cams.tent, k), cx * cy, 1.0)
 
-    def _add(self, index: mi.UInt32, value: mi.Spectrum, active: mi.Bool) -> None:
+    def _add(self, index: mi.UInt32, value: mi.Spectrum, weight: mi.Float, active) -> None:
         base = index * 3
         mode = self.reduce_mode
         dr.scatter_add(self.data, value.x, base, active, mode=mode)
         dr.scatter_add(self.data, value.y, base + 1, active, mode=mode)
         dr.scatter_add(self.data, value.z, base + 2, active, mode=mode)
+        dr.scatter_add(self.weight_sum, weight, index, active, mode=mode)
 
-    def splat(self, k: mi.UInt32, film: mi.Point2f, value: mi.Spectrum, active=True) -> None:
-        """Add ``value`` (already divided by its sample density) at ``film`` of observer k.
+    def splat(
+        self, k: mi.UInt32, film: mi.Point2f, radiance: mi.Spectrum, weight, active=True
+    ) -> None:
+        """Add ``weight * radiance`` at ``film`` of observer k (and ``weight`` to C).
 
-        Non-finite values never reach the film: they are counted and dropped.
+        ``weight`` is the estimator's factor per unit radiance: the MIS weight
+        over the sample density (1 / D for a native sample of the independent
+        method).  Non-finite values never reach the film: they are counted and
+        dropped.
         """
         active = mi.Bool(active)
+        weight = mi.Float(weight)
+        value = radiance * weight
         finite = dr.isfinite(value.x) & dr.isfinite(value.y) & dr.isfinite(value.z)
         dr.scatter_add(self.nonfinite, mi.UInt32(1), mi.UInt32(0), active & ~finite)
         active &= finite
         cams = self.cameras
         tent = dr.gather(mi.Bool, cams.tent, k) if cams.any_tent else mi.Bool(False)
         index, inside = self.pixel_index(k, film)
-        self._add(index, value, active & inside & ~tent)
+        self._add(index, value, weight, active & inside & ~tent)
         if not cams.any_tent:
             return
         # Tent: the four pixels whose centres are within one pixel of x.
@@ -110,29 +129,62 @@ class Film:
                 wy = dr.maximum(1.0 - dr.abs(film.y - (mi.Float(qy) + 0.5)), 0.0)
                 ok = active & tent & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
                 q = offset + mi.UInt32(dr.maximum(qy, 0)) * w + mi.UInt32(dr.maximum(qx, 0))
-                self._add(q, value * (wx * wy), ok)
+                self._add(q, value * (wx * wy), weight * (wx * wy), ok)
 
     def add_samples(self, spp: float) -> None:
         self.spp += spp
 
-    def merged_with(self, other: Film) -> Film:
-        """One film holding the sums and sample counts of both."""
-        out = Film(self.cameras)
-        out.data = self.data + other.data
-        out.nonfinite = self.nonfinite + other.nonfinite
-        out.spp = self.spp + other.spp
-        return out
-
     def nonfinite_count(self) -> int:
         return int(self.nonfinite[0])
 
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """(S / n, C / n - 1) for every global pixel, float64: the plain pixel
+        estimate (shape (pixels, 3)) and the deviation of the weight sum from
+        its expectation (shape (pixels,)).  n = 0 gives zeros."""
+        data = np.array(self.data, dtype=np.float64).reshape(-1, 3)
+        weight = np.array(self.weight_sum, dtype=np.float64)
+        if self.spp <= 0:
+            return np.zeros_like(data), np.zeros_like(weight)
+        return data / self.spp, weight / self.spp - 1.0
+
     def images(self) -> dict[str, np.ndarray]:
-        """Per observer: linear RGB, float32, shape (height, width, 3)."""
-        data = np.array(self.data, dtype=np.float32).reshape(-1, 3)
-        if self.spp > 0:
-            data = data / np.float32(self.spp)
-        out = {}
-        for obs, off in zip(self.cameras.observers, self.cameras.pixel_offsets_host, strict=True):
-            n = obs.width * obs.height
-            out[obs.name] = data[int(off) : int(off) + n].reshape(obs.height, obs.width, 3)
-        return out
+        """Per observer: linear RGB, float32, shape (height, width, 3) (plain estimate)."""
+        return self.cameras.split_pixels(self.estimate()[0])
+
+
+def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict, dict]:
+    """The image of two independent half films (even and odd passes), a summary
+    of the weight sums and the weight sums themselves (C / n per pixel, per
+    observer: about 1 for an unbiased estimator).
+
+    Plain: ``(S_a + S_b) / (n_a + n_b)``.  With the control variate, each half's
+    pixel estimate x = S / n is corrected with its weight-sum deviation
+    c = C / n - 1 (E[c] = 0) times the *other* half's estimate:
+
+        y_a = x_a - x_b c_a,   y_b = x_b - x_a c_b,   image = (n_a y_a + n_b y_b) / (n_a + n_b).
+
+    Since the halves are independent, E[x_b c_a] = E[x_b] E[c_a] = 0: unbiased.
+    Where the radiance is about constant over a pixel (x_b ~ L), y_a ~ L
+    whatever number of samples landed in it.  Needs both halves (n > 0).
+    """
+    xa, ca = a.estimate()
+    xb, cb = b.estimate()
+    n = a.spp + b.spp
+    applied = control_variate and a.spp > 0 and b.spp > 0
+    if applied:
+        ya = xa - xb * ca[:, None]
+        yb = xb - xa * cb[:, None]
+        image = (a.spp * ya + b.spp * yb) / n
+    else:
+        image = (a.spp * xa + b.spp * xb) / n if n > 0 else xa
+    dev = np.concatenate([c for c, half in ((ca, a), (cb, b)) if half.spp > 0] or [ca[:0]])
+    info = {
+        "applied": bool(applied),
+        # RMS over pixels of C / n - 1: the noise in the weight sums (0 for the
+        # independent method with the box filter).
+        "weight_sum_rms_deviation": float(np.sqrt(np.mean(dev**2))) if dev.size else 0.0,
+    }
+    weight_sums = (a.spp * (ca + 1) + b.spp * (cb + 1)) / n if n > 0 else ca
+    views = a.cameras.split_pixels
+    weight_views = {k: v[..., 0] for k, v in views(weight_sums[:, None]).items()}
+    return views(image.astype(np.float32)), info, weight_views

@@ -20,6 +20,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     seed = 0
     sampler = "multijitter"
     backend = "llvm"               # or "cuda"
+    control_variate = true         # the weight-sum control variate (unbiased)
 
     [render.multiview]             # free-form options of the multi-view method
 
@@ -109,6 +110,10 @@ class RenderSettings:
     adaptive: bool = False
     #: Stop once the mean relative error estimate is below this (adaptive only).
     target_error: float | None = None
+    #: The weight-sum control variate (mvpt.film.combine_halves): needs two
+    #: passes or more; unbiased; no effect where every pixel's weights sum to
+    #: exactly its sample count (independent method, box filter, static scene).
+    control_variate: bool = True
     #: Multi-view options (issue 3): see mvpt.integrators.multiview.
     multiview: dict = field(default_factory=dict)
 
@@ -395,6 +400,7 @@ RENDER_KEYS = (
     "wavefront_size",
     "adaptive",
     "target_error",
+    "control_variate",
     "multiview",
 )
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
@@ -411,6 +417,7 @@ _RENDER_TYPES = {
     "wavefront_size": _as_int,
     "adaptive": _as_bool,
     "target_error": _as_float,
+    "control_variate": _as_bool,
     "multiview": _as_table,
 }
 

@@ -16,14 +16,21 @@ import numpy as np
 from ..adaptive import PILOT_PASSES, SampleMap, relative_error
 from ..camera import CameraArray
 from ..errors import MvptError
-from ..film import Film
+from ..film import Film, combine_halves
 from ..job import RenderSettings
 from ..observers import Observer
 from ..sharing.shift import Members
 from . import independent, multiview
 from .pathcore import PathSettings
 from .timing import needs_time, steps_per_pass, time_steps
-from .wavefront import chunk_seed, chunks, make_sampler, mapped_samples, native_samples
+from .wavefront import (
+    chunk_seed,
+    chunks,
+    exact_sampler,
+    make_sampler,
+    mapped_samples,
+    native_samples,
+)
 
 #: Samples per pixel of one pass in time-budget mode.
 TIME_MODE_PASS_SPP = 4
@@ -88,6 +95,8 @@ class Renderer:
         self.sampler = make_sampler(settings.sampler, spp)
         # Some samplers round the count (multijitter: 32 -> 35); use what they give.
         self.spp_pass = self.sampler.sample_count()
+        #: spp mode: the spp of each pass (see set_motion); None: every pass spp_pass.
+        self.plan: list[int] | None = None
         self.passes_wanted = 1
         if self.adaptive and not self.timed:
             self.passes_wanted = max(1, -(-settings.spp // self.spp_pass))
@@ -117,7 +126,31 @@ class Renderer:
                 "adaptive sampling of animations or of differing shutters is not available yet",
                 key="adaptive",
             )
-        self.n_steps = steps_per_pass(self.observers, 1) * self.spp_pass if self.motion else 0
+        self.plan_passes()
+
+    def plan_passes(self) -> None:
+        """spp mode: one pass of ``spp``, or several where the control variate
+        has work to do and needs two half films: passes of TIME_MODE_PASS_SPP
+        (of spp // 2 below 2 x that) and one pass of the remainder, so the
+        total is exactly ``spp``.  It has work where the weight sums vary: the
+        multi-view method and the tent filter.  Motion renders keep one pass:
+        their time strata span the pass, and four passes of a quarter of the
+        strata each doubled the standard error of the motion-blur test."""
+        s = self.settings
+        varying = (s.method == "multiview" or self.cameras.any_tent) and not self.motion
+        if self.timed or self.adaptive or not (s.control_variate and varying) or s.spp < 2:
+            self.plan = None
+            return
+        per = TIME_MODE_PASS_SPP if s.spp >= 2 * TIME_MODE_PASS_SPP else s.spp // 2
+        self.plan = [per] * (s.spp // per) + ([s.spp % per] if s.spp % per else [])
+        self.passes_wanted = len(self.plan)
+        self.pass_samplers = {n: exact_sampler(s.sampler, n) for n in set(self.plan)}
+
+    def pass_spp(self, pass_index: int) -> int:
+        return self.spp_pass if self.plan is None else self.plan[pass_index]
+
+    def pass_sampler(self, pass_index: int) -> mi.Sampler:
+        return self.sampler if self.plan is None else self.pass_samplers[self.plan[pass_index]]
 
     # -- the pass loop ----------------------------------------------------------
     def run(self, progress: bool) -> None:
@@ -171,9 +204,11 @@ class Renderer:
             t_map = time.perf_counter()
             self.sample_map.set_from_error(self.relative_error(), self.spp_pass)
             self.sampler_seconds += time.perf_counter() - t_map
+        spp = self.pass_spp(pass_index)
         if self.motion:
             rng = np.random.default_rng([self.settings.seed, pass_index])
-            steps = time_steps(self.observers, self.n_steps, rng, self.broken_time)
+            n_steps = steps_per_pass(self.observers, 1) * spp
+            steps = time_steps(self.observers, n_steps, rng, self.broken_time, spp)
         else:
             steps = [None]
         for step_index, step in enumerate(steps):
@@ -184,22 +219,22 @@ class Renderer:
                 open_pixels = np.repeat(step.open_host, self.pixels_per_view)
                 self.sample_map.counts = open_pixels.astype(np.uint32)
             elif not mapped:
-                self.sample_map.set_uniform(self.spp_pass)
+                self.sample_map.set_uniform(spp)
             self.sample_map.record()
             seed_base = (pass_index, step_index)
             if mapped or step is not None:
                 self.render_mapped(film, seed_base, step, mapped)
             else:
-                self.render_uniform(film, seed_base)
-        film.add_samples(1 if self.motion else self.spp_pass)
+                self.render_uniform(film, seed_base, self.pass_sampler(pass_index), spp)
+        film.add_samples(spp)
 
-    def render_uniform(self, film: Film, seed_base) -> None:
-        """spp_pass samples in every pixel, stratified by the configured sampler."""
-        total = self.cameras.pixel_total * self.spp_pass
-        for ci, (start, count) in enumerate(chunks(total, self.spp_pass, self.max_lanes)):
+    def render_uniform(self, film: Film, seed_base, sampler: mi.Sampler, spp: int) -> None:
+        """spp samples in every pixel, stratified by the configured sampler."""
+        total = self.cameras.pixel_total * spp
+        for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
-            samples = native_samples(self.cameras, self.sampler, self.spp_pass, start, count, seed)
-            self.render_chunk(film, self.sampler, samples, seed, None, None)
+            samples = native_samples(self.cameras, sampler, spp, start, count, seed)
+            self.render_chunk(film, sampler, samples, seed, None, None)
 
     def render_mapped(self, film: Film, seed_base, step, mapped: bool) -> None:
         """sample_map.counts samples per pixel (adaptive map or the open observers)."""
@@ -260,16 +295,18 @@ class Renderer:
     # -- results ----------------------------------------------------------------
     def finish(self) -> tuple[dict, dict]:
         stats = self.stats
-        film = self.halves[0].merged_with(self.halves[1])
+        images, stats["control_variate"], stats["_weight_sums"] = combine_halves(
+            *self.halves, control_variate=self.settings.control_variate
+        )
+        stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
         if self.motion:
-            stats["time_steps_per_pass"] = self.n_steps
+            stats["time_steps_per_pass"] = steps_per_pass(self.observers, 1) * self.pass_spp(0)
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
         per_view_spp = self.sample_map.per_observer(self.sample_map.total)
         stats["spp"] = {o.name: float(per_view_spp[o.name].mean()) for o in self.observers}
-        stats["nonfinite_samples"] = film.nonfinite_count()
         if self.adaptive:
             stats["adaptive_sampling"] = {
                 "errors_per_pass": self.errors,
@@ -280,4 +317,4 @@ class Renderer:
                 "samples": per_view_spp,
                 "error": self.sample_map.per_observer(self.relative_error().astype(np.float32)),
             }
-        return film.images(), stats
+        return images, stats

@@ -36,7 +36,7 @@ def render_chunk(
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
     w = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
     density = samples.density * film.coverage(samples.observer, samples.film)
-    film.splat(samples.observer, samples.film, L * (w / density))
-    dr.eval(film.data, film.nonfinite)
+    film.splat(samples.observer, samples.film, L, w / density)
+    dr.eval(film.data, film.weight_sum, film.nonfinite)
     stats["paths"] = stats.get("paths", 0) + samples.count
     stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

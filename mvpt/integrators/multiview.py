@@ -242,7 +242,7 @@ def render_chunk(
     # 6. Splat --------------------------------------------------------------
     w_native = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
     native_density = samples.density * film.coverage(samples.observer, samples.film)
-    film.splat(samples.observer, samples.film, L_i * (w_native / native_density), ~shareable)
+    film.splat(samples.observer, samples.film, L_i, w_native / native_density, ~shareable)
     # Emission of y towards k (only where y is on an emitter: one shape lookup per prefix).
     emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
     Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
@@ -251,9 +251,9 @@ def render_chunk(
     indirect = f_bounce * L_i_k / dr.gather(mi.Float, p_mix, p, on)
     if step is not None:
         weight *= dr.gather(mi.Float, step.weight, k)
-    value = weight * (Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0))
-    film.splat(k, sh.film, value, on)
-    timer.lap("splat", film.data, film.nonfinite)
+    radiance = Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0)
+    film.splat(k, sh.film, radiance, weight, on)
+    timer.lap("splat", film.data, film.weight_sum, film.nonfinite)
 
     shareable_n = _count(shareable)
     _add(stats, "paths", P)

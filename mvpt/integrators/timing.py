@@ -59,9 +59,17 @@ def steps_per_pass(observers: list[Observer], spp_pass: int) -> int:
 
 
 def time_steps(
-    observers: list[Observer], n_steps: int, rng: np.random.Generator, share_any_time: bool = False
+    observers: list[Observer],
+    n_steps: int,
+    rng: np.random.Generator,
+    share_any_time: bool = False,
+    pass_spp: int = 1,
 ) -> list[TimeStep]:
     """Jittered times t_i = t_min + (i + xi_i) Delta / N_t with who is open and the weights.
+
+    The weights are multiplied by ``pass_spp``: the pass then counts as
+    ``pass_spp`` samples per pixel (the film divides by the passes' total), so
+    passes of different sizes are weighted by their size.
 
     ``share_any_time`` is the deliberately broken variant for tests: native
     samples still come from the open observers only, but paths are shared with
@@ -91,7 +99,7 @@ def time_steps(
                 open_host=is_open,
                 open=mi.Bool(is_open),
                 shares_host=shares,
-                weight=mi.Float(weight.astype(np.float32)),
+                weight=mi.Float((weight * pass_spp).astype(np.float32)),
             )
         )
     return out

@@ -27,6 +27,12 @@ def make_sampler(name: str, spp: int) -> mi.Sampler:
         return mi.load_dict({"type": name, "sample_count": spp})
 
 
+def exact_sampler(name: str, spp: int) -> mi.Sampler:
+    """The sampler ``name`` if it keeps ``spp`` as it is, else the independent one."""
+    sampler = make_sampler(name, spp)
+    return sampler if sampler.sample_count() == spp else make_sampler("independent", spp)
+
+
 @dataclass
 class NativeSamples:
     """One chunk of native samples (all arrays have one entry per lane)."""

@@ -1,0 +1,184 @@
+"""The weight-sum control variate (mvpt.film.combine_halves).
+
+Each pixel's sum of sample weights C (the estimator applied to radiance 1) has
+expectation exactly one sample per pixel when the estimator is unbiased: the
+MIS weights of all techniques sum to one and the filter integrates to one.
+The control variate subtracts the other half's pixel estimate times C / n - 1.
+
+Checked here: the weight sums really are unbiased for 1 (per view and per 4x4
+block, from independent runs), and the same check fails for the biased
+approximate weights; the corrected image has far less noise where the radiance
+is constant (the directly seen light); spp mode renders exactly the asked spp
+in the passes the control variate needs.  That the corrected image is unbiased
+is test_multiview.py's job (its multi-view renders run with it on).
+"""
+
+from dataclasses import replace
+from functools import lru_cache
+
+import mitsuba as mi
+import numpy as np
+import pytest
+from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+
+from mvpt.film import combine_halves
+from mvpt.integrators import Renderer, render_job
+from mvpt.job import RenderSettings
+from mvpt.observers import Observer, parse_rig
+from mvpt.scene.builtin import get_builtin
+
+RUNS = 8
+
+
+@lru_cache(maxsize=2)
+def _scene(name: str = "cornell-box"):
+    return mi.load_dict(get_builtin(name).build())
+
+
+def _rig(rig: str, res: int, pixel_filter: str = "box"):
+    camera = get_builtin("cornell-box").camera
+    return [
+        replace(o, width=res, height=res, pixel_filter=pixel_filter) for o in parse_rig(rig, camera)
+    ]
+
+
+def _renders(observers, method, spp, **settings):
+    """RUNS renders: (images (R, K, H, W, 3), weight sums (R, K, H, W, 1))."""
+    images, sums = [], []
+    for r in range(RUNS):
+        s = RenderSettings(method=method, spp=spp, seed=r, sampler="multijitter", **settings)
+        img, stats = render_job(_scene(), observers, s)
+        images.append([img[o.name] for o in observers])
+        sums.append([stats["_weight_sums"][o.name][..., None] for o in observers])
+    return np.array(images), np.array(sums)
+
+
+def _weight_sum_check(sums: np.ndarray) -> tuple[float, float, float]:
+    """(max |z| of view means, chi2/dof of 4x4 block means, its limit) against 1."""
+    z_views = zscores(sums.mean(axis=(2, 3, 4)), np.ones(sums.shape[1]))
+    blocks = np.array([[block_means(v, 4) for v in run] for run in sums])
+    z_blocks = zscores(blocks, np.ones(blocks.shape[1:])).ravel()
+    return float(np.abs(z_views).max()), chi2_per_dof(z_blocks), chi2_limit(z_blocks.size, RUNS)
+
+
+@pytest.mark.parametrize(
+    ("method", "pixel_filter"),
+    [("multiview", "box"), ("multiview", "tent"), ("independent", "tent")],
+)
+def test_weight_sums_are_one_in_expectation(method, pixel_filter):
+    observers = _rig("grid:3x3:0.05", 32, pixel_filter)
+    _, sums = _renders(observers, method, 16, multiview={"jacobian_selection": True})
+    assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
+    z_view, chi2, limit = _weight_sum_check(sums)
+    assert z_view < 4.5, f"a view's mean weight sum is off by {z_view:.1f} sigma"
+    assert chi2 < limit, f"4x4 blocks: chi2/dof {chi2:.2f} >= {limit:.2f}"
+
+
+@pytest.mark.parametrize("weights", ["paper", "selected"])
+def test_biased_weights_fail_the_weight_sum_check(weights):
+    """The approximate weights do not sum to one over the techniques."""
+    observers = _rig("grid:3x3:0.05", 32)
+    _, sums = _renders(
+        observers, "multiview", 16, multiview={"weights": weights, "jacobian_selection": True}
+    )
+    z_view, chi2, limit = _weight_sum_check(sums)
+    assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def test_independent_box_weights_are_exact():
+    """Box filter, static scene: every pixel gets exactly n samples of weight 1."""
+    observers = _rig("stereo:0.065", 16)
+    settings = RenderSettings(method="independent", spp=4, sampler="independent")
+    _, stats = render_job(_scene(), observers, settings)
+    for o in observers:
+        np.testing.assert_allclose(stats["_weight_sums"][o.name], 1.0, rtol=1e-6)
+
+
+def test_control_variate_removes_the_count_noise_on_the_light():
+    """Inside the directly seen light the radiance is constant: the native
+    estimate is exact there, and what noise the multi-view image has comes from
+    how many shared samples land in each pixel.  The control variate removes it
+    (measured: 47x less variance at 64x64 and 8 spp, where beta comes from one
+    pass of 4 spp; more with more passes)."""
+    observers = _rig("grid:3x3:0.05", 64)
+    on, _ = _renders(observers, "multiview", 8, control_variate=True)
+    off, _ = _renders(observers, "multiview", 8, control_variate=False)
+    mean = 0.5 * (on.mean(axis=0) + off.mean(axis=0)).mean(axis=-1)  # (K, H, W)
+    # The light's inside: bright pixels whose 8 neighbours are bright too.
+    bright = mean > 3.0
+    inner = bright.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            inner &= np.roll(np.roll(bright, dy, axis=1), dx, axis=2)
+    assert inner.sum() >= 20, "the light must cover some pixels"
+    var_on = on.var(axis=0, ddof=1).mean(axis=-1)
+    var_off = off.var(axis=0, ddof=1).mean(axis=-1)
+    assert var_off[inner].mean() > 20 * var_on[inner].mean()
+    # Over the whole image it helps too (the walls have count noise as well).
+    assert var_off.mean() > 1.2 * var_on.mean()
+
+
+@pytest.mark.parametrize(
+    ("method", "spp", "pixel_filter", "plan"),
+    [
+        ("multiview", 16, "box", [4, 4, 4, 4]),
+        ("multiview", 10, "box", [4, 4, 2]),
+        ("multiview", 6, "box", [3, 3]),
+        ("multiview", 1, "box", None),
+        ("independent", 16, "box", None),
+        ("independent", 8, "tent", [4, 4]),
+    ],
+)
+def test_spp_mode_pass_plan(method, spp, pixel_filter, plan):
+    observers = _rig("stereo:0.065", 8, pixel_filter)
+    settings = RenderSettings(method=method, spp=spp).validate()
+    renderer = Renderer(_scene(), observers, settings, None, False, False)
+    assert renderer.plan == plan
+    off = RenderSettings(method=method, spp=spp, control_variate=False).validate()
+    assert Renderer(_scene(), observers, off, None, False, False).plan is None
+
+
+def test_spp_mode_renders_exactly_the_spp_asked():
+    observers = _rig("stereo:0.065", 8)
+    settings = RenderSettings(method="multiview", spp=10, sampler="multijitter")
+    _, stats = render_job(_scene(), observers, settings)
+    assert stats["passes"] == 3 and stats["control_variate"]["applied"]
+    assert stats["spp"] == {o.name: 10.0 for o in observers}
+
+
+def _glowing_wall():
+    """Every camera ray hits an emitting, non-reflecting wall of radiance 1:
+    the true image is exactly 1 in every pixel."""
+    return mi.load_dict(
+        {
+            "type": "scene",
+            "wall": {
+                "type": "rectangle",
+                "to_world": mi.ScalarTransform4f().scale([3.0, 3.0, 1.0]),
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0, 0, 0]}},
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [1, 1, 1]}},
+            },
+        }
+    )
+
+
+def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
+    """On a constant image the corrected estimate is 1 + (1 - x_b) c_a: mean
+    exactly 1.  Taking beta from the same half would give 1 - c_a^2 on
+    average, biased low by Var(c); the check below sees that variant fail."""
+    base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=16)
+    observers = parse_rig("grid:3x3:0.05", base)
+    scene = _glowing_wall()
+    right, same_half = [], []
+    for r in range(RUNS):
+        settings = RenderSettings(method="multiview", spp=2, seed=r, sampler="independent")
+        renderer = Renderer(scene, observers, settings.validate(), None, False, False)
+        renderer.run(False)
+        a, b = renderer.halves
+        right.append(np.mean([v.mean() for v in combine_halves(a, b, True)[0].values()]))
+        same_half.append(np.mean([v.mean() for v in combine_halves(a, a, True)[0].values()]))
+    right, same_half = np.array(right), np.array(same_half)
+    z_right = zscores(right[:, None], np.ones(1))[0]
+    z_same = zscores(same_half[:, None], np.ones(1))[0]
+    assert abs(z_right) < 4.5, f"corrected image mean off by {z_right:.1f} sigma"
+    assert z_same < -4.5, f"the same-half beta passed ({z_same:.1f} sigma)"
