@@ -39,6 +39,12 @@ from .camera import CameraArray
 #: Largest film copy set (bytes, all threads together) for expanded splats
 #: (64 views at 512x512 on 2 threads would take 400 MB more: atomics there).
 EXPAND_BUDGET_BYTES = 256 << 20
+#: Sub-pixel bins per pixel (2 x 2) of the box-filter accumulators, for the
+#: control variate (combine_halves); one bin where the two half films would
+#: take more than SUB_BIN_BUDGET_BYTES.
+SUB_SIDE = 2
+SUB_BINS = SUB_SIDE * SUB_SIDE
+SUB_BIN_BUDGET_BYTES = 512 << 20
 
 
 def _reduce_mode(floats: int) -> dr.ReduceMode:
@@ -57,11 +63,14 @@ class Film:
     def __init__(self, cameras: CameraArray):
         self.cameras = cameras
         self.pixel_total = cameras.pixel_total
-        self.data = dr.zeros(mi.Float, 3 * self.pixel_total)
-        #: Sum of the splatted weights W per pixel (the control variate's C).
-        self.weight_sum = dr.zeros(mi.Float, self.pixel_total)
+        #: Accumulator bins per pixel: 2 x 2 sub-pixel bins (box filter), or 1.
+        self.bins = SUB_BINS if 2 * 16 * SUB_BINS * self.pixel_total <= SUB_BIN_BUDGET_BYTES else 1
+        slots = self.pixel_total * self.bins
+        self.data = dr.zeros(mi.Float, 3 * slots)
+        #: Sum of the splatted weights W per bin (the control variate's C).
+        self.weight_sum = dr.zeros(mi.Float, slots)
         self.nonfinite = dr.zeros(mi.UInt32, 1)
-        self.reduce_mode = _reduce_mode(3 * self.pixel_total)
+        self.reduce_mode = _reduce_mode(4 * slots)
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
 
@@ -86,7 +95,17 @@ class Film:
         cy = dr.clip(dr.minimum(film.y + 0.5, h + 0.5 - film.y), 0.0, 1.0)
         return dr.select(dr.gather(mi.Bool, cams.tent, k), cx * cy, 1.0)
 
-    def _add(self, index: mi.UInt32, value: mi.Spectrum, weight: mi.Float, active) -> None:
+    def sub_bin(self, film: mi.Point2f) -> mi.UInt32 | int:
+        """Which 2 x 2 sub-pixel bin of its pixel the film point lies in (0 with one bin)."""
+        if self.bins == 1:
+            return 0
+        side = SUB_SIDE
+        bx = dr.clip(mi.Int32(side * (film.x - dr.floor(film.x))), 0, side - 1)
+        by = dr.clip(mi.Int32(side * (film.y - dr.floor(film.y))), 0, side - 1)
+        return mi.UInt32(side * by + bx)
+
+    def _add(self, index, value: mi.Spectrum, weight: mi.Float, active, bin=0) -> None:
+        index = index * self.bins + bin if self.bins > 1 else index
         base = index * 3
         mode = self.reduce_mode
         dr.scatter_add(self.data, value.x, base, active, mode=mode)
@@ -113,7 +132,7 @@ class Film:
         cams = self.cameras
         tent = dr.gather(mi.Bool, cams.tent, k) if cams.any_tent else mi.Bool(False)
         index, inside = self.pixel_index(k, film)
-        self._add(index, value, weight, active & inside & ~tent)
+        self._add(index, value, weight, active & inside & ~tent, self.sub_bin(film))
         if not cams.any_tent:
             return
         # Tent: the four pixels whose centres are within one pixel of x.
@@ -137,19 +156,40 @@ class Film:
     def nonfinite_count(self) -> int:
         return int(self.nonfinite[0])
 
-    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """(S / n, C / n - 1) for every global pixel, float64: the plain pixel
-        estimate (shape (pixels, 3)) and the deviation of the weight sum from
-        its expectation (shape (pixels,)).  n = 0 gives zeros."""
-        data = np.array(self.data, dtype=np.float64).reshape(-1, 3)
-        weight = np.array(self.weight_sum, dtype=np.float64)
-        if self.spp <= 0:
-            return np.zeros_like(data), np.zeros_like(weight)
-        return data / self.spp, weight / self.spp - 1.0
+    def bin_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """(S, C) per bin divided by n, float64, shapes (pixels, bins, 3) and
+        (pixels, bins); zeros while n = 0."""
+        data = np.array(self.data, dtype=np.float64).reshape(self.pixel_total, self.bins, 3)
+        weight = np.array(self.weight_sum, dtype=np.float64).reshape(self.pixel_total, self.bins)
+        n = self.spp if self.spp > 0 else np.inf
+        return data / n, weight / n
+
+    def bin_shares(self) -> np.ndarray:
+        """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
+        filter integral: 1 / bins for box observers; tent splats all go to
+        bin 0 of their pixels, so (1, 0, ..., 0) there."""
+        shares = np.full((self.pixel_total, self.bins), 1.0 / self.bins)
+        for obs, off in zip(self.cameras.observers, self.cameras.pixel_offsets_host, strict=True):
+            if obs.pixel_filter == "tent" and self.bins > 1:
+                rows = slice(int(off), int(off) + obs.width * obs.height)
+                shares[rows] = 0.0
+                shares[rows, 0] = 1.0
+        return shares
 
     def images(self) -> dict[str, np.ndarray]:
         """Per observer: linear RGB, float32, shape (height, width, 3) (plain estimate)."""
-        return self.cameras.split_pixels(self.estimate()[0])
+        return self.cameras.split_pixels(self.bin_sums()[0].sum(axis=1))
+
+
+def _mean_radiance(s: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """S / C per bin, (pixels, bins, 3); the pixel's S / C where a bin has no
+    weight, 0 where the pixel has none."""
+    pixel_c = c.sum(axis=1)
+    pixel = np.divide(
+        s.sum(axis=1), pixel_c[:, None], out=np.zeros(s.shape[::2]), where=pixel_c[:, None] > 0
+    )
+    per_bin = np.divide(s, c[..., None], out=np.zeros_like(s), where=c[..., None] > 0)
+    return np.where(c[..., None] > 0, per_bin, pixel[:, None, :])
 
 
 def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict, dict]:
@@ -157,34 +197,44 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
     of the weight sums and the weight sums themselves (C / n per pixel, per
     observer: about 1 for an unbiased estimator).
 
-    Plain: ``(S_a + S_b) / (n_a + n_b)``.  With the control variate, each half's
-    pixel estimate x = S / n is corrected with its weight-sum deviation
-    c = C / n - 1 (E[c] = 0) times the *other* half's estimate:
+    Plain: ``(S_a + S_b) / (n_a + n_b)``.  With the control variate, half a's
+    pixel estimate x_a = S_a / n_a is corrected, bin by bin, with its weight-sum
+    deviations c_a,i = C_a,i / n_a - e_i (e_i = E[C_i] / n: 1/4 for a 2 x 2
+    sub-pixel bin) times the *other* half's mean radiance in that bin,
+    beta_b,i = S_b,i / C_b,i (the pixel's S_b / C_b where bin i got nothing):
 
-        y_a = x_a - x_b c_a,   y_b = x_b - x_a c_b,   image = (n_a y_a + n_b y_b) / (n_a + n_b).
+        y_a = x_a - sum_i beta_b,i c_a,i      (y_b likewise)
+        image = (n_a y_a + n_b y_b) / (n_a + n_b)
 
-    Since the halves are independent, E[x_b c_a] = E[x_b] E[c_a] = 0: unbiased.
-    Where the radiance is about constant over a pixel (x_b ~ L), y_a ~ L
-    whatever number of samples landed in it.  Needs both halves (n > 0).
+    Since the halves are independent, E[beta_b,i c_a,i] = E[beta_b,i] E[c_a,i] = 0:
+    unbiased, whatever function of half b beta is.  Where the radiance is
+    about constant over a bin, beta is that radiance (a weighted mean has no
+    count noise) and the term cancels the noise in how many samples landed
+    there.  Needs both halves.
     """
-    xa, ca = a.estimate()
-    xb, cb = b.estimate()
+    shares = a.bin_shares()
+    sa, ca = a.bin_sums()
+    sb, cb = b.bin_sums()
+    xa, xb = sa.sum(axis=1), sb.sum(axis=1)
     n = a.spp + b.spp
     applied = control_variate and a.spp > 0 and b.spp > 0
     if applied:
-        ya = xa - xb * ca[:, None]
-        yb = xb - xa * cb[:, None]
+        ya = xa - np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
+        yb = xb - np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
         image = (a.spp * ya + b.spp * yb) / n
     else:
         image = (a.spp * xa + b.spp * xb) / n if n > 0 else xa
-    dev = np.concatenate([c for c, half in ((ca, a), (cb, b)) if half.spp > 0] or [ca[:0]])
+    # Pixel weight sums C / n (about 1) and their spread.
+    pixel_sums = [(c.sum(axis=1), h.spp) for c, h in ((ca, a), (cb, b)) if h.spp > 0]
+    dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
+    weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else ca.sum(axis=1)
     info = {
         "applied": bool(applied),
+        "sub_pixel_bins": a.bins,
         # RMS over pixels of C / n - 1: the noise in the weight sums (0 for the
         # independent method with the box filter).
         "weight_sum_rms_deviation": float(np.sqrt(np.mean(dev**2))) if dev.size else 0.0,
     }
-    weight_sums = (a.spp * (ca + 1) + b.spp * (cb + 1)) / n if n > 0 else ca
     views = a.cameras.split_pixels
     weight_views = {k: v[..., 0] for k, v in views(weight_sums[:, None]).items()}
     return views(image.astype(np.float32)), info, weight_views

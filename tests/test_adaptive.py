@@ -22,21 +22,26 @@ from mvpt.observers import Observer
 SPP = 16
 
 
-def _adaptive_runs(name, observers, method, broken=False):
+def _adaptive_runs(name, observers, method, broken=False, control_variate=True):
     runs, stats = [], None
     for r in range(RUNS):
         settings = RenderSettings(
-            method=method, spp=SPP, seed=r, sampler="multijitter", adaptive=True
+            method=method,
+            spp=SPP,
+            seed=r,
+            sampler="multijitter",
+            adaptive=True,
+            control_variate=control_variate,
         )
         images, stats = render_job(_scene(name), list(observers), settings, broken_density=broken)
         runs.append([images[o.name] for o in observers])
     return runs, stats
 
 
-def _compare(name, rig, method, broken=False):
+def _compare(name, rig, method, broken=False, control_variate=True):
     observers = _rig(name, rig)
     ref = _reference(name, observers)
-    runs, stats = _adaptive_runs(name, observers, method, broken)
+    runs, stats = _adaptive_runs(name, observers, method, broken, control_variate)
     counts = stats["_maps"]["samples"][observers[0].name]
     assert counts.max() > 2 * counts.min(), "the sample map did not adapt"
     zv, zb = [], []
@@ -62,8 +67,22 @@ def test_adaptive_independent_is_unbiased():
 
 
 def test_uniform_densities_with_an_adaptive_map_are_detected():
-    z_view, chi2, limit = _compare("cornell-glossy", "grid:3x3:0.05", "multiview", broken=True)
+    """Without the weight-sum control variate, which would undo most of this
+    bias (the weight sums then follow the map, n(p) / n_ref instead of 1, and
+    the correction divides that out): the densities are what is tested here.
+    Their weight sums give them away outright."""
+    z_view, chi2, limit = _compare(
+        "cornell-glossy", "grid:3x3:0.05", "multiview", broken=True, control_variate=False
+    )
     assert z_view > 4.5 or chi2 > limit, f"broken weights passed: z {z_view:.1f}, chi2 {chi2:.2f}"
+    observers = _rig("cornell-glossy", "grid:3x3:0.05")
+    spread = {}
+    for broken in (False, True):
+        settings = RenderSettings(method="multiview", spp=SPP, seed=0, adaptive=True)
+        _, stats = render_job(_scene("cornell-glossy"), observers, settings, broken_density=broken)
+        spread[broken] = stats["control_variate"]["weight_sum_rms_deviation"]
+    # Measured: 0.084 (right densities: the shared counts vary), 0.226 (broken).
+    assert spread[True] > 2 * spread[False], f"weight-sum spread {spread}"
 
 
 def _bokeh_scene():

@@ -86,9 +86,11 @@ def test_biased_weights_fail_the_weight_sum_check(weights):
 
 
 def test_independent_box_weights_are_exact():
-    """Box filter, static scene: every pixel gets exactly n samples of weight 1."""
-    observers = _rig("stereo:0.065", 16)
-    settings = RenderSettings(method="independent", spp=4, sampler="independent")
+    """Box filter, static scene: every pixel gets exactly n samples of weight 1.
+    (At 64x64 this once caught a sample at 24 + 0.99999994, which float32
+    rounds to 25: it landed in the neighbouring pixel.)"""
+    observers = _rig("grid:3x3:0.05", 64)
+    settings = RenderSettings(method="independent", spp=16, sampler="multijitter")
     _, stats = render_job(_scene(), observers, settings)
     for o in observers:
         np.testing.assert_allclose(stats["_weight_sums"][o.name], 1.0, rtol=1e-6)
@@ -98,8 +100,8 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     """Inside the directly seen light the radiance is constant: the native
     estimate is exact there, and what noise the multi-view image has comes from
     how many shared samples land in each pixel.  The control variate removes it
-    (measured: 47x less variance at 64x64 and 8 spp, where beta comes from one
-    pass of 4 spp; more with more passes)."""
+    (measured: 390x less variance at 64x64 and 8 spp; 1.7x less over the
+    whole image)."""
     observers = _rig("grid:3x3:0.05", 64)
     on, _ = _renders(observers, "multiview", 8, control_variate=True)
     off, _ = _renders(observers, "multiview", 8, control_variate=False)
@@ -113,7 +115,7 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     assert inner.sum() >= 20, "the light must cover some pixels"
     var_on = on.var(axis=0, ddof=1).mean(axis=-1)
     var_off = off.var(axis=0, ddof=1).mean(axis=-1)
-    assert var_off[inner].mean() > 20 * var_on[inner].mean()
+    assert var_off[inner].mean() > 100 * var_on[inner].mean()
     # Over the whole image it helps too (the walls have count noise as well).
     assert var_off.mean() > 1.2 * var_on.mean()
 
@@ -121,9 +123,10 @@ def test_control_variate_removes_the_count_noise_on_the_light():
 @pytest.mark.parametrize(
     ("method", "spp", "pixel_filter", "plan"),
     [
-        ("multiview", 16, "box", [4, 4, 4, 4]),
+        ("multiview", 16, "box", [8, 8]),
         ("multiview", 10, "box", [4, 4, 2]),
-        ("multiview", 6, "box", [3, 3]),
+        ("multiview", 6, "box", [2, 2, 2]),
+        ("multiview", 64, "box", [30, 30, 4]),  # multijitter stratifies 30, not 32
         ("multiview", 1, "box", None),
         ("independent", 16, "box", None),
         ("independent", 8, "tent", [4, 4]),
@@ -146,15 +149,16 @@ def test_spp_mode_renders_exactly_the_spp_asked():
     assert stats["spp"] == {o.name: 10.0 for o in observers}
 
 
-def _glowing_wall():
-    """Every camera ray hits an emitting, non-reflecting wall of radiance 1:
-    the true image is exactly 1 in every pixel."""
+def _light_edge():
+    """An emitting, non-reflecting wall of radiance 1 that ends at x = 0.013 in
+    front of nothing: a vertical light border through the middle of the view."""
+    to_world = mi.ScalarTransform4f().translate([-1.5 + 0.013, 0, 0]).scale([1.5, 3.0, 1.0])
     return mi.load_dict(
         {
             "type": "scene",
             "wall": {
                 "type": "rectangle",
-                "to_world": mi.ScalarTransform4f().scale([3.0, 3.0, 1.0]),
+                "to_world": to_world,
                 "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0, 0, 0]}},
                 "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [1, 1, 1]}},
             },
@@ -163,22 +167,29 @@ def _glowing_wall():
 
 
 def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
-    """On a constant image the corrected estimate is 1 + (1 - x_b) c_a: mean
-    exactly 1.  Taking beta from the same half would give 1 - c_a^2 on
-    average, biased low by Var(c); the check below sees that variant fail."""
+    """The corrected image minus the plain one has mean exactly 0 (E[c] = 0, beta
+    independent).  Taking beta from the same half turns the correction into
+    the ratio estimator sum_i e_i S_i / C_i, which is biased at a light's
+    border (method.md): the same check catches that variant."""
     base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=16)
     observers = parse_rig("grid:3x3:0.05", base)
-    scene = _glowing_wall()
+    scene = _light_edge()
     right, same_half = [], []
-    for r in range(RUNS):
+    for r in range(4 * RUNS):
         settings = RenderSettings(method="multiview", spp=2, seed=r, sampler="independent")
         renderer = Renderer(scene, observers, settings.validate(), None, False, False)
         renderer.run(False)
         a, b = renderer.halves
-        right.append(np.mean([v.mean() for v in combine_halves(a, b, True)[0].values()]))
-        same_half.append(np.mean([v.mean() for v in combine_halves(a, a, True)[0].values()]))
-    right, same_half = np.array(right), np.array(same_half)
-    z_right = zscores(right[:, None], np.ones(1))[0]
-    z_same = zscores(same_half[:, None], np.ones(1))[0]
-    assert abs(z_right) < 4.5, f"corrected image mean off by {z_right:.1f} sigma"
-    assert z_same < -4.5, f"the same-half beta passed ({z_same:.1f} sigma)"
+
+        def image(x, y, cv):
+            return np.stack(list(combine_halves(x, y, cv)[0].values()))
+
+        # Per image column (the border runs down the middle), mean over views and rows.
+        right.append((image(a, b, True) - image(a, b, False)).mean(axis=(0, 1, 3)))
+        same_half.append((image(a, a, True) - image(a, a, False)).mean(axis=(0, 1, 3)))
+    z_right = zscores(np.array(right), np.zeros(16))
+    z_same = zscores(np.array(same_half), np.zeros(16))
+    assert np.abs(z_right).max() < 4.5, (
+        f"corrected - plain: off by {np.abs(z_right).max():.1f} sigma"
+    )
+    assert np.abs(z_same).max() > 4.5, f"same-half beta passed ({np.abs(z_same).max():.1f} sigma)"

@@ -80,8 +80,11 @@ def test_time_budget_renders_whole_passes():
     obs = replace(builtin.camera, width=32, height=32)
     settings = RenderSettings(time=1.0, sampler="independent")
     images, stats = render_job(scene, [obs], settings)
-    assert stats["passes"] >= 1
-    assert stats["spp"][obs.name] == 4 * stats["passes"]
+    # Two passes of 4 spp, then passes as large as fit in 1/12 of the budget.
+    assert stats["passes"] >= 2
+    grown = stats["time_pass_spp"]
+    assert grown >= 4
+    assert stats["spp"][obs.name] == 8 + grown * (stats["passes"] - 2)
     assert np.isfinite(images[obs.name]).all() and images[obs.name].mean() > 0
 
 

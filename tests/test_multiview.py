@@ -42,12 +42,17 @@ def _rig(name: str, rig: str) -> tuple[Observer, ...]:
     )
 
 
-def _runs(name, observers, method, spp, seed0, **multiview) -> np.ndarray:
+def _runs(name, observers, method, spp, seed0, control_variate=True, **multiview) -> np.ndarray:
     """(runs, views, H, W, 3) for views of equal size, else a list per run."""
     out = []
     for r in range(RUNS):
         settings = RenderSettings(
-            method=method, spp=spp, seed=seed0 + r, sampler="multijitter", multiview=multiview
+            method=method,
+            spp=spp,
+            seed=seed0 + r,
+            sampler="multijitter",
+            control_variate=control_variate,
+            multiview=multiview,
         )
         images, _ = render_job(_scene(name), list(observers), settings)
         out.append([images[o.name] for o in observers])
@@ -59,10 +64,10 @@ def _reference(name, observers):
     return _runs(name, observers, "independent", SPP_REFERENCE, 1000)
 
 
-def _compare(name, observers, **multiview):
+def _compare(name, observers, control_variate=True, **multiview):
     """(max |z| over view means, block chi2 per dof, its limit)."""
     ref = _reference(name, observers)
-    runs = _runs(name, observers, "multiview", SPP_MULTIVIEW, 0, **multiview)
+    runs = _runs(name, observers, "multiview", SPP_MULTIVIEW, 0, control_variate, **multiview)
     z_views, z_blocks = [], []
     for v in range(len(observers)):
         a = np.stack([r[v] for r in runs])
@@ -96,10 +101,18 @@ def test_broken_weights_are_detected(weights):
     With the paper's Jacobian roulette on: without any roulette (p_sel = 1 on
     diffuse surfaces) the selected observers are the visible ones and the
     teaching code's sum happens to be the unbiased one.
+
+    Without the weight-sum control variate: the weights are what is tested.
+    The control variate corrects each pixel by its weight sum's distance from
+    n, which also undoes most of a weight's bias where the radiance is smooth
+    (with it on, 'selected' gives chi2/dof 1.36 against a limit of 1.67).  The
+    weights' own check is sharper: tests/test_control_variate.py finds both
+    approximations off by chi2/dof 23 and 254.
     """
     z_view, chi2, limit = _compare(
         "cornell-box",
         _rig("cornell-box", "grid:3x3:0.05"),
+        control_variate=False,
         weights=weights,
         jacobian_selection=True,
     )

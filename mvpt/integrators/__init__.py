@@ -27,13 +27,17 @@ from .wavefront import (
     chunk_seed,
     chunks,
     exact_sampler,
+    largest_exact_count,
     make_sampler,
     mapped_samples,
     native_samples,
 )
 
-#: Samples per pixel of one pass in time-budget mode.
+#: Samples per pixel of one pass in time-budget mode (the first two passes;
+#: then as many as fit in 1 / PASSES_PER_BUDGET of the budget, up to MAX_PASS_SPP).
 TIME_MODE_PASS_SPP = 4
+PASSES_PER_BUDGET = 12
+MAX_PASS_SPP = 256
 
 
 def render_job(
@@ -129,28 +133,49 @@ class Renderer:
         self.plan_passes()
 
     def plan_passes(self) -> None:
-        """spp mode: one pass of ``spp``, or several where the control variate
-        has work to do and needs two half films: passes of TIME_MODE_PASS_SPP
-        (of spp // 2 below 2 x that) and one pass of the remainder, so the
-        total is exactly ``spp``.  It has work where the weight sums vary: the
-        multi-view method and the tent filter.  Motion renders keep one pass:
-        their time strata span the pass, and four passes of a quarter of the
-        strata each doubled the standard error of the motion-blur test."""
+        """spp mode: one pass of ``spp``, or, where the control variate has work
+        to do and needs two half films, two equal passes as large as the sampler
+        stratifies exactly (<= spp / 2) and the remainder in the fewest exact
+        passes: the total is exactly ``spp`` (multijitter: 64 -> 30 + 30 + 4).
+        It has work where the weight sums vary: the multi-view method and the
+        tent filter.  Motion renders keep one pass: their time strata span it,
+        and four passes of a quarter of the strata each doubled the standard
+        error of the motion-blur test."""
         s = self.settings
+        self.pass_samplers: dict[int, mi.Sampler] = {self.spp_pass: self.sampler}
+        #: Time mode: the spp of the coming passes (grows after two, see run).
+        self.time_pass_spp = self.spp_pass
         varying = (s.method == "multiview" or self.cameras.any_tent) and not self.motion
         if self.timed or self.adaptive or not (s.control_variate and varying) or s.spp < 2:
             self.plan = None
             return
-        per = TIME_MODE_PASS_SPP if s.spp >= 2 * TIME_MODE_PASS_SPP else s.spp // 2
-        self.plan = [per] * (s.spp // per) + ([s.spp % per] if s.spp % per else [])
-        self.passes_wanted = len(self.plan)
-        self.pass_samplers = {n: exact_sampler(s.sampler, n) for n in set(self.plan)}
+        half = largest_exact_count(s.sampler, s.spp // 2)
+        plan = [half, half]
+        while sum(plan) < s.spp:
+            plan.append(largest_exact_count(s.sampler, s.spp - sum(plan)))
+        self.plan = plan
+        self.passes_wanted = len(plan)
+
+    def grow_time_passes(self, seconds_per_spp: float) -> None:
+        """Time mode: after two passes of TIME_MODE_PASS_SPP, make each pass as
+        large as fits in 1 / PASSES_PER_BUDGET of the budget (at least the same).
+        Stratified samplers stratify within a pass: 16-spp passes of multijitter
+        gave 2.5x (independent) and 3x (multi-view) less variance per sample than
+        4-spp passes (cornell-box grid:3x3:0.05, 128x128)."""
+        fit = int(self.settings.time / PASSES_PER_BUDGET / max(seconds_per_spp, 1e-9))
+        fit = min(fit, MAX_PASS_SPP)
+        name = "independent" if self.motion else self.settings.sampler
+        self.time_pass_spp = max(self.spp_pass, largest_exact_count(name, fit))
 
     def pass_spp(self, pass_index: int) -> int:
-        return self.spp_pass if self.plan is None else self.plan[pass_index]
+        if self.plan is not None:
+            return self.plan[pass_index]
+        return self.time_pass_spp if self.timed and not self.adaptive else self.spp_pass
 
-    def pass_sampler(self, pass_index: int) -> mi.Sampler:
-        return self.sampler if self.plan is None else self.pass_samplers[self.plan[pass_index]]
+    def pass_sampler(self, spp: int) -> mi.Sampler:
+        if spp not in self.pass_samplers:
+            self.pass_samplers[spp] = exact_sampler(self.settings.sampler, spp)
+        return self.pass_samplers[spp]
 
     # -- the pass loop ----------------------------------------------------------
     def run(self, progress: bool) -> None:
@@ -167,10 +192,13 @@ class Renderer:
             pass_index = 0
             while True:
                 t_pass = time.perf_counter()
+                spp = self.pass_spp(pass_index)
                 self.render_pass(pass_index)
                 pass_index += 1
                 self.stats["passes"] = pass_index
                 last_pass = time.perf_counter() - t_pass
+                if self.timed and not self.adaptive and pass_index == 2:
+                    self.grow_time_passes(last_pass / spp)
                 elapsed = time.perf_counter() - t0
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
@@ -225,7 +253,7 @@ class Renderer:
             if mapped or step is not None:
                 self.render_mapped(film, seed_base, step, mapped)
             else:
-                self.render_uniform(film, seed_base, self.pass_sampler(pass_index), spp)
+                self.render_uniform(film, seed_base, self.pass_sampler(spp), spp)
         film.add_samples(spp)
 
     def render_uniform(self, film: Film, seed_base, sampler: mi.Sampler, spp: int) -> None:
@@ -301,6 +329,8 @@ class Renderer:
         stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
+        if self.timed and not self.adaptive:
+            stats["time_pass_spp"] = self.time_pass_spp
         if self.motion:
             stats["time_steps_per_pass"] = steps_per_pass(self.observers, 1) * self.pass_spp(0)
         if "contributions" in stats:

@@ -10,6 +10,7 @@ bound memory; each chunk reseeds the sampler.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -31,6 +32,21 @@ def exact_sampler(name: str, spp: int) -> mi.Sampler:
     """The sampler ``name`` if it keeps ``spp`` as it is, else the independent one."""
     sampler = make_sampler(name, spp)
     return sampler if sampler.sample_count() == spp else make_sampler("independent", spp)
+
+
+def largest_exact_count(name: str, limit: int) -> int:
+    """The largest spp <= limit (>= 1) that sampler ``name`` stratifies without
+    rounding it.  Candidates: squares, a(a + 1) (multijitter) and powers of two."""
+    limit = max(1, int(limit))
+    if name == "independent":
+        return limit
+    candidates = {a * a for a in range(1, math.isqrt(limit) + 1)}
+    candidates |= {a * (a + 1) for a in range(1, math.isqrt(limit) + 1)}
+    candidates |= {1 << b for b in range(limit.bit_length())}
+    for n in sorted((c for c in candidates if c <= limit), reverse=True):
+        if make_sampler(name, n).sample_count() == n:
+            return n
+    return 1
 
 
 @dataclass
@@ -107,7 +123,15 @@ def _seeded_lanes(sampler: mi.Sampler, per_pixel: int, start: int, count: int, s
 def _samples_in(cameras: CameraArray, sampler: mi.Sampler, pixel, count: int, density):
     """Film point (in the pixel, by its observer's filter) and lens sample per lane."""
     k, x, y = cameras.pixel_of(pixel)
-    film = mi.Point2f(mi.Float(x), mi.Float(y)) + cameras.film_offset(k, sampler.next_2d())
+    corner = mi.Point2f(mi.Float(x), mi.Float(y))
+    film = corner + cameras.film_offset(k, sampler.next_2d())
+    # x + u with u < 1 can round up to x + 1 in float32 (24 + 0.99999994 = 25):
+    # keep box samples inside their own pixel (one ulp below its far edge).
+    far = corner + 1.0
+    inside = dr.minimum(film, far - far * 2.0**-23)
+    film = (
+        dr.select(dr.gather(mi.Bool, cameras.tent, k), film, inside) if cameras.any_tent else inside
+    )
     lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
     return NativeSamples(
         observer=k, pixel=pixel, film=film, lens=lens, count=count, density=density
