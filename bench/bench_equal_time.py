@@ -6,7 +6,11 @@ same wall-clock budget (``RenderSettings(time=SECONDS)``), both with the
 multi-view method's prefixes are stratified the same way).  Each method first
 renders one untimed warm-up pass (it includes JIT compilation); then the timed
 renders alternate in order (the order flips per config and per repetition).
-Both methods use the same seeds (repetition ``r`` has seed ``r``).
+Both methods use the same seeds (repetition ``r`` has seed ``r``).  In time
+mode a render runs two passes of 4 spp, then passes as large as fit in 1/12
+of the budget (a stratified sampler stratifies within a pass only), and the
+image uses the weight-sum control variate (the default; for the independent
+method with the box filter it changes nothing: its weight sums are exact).
 
 Reference: a long independent render (multijitter) in TWO halves with
 different seeds, cached in ``bench/cache/`` as ``.npz`` keyed by a hash of
@@ -606,21 +610,39 @@ def run_bias(args: argparse.Namespace, log) -> dict:
     # The reference's own noise in the same figures (half against half).
     ref_noise = bias_figures(ref["h1"], ref["h2"].astype(np.float64))
     rows = []
-    cases = [("independent", {}, "independent (noise floor)")]
+    cases = [("independent", {}, True, "independent (noise floor)")]
     # The approximate weights with the paper's roulette (p_jac * p_mat): without a
-    # roulette the teaching code's "selected" sum is the unbiased one.
+    # roulette the teaching code's "selected" sum is the unbiased one.  Without
+    # the weight-sum control variate, which undoes much of a weight's bias: the
+    # weights' own bias is the figure; the last rows show what it leaves.
     cases += [
         (
             "multiview",
             {"weights": w, "jacobian_selection": True},
+            False,
             f"multiview weights={w}, p_jac on",
         )
         for w in BIAS_WEIGHTS[:2]
     ]
-    cases += [("multiview", {"jacobian_selection": True}, "multiview unbiased, p_jac on")]
-    cases += [("multiview", {}, "multiview default (unbiased)")]
-    for method, options, label in cases:
-        common = {"spp": spp, "max_depth": args.max_depth, "multiview": options}
+    cases += [("multiview", {"jacobian_selection": True}, False, "multiview unbiased, p_jac on")]
+    cases += [("multiview", {}, False, "multiview unbiased, no control variate")]
+    cases += [("multiview", {}, True, "multiview default (unbiased, control variate)")]
+    cases += [
+        (
+            "multiview",
+            {"weights": w, "jacobian_selection": True},
+            True,
+            f"multiview weights={w}, p_jac on, control variate",
+        )
+        for w in BIAS_WEIGHTS[:2]
+    ]
+    for method, options, control_variate, label in cases:
+        common = {
+            "spp": spp,
+            "max_depth": args.max_depth,
+            "multiview": options,
+            "control_variate": control_variate,
+        }
         render(scene, observers, method=method, seed=WARMUP_SEED, **{**common, "spp": 4})
         r = render(scene, observers, method=method, seed=1, **common)
         fig = bias_figures(r["images"], ref_img)
@@ -629,13 +651,14 @@ def run_bias(args: argparse.Namespace, log) -> dict:
                 "case": label,
                 "method": method,
                 "options": options,
+                "control_variate": control_variate,
                 "spp": r["spp"],
                 "seconds": r["seconds"],
                 **fig,
             }
         )
         log(
-            f"  {label:30s} view-mean diff {100 * fig['view_mean_rel_diff']:+.2f} % "
+            f"  {label:48s} view-mean diff {100 * fig['view_mean_rel_diff']:+.2f} % "
             f"(max |.| {100 * fig['view_mean_rel_diff_max_abs']:.2f} %), "
             f"8x8 blocks |diff|/ref {100 * fig['block_abs_rel_diff']:.2f} %  ({r['seconds']:.1f} s)"
         )

@@ -304,10 +304,10 @@ def render(
         typer.Option(
             "--control-variate/--no-control-variate",
             help="Correct each pixel by how far its sum of sample weights fell from its"
-            " expectation (unbiased; default on).  It removes the noise in how many shared"
-            " samples land in a pixel (multiview), of the tent filter's splats and of the"
-            " time steps (motion).  Needs two passes: in --spp mode those renders run in"
-            " passes of 4 spp.",
+            " expectation, with the other half-render's radiance (unbiased; default on)."
+            "  It removes the noise in how many shared samples land in a pixel (multiview)"
+            " and of the tent filter's splats.  Needs two passes: in --spp mode such"
+            " renders run in two large passes (and a small remainder).",
         ),
     ] = None,
     share: Annotated[

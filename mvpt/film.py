@@ -10,13 +10,15 @@ divided by the number of passes' worth of samples recorded with
 sum of weights (a ratio estimator would be biased at edges; method.md).
 
 Each splat also adds its weight W (the value per unit radiance, f / D with f
-= 1, times the filter weight) to a per-pixel weight sum C.  For any unbiased
-estimator E[C_q] = 1 per sample per pixel (the MIS weights of all techniques
-sum to one; the filter integrates to one).  :func:`combine_halves` uses it as
-a control variate: the image of half A is ``S_A - beta (C_A - n_A)`` with beta
-the pixel estimate of the independent half B, and vice versa, which removes
-the noise in how many shared samples a pixel receives (docs/derivations.md,
-"The weight-sum control variate") and stays exactly unbiased.
+= 1, times the filter weight) to a weight sum C, kept per 2 x 2 sub-pixel bin
+(box filter; per pixel for the tent and for films too large for the bins).
+For any unbiased estimator E[C_bin] = n x the bin's area (the MIS weights of
+all techniques sum to one; the filter integrates to one).
+:func:`combine_halves` uses it as a control variate: half A's image is
+``S_A - sum_bins beta_B (C_A - E[C_A])`` with beta_B the mean radiance S / C of
+the independent half B in that bin, and vice versa.  That removes the noise
+in how many shared samples a pixel receives (docs/derivations.md, "The
+weight-sum control variate") and stays exactly unbiased.
 
 Pixel filters: box (each film point belongs to exactly one pixel) and tent
 (radius one pixel): a contribution at film point x adds tent(x - c_q) * value
@@ -159,16 +161,16 @@ class Film:
     def bin_sums(self) -> tuple[np.ndarray, np.ndarray]:
         """(S, C) per bin divided by n, float64, shapes (pixels, bins, 3) and
         (pixels, bins); zeros while n = 0."""
-        data = np.array(self.data, dtype=np.float64).reshape(self.pixel_total, self.bins, 3)
-        weight = np.array(self.weight_sum, dtype=np.float64).reshape(self.pixel_total, self.bins)
-        n = self.spp if self.spp > 0 else np.inf
+        data = np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
+        weight = np.array(self.weight_sum, dtype=np.float32).reshape(self.pixel_total, self.bins)
+        n = np.float32(self.spp if self.spp > 0 else np.inf)
         return data / n, weight / n
 
     def bin_shares(self) -> np.ndarray:
         """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
         filter integral: 1 / bins for box observers; tent splats all go to
         bin 0 of their pixels, so (1, 0, ..., 0) there."""
-        shares = np.full((self.pixel_total, self.bins), 1.0 / self.bins)
+        shares = np.full((self.pixel_total, self.bins), 1.0 / self.bins, dtype=np.float32)
         for obs, off in zip(self.cameras.observers, self.cameras.pixel_offsets_host, strict=True):
             if obs.pixel_filter == "tent" and self.bins > 1:
                 rows = slice(int(off), int(off) + obs.width * obs.height)
@@ -186,7 +188,10 @@ def _mean_radiance(s: np.ndarray, c: np.ndarray) -> np.ndarray:
     weight, 0 where the pixel has none."""
     pixel_c = c.sum(axis=1)
     pixel = np.divide(
-        s.sum(axis=1), pixel_c[:, None], out=np.zeros(s.shape[::2]), where=pixel_c[:, None] > 0
+        s.sum(axis=1),
+        pixel_c[:, None],
+        out=np.zeros(s.shape[::2], s.dtype),
+        where=pixel_c[:, None] > 0,
     )
     per_bin = np.divide(s, c[..., None], out=np.zeros_like(s), where=c[..., None] > 0)
     return np.where(c[..., None] > 0, per_bin, pixel[:, None, :])
@@ -212,18 +217,16 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
     count noise) and the term cancels the noise in how many samples landed
     there.  Needs both halves.
     """
-    shares = a.bin_shares()
     sa, ca = a.bin_sums()
     sb, cb = b.bin_sums()
     xa, xb = sa.sum(axis=1), sb.sum(axis=1)
     n = a.spp + b.spp
     applied = control_variate and a.spp > 0 and b.spp > 0
     if applied:
-        ya = xa - np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
-        yb = xb - np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
-        image = (a.spp * ya + b.spp * yb) / n
-    else:
-        image = (a.spp * xa + b.spp * xb) / n if n > 0 else xa
+        shares = a.bin_shares()
+        xa -= np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
+        xb -= np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
+    image = (a.spp * xa + b.spp * xb) / n if n > 0 else xa
     # Pixel weight sums C / n (about 1) and their spread.
     pixel_sums = [(c.sum(axis=1), h.spp) for c, h in ((ca, a), (cb, b)) if h.spp > 0]
     dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
@@ -237,4 +240,4 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
     }
     views = a.cameras.split_pixels
     weight_views = {k: v[..., 0] for k, v in views(weight_sums[:, None]).items()}
-    return views(image.astype(np.float32)), info, weight_views
+    return views(image.astype(np.float32, copy=False)), info, weight_views

@@ -111,8 +111,9 @@ class RenderSettings:
     #: Stop once the mean relative error estimate is below this (adaptive only).
     target_error: float | None = None
     #: The weight-sum control variate (mvpt.film.combine_halves): needs two
-    #: passes or more; unbiased; no effect where every pixel's weights sum to
-    #: exactly its sample count (independent method, box filter, static scene).
+    #: passes or more (spp mode then splits multi-view and tent renders in two);
+    #: unbiased; no effect where every pixel's weights sum to exactly its sample
+    #: count (independent method, box filter, static scene, stratified sampler).
     control_variate: bool = True
     #: Multi-view options (issue 3): see mvpt.integrators.multiview.
     multiview: dict = field(default_factory=dict)

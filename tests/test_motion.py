@@ -100,11 +100,17 @@ def _moving_cubes_frames(shutter: float):
     return builtin, parse_rig(f"frames:3:3:{shutter}", base)
 
 
-def _runs(builtin, observers, method, spp, seed0, **kw):
+def _runs(builtin, observers, method, spp, seed0, control_variate=True, **kw):
     scene = mi.load_dict(builtin.build())
     out, stats = [], None
     for r in range(RUNS):
-        settings = RenderSettings(method=method, spp=spp, seed=seed0 + r, sampler="independent")
+        settings = RenderSettings(
+            method=method,
+            spp=spp,
+            seed=seed0 + r,
+            sampler="independent",
+            control_variate=control_variate,
+        )
         images, stats = render_job(scene, observers, settings, animation=builtin.animation(), **kw)
         out.append(np.stack([images[o.name] for o in observers]))
     return np.stack(out), stats
@@ -122,11 +128,16 @@ def test_moving_cubes_multiview_is_unbiased_and_sharing_across_closed_shutters_i
     builtin, observers = _moving_cubes_frames(shutter=2)
     ref, _ = _runs(builtin, observers, "independent", 48, 1000)
     runs, stats = _runs(builtin, observers, "multiview", 8, 0)
+    assert stats["passes"] == 2 and stats["control_variate"]["applied"]
     z_view, chi2, limit = _check(runs, ref)
     assert z_view < 4.5 and chi2 < limit, f"z {z_view:.1f}, chi2 {chi2:.2f} >= {limit:.2f}"
     assert stats["kept_by_roulette"] > 0 and stats["shared_outside_shutter"] == 0
 
-    broken, stats_b = _runs(builtin, observers, "multiview", 8, 0, broken_time=True)
+    # The broken variant without the weight-sum control variate, which would
+    # undo part of its bias (its weight sums are off: that alone gives it away).
+    broken, stats_b = _runs(
+        builtin, observers, "multiview", 8, 0, control_variate=False, broken_time=True
+    )
     assert stats_b["shared_outside_shutter"] > 0
     z_view_b, chi2_b, _ = _check(broken, ref)
     assert z_view_b > 4.5 or chi2_b > limit, f"broken passed: z {z_view_b:.1f}, chi2 {chi2_b:.2f}"

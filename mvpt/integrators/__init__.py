@@ -52,8 +52,10 @@ def render_job(
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
 
-    Passes: one pass of ``settings.spp`` (fixed spp), or passes of
-    TIME_MODE_PASS_SPP until ``settings.time`` is spent; with
+    Passes: one pass of ``settings.spp`` (fixed spp; two large ones where the
+    weight-sum control variate needs both half films: multi-view, tent), or,
+    until ``settings.time`` is spent, two passes of TIME_MODE_PASS_SPP and then
+    passes as large as fit in 1 / PASSES_PER_BUDGET of the budget; with
     ``settings.adaptive`` passes of TIME_MODE_PASS_SPP samples per pixel on
     average, the first two uniform and the others from the sample map
     (mvpt.adaptive), until the spp budget, the time or the target error.
@@ -137,15 +139,15 @@ class Renderer:
         to do and needs two half films, two equal passes as large as the sampler
         stratifies exactly (<= spp / 2) and the remainder in the fewest exact
         passes: the total is exactly ``spp`` (multijitter: 64 -> 30 + 30 + 4).
-        It has work where the weight sums vary: the multi-view method and the
-        tent filter.  Motion renders keep one pass: their time strata span it,
-        and four passes of a quarter of the strata each doubled the standard
-        error of the motion-blur test."""
+        It has work where the weight sums vary: the multi-view method (static
+        or moving) and the tent filter.  Independent motion renders keep one
+        pass: their time strata span it, and four passes of a quarter of the
+        strata each doubled the standard error of the motion-blur test."""
         s = self.settings
         self.pass_samplers: dict[int, mi.Sampler] = {self.spp_pass: self.sampler}
         #: Time mode: the spp of the coming passes (grows after two, see run).
         self.time_pass_spp = self.spp_pass
-        varying = (s.method == "multiview" or self.cameras.any_tent) and not self.motion
+        varying = s.method == "multiview" or (self.cameras.any_tent and not self.motion)
         if self.timed or self.adaptive or not (s.control_variate and varying) or s.spp < 2:
             self.plan = None
             return
