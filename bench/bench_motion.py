@@ -81,6 +81,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--shutters", nargs="+", type=float, default=list(DEFAULT_SHUTTERS))
     p.add_argument("--resolution", type=int, default=128, help="width = height of each frame")
     p.add_argument("--seconds", type=float, default=12.0, help="time budget per method")
+    p.add_argument(
+        "--repeats", type=int, default=1, help="timed renders per method (metrics averaged)"
+    )
     p.add_argument("--max-depth", type=int, default=8)
     p.add_argument("--reference-factor", type=float, default=6.0)
     p.add_argument("--reference-spp", type=int, default=None, help="total of both halves")
@@ -162,16 +165,19 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
                    **common)  # fmt: skip
         warmup[method] = r["seconds"]
         log(f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.1f} spp)")
-    runs = {}
-    order = METHODS if index % 2 == 0 else METHODS[::-1]
-    for method in order:
-        r = render(
-            builtin, scene, observers, method=method, time=args.seconds, seed=index, **common
-        )
-        runs[method] = r
-        log(f"  {method:11s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
+    reps: dict[str, list[dict]] = {m: [] for m in METHODS}
+    for rep in range(args.repeats):
+        order = METHODS if (index + rep) % 2 == 0 else METHODS[::-1]
+        for method in order:
+            r = render(
+                builtin, scene, observers, method=method, time=args.seconds,
+                seed=index + 1000 * rep, **common,
+            )  # fmt: skip
+            reps[method].append(r)
+            log(f"  rep {rep} {method:11s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
+    runs = {m: reps[m][0] for m in METHODS}  # statistics from the first repetition
 
-    spp_ind = runs["independent"]["spp"]
+    spp_ind = float(np.mean([r["spp"] for r in reps["independent"]]))
     want = args.reference_spp or args.reference_factor * spp_ind
     ref_spp = max(8, 8 * math.ceil(want / 8))
     ref = get_reference(
@@ -182,14 +188,16 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
     methods = {}
     for method in METHODS:
         r = runs[method]
-        m = image_metrics(r["images"], ref)
+        per_rep = [image_metrics(x["images"], ref) for x in reps[method]]
+        m = {k: float(np.mean([x[k] for x in per_rep])) for k in per_rep[0] if k != "per_view"}
         st = r["stats"]
         geo = float(st.get("seconds_setting_geometry", 0.0))
         methods[method] = {
-            **{k: v for k, v in m.items() if k != "per_view"},
-            "spp": r["spp"],
+            **m,
+            "mse_per_repeat": [x["mse"] for x in per_rep],
+            "spp": float(np.mean([x["spp"] for x in reps[method]])),
             "spp_per_frame": st.get("spp"),
-            "seconds": r["seconds"],
+            "seconds": float(np.mean([x["seconds"] for x in reps[method]])),
             "warmup_s": warmup[method],
             "passes": st.get("passes"),
             "time_steps_per_pass": st.get("time_steps_per_pass"),
@@ -236,7 +244,8 @@ def render_markdown(data: dict) -> str:
     out = [
         f"### Motion: independent vs multi-view, {data['backend']} ({m['variant']})\n\n",
         f"{SCENE}, rig `frames:{FRAMES}:{FPS}:SHUTTER`, {data['resolution']}x"
-        f"{data['resolution']} per frame, {data['seconds']:g} s per method (after an untimed "
+        f"{data['resolution']} per frame, {data['seconds']:g} s per method, "
+        f"{data.get('repeats', 1)} repetition(s) (metrics averaged; after an untimed "
         f"warm-up), sampler `{SAMPLER}`, max depth {data['max_depth']}. Reference: independent, "
         f"two halves with different seeds, about {data['reference_factor']:g} x the "
         "independent spp. MSE corrected: `mean((x-ref)^2) - mean((h1-h2)^2)/4`, mean over "
@@ -322,6 +331,7 @@ def main(argv: list[str] | None = None) -> dict:
         "sampler": SAMPLER,
         "resolution": args.resolution,
         "seconds": args.seconds,
+        "repeats": args.repeats,
         "max_depth": args.max_depth,
         "reference_factor": args.reference_factor,
         "machine": machine_info(variant),

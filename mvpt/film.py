@@ -43,10 +43,15 @@ from .camera import CameraArray
 EXPAND_BUDGET_BYTES = 256 << 20
 #: Sub-pixel bins per pixel (2 x 2) of the box-filter accumulators, for the
 #: control variate (combine_halves); one bin where the two half films would
-#: take more than SUB_BIN_BUDGET_BYTES.
+#: take more than SUB_BIN_BUDGET_BYTES.  The bins make splats dearer (each
+#: expanded splat kernel zeroes and adds up per-thread film copies 4x larger):
+#: on grid:3x3:0.05 at 256x256 (75 MB of bins) the splat stage went from 17 %
+#: to 25 % of the time for 25 % less MSE (the light's border); on grid:5x5:0.05
+#: at 256x256 (210 MB) a sample cost about 35 % more, so that one keeps 1 bin
+#: (equal time, MSE ratio x time ratio: 2.45 with 1 bin, 2.54 with 4: a wash).
 SUB_SIDE = 2
 SUB_BINS = SUB_SIDE * SUB_SIDE
-SUB_BIN_BUDGET_BYTES = 512 << 20
+SUB_BIN_BUDGET_BYTES = 128 << 20
 
 
 def _reduce_mode(floats: int) -> dr.ReduceMode:
