@@ -610,32 +610,24 @@ def run_bias(args: argparse.Namespace, log) -> dict:
     # The reference's own noise in the same figures (half against half).
     ref_noise = bias_figures(ref["h1"], ref["h2"].astype(np.float64))
     rows = []
-    cases = [("independent", {}, True, "independent (noise floor)")]
+
     # The approximate weights with the paper's roulette (p_jac * p_mat): without a
-    # roulette the teaching code's "selected" sum is the unbiased one.  Without
-    # the weight-sum control variate, which undoes much of a weight's bias: the
-    # weights' own bias is the figure; the last rows show what it leaves.
-    cases += [
-        (
-            "multiview",
-            {"weights": w, "jacobian_selection": True},
-            False,
-            f"multiview weights={w}, p_jac on",
-        )
-        for w in BIAS_WEIGHTS[:2]
-    ]
+    # roulette the teaching code's "selected" sum is the unbiased one.  First
+    # without the weight-sum control variate, which undoes much of a weight's
+    # bias (the weights' own bias is the figure), then with it (what it leaves).
+    def approximate(control_variate: bool) -> list[tuple]:
+        tag = ", control variate" if control_variate else ""
+        return [
+            ("multiview", {"weights": w, "jacobian_selection": True}, control_variate,
+             f"multiview weights={w}, p_jac on{tag}")
+            for w in BIAS_WEIGHTS[:2]
+        ]  # fmt: skip
+
+    cases = [("independent", {}, True, "independent (noise floor)"), *approximate(False)]
     cases += [("multiview", {"jacobian_selection": True}, False, "multiview unbiased, p_jac on")]
     cases += [("multiview", {}, False, "multiview unbiased, no control variate")]
     cases += [("multiview", {}, True, "multiview default (unbiased, control variate)")]
-    cases += [
-        (
-            "multiview",
-            {"weights": w, "jacobian_selection": True},
-            True,
-            f"multiview weights={w}, p_jac on, control variate",
-        )
-        for w in BIAS_WEIGHTS[:2]
-    ]
+    cases += approximate(True)
     for method, options, control_variate, label in cases:
         common = {
             "spp": spp,
