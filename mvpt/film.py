@@ -164,12 +164,19 @@ class Film:
         return int(self.nonfinite[0])
 
     def bin_sums(self) -> tuple[np.ndarray, np.ndarray]:
-        """(S, C) per bin divided by n, float64, shapes (pixels, bins, 3) and
+        """(S, C) per bin divided by n, float32, shapes (pixels, bins, 3) and
         (pixels, bins); zeros while n = 0."""
         data = np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
         weight = np.array(self.weight_sum, dtype=np.float32).reshape(self.pixel_total, self.bins)
         n = np.float32(self.spp if self.spp > 0 else np.inf)
-        return data / n, weight / n
+        data /= n
+        weight /= n
+        return data, weight
+
+    def pixel_sums(self) -> np.ndarray:
+        """S per pixel (not divided), float32, (pixels, 3)."""
+        data = np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
+        return data[:, 0, :] if self.bins == 1 else data.sum(axis=1)
 
     def bin_shares(self) -> np.ndarray:
         """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
@@ -185,7 +192,10 @@ class Film:
 
     def images(self) -> dict[str, np.ndarray]:
         """Per observer: linear RGB, float32, shape (height, width, 3) (plain estimate)."""
-        return self.cameras.split_pixels(self.bin_sums()[0].sum(axis=1))
+        image = self.pixel_sums()
+        if self.spp > 0:
+            image /= np.float32(self.spp)
+        return self.cameras.split_pixels(image)
 
 
 def _mean_radiance(s: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -222,20 +232,34 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
     count noise) and the term cancels the noise in how many samples landed
     there.  Needs both halves.
     """
-    sa, ca = a.bin_sums()
-    sb, cb = b.bin_sums()
-    xa, xb = sa.sum(axis=1), sb.sum(axis=1)
     n = a.spp + b.spp
     applied = control_variate and a.spp > 0 and b.spp > 0
     if applied:
+        sa, ca = a.bin_sums()
+        sb, cb = b.bin_sums()
         shares = a.bin_shares()
-        xa -= np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
-        xb -= np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
-    image = (a.spp * xa + b.spp * xb) / n if n > 0 else xa
+        xa = sa.sum(axis=1) - np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
+        xb = sb.sum(axis=1) - np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
+        del sa, sb
+        xa *= np.float32(a.spp / n)
+        xa += np.float32(b.spp / n) * xb
+        image = xa
+        pixel_sums = [(ca.sum(axis=1), a.spp), (cb.sum(axis=1), b.spp)]
+    else:
+        # The plain estimate: sum of both halves over their samples (lean: the
+        # largest films are 16.7M pixels).
+        image = a.pixel_sums()
+        image += b.pixel_sums()
+        if n > 0:
+            image /= np.float32(n)
+        pixel_sums = [
+            (np.array(h.weight_sum, np.float32).reshape(-1, h.bins).sum(axis=1) / h.spp, h.spp)
+            for h in (a, b)
+            if h.spp > 0
+        ]
     # Pixel weight sums C / n (about 1) and their spread.
-    pixel_sums = [(c.sum(axis=1), h.spp) for c, h in ((ca, a), (cb, b)) if h.spp > 0]
     dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
-    weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else ca.sum(axis=1)
+    weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else np.zeros(a.pixel_total)
     info = {
         "applied": bool(applied),
         "sub_pixel_bins": a.bins,
@@ -245,4 +269,4 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
     }
     views = a.cameras.split_pixels
     weight_views = {k: v[..., 0] for k, v in views(weight_sums[:, None]).items()}
-    return views(image.astype(np.float32, copy=False)), info, weight_views
+    return views(image), info, weight_views
