@@ -67,11 +67,13 @@ def _reduce_mode(floats: int) -> dr.ReduceMode:
 
 
 class Film:
-    def __init__(self, cameras: CameraArray):
+    def __init__(self, cameras: CameraArray, sub_bins: bool = True):
         self.cameras = cameras
         self.pixel_total = cameras.pixel_total
-        #: Accumulator bins per pixel: 2 x 2 sub-pixel bins (box filter), or 1.
-        self.bins = SUB_BINS if 2 * 16 * SUB_BINS * self.pixel_total <= SUB_BIN_BUDGET_BYTES else 1
+        #: Accumulator bins per pixel: 2 x 2 sub-pixel bins (box filter), or 1
+        #: (asked for, or over SUB_BIN_BUDGET_BYTES).
+        small = 2 * 16 * SUB_BINS * self.pixel_total <= SUB_BIN_BUDGET_BYTES
+        self.bins = SUB_BINS if sub_bins and small else 1
         slots = self.pixel_total * self.bins
         self.data = dr.zeros(mi.Float, 3 * slots)
         #: Sum of the splatted weights W per bin (the control variate's C).

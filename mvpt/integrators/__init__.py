@@ -90,8 +90,13 @@ class Renderer:
             )
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)
-        # Even and odd passes go to two half films: their difference is the error estimate.
-        self.halves = (Film(self.cameras), Film(self.cameras))
+        # Even and odd passes go to two half films: their difference is the error
+        # estimate, and each one's radiance is the other's control variate.  Sub-pixel
+        # bins for the multi-view method only: the independent method's weight sums
+        # are exact per pixel (box) and its splats stay as cheap as they were (the
+        # bins cost it 9 % against Mitsuba's path, 9 views at 256x256).
+        bins = settings.method == "multiview"
+        self.halves = (Film(self.cameras, bins), Film(self.cameras, bins))
         self.path = path or PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
         self.broken_density, self.broken_time = broken_density, broken_time
         self.stats: dict = {"passes": 0}
