@@ -165,20 +165,33 @@ class Film:
     def nonfinite_count(self) -> int:
         return int(self.nonfinite[0])
 
+    def _host_data(self) -> np.ndarray:
+        """S per bin, a float32 host copy, (pixels, bins, 3)."""
+        return np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
+
+    def _host_weights(self) -> np.ndarray:
+        """C per bin, a float32 host copy, (pixels, bins)."""
+        return np.array(self.weight_sum, dtype=np.float32).reshape(self.pixel_total, self.bins)
+
+    def _divisor(self) -> np.float32:
+        return np.float32(self.spp if self.spp > 0 else np.inf)
+
     def bin_sums(self) -> tuple[np.ndarray, np.ndarray]:
-        """(S, C) per bin divided by n, float32, shapes (pixels, bins, 3) and
-        (pixels, bins); zeros while n = 0."""
-        data = np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
-        weight = np.array(self.weight_sum, dtype=np.float32).reshape(self.pixel_total, self.bins)
-        n = np.float32(self.spp if self.spp > 0 else np.inf)
-        data /= n
-        weight /= n
+        """(S, C) per bin divided by n, shapes (pixels, bins, 3) and (pixels, bins);
+        zeros while n = 0."""
+        data, weight = self._host_data(), self._host_weights()
+        data /= self._divisor()
+        weight /= self._divisor()
         return data, weight
 
     def pixel_sums(self) -> np.ndarray:
         """S per pixel (not divided), float32, (pixels, 3)."""
-        data = np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
+        data = self._host_data()
         return data[:, 0, :] if self.bins == 1 else data.sum(axis=1)
+
+    def pixel_weights(self) -> np.ndarray:
+        """C per pixel divided by n (about 1), float32, (pixels,)."""
+        return self._host_weights().sum(axis=1) / self._divisor()
 
     def bin_shares(self) -> np.ndarray:
         """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
@@ -254,11 +267,7 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
         image += b.pixel_sums()
         if n > 0:
             image /= np.float32(n)
-        pixel_sums = [
-            (np.array(h.weight_sum, np.float32).reshape(-1, h.bins).sum(axis=1) / h.spp, h.spp)
-            for h in (a, b)
-            if h.spp > 0
-        ]
+        pixel_sums = [(h.pixel_weights(), h.spp) for h in (a, b) if h.spp > 0]
     # Pixel weight sums C / n (about 1) and their spread.
     dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
     weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else np.zeros(a.pixel_total)

@@ -106,7 +106,7 @@ class Renderer:
         self.sampler = make_sampler(settings.sampler, spp)
         # Some samplers round the count (multijitter: 32 -> 35); use what they give.
         self.spp_pass = self.sampler.sample_count()
-        #: spp mode: the spp of each pass (see set_motion); None: every pass spp_pass.
+        #: spp mode: the spp of each pass (see plan_passes); None: see pass_spp.
         self.plan: list[int] | None = None
         self.passes_wanted = 1
         if self.adaptive and not self.timed:
@@ -179,6 +179,10 @@ class Renderer:
             return self.plan[pass_index]
         return self.time_pass_spp if self.timed and not self.adaptive else self.spp_pass
 
+    def time_steps_in(self, spp: int) -> int:
+        """Time steps of a motion pass of ``spp`` samples per pixel."""
+        return steps_per_pass(self.observers, 1) * spp
+
     def pass_sampler(self, spp: int) -> mi.Sampler:
         if spp not in self.pass_samplers:
             self.pass_samplers[spp] = exact_sampler(self.settings.sampler, spp)
@@ -200,7 +204,7 @@ class Renderer:
             while True:
                 t_pass = time.perf_counter()
                 spp = self.pass_spp(pass_index)
-                self.render_pass(pass_index)
+                self.render_pass(pass_index, spp)
                 pass_index += 1
                 self.stats["passes"] = pass_index
                 last_pass = time.perf_counter() - t_pass
@@ -231,7 +235,7 @@ class Renderer:
         a, b = self.halves
         return relative_error(a.images(), b.images(), self.cameras)
 
-    def render_pass(self, pass_index: int) -> None:
+    def render_pass(self, pass_index: int, spp: int) -> None:
         """One pass: uniform, from the sample map, or a sequence of time steps."""
         film = self.halves[pass_index % 2]
         mapped = self.adaptive and pass_index >= PILOT_PASSES
@@ -239,11 +243,9 @@ class Renderer:
             t_map = time.perf_counter()
             self.sample_map.set_from_error(self.relative_error(), self.spp_pass)
             self.sampler_seconds += time.perf_counter() - t_map
-        spp = self.pass_spp(pass_index)
         if self.motion:
             rng = np.random.default_rng([self.settings.seed, pass_index])
-            n_steps = steps_per_pass(self.observers, 1) * spp
-            steps = time_steps(self.observers, n_steps, rng, self.broken_time, spp)
+            steps = time_steps(self.observers, self.time_steps_in(spp), rng, self.broken_time, spp)
         else:
             steps = [None]
         for step_index, step in enumerate(steps):
@@ -339,7 +341,7 @@ class Renderer:
         if self.timed and not self.adaptive:
             stats["time_pass_spp"] = self.time_pass_spp
         if self.motion:
-            stats["time_steps_per_pass"] = steps_per_pass(self.observers, 1) * self.pass_spp(0)
+            stats["time_steps_per_pass"] = self.time_steps_in(self.pass_spp(0))
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
         per_view_spp = self.sample_map.per_observer(self.sample_map.total)
