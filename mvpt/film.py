@@ -54,14 +54,24 @@ SUB_BINS = SUB_SIDE * SUB_SIDE
 SUB_BIN_BUDGET_BYTES = 128 << 20
 
 
-def _reduce_mode(floats: int) -> dr.ReduceMode:
-    """How splats add into the film.  On the LLVM backend, atomic additions are
-    about 3x slower than ``Expand`` (one private film copy per thread, added up
-    once per kernel; measured on 4M splats into a 25-view 128x128 film) as long
-    as the copies are small enough to keep."""
+#: Expanded splats pay for zeroing and adding up whole film copies in every
+#: kernel; atomics pay per splat.  Expand only where a scatter has at least
+#: slots / EXPAND_MIN_SLOTS_PER_LANE lanes (measured on 2 cores: 32K splats into
+#: 2M slots 3.1 ms expanded vs 0.9 ms atomic; 128K even; 512K 10 vs 15 ms).
+#: Motion steps of small films are the case: 16K lanes a scatter.
+EXPAND_MIN_SLOTS_PER_LANE = 16
+
+
+def _reduce_mode(floats: int, lanes: int) -> dr.ReduceMode:
+    """How splats of ``lanes`` lanes add into a film of ``floats`` floats (4 per
+    slot).  On the LLVM backend, atomic additions are about 3x slower than
+    ``Expand`` (one private film copy per thread, added up once per kernel;
+    measured on 4M splats into a 25-view 128x128 film) as long as the copies
+    are small enough to keep and the scatter is large enough to pay for them."""
     if dr.backend_v(mi.Float) == dr.JitBackend.LLVM:
         threads = max(1, dr.thread_count())
-        if 4 * floats * threads <= EXPAND_BUDGET_BYTES:
+        large = lanes * EXPAND_MIN_SLOTS_PER_LANE >= floats // 4
+        if large and 4 * floats * threads <= EXPAND_BUDGET_BYTES:
             return dr.ReduceMode.Expand
     return dr.ReduceMode.Auto
 
@@ -79,7 +89,6 @@ class Film:
         #: Sum of the splatted weights W per bin (the control variate's C).
         self.weight_sum = dr.zeros(mi.Float, slots)
         self.nonfinite = dr.zeros(mi.UInt32, 1)
-        self.reduce_mode = _reduce_mode(4 * slots)
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
 
@@ -116,7 +125,7 @@ class Film:
     def _add(self, index, value: mi.Spectrum, weight: mi.Float, active, bin=0) -> None:
         index = index * self.bins + bin if self.bins > 1 else index
         base = index * 3
-        mode = self.reduce_mode
+        mode = _reduce_mode(4 * dr.width(self.weight_sum), dr.width(index))
         dr.scatter_add(self.data, value.x, base, active, mode=mode)
         dr.scatter_add(self.data, value.y, base + 1, active, mode=mode)
         dr.scatter_add(self.data, value.z, base + 2, active, mode=mode)

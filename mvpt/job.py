@@ -73,6 +73,11 @@ class MultiviewSettings:
     material_selection: bool = True
     share_emitters: bool = True
     weights: str = "unbiased"
+    #: Motion passes: observers equal but for their shutter (the frames of a
+    #: still camera) are one technique at a time t: one path per pixel, splatted
+    #: into each open one (mvpt.integrators.timing).  Off: each is traced and
+    #: shared through the shift, visibility ray and MIS weight like any other.
+    merge_coincident: bool = True
 
     @staticmethod
     def from_dict(options: dict) -> MultiviewSettings:

@@ -62,3 +62,21 @@ def chi2_limit(n: int, runs: int, sigmas: float = 4.0) -> float:
     expected = nu / (nu - 2)
     variance = 2.0 * nu * nu * (nu - 1) / ((nu - 2) ** 2 * (nu - 4))
     return expected + sigmas * float(np.sqrt(variance / n))
+
+
+def weight_sum_check(sums: np.ndarray, floor: float = 1e-5) -> tuple[float, float, float]:
+    """Weight sums C / n of R runs, (R, K, H, W, 1), against their expectation 1
+    (mvpt.film): (max |z| of the view means, chi2/dof of the 4x4 block means,
+    its limit).  The standard errors are floored at ``floor``: where every
+    sample of a block has an exact weight (identical cameras: 1/2 + 1/2) the
+    runs differ by float32 rounding only, and z would be rounding over rounding."""
+    runs = sums.shape[0]
+
+    def z(values: np.ndarray) -> np.ndarray:
+        se = values.std(axis=0, ddof=1) / np.sqrt(runs)
+        return (values.mean(axis=0) - 1.0) / np.sqrt(se**2 + floor**2)
+
+    z_views = z(sums.mean(axis=(2, 3, 4)))
+    blocks = np.array([[block_means(v, 4) for v in run] for run in sums])
+    z_blocks = z(blocks).ravel()
+    return float(np.abs(z_views).max()), chi2_per_dof(z_blocks), chi2_limit(z_blocks.size, runs)

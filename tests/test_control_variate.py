@@ -19,7 +19,7 @@ from functools import lru_cache
 import mitsuba as mi
 import numpy as np
 import pytest
-from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from mcstats import weight_sum_check, zscores
 
 from mvpt.film import combine_halves
 from mvpt.integrators import Renderer, render_job
@@ -53,14 +53,6 @@ def _renders(observers, method, spp, **settings):
     return np.array(images), np.array(sums)
 
 
-def _weight_sum_check(sums: np.ndarray) -> tuple[float, float, float]:
-    """(max |z| of view means, chi2/dof of 4x4 block means, its limit) against 1."""
-    z_views = zscores(sums.mean(axis=(2, 3, 4)), np.ones(sums.shape[1]))
-    blocks = np.array([[block_means(v, 4) for v in run] for run in sums])
-    z_blocks = zscores(blocks, np.ones(blocks.shape[1:])).ravel()
-    return float(np.abs(z_views).max()), chi2_per_dof(z_blocks), chi2_limit(z_blocks.size, RUNS)
-
-
 @pytest.mark.parametrize(
     ("method", "pixel_filter"),
     [("multiview", "box"), ("multiview", "tent"), ("independent", "tent")],
@@ -69,7 +61,7 @@ def test_weight_sums_are_one_in_expectation(method, pixel_filter):
     observers = _rig("grid:3x3:0.05", 32, pixel_filter)
     _, sums = _renders(observers, method, 16, multiview={"jacobian_selection": True})
     assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
-    z_view, chi2, limit = _weight_sum_check(sums)
+    z_view, chi2, limit = weight_sum_check(sums)
     assert z_view < 4.5, f"a view's mean weight sum is off by {z_view:.1f} sigma"
     assert chi2 < limit, f"4x4 blocks: chi2/dof {chi2:.2f} >= {limit:.2f}"
 
@@ -81,7 +73,7 @@ def test_biased_weights_fail_the_weight_sum_check(weights):
     _, sums = _renders(
         observers, "multiview", 16, multiview={"weights": weights, "jacobian_selection": True}
     )
-    z_view, chi2, limit = _weight_sum_check(sums)
+    z_view, chi2, limit = weight_sum_check(sums)
     assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 

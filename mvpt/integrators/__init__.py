@@ -22,7 +22,13 @@ from ..observers import Observer
 from ..sharing.shift import Members
 from . import independent, multiview
 from .pathcore import PathSettings
-from .timing import needs_time, steps_per_pass, time_steps
+from .timing import (
+    coincidence_groups,
+    needs_time,
+    steps_per_pass,
+    time_steps,
+    traced_pixels_per_step,
+)
 from .wavefront import (
     chunk_seed,
     chunks,
@@ -38,6 +44,18 @@ from .wavefront import (
 TIME_MODE_PASS_SPP = 4
 PASSES_PER_BUDGET = 12
 MAX_PASS_SPP = 256
+#: Motion time steps: each traced pixel takes s native samples at the step's
+#: time, s the smallest count that gives a step MIN_STEP_LANES lanes on average
+#: (every step costs 5-9 ms of tracing and launching before its first path;
+#: paths cost about 0.5 us each on 2 cores), at most MAX_SAMPLES_PER_STEP and at
+#: most half the pass's spp (>= 2 distinct times per pass in every shutter).
+#: cornell-moving-cubes, frames:8:24:2 at 128x128, 8 s, 2 repetitions: the
+#: independent method's MSE was 6.5e-4 with s = 1, 4.8e-4 with s = 2 and 4; the
+#: merged multi-view method (half the lanes a step) gains more.
+MIN_STEP_LANES = 1 << 16
+MAX_SAMPLES_PER_STEP = 8
+#: Chunk index of the per-pass seed of the motion film strata (not a chunk's).
+FILM_STRATA_SEED = 0x2C1B3C6D
 
 
 def render_job(
@@ -90,13 +108,7 @@ class Renderer:
             )
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)
-        # Even and odd passes go to two half films: their difference is the error
-        # estimate, and each one's radiance is the other's control variate.  Sub-pixel
-        # bins for the multi-view method only: the independent method's weight sums
-        # are exact per pixel (box) and its splats stay as cheap as they were (the
-        # bins cost it 9 % against Mitsuba's path, 9 views at 256x256).
-        bins = settings.method == "multiview"
-        self.halves = (Film(self.cameras, bins), Film(self.cameras, bins))
+        self.halves: tuple[Film, Film] | None = None
         self.path = path or PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
         self.broken_density, self.broken_time = broken_density, broken_time
         self.stats: dict = {"passes": 0}
@@ -112,8 +124,12 @@ class Renderer:
         if self.adaptive and not self.timed:
             self.passes_wanted = max(1, -(-settings.spp // self.spp_pass))
         self.max_lanes = settings.wavefront_size
+        #: Motion passes: coincident observers as one technique (multi-view only).
+        self.groups = None
         if settings.method == "multiview":
             self.options = multiview.MultiviewSettings.from_dict(settings.multiview)
+            if self.options.merge_coincident and self.options.share:
+                self.groups = coincidence_groups(observers)
             self.materials = multiview.MaterialTable(scene)
             #: Static passes share among every observer.
             self.all_members = Members.of(np.ones(len(observers), dtype=bool))
@@ -132,12 +148,35 @@ class Renderer:
     def set_motion(self, bound) -> None:
         self.bound = bound
         self.motion = needs_time(self.observers, bound is not None)
+        self.make_films()
+        if self.motion:
+            self.traced_pixels_per_step = traced_pixels_per_step(
+                self.observers, self.groups, self.pixels_per_view
+            )
         if self.motion and self.adaptive:
             raise MvptError(
                 "adaptive sampling of animations or of differing shutters is not available yet",
                 key="adaptive",
             )
         self.plan_passes()
+
+    def make_films(self) -> None:
+        """Even and odd passes go to two half films: their difference is the
+        error estimate, and each one's radiance is the other's control variate.
+        Sub-pixel bins where samples are shifted between different cameras
+        (the multi-view method, but for the frames of one still camera, which
+        are merged): their splats land anywhere in a pixel.  The independent
+        method's box weight sums are exact per pixel and its splats stay as
+        cheap as they were (the bins cost it 9 % against Mitsuba's path, 9
+        views at 256x256); merged frames get one sample per pixel and step, at
+        points stratified over the pass (frames:8:24:2, 128x128, 12 s, 3
+        repetitions: MSE 1.2e-4 with one bin, 1.4e-4 with four)."""
+        shifted = self.settings.method == "multiview"
+        if shifted and self.motion and self.groups is not None:
+            shifted = len(set(self.groups.tolist())) > 1
+        if self.halves is None or self.films_binned != shifted:
+            self.halves = (Film(self.cameras, shifted), Film(self.cameras, shifted))
+            self.films_binned = shifted
 
     def plan_passes(self) -> None:
         """spp mode: one pass of ``spp``, or, where the control variate has work
@@ -179,9 +218,16 @@ class Renderer:
             return self.plan[pass_index]
         return self.time_pass_spp if self.timed and not self.adaptive else self.spp_pass
 
+    def samples_per_step(self, spp: int) -> int:
+        """s, the native samples per traced pixel of each time step of a pass of
+        ``spp``: enough for MIN_STEP_LANES lanes a step, <= MAX_SAMPLES_PER_STEP,
+        <= spp / 2.  Unbiased for any s (the density D = s divides them)."""
+        want = -(-MIN_STEP_LANES // max(1, int(self.traced_pixels_per_step)))
+        return int(max(1, min(want, MAX_SAMPLES_PER_STEP, spp // 2)))
+
     def time_steps_in(self, spp: int) -> int:
         """Time steps of a motion pass of ``spp`` samples per pixel."""
-        return steps_per_pass(self.observers, 1) * spp
+        return -(-steps_per_pass(self.observers, 1) * spp // self.samples_per_step(spp))
 
     def pass_sampler(self, spp: int) -> mi.Sampler:
         if spp not in self.pass_samplers:
@@ -245,22 +291,36 @@ class Renderer:
             self.sampler_seconds += time.perf_counter() - t_map
         if self.motion:
             rng = np.random.default_rng([self.settings.seed, pass_index])
-            steps = time_steps(self.observers, self.time_steps_in(spp), rng, self.broken_time, spp)
+            n_steps = self.time_steps_in(spp)
+            steps = time_steps(
+                self.observers, n_steps, rng, self.broken_time, spp, self.groups,
+                self.samples_per_step(spp),
+            )  # fmt: skip
         else:
             steps = [None]
+        # Motion: each stream's film strata count up over the pass (stream: the
+        # observer, or its group of coincident observers).
+        streams = self.groups if self.groups is not None else np.arange(len(self.observers))
+        counters = np.zeros(len(self.observers), dtype=np.uint32)
+        pass_seed = chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
         for step_index, step in enumerate(steps):
             if step is not None:
                 if self.bound is not None:
                     self.bound.set_time(step.t)
-                # One native sample per pixel of every open observer.
-                open_pixels = np.repeat(step.open_host, self.pixels_per_view)
-                self.sample_map.counts = open_pixels.astype(np.uint32)
+                # One native sample per pixel of every traced (open) observer.
+                traced_pixels = np.repeat(step.traced_host, self.pixels_per_view)
+                self.sample_map.counts = traced_pixels.astype(np.uint32) * np.uint32(step.spp)
             elif not mapped:
                 self.sample_map.set_uniform(spp)
             self.sample_map.record()
             seed_base = (pass_index, step_index)
             if mapped or step is not None:
-                self.render_mapped(film, seed_base, step, mapped)
+                strata = None
+                if step is not None:  # film points stratified over the pass's steps
+                    first = counters[streams]
+                    strata = (pass_seed, mi.UInt32(streams.astype(np.uint32)), mi.UInt32(first))
+                    counters[streams[step.traced_host]] += np.uint32(step.spp)
+                self.render_mapped(film, seed_base, step, mapped, strata)
             else:
                 self.render_uniform(film, seed_base, self.pass_sampler(spp), spp)
         film.add_samples(spp)
@@ -273,8 +333,9 @@ class Renderer:
             samples = native_samples(self.cameras, sampler, spp, start, count, seed)
             self.render_chunk(film, sampler, samples, seed, None, None)
 
-    def render_mapped(self, film: Film, seed_base, step, mapped: bool) -> None:
-        """sample_map.counts samples per pixel (adaptive map or the open observers)."""
+    def render_mapped(self, film: Film, seed_base, step, mapped: bool, strata=None) -> None:
+        """sample_map.counts samples per pixel (adaptive map or the open observers);
+        ``strata``: see :func:`~mvpt.integrators.wavefront.mapped_samples`."""
         counts = self.sample_map.counts
         cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]))
         # D = n(p) / n_ref: the native density each estimator divides by.
@@ -286,7 +347,7 @@ class Renderer:
         for ci, (start, count) in enumerate(chunks(self.sample_map.lanes, 1, self.max_lanes)):
             seed = self.seed(seed_base, ci)
             samples = mapped_samples(
-                self.cameras, self.map_sampler, cumulative, density, start, count, seed
+                self.cameras, self.map_sampler, cumulative, density, start, count, seed, strata
             )
             self.render_chunk(
                 film, self.map_sampler, samples, seed, density if mapped else None, step
@@ -297,14 +358,18 @@ class Renderer:
         return chunk_seed(self.settings.seed, pass_index, chunk_index + 7919 * step_index)
 
     def render_chunk(self, film, sampler, samples, seed, density_map, step) -> None:
-        # A time at which at most one observer is open has nobody to share with:
-        # the multi-view method is then exactly path tracing, at its cost.
-        alone = step is not None and int(step.open_host.sum()) <= 1 and not self.broken_time
+        # A time at which one observer (or one group of coincident ones) is open
+        # has nobody to shift to: the multi-view method is then path tracing, at
+        # its cost, splatted into the group's open members.
+        alone = step is not None and int(step.shares_host.sum()) <= 1 and not self.broken_time
         if self.settings.method == "multiview" and alone:
             for key in (*multiview.STAT_KEYS, "shared_outside_shutter"):
                 self.stats.setdefault(key, 0)
             self.stats.setdefault("seconds_split", dict.fromkeys(multiview.TIME_KEYS, 0.0))
-            self.stats["contributions"] += samples.count  # each path reaches its own view
+            receivers = 1
+            if step.receiver_count_host is not None:
+                receivers = int(step.receiver_count_host[step.traced_host].sum())
+            self.stats["contributions"] += samples.count * receivers
         if self.settings.method == "multiview" and not alone:
             multiview.render_chunk(
                 self.scene,
@@ -342,6 +407,7 @@ class Renderer:
             stats["time_pass_spp"] = self.time_pass_spp
         if self.motion:
             stats["time_steps_per_pass"] = self.time_steps_in(self.pass_spp(0))
+            stats["samples_per_time_step"] = self.samples_per_step(self.pass_spp(0))
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
         per_view_spp = self.sample_map.per_observer(self.sample_map.total)

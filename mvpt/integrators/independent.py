@@ -12,7 +12,7 @@ import mitsuba as mi
 from ..camera import CameraArray
 from ..film import Film
 from .pathcore import PathSettings, trace_path
-from .timing import TimeStep
+from .timing import TimeStep, splat
 from .wavefront import NativeSamples
 
 
@@ -29,14 +29,15 @@ def render_chunk(
     """Trace one path per native sample and splat L / D into its own pixel.
 
     D = n(p) / n_ref is the native density of the pixel (1 for uniform passes);
-    a motion pass also multiplies by the time weight w_l(t) (mvpt.integrators.timing).
+    a motion pass also multiplies by the time weight w_l(t) and, for a leader
+    of coincident observers (multi-view method), splats into each open member
+    (mvpt.integrators.timing).
     """
     t = 0.0 if step is None else step.t
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
-    w = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
     density = samples.density * film.coverage(samples.observer, samples.film)
-    film.splat(samples.observer, samples.film, L, w / density)
+    splat(film, step, samples.observer, samples.film, L, 1.0 / density)
     dr.eval(film.data, film.weight_sum, film.nonfinite)
     stats["paths"] = stats.get("paths", 0) + samples.count
     stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

@@ -39,7 +39,7 @@ from ..sharing.selection import lobe_peak, p_jacobian, p_material
 from ..sharing.shift import Members, shift_to_observers, visible
 from ..sharing.weights import denominators
 from .pathcore import PathSettings, power_heuristic, trace_path
-from .timing import TimeStep
+from .timing import TimeStep, contributions, outside_shutter, splat
 from .wavefront import NativeSamples
 
 STAT_KEYS = (
@@ -140,7 +140,8 @@ def render_chunk(
     wi = mi.Vector3f(sh.si.wi)
     # D_k: native density of the pixel of k that y lands in (exact in the weights).
     if density_map is None:
-        density = mi.Float(1.0)  # uniform passes: a literal, not a stored array
+        # Uniform passes: a literal, not a stored array (motion: the step's spp).
+        density = mi.Float(1.0 if step is None else step.spp)
     else:
         pix_k, _ = film.pixel_index(k, sh.film)
         density = dr.gather(mi.Float, density_map, pix_k, sh.candidate)
@@ -240,19 +241,21 @@ def render_chunk(
     timer.lap("suffix", L_i, w_light)
 
     # 6. Splat --------------------------------------------------------------
-    w_native = 1.0 if step is None else dr.gather(mi.Float, step.weight, samples.observer)
     native_density = samples.density * film.coverage(samples.observer, samples.film)
-    film.splat(samples.observer, samples.film, L_i, w_native / native_density, ~shareable)
+    splat(film, step, samples.observer, samples.film, L_i, 1.0 / native_density, ~shareable)
     # Emission of y towards k (only where y is on an emitter: one shape lookup per prefix).
     emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
     Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
     direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
-    indirect = f_bounce * L_i_k / dr.gather(mi.Float, p_mix, p, on)
-    if step is not None:
-        weight *= dr.gather(mi.Float, step.weight, k)
+    # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
+    # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
+    # the whole contribution, its light sample and emission with it (1 % of the
+    # weight on cornell-moving-cubes' alpha = 0.001 cube; the weight sums found it).
+    p_mix_k = dr.gather(mi.Float, p_mix, p, on)
+    indirect = dr.select(p_mix_k > 0, f_bounce * L_i_k / p_mix_k, 0.0)
     radiance = Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0)
-    film.splat(k, sh.film, radiance, weight, on)
+    splat(film, step, k, sh.film, radiance, weight, on)
     timer.lap("splat", film.data, film.weight_sum, film.nonfinite)
 
     shareable_n = _count(shareable)
@@ -264,7 +267,9 @@ def render_chunk(
     _add(stats, "visibility_rays", _count(shared_pair))
     _add(stats, "visible", _count(vis & ~sh.native))
     _add(stats, "kept_by_roulette", _count(selected & ~sh.native))
-    _add(stats, "contributions", _count(selected))
+    # (Unshareable prefixes reach their own group; the others, each selected group.)
+    _add(stats, "contributions", contributions(step, samples.observer, ~shareable))
+    _add(stats, "contributions", contributions(step, k, on))
     if step is not None:
-        closed = ~dr.gather(mi.Bool, step.open, k)
-        _add(stats, "shared_outside_shutter", _count(on & ~sh.native & closed))
+        outside = outside_shutter(step, samples.observer, ~shareable)
+        _add(stats, "shared_outside_shutter", outside + outside_shutter(step, k, on))

@@ -22,11 +22,13 @@ the denominator: the pair lanes of a step hold its open observers only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..film import Film
 from ..observers import Observer
 
 
@@ -35,13 +37,39 @@ class TimeStep:
     t: float
     open_host: np.ndarray  # (K,) bool
     open: mi.Bool  # (K,) shutter contains t
-    shares_host: np.ndarray  # (K,) bool: who may take part in sharing at t (the open ones)
+    #: (K,) bool: who takes part in sharing at t (the open ones; with groups,
+    #: one leader per group with an open member).
+    shares_host: np.ndarray
+    #: (K,) bool: who gets native samples at t (the open ones, or the leaders).
+    traced_host: np.ndarray
     weight: mi.Float  # (K,) w_k(t) = s_k(t) * Delta / N_t, 0 where closed
+    #: Native samples per pixel of every traced observer at t (the density D).
+    spp: int = 1
+    #: With groups: receivers[r * K + l] is the r-th receiver of leader l (K:
+    #: none), r < R; None: every observer receives its own contributions only.
+    receivers: mi.UInt32 | None = None
+    R: int = 1
+    #: (K,) receivers per observer (1 without groups), host and device, and
+    #: how many of them are closed at t (0 but for the broken variant).
+    receiver_count_host: np.ndarray | None = None
+    receiver_count: mi.UInt32 | None = None
+    closed_receivers: mi.UInt32 | None = None
 
 
 def needs_time(observers: list[Observer], animated: bool) -> bool:
     """Static scene and identical shutters: time plays no part (every path at any t)."""
     return animated or len({(o.t0, o.t1) for o in observers}) > 1
+
+
+def coincidence_groups(observers: list[Observer]) -> np.ndarray:
+    """(K,) group index: observers equal in everything but name and shutter
+    (same pose, lens, film and filter, hence the same rays) share a group."""
+    keys: dict = {}
+    groups = np.empty(len(observers), dtype=np.int64)
+    for i, o in enumerate(observers):
+        key = replace(o, name="", t0=0.0, t1=0.0)
+        groups[i] = keys.setdefault(key, len(keys))
+    return groups
 
 
 def time_range(observers: list[Observer]) -> tuple[float, float]:
@@ -64,8 +92,13 @@ def time_steps(
     rng: np.random.Generator,
     share_any_time: bool = False,
     pass_spp: int = 1,
+    groups: np.ndarray | None = None,
+    spp_step: int = 1,
 ) -> list[TimeStep]:
     """Jittered times t_i = t_min + (i + xi_i) Delta / N_t with who is open and the weights.
+
+    ``groups`` (:func:`coincidence_groups`): at each step one open member of
+    every group, drawn uniformly, is its leader (module docstring).
 
     The weights are multiplied by ``pass_spp``: the pass then counts as
     ``pass_spp`` samples per pixel (the film divides by the passes' total), so
@@ -93,13 +126,122 @@ def time_steps(
         if share_any_time:
             weight = np.full(len(observers), span / n_steps) / np.where(length > 0, length, 1.0)
             shares = np.ones(len(observers), dtype=bool)
-        out.append(
-            TimeStep(
-                t=float(t),
-                open_host=is_open,
-                open=mi.Bool(is_open),
-                shares_host=shares,
-                weight=mi.Float((weight * pass_spp).astype(np.float32)),
-            )
+        step = TimeStep(
+            t=float(t),
+            open_host=is_open,
+            open=mi.Bool(is_open),
+            shares_host=shares,
+            traced_host=is_open,
+            weight=mi.Float((weight * pass_spp).astype(np.float32)),
+            spp=spp_step,
         )
+        if groups is not None:
+            _add_leaders(step, groups, rng)
+        out.append(step)
     return out
+
+
+def traced_pixels_per_step(
+    observers: list[Observer], groups: np.ndarray | None, pixels: np.ndarray
+) -> float:
+    """Mean over t of the pixels traced at t: those of the open observers, or
+    (with groups) of one open member per group; from 256 evenly spread times."""
+    t_min, t_max = time_range(observers)
+    t0 = np.array([o.t0 for o in observers])
+    t1 = np.array([o.t1 for o in observers])
+    if groups is None:
+        groups = np.arange(len(observers))
+    total = 0.0
+    times = t_min + (np.arange(256) + 0.5) / 256 * (t_max - t_min)
+    for t in times:
+        is_open = (t0 <= t) & (t < t1) if t_max > t_min else np.ones(len(observers), bool)
+        for g in np.unique(groups[is_open]):
+            total += pixels[np.flatnonzero(groups == g)[0]]
+    return total / len(times)
+
+
+def _add_leaders(step: TimeStep, groups: np.ndarray, rng: np.random.Generator) -> None:
+    """Per group: a leader drawn among its open members (traced at t) and its
+    receivers, the group's members that share at t (the open ones; all of
+    them for the broken ``share_any_time``).  A group with no open member
+    has no native samples; where it still shares (broken variant only) its
+    first sharing member leads it as a receiver only."""
+    K = len(groups)
+    traced = np.zeros(K, dtype=bool)
+    leads = np.zeros(K, dtype=bool)
+    lists: dict[int, np.ndarray] = {}
+    for g in np.unique(groups):
+        members = np.flatnonzero(groups == g)
+        sharing = members[step.shares_host[members]]
+        if sharing.size == 0:
+            continue
+        open_members = members[step.open_host[members]]
+        if open_members.size:
+            leader = int(open_members[rng.integers(open_members.size)])
+            traced[leader] = True
+        else:
+            leader = int(sharing[0])
+        leads[leader] = True
+        lists[leader] = sharing
+    R = max((len(v) for v in lists.values()), default=1)
+    table = np.full((R, K), K, dtype=np.uint32)
+    count = np.ones(K, dtype=np.uint32)
+    closed = np.zeros(K, dtype=np.uint32)
+    for leader, members in lists.items():
+        table[: len(members), leader] = members
+        count[leader] = len(members)
+        closed[leader] = int((~step.open_host[members]).sum())
+    step.shares_host, step.traced_host = leads, traced
+    step.receivers, step.R = mi.UInt32(table.ravel()), R
+    step.receiver_count_host, step.receiver_count = count, mi.UInt32(count)
+    step.closed_receivers = mi.UInt32(closed)
+
+
+def splat(
+    film: Film,
+    step: TimeStep | None,
+    k: mi.UInt32,
+    film_point: mi.Point2f,
+    radiance: mi.Spectrum,
+    weight,
+    active=True,
+) -> None:
+    """Splat a contribution for observer k at ``step``'s time: times the time
+    weight w_k(t); with groups, into every receiver r of k's group, each time
+    with its own w_r(t) (identical cameras: the same film point).  Static
+    passes (``step`` None) splat as they are."""
+    if step is None:
+        film.splat(k, film_point, radiance, weight, active)
+        return
+    if step.receivers is None:
+        film.splat(k, film_point, radiance, weight * dr.gather(mi.Float, step.weight, k), active)
+        return
+    K = dr.width(step.weight)
+    active = mi.Bool(active)
+    for r in range(step.R):  # R <= the largest group: a few scatters in one kernel
+        k_r = dr.gather(mi.UInt32, step.receivers, r * K + k)
+        ok = k_r < K
+        k_r = dr.select(ok, k_r, k)
+        w_r = weight * dr.gather(mi.Float, step.weight, k_r)
+        film.splat(k_r, film_point, radiance, w_r, active & ok)
+
+
+def _total(values: mi.UInt32, active: mi.Bool) -> int:
+    n = dr.sum(dr.select(active, values, 0))
+    return int(n[0]) if dr.width(n) else 0
+
+
+def contributions(step: TimeStep | None, k: mi.UInt32, active: mi.Bool) -> int:
+    """How many film splats the active contributions for observers k make."""
+    if step is None or step.receiver_count is None:
+        return int(dr.count(active)[0]) if dr.width(active) else 0
+    return _total(dr.gather(mi.UInt32, step.receiver_count, k), active)
+
+
+def outside_shutter(step: TimeStep, k: mi.UInt32, active: mi.Bool) -> int:
+    """How many of those splats land in a film whose shutter is closed at t
+    (must be 0; only the broken ``share_any_time`` variant makes any)."""
+    if step.closed_receivers is None:
+        closed = ~dr.gather(mi.Bool, step.open, k)
+        return int(dr.count(active & closed)[0]) if dr.width(active) else 0
+    return _total(dr.gather(mi.UInt32, step.closed_receivers, k), active)

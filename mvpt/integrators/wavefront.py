@@ -6,6 +6,11 @@ global pixel ``i // spp`` (observers' pixels concatenated, see
 samplers stratify over the ``spp`` consecutive lanes of a pixel, exactly as in
 Mitsuba's own ``render``.  A pass is split into chunks of whole pixels to
 bound memory; each chunk reseeds the sampler.
+
+Motion passes trace one time step after another, with a few samples per pixel
+each; a sampler seeded per step cannot stratify a pixel's film points across
+the steps.  Their film points come from :func:`stratified_offsets` instead: a
+Sobol (0, 2)-sequence over the pass's samples, randomly shifted per pixel.
 """
 
 from __future__ import annotations
@@ -95,18 +100,56 @@ def mapped_samples(
     start: int,
     count: int,
     seed: int,
+    strata: tuple | None = None,
 ) -> NativeSamples:
     """Native samples of an adaptive pass: global pixel p owns lanes
     [C(p), C(p) + n(p)), with C the exclusive prefix sum of the sample map.
 
     The sampler must not assume a fixed count per pixel (use ``independent``).
+    ``strata`` = (pass seed, stream of each observer, index of each
+    observer's first sample of this step in the pass; both (K,) arrays):
+    motion steps take their film points from :func:`stratified_offsets`.
     """
     lane = _seeded_lanes(sampler, 1, start, count, seed)
     n = dr.width(cumulative)
     # Largest p with C(p) <= lane.
     pixel = dr.binary_search(0, n, lambda i: dr.gather(mi.UInt32, cumulative, i) <= lane)
     pixel = mi.UInt32(dr.maximum(pixel, 1) - 1)
-    return _samples_in(cameras, sampler, pixel, count, dr.gather(mi.Float, density, pixel))
+    film_u = None
+    if strata is not None:
+        pass_seed, stream, first = strata
+        k = cameras.pixel_of(pixel)[0]
+        index = lane - dr.gather(mi.UInt32, cumulative, pixel) + dr.gather(mi.UInt32, first, k)
+        local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
+        film_u = stratified_offsets(local, dr.gather(mi.UInt32, stream, k), index, pass_seed)
+    density = dr.gather(mi.Float, density, pixel)
+    return _samples_in(cameras, sampler, pixel, count, density, film_u)
+
+
+def stratified_offsets(
+    pixel: mi.UInt32, stream: mi.UInt32, index: mi.UInt32, pass_seed: int
+) -> mi.Point2f:
+    """Canonical film sample number ``index`` of a pixel in one pass: point
+    ``index`` of the 2D Sobol (0, 2)-sequence, digitally shifted (XOR) by a
+    random 32-bit pair per pixel, stream and pass.  Each point is uniform on
+    [0, 1)^2 (the shift), so every estimator stays unbiased; the first 2^m
+    points of a pixel are a (0, m, 2)-net: one in each of the 2^m cells of
+    every 2^a x 2^b grid with a + b = m (a light's border crossing the pixel
+    is sampled by its area, not by chance).  ``pixel`` is the pixel within
+    its film and ``stream`` its sequence (one per observer, or per group of
+    coincident observers, whose leader changes from step to step)."""
+    seq = mi.UInt64(pixel) | (mi.UInt64(stream) << 32)
+    rng = mi.PCG32(size=1, initstate=dr.opaque(mi.UInt64, pass_seed), initseq=seq)
+    # Dimension 1: van der Corput (bit reversal); dimension 2: Sobol's second
+    # dimension, direction numbers v_0 = 2^31, v_b = v_(b-1) ^ (v_(b-1) >> 1).
+    x = dr.brev(index) ^ rng.next_uint32()
+    y = rng.next_uint32()
+    v = 1 << 31
+    for b in range(32):
+        y ^= dr.select((index & (1 << b)) != 0, mi.UInt32(v), mi.UInt32(0))
+        v ^= v >> 1
+    scale = 2.0**-24  # the top 24 bits: exact in float32, and < 1
+    return mi.Point2f(mi.Float(x >> 8) * scale, mi.Float(y >> 8) * scale)
 
 
 def _seeded_lanes(sampler: mi.Sampler, per_pixel: int, start: int, count: int, seed: int):
@@ -120,11 +163,13 @@ def _seeded_lanes(sampler: mi.Sampler, per_pixel: int, start: int, count: int, s
     return dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
 
 
-def _samples_in(cameras: CameraArray, sampler: mi.Sampler, pixel, count: int, density):
-    """Film point (in the pixel, by its observer's filter) and lens sample per lane."""
+def _samples_in(cameras: CameraArray, sampler: mi.Sampler, pixel, count: int, density, film_u=None):
+    """Film point (in the pixel, by its observer's filter) and lens sample per lane;
+    the canonical film sample from the sampler unless ``film_u`` gives it."""
     k, x, y = cameras.pixel_of(pixel)
     corner = mi.Point2f(mi.Float(x), mi.Float(y))
-    film = corner + cameras.film_offset(k, sampler.next_2d())
+    u = sampler.next_2d()
+    film = corner + cameras.film_offset(k, u if film_u is None else film_u)
     # x + u with u < 1 can round up to x + 1 in float32 (24 + 0.99999994 = 25):
     # keep box samples inside their own pixel (one ulp below its far edge).
     far = corner + 1.0
