@@ -11,10 +11,14 @@ independent method there.
 For each shutter fraction (``--shutters``, default 0.5 1 2 4) both methods
 render the same observers for the same wall time (``RenderSettings(time=S)``,
 ``--seconds``, default 12 s) with the ``independent`` sampler (motion passes
-use it anyway: their counts per pixel vary with the open frames), after one
-untimed warm-up each (it includes JIT compilation).  The order of the two
-timed renders flips per fraction.  Every ``render_job`` gets the scene's
-animation.
+use it anyway for all but the film points, which are stratified over each
+pass's time steps), after one untimed warm-up each (it includes JIT
+compilation).  The order of the timed renders flips per fraction.  Every
+``render_job`` gets the scene's animation.  At the fractions of
+``--shifted-at`` (default 2) a third render, ``multiview-shifted``, turns off
+the merging of coincident frames (``merge_coincident = false``: every frame
+is traced and its paths shifted to the others like any observer's), to show
+what the merging gives.
 
 Reference per fraction: a long independent render in TWO halves with
 different seeds, ``RenderSettings(spp=N)`` each half N/2, N the smallest
@@ -67,6 +71,12 @@ SAMPLER = "independent"
 DEFAULT_SHUTTERS = (0.5, 1.0, 2.0, 4.0)
 TARGET_SHUTTER, TARGET_RATIO = 2.0, 1.5
 METHODS = ("independent", "multiview")
+#: Method name -> (RenderSettings.method, multiview options).
+VARIANTS = {
+    "independent": ("independent", {}),
+    "multiview": ("multiview", {}),
+    "multiview-shifted": ("multiview", {"merge_coincident": False}),
+}
 WARMUP_SEED = 10_000
 WARMUP_TIME = 1e-6  # one pass
 REFERENCE_SEEDS = (2_000_001, 2_000_002)
@@ -84,6 +94,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--repeats", type=int, default=1, help="timed renders per method (metrics averaged)"
     )
+    p.add_argument(
+        "--shifted-at", nargs="*", type=float, default=[TARGET_SHUTTER],
+        help="shutter fractions that also render multiview-shifted (frames not merged)",
+    )  # fmt: skip
     p.add_argument("--max-depth", type=int, default=8)
     p.add_argument("--reference-factor", type=float, default=6.0)
     p.add_argument("--reference-spp", type=int, default=None, help="total of both halves")
@@ -159,23 +173,29 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
     builtin, scene, observers = load(shutter, args.resolution)
     log(f"shutter {shutter:g}: {len(observers)} frames at {args.resolution}^2, {args.seconds:g} s")
     common = {"max_depth": args.max_depth}
+    names = list(METHODS) + (["multiview-shifted"] if shutter in args.shifted_at else [])
+
+    def settings(name: str) -> dict:
+        method, options = VARIANTS[name]
+        return {"method": method, "multiview": options, **common}
+
     warmup = {}
-    for method in METHODS:
-        r = render(builtin, scene, observers, method=method, time=WARMUP_TIME, seed=WARMUP_SEED,
-                   **common)  # fmt: skip
-        warmup[method] = r["seconds"]
-        log(f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.1f} spp)")
-    reps: dict[str, list[dict]] = {m: [] for m in METHODS}
+    for name in names:
+        r = render(builtin, scene, observers, time=WARMUP_TIME, seed=WARMUP_SEED,
+                   **settings(name))  # fmt: skip
+        warmup[name] = r["seconds"]
+        log(f"  warm-up {name:17s} {r['seconds']:6.2f} s ({r['spp']:.1f} spp)")
+    reps: dict[str, list[dict]] = {m: [] for m in names}
     for rep in range(args.repeats):
-        order = METHODS if (index + rep) % 2 == 0 else METHODS[::-1]
-        for method in order:
+        order = names if (index + rep) % 2 == 0 else names[::-1]
+        for name in order:
             r = render(
-                builtin, scene, observers, method=method, time=args.seconds,
-                seed=index + 1000 * rep, **common,
+                builtin, scene, observers, time=args.seconds, seed=index + 1000 * rep,
+                **settings(name),
             )  # fmt: skip
-            reps[method].append(r)
-            log(f"  rep {rep} {method:11s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
-    runs = {m: reps[m][0] for m in METHODS}  # statistics from the first repetition
+            reps[name].append(r)
+            log(f"  rep {rep} {name:17s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
+    runs = {m: reps[m][0] for m in names}  # statistics from the first repetition
 
     spp_ind = float(np.mean([r["spp"] for r in reps["independent"]]))
     want = args.reference_spp or args.reference_factor * spp_ind
@@ -186,7 +206,7 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
     )  # fmt: skip
 
     methods = {}
-    for method in METHODS:
+    for method in names:
         r = runs[method]
         per_rep = [image_metrics(x["images"], ref) for x in reps[method]]
         m = {k: float(np.mean([x[k] for x in per_rep])) for k in per_rep[0] if k != "per_view"}
@@ -201,6 +221,7 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
             "warmup_s": warmup[method],
             "passes": st.get("passes"),
             "time_steps_per_pass": st.get("time_steps_per_pass"),
+            "samples_per_time_step": st.get("samples_per_time_step"),
             "seconds_setting_geometry": geo,
             "geometry_share": geo / r["seconds"] if r["seconds"] else None,
             "contributions_per_path": st.get("contributions_per_path"),
@@ -210,12 +231,15 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
         }
     ind, mv = methods["independent"], methods["multiview"]
     ratios = {k: ratio(ind[k], mv[k]) for k in ("mse", "relmse", "mse_raw", "relmse_raw")}
+    shifted = methods.get("multiview-shifted")
+    if shifted is not None:
+        ratios["mse_shifted"] = ratio(ind["mse"], shifted["mse"])
+        ratios["relmse_shifted"] = ratio(ind["relmse"], shifted["relmse"])
     entry = {
         "shutter": shutter,
         "rig": f"frames:{FRAMES}:{FPS}:{shutter:g}",
         "observers": len(observers),
-        "independent": ind,
-        "multiview": mv,
+        **methods,
         "ratios": ratios,
         "target": TARGET_RATIO if shutter == TARGET_SHUTTER else None,
         "reference": {
@@ -231,6 +255,8 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
     }
     if entry["target"] is not None and ratios["mse"] is not None:
         entry["target_met"] = ratios["mse"] >= entry["target"]
+    if shifted is not None:
+        log(f"  shifted: MSE {shifted['mse']:.3e} ratio {_fmt(ratios['mse_shifted'])}")
     log(
         f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {_fmt(ratios['mse'])}, relMSE "
         f"ratio {_fmt(ratios['relmse'])}, contrib/path {mv['contributions_per_path']}, "
@@ -251,6 +277,10 @@ def render_markdown(data: dict) -> str:
         "independent spp. MSE corrected: `mean((x-ref)^2) - mean((h1-h2)^2)/4`, mean over "
         "the frames. Ratio = independent / multi-view (> 1: multi-view better). "
         f"Target: MSE ratio >= {TARGET_RATIO:g} at SHUTTER = {TARGET_SHUTTER:g}. "
+        "spp = native samples per pixel per frame (merged frames: each also receives "
+        "those of the frames open with it, see contrib. / path). s / step = native "
+        "samples per pixel in one time step. Shifted = multi-view with the frames not "
+        "merged (MSE and relMSE ratios). "
         "Geometry share = seconds setting the geometry / wall time of that render.\n\n",
     ]
     headers = [
@@ -261,6 +291,8 @@ def render_markdown(data: dict) -> str:
         "MSE ratio",
         "relMSE ratio",
         "MSE ratio (raw)",
+        "shifted ratios",
+        "s / step ind / mv",
         "contrib. / path",
         "shared outside shutter",
         "geometry share ind / mv",
@@ -281,6 +313,10 @@ def render_markdown(data: dict) -> str:
                 _fmt(r["mse"]),
                 _fmt(r["relmse"]),
                 _fmt(r["mse_raw"]),
+                f"{_fmt(r['mse_shifted'])} / {_fmt(r['relmse_shifted'])}"
+                if "mse_shifted" in r
+                else "—",
+                f"{ind.get('samples_per_time_step')} / {mv.get('samples_per_time_step')}",
                 _fmt(mv["contributions_per_path"]),
                 str(mv["shared_outside_shutter"]),
                 f"{100 * ind['geometry_share']:.1f} % / {100 * mv['geometry_share']:.1f} %",
@@ -293,7 +329,7 @@ def render_markdown(data: dict) -> str:
                "ref spp", "ref s", "cached"]  # fmt: skip
     rows = []
     for e in data["shutters"]:
-        for method in METHODS:
+        for method in (m for m in VARIANTS if m in e):
             x = e[method]
             rows.append(
                 [

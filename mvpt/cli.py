@@ -341,6 +341,15 @@ def render(
             " teaching code's rule).",
         ),
     ] = None,
+    merge_coincident: Annotated[
+        bool | None,
+        typer.Option(
+            "--merge-coincident/--no-merge-coincident",
+            help="multiview, animations: frames of one still camera whose shutters are open"
+            " at a time t are one camera there: one path per pixel, added to each open"
+            " frame (default on; off: each frame traced and shifted like any view).",
+        ),
+    ] = None,
     weights: Annotated[
         str | None,
         typer.Option(
@@ -392,6 +401,7 @@ def render(
             "jacobian_selection": jacobian_selection,
             "material_selection": material_selection,
             "share_emitters": share_emitters,
+            "merge_coincident": merge_coincident,
             "weights": weights,
         }
         job.settings.multiview = job.settings.multiview | {
