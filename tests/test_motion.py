@@ -262,3 +262,25 @@ def test_samples_per_time_step(traced, spp, expected):
     renderer = Renderer.__new__(Renderer)
     renderer.traced_pixels_per_step = traced
     assert renderer.samples_per_step(spp) == expected
+
+
+def test_time_steps_are_stratified_within_and_across_passes():
+    from mvpt.integrators.timing import pass_times
+
+    n, passes = 5, 8
+    rng = np.random.default_rng(0)
+    worst_golden, worst_jitter, offsets = 0, 0, []
+    for shift in rng.random(200):
+        u = np.concatenate([pass_times(n, p, shift) for p in range(passes)])
+        # Within a pass: one time in each of the n strata.
+        assert (np.floor(pass_times(n, 3, shift) * n) == np.arange(n)).all()
+        offsets.append(pass_times(n, 0, shift)[0] * n)
+        # Across passes: the union holds at most 2 times in each of n * passes
+        # fine strata (independent jitter per pass often puts 3 or more in one).
+        fine = np.bincount((u * n * passes).astype(int), minlength=n * passes)
+        worst_golden = max(worst_golden, fine.max())
+        jitter = np.concatenate([(np.arange(n) + rng.random(n)) / n for _ in range(passes)])
+        worst_jitter = max(worst_jitter, np.bincount((jitter * n * passes).astype(int)).max())
+    assert worst_golden <= 2 and worst_jitter >= 4
+    # Each time is uniform on its stratum: the offsets are uniform on [0, 1).
+    assert abs(np.mean(offsets) - 0.5) < 4.5 * np.sqrt(1 / 12 / len(offsets))

@@ -25,6 +25,7 @@ from .pathcore import PathSettings
 from .timing import (
     coincidence_groups,
     needs_time,
+    pass_times,
     steps_per_pass,
     time_steps,
     traced_pixels_per_step,
@@ -150,6 +151,8 @@ class Renderer:
         self.motion = needs_time(self.observers, bound is not None)
         self.make_films()
         if self.motion:
+            #: The random shift r of the passes' time offsets (timing.pass_times).
+            self.time_shift = float(np.random.default_rng([self.settings.seed, 7]).random())
             self.traced_pixels_per_step = traced_pixels_per_step(
                 self.observers, self.groups, self.pixels_per_view
             )
@@ -292,9 +295,11 @@ class Renderer:
         if self.motion:
             rng = np.random.default_rng([self.settings.seed, pass_index])
             n_steps = self.time_steps_in(spp)
+            # Stratified within the pass, and across passes (golden-ratio offsets).
+            unit_times = pass_times(n_steps, pass_index, self.time_shift)
             steps = time_steps(
                 self.observers, n_steps, rng, self.broken_time, spp, self.groups,
-                self.samples_per_step(spp),
+                self.samples_per_step(spp), unit_times,
             )  # fmt: skip
         else:
             steps = [None]

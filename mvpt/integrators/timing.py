@@ -4,10 +4,17 @@ A path is traced at one precise time t and shared only among the observers
 whose shutter contains t.  Observer k's pixel integral carries the box shutter
 weight s_k(t) = 1 / (t1 - t0) on [t0, t1).
 
-A motion pass covers the time range [t_min, t_max] of all shutters with N_t
-jittered strata, one time step t_i per stratum (density N_t / Delta on it).
-Each step gives every pixel of every open observer ``spp_step`` native
-samples, so the pass estimate of observer k's pixel is
+A motion pass covers the time range [t_min, t_max] (span Delta) of all
+shutters with N_t time steps t_i = t_min + (i + xi_p) Delta / N_t, one per
+stratum, all strata of pass p at the same offset xi_p = frac(r + p g),
+g = (sqrt 5 - 1) / 2, r uniform per render (:func:`pass_times`).  Each t_i is
+uniform on its stratum (density N_t / Delta there); a pass's steps are evenly
+spaced (a shutter that spans whole strata holds exactly as many steps every
+pass); and the passes' offsets follow the golden-ratio sequence, which leaves
+at most three gap lengths between any number of its points: the times are
+stratified within and across passes.  Each step gives every pixel of every
+traced observer ``spp_step`` native samples, so the pass estimate of
+observer k's pixel is
 
     sum_i s_k(t_i) (Delta / N_t) * (estimate of the image at t_i)
 
@@ -61,6 +68,17 @@ def needs_time(observers: list[Observer], animated: bool) -> bool:
     return animated or len({(o.t0, o.t1) for o in observers}) > 1
 
 
+#: The golden ratio's fractional part: the 1D sequence frac(r + p g) leaves
+#: gaps of at most three lengths for every count (the three-distance theorem).
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def pass_times(n_steps: int, pass_index: int, shift: float) -> np.ndarray:
+    """u_i = (i + frac(shift + p g)) / N_t, i < N_t: pass p's times in units of the span."""
+    offset = math.fmod(shift + pass_index * GOLDEN, 1.0)
+    return (np.arange(n_steps) + offset) / n_steps
+
+
 def coincidence_groups(observers: list[Observer]) -> np.ndarray:
     """(K,) group index: observers equal in everything but name and shutter
     (same pose, lens, film and filter, hence the same rays) share a group."""
@@ -94,8 +112,11 @@ def time_steps(
     pass_spp: int = 1,
     groups: np.ndarray | None = None,
     spp_step: int = 1,
+    unit_times: np.ndarray | None = None,
 ) -> list[TimeStep]:
-    """Jittered times t_i = t_min + (i + xi_i) Delta / N_t with who is open and the weights.
+    """Times t_i = t_min + u_i Delta with who is open and the weights; u_i from
+    ``unit_times`` (N_t values, u_i uniform on [i, i + 1) / N_t:
+    :func:`pass_times`) or jittered strata (i + xi_i) / N_t.
 
     ``groups`` (:func:`coincidence_groups`): at each step one open member of
     every group, drawn uniformly, is its leader (module docstring).
@@ -114,8 +135,10 @@ def time_steps(
     t1 = np.array([o.t1 for o in observers])
     length = t1 - t0
     out = []
+    if unit_times is None:
+        unit_times = (np.arange(n_steps) + rng.random(n_steps)) / n_steps
     for i in range(n_steps):
-        t = t_min + (i + rng.random()) * span / n_steps if span > 0 else t_min
+        t = t_min + unit_times[i] * span if span > 0 else t_min
         if span > 0:
             is_open = (t0 <= t) & (t < t1)
             weight = np.where(is_open, span / n_steps / np.where(length > 0, length, 1.0), 0.0)
