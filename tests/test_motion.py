@@ -270,11 +270,12 @@ def test_time_steps_are_stratified_within_and_across_passes():
     n, passes = 5, 8
     rng = np.random.default_rng(0)
     worst_golden, worst_jitter, offsets = 0, 0, []
-    for shift in rng.random(200):
-        u = np.concatenate([pass_times(n, p, shift) for p in range(passes)])
+    for _ in range(200):
+        shifts = rng.random(n)
+        u = np.concatenate([pass_times(p, shifts) for p in range(passes)])
         # Within a pass: one time in each of the n strata.
-        assert (np.floor(pass_times(n, 3, shift) * n) == np.arange(n)).all()
-        offsets.append(pass_times(n, 0, shift)[0] * n)
+        assert (np.floor(pass_times(3, shifts) * n) == np.arange(n)).all()
+        offsets.append(pass_times(0, shifts)[0] * n)
         # Across passes: the union holds at most 2 times in each of n * passes
         # fine strata (independent jitter per pass often puts 3 or more in one).
         fine = np.bincount((u * n * passes).astype(int), minlength=n * passes)

@@ -151,8 +151,6 @@ class Renderer:
         self.motion = needs_time(self.observers, bound is not None)
         self.make_films()
         if self.motion:
-            #: The random shift r of the passes' time offsets (timing.pass_times).
-            self.time_shift = float(np.random.default_rng([self.settings.seed, 7]).random())
             self.traced_pixels_per_step = traced_pixels_per_step(
                 self.observers, self.groups, self.pixels_per_view
             )
@@ -295,8 +293,12 @@ class Renderer:
         if self.motion:
             rng = np.random.default_rng([self.settings.seed, pass_index])
             n_steps = self.time_steps_in(spp)
-            # Stratified within the pass, and across passes (golden-ratio offsets).
-            unit_times = pass_times(n_steps, pass_index, self.time_shift)
+            # Stratified within the pass, and across the passes of its half film
+            # (golden-ratio offsets); the two halves draw their own shifts, so
+            # that they stay independent (the control variate needs that).
+            half = pass_index % 2
+            shifts = np.random.default_rng([self.settings.seed, 7, half]).random(n_steps)
+            unit_times = pass_times(pass_index // 2, shifts)
             steps = time_steps(
                 self.observers, n_steps, rng, self.broken_time, spp, self.groups,
                 self.samples_per_step(spp), unit_times,
@@ -312,7 +314,7 @@ class Renderer:
             if step is not None:
                 if self.bound is not None:
                     self.bound.set_time(step.t)
-                # One native sample per pixel of every traced (open) observer.
+                # step.spp native samples per pixel of every traced (open) observer.
                 traced_pixels = np.repeat(step.traced_host, self.pixels_per_view)
                 self.sample_map.counts = traced_pixels.astype(np.uint32) * np.uint32(step.spp)
             elif not mapped:

@@ -5,14 +5,19 @@ whose shutter contains t.  Observer k's pixel integral carries the box shutter
 weight s_k(t) = 1 / (t1 - t0) on [t0, t1).
 
 A motion pass covers the time range [t_min, t_max] (span Delta) of all
-shutters with N_t time steps t_i = t_min + (i + xi_p) Delta / N_t, one per
-stratum, all strata of pass p at the same offset xi_p = frac(r + p g),
-g = (sqrt 5 - 1) / 2, r uniform per render (:func:`pass_times`).  Each t_i is
-uniform on its stratum (density N_t / Delta there); a pass's steps are evenly
-spaced (a shutter that spans whole strata holds exactly as many steps every
-pass); and the passes' offsets follow the golden-ratio sequence, which leaves
-at most three gap lengths between any number of its points: the times are
-stratified within and across passes.  Each step gives every pixel of every
+shutters with N_t time steps t_i = t_min + (i + xi_i,p) Delta / N_t, one per
+stratum.  The offset of stratum i in the p-th pass of a half film is
+xi_i,p = frac(r_i + p g), g = (sqrt 5 - 1) / 2, r_i uniform and independent
+per stratum, half and render (:func:`pass_times`): each t_i is uniform on its
+stratum (density N_t / Delta there), the strata of a pass are jittered
+independently, and across the passes of a half each stratum's offsets follow
+the golden-ratio sequence, which leaves at most three gap lengths between any
+number of its points: the times are stratified within and across passes.
+The two halves (even and odd passes) draw their own r_i: they must stay
+independent for the weight-sum control variate (mvpt.film.combine_halves).  (One common offset per pass, a regular grid, was
+worse: its times and the film points of :func:`~mvpt.integrators.wavefront.
+stratified_offsets` then both follow the sample index, and the MSE of the
+motion benchmark rose by 10-60 %.)  Each step gives every pixel of every
 traced observer ``spp_step`` native samples, so the pass estimate of
 observer k's pixel is
 
@@ -73,10 +78,12 @@ def needs_time(observers: list[Observer], animated: bool) -> bool:
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-def pass_times(n_steps: int, pass_index: int, shift: float) -> np.ndarray:
-    """u_i = (i + frac(shift + p g)) / N_t, i < N_t: pass p's times in units of the span."""
-    offset = math.fmod(shift + pass_index * GOLDEN, 1.0)
-    return (np.arange(n_steps) + offset) / n_steps
+def pass_times(pass_index: int, shifts: np.ndarray) -> np.ndarray:
+    """u_i = (i + frac(r_i + p g)) / N_t, N_t = len(shifts): pass p's times in
+    units of the span, from the render's stratum shifts r_i."""
+    n_steps = len(shifts)
+    offsets = np.mod(shifts + pass_index * GOLDEN, 1.0)
+    return (np.arange(n_steps) + offsets) / n_steps
 
 
 def coincidence_groups(observers: list[Observer]) -> np.ndarray:
