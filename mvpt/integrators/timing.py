@@ -14,10 +14,11 @@ independently, and across the passes of a half each stratum's offsets follow
 the golden-ratio sequence, which leaves at most three gap lengths between any
 number of its points: the times are stratified within and across passes.
 The two halves (even and odd passes) draw their own r_i: they must stay
-independent for the weight-sum control variate (mvpt.film.combine_halves).  (One common offset per pass, a regular grid, was
-worse: its times and the film points of :func:`~mvpt.integrators.wavefront.
-stratified_offsets` then both follow the sample index, and the MSE of the
-motion benchmark rose by 10-60 %.)  Each step gives every pixel of every
+independent for the weight-sum control variate (mvpt.film.combine_halves).
+(One common offset per pass, a regular grid, was worse: its times and the
+film points of :func:`~mvpt.integrators.wavefront.stratified_offsets` then
+both follow the sample index, and in one run of the motion benchmark the MSE
+rose by 13-60 %.)  Each step gives every pixel of every
 traced observer ``spp_step`` native samples, so the pass estimate of
 observer k's pixel is
 
