@@ -115,15 +115,16 @@ def mapped_samples(
     # Largest p with C(p) <= lane.
     pixel = dr.binary_search(0, n, lambda i: dr.gather(mi.UInt32, cumulative, i) <= lane)
     pixel = mi.UInt32(dr.maximum(pixel, 1) - 1)
+    where = cameras.pixel_of(pixel)
     film_u = None
     if strata is not None:
         pass_seed, stream, first = strata
-        k = cameras.pixel_of(pixel)[0]
+        k = where[0]
         index = lane - dr.gather(mi.UInt32, cumulative, pixel) + dr.gather(mi.UInt32, first, k)
         local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
         film_u = stratified_offsets(local, dr.gather(mi.UInt32, stream, k), index, pass_seed)
     density = dr.gather(mi.Float, density, pixel)
-    return _samples_in(cameras, sampler, pixel, count, density, film_u)
+    return _samples_in(cameras, sampler, pixel, count, density, film_u, where)
 
 
 def stratified_offsets(
@@ -163,12 +164,15 @@ def _seeded_lanes(sampler: mi.Sampler, per_pixel: int, start: int, count: int, s
     return dr.arange(mi.UInt32, count) + dr.opaque(mi.UInt32, start)
 
 
-def _samples_in(cameras: CameraArray, sampler: mi.Sampler, pixel, count: int, density, film_u=None):
+def _samples_in(
+    cameras: CameraArray, sampler: mi.Sampler, pixel, count: int, density, film_u=None, where=None
+):
     """Film point (in the pixel, by its observer's filter) and lens sample per lane;
-    the canonical film sample from the sampler unless ``film_u`` gives it."""
-    k, x, y = cameras.pixel_of(pixel)
+    the canonical film sample from the sampler unless ``film_u`` gives it.
+    ``where``: ``cameras.pixel_of(pixel)`` if the caller has it already."""
+    k, x, y = cameras.pixel_of(pixel) if where is None else where
     corner = mi.Point2f(mi.Float(x), mi.Float(y))
-    u = sampler.next_2d()
+    u = sampler.next_2d()  # drawn anyway: the lens sample keeps its dimension
     film = corner + cameras.film_offset(k, u if film_u is None else film_u)
     # x + u with u < 1 can round up to x + 1 in float32 (24 + 0.99999994 = 25):
     # keep box samples inside their own pixel (one ulp below its far edge).
