@@ -310,6 +310,16 @@ def render(
             " renders run in two large passes (and a small remainder).",
         ),
     ] = None,
+    film_strata: Annotated[
+        bool | None,
+        typer.Option(
+            "--film-strata/--no-film-strata",
+            help="Stratify each pixel's film points over all the passes of a render"
+            " (a Sobol sequence per pixel and half-render; default on), not only within"
+            " a pass as the --sampler does: time-budget and multi-view renders run many"
+            " passes, and a light's border crossing a pixel is then sampled by its area.",
+        ),
+    ] = None,
     share: Annotated[
         bool | None,
         typer.Option(
@@ -395,6 +405,7 @@ def render(
             adaptive=adaptive,
             target_error=target_error,
             control_variate=control_variate,
+            film_strata=film_strata,
         )
         study = {
             "share": share,

@@ -21,6 +21,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     sampler = "multijitter"
     backend = "llvm"               # or "cuda"
     control_variate = true         # the weight-sum control variate (unbiased)
+    film_strata = true             # film points stratified over all passes
 
     [render.multiview]             # free-form options of the multi-view method
 
@@ -120,6 +121,10 @@ class RenderSettings:
     #: unbiased; no effect where every pixel's weights sum to exactly its sample
     #: count (independent method, box filter, static scene, stratified sampler).
     control_variate: bool = True
+    #: Film points stratified over all the passes of a half film (a Sobol
+    #: sequence per pixel, mvpt.integrators.wavefront.stratified_offsets)
+    #: instead of the sampler's, which stratifies within one pass only.
+    film_strata: bool = True
     #: Multi-view options (issue 3): see mvpt.integrators.multiview.
     multiview: dict = field(default_factory=dict)
 
@@ -407,6 +412,7 @@ RENDER_KEYS = (
     "adaptive",
     "target_error",
     "control_variate",
+    "film_strata",
     "multiview",
 )
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
@@ -424,6 +430,7 @@ _RENDER_TYPES = {
     "adaptive": _as_bool,
     "target_error": _as_float,
     "control_variate": _as_bool,
+    "film_strata": _as_bool,
     "multiview": _as_table,
 }
 

@@ -104,3 +104,40 @@ def test_odd_sizes_and_partial_chunks(method):
     assert stats["paths"] == 33 * 17 + 7 * 5
     assert images["a"].shape == (17, 33, 3) and images["b"].shape == (5, 7, 3)
     assert np.isfinite(images["a"]).all() and images["a"].mean() > 0
+
+
+def test_film_points_are_stratified_over_the_passes_of_a_half():
+    """Static passes take their film points from one sequence per half film:
+    two passes of 8 spp of one half put a pixel's 16 points one in each cell
+    of the 4 x 4 grid (a sampler seeded per pass stratifies each pass alone);
+    the other half draws another sequence (the halves stay independent)."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators import Renderer
+    from mvpt.integrators.wavefront import make_sampler, native_samples
+
+    builtin = get_builtin("cornell-box")
+    scene = mi.load_dict(builtin.build())
+    obs = [replace(builtin.camera, name=f"v{i}", width=16, height=8) for i in range(2)]
+    renderer = Renderer(scene, obs, RenderSettings(spp=16), None, False, False)
+    seeds = [renderer.film_sequence(p)[0] for p in range(4)]
+    assert seeds[0] == seeds[2] and seeds[1] == seeds[3] and seeds[0] != seeds[1]
+
+    cameras, spp = CameraArray(obs), 8
+    total = cameras.pixel_total * spp
+
+    def film_points(sequence_seed, first, pass_seed):
+        sampler = make_sampler("multijitter", spp)
+        s = native_samples(cameras, sampler, spp, 0, total, pass_seed, (sequence_seed, first))
+        u = np.stack([np.array(s.film.x), np.array(s.film.y)], -1) % 1.0
+        assert np.array_equal(np.array(s.pixel), np.repeat(np.arange(cameras.pixel_total), spp))
+        return u.reshape(cameras.pixel_total, spp, 2)
+
+    both = np.concatenate([film_points(seeds[0], 0, 11), film_points(seeds[0], 8, 12)], axis=1)
+    cells = (both[..., 0] * 4).astype(int) * 4 + (both[..., 1] * 4).astype(int)
+    assert (np.sort(cells, axis=1) == np.arange(16)).all()
+    # Without the sequence (a fresh one in each pass) the cells collide.
+    fresh = np.concatenate([film_points(seeds[0], 0, 11), film_points(seeds[2] + 1, 0, 12)], 1)
+    cells = (fresh[..., 0] * 4).astype(int) * 4 + (fresh[..., 1] * 4).astype(int)
+    assert not (np.sort(cells, axis=1) == np.arange(16)).all()
+    other_half = film_points(seeds[1], 0, 11)
+    assert not np.allclose(other_half, both[:, :8])

@@ -57,6 +57,8 @@ MIN_STEP_LANES = 1 << 16
 MAX_SAMPLES_PER_STEP = 8
 #: Chunk index of the per-pass seed of the motion film strata (not a chunk's).
 FILM_STRATA_SEED = 0x2C1B3C6D
+#: Chunk index of the per-half seed of the static passes' film sequences.
+FILM_SEQUENCE_SEED = 0x68E31DA4
 
 
 def render_job(
@@ -144,6 +146,8 @@ class Renderer:
         # Adaptive and motion passes have varying counts per pixel: the
         # independent sampler fits them (Mitsuba's stratified samplers do not).
         self.map_sampler = make_sampler("independent", 1)
+        #: Motion passes: the next film-sequence index of each stream, per half.
+        self.film_counters = tuple(np.zeros(len(observers), dtype=np.uint32) for _ in range(2))
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -305,11 +309,10 @@ class Renderer:
             )  # fmt: skip
         else:
             steps = [None]
-        # Motion: each stream's film strata count up over the pass (stream: the
-        # observer, or its group of coincident observers).
+        # Motion: each stream's film points count up over the passes of its
+        # half film (stream: the observer, or its group of coincident observers).
         streams = self.groups if self.groups is not None else np.arange(len(self.observers))
-        counters = np.zeros(len(self.observers), dtype=np.uint32)
-        pass_seed = chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
+        sequence_seed, counters = self.film_sequence(pass_index)
         for step_index, step in enumerate(steps):
             if step is not None:
                 if self.bound is not None:
@@ -325,19 +328,44 @@ class Renderer:
                 strata = None
                 if step is not None:  # film points stratified over the pass's steps
                     first = counters[streams]
-                    strata = (pass_seed, mi.UInt32(streams.astype(np.uint32)), mi.UInt32(first))
+                    strata = (sequence_seed, mi.UInt32(streams.astype(np.uint32)), mi.UInt32(first))
                     counters[streams[step.traced_host]] += np.uint32(step.spp)
                 self.render_mapped(film, seed_base, step, mapped, strata)
             else:
-                self.render_uniform(film, seed_base, self.pass_sampler(spp), spp)
+                self.render_uniform(film, seed_base, self.pass_sampler(spp), spp, pass_index)
         film.add_samples(spp)
 
-    def render_uniform(self, film: Film, seed_base, sampler: mi.Sampler, spp: int) -> None:
-        """spp samples in every pixel, stratified by the configured sampler."""
+    def film_sequence(self, pass_index: int) -> tuple[int, np.ndarray]:
+        """(seed, next index per stream) of the film points of a pass.
+
+        With ``film_strata`` the film points of a pixel follow one sequence
+        over all the passes of its half film (a stratified sampler stratifies
+        within a pass only: with passes of 4-16 spp, a light's border crossing
+        a pixel was sampled by chance across passes); the two halves draw
+        their own sequences, so they stay independent (the control variate
+        needs that).  Without it, each pass starts a sequence of its own.
+        The counters (motion passes) are updated in place by the caller.
+        """
+        if not self.settings.film_strata:
+            seed = chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
+            return seed, np.zeros(len(self.observers), dtype=np.uint32)
+        half = pass_index % 2
+        return chunk_seed(self.settings.seed, half, FILM_SEQUENCE_SEED), self.film_counters[half]
+
+    def render_uniform(
+        self, film: Film, seed_base, sampler: mi.Sampler, spp: int, pass_index: int
+    ) -> None:
+        """spp samples in every pixel, stratified by the configured sampler; the
+        film points stratified over all the passes of the half film (one
+        sequence per half: the halves stay independent)."""
         total = self.cameras.pixel_total * spp
+        strata = None
+        if self.settings.film_strata:
+            sequence_seed, _ = self.film_sequence(pass_index)
+            strata = (sequence_seed, int(film.spp))
         for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
-            samples = native_samples(self.cameras, sampler, spp, start, count, seed)
+            samples = native_samples(self.cameras, sampler, spp, start, count, seed, strata)
             self.render_chunk(film, sampler, samples, seed, None, None)
 
     def render_mapped(self, film: Film, seed_base, step, mapped: bool, strata=None) -> None:

@@ -84,12 +84,34 @@ def chunk_seed(seed: int, pass_index: int, chunk_index: int) -> int:
 
 
 def native_samples(
-    cameras: CameraArray, sampler: mi.Sampler, spp: int, start: int, count: int, seed: int
+    cameras: CameraArray,
+    sampler: mi.Sampler,
+    spp: int,
+    start: int,
+    count: int,
+    seed: int,
+    strata: tuple[int, int] | None = None,
 ) -> NativeSamples:
-    """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples."""
+    """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples.
+
+    ``strata`` = (sequence seed, index of this pass's first sample in the
+    sequence): the film points come from :func:`stratified_offsets`, sample j
+    of a pixel in this pass being point ``first + j`` of its sequence, so that
+    a pixel's film points are stratified over all the passes that continue
+    one sequence, not only within a pass as the sampler stratifies them.
+    """
     lane = _seeded_lanes(sampler, spp, start, count, seed)
-    pixel = lane // dr.opaque(mi.UInt32, spp)
-    return _samples_in(cameras, sampler, pixel, count, 1.0)
+    spp_opaque = dr.opaque(mi.UInt32, spp)
+    pixel = lane // spp_opaque
+    if strata is None:
+        return _samples_in(cameras, sampler, pixel, count, 1.0)
+    sequence_seed, first = strata
+    where = cameras.pixel_of(pixel)
+    k = where[0]
+    local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
+    index = lane - pixel * spp_opaque + dr.opaque(mi.UInt32, first)
+    film_u = stratified_offsets(local, k, index, sequence_seed)
+    return _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
 
 
 def mapped_samples(
