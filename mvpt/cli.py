@@ -311,13 +311,16 @@ def render(
         ),
     ] = None,
     film_strata: Annotated[
-        bool | None,
+        str | None,
         typer.Option(
-            "--film-strata/--no-film-strata",
-            help="Stratify each pixel's film points over all the passes of a render"
-            " (a Sobol sequence per pixel and half-render; default on), not only within"
-            " a pass as the --sampler does: time-budget and multi-view renders run many"
-            " passes, and a light's border crossing a pixel is then sampled by its area.",
+            "--film-strata",
+            metavar="MODE",
+            help="How film points are stratified over all the passes of a render (the"
+            " --sampler stratifies within one pass; time-budget and multi-view renders run"
+            " many): 'shared' (default) gives all the pixels of a view one randomly shifted"
+            " Sobol pattern per half-render, so that the samples another view shifts into"
+            " a pixel are a whole, shifted copy of that pattern; 'per-pixel' shifts it per"
+            " pixel (errors uncorrelated between pixels); 'off' leaves it to the sampler.",
         ),
     ] = None,
     share: Annotated[

@@ -21,7 +21,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     sampler = "multijitter"
     backend = "llvm"               # or "cuda"
     control_variate = true         # the weight-sum control variate (unbiased)
-    film_strata = true             # film points stratified over all passes
+    film_strata = "shared"         # film points over all passes: shared, per-pixel, off
 
     [render.multiview]             # free-form options of the multi-view method
 
@@ -58,6 +58,7 @@ METHODS = ("independent", "multiview")
 #: MIS weights of the multi-view method (see mvpt.sharing.weights).
 WEIGHT_MODES = ("unbiased", "paper", "selected")
 SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
+FILM_STRATA = ("shared", "per-pixel", "off")
 BACKENDS = ("llvm", "cuda")
 
 
@@ -121,10 +122,12 @@ class RenderSettings:
     #: unbiased; no effect where every pixel's weights sum to exactly its sample
     #: count (independent method, box filter, static scene, stratified sampler).
     control_variate: bool = True
-    #: Film points stratified over all the passes of a half film (a Sobol
-    #: sequence per pixel, mvpt.integrators.wavefront.stratified_offsets)
-    #: instead of the sampler's, which stratifies within one pass only.
-    film_strata: bool = True
+    #: Film points stratified over all the passes of a half film by a Sobol
+    #: sequence (mvpt.integrators.wavefront.stratified_offsets) instead of by
+    #: the sampler, which stratifies within one pass only: one pattern for all
+    #: the pixels of an observer ("shared"), one per pixel ("per-pixel"), or
+    #: the sampler's ("off").  See FILM_STRATA.
+    film_strata: str = "shared"
     #: Multi-view options (issue 3): see mvpt.integrators.multiview.
     multiview: dict = field(default_factory=dict)
 
@@ -139,6 +142,11 @@ class RenderSettings:
         if self.sampler not in SAMPLERS:
             raise MvptError(
                 f"unknown sampler {self.sampler!r}; use one of {', '.join(SAMPLERS)}", key="sampler"
+            )
+        if self.film_strata not in FILM_STRATA:
+            raise MvptError(
+                f"unknown film strata {self.film_strata!r}; use one of {', '.join(FILM_STRATA)}",
+                key="film_strata",
             )
         if self.time is None and not (isinstance(self.spp, int) and self.spp >= 1):
             raise MvptError(f"must be a whole number >= 1, got {self.spp!r}", key="spp")
@@ -430,7 +438,7 @@ _RENDER_TYPES = {
     "adaptive": _as_bool,
     "target_error": _as_float,
     "control_variate": _as_bool,
-    "film_strata": _as_bool,
+    "film_strata": _as_str,
     "multiview": _as_table,
 }
 

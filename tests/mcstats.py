@@ -21,11 +21,12 @@ def block_means(img: np.ndarray, block: int) -> np.ndarray:
     )
 
 
-def zscores(runs_a: np.ndarray, runs_b: np.ndarray) -> np.ndarray:
-    """(mean_a - mean_b) / sqrt(se_a^2 + se_b^2) elementwise; runs along axis 0.
+def zscores(runs_a: np.ndarray, runs_b: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """(mean_a - mean_b) / sqrt(se_a^2 + se_b^2 + floor^2) elementwise; runs along axis 0.
 
     ``runs_b`` may be a single high-accuracy reference (shape without the run
-    axis), taken as exact.
+    axis), taken as exact.  ``floor``: for quantities that are exact up to
+    float32 rounding in some entries (their run-to-run spread is rounding too).
     """
     ma = runs_a.mean(axis=0)
     va = runs_a.var(axis=0, ddof=1) / runs_a.shape[0]
@@ -34,7 +35,7 @@ def zscores(runs_a: np.ndarray, runs_b: np.ndarray) -> np.ndarray:
         vb = runs_b.var(axis=0, ddof=1) / runs_b.shape[0]
     else:
         mb, vb = runs_b, 0.0
-    se = np.sqrt(va + vb)
+    se = np.sqrt(va + vb + floor**2)
     z = (ma - mb) / np.where(se > 0, se, np.inf)
     return np.where((se > 0) | (ma != mb), z, 0.0)
 

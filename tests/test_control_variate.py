@@ -92,24 +92,31 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     """Inside the directly seen light the radiance is constant: the native
     estimate is exact there, and what noise the multi-view image has comes from
     how many shared samples land in each pixel.  The control variate removes it
-    (measured: 390x less variance at 64x64 and 8 spp; 1.7x less over the
-    whole image)."""
+    (measured: 136x less variance at 64x64 and 8 spp).  With one film pattern
+    per pixel (film_strata "per-pixel") the walls have count noise as well and
+    it helps over the whole image (1.6x); with the default pattern shared by a
+    view's pixels, the samples shifted into a pixel are a whole copy of the
+    other view's pattern, little count noise is left outside the light, and
+    over the whole image at 8 spp the other half's noisy radiance at the
+    light's border costs about as much as the control variate saves (there,
+    1.3x more variance; at 256x256 and 44 spp, 2.1x less)."""
     observers = _rig("grid:3x3:0.05", 64)
-    on, _ = _renders(observers, "multiview", 8, control_variate=True)
-    off, _ = _renders(observers, "multiview", 8, control_variate=False)
-    mean = 0.5 * (on.mean(axis=0) + off.mean(axis=0)).mean(axis=-1)  # (K, H, W)
-    # The light's inside: bright pixels whose 8 neighbours are bright too.
-    bright = mean > 3.0
-    inner = bright.copy()
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            inner &= np.roll(np.roll(bright, dy, axis=1), dx, axis=2)
-    assert inner.sum() >= 20, "the light must cover some pixels"
-    var_on = on.var(axis=0, ddof=1).mean(axis=-1)
-    var_off = off.var(axis=0, ddof=1).mean(axis=-1)
-    assert var_off[inner].mean() > 100 * var_on[inner].mean()
-    # Over the whole image it helps too (the walls have count noise as well).
-    assert var_off.mean() > 1.2 * var_on.mean()
+    for strata in ("shared", "per-pixel"):
+        on, _ = _renders(observers, "multiview", 8, control_variate=True, film_strata=strata)
+        off, _ = _renders(observers, "multiview", 8, control_variate=False, film_strata=strata)
+        mean = 0.5 * (on.mean(axis=0) + off.mean(axis=0)).mean(axis=-1)  # (K, H, W)
+        # The light's inside: bright pixels whose 8 neighbours are bright too.
+        bright = mean > 3.0
+        inner = bright.copy()
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                inner &= np.roll(np.roll(bright, dy, axis=1), dx, axis=2)
+        assert inner.sum() >= 20, "the light must cover some pixels"
+        var_on = on.var(axis=0, ddof=1).mean(axis=-1)
+        var_off = off.var(axis=0, ddof=1).mean(axis=-1)
+        assert var_off[inner].mean() > 100 * var_on[inner].mean(), strata
+        if strata == "per-pixel":
+            assert var_off.mean() > 1.2 * var_on.mean()
 
 
 @pytest.mark.parametrize(
@@ -179,8 +186,11 @@ def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
         # Per image column (the border runs down the middle), mean over views and rows.
         right.append((image(a, b, True) - image(a, b, False)).mean(axis=(0, 1, 3)))
         same_half.append((image(a, a, True) - image(a, a, False)).mean(axis=(0, 1, 3)))
-    z_right = zscores(np.array(right), np.zeros(16))
-    z_same = zscores(np.array(same_half), np.zeros(16))
+    # Floored standard errors: with the film pattern shared by a view's pixels the
+    # shifted samples fill most pixels' bins exactly, and the correction there is
+    # 0 up to float32 rounding (it varies by about 1e-9 between runs).
+    z_right = zscores(np.array(right), np.zeros(16), floor=1e-5)
+    z_same = zscores(np.array(same_half), np.zeros(16), floor=1e-5)
     assert np.abs(z_right).max() < 4.5, (
         f"corrected - plain: off by {np.abs(z_right).max():.1f} sigma"
     )

@@ -111,9 +111,7 @@ def test_film_points_are_stratified_over_the_passes_of_a_half():
     two passes of 8 spp of one half put a pixel's 16 points one in each cell
     of the 4 x 4 grid (a sampler seeded per pass stratifies each pass alone);
     the other half draws another sequence (the halves stay independent)."""
-    from mvpt.camera import CameraArray
     from mvpt.integrators import Renderer
-    from mvpt.integrators.wavefront import make_sampler, native_samples
 
     builtin = get_builtin("cornell-box")
     scene = mi.load_dict(builtin.build())
@@ -122,22 +120,57 @@ def test_film_points_are_stratified_over_the_passes_of_a_half():
     seeds = [renderer.film_sequence(p)[0] for p in range(4)]
     assert seeds[0] == seeds[2] and seeds[1] == seeds[3] and seeds[0] != seeds[1]
 
-    cameras, spp = CameraArray(obs), 8
+    for per_pixel in (False, True):
+        a = _film_points(obs, seeds[0], 0, 11, per_pixel)
+        both = np.concatenate([a, _film_points(obs, seeds[0], 8, 12, per_pixel)], axis=1)
+        assert _one_per_cell(both)
+        # A fresh sequence in each pass (the sampler's way) is not stratified across them.
+        fresh = np.concatenate([a, _film_points(obs, seeds[0] + 1, 0, 12, per_pixel)], axis=1)
+        assert not _one_per_cell(fresh)
+        assert not np.allclose(_film_points(obs, seeds[1], 0, 11, per_pixel), a)
+
+
+def test_shared_film_pattern_survives_a_shift_between_views():
+    """With one pattern for all the pixels of a view, the points of view j that a
+    translation by a fraction of a pixel maps into a pixel are exactly its n
+    points, a shifted copy of the pattern; with one pattern per pixel the count
+    varies (the noise the multi-view method's splats carry at a light border)."""
+    builtin = get_builtin("cornell-box")
+    obs = [replace(builtin.camera, name=f"v{i}", width=16, height=8) for i in range(2)]
+    counts = {}
+    for per_pixel in (False, True):
+        u = _film_points(obs, 1234, 0, 5, per_pixel)  # (pixels, 8, 2), pixel-local
+        view = u[: 16 * 8].reshape(8, 16, 8, 2)
+        assert np.allclose(view[0, 0], view[3, 7]) != per_pixel
+        assert not np.allclose(u[0], u[16 * 8])  # the other view has its own pattern
+        y, x = np.mgrid[0:8, 0:16]
+        film = np.stack([x[..., None] + view[..., 0], y[..., None] + view[..., 1]], -1)
+        moved = film + np.array([0.37, 0.71])
+        q = np.floor(moved).astype(int)
+        inner = (q[..., 0] >= 1) & (q[..., 0] < 15) & (q[..., 1] >= 1) & (q[..., 1] < 7)
+        hits = np.zeros((8, 16), dtype=int)
+        np.add.at(hits, (q[..., 1][inner], q[..., 0][inner]), 1)
+        counts[per_pixel] = hits[1:7, 1:15]
+    assert (counts[False] == 8).all()
+    assert counts[True].std() > 0.3
+
+
+def _film_points(obs, sequence_seed, first, pass_seed, per_pixel, spp=8):
+    """The pixel-local film points of a static pass, (pixels, spp, 2)."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators.wavefront import make_sampler, native_samples
+
+    cameras = CameraArray(obs)
     total = cameras.pixel_total * spp
+    sampler = make_sampler("multijitter", spp)
+    strata = (sequence_seed, first, per_pixel)
+    s = native_samples(cameras, sampler, spp, 0, total, pass_seed, strata)
+    assert np.array_equal(np.array(s.pixel), np.repeat(np.arange(cameras.pixel_total), spp))
+    u = np.stack([np.array(s.film.x), np.array(s.film.y)], -1) % 1.0
+    return u.reshape(cameras.pixel_total, spp, 2)
 
-    def film_points(sequence_seed, first, pass_seed):
-        sampler = make_sampler("multijitter", spp)
-        s = native_samples(cameras, sampler, spp, 0, total, pass_seed, (sequence_seed, first))
-        u = np.stack([np.array(s.film.x), np.array(s.film.y)], -1) % 1.0
-        assert np.array_equal(np.array(s.pixel), np.repeat(np.arange(cameras.pixel_total), spp))
-        return u.reshape(cameras.pixel_total, spp, 2)
 
-    both = np.concatenate([film_points(seeds[0], 0, 11), film_points(seeds[0], 8, 12)], axis=1)
-    cells = (both[..., 0] * 4).astype(int) * 4 + (both[..., 1] * 4).astype(int)
-    assert (np.sort(cells, axis=1) == np.arange(16)).all()
-    # Without the sequence (a fresh one in each pass) the cells collide.
-    fresh = np.concatenate([film_points(seeds[0], 0, 11), film_points(seeds[2] + 1, 0, 12)], 1)
-    cells = (fresh[..., 0] * 4).astype(int) * 4 + (fresh[..., 1] * 4).astype(int)
-    assert not (np.sort(cells, axis=1) == np.arange(16)).all()
-    other_half = film_points(seeds[1], 0, 11)
-    assert not np.allclose(other_half, both[:, :8])
+def _one_per_cell(u: np.ndarray) -> bool:
+    """Whether each pixel's 16 points lie one in each cell of the 4 x 4 grid."""
+    cells = (u[..., 0] * 4).astype(int) * 4 + (u[..., 1] * 4).astype(int)
+    return bool((np.sort(cells, axis=1) == np.arange(16)).all())

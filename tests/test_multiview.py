@@ -73,9 +73,13 @@ def _compare(name, observers, control_variate=True, **multiview):
         a = np.stack([r[v] for r in runs])
         b = np.stack([r[v] for r in ref])
         z_views.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
+        # Blocks of luminance: the three channels of a block are nearly one random
+        # variable (the same paths), and counted as three z scores they make the
+        # chi-square's spread sqrt(3) times wider than chi2_limit assumes.
         z_blocks.append(
             zscores(
-                np.stack([block_means(x, 4) for x in a]), np.stack([block_means(x, 4) for x in b])
+                np.stack([block_means(x, 4).mean(axis=-1) for x in a]),
+                np.stack([block_means(x, 4).mean(axis=-1) for x in b]),
             ).ravel()
         )
     zb = np.concatenate(z_blocks)
@@ -84,6 +88,9 @@ def _compare(name, observers, control_variate=True, **multiview):
 
 def _assert_unbiased(name, observers, **multiview):
     z_view, chi2, limit = _compare(name, observers, **multiview)
+    print(
+        f"{name} {len(observers)} views {multiview}: z {z_view:.2f} chi2 {chi2:.2f} < {limit:.2f}"
+    )
     assert z_view < 4.5, f"a view mean is off by {z_view:.1f} sigma"
     assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
 
@@ -116,6 +123,7 @@ def test_broken_weights_are_detected(weights):
         weights=weights,
         jacobian_selection=True,
     )
+    print(f"broken {weights}: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 

@@ -313,6 +313,7 @@ class Renderer:
         # half film (stream: the observer, or its group of coincident observers).
         streams = self.groups if self.groups is not None else np.arange(len(self.observers))
         sequence_seed, counters = self.film_sequence(pass_index)
+        per_pixel = self.settings.film_strata != "shared"
         for step_index, step in enumerate(steps):
             if step is not None:
                 if self.bound is not None:
@@ -328,7 +329,8 @@ class Renderer:
                 strata = None
                 if step is not None:  # film points stratified over the pass's steps
                     first = counters[streams]
-                    strata = (sequence_seed, mi.UInt32(streams.astype(np.uint32)), mi.UInt32(first))
+                    stream_ids = mi.UInt32(streams.astype(np.uint32))
+                    strata = (sequence_seed, stream_ids, mi.UInt32(first), per_pixel)
                     counters[streams[step.traced_host]] += np.uint32(step.spp)
                 self.render_mapped(film, seed_base, step, mapped, strata)
             else:
@@ -338,15 +340,15 @@ class Renderer:
     def film_sequence(self, pass_index: int) -> tuple[int, np.ndarray]:
         """(seed, next index per stream) of the film points of a pass.
 
-        With ``film_strata`` the film points of a pixel follow one sequence
-        over all the passes of its half film (a stratified sampler stratifies
-        within a pass only: with passes of 4-16 spp, a light's border crossing
-        a pixel was sampled by chance across passes); the two halves draw
-        their own sequences, so they stay independent (the control variate
-        needs that).  Without it, each pass starts a sequence of its own.
-        The counters (motion passes) are updated in place by the caller.
+        With ``film_strata`` "shared" or "per-pixel" the film points of a pixel
+        follow one sequence over all the passes of its half film (a stratified
+        sampler stratifies within a pass only: with passes of 4-16 spp, a
+        light's border crossing a pixel was sampled by chance across passes);
+        the two halves draw their own sequences, so they stay independent (the
+        control variate needs that).  With "off", each pass starts a sequence
+        of its own.  The counters (motion passes) are updated by the caller.
         """
-        if not self.settings.film_strata:
+        if self.settings.film_strata == "off":
             seed = chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
             return seed, np.zeros(len(self.observers), dtype=np.uint32)
         half = pass_index % 2
@@ -360,9 +362,9 @@ class Renderer:
         sequence per half: the halves stay independent)."""
         total = self.cameras.pixel_total * spp
         strata = None
-        if self.settings.film_strata:
+        if self.settings.film_strata != "off":
             sequence_seed, _ = self.film_sequence(pass_index)
-            strata = (sequence_seed, int(film.spp))
+            strata = (sequence_seed, int(film.spp), self.settings.film_strata == "per-pixel")
         for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
             samples = native_samples(self.cameras, sampler, spp, start, count, seed, strata)

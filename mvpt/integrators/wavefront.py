@@ -90,27 +90,28 @@ def native_samples(
     start: int,
     count: int,
     seed: int,
-    strata: tuple[int, int] | None = None,
+    strata: tuple[int, int, bool] | None = None,
 ) -> NativeSamples:
     """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples.
 
     ``strata`` = (sequence seed, index of this pass's first sample in the
-    sequence): the film points come from :func:`stratified_offsets`, sample j
-    of a pixel in this pass being point ``first + j`` of its sequence, so that
-    a pixel's film points are stratified over all the passes that continue
-    one sequence, not only within a pass as the sampler stratifies them.
+    sequence, one pattern per pixel?): the film points come from
+    :func:`stratified_offsets`, sample j of a pixel in this pass being point
+    ``first + j`` of its sequence, so that a pixel's film points are
+    stratified over all the passes that continue one sequence, not only
+    within a pass as the sampler stratifies them.
     """
     lane = _seeded_lanes(sampler, spp, start, count, seed)
     spp_opaque = dr.opaque(mi.UInt32, spp)
     pixel = lane // spp_opaque
     if strata is None:
         return _samples_in(cameras, sampler, pixel, count, 1.0)
-    sequence_seed, first = strata
+    sequence_seed, first, per_pixel = strata
     where = cameras.pixel_of(pixel)
     k = where[0]
     local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
     index = lane - pixel * spp_opaque + dr.opaque(mi.UInt32, first)
-    film_u = stratified_offsets(local, k, index, sequence_seed)
+    film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel)
     return _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
 
 
@@ -128,9 +129,10 @@ def mapped_samples(
     [C(p), C(p) + n(p)), with C the exclusive prefix sum of the sample map.
 
     The sampler must not assume a fixed count per pixel (use ``independent``).
-    ``strata`` = (pass seed, stream of each observer, index of each
-    observer's first sample of this step in the pass; both (K,) arrays):
-    motion steps take their film points from :func:`stratified_offsets`.
+    ``strata`` = (sequence seed, stream of each observer, index of each
+    observer's first sample of this step in the sequence, both (K,) arrays;
+    one pattern per pixel?): motion steps take their film points from
+    :func:`stratified_offsets`.
     """
     lane = _seeded_lanes(sampler, 1, start, count, seed)
     n = dr.width(cumulative)
@@ -140,28 +142,41 @@ def mapped_samples(
     where = cameras.pixel_of(pixel)
     film_u = None
     if strata is not None:
-        pass_seed, stream, first = strata
+        sequence_seed, stream, first, per_pixel = strata
         k = where[0]
         index = lane - dr.gather(mi.UInt32, cumulative, pixel) + dr.gather(mi.UInt32, first, k)
         local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
-        film_u = stratified_offsets(local, dr.gather(mi.UInt32, stream, k), index, pass_seed)
+        stream_k = dr.gather(mi.UInt32, stream, k)
+        film_u = stratified_offsets(local, stream_k, index, sequence_seed, per_pixel)
     density = dr.gather(mi.Float, density, pixel)
     return _samples_in(cameras, sampler, pixel, count, density, film_u, where)
 
 
 def stratified_offsets(
-    pixel: mi.UInt32, stream: mi.UInt32, index: mi.UInt32, pass_seed: int
+    pixel: mi.UInt32, stream: mi.UInt32, index: mi.UInt32, pass_seed: int, per_pixel: bool = True
 ) -> mi.Point2f:
-    """Canonical film sample number ``index`` of a pixel in one pass: point
+    """Canonical film sample number ``index`` of a pixel in a sequence: point
     ``index`` of the 2D Sobol (0, 2)-sequence, digitally shifted (XOR) by a
-    random 32-bit pair per pixel, stream and pass.  Each point is uniform on
-    [0, 1)^2 (the shift), so every estimator stays unbiased; the first 2^m
-    points of a pixel are a (0, m, 2)-net: one in each of the 2^m cells of
-    every 2^a x 2^b grid with a + b = m (a light's border crossing the pixel
-    is sampled by its area, not by chance).  ``pixel`` is the pixel within
-    its film and ``stream`` its sequence (one per observer, or per group of
-    coincident observers, whose leader changes from step to step)."""
-    seq = mi.UInt64(pixel) | (mi.UInt64(stream) << 32)
+    random 32-bit pair per stream and sequence seed, and per pixel if
+    ``per_pixel``.  Each point is uniform on [0, 1)^2 (the shift), so every
+    estimator stays unbiased; the first 2^m points of a pixel are a
+    (0, m, 2)-net: one in each of the 2^m cells of every 2^a x 2^b grid with
+    a + b = m (a light's border crossing the pixel is sampled by its area,
+    not by chance).  ``pixel`` is the pixel within its film and ``stream``
+    its sequence (one per observer, or per group of coincident observers,
+    whose leader changes from step to step).
+
+    One pattern for all the pixels of a stream (``per_pixel`` False) is what
+    the multi-view method wants: a shift that is locally a translation of the
+    film (a stereo pair, a camera grid) maps the parts of the neighbouring
+    pixels of view j that land in pixel q of view k onto one whole, toroidally
+    shifted copy of the pattern, so q gets exactly n well spread samples from
+    j, not four pieces of four independent patterns whose counts vary.  The
+    cost is that film-point errors are correlated between pixels (as with a
+    fixed supersampling pattern), which changes no pixel's variance.
+    """
+    key = mi.UInt64(stream) << 32
+    seq = (key | mi.UInt64(pixel)) if per_pixel else key + mi.UInt64(0) * mi.UInt64(pixel)
     rng = mi.PCG32(size=1, initstate=dr.opaque(mi.UInt64, pass_seed), initseq=seq)
     # Dimension 1: van der Corput (bit reversal); dimension 2: Sobol's second
     # dimension, direction numbers v_0 = 2^31, v_b = v_(b-1) ^ (v_(b-1) >> 1).
