@@ -60,6 +60,11 @@ SUB_BIN_BUDGET_BYTES = 128 << 20
 #: 2M slots 3.1 ms expanded vs 0.9 ms atomic; 128K even; 512K 10 vs 15 ms).
 #: Motion steps of small films are the case: 16K lanes a scatter.
 EXPAND_MIN_SLOTS_PER_LANE = 16
+#: Nor where one film copy is large: zeroing and adding up copies of 38 MB
+#: (grid:3x3 at 256x256 with its 2 x 2 bins) cost more than the atomics save
+#: (16 spp, 2 cores: splat stage 2.1 s expanded, 1.6 s atomic; with one bin,
+#: 9 MB, 0.97 vs 0.99 s; grid:5x5, 26 MB, 3.33 s both).
+EXPAND_MAX_COPY_BYTES = 16 << 20
 
 
 def _reduce_mode(floats: int, lanes: int) -> dr.ReduceMode:
@@ -71,7 +76,8 @@ def _reduce_mode(floats: int, lanes: int) -> dr.ReduceMode:
     if dr.backend_v(mi.Float) == dr.JitBackend.LLVM:
         threads = max(1, dr.thread_count())
         large = lanes * EXPAND_MIN_SLOTS_PER_LANE >= floats // 4
-        if large and 4 * floats * threads <= EXPAND_BUDGET_BYTES:
+        small_copy = 4 * floats <= EXPAND_MAX_COPY_BYTES
+        if large and small_copy and 4 * floats * threads <= EXPAND_BUDGET_BYTES:
             return dr.ReduceMode.Expand
     return dr.ReduceMode.Auto
 
