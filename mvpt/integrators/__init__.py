@@ -330,7 +330,8 @@ class Renderer:
                 if step is not None:  # film points stratified over the pass's steps
                     first = counters[streams]
                     stream_ids = mi.UInt32(streams.astype(np.uint32))
-                    strata = (sequence_seed, stream_ids, mi.UInt32(first), per_pixel)
+                    bits = (int(first.max()) + int(step.spp) - 1).bit_length()
+                    strata = (sequence_seed, stream_ids, mi.UInt32(first), per_pixel, bits)
                     counters[streams[step.traced_host]] += np.uint32(step.spp)
                 self.render_mapped(film, seed_base, step, mapped, strata)
             else:

@@ -111,7 +111,8 @@ def native_samples(
     k = where[0]
     local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
     index = lane - pixel * spp_opaque + dr.opaque(mi.UInt32, first)
-    film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel)
+    bits = int(first + spp - 1).bit_length()
+    film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel, bits)
     return _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
 
 
@@ -131,8 +132,8 @@ def mapped_samples(
     The sampler must not assume a fixed count per pixel (use ``independent``).
     ``strata`` = (sequence seed, stream of each observer, index of each
     observer's first sample of this step in the sequence, both (K,) arrays;
-    one pattern per pixel?): motion steps take their film points from
-    :func:`stratified_offsets`.
+    one pattern per pixel?; an upper bound on the indices' bit length):
+    motion steps take their film points from :func:`stratified_offsets`.
     """
     lane = _seeded_lanes(sampler, 1, start, count, seed)
     n = dr.width(cumulative)
@@ -142,18 +143,23 @@ def mapped_samples(
     where = cameras.pixel_of(pixel)
     film_u = None
     if strata is not None:
-        sequence_seed, stream, first, per_pixel = strata
+        sequence_seed, stream, first, per_pixel, bits = strata
         k = where[0]
         index = lane - dr.gather(mi.UInt32, cumulative, pixel) + dr.gather(mi.UInt32, first, k)
         local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
         stream_k = dr.gather(mi.UInt32, stream, k)
-        film_u = stratified_offsets(local, stream_k, index, sequence_seed, per_pixel)
+        film_u = stratified_offsets(local, stream_k, index, sequence_seed, per_pixel, bits)
     density = dr.gather(mi.Float, density, pixel)
     return _samples_in(cameras, sampler, pixel, count, density, film_u, where)
 
 
 def stratified_offsets(
-    pixel: mi.UInt32, stream: mi.UInt32, index: mi.UInt32, pass_seed: int, per_pixel: bool = True
+    pixel: mi.UInt32,
+    stream: mi.UInt32,
+    index: mi.UInt32,
+    pass_seed: int,
+    per_pixel: bool = True,
+    bits: int = 32,
 ) -> mi.Point2f:
     """Canonical film sample number ``index`` of a pixel in a sequence: point
     ``index`` of the 2D Sobol (0, 2)-sequence, digitally shifted (XOR) by a
@@ -174,6 +180,9 @@ def stratified_offsets(
     j, not four pieces of four independent patterns whose counts vary.  The
     cost is that film-point errors are correlated between pixels (as with a
     fixed supersampling pattern), which changes no pixel's variance.
+
+    ``bits``: every index is below 2^bits (the Sobol loop runs over that many
+    bits; 32 always works).
     """
     key = mi.UInt64(stream) << 32
     seq = (key | mi.UInt64(pixel)) if per_pixel else key + mi.UInt64(0) * mi.UInt64(pixel)
@@ -183,7 +192,7 @@ def stratified_offsets(
     x = dr.brev(index) ^ rng.next_uint32()
     y = rng.next_uint32()
     v = 1 << 31
-    for b in range(32):
+    for b in range(max(1, min(bits, 32))):
         y ^= dr.select((index & (1 << b)) != 0, mi.UInt32(v), mi.UInt32(0))
         v ^= v >> 1
     scale = 2.0**-24  # the top 24 bits: exact in float32, and < 1
