@@ -155,6 +155,24 @@ def test_shared_film_pattern_survives_a_shift_between_views():
     assert counts[True].std() > 0.3
 
 
+def test_shared_film_pattern_is_uniform_over_its_random_shift():
+    """One pattern for all pixels is unbiased only through its random shift:
+    over 4096 streams (each its own shift), sample j of a pixel is uniform."""
+    import drjit as dr
+
+    from mvpt.integrators.wavefront import stratified_offsets
+
+    streams = 4096
+    stream = dr.arange(mi.UInt32, streams)
+    for j in (0, 5):
+        u = stratified_offsets(mi.UInt32(7), stream, mi.UInt32(j), 99, per_pixel=False, bits=3)
+        x, y = np.array(u.x), np.array(u.y)
+        regions = ((x < 0.37, 0.37), (x + 0.4 * y < 0.5, 0.3), ((x < 0.3) & (y < 0.7), 0.21))
+        for inside, area in regions:
+            z = (inside.mean() - area) / np.sqrt(area * (1 - area) / streams)
+            assert abs(z) < 4.5, (j, area, z)
+
+
 def _film_points(obs, sequence_seed, first, pass_seed, per_pixel, spp=8):
     """The pixel-local film points of a static pass, (pixels, spp, 2)."""
     from mvpt.camera import CameraArray
