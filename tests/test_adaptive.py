@@ -140,3 +140,18 @@ def test_target_error_stops_early_and_maps_are_written(tmp_path):
     err = read_exr(tmp_path / "adaptive" / f"{obs[0].name}-error.exr")
     assert err.shape == (obs[0].height, obs[0].width, 3) and np.isfinite(err).all()
     assert (tmp_path / "adaptive" / f"{obs[0].name}-samples.png").stat().st_size > 1000
+
+
+def test_adaptive_film_sequences_count_each_pixels_samples():
+    """Adaptive passes continue each pixel's film sequence in its half film:
+    the per-pixel counters of the two halves add up to the samples taken."""
+    from mvpt.integrators import Renderer
+
+    observers = _rig("cornell-box", "stereo:0.065")
+    settings = RenderSettings(spp=16, adaptive=True, sampler="independent").validate()
+    renderer = Renderer(_scene("cornell-box"), list(observers), settings, None, False, False)
+    renderer.run(False)
+    a, b = renderer.pixel_counters
+    assert a.min() >= 4 and b.min() >= 4  # the two uniform pilot passes of 4 spp
+    assert np.array_equal(a.astype(np.int64) + b, renderer.sample_map.total.astype(np.int64))
+    assert a.max() > 2 * a.min(), "the map did not adapt"

@@ -31,6 +31,7 @@ from .timing import (
     traced_pixels_per_step,
 )
 from .wavefront import (
+    FilmStrata,
     chunk_seed,
     chunks,
     exact_sampler,
@@ -148,6 +149,9 @@ class Renderer:
         self.map_sampler = make_sampler("independent", 1)
         #: Motion passes: the next film-sequence index of each stream, per half.
         self.film_counters = tuple(np.zeros(len(observers), dtype=np.uint32) for _ in range(2))
+        #: Adaptive passes: the next film-sequence index of each pixel, per half.
+        pixels = self.cameras.pixel_total
+        self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -331,11 +335,22 @@ class Renderer:
                     first = counters[streams]
                     stream_ids = mi.UInt32(streams.astype(np.uint32))
                     bits = (int(first.max()) + int(step.spp) - 1).bit_length()
-                    strata = (sequence_seed, stream_ids, mi.UInt32(first), per_pixel, bits)
+                    strata = FilmStrata(
+                        sequence_seed, stream_ids, mi.UInt32(first), False, per_pixel, bits
+                    )
                     counters[streams[step.traced_host]] += np.uint32(step.spp)
+                elif self.settings.film_strata != "off":  # adaptive: per pixel
+                    first = self.pixel_counters[pass_index % 2]
+                    bits = (int((first + self.sample_map.counts).max()) - 1).bit_length()
+                    observers = mi.UInt32(np.arange(len(self.observers), dtype=np.uint32))
+                    strata = FilmStrata(
+                        sequence_seed, observers, mi.UInt32(first), True, per_pixel, bits
+                    )
                 self.render_mapped(film, seed_base, step, mapped, strata)
             else:
                 self.render_uniform(film, seed_base, self.pass_sampler(spp), spp, pass_index)
+            if self.adaptive:  # each pixel's next film-sequence index in this half
+                self.pixel_counters[pass_index % 2] += self.sample_map.counts.astype(np.uint32)
         film.add_samples(spp)
 
     def film_sequence(self, pass_index: int) -> tuple[int, np.ndarray]:

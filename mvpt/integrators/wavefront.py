@@ -116,6 +116,19 @@ def native_samples(
     return _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
 
 
+@dataclass
+class FilmStrata:
+    """Where the film points of a mapped pass (motion step, adaptive pass) lie
+    on their sequences (:func:`stratified_offsets`)."""
+
+    seed: int  # the sequence seed (per half film)
+    stream: mi.UInt32  # the sequence of each observer, (K,)
+    first: mi.UInt32  # index of the first sample of this pass: (K,) or per global pixel
+    first_by_pixel: bool  # which of the two ``first`` is
+    per_pixel: bool  # one pattern per pixel (else one per stream)
+    bits: int  # every index is below 2^bits
+
+
 def mapped_samples(
     cameras: CameraArray,
     sampler: mi.Sampler,
@@ -124,16 +137,15 @@ def mapped_samples(
     start: int,
     count: int,
     seed: int,
-    strata: tuple | None = None,
+    strata: FilmStrata | None = None,
 ) -> NativeSamples:
     """Native samples of an adaptive pass: global pixel p owns lanes
     [C(p), C(p) + n(p)), with C the exclusive prefix sum of the sample map.
 
     The sampler must not assume a fixed count per pixel (use ``independent``).
-    ``strata`` = (sequence seed, stream of each observer, index of each
-    observer's first sample of this step in the sequence, both (K,) arrays;
-    one pattern per pixel?; an upper bound on the indices' bit length):
-    motion steps take their film points from :func:`stratified_offsets`.
+    With ``strata`` the film points come from :func:`stratified_offsets`:
+    motion steps (``first`` per observer: all pixels of a stream count up
+    together) and adaptive passes (``first`` per pixel).
     """
     lane = _seeded_lanes(sampler, 1, start, count, seed)
     n = dr.width(cumulative)
@@ -143,12 +155,14 @@ def mapped_samples(
     where = cameras.pixel_of(pixel)
     film_u = None
     if strata is not None:
-        sequence_seed, stream, first, per_pixel, bits = strata
         k = where[0]
-        index = lane - dr.gather(mi.UInt32, cumulative, pixel) + dr.gather(mi.UInt32, first, k)
+        first = dr.gather(mi.UInt32, strata.first, pixel if strata.first_by_pixel else k)
+        index = lane - dr.gather(mi.UInt32, cumulative, pixel) + first
         local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
-        stream_k = dr.gather(mi.UInt32, stream, k)
-        film_u = stratified_offsets(local, stream_k, index, sequence_seed, per_pixel, bits)
+        stream_k = dr.gather(mi.UInt32, strata.stream, k)
+        film_u = stratified_offsets(
+            local, stream_k, index, strata.seed, strata.per_pixel, strata.bits
+        )
     density = dr.gather(mi.Float, density, pixel)
     return _samples_in(cameras, sampler, pixel, count, density, film_u, where)
 
