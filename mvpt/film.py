@@ -67,6 +67,18 @@ EXPAND_MIN_SLOTS_PER_LANE = 16
 EXPAND_MAX_COPY_BYTES = 16 << 20
 
 
+def _sum_bins(x: np.ndarray) -> np.ndarray:
+    """Sum over axis 1 (the bins) of a (pixels, bins[, 3]) array.
+
+    ``np.einsum``, not ``x.sum(axis=1)``: in a process that has converted a
+    Dr.Jit array to NumPy, NumPy's reductions over a middle axis became about
+    8x slower (25 ms instead of 3 ms for 37K pixels x 4 bins x 3; einsum
+    0.7 ms), which made the adaptive sampler's error estimate 0.9 s per pass
+    on 9 views at 256x256.  The cause is not understood; the sum is the same.
+    """
+    return np.einsum("pb...->p...", x)
+
+
 def _reduce_mode(floats: int, lanes: int) -> dr.ReduceMode:
     """How splats of ``lanes`` lanes add into a film of ``floats`` floats (4 per
     slot).  On the LLVM backend, atomic additions are about 3x slower than
@@ -202,11 +214,11 @@ class Film:
     def pixel_sums(self) -> np.ndarray:
         """S per pixel (not divided), float32, (pixels, 3)."""
         data = self._host_data()
-        return data[:, 0, :] if self.bins == 1 else data.sum(axis=1)
+        return data[:, 0, :] if self.bins == 1 else _sum_bins(data)
 
     def pixel_weights(self) -> np.ndarray:
         """C per pixel divided by n (about 1), float32, (pixels,)."""
-        return self._host_weights().sum(axis=1) / self._divisor()
+        return _sum_bins(self._host_weights()) / self._divisor()
 
     def bin_shares(self) -> np.ndarray:
         """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
@@ -231,9 +243,9 @@ class Film:
 def _mean_radiance(s: np.ndarray, c: np.ndarray) -> np.ndarray:
     """S / C per bin, (pixels, bins, 3); the pixel's S / C where a bin has no
     weight, 0 where the pixel has none."""
-    pixel_c = c.sum(axis=1)
+    pixel_c = _sum_bins(c)
     pixel = np.divide(
-        s.sum(axis=1),
+        _sum_bins(s),
         pixel_c[:, None],
         out=np.zeros(s.shape[::2], s.dtype),
         where=pixel_c[:, None] > 0,
@@ -268,13 +280,13 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
         sa, ca = a.bin_sums()
         sb, cb = b.bin_sums()
         shares = a.bin_shares()
-        xa = sa.sum(axis=1) - np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
-        xb = sb.sum(axis=1) - np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
+        xa = _sum_bins(sa) - np.einsum("pic,pi->pc", _mean_radiance(sb, cb), ca - shares)
+        xb = _sum_bins(sb) - np.einsum("pic,pi->pc", _mean_radiance(sa, ca), cb - shares)
         del sa, sb
         xa *= np.float32(a.spp / n)
         xa += np.float32(b.spp / n) * xb
         image = xa
-        pixel_sums = [(ca.sum(axis=1), a.spp), (cb.sum(axis=1), b.spp)]
+        pixel_sums = [(_sum_bins(ca), a.spp), (_sum_bins(cb), b.spp)]
     else:
         # The plain estimate: sum of both halves over their samples (lean: the
         # largest films are 16.7M pixels).
