@@ -206,7 +206,8 @@ def stratified_offsets(
     x = dr.brev(index) ^ rng.next_uint32()
     y = rng.next_uint32()
     v = 1 << 31
-    for b in range(max(1, min(bits, 32))):
+    # Whole bytes of bits: a new count is a new kernel (compiled once per process).
+    for b in range(min(32, 8 * max(1, -(-bits // 8)))):
         y ^= dr.select((index & (1 << b)) != 0, mi.UInt32(v), mi.UInt32(0))
         v ^= v >> 1
     scale = 2.0**-24  # the top 24 bits: exact in float32, and < 1
