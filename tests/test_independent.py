@@ -117,7 +117,7 @@ def test_film_points_are_stratified_over_the_passes_of_a_half():
     scene = mi.load_dict(builtin.build())
     obs = [replace(builtin.camera, name=f"v{i}", width=16, height=8) for i in range(2)]
     renderer = Renderer(scene, obs, RenderSettings(spp=16), None, False, False)
-    seeds = [renderer.film_sequence(p)[0] for p in range(4)]
+    seeds = [renderer.film_sequence(p) for p in range(4)]
     assert seeds[0] == seeds[2] and seeds[1] == seeds[3] and seeds[0] != seeds[1]
 
     for per_pixel in (False, True):

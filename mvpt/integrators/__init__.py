@@ -147,8 +147,6 @@ class Renderer:
         # Adaptive and motion passes have varying counts per pixel: the
         # independent sampler fits them (Mitsuba's stratified samplers do not).
         self.map_sampler = make_sampler("independent", 1)
-        #: Motion passes: the next film-sequence index of each stream, per half.
-        self.film_counters = tuple(np.zeros(len(observers), dtype=np.uint32) for _ in range(2))
         #: Adaptive passes: the next film-sequence index of each pixel, per half.
         pixels = self.cameras.pixel_total
         self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
@@ -313,10 +311,11 @@ class Renderer:
             )  # fmt: skip
         else:
             steps = [None]
-        # Motion: each stream's film points count up over the passes of its
-        # half film (stream: the observer, or its group of coincident observers).
+        # Motion: each stream's film points count up over the pass's time steps
+        # (stream: the observer, or its group of coincident observers).
         streams = self.groups if self.groups is not None else np.arange(len(self.observers))
-        sequence_seed, counters = self.film_sequence(pass_index)
+        counters = np.zeros(len(self.observers), dtype=np.uint32)
+        sequence_seed = self.film_sequence(pass_index)
         per_pixel = self.settings.film_strata != "shared" or self.motion
         for step_index, step in enumerate(steps):
             if step is not None:
@@ -353,8 +352,8 @@ class Renderer:
                 self.pixel_counters[pass_index % 2] += self.sample_map.counts.astype(np.uint32)
         film.add_samples(spp)
 
-    def film_sequence(self, pass_index: int) -> tuple[int, np.ndarray]:
-        """(seed, next index per stream) of the film points of a pass.
+    def film_sequence(self, pass_index: int) -> int:
+        """The seed of the film-point sequence of a pass.
 
         With ``film_strata`` "shared" or "per-pixel" the film points of a pixel
         follow one sequence over all the passes of its half film (a stratified
@@ -362,7 +361,7 @@ class Renderer:
         light's border crossing a pixel was sampled by chance across passes);
         the two halves draw their own sequences, so they stay independent (the
         control variate needs that).  With "off", each pass starts a sequence
-        of its own.  The counters (motion passes) are updated by the caller.
+        of its own.
 
         Motion passes keep one sequence per pass, one pattern per pixel: there
         the film points are stratified over the pass's time steps, and
@@ -371,10 +370,8 @@ class Renderer:
         9.4e-5 against 6.6e-5).
         """
         if self.settings.film_strata == "off" or self.motion:
-            seed = chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
-            return seed, np.zeros(len(self.observers), dtype=np.uint32)
-        half = pass_index % 2
-        return chunk_seed(self.settings.seed, half, FILM_SEQUENCE_SEED), self.film_counters[half]
+            return chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
+        return chunk_seed(self.settings.seed, pass_index % 2, FILM_SEQUENCE_SEED)
 
     def render_uniform(
         self, film: Film, seed_base, sampler: mi.Sampler, spp: int, pass_index: int
@@ -385,8 +382,8 @@ class Renderer:
         total = self.cameras.pixel_total * spp
         strata = None
         if self.settings.film_strata != "off":
-            sequence_seed, _ = self.film_sequence(pass_index)
-            strata = (sequence_seed, int(film.spp), self.settings.film_strata == "per-pixel")
+            per_pixel = self.settings.film_strata == "per-pixel"
+            strata = (self.film_sequence(pass_index), int(film.spp), per_pixel)
         for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
             samples = native_samples(self.cameras, sampler, spp, start, count, seed, strata)

@@ -199,7 +199,7 @@ def stratified_offsets(
     bits; 32 always works).
     """
     key = mi.UInt64(stream) << 32
-    seq = (key | mi.UInt64(pixel)) if per_pixel else key + mi.UInt64(0) * mi.UInt64(pixel)
+    seq = (key | mi.UInt64(pixel)) if per_pixel else key
     rng = mi.PCG32(size=1, initstate=dr.opaque(mi.UInt64, pass_seed), initseq=seq)
     # Dimension 1: van der Corput (bit reversal); dimension 2: Sobol's second
     # dimension, direction numbers v_0 = 2^31, v_b = v_(b-1) ^ (v_(b-1) >> 1).
