@@ -625,8 +625,8 @@ def run_bias(args: argparse.Namespace, log) -> dict:
 
     cases = [("independent", {}, True, "independent (noise floor)"), *approximate(False)]
     cases += [("multiview", {"jacobian_selection": True}, False, "multiview unbiased, p_jac on")]
-    cases += [("multiview", {}, False, "multiview unbiased, no control variate")]
-    cases += [("multiview", {}, True, "multiview default (unbiased, control variate)")]
+    cases += [("multiview", {}, False, "multiview default (unbiased, no control variate)")]
+    cases += [("multiview", {}, True, "multiview unbiased, control variate")]
     cases += approximate(True)
     for method, options, control_variate, label in cases:
         common = {

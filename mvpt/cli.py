@@ -304,10 +304,12 @@ def render(
         typer.Option(
             "--control-variate/--no-control-variate",
             help="Correct each pixel by how far its sum of sample weights fell from its"
-            " expectation, with the other half-render's radiance (unbiased; default on)."
-            "  It removes the noise in how many shared samples land in a pixel (multiview)"
-            " and of the tent filter's splats.  Needs two passes: in --spp mode such"
-            " renders run in two large passes (and a small remainder).",
+            " expectation, with the other half-render's radiance (unbiased).  It removes"
+            " the noise in how many shared samples land in a pixel (multiview) and of the"
+            " tent filter's splats, but needs two independent half-renders: in --spp mode"
+            " such renders run in two large passes (and a small remainder).  Default: on"
+            " for --adaptive and for motion, off for static scenes, whose film points then"
+            " follow one sequence over the whole render (less noise at edges).",
         ),
     ] = None,
     film_strata: Annotated[

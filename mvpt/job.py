@@ -20,7 +20,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     seed = 0
     sampler = "multijitter"
     backend = "llvm"               # or "cuda"
-    control_variate = true         # the weight-sum control variate (unbiased)
+    control_variate = false        # weight-sum control variate (default: motion, adaptive)
     film_strata = "shared"         # film points over all passes: shared, per-pixel, off
 
     [render.multiview]             # free-form options of the multi-view method
@@ -118,10 +118,14 @@ class RenderSettings:
     #: Stop once the mean relative error estimate is below this (adaptive only).
     target_error: float | None = None
     #: The weight-sum control variate (mvpt.film.combine_halves): needs two
-    #: passes or more (spp mode then splits multi-view and tent renders in two);
-    #: unbiased; no effect where every pixel's weights sum to exactly its sample
-    #: count (independent method, box filter, static scene, stratified sampler).
-    control_variate: bool = True
+    #: independent half films (spp mode then splits multi-view and tent renders
+    #: in two); unbiased; no effect where every pixel's weights sum to exactly
+    #: its sample count (independent method, box filter, static scene).
+    #: None (the default): on for adaptive and motion renders, whose halves are
+    #: independent anyway; off for static ones, whose film points then follow
+    #: one sequence over the whole render, which measured better (see
+    #: Renderer.film_sequence).
+    control_variate: bool | None = None
     #: Film points stratified over all the passes of a half film by a Sobol
     #: sequence (mvpt.integrators.wavefront.stratified_offsets) instead of by
     #: the sampler, which stratifies within one pass only: one pattern for all

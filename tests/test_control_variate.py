@@ -58,8 +58,13 @@ def _renders(observers, method, spp, **settings):
     [("multiview", "box"), ("multiview", "tent"), ("independent", "tent")],
 )
 def test_weight_sums_are_one_in_expectation(method, pixel_filter):
+    """Per-pixel film patterns: with the default one per view, every block's
+    sums move with that render's pattern, and the chi-square over blocks
+    (which counts them as independent) spreads wider than its limit allows."""
     observers = _rig("grid:3x3:0.05", 32, pixel_filter)
-    _, sums = _renders(observers, method, 16, multiview={"jacobian_selection": True})
+    _, sums = _renders(
+        observers, method, 16, film_strata="per-pixel", multiview={"jacobian_selection": True}
+    )
     assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
     z_view, chi2, limit = weight_sum_check(sums)
     assert z_view < 4.5, f"a view's mean weight sum is off by {z_view:.1f} sigma"
@@ -99,7 +104,9 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     other view's pattern, little count noise is left outside the light, and
     over the whole image at 8 spp the other half's noisy radiance at the
     light's border costs about as much as the control variate saves (there,
-    1.3x more variance; at 256x256 and 44 spp, 2.1x less)."""
+    1.3x more variance).  Off, the render is one pass whose film points follow
+    one sequence, which covers the light's border better than two halves:
+    that is why static renders leave it off by default (Renderer.film_sequence)."""
     observers = _rig("grid:3x3:0.05", 64)
     for strata in ("shared", "per-pixel"):
         on, _ = _renders(observers, "multiview", 8, control_variate=True, film_strata=strata)
@@ -132,17 +139,24 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     ],
 )
 def test_spp_mode_pass_plan(method, spp, pixel_filter, plan):
+    """With the control variate on: two halves; off, and by default for a static
+    scene: one pass (its film points on one sequence)."""
     observers = _rig("stereo:0.065", 8, pixel_filter)
-    settings = RenderSettings(method=method, spp=spp).validate()
+    settings = RenderSettings(method=method, spp=spp, control_variate=True).validate()
     renderer = Renderer(_scene(), observers, settings, None, False, False)
     assert renderer.plan == plan
-    off = RenderSettings(method=method, spp=spp, control_variate=False).validate()
-    assert Renderer(_scene(), observers, off, None, False, False).plan is None
+    assert renderer.independent_halves == (plan is not None or spp == 1 and method == "multiview")
+    for cv in (False, None):
+        off = RenderSettings(method=method, spp=spp, control_variate=cv).validate()
+        renderer = Renderer(_scene(), observers, off, None, False, False)
+        assert renderer.plan is None and not renderer.independent_halves
 
 
 def test_spp_mode_renders_exactly_the_spp_asked():
     observers = _rig("stereo:0.065", 8)
-    settings = RenderSettings(method="multiview", spp=10, sampler="multijitter")
+    settings = RenderSettings(
+        method="multiview", spp=10, sampler="multijitter", control_variate=True
+    )
     _, stats = render_job(_scene(), observers, settings)
     assert stats["passes"] == 3 and stats["control_variate"]["applied"]
     assert stats["spp"] == {o.name: 10.0 for o in observers}

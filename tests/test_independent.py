@@ -80,11 +80,14 @@ def test_time_budget_renders_whole_passes():
     obs = replace(builtin.camera, width=32, height=32)
     settings = RenderSettings(time=1.0, sampler="independent")
     images, stats = render_job(scene, [obs], settings)
-    # Two passes of 4 spp, then passes as large as fit in 1/12 of the budget.
-    assert stats["passes"] >= 2
+    # Two passes of 4 spp, then passes as large as fit in 1/12 of the budget,
+    # the last one cut to the time left.
+    passes = stats["pass_spp"]
+    assert len(passes) == stats["passes"] >= 2 and passes[:2] == [4, 4]
     grown = stats["time_pass_spp"]
     assert grown >= 4
-    assert stats["spp"][obs.name] == 8 + grown * (stats["passes"] - 2)
+    assert all(n == grown for n in passes[2:-1]) and 1 <= passes[-1] <= grown
+    assert stats["spp"][obs.name] == sum(passes)
     assert np.isfinite(images[obs.name]).all() and images[obs.name].mean() > 0
 
 
@@ -107,16 +110,22 @@ def test_odd_sizes_and_partial_chunks(method):
 
 
 def test_film_points_are_stratified_over_the_passes_of_a_half():
-    """Static passes take their film points from one sequence per half film:
-    two passes of 8 spp of one half put a pixel's 16 points one in each cell
-    of the 4 x 4 grid (a sampler seeded per pass stratifies each pass alone);
-    the other half draws another sequence (the halves stay independent)."""
+    """Static passes take their film points from one sequence per half film
+    where the halves must be independent (the control variate), from one
+    sequence for the whole render otherwise: two passes of 8 spp on one
+    sequence put a pixel's 16 points one in each cell of the 4 x 4 grid (a
+    sampler seeded per pass stratifies each pass alone)."""
     from mvpt.integrators import Renderer
 
     builtin = get_builtin("cornell-box")
     scene = mi.load_dict(builtin.build())
     obs = [replace(builtin.camera, name=f"v{i}", width=16, height=8) for i in range(2)]
-    renderer = Renderer(scene, obs, RenderSettings(spp=16), None, False, False)
+    one = Renderer(scene, obs, RenderSettings(spp=16, time=1.0), None, False, False)
+    assert len({one.film_sequence(p) for p in range(4)}) == 1
+    one.halves[0].add_samples(8)  # pass 0 went to half a: pass 1 goes on from point 8
+    assert one.film_sequence_start(one.halves[1]) == 8
+    settings = RenderSettings(method="multiview", spp=16, control_variate=True)
+    renderer = Renderer(scene, obs, settings, None, False, False)
     seeds = [renderer.film_sequence(p) for p in range(4)]
     assert seeds[0] == seeds[2] and seeds[1] == seeds[3] and seeds[0] != seeds[1]
 

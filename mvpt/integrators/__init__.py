@@ -199,7 +199,16 @@ class Renderer:
         #: Time mode: the spp of the coming passes (grows after two, see run).
         self.time_pass_spp = self.spp_pass
         varying = s.method == "multiview" or (self.cameras.any_tent and not self.motion)
-        if self.timed or self.adaptive or not (s.control_variate and varying) or s.spp < 2:
+        #: The control variate: as asked, or by default where the two half
+        #: films are independent anyway (adaptive: its error estimate; motion:
+        #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
+        self.control_variate = (
+            s.control_variate if s.control_variate is not None else self.adaptive or self.motion
+        )
+        #: Independent halves for the control variate and the adaptive error
+        #: estimate; otherwise one film sequence spans all the passes.
+        self.independent_halves = self.adaptive or (self.control_variate and varying)
+        if self.timed or self.adaptive or not (self.control_variate and varying) or s.spp < 2:
             self.plan = None
             return
         half = largest_exact_count(s.sampler, s.spp // 2)
@@ -219,6 +228,19 @@ class Renderer:
         fit = min(fit, MAX_PASS_SPP)
         name = "independent" if self.motion else self.settings.sampler
         self.time_pass_spp = max(self.spp_pass, largest_exact_count(name, fit))
+
+    def fit_time_pass(self, spp: int, seconds_left: float, seconds_per_spp: float) -> int:
+        """Time mode: the next pass's spp, cut to what fits in the time left (at
+        the last pass's speed, with a 5 % margin); 0 where not even 1 spp fits.
+        (Stopping once a whole pass no longer fitted left up to a pass unused:
+        grid:5x5:0.05 at 256x256, 60 s, spent 50 s.)  The film points follow
+        their sequence whatever the pass sizes."""
+        fit = int(0.95 * seconds_left / max(seconds_per_spp, 1e-9))
+        if fit >= spp:
+            return spp
+        if fit < 1:
+            return 0
+        return largest_exact_count("independent" if self.motion else self.settings.sampler, fit)
 
     def pass_spp(self, pass_index: int) -> int:
         if self.plan is not None:
@@ -254,16 +276,19 @@ class Renderer:
                 total = budget if self.timed else self.passes_wanted
                 task = bar.add_task(f"{settings.method} [{len(self.observers)} views]", total=total)
             pass_index = 0
+            spp = self.pass_spp(0)
+            pass_spps = self.stats["pass_spp"] = []
             while True:
                 t_pass = time.perf_counter()
-                spp = self.pass_spp(pass_index)
                 self.render_pass(pass_index, spp)
+                pass_spps.append(spp)
                 pass_index += 1
                 self.stats["passes"] = pass_index
                 last_pass = time.perf_counter() - t_pass
                 if self.timed and not self.adaptive and pass_index == 2:
                     self.grow_time_passes(last_pass / spp)
                 elapsed = time.perf_counter() - t0
+                seconds_per_spp = last_pass / spp
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
                     t_err = time.perf_counter()
@@ -275,6 +300,13 @@ class Renderer:
                     text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
                     done = min(elapsed, budget) if self.timed else pass_index
                     bar.update(task, completed=done, description=text)
+                if self.timed and not self.adaptive:
+                    spp = self.fit_time_pass(
+                        self.pass_spp(pass_index), budget - elapsed, seconds_per_spp
+                    )
+                    if spp == 0:
+                        break
+                    continue
                 if self.timed:
                     if elapsed + last_pass > budget:
                         break
@@ -283,6 +315,7 @@ class Renderer:
                 if settings.target_error is not None and error is not None:
                     if error <= settings.target_error:
                         break
+                spp = self.pass_spp(pass_index)
 
     def relative_error(self) -> np.ndarray:
         a, b = self.halves
@@ -356,12 +389,16 @@ class Renderer:
         """The seed of the film-point sequence of a pass.
 
         With ``film_strata`` "shared" or "per-pixel" the film points of a pixel
-        follow one sequence over all the passes of its half film (a stratified
+        follow one sequence over all the passes of the render (a stratified
         sampler stratifies within a pass only: with passes of 4-16 spp, a
-        light's border crossing a pixel was sampled by chance across passes);
-        the two halves draw their own sequences, so they stay independent (the
-        control variate needs that).  With "off", each pass starts a sequence
-        of its own.
+        light's border crossing a pixel was sampled by chance across passes).
+        Where the halves must be independent (the control variate, the
+        adaptive error estimate) each half draws a sequence of its own; two
+        sequences of n / 2 cover a light's border worse than one of n
+        (cornell-box grid:3x3:0.05, 256x256, 60 s, multi-view: MSE 1.02e-5
+        with one sequence and no control variate, 1.78e-5 with two and the
+        control variate; border pixels 1.6e-6 against 1.04e-5).  With "off",
+        each pass starts a sequence of its own.
 
         Motion passes keep one sequence per pass, one pattern per pixel: there
         the film points are stratified over the pass's time steps, and
@@ -371,7 +408,14 @@ class Renderer:
         """
         if self.settings.film_strata == "off" or self.motion:
             return chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
-        return chunk_seed(self.settings.seed, pass_index % 2, FILM_SEQUENCE_SEED)
+        half = pass_index % 2 if self.independent_halves else 0
+        return chunk_seed(self.settings.seed, half, FILM_SEQUENCE_SEED)
+
+    def film_sequence_start(self, film: Film) -> int:
+        """The index in its sequence of a uniform pass's first film point: the
+        samples already in its half film, or in both where one sequence spans
+        the render."""
+        return int(film.spp if self.independent_halves else sum(h.spp for h in self.halves))
 
     def render_uniform(
         self, film: Film, seed_base, sampler: mi.Sampler, spp: int, pass_index: int
@@ -383,7 +427,7 @@ class Renderer:
         strata = None
         if self.settings.film_strata != "off":
             per_pixel = self.settings.film_strata == "per-pixel"
-            strata = (self.film_sequence(pass_index), int(film.spp), per_pixel)
+            strata = (self.film_sequence(pass_index), self.film_sequence_start(film), per_pixel)
         for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
             samples = native_samples(self.cameras, sampler, spp, start, count, seed, strata)
@@ -454,7 +498,7 @@ class Renderer:
     def finish(self) -> tuple[dict, dict]:
         stats = self.stats
         images, stats["control_variate"], stats["_weight_sums"] = combine_halves(
-            *self.halves, control_variate=self.settings.control_variate
+            *self.halves, control_variate=self.control_variate
         )
         stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
         if self.bound is not None:
