@@ -8,9 +8,11 @@ renders one untimed warm-up pass (it includes JIT compilation); then the timed
 renders alternate in order (the order flips per config and per repetition).
 Both methods use the same seeds (repetition ``r`` has seed ``r``).  In time
 mode a render runs two passes of 4 spp, then passes as large as fit in 1/12
-of the budget (a stratified sampler stratifies within a pass only), and the
-image uses the weight-sum control variate (the default; for the independent
-method with the box filter it changes nothing: its weight sums are exact).
+of the budget (a stratified sampler stratifies within a pass only), the last
+one cut to the time left.  Both use the defaults for a static scene: film
+points on one Sobol sequence over the whole render, one pattern per view, no
+weight-sum control variate (it needs two independent half films, and two
+sequences of n / 2 cover a light's border worse than one of n).
 
 Reference: a long independent render (multijitter) in TWO halves with
 different seeds, cached in ``bench/cache/`` as ``.npz`` keyed by a hash of
