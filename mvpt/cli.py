@@ -312,6 +312,17 @@ def render(
             " follow one sequence over the whole render (less noise at edges).",
         ),
     ] = None,
+    emitter_control_variate: Annotated[
+        bool | None,
+        typer.Option(
+            "--emitter-cv/--no-emitter-cv",
+            help="Where --control-variate is off: correct the pixels inside a light seen"
+            " directly by how far their sample weights fell from their expectation, times"
+            " the light's radiance, found by rays through the sub-pixel bins' corners"
+            " traced before the render (unbiased; default on).  It removes the noise in"
+            " how many shared samples land inside a light (multiview, tent filter).",
+        ),
+    ] = None,
     film_strata: Annotated[
         str | None,
         typer.Option(
@@ -320,7 +331,8 @@ def render(
             help="How film points are stratified over all the passes of a render (the"
             " --sampler stratifies within one pass; time-budget and multi-view renders run"
             " many): 'shared' (default) gives all the pixels of a view one randomly shifted"
-            " Sobol pattern per half-render, so that the samples another view shifts into"
+            " Sobol pattern (one per half-render with --control-variate), so that the"
+            " samples another view shifts into"
             " a pixel are a whole, shifted copy of that pattern; 'per-pixel' shifts it per"
             " pixel (errors uncorrelated between pixels); 'off' leaves it to the sampler.",
         ),
@@ -410,6 +422,7 @@ def render(
             adaptive=adaptive,
             target_error=target_error,
             control_variate=control_variate,
+            emitter_control_variate=emitter_control_variate,
             film_strata=film_strata,
         )
         study = {

@@ -254,7 +254,9 @@ def _mean_radiance(s: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.where(c[..., None] > 0, per_bin, pixel[:, None, :])
 
 
-def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict, dict]:
+def combine_halves(
+    a: Film, b: Film, control_variate: bool, fixed_beta: tuple | None = None
+) -> tuple[dict, dict, dict]:
     """The image of two independent half films (even and odd passes), a summary
     of the weight sums and the weight sums themselves (C / n per pixel, per
     observer: about 1 for an unbiased estimator).
@@ -273,6 +275,11 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
     about constant over a bin, beta is that radiance (a weighted mean has no
     count noise) and the term cancels the noise in how many samples landed
     there.  Needs both halves.
+
+    Without it, ``fixed_beta`` = (rows, beta), a beta fixed before the render
+    for some pixels (mvpt.integrators.emitter_cv: the emitted radiance inside
+    a light), corrects the plain image the same way with both halves' weight
+    sums: image -= sum_i beta_i (C_i / n - e_i), unbiased as E[C_i / n] = e_i.
     """
     n = a.spp + b.spp
     applied = control_variate and a.spp > 0 and b.spp > 0
@@ -294,12 +301,18 @@ def combine_halves(a: Film, b: Film, control_variate: bool) -> tuple[dict, dict,
         image += b.pixel_sums()
         if n > 0:
             image /= np.float32(n)
+        if fixed_beta is not None and n > 0:
+            rows, beta = fixed_beta
+            c = a._host_weights()[rows] + b._host_weights()[rows]
+            c = c / np.float32(n) - a.bin_shares()[rows]
+            image[rows] -= np.einsum("pic,pi->pc", beta, c)
         pixel_sums = [(h.pixel_weights(), h.spp) for h in (a, b) if h.spp > 0]
     # Pixel weight sums C / n (about 1) and their spread.
     dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
     weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else np.zeros(a.pixel_total)
     info = {
         "applied": bool(applied),
+        "emitter_pixels": 0 if applied or fixed_beta is None else int(len(fixed_beta[0])),
         "sub_pixel_bins": a.bins,
         # RMS over pixels of C / n - 1: the noise in the weight sums (0 for the
         # independent method with the box filter).

@@ -21,6 +21,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     sampler = "multijitter"
     backend = "llvm"               # or "cuda"
     control_variate = false        # weight-sum control variate (default: motion, adaptive)
+    emitter_control_variate = true # where that is off: beta = Le inside lights
     film_strata = "shared"         # film points over all passes: shared, per-pixel, off
 
     [render.multiview]             # free-form options of the multi-view method
@@ -126,6 +127,9 @@ class RenderSettings:
     #: one sequence over the whole render, which measured better (see
     #: Renderer.film_sequence).
     control_variate: bool | None = None
+    #: Where that is off: the emitter control variate (mvpt.integrators.emitter_cv),
+    #: a beta fixed by rays through the bins' corners inside lights seen directly.
+    emitter_control_variate: bool = True
     #: Film points stratified over all the passes of a half film by a Sobol
     #: sequence (mvpt.integrators.wavefront.stratified_offsets) instead of by
     #: the sampler, which stratifies within one pass only: one pattern for all
@@ -424,6 +428,7 @@ RENDER_KEYS = (
     "adaptive",
     "target_error",
     "control_variate",
+    "emitter_control_variate",
     "film_strata",
     "multiview",
 )
@@ -442,6 +447,7 @@ _RENDER_TYPES = {
     "adaptive": _as_bool,
     "target_error": _as_float,
     "control_variate": _as_bool,
+    "emitter_control_variate": _as_bool,
     "film_strata": _as_str,
     "multiview": _as_table,
 }

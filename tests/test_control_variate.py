@@ -110,7 +110,14 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     observers = _rig("grid:3x3:0.05", 64)
     for strata in ("shared", "per-pixel"):
         on, _ = _renders(observers, "multiview", 8, control_variate=True, film_strata=strata)
-        off, _ = _renders(observers, "multiview", 8, control_variate=False, film_strata=strata)
+        off, _ = _renders(
+            observers,
+            "multiview",
+            8,
+            control_variate=False,
+            emitter_control_variate=False,
+            film_strata=strata,
+        )
         mean = 0.5 * (on.mean(axis=0) + off.mean(axis=0)).mean(axis=-1)  # (K, H, W)
         # The light's inside: bright pixels whose 8 neighbours are bright too.
         bright = mean > 3.0
@@ -209,3 +216,86 @@ def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
         f"corrected - plain: off by {np.abs(z_right).max():.1f} sigma"
     )
     assert np.abs(z_same).max() > 4.5, f"same-half beta passed ({np.abs(z_same).max():.1f} sigma)"
+
+
+def test_emitter_bins_are_the_bins_wholly_inside_a_light():
+    """beta = Le in the bins whose four corners see the light, 0 in the ones the
+    light's edge crosses and outside: on the half-lit wall, per pixel column."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators.emitter_cv import emitter_bins
+
+    base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=16)
+    cameras = CameraArray([base])
+    rows, beta = emitter_bins(_light_edge(), cameras, 4)
+    full = np.zeros((16 * 16, 4, 3), np.float32)
+    full[rows] = beta
+    lit = full.reshape(16, 16, 2, 2, 3)[..., 0]  # (y, x, by, bx)
+    # The wall covers world x < 0.013, about one half of the view, top to bottom.
+    cols = lit.transpose(0, 2, 1, 3).reshape(32, 32)  # (bin row, bin column)
+    assert np.all((cols == 0) | (cols == 1)), "beta is the wall's radiance or 0"
+    assert np.all(cols == cols[:1]), "every bin row alike: the edge is vertical"
+    lit_cols = cols[0] == 1
+    assert 12 <= lit_cols.sum() <= 16, f"about half the bin columns lit, got {lit_cols.sum()}"
+    # One contiguous run of lit bin columns, none straddling the edge.
+    assert np.count_nonzero(np.diff(lit_cols.astype(int))) == 1
+
+
+def test_emitter_control_variate_is_unbiased_and_a_data_dependent_beta_is_not():
+    """The correction -sum_i beta_i (C_i / n - e_i) has mean 0 per image column
+    on the half-lit wall (beta fixed before the render).  The same beta applied
+    only where the render's own weight sum fell short (a gate that looks at the
+    data) is biased: the check catches it."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators.emitter_cv import emitter_bins
+
+    base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=16)
+    observers = parse_rig("grid:3x3:0.05", base)
+    scene = _light_edge()
+    rows, beta = emitter_bins(scene, CameraArray(observers), 4)
+    right, gated = [], []
+    for r in range(4 * RUNS):
+        settings = RenderSettings(method="multiview", spp=2, seed=r, sampler="independent")
+        renderer = Renderer(scene, observers, settings.validate(), None, False, False)
+        renderer.run(False)
+        a, b = renderer.halves
+        n = a.spp + b.spp
+        c = (a._host_weights() + b._host_weights()) / n - a.bin_shares()
+        fixed = np.zeros((a.pixel_total, 3), np.float32)
+        fixed[rows] = -np.einsum("pic,pi->pc", beta, c[rows])
+        short = np.where(c[rows] < 0, c[rows], 0.0)
+        wrong = np.zeros_like(fixed)
+        wrong[rows] = -np.einsum("pic,pi->pc", beta, short)
+        # Mean over views and rows, per column (the light's edge runs down the middle).
+        for out, corr in ((right, fixed), (gated, wrong)):
+            per_view = np.stack(list(a.cameras.split_pixels(corr).values()))
+            out.append(per_view.mean(axis=(0, 1, 3)))
+    z_right = zscores(np.array(right), np.zeros(16), floor=1e-6)
+    z_gated = zscores(np.array(gated), np.zeros(16), floor=1e-6)
+    assert np.abs(z_right).max() < 4.5, f"fixed beta: off by {np.abs(z_right).max():.1f} sigma"
+    assert np.abs(z_gated).max() > 4.5, f"gated beta passed ({np.abs(z_gated).max():.1f} sigma)"
+    assert np.abs(np.array(right)).max() > 1e-4, "the correction does something"
+
+
+def test_emitter_control_variate_removes_the_count_noise_on_the_light():
+    """The default static multi-view render (one film sequence, no halves'
+    control variate) with and without the emitter control variate: inside
+    the light it removes most of the variance, and elsewhere it does nothing."""
+    observers = _rig("grid:3x3:0.05", 64)
+    on, _ = _renders(observers, "multiview", 8)
+    off, _ = _renders(observers, "multiview", 8, emitter_control_variate=False)
+    mean = 0.5 * (on.mean(axis=0) + off.mean(axis=0)).mean(axis=-1)
+    bright = mean > 3.0
+    inner = bright.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            inner &= np.roll(np.roll(bright, dy, axis=1), dx, axis=2)
+    assert inner.sum() >= 20
+    var_on = on.var(axis=0, ddof=1).mean(axis=-1)
+    var_off = off.var(axis=0, ddof=1).mean(axis=-1)
+    print(f"inside the light: variance {var_off[inner].mean():.3g} -> {var_on[inner].mean():.3g}")
+    assert var_off[inner].mean() > 10 * var_on[inner].mean()
+    dark = ~bright
+    for d in (-1, 1):
+        dark &= ~np.roll(bright, d, axis=1) & ~np.roll(bright, d, axis=2)
+    # The same samples (the same seeds) up to the order of the film's atomic adds.
+    np.testing.assert_allclose(on[:, dark], off[:, dark], rtol=1e-5, atol=1e-7)

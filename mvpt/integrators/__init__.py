@@ -21,6 +21,7 @@ from ..job import RenderSettings
 from ..observers import Observer
 from ..sharing.shift import Members
 from . import independent, multiview
+from .emitter_cv import emitter_bins
 from .pathcore import PathSettings
 from .timing import (
     coincidence_groups,
@@ -495,10 +496,20 @@ class Renderer:
         dr.sync_thread()
 
     # -- results ----------------------------------------------------------------
+    def fixed_beta(self):
+        """The emitter control variate's beta where the halves' one is off and
+        the weight sums vary (mvpt.integrators.emitter_cv); static scenes only
+        (a moving light has no one Le per bin)."""
+        s = self.settings
+        varying = s.method == "multiview" or self.cameras.any_tent
+        if self.control_variate or self.motion or not varying or not s.emitter_control_variate:
+            return None
+        return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
+
     def finish(self) -> tuple[dict, dict]:
         stats = self.stats
         images, stats["control_variate"], stats["_weight_sums"] = combine_halves(
-            *self.halves, control_variate=self.control_variate
+            *self.halves, self.control_variate, self.fixed_beta()
         )
         stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
         if self.bound is not None:
