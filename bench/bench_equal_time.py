@@ -615,27 +615,31 @@ def run_bias(args: argparse.Namespace, log) -> dict:
 
     # The approximate weights with the paper's roulette (p_jac * p_mat): without a
     # roulette the teaching code's "selected" sum is the unbiased one.  First
-    # without the weight-sum control variate, which undoes much of a weight's
-    # bias (the weights' own bias is the figure), then with it (what it leaves).
-    def approximate(control_variate: bool) -> list[tuple]:
-        tag = ", control variate" if control_variate else ""
+    # with neither control variate (each undoes part of a weight's bias: the
+    # weights' own bias is the figure), then with the halves' one (what it leaves).
+    # A case's third entry: "none", "halves" (weight-sum control variate) or
+    # "default" (a static render's: the emitter control variate).
+    def approximate(cv: str) -> list[tuple]:
+        tag = ", control variate" if cv == "halves" else ""
         return [
-            ("multiview", {"weights": w, "jacobian_selection": True}, control_variate,
+            ("multiview", {"weights": w, "jacobian_selection": True}, cv,
              f"multiview weights={w}, p_jac on{tag}")
             for w in BIAS_WEIGHTS[:2]
         ]  # fmt: skip
 
-    cases = [("independent", {}, True, "independent (noise floor)"), *approximate(False)]
-    cases += [("multiview", {"jacobian_selection": True}, False, "multiview unbiased, p_jac on")]
-    cases += [("multiview", {}, False, "multiview default (unbiased, no control variate)")]
-    cases += [("multiview", {}, True, "multiview unbiased, control variate")]
-    cases += approximate(True)
+    cases = [("independent", {}, "default", "independent (noise floor)"), *approximate("none")]
+    cases += [("multiview", {"jacobian_selection": True}, "none", "multiview unbiased, p_jac on")]
+    cases += [("multiview", {}, "none", "multiview unbiased, no control variate")]
+    cases += [("multiview", {}, "default", "multiview default (unbiased, emitter control variate)")]
+    cases += [("multiview", {}, "halves", "multiview unbiased, control variate")]
+    cases += approximate("halves")
     for method, options, control_variate, label in cases:
         common = {
             "spp": spp,
             "max_depth": args.max_depth,
             "multiview": options,
-            "control_variate": control_variate,
+            "control_variate": control_variate == "halves",
+            "emitter_control_variate": control_variate == "default",
         }
         render(scene, observers, method=method, seed=WARMUP_SEED, **{**common, "spp": 4})
         r = render(scene, observers, method=method, seed=1, **common)

@@ -303,6 +303,7 @@ def combine_halves(
             image /= np.float32(n)
         if fixed_beta is not None and n > 0:
             rows, beta = fixed_beta
+            assert beta.shape[1] == a.bins, "fixed beta for another bin layout"
             c = a._host_weights()[rows] + b._host_weights()[rows]
             c = c / np.float32(n) - a.bin_shares()[rows]
             image[rows] -= np.einsum("pic,pi->pc", beta, c)

@@ -196,7 +196,9 @@ def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
     scene = _light_edge()
     right, same_half = [], []
     for r in range(4 * RUNS):
-        settings = RenderSettings(method="multiview", spp=2, seed=r, sampler="independent")
+        settings = RenderSettings(
+            method="multiview", spp=2, seed=r, sampler="independent", control_variate=True
+        )
         renderer = Renderer(scene, observers, settings.validate(), None, False, False)
         renderer.run(False)
         a, b = renderer.halves
@@ -245,19 +247,17 @@ def test_emitter_control_variate_is_unbiased_and_a_data_dependent_beta_is_not():
     on the half-lit wall (beta fixed before the render).  The same beta applied
     only where the render's own weight sum fell short (a gate that looks at the
     data) is biased: the check catches it."""
-    from mvpt.camera import CameraArray
-    from mvpt.integrators.emitter_cv import emitter_bins
-
     base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=16)
     observers = parse_rig("grid:3x3:0.05", base)
     scene = _light_edge()
-    rows, beta = emitter_bins(scene, CameraArray(observers), 4)
     right, gated = [], []
     for r in range(4 * RUNS):
         settings = RenderSettings(method="multiview", spp=2, seed=r, sampler="independent")
         renderer = Renderer(scene, observers, settings.validate(), None, False, False)
         renderer.run(False)
         a, b = renderer.halves
+        rows, beta = renderer.fixed_beta()  # the renderer's own: one bin per pixel here
+        assert beta.shape[1] == a.bins
         n = a.spp + b.spp
         c = (a._host_weights() + b._host_weights()) / n - a.bin_shares()
         fixed = np.zeros((a.pixel_total, 3), np.float32)

@@ -156,6 +156,13 @@ class Renderer:
     def set_motion(self, bound) -> None:
         self.bound = bound
         self.motion = needs_time(self.observers, bound is not None)
+        s = self.settings
+        #: The control variate: as asked, or by default where the two half
+        #: films are independent anyway (adaptive: its error estimate; motion:
+        #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
+        self.control_variate = (
+            s.control_variate if s.control_variate is not None else self.adaptive or self.motion
+        )
         self.make_films()
         if self.motion:
             self.traced_pixels_per_step = traced_pixels_per_step(
@@ -173,13 +180,16 @@ class Renderer:
         error estimate, and each one's radiance is the other's control variate.
         Sub-pixel bins where samples are shifted between different cameras
         (the multi-view method, but for the frames of one still camera, which
-        are merged): their splats land anywhere in a pixel.  The independent
+        are merged) and the control variate is on: their splats land anywhere
+        in a pixel.  Without it, one bin: splats into a 4x smaller film
+        (grid:3x3:0.05, 256x256, 24 spp: splat stage 2.1 -> 1.4 s of 14 s; the
+        emitter control variate then works per pixel, the same MSE).  The independent
         method's box weight sums are exact per pixel and its splats stay as
         cheap as they were (the bins cost it 9 % against Mitsuba's path, 9
         views at 256x256); merged frames get one sample per pixel and step, at
         points stratified over the pass (frames:8:24:2, 128x128, 12 s, 3
         repetitions: MSE 1.2e-4 with one bin, 1.4e-4 with four)."""
-        shifted = self.settings.method == "multiview"
+        shifted = self.settings.method == "multiview" and self.control_variate
         if shifted and self.motion and self.groups is not None:
             shifted = len(set(self.groups.tolist())) > 1
         if self.halves is None or self.films_binned != shifted:
@@ -200,12 +210,6 @@ class Renderer:
         #: Time mode: the spp of the coming passes (grows after two, see run).
         self.time_pass_spp = self.spp_pass
         varying = s.method == "multiview" or (self.cameras.any_tent and not self.motion)
-        #: The control variate: as asked, or by default where the two half
-        #: films are independent anyway (adaptive: its error estimate; motion:
-        #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
-        self.control_variate = (
-            s.control_variate if s.control_variate is not None else self.adaptive or self.motion
-        )
         #: Independent halves for the control variate and the adaptive error
         #: estimate; otherwise one film sequence spans all the passes.
         self.independent_halves = self.adaptive or (self.control_variate and varying)
