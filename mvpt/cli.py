@@ -318,9 +318,9 @@ def render(
             "--emitter-cv/--no-emitter-cv",
             help="Where --control-variate is off: correct the pixels inside a light seen"
             " directly by how far their sample weights fell from their expectation, times"
-            " the light's radiance, found by rays through the sub-pixel bins' corners"
-            " traced before the render (unbiased; default on).  It removes the noise in"
-            " how many shared samples land inside a light (multiview, tent filter).",
+            " the light's radiance, found by one ray through each pixel corner (fixed by"
+            " the scene and the cameras, so unbiased; default on).  It removes the noise"
+            " in how many shared samples land inside a light (multiview).",
         ),
     ] = None,
     film_strata: Annotated[
