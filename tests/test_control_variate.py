@@ -299,3 +299,17 @@ def test_emitter_control_variate_removes_the_count_noise_on_the_light():
         dark &= ~np.roll(bright, d, axis=1) & ~np.roll(bright, d, axis=2)
     # The same samples (the same seeds) up to the order of the film's atomic adds.
     np.testing.assert_allclose(on[:, dark], off[:, dark], rtol=1e-5, atol=1e-7)
+
+
+def test_emitter_bins_in_bands_match_one_wavefront(monkeypatch):
+    """Large films trace the corner rays in bands of rows: the same beta."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators import emitter_cv
+
+    base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=12)
+    cameras = CameraArray([base])
+    rows, beta = emitter_cv.emitter_bins(_light_edge(), cameras, 4)
+    monkeypatch.setattr(emitter_cv, "MAX_LANES", 70)  # two rows of 33 corners a band
+    rows_b, beta_b = emitter_cv.emitter_bins(_light_edge(), cameras, 4)
+    np.testing.assert_array_equal(rows, rows_b)
+    np.testing.assert_array_equal(beta, beta_b)

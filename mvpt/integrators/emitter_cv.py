@@ -34,6 +34,33 @@ from ..camera import CameraArray
 
 #: Corners whose Le differs by less than this (relative) count as one light.
 SAME_RADIANCE = 1e-4
+#: Rays per wavefront (bounds memory on very large films).
+MAX_LANES = 1 << 20
+
+
+def corner_radiance(
+    scene: mi.Scene, cameras: CameraArray, k: int, nx: int, ny: int, side: int
+) -> np.ndarray:
+    """Le (ny + 1, nx + 1, 3) seen through the bin corners of observer k (0 where
+    the ray hits no emitter), traced in bands of at most MAX_LANES rays."""
+    le = np.zeros((ny + 1, nx + 1, 3), np.float32)
+    rows = max(1, MAX_LANES // (nx + 1))
+    for y0 in range(0, ny + 1, rows):
+        y1 = min(ny + 1, y0 + rows)
+        gy, gx = np.meshgrid(
+            np.arange(y0, y1, dtype=np.float32) / side,
+            np.arange(nx + 1, dtype=np.float32) / side,
+            indexing="ij",
+        )
+        film = mi.Point2f(gx.ravel(), gy.ravel())
+        ray = cameras.sample_ray(dr.full(mi.UInt32, k, gx.size), film, mi.Point2f(0.5, 0.5))
+        si = scene.ray_intersect(ray)
+        emitter = si.emitter(scene)
+        on = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer comparison)
+        band = np.array(emitter.eval(si, on), dtype=np.float32).T  # (3, n) -> (n, 3)
+        band[~np.array(on, dtype=bool)] = 0.0
+        le[y0:y1] = band.reshape(y1 - y0, nx + 1, 3)
+    return le
 
 
 def emitter_bins(
@@ -50,21 +77,7 @@ def emitter_bins(
         if obs.pixel_filter != "box":
             continue
         nx, ny = obs.width * side, obs.height * side
-        gy, gx = np.meshgrid(
-            np.arange(ny + 1, dtype=np.float32) / side,
-            np.arange(nx + 1, dtype=np.float32) / side,
-            indexing="ij",
-        )
-        n = gx.size
-        ray = cameras.sample_ray(
-            dr.full(mi.UInt32, k, n), mi.Point2f(gx.ravel(), gy.ravel()), mi.Point2f(0.5, 0.5)
-        )
-        si = scene.ray_intersect(ray)
-        emitter = si.emitter(scene)
-        on = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer comparison)
-        le = np.array(emitter.eval(si, on), dtype=np.float32).T  # (3, n) -> (n, 3)
-        le[~np.array(on, dtype=bool)] = 0.0
-        le = le.reshape(ny + 1, nx + 1, 3)
+        le = corner_radiance(scene, cameras, k, nx, ny, side)
         corners = [le[:-1, :-1], le[:-1, 1:], le[1:, :-1], le[1:, 1:]]
         lum = corners[0].sum(-1)
         inside = lum > 0
