@@ -53,7 +53,8 @@ def corner_radiance(
             indexing="ij",
         )
         film = mi.Point2f(gx.ravel(), gy.ravel())
-        ray = cameras.sample_ray(dr.full(mi.UInt32, k, gx.size), film, mi.Point2f(0.5, 0.5))
+        observer = dr.opaque(mi.UInt32, k, gx.size)  # not a literal: one kernel for all views
+        ray = cameras.sample_ray(observer, film, mi.Point2f(0.5, 0.5))
         si = scene.ray_intersect(ray)
         emitter = si.emitter(scene)
         on = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer comparison)
