@@ -332,9 +332,9 @@ def render(
             " --sampler stratifies within one pass; time-budget and multi-view renders run"
             " many): 'shared' (default) gives all the pixels of a view one randomly shifted"
             " Sobol pattern (one per half-render with --control-variate), so that the"
-            " samples another view shifts into"
-            " a pixel are a whole, shifted copy of that pattern; 'per-pixel' shifts it per"
-            " pixel (errors uncorrelated between pixels); 'off' leaves it to the sampler.",
+            " samples another view shifts into a pixel are a whole, shifted copy of that"
+            " pattern; 'per-pixel' shifts it per pixel (errors uncorrelated between"
+            " pixels); 'off' leaves it to the sampler.",
         ),
     ] = None,
     share: Annotated[

@@ -276,7 +276,7 @@ def combine_halves(
     count noise) and the term cancels the noise in how many samples landed
     there.  Needs both halves.
 
-    Without it, ``fixed_beta`` = (rows, beta), a beta fixed before the render
+    Without it, ``fixed_beta`` = (rows, beta), a beta fixed by the scene and the cameras
     for some pixels (mvpt.integrators.emitter_cv: the emitted radiance inside
     a light), corrects the plain image the same way with both halves' weight
     sums: image -= sum_i beta_i (C_i / n - e_i), unbiased as E[C_i / n] = e_i.
@@ -301,13 +301,13 @@ def combine_halves(
         image += b.pixel_sums()
         if n > 0:
             image /= np.float32(n)
+        weights = [(h, h._host_weights()) for h in (a, b) if h.spp > 0]  # C per bin
         if fixed_beta is not None and n > 0:
             rows, beta = fixed_beta
             assert beta.shape[1] == a.bins, "fixed beta for another bin layout"
-            c = a._host_weights()[rows] + b._host_weights()[rows]
-            c = c / np.float32(n) - a.bin_shares()[rows]
+            c = sum(w[rows] for _, w in weights) / np.float32(n) - a.bin_shares()[rows]
             image[rows] -= np.einsum("pic,pi->pc", beta, c)
-        pixel_sums = [(h.pixel_weights(), h.spp) for h in (a, b) if h.spp > 0]
+        pixel_sums = [(_sum_bins(w) / h._divisor(), h.spp) for h, w in weights]
     # Pixel weight sums C / n (about 1) and their spread.
     dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
     weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else np.zeros(a.pixel_total)

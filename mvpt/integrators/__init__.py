@@ -209,11 +209,13 @@ class Renderer:
         self.pass_samplers: dict[int, mi.Sampler] = {self.spp_pass: self.sampler}
         #: Time mode: the spp of the coming passes (grows after two, see run).
         self.time_pass_spp = self.spp_pass
-        varying = s.method == "multiview" or (self.cameras.any_tent and not self.motion)
+        #: Whether pixels' weight sums vary (the control variates have work):
+        #: shifted samples, or the tent filter's splats in a static scene.
+        self.weights_vary = s.method == "multiview" or (self.cameras.any_tent and not self.motion)
         #: Independent halves for the control variate and the adaptive error
         #: estimate; otherwise one film sequence spans all the passes.
-        self.independent_halves = self.adaptive or (self.control_variate and varying)
-        if self.timed or self.adaptive or not (self.control_variate and varying) or s.spp < 2:
+        self.independent_halves = self.adaptive or (self.control_variate and self.weights_vary)
+        if self.timed or self.adaptive or not self.independent_halves or s.spp < 2:
             self.plan = None
             return
         half = largest_exact_count(s.sampler, s.spp // 2)
@@ -231,8 +233,12 @@ class Renderer:
         4-spp passes (cornell-box grid:3x3:0.05, 128x128)."""
         fit = int(self.settings.time / PASSES_PER_BUDGET / max(seconds_per_spp, 1e-9))
         fit = min(fit, MAX_PASS_SPP)
-        name = "independent" if self.motion else self.settings.sampler
-        self.time_pass_spp = max(self.spp_pass, largest_exact_count(name, fit))
+        self.time_pass_spp = max(self.spp_pass, self.exact_time_pass(fit))
+
+    def exact_time_pass(self, limit: int) -> int:
+        """The largest time-mode pass spp <= limit that the pass's sampler
+        stratifies exactly (motion passes use the independent sampler)."""
+        return largest_exact_count("independent" if self.motion else self.settings.sampler, limit)
 
     def fit_time_pass(self, spp: int, seconds_left: float, seconds_per_spp: float) -> int:
         """Time mode: the next pass's spp, cut to what fits in the time left (at
@@ -245,7 +251,7 @@ class Renderer:
             return spp
         if fit < 1:
             return 0
-        return largest_exact_count("independent" if self.motion else self.settings.sampler, fit)
+        return self.exact_time_pass(fit)
 
     def pass_spp(self, pass_index: int) -> int:
         if self.plan is not None:
@@ -290,10 +296,10 @@ class Renderer:
                 pass_index += 1
                 self.stats["passes"] = pass_index
                 last_pass = time.perf_counter() - t_pass
-                if self.timed and not self.adaptive and pass_index == 2:
-                    self.grow_time_passes(last_pass / spp)
-                elapsed = time.perf_counter() - t0
                 seconds_per_spp = last_pass / spp
+                if self.timed and not self.adaptive and pass_index == 2:
+                    self.grow_time_passes(seconds_per_spp)
+                elapsed = time.perf_counter() - t0
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
                     t_err = time.perf_counter()
@@ -504,9 +510,8 @@ class Renderer:
         """The emitter control variate's beta where the halves' one is off and
         the weight sums vary (mvpt.integrators.emitter_cv); static scenes only
         (a moving light has no one Le per bin)."""
-        s = self.settings
-        varying = s.method == "multiview" or self.cameras.any_tent
-        if self.control_variate or self.motion or not varying or not s.emitter_control_variate:
+        off = self.control_variate or not self.settings.emitter_control_variate
+        if off or self.motion or not self.weights_vary:
             return None
         return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
 

@@ -89,7 +89,7 @@ def emitter_bins(
         beta = np.where(inside[..., None], 0.25 * sum(corners), 0.0).astype(np.float32)
         # (y, by, x, bx, 3) -> (pixel, bin = side * by + bx, 3), as Film.sub_bin numbers them.
         beta = beta.reshape(obs.height, side, obs.width, side, 3).transpose(0, 2, 1, 3, 4)
-        beta = beta.reshape(obs.width * obs.height, bins, 3)
+        beta = beta.reshape(obs.pixel_count, bins, 3)
         local = np.flatnonzero(inside.reshape(obs.height, side, obs.width, side).any(axis=(1, 3)))
         rows.append(int(offset) + local)
         betas.append(beta[local])

@@ -121,7 +121,7 @@ class FilmStrata:
     """Where the film points of a mapped pass (motion step, adaptive pass) lie
     on their sequences (:func:`stratified_offsets`)."""
 
-    seed: int  # the sequence seed (per half film)
+    seed: int  # the sequence seed (of the render, or of the half film)
     stream: mi.UInt32  # the sequence of each observer, (K,)
     first: mi.UInt32  # index of the first sample of this pass: (K,) or per global pixel
     first_by_pixel: bool  # which of the two ``first`` is
