@@ -4,15 +4,20 @@ For each config (scene x rig) both methods render the same observers for the
 same wall-clock budget (``RenderSettings(time=SECONDS)``), both with the
 ``multijitter`` sampler (the independent method's best sampler; the
 multi-view method's prefixes are stratified the same way).  Each method first
-renders one untimed warm-up pass (it includes JIT compilation); then the timed
-renders alternate in order (the order flips per config and per repetition).
-Both methods use the same seeds (repetition ``r`` has seed ``r``).  In time
-mode a render runs two passes of 4 spp, then passes as large as fit in 1/12
-of the budget (a stratified sampler stratifies within a pass only), the last
-one cut to the time left.  Both use the defaults for a static scene: film
-points on one Sobol sequence over the whole render, one pattern per view, no
-weight-sum control variate (it needs two independent half films, and two
-sequences of n / 2 cover a light's border worse than one of n).
+renders one untimed warm-up pass (it includes JIT compilation); then the two
+timed renders of a repetition run in turn, one pass of each at a time
+(``mvpt.integrators.render_interleaved``), each counting only its own time
+against its budget, so that both see the same machine load (rendered one
+after the other, the independent method reached 724 spp on stereo in one
+run and 996 in another).  The method that starts flips per config and per
+repetition.  Both methods use the same seeds (repetition ``r`` has seed
+``r``).  In time mode a render runs two passes of 4 spp, then passes as large
+as fit in 1/12 of the budget at the speed measured so far (a stratified
+sampler stratifies within a pass only), the last one cut to the time left.
+Both use the defaults for a static scene: film points on one Sobol sequence
+over the whole render, one pattern per view, no weight-sum control variate
+(it needs two independent half films, and two sequences of n / 2 cover a
+light's border worse than one of n).
 
 Reference: a long independent render (multijitter) in TWO halves with
 different seeds, cached in ``bench/cache/`` as ``.npz`` keyed by a hash of
@@ -261,6 +266,26 @@ def render(scene, observers, log_name: str | None = None, **settings) -> dict:
     return {"images": stack, "stats": stats, "seconds": seconds, "spp": _spp(stats)}
 
 
+def render_in_turn(scene, observers, methods, **settings) -> list[dict]:
+    """Each method's render as :func:`render` gives it, the methods rendered in
+    turn one pass at a time (``render_interleaved``): each gets its own
+    budget under the same machine load; ``seconds`` is its own time."""
+    from mvpt.integrators import render_interleaved
+    from mvpt.job import RenderSettings
+
+    jobs = [
+        RenderSettings(sampler=SAMPLER, quiet=True, method=m, **settings).validate()
+        for m in methods
+    ]
+    results = []
+    for images, stats in render_interleaved(scene, observers, jobs):
+        stack = np.stack([images[o.name] for o in observers])
+        results.append(
+            {"images": stack, "stats": stats, "seconds": stats["seconds"], "spp": _spp(stats)}
+        )
+    return results
+
+
 def _spp(stats: dict) -> float:
     return float(max(stats["spp"].values())) if stats.get("spp") else 0.0
 
@@ -430,8 +455,8 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
     runs: dict[str, list[dict]] = {m: [] for m in METHODS}
     for rep in range(args.repeats):
         order = METHODS if (index + rep) % 2 == 0 else METHODS[::-1]
-        for method in order:
-            r = render(scene, observers, method=method, time=args.seconds, seed=rep, **common)
+        timed_runs = render_in_turn(scene, observers, order, time=args.seconds, seed=rep, **common)
+        for method, r in zip(order, timed_runs, strict=True):
             runs[method].append(r)
             log(f"  rep {rep} {method:11s} {r['seconds']:6.2f} s, {r['spp']:.0f} spp")
             if r["seconds"] > 1.25 * args.seconds + 5:
@@ -715,8 +740,9 @@ def render_markdown(data: dict) -> str:
             f"Each method renders every view of a config at {et['resolution']}x{et['resolution']} "
             f"for {et['seconds']:g} s (`RenderSettings(time=...)`, sampler {SAMPLER}, max depth "
             f"{et['max_depth']}, {et['repeats']} repetition(s), after one untimed warm-up pass "
-            "each). Metrics per view against a two-half independent reference, averaged over "
-            "views; *corrected* = the reference's own variance removed "
+            "each; the two methods of a repetition render in turn, one pass at a time, each "
+            "counting only its own time). Metrics per view against a two-half independent "
+            "reference, averaged over views; *corrected* = the reference's own variance removed "
             "(`mean((x-ref)^2) - mean((h1-h2)^2)/4`). Ratio = independent / multi-view "
             "(> 1: multi-view better; with MSE ~ 1/time it is the time-to-equal-quality "
             "speed-up). Targets apply to the corrected linear MSE ratio.\n\n"

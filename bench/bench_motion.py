@@ -13,7 +13,10 @@ render the same observers for the same wall time (``RenderSettings(time=S)``,
 ``--seconds``, default 12 s) with the ``independent`` sampler (motion passes
 use it anyway for all but the film points, which are stratified over each
 pass's time steps), after one untimed warm-up each (it includes JIT
-compilation).  The order of the timed renders flips per fraction.  Every
+compilation).  The timed renders of a repetition run in turn, one pass of
+each at a time (``mvpt.integrators.render_interleaved``), each counting only
+its own time, so that all see the same machine load; which one starts flips
+per fraction and repetition.  Every
 ``render_job`` gets the scene's animation.  At the fractions of
 ``--shifted-at`` (default 2) a third render, ``multiview-shifted``, turns off
 the merging of coincident frames (``merge_coincident = false``: every frame
@@ -138,6 +141,23 @@ def render(builtin, scene, observers, **settings) -> dict:
     return {"images": stack, "stats": stats, "seconds": seconds, "spp": spp}
 
 
+def render_in_turn(builtin, scene, observers, jobs: list[dict]) -> list[dict]:
+    """The jobs' renders as :func:`render` gives them, rendered in turn one pass
+    at a time (``render_interleaved``): each gets its own budget under the
+    same machine load; ``seconds`` is its own time."""
+    from mvpt.integrators import render_interleaved
+    from mvpt.job import RenderSettings
+
+    settings = [RenderSettings(sampler=SAMPLER, quiet=True, **j).validate() for j in jobs]
+    results = []
+    animation = builtin.animation()
+    for images, stats in render_interleaved(scene, observers, settings, animation=animation):
+        stack = np.stack([images[o.name] for o in observers])
+        spp = float(np.mean(list(stats["spp"].values()))) if stats.get("spp") else 0.0
+        results.append({"images": stack, "stats": stats, "seconds": stats["seconds"], "spp": spp})
+    return results
+
+
 def reference_key(shutter: float, resolution: int, spp: int, max_depth: int) -> dict:
     import mvpt
 
@@ -188,11 +208,10 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
     reps: dict[str, list[dict]] = {m: [] for m in names}
     for rep in range(args.repeats):
         order = names if (index + rep) % 2 == 0 else names[::-1]
-        for name in order:
-            r = render(
-                builtin, scene, observers, time=args.seconds, seed=index + 1000 * rep,
-                **settings(name),
-            )  # fmt: skip
+        jobs = [
+            {"time": args.seconds, "seed": index + 1000 * rep, **settings(name)} for name in order
+        ]
+        for name, r in zip(order, render_in_turn(builtin, scene, observers, jobs), strict=True):
             reps[name].append(r)
             log(f"  rep {rep} {name:17s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
     runs = {m: reps[m][0] for m in names}  # statistics from the first repetition

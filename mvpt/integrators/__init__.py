@@ -8,6 +8,7 @@ is reached.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 import drjit as dr
 import mitsuba as mi
@@ -102,6 +103,54 @@ def render_job(
     return renderer.finish()
 
 
+def render_interleaved(
+    scene: mi.Scene, observers: list[Observer], settings: list[RenderSettings], animation=None
+) -> list[tuple[dict, dict]]:
+    """Render several jobs of one scene and rig in turn, one pass of each at a
+    time, until every one has finished; returns (images, stats) per job.
+
+    For comparisons at equal time on a machine whose speed drifts: every job
+    runs under the same load, and each counts only its own time against its
+    budget (:meth:`Renderer.passes`).  ``stats["seconds"]`` is that time, with
+    the finishing (image formation) included.  (Rendered one after the other,
+    the independent method reached 724 spp on cornell-box stereo:0.065 in 60 s
+    in one run and 996 in another, an hour apart.)
+    """
+    # One binding for all: each pass poses the geometry at its own step times.
+    # (With a second live binding of the same scene, the second job's images
+    # differed from the same job rendered alone.)
+    bound = animation.bind(scene) if animation is not None and not animation.is_static else None
+    try:
+        renderers = []
+        for s in settings:
+            renderer = Renderer(scene, observers, s, None, False, False)
+            renderer.set_motion(bound)
+            renderers.append(renderer)
+        running = [r.passes() for r in renderers]
+        geometry_seconds = [0.0] * len(renderers)
+        while any(p is not None for p in running):
+            for i, p in enumerate(running):
+                if p is None:
+                    continue
+                before = bound.seconds_spent() if bound is not None else 0.0
+                if next(p, None) is None:
+                    running[i] = None
+                if bound is not None:
+                    geometry_seconds[i] += bound.seconds_spent() - before
+        results = []
+        for r, geometry in zip(renderers, geometry_seconds, strict=True):
+            t0 = time.perf_counter()
+            images, stats = r.finish()
+            stats["seconds"] = r.seconds + time.perf_counter() - t0
+            if bound is not None:
+                stats["seconds_setting_geometry"] = geometry
+            results.append((images, stats))
+    finally:
+        if bound is not None:
+            bound.restore()
+    return results
+
+
 class Renderer:
     """Passes of native samples over all observers, with either method."""
 
@@ -117,6 +166,8 @@ class Renderer:
         self.path = path or PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
         self.broken_density, self.broken_time = broken_density, broken_time
         self.stats: dict = {"passes": 0}
+        #: Seconds spent rendering passes so far (what a time budget counts).
+        self.seconds = 0.0
         self.timed = settings.time is not None
         self.adaptive = settings.adaptive
         spp = TIME_MODE_PASS_SPP if (self.timed or self.adaptive) else settings.spp
@@ -226,14 +277,15 @@ class Renderer:
         self.passes_wanted = len(plan)
 
     def grow_time_passes(self, seconds_per_spp: float) -> None:
-        """Time mode: after two passes of TIME_MODE_PASS_SPP, make each pass as
-        large as fits in 1 / PASSES_PER_BUDGET of the budget (at least the same).
+        """Time mode: after two passes of TIME_MODE_PASS_SPP, make the coming
+        passes as large as fit in 1 / PASSES_PER_BUDGET of the budget at the
+        speed measured so far (re-fitted after every pass; they never shrink).
         Stratified samplers stratify within a pass: 16-spp passes of multijitter
         gave 2.5x (independent) and 3x (multi-view) less variance per sample than
         4-spp passes (cornell-box grid:3x3:0.05, 128x128)."""
         fit = int(self.settings.time / PASSES_PER_BUDGET / max(seconds_per_spp, 1e-9))
         fit = min(fit, MAX_PASS_SPP)
-        self.time_pass_spp = max(self.spp_pass, self.exact_time_pass(fit))
+        self.time_pass_spp = max(self.time_pass_spp, self.exact_time_pass(fit))
 
     def exact_time_pass(self, limit: int) -> int:
         """The largest time-mode pass spp <= limit that the pass's sampler
@@ -276,11 +328,26 @@ class Renderer:
 
     # -- the pass loop ----------------------------------------------------------
     def run(self, progress: bool) -> None:
+        for _ in self.passes(progress):
+            pass
+
+    def passes(self, progress: bool = False) -> Iterator[int]:
+        """Render pass after pass; yields the number of passes done after each.
+
+        The time budget counts only the time spent in here (``self.seconds``),
+        not the time between a yield and the next resumption, so that
+        renderers driven in turn, pass by pass (:func:`render_interleaved`),
+        each get their whole budget under the same machine load.
+        """
         from ..api import _progress
 
         settings = self.settings
-        t0 = time.perf_counter()
         budget = settings.time or 0.0
+        resumed = time.perf_counter()
+
+        def elapsed() -> float:
+            return self.seconds + time.perf_counter() - resumed
+
         with _progress(progress, 0, "render") as bar:
             task = None
             if bar is not None:
@@ -289,17 +356,18 @@ class Renderer:
             pass_index = 0
             spp = self.pass_spp(0)
             pass_spps = self.stats["pass_spp"] = []
+            pass_seconds = []
             while True:
                 t_pass = time.perf_counter()
                 self.render_pass(pass_index, spp)
                 pass_spps.append(spp)
+                pass_seconds.append(time.perf_counter() - t_pass)
                 pass_index += 1
                 self.stats["passes"] = pass_index
-                last_pass = time.perf_counter() - t_pass
-                seconds_per_spp = last_pass / spp
-                if self.timed and not self.adaptive and pass_index == 2:
+                last_pass = pass_seconds[-1]
+                seconds_per_spp = self.seconds_per_spp(pass_spps, pass_seconds)
+                if self.timed and not self.adaptive and pass_index >= 2:
                     self.grow_time_passes(seconds_per_spp)
-                elapsed = time.perf_counter() - t0
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
                     t_err = time.perf_counter()
@@ -309,17 +377,20 @@ class Renderer:
                 if bar is not None:
                     spp_now = self.sample_map.total.sum() / self.cameras.pixel_total
                     text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
-                    done = min(elapsed, budget) if self.timed else pass_index
+                    done = min(elapsed(), budget) if self.timed else pass_index
                     bar.update(task, completed=done, description=text)
+                self.seconds += time.perf_counter() - resumed
+                yield pass_index
+                resumed = time.perf_counter()
                 if self.timed and not self.adaptive:
                     spp = self.fit_time_pass(
-                        self.pass_spp(pass_index), budget - elapsed, seconds_per_spp
+                        self.pass_spp(pass_index), budget - elapsed(), seconds_per_spp
                     )
                     if spp == 0:
                         break
                     continue
                 if self.timed:
-                    if elapsed + last_pass > budget:
+                    if elapsed() + last_pass > budget:
                         break
                 elif pass_index >= self.passes_wanted:
                     break
@@ -327,6 +398,17 @@ class Renderer:
                     if error <= settings.target_error:
                         break
                 spp = self.pass_spp(pass_index)
+        self.seconds += time.perf_counter() - resumed
+
+    @staticmethod
+    def seconds_per_spp(pass_spps: list[int], pass_seconds: list[float]) -> float:
+        """Time mode's speed estimate: the seconds per spp of all passes but the
+        first (it compiles the kernels), or of the first alone.  (The second
+        pass's time alone sized every later pass: identical 4-spp motion passes
+        took 0.5 to 1.7 s, and after a slow one a render kept 4-spp passes with
+        their fixed cost: 112 spp in one render, 73 in the next.)"""
+        first = 1 if len(pass_spps) > 1 else 0
+        return sum(pass_seconds[first:]) / sum(pass_spps[first:])
 
     def relative_error(self) -> np.ndarray:
         a, b = self.halves

@@ -1,0 +1,106 @@
+"""Renders driven in turn, one pass at a time (``render_interleaved``), and the
+time accounting that makes them fair: a renderer counts only the time it ran."""
+
+import time
+from dataclasses import replace
+
+import mitsuba as mi
+import numpy as np
+
+from mvpt.integrators import Renderer, render_interleaved, render_job
+from mvpt.job import RenderSettings
+from mvpt.scene.builtin import get_builtin
+
+
+def _setup(width=24, height=16):
+    builtin = get_builtin("cornell-box")
+    scene = mi.load_dict(builtin.build())
+    observers = [
+        replace(builtin.camera, name="a", width=width, height=height),
+        replace(builtin.camera, name="b", origin=(0.1, 0, 3.9), width=width, height=height),
+    ]
+    return scene, observers
+
+
+def test_interleaved_spp_renders_equal_the_renders_alone():
+    """Interleaving changes no sample: spp-mode renders of both methods, in
+    turn with a timed one, equal the renders made alone (up to the order of
+    the atomic adds of the splats; one sample of 8 changed moves its pixel
+    far more than rtol 1e-5)."""
+    scene, observers = _setup()
+    jobs = [
+        RenderSettings(method="multiview", spp=8, seed=3),
+        RenderSettings(method="independent", time=0.3, seed=5),
+        RenderSettings(method="independent", spp=6, seed=4),
+    ]
+    results = render_interleaved(scene, observers, jobs)
+    for job, (images, stats) in zip(jobs, results, strict=True):
+        if job.time is not None:  # its passes came between the others'
+            assert stats["passes"] >= 1 and stats["seconds"] > 0
+            continue
+        alone, alone_stats = render_job(scene, observers, job)
+        assert stats["spp"] == alone_stats["spp"]
+        for o in observers:
+            np.testing.assert_allclose(images[o.name], alone[o.name], rtol=1e-5, atol=1e-7)
+
+
+def test_time_budget_counts_only_the_renderers_own_time():
+    """A renderer paused between passes does not count the pause: with a
+    0.5 s budget and a 0.3 s pause after every pass, it still renders about
+    0.5 s of passes (before, the wall clock would have stopped it after one
+    or two); ``render_interleaved`` gives each job its own budget."""
+    scene, observers = _setup()
+    settings = RenderSettings(method="independent", time=0.5, sampler="independent")
+    render_job(scene, observers, replace(settings, time=1e-6))  # compile first
+    renderer = Renderer(scene, observers, settings, None, False, False)
+    t0 = time.perf_counter()
+    paused = 0.0
+    for _ in renderer.passes():
+        time.sleep(0.3)
+        paused += 0.3
+    wall = time.perf_counter() - t0
+    assert renderer.stats["passes"] >= 3
+    assert 0.4 < renderer.seconds < 0.75
+    assert abs(wall - paused - renderer.seconds) < 0.1
+
+    jobs = [replace(settings, time=0.4), replace(settings, method="multiview", time=0.4)]
+    t0 = time.perf_counter()
+    results = render_interleaved(scene, observers, jobs)
+    wall = time.perf_counter() - t0
+    seconds = [stats["seconds"] for _, stats in results]
+    assert all(0.3 < s < 0.7 for s in seconds), seconds
+    assert sum(seconds) <= wall + 0.05
+
+
+def test_time_mode_speed_leaves_out_the_first_pass():
+    """The pass-size estimate is the seconds per spp of the passes after the
+    first (which compiles), over all of them, not the latest pass alone."""
+    assert Renderer.seconds_per_spp([4], [2.0]) == 0.5
+    assert Renderer.seconds_per_spp([4, 4, 8], [9.0, 1.0, 1.4]) == 2.4 / 12
+
+
+def test_interleaved_motion_renders_equal_the_renders_alone():
+    """Each job of an animated scene poses the geometry at its own step times
+    (one binding each): in turn they give what they give alone, and the
+    scene is put back as loaded."""
+    from mvpt.observers import parse_rig
+
+    builtin = get_builtin("cornell-moving-cubes")
+    scene = mi.load_dict(builtin.build())
+    base = replace(builtin.camera, width=16, height=16)
+    observers = parse_rig("frames:3:3:2", base)
+    before = np.array(mi.traverse(scene)[_first_mesh_positions(scene)])
+    jobs = [
+        RenderSettings(method="multiview", spp=4, seed=1, sampler="independent"),
+        RenderSettings(method="independent", spp=4, seed=2, sampler="independent"),
+    ]
+    results = render_interleaved(scene, observers, jobs, animation=builtin.animation())
+    assert np.array_equal(np.array(mi.traverse(scene)[_first_mesh_positions(scene)]), before)
+    for job, (images, _) in zip(jobs, results, strict=True):
+        alone, _ = render_job(scene, observers, job, animation=builtin.animation())
+        for o in observers:
+            np.testing.assert_allclose(images[o.name], alone[o.name], rtol=1e-5, atol=1e-7)
+
+
+def _first_mesh_positions(scene) -> str:
+    return next(k for k in mi.traverse(scene).keys() if k.endswith("vertex_positions"))
