@@ -357,7 +357,8 @@ def render(
         bool | None,
         typer.Option(
             "--material-selection/--no-material-selection",
-            help="multiview: roulette on the BSDF lobe overlap, paper eqs. 15-17 (default on).",
+            help="multiview: roulette on the BSDF lobe overlap, paper eqs. 15-17 (default off:"
+            " the mixture bounce already bounds each view's BSDF weight; measured better off).",
         ),
     ] = None,
     share_emitters: Annotated[

@@ -73,7 +73,11 @@ class MultiviewSettings:
     #: Jacobian roulette is not needed against fireflies; it only adds roulette
     #: noise and an O(M^2) denominator (docs/derivations.md, "Selection").
     jacobian_selection: bool = False
-    material_selection: bool = True
+    #: Off by default too: the mixture bounce bounds each member's BSDF weight
+    #: by n_sel f_k / pdf_k, and on cornell-glossy grid:3x3:0.05 sharing every
+    #: glossy vertex won at equal time in all 5 paired runs (the O(M^2) roulette
+    #: of glossy lanes costs spp; docs/derivations.md, "Selection").
+    material_selection: bool = False
     share_emitters: bool = True
     weights: str = "unbiased"
     #: Motion passes: observers equal but for their shutter (the frames of a

@@ -138,21 +138,20 @@ def test_one_observer_rig():
 def test_jacobian_selection_on():
     """The paper's roulette on p_jac * p_mat: the O(M^2) denominator loop on every lane.
 
-    (The default, p_sel = p_mat only, runs that loop on the glossy lanes alone:
-    test_unbiased on cornell-glossy covers it.)
+    (The default, p_sel = 1, shares with every visible candidate: test_unbiased.)
     """
     _assert_unbiased(
-        "cornell-glossy", _rig("cornell-glossy", "grid:3x3:0.05"), jacobian_selection=True
+        "cornell-glossy",
+        _rig("cornell-glossy", "grid:3x3:0.05"),
+        jacobian_selection=True,
+        material_selection=True,
     )
 
 
-def test_selection_switched_off():
-    """Every visible candidate shares (p_sel = 1): still unbiased."""
+def test_material_selection_on():
+    """The roulette on p_mat alone: the O(M^2) denominator loop on the glossy lanes."""
     _assert_unbiased(
-        "cornell-glossy",
-        _rig("cornell-glossy", "stereo:0.065"),
-        jacobian_selection=False,
-        material_selection=False,
+        "cornell-glossy", _rig("cornell-glossy", "stereo:0.065"), material_selection=True
     )
 
 
@@ -204,3 +203,18 @@ def test_observers_of_different_resolutions_and_fovs():
         ),
     )
     _assert_unbiased("cornell-glossy", observers)
+
+
+def test_view_free_lobes_equal_their_full_evaluation(monkeypatch):
+    """Diffuse members are evaluated once per prefix (mvpt.integrators.multiview,
+    step 5); evaluating every member's lobe instead gives the same image."""
+    import mvpt.sharing.materials as materials
+
+    observers = list(_rig("cornell-glossy", "grid:3x3:0.05"))
+    settings = RenderSettings(method="multiview", spp=4, seed=5, sampler="multijitter")
+    images, _ = render_job(_scene("cornell-glossy"), observers, settings)
+    monkeypatch.setattr(materials, "_VIEW_FREE_PLUGINS", set())
+    full, _ = render_job(_scene("cornell-glossy"), observers, settings)
+    for o in observers:
+        np.testing.assert_allclose(images[o.name], full[o.name], rtol=1e-4, atol=1e-6)
+        assert images[o.name].mean() > 0

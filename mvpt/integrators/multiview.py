@@ -207,18 +207,26 @@ def render_chunk(
     wo_light = si.to_local(ds.d)
     dr.eval(bs, ds, em_weight, active_em, member)
 
-    # Members' lobes at the two shared directions (pair lanes).
-    bsdf_k = sh.si.bsdf()
-    wo_k = dr.gather(mi.Vector3f, bs.wo, p)
-    f_bounce, pdf_bounce = bsdf_k.eval_pdf(ctx, sh.si, wo_k, on)
-    em_on = on & dr.gather(mi.Bool, active_em, p)
-    f_light, pdf_light = bsdf_k.eval_pdf(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on)
-    sum_bounce, sum_light = pairs.member_sums(
-        dr.select(on, pdf_bounce, 0.0), dr.select(em_on, pdf_light, 0.0)
+    # Members' lobes at the two shared directions.  A lobe that depends on the
+    # view direction only through cos(theta_i) > 0 (diffuse) is evaluated once
+    # per prefix, with wi = n: f_k(w) = f_n(w) [cos theta_i,k > 0]; the others
+    # once per member.  The mixture pdfs are summed over the members in one
+    # loop on P lanes, and the members' values are left to the splat's kernel:
+    # no pair-lane array is stored here.  (Storing f and pdf of both directions
+    # per pair lane took 1.4 of 10 s on grid:5x5:0.05 at 256x256, 4 spp; without
+    # them the suffix stage is 20 % shorter against the visibility stage, the
+    # splat 8 % longer: about 4 % in all, the images equal to 1e-6.)
+    view_free = materials.view_free(si, shareable)
+    si_n = mi.SurfaceInteraction3f(si)
+    si_n.wi = mi.Vector3f(0.0, 0.0, 1.0)
+    f_n_bounce, pdf_n_bounce = bsdf.eval_pdf(ctx, si_n, bs.wo, view_free)
+    f_n_light, pdf_n_light = bsdf.eval_pdf(ctx, si_n, wo_light, view_free & active_em)
+    sum_bounce, sum_light = mixture_sums(
+        pairs, si, wi, on, active_em, view_free, bs.wo, wo_light, pdf_n_bounce, pdf_n_light
     )
     p_mix = sum_bounce / mi.Float(n_sel)
     p_mix_light = sum_light / mi.Float(n_sel)
-    dr.eval(f_bounce, f_light, p_mix, p_mix_light)
+    dr.eval(f_n_bounce, f_n_light, p_mix, p_mix_light)
 
     # The suffix: shareable prefixes continue from y along the mixture sample,
     # the others are ordinary paths from their camera ray.
@@ -243,6 +251,21 @@ def render_chunk(
     # 6. Splat --------------------------------------------------------------
     native_density = samples.density * film.coverage(samples.observer, samples.film)
     splat(film, step, samples.observer, samples.film, L_i, 1.0 / native_density, ~shareable)
+    # Members' BSDF values (f cos) at the two shared directions (see step 5).
+    em_on = on & dr.gather(mi.Bool, active_em, p)
+    free_k = dr.gather(mi.Bool, view_free, p)
+    front_k = free_k & (mi.Frame3f.cos_theta(wi) > 0)
+    bsdf_k = sh.si.bsdf()
+    f_bounce = dr.select(
+        free_k,
+        dr.gather(mi.Spectrum, f_n_bounce, p, front_k & on),
+        bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, bs.wo, p), on & ~free_k),
+    )
+    f_light = dr.select(
+        free_k,
+        dr.gather(mi.Spectrum, f_n_light, p, front_k & em_on),
+        bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on & ~free_k),
+    )
     # Emission of y towards k (only where y is on an emitter: one shape lookup per prefix).
     emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
     Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
@@ -273,3 +296,30 @@ def render_chunk(
     if step is not None:
         outside = outside_shutter(step, samples.observer, ~shareable)
         _add(stats, "shared_outside_shutter", outside + outside_shutter(step, k, on))
+
+
+@dr.syntax
+def mixture_sums(pairs, si, wi, on, active_em, view_free, wo, wo_light, pdf_n, pdf_n_light):
+    """Per prefix, sum over its members k that receive it (``on``) of k's BSDF
+    sampling pdf at the bounce ``wo`` and at the light sample ``wo_light``
+    (paper eq. 18 times n_sel): one symbolic loop over the member slots on P
+    lanes.  View-free lobes (``view_free``) add the prefix's own pdf, with wi
+    = n, where cos(theta_i,k) > 0; the others evaluate k's lobe."""
+    ctx = mi.BSDFContext()
+    bsdf = si.bsdf()
+    p = dr.arange(mi.UInt32, pairs.P)
+    sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
+    i = mi.UInt32(0)
+    while dr.hint(i < pairs.M, label="mvpt mixture pdfs"):
+        e = pairs.index(p, i)
+        on_e = dr.gather(mi.Bool, on, e)
+        si_k = mi.SurfaceInteraction3f(si)
+        si_k.wi = dr.gather(mi.Vector3f, wi, e, on_e)
+        front = view_free & (mi.Frame3f.cos_theta(si_k.wi) > 0)
+        own = on_e & ~view_free
+        pdf = dr.select(front, pdf_n, bsdf.pdf(ctx, si_k, wo, own))
+        pdf_light = dr.select(front, pdf_n_light, bsdf.pdf(ctx, si_k, wo_light, own & active_em))
+        sum_bounce += dr.select(on_e, pdf, 0.0)
+        sum_light += dr.select(on_e & active_em, pdf_light, 0.0)
+        i += 1
+    return sum_bounce, sum_light

@@ -37,6 +37,10 @@ _DIFFUSE_PLUGINS = {"SmoothDiffuse"}
 _TWOSIDED = {"TwoSidedBRDF", "TwoSided"}
 _PRINCIPLED = {"Principled", "PrincipledThin"}
 _BLEND = {"BlendBSDF"}
+#: BSDFs whose value and pdf depend on the view direction wi only through the
+#: sign of cos(theta_i): Mitsuba's diffuse is R(uv) / pi cos(theta_o) (pdf
+#: cos(theta_o) / pi) where cos(theta_i) > 0 and cos(theta_o) > 0, else 0.
+_VIEW_FREE_PLUGINS = {"SmoothDiffuse"}
 
 
 def plugin_name(bsdf: mi.BSDF) -> str:
@@ -106,11 +110,16 @@ class MaterialTable:
                 stacklevel=2,
             )
         size = max(entries, default=0) + 1
-        modes, alphas = [NONE] * size, [-1.0] * size
+        modes, alphas, view_free = [NONE] * size, [-1.0] * size, [False] * size
         for rid, (mode, alpha) in entries.items():
             modes[rid], alphas[rid] = mode, alpha
+        for shape in scene.shapes():
+            bsdf = shape.bsdf()
+            if bsdf is not None and plugin_name(bsdf) in _VIEW_FREE_PLUGINS:
+                view_free[int(dr.reinterpret_array(mi.UInt32, mi.BSDFPtr(bsdf))[0])] = True
         self.mode = mi.UInt32(modes)
         self.alpha = mi.Float(alphas)
+        self._view_free = mi.Bool(view_free)
         self.entries = entries
         #: Whether any surface has a glossy lobe (else p_mat = 1 everywhere).
         self.has_glossy = any(mode >= GLOSSY for mode, _ in entries.values())
@@ -130,3 +139,11 @@ class MaterialTable:
         # A glossy lobe with alpha 0 would be a mirror: do not share it.
         mode = dr.select((mode >= GLOSSY) & ~(alpha > 0), NONE, mode)
         return mode, alpha
+
+    def view_free(self, si: mi.SurfaceInteraction3f, active) -> mi.Bool:
+        """Whether the BSDF at each lane depends on wi only through cos(theta_i) > 0
+        (:data:`_VIEW_FREE_PLUGINS`): the members of a shared vertex then need no
+        evaluation of their own (see mvpt.integrators.multiview, step 5)."""
+        rid = dr.reinterpret_array(mi.UInt32, si.bsdf())
+        active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._view_free))
+        return dr.gather(mi.Bool, self._view_free, rid, active)
