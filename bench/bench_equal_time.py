@@ -12,7 +12,7 @@ after the other, the independent method reached 724 spp on stereo in one
 run and 996 in another).  The method that starts flips per config and per
 repetition.  Both methods use the same seeds (repetition ``r`` has seed
 ``r``).  In time mode a render runs two passes of 4 spp, then passes as large
-as fit in 1/12 of the budget at the speed measured so far (a stratified
+as fit in 1/4 of the budget at the speed measured so far (a stratified
 sampler stratifies within a pass only), the last one cut to the time left.
 Both use the defaults for a static scene: film points on one Sobol sequence
 over the whole render, one pattern per view, no weight-sum control variate

@@ -80,7 +80,7 @@ def test_time_budget_renders_whole_passes():
     obs = replace(builtin.camera, width=32, height=32)
     settings = RenderSettings(time=1.0, sampler="independent")
     images, stats = render_job(scene, [obs], settings)
-    # Two passes of 4 spp, then passes as large as fit in 1/12 of the budget,
+    # Two passes of 4 spp, then passes as large as fit in 1/4 of the budget,
     # the last one cut to the time left.
     passes = stats["pass_spp"]
     assert len(passes) == stats["passes"] >= 2 and passes[0] == 4 and 1 <= passes[1] <= 4

@@ -45,8 +45,14 @@ from .wavefront import (
 
 #: Samples per pixel of one pass in time-budget mode (the first two passes;
 #: then as many as fit in 1 / PASSES_PER_BUDGET of the budget, up to MAX_PASS_SPP).
+#: Mitsuba's samplers stratify a pixel's samples within a pass only, and each
+#: pass has a fixed cost: at 256x256, 60 s, one render each in turn, 1/4 against
+#: 1/12 of the budget gave the independent method 945 spp instead of 726 and
+#: 1.52x less MSE on cornell-box stereo:0.065, the multi-view method 1.38x less
+#: on grid:3x3:0.05 (and 1.09x on stereo; independent on 3x3: 0.88x, a slow
+#: pass there left it 10 % fewer spp).
 TIME_MODE_PASS_SPP = 4
-PASSES_PER_BUDGET = 12
+PASSES_PER_BUDGET = 4
 MAX_PASS_SPP = 256
 #: Motion time steps: each traced pixel takes s native samples at the step's
 #: time, s the smallest count that gives a step MIN_STEP_LANES lanes on average
