@@ -8,7 +8,9 @@
   ``np.array(img)`` inside the timed region forces Dr.Jit's asynchronous
   kernels to finish.
 * :func:`render_ours`: our methods through :func:`mvpt.integrators.render_job`
-  (it returns NumPy images, so it has finished when it returns).
+  (it returns NumPy images, so it has finished when it returns);
+  :func:`render_ours_in_turn`: several of them at equal time, in turn, a pass
+  of each at a time (:func:`mvpt.integrators.render_interleaved`).
 
 Both stop like ``render_job`` does: before a pass that would overrun the budget.
 """
@@ -120,6 +122,43 @@ class MitsubaPath:
         return Run("path", images, seconds_used, spp_used, stats)
 
 
+def _settings(base: RenderSettings, method, seconds, spp, seed, adaptive) -> RenderSettings:
+    changes = {"method": method, "time": seconds, "seed": seed, "quiet": True}
+    if spp is not None:
+        changes["spp"] = spp
+    if adaptive:
+        changes["adaptive"] = True
+    return replace(base, multiview=dict(base.multiview), **changes).validate()
+
+
+def _run(name: str, images: dict, stats: dict, seconds: float) -> Run:
+    spp_used = {k: float(v) for k, v in stats["spp"].items()}
+    return Run(
+        name, {k: np.asarray(v, np.float32) for k, v in images.items()}, seconds, spp_used, stats
+    )
+
+
+def render_ours_in_turn(
+    scene, observers: list[Observer], base: RenderSettings, names: list[str], seconds: float,
+    seed: int,
+) -> list[Run]:  # fmt: skip
+    """Our methods ``names`` ('independent', 'multiview', 'multiview-adaptive')
+    for ``seconds`` each, rendered in turn one pass at a time
+    (:func:`~mvpt.integrators.render_interleaved`): each gets its budget under
+    the same machine load, and ``Run.seconds`` is its own time."""
+    from ..integrators import render_interleaved
+
+    jobs = [
+        _settings(base, n.removesuffix("-adaptive"), seconds, None, seed, n.endswith("-adaptive"))
+        for n in names
+    ]
+    results = render_interleaved(scene, observers, jobs)
+    return [
+        _run(n, images, stats, stats["seconds"])
+        for n, (images, stats) in zip(names, results, strict=True)
+    ]
+
+
 def render_ours(
     scene,
     observers: list[Observer],
@@ -133,17 +172,8 @@ def render_ours(
     """Our ``method`` ('independent' or 'multiview') for ``seconds`` or ``spp``."""
     from ..integrators import render_job
 
-    changes = {"method": method, "time": seconds, "seed": seed, "quiet": True}
-    if spp is not None:
-        changes["spp"] = spp
-    if adaptive:
-        changes["adaptive"] = True
-    settings = replace(base, multiview=dict(base.multiview), **changes).validate()
+    settings = _settings(base, method, seconds, spp, seed, adaptive)
     t0 = time.perf_counter()
     images, stats = render_job(scene, observers, settings)
     elapsed = time.perf_counter() - t0
-    name = f"{method}-adaptive" if adaptive else method
-    spp_used = {k: float(v) for k, v in stats["spp"].items()}
-    return Run(
-        name, {k: np.asarray(v, np.float32) for k, v in images.items()}, elapsed, spp_used, stats
-    )
+    return _run(f"{method}-adaptive" if adaptive else method, images, stats, elapsed)

@@ -6,7 +6,9 @@ which includes JIT compilation); get the reference (given, cached, or a long
 independent render of ``reference_factor`` x S, or ``reference_spp``); a short
 trial of Mitsuba's samplers at the first budget keeps the better one; then each
 method renders at every budget (S/4, S/2, S, or only S), interleaved by
-budget; errors, speed-ups, plots, ``summary.json``/``.md`` and ``report.html``.
+budget, our methods in turn, a pass of each at a time (each counts its own
+time: the same machine load for all); errors, speed-ups, plots,
+``summary.json``/``.md`` and ``report.html``.
 """
 
 from __future__ import annotations
@@ -19,7 +21,14 @@ from .. import backend
 from ..errors import MvptError
 from ..job import Job
 from . import metrics, reference
-from .methods import MITSUBA_SAMPLERS, MitsubaPath, Run, has_adaptive, render_ours
+from .methods import (
+    MITSUBA_SAMPLERS,
+    MitsubaPath,
+    Run,
+    has_adaptive,
+    render_ours,
+    render_ours_in_turn,
+)
 
 LABELS = {
     "path": "Mitsuba path",
@@ -177,10 +186,9 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
             e = _evaluate(r, ref, observers)
         runs["path"].append(r)
         evals["path"].append(e)
-        for name in ours:
-            r = run_ours(name, b, settings.seed + j)
-            runs[name].append(r)
-            evals[name].append(_evaluate(r, ref, observers))
+        for r in render_ours_in_turn(scene, observers, settings, ours, b, settings.seed + j):
+            runs[r.method].append(r)
+            evals[r.method].append(_evaluate(r, ref, observers))
         log(f"compare: budget {b:.3g} s done")
 
     from .summary import build, write
