@@ -156,25 +156,23 @@ def _progress(enabled: bool, total: float, description: str):
     )
 
 
-def render(job: Job, progress: bool | None = None) -> RenderResult:
-    """Render ``job`` with its method; returns images (linear RGB) and stats."""
+def _load(job: Job):
+    """(settings, Mitsuba variant, loaded scene, animation, observers) of a job."""
     settings = job.settings.validate()
     variant = backend.set_backend(settings.backend)
-    from .integrators import render_job
     from .scene.loader import load_scene
 
     loaded = load_scene(job.scene, job.params)
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
     observers = resolve_observers(job, loaded.cameras, animation)
-    show = (not settings.quiet) if progress is None else progress
-    t_start = time.perf_counter()
-    images, stats = render_job(
-        loaded.scene, observers, settings, progress=show, animation=animation
-    )
+    return settings, variant, loaded, animation, observers
+
+
+def _result(settings, variant, loaded, observers, images, stats, seconds) -> RenderResult:
+    """The RenderResult of one finished render: images and the stats of stats.json."""
     maps = stats.pop("_maps", None)
     stats.pop("_weight_sums", None)  # per-pixel arrays, for tests
-    seconds = time.perf_counter() - t_start
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     stats = {
         "method": settings.method,
@@ -194,6 +192,20 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
 
 
+def render(job: Job, progress: bool | None = None) -> RenderResult:
+    """Render ``job`` with its method; returns images (linear RGB) and stats."""
+    from .integrators import render_job
+
+    settings, variant, loaded, animation, observers = _load(job)
+    show = (not settings.quiet) if progress is None else progress
+    t_start = time.perf_counter()
+    images, stats = render_job(
+        loaded.scene, observers, settings, progress=show, animation=animation
+    )
+    seconds = time.perf_counter() - t_start
+    return _result(settings, variant, loaded, observers, images, stats, seconds)
+
+
 def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:
     """Render ``job`` for ``seconds`` as two independent halves (seeds s and s + 1).
 
@@ -201,13 +213,37 @@ def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderRes
     per-pixel variance of that mean is E[(h1 - h2)^2] / 4, so
     ``stats["rmse_estimate"]`` (per view) measures the error without a reference.
     """
-    halves = []
-    for i in range(2):
-        half = replace(
-            job, settings=replace(job.settings, time=seconds / 2, seed=job.settings.seed + i)
-        )
-        halves.append(render(half, progress=progress))
-    a, b = halves
+    return render_halves_in_turn([job], seconds, progress)[0]
+
+
+def render_halves_in_turn(
+    jobs: list[Job], seconds: float, progress: bool = False
+) -> list[RenderResult]:
+    """:func:`render_halves` of jobs that differ only in their settings (the
+    scene, rig and observers of the first), all halves rendered in turn, a
+    pass of each at a time (:func:`mvpt.integrators.render_interleaved`):
+    every job gets its ``seconds`` under the same machine load."""
+    from .integrators import render_interleaved
+
+    _, variant, loaded, animation, observers = _load(jobs[0])
+    halves = [
+        replace(job.settings, time=seconds / 2, seed=job.settings.seed + i).validate()
+        for job in jobs
+        for i in range(2)
+    ]
+    done = render_interleaved(loaded.scene, observers, halves, animation, progress)
+    results = []
+    for j in range(len(jobs)):
+        a, b = (
+            _result(halves[2 * j + i], variant, loaded, observers, *done[2 * j + i],
+                    done[2 * j + i][1]["seconds"])
+            for i in range(2)
+        )  # fmt: skip
+        results.append(_combine_halves(a, b))
+    return results
+
+
+def _combine_halves(a: RenderResult, b: RenderResult) -> RenderResult:
     images = {n: 0.5 * (a.images[n] + b.images[n]) for n in a.images}
     rmse = {n: float(np.sqrt(np.mean((a.images[n] - b.images[n]) ** 2) / 4.0)) for n in a.images}
 
@@ -238,18 +274,17 @@ def render_demo(
     """The built-in demo: ``cornell-box`` seen by a 3x3 camera grid at 256x256.
 
     Renders the multi-view method and, for the same wall time, the independent
-    method; writes the multi-view views plus ``comparison.png`` (the centre view,
-    independent | multi-view) and ``comparison.md`` / ``comparison.json`` (RMSE per
-    view, estimated from two independent halves of each render).
+    method (in turn, a pass of each at a time: the same machine load); writes
+    the multi-view views plus ``comparison.png`` (the centre view, independent |
+    multi-view) and ``comparison.md`` / ``comparison.json`` (RMSE per view,
+    estimated from two independent halves of each render).
     """
     from .io import to_srgb8, write_stats
 
     job = Job(scene="cornell-box", rig="grid:3x3:0.05", resolution=(256, 256))
     job.settings.method = "multiview"
-    multiview = render_halves(job, seconds, progress)
-    independent = render_halves(
-        replace(job, settings=replace(job.settings, method="independent")), seconds, progress
-    )
+    independent_job = replace(job, settings=replace(job.settings, method="independent"))
+    multiview, independent = render_halves_in_turn([job, independent_job], seconds, progress)
     multiview.save(out_dir)
     out = Path(out_dir)
     rows = []

@@ -104,3 +104,25 @@ def test_interleaved_motion_renders_equal_the_renders_alone():
 
 def _first_mesh_positions(scene) -> str:
     return next(k for k in mi.traverse(scene).keys() if k.endswith("vertex_positions"))
+
+
+def test_halves_in_turn_are_two_seeds_each():
+    """The demo's comparison: each job as two half renders (seeds s, s + 1),
+    all four in turn; the image is their mean, the RMSE estimate their
+    difference, the spp and seconds their sums."""
+    from mvpt.api import render_halves_in_turn
+    from mvpt.job import Job
+
+    job = Job(scene="cornell-box", rig="stereo:0.065", resolution=(16, 16))
+    job.settings.quiet = True
+    job.settings.method = "multiview"
+    other = replace(job, settings=replace(job.settings, method="independent"))
+    multiview, independent = render_halves_in_turn([job, other], 0.6)
+    for result, method in ((multiview, "multiview"), (independent, "independent")):
+        a, b = result.stats["halves"]
+        assert a["method"] == b["method"] == method and (a["seed"], b["seed"]) == (0, 1)
+        assert 0.2 < a["seconds"] < 0.6 and 0.2 < b["seconds"] < 0.6
+        for o in result.observers:
+            assert result.stats["spp"][o.name] == a["spp"][o.name] + b["spp"][o.name]
+            assert result.stats["rmse_estimate"][o.name] > 0
+            assert np.isfinite(result.images[o.name]).all()

@@ -110,7 +110,11 @@ def render_job(
 
 
 def render_interleaved(
-    scene: mi.Scene, observers: list[Observer], settings: list[RenderSettings], animation=None
+    scene: mi.Scene,
+    observers: list[Observer],
+    settings: list[RenderSettings],
+    animation=None,
+    progress: bool = False,
 ) -> list[tuple[dict, dict]]:
     """Render several jobs of one scene and rig in turn, one pass of each at a
     time, until every one has finished; returns (images, stats) per job.
@@ -120,8 +124,11 @@ def render_interleaved(
     budget (:meth:`Renderer.passes`).  ``stats["seconds"]`` is that time, with
     the finishing (image formation) included.  (Rendered one after the other,
     the independent method reached 724 spp on cornell-box stereo:0.065 in 60 s
-    in one run and 996 in another, an hour apart.)
+    in one run and 996 in another, an hour apart.)  ``progress``: one bar for
+    all the jobs (of their summed budgets where all are timed).
     """
+    from ..api import _progress
+
     # One binding for all: each pass poses the geometry at its own step times.
     # (With a second live binding of the same scene, the second job's images
     # differed from the same job rendered alone.)
@@ -134,15 +141,25 @@ def render_interleaved(
             renderers.append(renderer)
         running = [r.passes() for r in renderers]
         geometry_seconds = [0.0] * len(renderers)
-        while any(p is not None for p in running):
-            for i, p in enumerate(running):
-                if p is None:
-                    continue
-                before = bound.seconds_spent() if bound is not None else 0.0
-                if next(p, None) is None:
-                    running[i] = None
-                if bound is not None:
-                    geometry_seconds[i] += bound.seconds_spent() - before
+        timed = all(s.time is not None for s in settings)
+        with _progress(progress, 0, "render") as bar:
+            task = None
+            if bar is not None:
+                total = sum(s.time for s in settings) if timed else None
+                task = bar.add_task(f"{len(settings)} renders in turn", total=total)
+            while any(p is not None for p in running):
+                for i, p in enumerate(running):
+                    if p is None:
+                        continue
+                    before = bound.seconds_spent() if bound is not None else 0.0
+                    if next(p, None) is None:
+                        running[i] = None
+                    if bound is not None:
+                        geometry_seconds[i] += bound.seconds_spent() - before
+                    if bar is not None:
+                        bar.update(task, completed=sum(r.seconds for r in renderers))
+            if bar is not None and timed:  # the last passes are cut to what is left
+                bar.update(task, completed=total)
         results = []
         for r, geometry in zip(renderers, geometry_seconds, strict=True):
             t0 = time.perf_counter()
