@@ -227,6 +227,20 @@ def test_coincident_frames_form_groups_with_one_open_leader_each():
         assert not (step.traced_host & ~step.open_host).any()
 
 
+def test_disjoint_shutters_give_each_frame_its_own_film_sequence():
+    """Film-point streams: per group where members' shutters overlap (one path
+    reaches several open frames), per observer where they never do (shutter
+    <= 1), as for the independent method."""
+    from mvpt.integrators.timing import coincidence_groups, film_streams
+
+    for shutter, merged in ((0.5, False), (1, False), (2, True)):
+        _, observers = _moving_cubes_frames(shutter=shutter, eyes=True)
+        groups = coincidence_groups(observers)
+        streams = film_streams(observers, groups)
+        assert list(streams) == (list(groups) if merged else list(range(len(observers))))
+    assert list(film_streams(observers, None)) == list(range(len(observers)))
+
+
 def test_stratified_film_offsets_are_uniform_and_cover_the_pixel_evenly():
     import drjit as dr
 

@@ -26,6 +26,7 @@ from .emitter_cv import emitter_bins
 from .pathcore import PathSettings
 from .timing import (
     coincidence_groups,
+    film_streams,
     needs_time,
     pass_times,
     steps_per_pass,
@@ -462,7 +463,7 @@ class Renderer:
             steps = [None]
         # Motion: each stream's film points count up over the pass's time steps
         # (stream: the observer, or its group of coincident observers).
-        streams = self.groups if self.groups is not None else np.arange(len(self.observers))
+        streams = film_streams(self.observers, self.groups)
         counters = np.zeros(len(self.observers), dtype=np.uint32)
         sequence_seed = self.film_sequence(pass_index)
         per_pixel = self.settings.film_strata != "shared" or self.motion

@@ -98,6 +98,26 @@ def coincidence_groups(observers: list[Observer]) -> np.ndarray:
     return groups
 
 
+def film_streams(observers: list[Observer], groups: np.ndarray | None) -> np.ndarray:
+    """(K,) the film-point sequence (stream) of each observer in motion passes:
+    its group of coincident observers where two members of a group can be
+    open at once (a path then reaches all the open members with one film
+    point), else its own.  Where no shutters of a group overlap, every time
+    has one open member, and a stream per group would hand each member pieces
+    of one sequence scattered over the others' samples (cornell-moving-cubes
+    frames:8:24:0.5, 128x128, 12 s, 2 renders: multi-view MSE 9.4e-5 with the
+    group's stream, 7.6e-5 with its own, independent 8.0e-5; at shutter 2 the
+    group's was better, 5.8e-5 against 7.0e-5)."""
+    own = np.arange(len(observers))
+    if groups is None:
+        return own
+    for g in np.unique(groups):
+        spans = sorted((observers[i].t0, observers[i].t1) for i in np.flatnonzero(groups == g))
+        if any(b[0] < a[1] for a, b in zip(spans, spans[1:], strict=False)):
+            return groups
+    return own
+
+
 def time_range(observers: list[Observer]) -> tuple[float, float]:
     return min(o.t0 for o in observers), max(o.t1 for o in observers)
 
