@@ -262,8 +262,7 @@ def render(scene, observers, log_name: str | None = None, **settings) -> dict:
 
     s = RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
     seconds, (images, stats) = timed(lambda: render_job(scene, observers, s))
-    stack = np.stack([images[o.name] for o in observers])
-    return {"images": stack, "stats": stats, "seconds": seconds, "spp": _spp(stats)}
+    return _entry(observers, images, stats, seconds)
 
 
 def render_in_turn(scene, observers, methods, **settings) -> list[dict]:
@@ -277,13 +276,16 @@ def render_in_turn(scene, observers, methods, **settings) -> list[dict]:
         RenderSettings(sampler=SAMPLER, quiet=True, method=m, **settings).validate()
         for m in methods
     ]
-    results = []
-    for images, stats in render_interleaved(scene, observers, jobs):
-        stack = np.stack([images[o.name] for o in observers])
-        results.append(
-            {"images": stack, "stats": stats, "seconds": stats["seconds"], "spp": _spp(stats)}
-        )
-    return results
+    return [
+        _entry(observers, images, stats, stats["seconds"])
+        for images, stats in render_interleaved(scene, observers, jobs)
+    ]
+
+
+def _entry(observers, images: dict, stats: dict, seconds: float) -> dict:
+    """A render as the benchmark keeps it: images (K, H, W, 3), stats, seconds, spp."""
+    stack = np.stack([images[o.name] for o in observers])
+    return {"images": stack, "stats": stats, "seconds": seconds, "spp": _spp(stats)}
 
 
 def _spp(stats: dict) -> float:

@@ -136,9 +136,7 @@ def render(builtin, scene, observers, **settings) -> dict:
     seconds, (images, stats) = timed(
         lambda: render_job(scene, observers, s, animation=builtin.animation())
     )
-    stack = np.stack([images[o.name] for o in observers])
-    spp = float(np.mean(list(stats["spp"].values()))) if stats.get("spp") else 0.0
-    return {"images": stack, "stats": stats, "seconds": seconds, "spp": spp}
+    return _entry(observers, images, stats, seconds)
 
 
 def render_in_turn(builtin, scene, observers, jobs: list[dict]) -> list[dict]:
@@ -149,13 +147,16 @@ def render_in_turn(builtin, scene, observers, jobs: list[dict]) -> list[dict]:
     from mvpt.job import RenderSettings
 
     settings = [RenderSettings(sampler=SAMPLER, quiet=True, **j).validate() for j in jobs]
-    results = []
-    animation = builtin.animation()
-    for images, stats in render_interleaved(scene, observers, settings, animation=animation):
-        stack = np.stack([images[o.name] for o in observers])
-        spp = float(np.mean(list(stats["spp"].values()))) if stats.get("spp") else 0.0
-        results.append({"images": stack, "stats": stats, "seconds": stats["seconds"], "spp": spp})
-    return results
+    done = render_interleaved(scene, observers, settings, animation=builtin.animation())
+    return [_entry(observers, images, stats, stats["seconds"]) for images, stats in done]
+
+
+def _entry(observers, images: dict, stats: dict, seconds: float) -> dict:
+    """A render as the benchmark keeps it: images (K, H, W, 3), stats, seconds and
+    the mean spp over the frames."""
+    stack = np.stack([images[o.name] for o in observers])
+    spp = float(np.mean(list(stats["spp"].values()))) if stats.get("spp") else 0.0
+    return {"images": stack, "stats": stats, "seconds": seconds, "spp": spp}
 
 
 def reference_key(shutter: float, resolution: int, spp: int, max_depth: int) -> dict:

@@ -232,15 +232,11 @@ def render_halves_in_turn(
         for i in range(2)
     ]
     done = render_interleaved(loaded.scene, observers, halves, animation, progress)
-    results = []
-    for j in range(len(jobs)):
-        a, b = (
-            _result(halves[2 * j + i], variant, loaded, observers, *done[2 * j + i],
-                    done[2 * j + i][1]["seconds"])
-            for i in range(2)
-        )  # fmt: skip
-        results.append(_combine_halves(a, b))
-    return results
+    each = [
+        _result(s, variant, loaded, observers, images, stats, stats["seconds"])
+        for s, (images, stats) in zip(halves, done, strict=True)
+    ]
+    return [_combine_halves(a, b) for a, b in zip(each[::2], each[1::2], strict=True)]
 
 
 def _combine_halves(a: RenderResult, b: RenderResult) -> RenderResult:

@@ -216,9 +216,11 @@ class Film:
         data = self._host_data()
         return data[:, 0, :] if self.bins == 1 else _sum_bins(data)
 
-    def pixel_weights(self) -> np.ndarray:
-        """C per pixel divided by n (about 1), float32, (pixels,)."""
-        return _sum_bins(self._host_weights()) / self._divisor()
+    def pixel_weights(self, host_weights: np.ndarray | None = None) -> np.ndarray:
+        """C per pixel divided by n (about 1), float32, (pixels,); from
+        ``host_weights`` (:meth:`_host_weights`) where the caller has that copy."""
+        w = self._host_weights() if host_weights is None else host_weights
+        return _sum_bins(w) / self._divisor()
 
     def bin_shares(self) -> np.ndarray:
         """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
@@ -307,7 +309,7 @@ def combine_halves(
             assert beta.shape[1] == a.bins, "fixed beta for another bin layout"
             c = sum(w[rows] for _, w in weights) / np.float32(n) - a.bin_shares()[rows]
             image[rows] -= np.einsum("pic,pi->pc", beta, c)
-        pixel_sums = [(_sum_bins(w) / h._divisor(), h.spp) for h, w in weights]
+        pixel_sums = [(h.pixel_weights(w), h.spp) for h, w in weights]
     # Pixel weight sums C / n (about 1) and their spread.
     dev = np.concatenate([c - 1.0 for c, _ in pixel_sums]) if pixel_sums else np.zeros(0)
     weight_sums = sum(c * m for c, m in pixel_sums) / n if pixel_sums else np.zeros(a.pixel_total)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 import drjit as dr
 import mitsuba as mi
@@ -100,14 +101,22 @@ def render_job(
     sharing with observers whose shutter is closed).
     """
     renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
-    bound = animation.bind(scene) if animation is not None and not animation.is_static else None
-    renderer.set_motion(bound)
-    try:
+    with _bound(animation, scene) as bound:
+        renderer.set_motion(bound)
         renderer.run(progress)
+    return renderer.finish()
+
+
+@contextmanager
+def _bound(animation, scene: mi.Scene):
+    """The animation bound to the scene (None where nothing moves), the scene
+    put back as loaded on leaving."""
+    bound = animation.bind(scene) if animation is not None and not animation.is_static else None
+    try:
+        yield bound
     finally:
         if bound is not None:
             bound.restore()
-    return renderer.finish()
 
 
 def render_interleaved(
@@ -133,8 +142,7 @@ def render_interleaved(
     # One binding for all: each pass poses the geometry at its own step times.
     # (With a second live binding of the same scene, the second job's images
     # differed from the same job rendered alone.)
-    bound = animation.bind(scene) if animation is not None and not animation.is_static else None
-    try:
+    with _bound(animation, scene) as bound:
         renderers = []
         for s in settings:
             renderer = Renderer(scene, observers, s, None, False, False)
@@ -169,9 +177,6 @@ def render_interleaved(
             if bound is not None:
                 stats["seconds_setting_geometry"] = geometry
             results.append((images, stats))
-    finally:
-        if bound is not None:
-            bound.restore()
     return results
 
 
@@ -215,6 +220,8 @@ class Renderer:
             self.all_members = Members.of(np.ones(len(observers), dtype=bool))
             # P prefixes expand to P * K pair lanes: bound those.
             self.max_lanes = max(self.spp_pass, settings.wavefront_size // len(observers))
+        #: Motion passes: each observer's film-point stream (timing.film_streams).
+        self.film_streams = film_streams(observers, self.groups)
         self.sample_map = SampleMap(self.cameras)
         self.errors: list[float] = []
         #: Wall time of the adaptive sampler itself (error estimates, maps).
@@ -463,7 +470,7 @@ class Renderer:
             steps = [None]
         # Motion: each stream's film points count up over the pass's time steps
         # (stream: the observer, or its group of coincident observers).
-        streams = film_streams(self.observers, self.groups)
+        streams = self.film_streams
         counters = np.zeros(len(self.observers), dtype=np.uint32)
         sequence_seed = self.film_sequence(pass_index)
         per_pixel = self.settings.film_strata != "shared" or self.motion

@@ -91,6 +91,7 @@ class MaterialTable:
 
     def __init__(self, scene: mi.Scene):
         entries: dict[int, tuple[int, float]] = {}
+        view_free_ids = set()
         unknown = set()
         for shape in scene.shapes():
             bsdf = shape.bsdf()
@@ -103,6 +104,8 @@ class MaterialTable:
             if mode == NONE and not (bsdf.flags() & mi.BSDFFlags.Delta) and name not in known:
                 unknown.add(name)
             entries[rid] = (mode, alpha)
+            if name in _VIEW_FREE_PLUGINS:
+                view_free_ids.add(rid)
         for name in sorted(unknown):
             warnings.warn(
                 f"BSDF plugin {name!r} is not known to mvpt's material selection; "
@@ -113,10 +116,7 @@ class MaterialTable:
         modes, alphas, view_free = [NONE] * size, [-1.0] * size, [False] * size
         for rid, (mode, alpha) in entries.items():
             modes[rid], alphas[rid] = mode, alpha
-        for shape in scene.shapes():
-            bsdf = shape.bsdf()
-            if bsdf is not None and plugin_name(bsdf) in _VIEW_FREE_PLUGINS:
-                view_free[int(dr.reinterpret_array(mi.UInt32, mi.BSDFPtr(bsdf))[0])] = True
+            view_free[rid] = rid in view_free_ids
         self.mode = mi.UInt32(modes)
         self.alpha = mi.Float(alphas)
         self._view_free = mi.Bool(view_free)
