@@ -316,7 +316,8 @@ def render(
         bool | None,
         typer.Option(
             "--emitter-cv/--no-emitter-cv",
-            help="Where --control-variate is off: correct the pixels inside a light seen"
+            help="Where --control-variate is off and --seen-emission is 0: correct the"
+            " pixels inside a light seen"
             " directly by how far their sample weights fell from their expectation, times"
             " the light's radiance, found by one ray through each pixel corner (fixed by"
             " the scene and the cameras, so unbiased; default on).  It removes the noise"
@@ -335,6 +336,19 @@ def render(
             " samples another view shifts into a pixel are a whole, shifted copy of that"
             " pattern; 'per-pixel' shifts it per pixel (errors uncorrelated between"
             " pixels); 'off' leaves it to the sampler.",
+        ),
+    ] = None,
+    seen_emission: Annotated[
+        float | None,
+        typer.Option(
+            "--seen-emission",
+            metavar="SHARE",
+            help="Estimate the emission seen directly (a camera ray's first hit) on its own,"
+            " with camera rays only, and the light reflected with the paths (unbiased):"
+            " SHARE of the render's time (with --time; with --spp, SHARE times the path"
+            " samples) goes to camera rays in the pixels that a light's edge may cross"
+            " (found by rays through the pixel corners), one per pass to the others."
+            "  Static scenes without --adaptive; 0 leaves it to the paths.  Default 0.03.",
         ),
     ] = None,
     share: Annotated[
@@ -425,6 +439,7 @@ def render(
             control_variate=control_variate,
             emitter_control_variate=emitter_control_variate,
             film_strata=film_strata,
+            seen_emission=seen_emission,
         )
         study = {
             "share": share,

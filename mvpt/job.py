@@ -23,6 +23,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     control_variate = false        # weight-sum control variate (default: motion, adaptive)
     emitter_control_variate = true # where that is off: beta = Le inside lights
     film_strata = "shared"         # film points over all passes: shared, per-pixel, off
+    seen_emission = 0.03           # emission seen directly on its own (0: by the paths)
 
     [render.multiview]             # free-form options of the multi-view method
 
@@ -140,6 +141,13 @@ class RenderSettings:
     #: the pixels of an observer ("shared"), one per pixel ("per-pixel"), or
     #: the sampler's ("off").  See FILM_STRATA.
     film_strata: str = "shared"
+    #: The emission seen directly (a camera ray's first hit) estimated on its
+    #: own with camera rays only (mvpt.integrators.seen_emission), in the
+    #: pixels that a light's edge may cross: this share of a pass's time in
+    #: time mode, of its path samples (as camera rays) in spp mode; 0: the
+    #: paths estimate it.  Static, non-adaptive renders only (elsewhere the
+    #: paths do it).
+    seen_emission: float = 0.03
     #: Multi-view options (issue 3): see mvpt.integrators.multiview.
     multiview: dict = field(default_factory=dict)
 
@@ -159,6 +167,11 @@ class RenderSettings:
             raise MvptError(
                 f"unknown film strata {self.film_strata!r}; use one of {', '.join(FILM_STRATA)}",
                 key="film_strata",
+            )
+        if not (isinstance(self.seen_emission, (int, float)) and self.seen_emission >= 0):
+            raise MvptError(
+                f"must be a share >= 0 (of the render's time), got {self.seen_emission!r}",
+                key="seen_emission",
             )
         if self.time is None and not (isinstance(self.spp, int) and self.spp >= 1):
             raise MvptError(f"must be a whole number >= 1, got {self.spp!r}", key="spp")
@@ -434,6 +447,7 @@ RENDER_KEYS = (
     "control_variate",
     "emitter_control_variate",
     "film_strata",
+    "seen_emission",
     "multiview",
 )
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
@@ -453,6 +467,7 @@ _RENDER_TYPES = {
     "control_variate": _as_bool,
     "emitter_control_variate": _as_bool,
     "film_strata": _as_str,
+    "seen_emission": _as_float,
     "multiview": _as_table,
 }
 

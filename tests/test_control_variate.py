@@ -43,7 +43,11 @@ def _rig(rig: str, res: int, pixel_filter: str = "box"):
 
 
 def _renders(observers, method, spp, **settings):
-    """RUNS renders: (images (R, K, H, W, 3), weight sums (R, K, H, W, 1))."""
+    """RUNS renders: (images (R, K, H, W, 3), weight sums (R, K, H, W, 1)).
+
+    The paths estimate the emission seen directly here (seen_emission 0, unless
+    asked): what the control variates correct is in their images then."""
+    settings.setdefault("seen_emission", 0.0)
     images, sums = [], []
     for r in range(RUNS):
         s = RenderSettings(method=method, spp=spp, seed=r, sampler="multijitter", **settings)
@@ -197,7 +201,12 @@ def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
     right, same_half = [], []
     for r in range(4 * RUNS):
         settings = RenderSettings(
-            method="multiview", spp=2, seed=r, sampler="independent", control_variate=True
+            method="multiview",
+            spp=2,
+            seed=r,
+            sampler="independent",
+            control_variate=True,
+            seen_emission=0.0,  # the light's edge in the paths' images: the ratio bias
         )
         renderer = Renderer(scene, observers, settings.validate(), None, False, False)
         renderer.run(False)
@@ -252,7 +261,9 @@ def test_emitter_control_variate_is_unbiased_and_a_data_dependent_beta_is_not():
     scene = _light_edge()
     right, gated = [], []
     for r in range(4 * RUNS):
-        settings = RenderSettings(method="multiview", spp=2, seed=r, sampler="independent")
+        settings = RenderSettings(
+            method="multiview", spp=2, seed=r, sampler="independent", seen_emission=0.0
+        )
         renderer = Renderer(scene, observers, settings.validate(), None, False, False)
         renderer.run(False)
         a, b = renderer.halves

@@ -42,7 +42,9 @@ def _rig(name: str, rig: str) -> tuple[Observer, ...]:
     )
 
 
-def _runs(name, observers, method, spp, seed0, control_variate=True, **multiview) -> np.ndarray:
+def _runs(
+    name, observers, method, spp, seed0, control_variate=True, seen_emission=0.03, **multiview
+) -> np.ndarray:
     """(runs, views, H, W, 3) for views of equal size, else a list per run."""
     out = []
     for r in range(RUNS):
@@ -52,6 +54,7 @@ def _runs(name, observers, method, spp, seed0, control_variate=True, **multiview
             seed=seed0 + r,
             sampler="multijitter",
             control_variate=control_variate,
+            seen_emission=seen_emission,
             multiview=multiview,
         )
         images, _ = render_job(_scene(name), list(observers), settings)
@@ -61,13 +64,15 @@ def _runs(name, observers, method, spp, seed0, control_variate=True, **multiview
 
 @lru_cache(maxsize=16)
 def _reference(name, observers):
-    return _runs(name, observers, "independent", SPP_REFERENCE, 1000)
+    """The paths' own estimate of everything, the emission seen directly
+    included: independent of the seen-emission estimator the others use."""
+    return _runs(name, observers, "independent", SPP_REFERENCE, 1000, seen_emission=0.0)
 
 
-def _compare(name, observers, control_variate=True, **multiview):
+def _compare(name, observers, control_variate=True, method="multiview", **options):
     """(max |z| over view means, block chi2 per dof, its limit)."""
     ref = _reference(name, observers)
-    runs = _runs(name, observers, "multiview", SPP_MULTIVIEW, 0, control_variate, **multiview)
+    runs = _runs(name, observers, method, SPP_MULTIVIEW, 0, control_variate, **options)
     z_views, z_blocks = [], []
     for v in range(len(observers)):
         a = np.stack([r[v] for r in runs])
@@ -86,11 +91,9 @@ def _compare(name, observers, control_variate=True, **multiview):
     return float(np.abs(np.concatenate(z_views)).max()), chi2_per_dof(zb), chi2_limit(zb.size, RUNS)
 
 
-def _assert_unbiased(name, observers, **multiview):
-    z_view, chi2, limit = _compare(name, observers, **multiview)
-    print(
-        f"{name} {len(observers)} views {multiview}: z {z_view:.2f} chi2 {chi2:.2f} < {limit:.2f}"
-    )
+def _assert_unbiased(name, observers, **options):
+    z_view, chi2, limit = _compare(name, observers, **options)
+    print(f"{name} {len(observers)} views {options}: z {z_view:.2f} chi2 {chi2:.2f} < {limit:.2f}")
     assert z_view < 4.5, f"a view mean is off by {z_view:.1f} sigma"
     assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
 
@@ -125,6 +128,26 @@ def test_broken_weights_are_detected(weights):
     )
     print(f"broken {weights}: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def test_shared_emission():
+    """The emission seen directly estimated by the shared paths, not on its own
+    (``seen_emission = 0``): shared with every view that sees it."""
+    _assert_unbiased("cornell-box", _rig("cornell-box", "grid:3x3:0.05"), seen_emission=0.0)
+
+
+def test_seen_emission_with_the_independent_method():
+    _assert_unbiased("cornell-box", _rig("cornell-box", "stereo:0.065"), method="independent")
+
+
+def test_broken_seen_emission_is_detected(monkeypatch):
+    """Edge pixels' film points splatted as if each pixel had one: the check fails."""
+    from mvpt.integrators import seen_emission
+
+    monkeypatch.setattr(seen_emission, "BROKEN_DENSITY", True)
+    z_view, chi2, limit = _compare("cornell-box", _rig("cornell-box", "stereo:0.065"))
+    print(f"broken seen emission: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 
 def test_sharing_off_is_the_independent_method():

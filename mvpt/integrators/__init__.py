@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 
 import drjit as dr
 import mitsuba as mi
@@ -25,6 +26,7 @@ from ..sharing.shift import Members
 from . import independent, multiview
 from .emitter_cv import emitter_bins
 from .pathcore import PathSettings
+from .seen_emission import SeenEmission
 from .timing import (
     coincidence_groups,
     film_streams,
@@ -192,7 +194,11 @@ class Renderer:
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)
         self.halves: tuple[Film, Film] | None = None
-        self.path = path or PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
+        #: The path settings as given; set_motion decides who estimates the
+        #: emission seen directly (self.path: the ones the passes use).
+        self.path_given = path or PathSettings(
+            max_depth=settings.max_depth, rr_depth=settings.rr_depth
+        )
         self.broken_density, self.broken_time = broken_density, broken_time
         self.stats: dict = {"passes": 0}
         #: Seconds spent rendering passes so far (what a time budget counts).
@@ -239,6 +245,14 @@ class Renderer:
         self.bound = bound
         self.motion = needs_time(self.observers, bound is not None)
         s = self.settings
+        #: The emission seen directly, estimated on its own (static, uniform
+        #: passes only: mvpt.integrators.seen_emission); None: by the paths.
+        self.seen = None
+        if s.seen_emission > 0 and not self.motion and not self.adaptive:
+            self.seen = SeenEmission(
+                self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
+            )
+        self.path = replace(self.path_given, emission_seen_directly=self.seen is None)
         #: The control variate: as asked, or by default where the two half
         #: films are independent anyway (adaptive: its error estimate; motion:
         #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
@@ -496,7 +510,9 @@ class Renderer:
                     )
                     counters[streams[step.traced_host]] += np.uint32(step.spp)
                 elif self.settings.film_strata != "off":  # adaptive: per pixel
-                    first = self.pixel_counters[pass_index % 2]
+                    # A copy: mi.UInt32 of a NumPy array shares its memory on
+                    # the LLVM backend, and the counters are updated in place.
+                    first = self.pixel_counters[pass_index % 2].copy()
                     bits = (int((first + self.sample_map.counts).max()) - 1).bit_length()
                     observers = mi.UInt32(np.arange(len(self.observers), dtype=np.uint32))
                     strata = FilmStrata(
@@ -504,7 +520,11 @@ class Renderer:
                     )
                 self.render_mapped(film, seed_base, step, mapped, strata)
             else:
+                t_paths = time.perf_counter()
                 self.render_uniform(film, seed_base, self.pass_sampler(spp), spp, pass_index)
+                if self.seen is not None:
+                    path_seconds = time.perf_counter() - t_paths if self.timed else None
+                    self.seen.render_pass(spp, path_seconds)
             if self.adaptive:  # each pixel's next film-sequence index in this half
                 self.pixel_counters[pass_index % 2] += self.sample_map.counts.astype(np.uint32)
         film.add_samples(spp)
@@ -624,7 +644,9 @@ class Renderer:
         the weight sums vary (mvpt.integrators.emitter_cv); static scenes only
         (a moving light has no one Le per bin)."""
         off = self.control_variate or not self.settings.emitter_control_variate
-        if off or self.motion or not self.weights_vary:
+        # (Where the emission seen directly has its own estimate, the paths'
+        # images hold none of it: nothing for beta = Le to cancel.)
+        if off or self.motion or not self.weights_vary or self.seen is not None:
             return None
         return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
 
@@ -634,6 +656,11 @@ class Renderer:
             *self.halves, self.control_variate, self.fixed_beta()
         )
         stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
+        if self.seen is not None:
+            for name, image in self.seen.images().items():
+                images[name] = images[name] + image
+            stats["seen_emission"] = self.seen.stats()
+            stats["nonfinite_samples"] += self.seen.film.nonfinite_count()
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
         if self.timed and not self.adaptive:

@@ -266,8 +266,11 @@ def render_chunk(
         dr.gather(mi.Spectrum, f_n_light, p, front_k & em_on),
         bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on & ~free_k),
     )
-    # Emission of y towards k (only where y is on an emitter: one shape lookup per prefix).
+    # Emission of y towards k (only where y is on an emitter: one shape lookup
+    # per prefix), unless the emission seen directly is estimated on its own.
     emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
+    if not path.emission_seen_directly:
+        emitter_on &= False
     Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
     direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)

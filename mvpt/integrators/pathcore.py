@@ -29,6 +29,10 @@ import mitsuba as mi
 class PathSettings:
     max_depth: int = 8
     rr_depth: int = 5
+    #: Whether a camera ray's own hit adds its emission (depth 0).  False where
+    #: that term, the emission seen directly, is estimated on its own
+    #: (:mod:`mvpt.integrators.seen_emission`).
+    emission_seen_directly: bool = True
     #: A deliberately broken estimator, for tests that must fail on it:
     #: "no-light-mis" (light samples unweighted) or "no-bsdf-mis" (emission hit
     #: by BSDF samples unweighted).  None in every real render.
@@ -76,6 +80,7 @@ def trace_path(
     rr_depth = settings.rr_depth
     mis_light = settings.broken != "no-light-mis"
     mis_bsdf = settings.broken != "no-bsdf-mis"
+    seen_directly = settings.emission_seen_directly
 
     while dr.hint(active, max_iterations=-1, label="mvpt path"):
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=depth == 0, active=active)
@@ -84,6 +89,8 @@ def trace_path(
         ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
         p_light = scene.pdf_emitter_direction(prev_si, ds, ~prev_delta)
         w_bsdf = dr.select(prev_delta | (not mis_bsdf), 1.0, power_heuristic(prev_pdf, p_light))
+        if not seen_directly:
+            w_bsdf = dr.select(depth == 0, 0.0, w_bsdf)
         L += beta * w_bsdf * ds.emitter.eval(si, active)
 
         active_next = active & si.is_valid() & (depth + 1 < max_depth)

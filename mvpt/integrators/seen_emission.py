@@ -1,0 +1,182 @@
+"""The emission seen directly, estimated on its own with camera rays only.
+
+A pixel's value splits into two integrals over its footprint: the emission
+of the first surface a camera ray meets, L_e(x_1 -> x_0), and the light it
+reflects, L_r(x_1 -> x_0):
+
+    I_q = int_q h(x) L_e(x_1(x) -> x_0) dx + int_q h(x) L_r(x_1(x) -> x_0) dx.
+
+The paths of either method then estimate the second term only
+(``PathSettings.emission_seen_directly = False``; the multi-view method then
+shares no emission either), and this module the first: n_e(q) film points in
+pixel q, each one ray cast and one emitter lookup, splatted with weight
+1 / n_e(q).  The two estimates are independent and each is unbiased, so their
+sum is.
+
+Why: on a light's border the first term is a discontinuous function of the
+film point.  Its multi-view estimate is made of samples shifted in from other
+views, whose number and place in a pixel are random: on cornell-box
+grid:5x5:0.05 at 256x256 the 0.16 % of the pixels that the lights' borders
+cross held 55-60 % of the multi-view method's variance (37 % of the
+independent method's) at about 14 native samples per pixel.
+
+Where the film points go (the map n_e, fixed by the scene, the cameras and
+the number of path samples alone, so any map is unbiased as long as n_e(q)
+>= 1): in time mode, as many as fit in ``share`` of the time the pass's
+paths took, at the speed measured on the passes before (the same share of
+its time for either method); in spp mode (reproducible) and on the first
+pass, ``share`` times the pass's path samples; spread over the *edge
+pixels* (at least as many as the paths had), those within one pixel of a
+pixel whose four corners see different emission (rays through the corners,
+lens centre, time 0: :func:`~mvpt.integrators.emitter_cv.corner_radiance`);
+one per pass elsewhere, where the emission seen is constant over the pixel
+as far as its corners tell (0 almost everywhere).  They are drawn
+pass by pass, with the path samples, within the render's time.  Tent-filter observers get
+the edge rate everywhere (a tent sample's density must be n cover(x), the
+same n in every pixel).  Film points are stratified per pixel over all the
+passes by their own Sobol sequence
+(:func:`~mvpt.integrators.wavefront.stratified_offsets`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..camera import CameraArray
+from ..film import Film
+from .emitter_cv import SAME_RADIANCE, corner_radiance
+from .wavefront import FilmStrata, chunk_seed, chunks, make_sampler, mapped_samples
+
+#: Chunk index of the per-render seed of this estimator's film sequence.
+SEQUENCE_SEED = 0x5EE7
+#: A deliberately broken estimator, for the test that must fail on it: every
+#: pixel divided by the number of passes, not of its film points.
+BROKEN_DENSITY = False
+
+
+def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
+    """Per global pixel: may a border of the emission seen directly cross it?"""
+    flags = []
+    for k, obs in enumerate(cameras.observers):
+        if obs.pixel_filter != "box":
+            flags.append(np.ones(obs.pixel_count, dtype=bool))
+            continue
+        le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1)
+        corners = np.stack([le[:-1, :-1], le[:-1, 1:], le[1:, :-1], le[1:, 1:]])
+        spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
+        edge = spread > SAME_RADIANCE * corners.max(axis=(0, 3))
+        # Grown by one pixel: a light's edge that slips between two corners.
+        grown = np.pad(edge, 1)
+        h, w = edge.shape
+        edge = np.zeros_like(edge)
+        for dy in range(3):
+            for dx in range(3):
+                edge |= grown[dy : dy + h, dx : dx + w]
+        flags.append(edge.ravel())
+    return np.concatenate(flags)
+
+
+class SeenEmission:
+    """Accumulates the emission seen directly, in a film of its own (one bin per pixel)."""
+
+    def __init__(
+        self, scene: mi.Scene, cameras: CameraArray, share: float, seed: int, max_lanes: int
+    ):
+        self.scene, self.cameras, self.share = scene, cameras, share
+        self.film = Film(cameras, sub_bins=False)
+        self.edge = edge_pixels(scene, cameras)
+        self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
+        self.seed = seed
+        self.max_lanes = max_lanes
+        self.sampler = make_sampler("independent", 1)  # lens samples
+        #: Film points per global pixel so far (the next index in its sequence).
+        self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
+        self.passes = 0
+        self.rays = 0
+        self.seconds = 0.0
+        #: Seconds per ray: the fastest pass after the first (which compiles).
+        self.ray_seconds: float | None = None
+
+    def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
+        """Film points per edge pixel for a pass of ``spp`` path samples per
+        pixel, never fewer than the paths had (``spp``).  Time mode (the
+        paths took ``path_seconds``): as many as fit in ``share`` of that time
+        at the speed measured so far.  Otherwise (and on the first pass):
+        ``share`` times the pass's path samples, spread over the edge pixels."""
+        edges = max(1, int(self.edge.sum()))
+        if path_seconds is None or self.ray_seconds is None:
+            rays = self.share * spp * self.edge.size
+        else:
+            rays = self.share * path_seconds / self.ray_seconds - (self.edge.size - edges)
+        return max(1, spp, int(rays / edges))
+
+    def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
+        """Film points for a pass of ``spp`` path samples per pixel (that
+        took ``path_seconds`` in time mode): :meth:`edge_count` in each edge
+        pixel, 1 in the others (every pass continues each pixel's sequence)."""
+        t0 = time.perf_counter()
+        n_edge = self.edge_count(spp, path_seconds)
+        counts = np.where(self.edge, np.uint32(n_edge), np.uint32(1))
+        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
+        # Every film point is splatted with weight 1 / cover(x); the image
+        # divides each pixel by all the film points it got (images()).
+        density = mi.Float(np.ones(counts.size, np.float32))
+        observers = mi.UInt32(np.arange(len(self.cameras.observers), dtype=np.uint32))
+        bits = max(1, int(self.total.max() + n_edge - 1).bit_length())
+        first = mi.UInt32(self.total.copy())  # (mi.UInt32 would share self.total's memory)
+        strata = FilmStrata(self.sequence, observers, first, True, True, bits)
+        lanes = int(counts.sum(dtype=np.int64))
+        for ci, (start, count) in enumerate(chunks(lanes, 1, self.max_lanes)):
+            seed = chunk_seed(self.seed, self.passes, SEQUENCE_SEED + 1 + ci)
+            s = mapped_samples(
+                self.cameras, self.sampler, cumulative, density, start, count, seed, strata
+            )
+            ray = self.cameras.sample_ray(s.observer, s.film, s.lens, 0.0)
+            si = self.scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
+            # (Where the ray leaves the scene: the environment emitter, if any.)
+            Le = si.emitter(self.scene).eval(si)
+            weight = 1.0 / self.film.coverage(s.observer, s.film)
+            self.film.splat(s.observer, s.film, Le, weight)
+            dr.eval(self.film.data, self.film.weight_sum, self.film.nonfinite)
+            # Wait for the kernel (it runs asynchronously): the time budget
+            # must see it.  (Before ``first`` was a copy, the += below raced
+            # with it: film points skipped or repeated along the sequences,
+            # 14x the variance at lights' edges.)
+            dr.sync_thread()
+        self.film.add_samples(1)  # (not the divisor: see images())
+        self.total += counts
+        seconds = time.perf_counter() - t0
+        if self.passes > 0:  # the fastest pass: the others compiled (a new loop length)
+            per_ray = seconds / max(lanes, 1)
+            self.ray_seconds = min(per_ray, self.ray_seconds or per_ray)
+        self.passes += 1
+        self.rays += lanes
+        self.seconds += seconds
+
+    def images(self) -> dict[str, np.ndarray]:
+        """Per observer: each pixel's sum over all its film points divided by
+        their number N(q).  Each point is uniform over the pixel (the random
+        shift of its sequence) and N(q) is fixed by the map, never by the
+        points, so the mean is unbiased whatever the passes' sizes.  (Dividing
+        each pass by its own count and averaging the passes is unbiased too,
+        but weights a small first pass like a large one: 10x the variance.)"""
+        total = np.maximum(self.total, 1).astype(np.float32)
+        if BROKEN_DENSITY:
+            total = np.full_like(total, max(self.passes, 1))
+        return self.cameras.split_pixels(self.film.pixel_sums() / total[:, None])
+
+    def stats(self) -> dict:
+        edge = int(self.edge.sum())
+        return {
+            "rays": self.rays,
+            "seconds": self.seconds,
+            "edge_pixels": edge,
+            "edge_film_points_per_pixel": float(self.total[self.edge].mean()) if edge else 0.0,
+            "other_film_points_per_pixel": float(self.total[~self.edge].mean())
+            if edge < self.edge.size
+            else 0.0,
+        }

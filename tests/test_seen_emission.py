@@ -1,0 +1,84 @@
+"""The emission seen directly, estimated on its own (mvpt.integrators.seen_emission).
+
+Its unbiasedness is checked with the estimators it joins (tests/test_multiview.py:
+test_unbiased and test_seen_emission_with_the_independent_method, against a
+reference whose paths estimate everything, and the broken density that must
+fail).  Here: where its film points go, that its passes continue one
+sequence, and where the renderer leaves the term to the paths.
+"""
+
+from dataclasses import replace
+
+import mitsuba as mi
+import numpy as np
+
+from mvpt.camera import CameraArray
+from mvpt.integrators import render_job
+from mvpt.integrators.seen_emission import SeenEmission, edge_pixels
+from mvpt.job import RenderSettings
+from mvpt.observers import parse_rig
+from mvpt.scene.builtin import get_builtin
+
+
+def _setup(rig="stereo:0.065", res=48):
+    builtin = get_builtin("cornell-box")
+    scene = mi.load_dict(builtin.build())
+    observers = [replace(o, width=res, height=res) for o in parse_rig(rig, builtin.camera)]
+    return scene, observers
+
+
+def test_edge_pixels_hold_every_partly_lit_pixel():
+    """A dense estimate of the emission seen: every pixel whose value lies
+    strictly between 0 and the light's radiance (a light's edge crosses it)
+    is an edge pixel, and the edge pixels are few."""
+    scene, observers = _setup()
+    cameras = CameraArray(observers)
+    dense = SeenEmission(scene, cameras, 0.03, 0, 1 << 22)
+    dense.edge[:] = True  # 256 film points in every pixel
+    dense.edge_count = lambda spp, path_seconds=None: 256
+    dense.render_pass(1)
+    red = np.concatenate([img[..., 0].ravel() for img in dense.images().values()])
+    partly = (red > 1e-3) & (red < 18.387 - 1e-3)
+    assert partly.sum() >= 20
+    edge = edge_pixels(scene, cameras)
+    assert edge[partly].all(), f"{(partly & ~edge).sum()} partly lit pixels missed"
+    assert edge.mean() < 0.1
+
+
+def test_passes_continue_one_sequence():
+    """Five passes of n film points per edge pixel give the image that one
+    pass of 5n gives (the same points of each pixel's sequence)."""
+    scene, observers = _setup()
+    cameras = CameraArray(observers)
+    images = []
+    for passes in (1, 5):
+        seen = SeenEmission(scene, cameras, 0.03, 3, 1 << 22)
+        seen.edge_count = lambda spp, path_seconds=None, p=passes: 320 // p
+        for _ in range(passes):
+            seen.render_pass(1)
+        images.append(np.concatenate([v.ravel() for v in seen.images().values()]))
+    edge = np.repeat(seen.edge, 3)
+    np.testing.assert_allclose(images[0][edge], images[1][edge], rtol=1e-4, atol=1e-4)
+    assert images[0][edge].max() > 1.0
+
+
+def test_the_paths_estimate_it_where_it_is_off():
+    """Off (seen_emission 0) and in adaptive renders the paths estimate the
+    emission seen directly (no seen-emission stats); on, the light's inside
+    is its radiance exactly in both methods (every film point sees it)."""
+    scene, observers = _setup(res=64)
+    for method in ("independent", "multiview"):
+        on, stats_on = render_job(scene, observers, RenderSettings(method=method, spp=8).validate())
+        assert stats_on["seen_emission"]["edge_pixels"] > 0
+        off, stats_off = render_job(
+            scene, observers, RenderSettings(method=method, spp=8, seen_emission=0.0).validate()
+        )
+        assert "seen_emission" not in stats_off
+        adaptive = RenderSettings(method=method, spp=8, adaptive=True).validate()
+        _, stats_adaptive = render_job(scene, observers, adaptive)
+        assert "seen_emission" not in stats_adaptive
+        for name in on:
+            # Inside the light: its radiance plus what the light's white BSDF reflects.
+            inside = on[name][..., 0] > 18.387
+            assert inside.sum() >= 4
+            assert np.abs(on[name][inside].mean() - off[name][inside].mean()) < 0.5
