@@ -8,34 +8,33 @@ reflects, L_r(x_1 -> x_0):
 
 The paths of either method then estimate the second term only
 (``PathSettings.emission_seen_directly = False``; the multi-view method then
-shares no emission either), and this module the first: n_e(q) film points in
-pixel q, each one ray cast and one emitter lookup, splatted with weight
-1 / n_e(q).  The two estimates are independent and each is unbiased, so their
-sum is.
+shares no emission either), and this module the first: N(q) film points in
+pixel q, each one ray cast and one emitter lookup, their sum divided by N(q)
+(:meth:`SeenEmission.images`).  The two estimates are independent and each
+is unbiased, so their sum is.
 
 Why: on a light's border the first term is a discontinuous function of the
 film point.  Its multi-view estimate is made of samples shifted in from other
 views, whose number and place in a pixel are random: on cornell-box
-grid:5x5:0.05 at 256x256 the 0.16 % of the pixels that the lights' borders
-cross held 55-60 % of the multi-view method's variance (37 % of the
-independent method's) at about 14 native samples per pixel.
+grid:5x5:0.05 at 256x256 (30 s) the 0.16 % of the pixels that the lights'
+borders cross held 52-60 % of the multi-view method's variance and 37-41 %
+of the independent method's.
 
-Where the film points go (the map n_e, fixed by the scene, the cameras and
-the number of path samples alone, so any map is unbiased as long as n_e(q)
->= 1): in time mode, as many as fit in ``share`` of the time the pass's
-paths took, at the speed measured on the passes before (the same share of
-its time for either method); in spp mode (reproducible) and on the first
-pass, ``share`` times the pass's path samples; spread over the *edge
-pixels* (at least as many as the paths had), those within one pixel of a
-pixel whose four corners see different emission (rays through the corners,
-lens centre, time 0: :func:`~mvpt.integrators.emitter_cv.corner_radiance`);
-one per pass elsewhere, where the emission seen is constant over the pixel
-as far as its corners tell (0 almost everywhere).  They are drawn
-pass by pass, with the path samples, within the render's time.  Tent-filter observers get
-the edge rate everywhere (a tent sample's density must be n cover(x), the
-same n in every pixel).  Film points are stratified per pixel over all the
-passes by their own Sobol sequence
-(:func:`~mvpt.integrators.wavefront.stratified_offsets`).
+Where the film points go: the map is fixed by the scene, the cameras, the
+pass sizes and the paths' time, never by this estimator's own random
+numbers, so any map is unbiased as long as every pixel gets >= 1 point per
+pass.  The *edge pixels*, those within one pixel of a pixel whose four
+corners see different emission (rays through the corners, lens centre, time
+0: :func:`~mvpt.integrators.emitter_cv.corner_radiance`), get in time mode
+as many as fit in ``share`` of the time the pass's paths took, at the speed
+measured on the passes before (the same share of its time for either
+method), in spp mode (reproducible) and on the first pass ``share`` times
+the pass's path samples, and never fewer than the paths had.  The other
+pixels, where the emission seen is constant as far as the corners tell (0
+almost everywhere), get one per pass.  Tent-filter observers get the edge
+rate everywhere (a tent sample's density must be N cover(x), the same N in
+every pixel).  Each pixel's film points follow its own Sobol (0, 2)-sequence
+over all the passes (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
 
 from __future__ import annotations
