@@ -645,7 +645,9 @@ def run_bias(args: argparse.Namespace, log) -> dict:
     # with neither control variate (each undoes part of a weight's bias: the
     # weights' own bias is the figure), then with the halves' one (what it leaves).
     # A case's third entry: "none", "halves" (weight-sum control variate) or
-    # "default" (a static render's: the emitter control variate).
+    # "default" (a static render's defaults).  Every case estimates the emission
+    # seen directly on its own (seen_emission, the default): the weights' bias
+    # is in what the paths carry.
     def approximate(cv: str) -> list[tuple]:
         tag = ", control variate" if cv == "halves" else ""
         return [
@@ -657,7 +659,7 @@ def run_bias(args: argparse.Namespace, log) -> dict:
     cases = [("independent", {}, "default", "independent (noise floor)"), *approximate("none")]
     cases += [("multiview", {"jacobian_selection": True}, "none", "multiview unbiased, p_jac on")]
     cases += [("multiview", {}, "none", "multiview unbiased, no control variate")]
-    cases += [("multiview", {}, "default", "multiview default (unbiased, emitter control variate)")]
+    cases += [("multiview", {}, "default", "multiview default (unbiased)")]
     cases += [("multiview", {}, "halves", "multiview unbiased, control variate")]
     cases += approximate("halves")
     for method, options, control_variate, label in cases:
