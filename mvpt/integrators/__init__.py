@@ -239,6 +239,7 @@ class Renderer:
         #: Adaptive passes: the next film-sequence index of each pixel, per half.
         pixels = self.cameras.pixel_total
         self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
+        self.seen: SeenEmission | None = None
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -247,8 +248,10 @@ class Renderer:
         s = self.settings
         #: The emission seen directly, estimated on its own (static, uniform
         #: passes only: mvpt.integrators.seen_emission); None: by the paths.
-        self.seen = None
-        if s.seen_emission > 0 and not self.motion and not self.adaptive:
+        #: Built once (its edge pixels trace rays), whatever the calls here.
+        if not (s.seen_emission > 0 and not self.motion and not self.adaptive):
+            self.seen = None
+        elif self.seen is None:
             self.seen = SeenEmission(
                 self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
             )

@@ -64,6 +64,12 @@ def corner_radiance(
     return le
 
 
+def pixel_corners(le: np.ndarray) -> list[np.ndarray]:
+    """The four corners' values of every bin, from values at the (ny + 1, nx + 1)
+    corner grid: [top left, top right, bottom left, bottom right], each (ny, nx, ...)."""
+    return [le[:-1, :-1], le[:-1, 1:], le[1:, :-1], le[1:, 1:]]
+
+
 def emitter_bins(
     scene: mi.Scene, cameras: CameraArray, bins: int
 ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -79,7 +85,7 @@ def emitter_bins(
             continue
         nx, ny = obs.width * side, obs.height * side
         le = corner_radiance(scene, cameras, k, nx, ny, side)
-        corners = [le[:-1, :-1], le[:-1, 1:], le[1:, :-1], le[1:, 1:]]
+        corners = pixel_corners(le)
         lum = corners[0].sum(-1)
         inside = lum > 0
         for c in corners[1:]:

@@ -268,10 +268,11 @@ def render_chunk(
     )
     # Emission of y towards k (only where y is on an emitter: one shape lookup
     # per prefix), unless the emission seen directly is estimated on its own.
-    emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
-    if not path.emission_seen_directly:
-        emitter_on &= False
-    Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
+    if path.emission_seen_directly:
+        emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
+        Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
+    else:
+        Le = mi.Spectrum(0.0)
     L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
     direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
     # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a

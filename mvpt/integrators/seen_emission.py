@@ -45,9 +45,10 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..adaptive import _box3
 from ..camera import CameraArray
 from ..film import Film
-from .emitter_cv import SAME_RADIANCE, corner_radiance
+from .emitter_cv import SAME_RADIANCE, corner_radiance, pixel_corners
 from .wavefront import FilmStrata, chunk_seed, chunks, make_sampler, mapped_samples
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
@@ -65,17 +66,12 @@ def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
             flags.append(np.ones(obs.pixel_count, dtype=bool))
             continue
         le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1)
-        corners = np.stack([le[:-1, :-1], le[:-1, 1:], le[1:, :-1], le[1:, 1:]])
+        corners = np.stack(pixel_corners(le))
         spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
         edge = spread > SAME_RADIANCE * corners.max(axis=(0, 3))
-        # Grown by one pixel: a light's edge that slips between two corners.
-        grown = np.pad(edge, 1)
-        h, w = edge.shape
-        edge = np.zeros_like(edge)
-        for dy in range(3):
-            for dx in range(3):
-                edge |= grown[dy : dy + h, dx : dx + w]
-        flags.append(edge.ravel())
+        # Grown by one pixel (any of the 3 x 3 neighbours): a light's edge
+        # that slips between two corners.
+        flags.append((_box3(edge.astype(np.float32)) > 0).ravel())
     return np.concatenate(flags)
 
 
@@ -92,6 +88,10 @@ class SeenEmission:
         self.seed = seed
         self.max_lanes = max_lanes
         self.sampler = make_sampler("independent", 1)  # lens samples
+        # Every film point is splatted with weight 1 / cover(x) (density 1);
+        # the image divides each pixel by all the film points it got (images()).
+        self.density = mi.Float(np.ones(cameras.pixel_total, np.float32))
+        self.observers = mi.UInt32(np.arange(len(cameras.observers), dtype=np.uint32))
         #: Film points per global pixel so far (the next index in its sequence).
         self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
         self.passes = 0
@@ -121,18 +121,14 @@ class SeenEmission:
         n_edge = self.edge_count(spp, path_seconds)
         counts = np.where(self.edge, np.uint32(n_edge), np.uint32(1))
         cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
-        # Every film point is splatted with weight 1 / cover(x); the image
-        # divides each pixel by all the film points it got (images()).
-        density = mi.Float(np.ones(counts.size, np.float32))
-        observers = mi.UInt32(np.arange(len(self.cameras.observers), dtype=np.uint32))
         bits = max(1, int(self.total.max() + n_edge - 1).bit_length())
         first = mi.UInt32(self.total.copy())  # (mi.UInt32 would share self.total's memory)
-        strata = FilmStrata(self.sequence, observers, first, True, True, bits)
+        strata = FilmStrata(self.sequence, self.observers, first, True, True, bits)
         lanes = int(counts.sum(dtype=np.int64))
         for ci, (start, count) in enumerate(chunks(lanes, 1, self.max_lanes)):
             seed = chunk_seed(self.seed, self.passes, SEQUENCE_SEED + 1 + ci)
             s = mapped_samples(
-                self.cameras, self.sampler, cumulative, density, start, count, seed, strata
+                self.cameras, self.sampler, cumulative, self.density, start, count, seed, strata
             )
             ray = self.cameras.sample_ray(s.observer, s.film, s.lens, 0.0)
             si = self.scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
