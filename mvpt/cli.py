@@ -375,6 +375,15 @@ def render(
             " the mixture bounce already bounds each view's BSDF weight; measured better off).",
         ),
     ] = None,
+    unshared_paths: Annotated[
+        bool | None,
+        typer.Option(
+            "--unshared-paths/--no-unshared-paths",
+            help="multiview: more paths, by the independent method, in the pixels that see a"
+            " surface it cannot share (a delta lobe, or glossy with alpha < 0.05; job key"
+            " unshared_alpha); default on.",
+        ),
+    ] = None,
     share_emitters: Annotated[
         bool | None,
         typer.Option(
@@ -446,6 +455,7 @@ def render(
             "jacobian_selection": jacobian_selection,
             "material_selection": material_selection,
             "share_emitters": share_emitters,
+            "unshared_paths": unshared_paths,
             "merge_coincident": merge_coincident,
             "weights": weights,
         }

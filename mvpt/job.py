@@ -80,6 +80,11 @@ class MultiviewSettings:
     #: of glossy lanes costs spp; docs/derivations.md, "Selection").
     material_selection: bool = False
     share_emitters: bool = True
+    #: More paths, traced by the independent method, in the pixels that see a
+    #: surface the method does not share, or a glossy lobe with alpha below
+    #: ``unshared_alpha`` (static renders; mvpt.integrators.unshared).
+    unshared_paths: bool = True
+    unshared_alpha: float = 0.05
     weights: str = "unbiased"
     #: Motion passes: observers equal but for their shutter (the frames of a
     #: still camera) are one technique at a time t: one path per pixel, splatted
@@ -96,6 +101,11 @@ class MultiviewSettings:
                     f"unknown option; known: {', '.join(known)}", key=f"render.multiview.{key}"
                 )
         s = MultiviewSettings(**options)
+        if not isinstance(s.unshared_alpha, int | float) or not s.unshared_alpha >= 0:
+            raise MvptError(
+                f"must be a number >= 0 (a GGX/Beckmann alpha), not {s.unshared_alpha!r}",
+                key="render.multiview.unshared_alpha",
+            )
         if s.weights not in WEIGHT_MODES:
             raise MvptError(
                 f"unknown weights {s.weights!r}; use one of {', '.join(WEIGHT_MODES)}",

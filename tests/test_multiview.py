@@ -150,6 +150,16 @@ def test_broken_seen_emission_is_detected(monkeypatch):
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 
+def test_broken_unshared_paths_are_detected(monkeypatch):
+    """The unshared pixels' extra paths added without counting them: the check fails."""
+    from mvpt.integrators import unshared
+
+    monkeypatch.setattr(unshared, "BROKEN_COUNTS", True)
+    z_view, chi2, limit = _compare("cornell-glossy", _rig("cornell-glossy", "stereo:0.065"))
+    print(f"broken unshared paths: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
 def test_sharing_off_is_the_independent_method():
     _assert_unbiased("cornell-glossy", _rig("cornell-glossy", "stereo:0.065"), share=False)
 

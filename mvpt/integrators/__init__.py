@@ -36,6 +36,7 @@ from .timing import (
     time_steps,
     traced_pixels_per_step,
 )
+from .unshared import UnsharedPaths, unshared_pixels
 from .wavefront import (
     FilmStrata,
     chunk_seed,
@@ -240,6 +241,9 @@ class Renderer:
         pixels = self.cameras.pixel_total
         self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
         self.seen: SeenEmission | None = None
+        #: Multi-view: the extra paths of the unshared pixels (None: off or
+        #: none; False: not built yet).
+        self.unshared: UnsharedPaths | None | bool = False
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -256,6 +260,7 @@ class Renderer:
                 self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
             )
         self.path = replace(self.path_given, emission_seen_directly=self.seen is None)
+        self.set_unshared()
         #: The control variate: as asked, or by default where the two half
         #: films are independent anyway (adaptive: its error estimate; motion:
         #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
@@ -273,6 +278,25 @@ class Renderer:
                 key="adaptive",
             )
         self.plan_passes()
+
+    def set_unshared(self) -> None:
+        """The extra paths of the pixels the multi-view method cannot share
+        (static, uniform passes; mvpt.integrators.unshared), built once."""
+        s = self.settings
+        wanted = s.method == "multiview" and not self.motion and not self.adaptive
+        if wanted:
+            wanted = self.options.unshared_paths and self.options.share and len(self.observers) > 1
+        if not wanted:
+            self.unshared = None
+        elif self.unshared is False:
+            pixels = unshared_pixels(
+                self.scene, self.cameras, self.materials, self.options.unshared_alpha
+            )
+            self.unshared = None
+            if pixels.any():
+                self.unshared = UnsharedPaths(
+                    self.scene, self.cameras, pixels, s.seed, s.wavefront_size
+                )
 
     def make_films(self) -> None:
         """Even and odd passes go to two half films: their difference is the
@@ -525,8 +549,10 @@ class Renderer:
             else:
                 t_paths = time.perf_counter()
                 self.render_uniform(film, seed_base, self.pass_sampler(spp), spp, pass_index)
+                path_seconds = time.perf_counter() - t_paths if self.timed else None
+                if self.unshared is not None:
+                    self.unshared.render_pass(spp, self.path, path_seconds)
                 if self.seen is not None:
-                    path_seconds = time.perf_counter() - t_paths if self.timed else None
                     self.seen.render_pass(spp, path_seconds)
             if self.adaptive:  # each pixel's next film-sequence index in this half
                 self.pixel_counters[pass_index % 2] += self.sample_map.counts.astype(np.uint32)
@@ -659,6 +685,10 @@ class Renderer:
             *self.halves, self.control_variate, self.fixed_beta()
         )
         stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
+        if self.unshared is not None:
+            images = self.unshared.combine(images, sum(h.spp for h in self.halves))
+            stats["unshared_paths"] = self.unshared.summary()
+            stats["nonfinite_samples"] += self.unshared.film.nonfinite_count()
         if self.seen is not None:
             for name, image in self.seen.images().items():
                 images[name] = images[name] + image

@@ -43,7 +43,22 @@ def corner_radiance(
 ) -> np.ndarray:
     """Le (ny + 1, nx + 1, 3) seen through the bin corners of observer k (0 where
     the ray hits no emitter), traced in bands of at most MAX_LANES rays."""
-    le = np.zeros((ny + 1, nx + 1, 3), np.float32)
+
+    def emitted(si: mi.SurfaceInteraction3f) -> mi.Color3f:
+        emitter = si.emitter(scene)
+        on = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer comparison)
+        return dr.select(on, emitter.eval(si, on), 0.0)
+
+    return corner_values(scene, cameras, k, nx, ny, side, emitted)
+
+
+def corner_values(
+    scene: mi.Scene, cameras: CameraArray, k: int, nx: int, ny: int, side: int, value
+) -> np.ndarray:
+    """``value(si)`` (a Color3f) of the hits of rays through the bin corners of
+    observer k (lens centre, time 0), (ny + 1, nx + 1, 3), traced in bands of
+    at most MAX_LANES rays."""
+    out = np.zeros((ny + 1, nx + 1, 3), np.float32)
     rows = max(1, MAX_LANES // (nx + 1))
     for y0 in range(0, ny + 1, rows):
         y1 = min(ny + 1, y0 + rows)
@@ -55,13 +70,9 @@ def corner_radiance(
         film = mi.Point2f(gx.ravel(), gy.ravel())
         observer = dr.opaque(mi.UInt32, k, gx.size)  # not a literal: one kernel for all views
         ray = cameras.sample_ray(observer, film, mi.Point2f(0.5, 0.5))
-        si = scene.ray_intersect(ray)
-        emitter = si.emitter(scene)
-        on = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer comparison)
-        band = np.array(emitter.eval(si, on), dtype=np.float32).T  # (3, n) -> (n, 3)
-        band[~np.array(on, dtype=bool)] = 0.0
-        le[y0:y1] = band.reshape(y1 - y0, nx + 1, 3)
-    return le
+        band = np.array(value(scene.ray_intersect(ray)), dtype=np.float32).T  # (3, n) -> (n, 3)
+        out[y0:y1] = band.reshape(y1 - y0, nx + 1, 3)
+    return out
 
 
 def pixel_corners(le: np.ndarray) -> list[np.ndarray]:

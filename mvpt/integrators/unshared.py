@@ -1,0 +1,182 @@
+"""More native paths where the multi-view method cannot share (multi-view, static passes).
+
+A surface the method does not share (a delta lobe, a plugin it does not
+know) or whose glossy lobe is so sharp that no other observer's view falls
+in it gets, per native sample, one contribution: its own path.  At equal
+time the multi-view method traces fewer paths per pixel than the independent
+method, so there it is worse than the independent method by the ratio of
+their costs per path (cornell-glossy grid:3x3:0.05, 256x256, 20 s: the 3 %
+of the pixels on the copper sphere, alpha 0.01, held 69 % of the multi-view
+method's variance, at 2.4x the independent method's there; the rest of the
+image had a quarter of the independent method's variance).
+
+So the *unshared pixels* U, those with a corner whose ray (lens centre, time
+0; :func:`~mvpt.integrators.emitter_cv.corner_values`) meets such a surface,
+get (u - 1) spp more paths per pass than the pass's spp, traced by the
+independent method into a film of their own; every pixel q of U is then
+
+    I_q = (S_mv,q + S_extra,q) / (n_mv + n_extra,q),
+
+S the sums of each film and n their samples per pixel: two unbiased
+estimates of I_q weighted by counts that the map fixes, so I_q is unbiased
+whatever U and u are.  (A pixel of U that also receives shared
+contributions keeps them; its weight is then not the best one, but fixed.)
+
+How many: the allocation that minimises variance x time gives a pixel
+samples in proportion to sigma / sqrt(cost) (Neyman).  A shared pixel's
+native sample brings about K contributions, so its variance per sample is
+about sigma^2 / K at the multi-view method's cost c_mv per path; an unshared
+one's is sigma^2 at the independent cost c_ind:
+
+    u = sqrt(K c_mv / c_ind).
+
+In time mode c_mv and c_ind are this render's measured seconds per path (the
+pass's multi-view paths; this estimator's earlier passes), on the first pass
+and in spp mode (reproducible) c_mv / c_ind = DEFAULT_COST_RATIO.  The
+counts depend on timings, never on the estimator's random numbers.
+Box-filter observers only (a tent sample's density must be the same N
+cover(x) in every pixel).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..camera import CameraArray
+from ..film import Film
+from ..sharing.materials import GLOSSY, NONE, MaterialTable
+from . import independent
+from .emitter_cv import corner_values, pixel_corners
+from .pathcore import PathSettings
+from .wavefront import FilmStrata, chunk_seed, chunks, make_sampler, mapped_samples
+
+#: Chunk index of the per-render seed of this estimator's film sequence.
+SEQUENCE_SEED = 0xE57A
+#: c_mv / c_ind before any pass is measured, and in spp mode (about what
+#: cornell-glossy grid:3x3:0.05 measures: 19 against 38 spp in equal time).
+DEFAULT_COST_RATIO = 2.0
+#: A deliberately broken estimator, for the test that must fail on it: the
+#: unshared pixels divided by the multi-view samples alone.
+BROKEN_COUNTS = False
+
+
+def unshared_pixels(
+    scene: mi.Scene, cameras: CameraArray, materials: MaterialTable, alpha_limit: float
+) -> np.ndarray:
+    """Per global pixel: does a ray through one of its corners meet a surface
+    that is not shared (NONE) or glossy with alpha < ``alpha_limit``?"""
+
+    def unshared(si: mi.SurfaceInteraction3f) -> mi.Color3f:
+        mode, alpha = materials.lookup(si, True)
+        sharp = (mode >= GLOSSY) & (alpha < alpha_limit)
+        hit = si.is_valid() & ((mode == NONE) | sharp)
+        return mi.Color3f(dr.select(hit, 1.0, 0.0))
+
+    flags = []
+    for k, obs in enumerate(cameras.observers):
+        if obs.pixel_filter != "box":
+            flags.append(np.zeros(obs.pixel_count, dtype=bool))
+            continue
+        hits = corner_values(scene, cameras, k, obs.width, obs.height, 1, unshared)[..., 0]
+        flags.append((sum(pixel_corners(hits)) > 0).ravel())
+    return np.concatenate(flags)
+
+
+class UnsharedPaths:
+    """Extra independent paths in the unshared pixels, in a film of their own."""
+
+    def __init__(
+        self,
+        scene: mi.Scene,
+        cameras: CameraArray,
+        pixels: np.ndarray,
+        seed: int,
+        max_lanes: int,
+    ):
+        self.scene, self.cameras = scene, cameras
+        self.pixels = pixels
+        self.film = Film(cameras, sub_bins=False)
+        self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
+        self.seed = seed
+        self.max_lanes = max_lanes
+        self.sampler = make_sampler("independent", 1)
+        self.density = mi.Float(np.ones(cameras.pixel_total, np.float32))
+        self.observers = mi.UInt32(np.arange(len(cameras.observers), dtype=np.uint32))
+        self.observer_count = len(cameras.observers)
+        #: Extra paths per global pixel so far (the next index in its film sequence).
+        self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
+        self.stats: dict = {}
+        self.passes = 0
+        self.seconds = 0.0
+        #: Seconds per extra path: the fastest pass after the first (which compiles).
+        self.path_seconds: float | None = None
+
+    def extra_count(self, spp: int, mv_seconds: float | None) -> int:
+        """Extra paths per unshared pixel for a pass of ``spp`` multi-view
+        samples per pixel that took ``mv_seconds`` (None: spp mode):
+        (u - 1) spp with u = sqrt(K c_mv / c_ind) (module docstring)."""
+        ratio = DEFAULT_COST_RATIO
+        if mv_seconds is not None and self.path_seconds is not None:
+            c_mv = mv_seconds / (spp * self.pixels.size)
+            ratio = c_mv / self.path_seconds
+        u = math.sqrt(self.observer_count * ratio)
+        return max(0, round((u - 1.0) * spp))
+
+    def render_pass(self, spp: int, path: PathSettings, mv_seconds: float | None = None) -> None:
+        """:meth:`extra_count` more paths (settings ``path``) in every unshared pixel."""
+        n_extra = self.extra_count(spp, mv_seconds)
+        if n_extra == 0:
+            return
+        t0 = time.perf_counter()
+        counts = np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
+        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
+        bits = max(1, int(self.total.max() + n_extra - 1).bit_length())
+        first = mi.UInt32(self.total.copy())  # (mi.UInt32 would share self.total's memory)
+        strata = FilmStrata(self.sequence, self.observers, first, True, True, bits)
+        lanes = int(counts.sum(dtype=np.int64))
+        for ci, (start, count) in enumerate(chunks(lanes, 1, self.max_lanes)):
+            seed = chunk_seed(self.seed, self.passes, SEQUENCE_SEED + 1 + ci)
+            samples = mapped_samples(
+                self.cameras, self.sampler, cumulative, self.density, start, count, seed, strata
+            )
+            independent.render_chunk(
+                self.scene, self.cameras, self.film, self.sampler, samples, path, self.stats
+            )
+            dr.sync_thread()  # (the kernels run asynchronously: the time must see them)
+        self.total += counts
+        seconds = time.perf_counter() - t0
+        if self.passes > 0:  # the fastest pass: the first compiled the kernels
+            per_path = seconds / lanes
+            self.path_seconds = min(per_path, self.path_seconds or per_path)
+        elif self.path_seconds is None:
+            self.path_seconds = seconds / lanes
+        self.passes += 1
+        self.seconds += seconds
+
+    def combine(self, images: dict[str, np.ndarray], n_mv: float) -> dict[str, np.ndarray]:
+        """The multi-view images (``n_mv`` samples per pixel) with the extra
+        paths added in: (n_mv I_mv + S_extra) / (n_mv + n_extra) per pixel."""
+        n_extra = self.total.astype(np.float32)[:, None]
+        if BROKEN_COUNTS:
+            n_extra = np.zeros_like(n_extra)
+        extra = self.cameras.split_pixels(self.film.pixel_sums())
+        counts = self.cameras.split_pixels(np.repeat(n_extra, 3, axis=1))
+        out = {}
+        for name, image in images.items():
+            n = counts[name]
+            out[name] = (np.float32(n_mv) * image + extra[name]) / (np.float32(n_mv) + n)
+        return out
+
+    def summary(self) -> dict:
+        unshared = int(self.pixels.sum())
+        return {
+            "pixels": unshared,
+            "paths": int(self.stats.get("paths", 0)),
+            "seconds": self.seconds,
+            "extra_paths_per_pixel": float(self.total[self.pixels].mean()) if unshared else 0.0,
+        }

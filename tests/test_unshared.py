@@ -1,0 +1,69 @@
+"""The extra paths of the pixels the multi-view method cannot share
+(mvpt.integrators.unshared).
+
+Their unbiasedness is checked with the estimator they join
+(tests/test_multiview.py: test_unbiased on cornell-glossy, whose copper
+sphere, alpha 0.01, is unshared, and the broken count that must fail).
+Here: which pixels get them, how many, and where the renderer leaves them out.
+"""
+
+from dataclasses import replace
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from mvpt.camera import CameraArray
+from mvpt.integrators import render_job
+from mvpt.integrators.unshared import unshared_pixels
+from mvpt.job import RenderSettings
+from mvpt.observers import parse_rig
+from mvpt.scene.builtin import get_builtin
+from mvpt.sharing.materials import GLOSSY, MaterialTable
+
+
+def _setup(rig="stereo:0.065", res=48):
+    builtin = get_builtin("cornell-glossy")
+    scene = mi.load_dict(builtin.build())
+    observers = [replace(o, width=res, height=res) for o in parse_rig(rig, builtin.camera)]
+    return scene, observers
+
+
+def test_unshared_pixels_hold_the_sharp_surfaces():
+    """Every pixel whose centre sees the alpha = 0.01 sphere is unshared; the
+    floor (alpha 0.1) and the walls are not, so the unshared pixels are few;
+    with a limit below every alpha there are none."""
+    scene, observers = _setup()
+    cameras = CameraArray(observers)
+    materials = MaterialTable(scene)
+    pixel = dr.arange(mi.UInt32, cameras.pixel_total)
+    k, x, y = cameras.pixel_of(pixel)
+    centre = mi.Point2f(mi.Float(x) + 0.5, mi.Float(y) + 0.5)
+    si = scene.ray_intersect(cameras.sample_ray(k, centre, mi.Point2f(0.5), 0.0))
+    mode, alpha = materials.lookup(si, True)
+    sphere = np.array(si.is_valid() & (mode >= GLOSSY) & (alpha < 0.02), dtype=bool)
+    assert sphere.sum() >= 20
+    unshared = unshared_pixels(scene, cameras, materials, 0.05)
+    assert unshared[sphere].all()
+    assert unshared.mean() < 0.1
+    assert not unshared_pixels(scene, cameras, materials, 0.005).any()
+
+
+def test_extra_paths_where_the_method_cannot_share():
+    """spp mode: (sqrt(2 K) - 1) spp extra paths per unshared pixel (K = 2
+    views: 1 x 16); none for the independent method, with the switch
+    off, or where no pixel is unshared."""
+    scene, observers = _setup()
+    settings = RenderSettings(method="multiview", spp=16).validate()
+    _, stats = render_job(scene, observers, settings)
+    extra = stats["unshared_paths"]
+    assert extra["pixels"] > 0
+    assert extra["extra_paths_per_pixel"] == 16
+    assert extra["paths"] == 16 * extra["pixels"]
+    for off in (
+        RenderSettings(method="independent", spp=16),
+        RenderSettings(method="multiview", spp=16, multiview={"unshared_paths": False}),
+        RenderSettings(method="multiview", spp=16, multiview={"unshared_alpha": 0.001}),
+    ):
+        _, stats = render_job(scene, observers, off.validate())
+        assert "unshared_paths" not in stats
