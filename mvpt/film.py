@@ -79,15 +79,16 @@ def _sum_bins(x: np.ndarray) -> np.ndarray:
     return np.einsum("pb...->p...", x)
 
 
-def _reduce_mode(floats: int, lanes: int) -> dr.ReduceMode:
-    """How splats of ``lanes`` lanes add into a film of ``floats`` floats (4 per
-    slot).  On the LLVM backend, atomic additions are about 3x slower than
-    ``Expand`` (one private film copy per thread, added up once per kernel;
-    measured on 4M splats into a 25-view 128x128 film) as long as the copies
-    are small enough to keep and the scatter is large enough to pay for them."""
+def _reduce_mode(slots: int, floats: int, lanes: int) -> dr.ReduceMode:
+    """How splats of ``lanes`` lanes add into a film of ``slots`` slots and
+    ``floats`` floats (3 or 4 per slot).  On the LLVM backend, atomic
+    additions are about 3x slower than ``Expand`` (one private film copy per
+    thread, added up once per kernel; measured on 4M splats into a 25-view
+    128x128 film) as long as the copies are small enough to keep and the
+    scatter is large enough to pay for them."""
     if dr.backend_v(mi.Float) == dr.JitBackend.LLVM:
         threads = max(1, dr.thread_count())
-        large = lanes * EXPAND_MIN_SLOTS_PER_LANE >= floats // 4
+        large = lanes * EXPAND_MIN_SLOTS_PER_LANE >= slots
         small_copy = 4 * floats <= EXPAND_MAX_COPY_BYTES
         if large and small_copy and 4 * floats * threads <= EXPAND_BUDGET_BYTES:
             return dr.ReduceMode.Expand
@@ -95,7 +96,7 @@ def _reduce_mode(floats: int, lanes: int) -> dr.ReduceMode:
 
 
 class Film:
-    def __init__(self, cameras: CameraArray, sub_bins: bool = True):
+    def __init__(self, cameras: CameraArray, sub_bins: bool = True, weights: bool = True):
         self.cameras = cameras
         self.pixel_total = cameras.pixel_total
         #: Accumulator bins per pixel: 2 x 2 sub-pixel bins (box filter), or 1
@@ -104,8 +105,11 @@ class Film:
         self.bins = SUB_BINS if sub_bins and small else 1
         slots = self.pixel_total * self.bins
         self.data = dr.zeros(mi.Float, 3 * slots)
-        #: Sum of the splatted weights W per bin (the control variate's C).
-        self.weight_sum = dr.zeros(mi.Float, slots)
+        #: Sum of the splatted weights W per bin (the control variates' C), or
+        #: one unused entry where no one reads it (``weights`` False: a fourth
+        #: of the splats' scatters saved; see Renderer.make_films).
+        self.has_weights = weights
+        self.weight_sum = dr.zeros(mi.Float, slots if weights else 1)
         self.nonfinite = dr.zeros(mi.UInt32, 1)
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
@@ -143,11 +147,13 @@ class Film:
     def _add(self, index, value: mi.Spectrum, weight: mi.Float, active, bin=0) -> None:
         index = index * self.bins + bin if self.bins > 1 else index
         base = index * 3
-        mode = _reduce_mode(4 * dr.width(self.weight_sum), dr.width(index))
+        slots = dr.width(self.data) // 3
+        mode = _reduce_mode(slots, slots * (4 if self.has_weights else 3), dr.width(index))
         dr.scatter_add(self.data, value.x, base, active, mode=mode)
         dr.scatter_add(self.data, value.y, base + 1, active, mode=mode)
         dr.scatter_add(self.data, value.z, base + 2, active, mode=mode)
-        dr.scatter_add(self.weight_sum, weight, index, active, mode=mode)
+        if self.has_weights:
+            dr.scatter_add(self.weight_sum, weight, index, active, mode=mode)
 
     def splat(
         self, k: mi.UInt32, film: mi.Point2f, radiance: mi.Spectrum, weight, active=True
@@ -303,7 +309,7 @@ def combine_halves(
         image += b.pixel_sums()
         if n > 0:
             image /= np.float32(n)
-        weights = [(h, h._host_weights()) for h in (a, b) if h.spp > 0]  # C per bin
+        weights = [(h, h._host_weights()) for h in (a, b) if h.spp > 0 and h.has_weights]
         if fixed_beta is not None and n > 0:
             rows, beta = fixed_beta
             assert beta.shape[1] == a.bins, "fixed beta for another bin layout"
@@ -319,7 +325,7 @@ def combine_halves(
         "sub_pixel_bins": a.bins,
         # RMS over pixels of C / n - 1: the noise in the weight sums (0 for the
         # independent method with the box filter).
-        "weight_sum_rms_deviation": float(np.sqrt(np.mean(dev**2))) if dev.size else 0.0,
+        "weight_sum_rms_deviation": float(np.sqrt(np.mean(dev**2))) if dev.size else None,
     }
     views = a.cameras.split_pixels
     weight_views = {k: v[..., 0] for k, v in views(weight_sums[:, None]).items()}

@@ -89,9 +89,12 @@ def test_biased_weights_fail_the_weight_sum_check(weights):
 def test_independent_box_weights_are_exact():
     """Box filter, static scene: every pixel gets exactly n samples of weight 1.
     (At 64x64 this once caught a sample at 24 + 0.99999994, which float32
-    rounds to 25: it landed in the neighbouring pixel.)"""
+    rounds to 25: it landed in the neighbouring pixel.)  The emission seen
+    directly by the paths: the films then keep their weight sums."""
     observers = _rig("grid:3x3:0.05", 64)
-    settings = RenderSettings(method="independent", spp=16, sampler="multijitter")
+    settings = RenderSettings(
+        method="independent", spp=16, sampler="multijitter", seen_emission=0.0
+    )
     _, stats = render_job(_scene(), observers, settings)
     for o in observers:
         np.testing.assert_allclose(stats["_weight_sums"][o.name], 1.0, rtol=1e-6)

@@ -82,3 +82,25 @@ def test_the_paths_estimate_it_where_it_is_off():
             inside = on[name][..., 0] > 18.387
             assert inside.sum() >= 4
             assert np.abs(on[name][inside].mean() - off[name][inside].mean()) < 0.5
+
+
+def test_films_skip_the_weight_sums_no_one_reads(monkeypatch):
+    """With the emission seen directly on its own and no control variate, the
+    path films keep no weight sums: the images are those of films that keep
+    them, and the weight-sum summary says it has none."""
+    import mvpt.film as film
+
+    scene, observers = _setup(rig="grid:2x2:0.05", res=32)
+    settings = RenderSettings(method="multiview", spp=8, seed=5).validate()
+    lean, stats = render_job(scene, observers, settings)
+    assert stats["control_variate"]["weight_sum_rms_deviation"] is None
+    init = film.Film.__init__
+    monkeypatch.setattr(
+        film.Film,
+        "__init__",
+        lambda self, cams, sub_bins=True, weights=True: init(self, cams, sub_bins, True),
+    )
+    full, stats = render_job(scene, observers, settings)
+    assert stats["control_variate"]["weight_sum_rms_deviation"] > 0
+    for name in lean:
+        np.testing.assert_allclose(lean[name], full[name], rtol=1e-5, atol=1e-6)

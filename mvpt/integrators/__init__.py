@@ -315,9 +315,14 @@ class Renderer:
         shifted = self.settings.method == "multiview" and self.control_variate
         if shifted and self.motion and self.groups is not None:
             shifted = len(set(self.groups.tolist())) > 1
-        if self.halves is None or self.films_binned != shifted:
-            self.halves = (Film(self.cameras, shifted), Film(self.cameras, shifted))
-            self.films_binned = shifted
+        # The weight sums C serve the control variates (and their tests' weight-sum
+        # check); with the emission seen directly on its own neither runs, and
+        # the splats skip a fourth of their scatters.
+        weights = self.control_variate or self.seen is None
+        layout = (shifted, weights)
+        if self.halves is None or self.film_layout != layout:
+            self.halves = tuple(Film(self.cameras, shifted, weights) for _ in range(2))
+            self.film_layout = layout
 
     def plan_passes(self) -> None:
         """spp mode: one pass of ``spp``, or, where the control variate has work

@@ -82,7 +82,7 @@ class SeenEmission:
         self, scene: mi.Scene, cameras: CameraArray, share: float, seed: int, max_lanes: int
     ):
         self.scene, self.cameras, self.share = scene, cameras, share
-        self.film = Film(cameras, sub_bins=False)
+        self.film = Film(cameras, sub_bins=False, weights=False)
         self.edge = edge_pixels(scene, cameras)
         self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
         self.seed = seed

@@ -100,7 +100,7 @@ class UnsharedPaths:
     ):
         self.scene, self.cameras = scene, cameras
         self.pixels = pixels
-        self.film = Film(cameras, sub_bins=False)
+        self.film = Film(cameras, sub_bins=False, weights=False)
         self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
         self.seed = seed
         self.max_lanes = max_lanes
