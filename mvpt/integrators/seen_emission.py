@@ -49,7 +49,7 @@ from ..adaptive import _box3
 from ..camera import CameraArray
 from ..film import Film
 from .emitter_cv import SAME_RADIANCE, corner_radiance, pixel_corners
-from .wavefront import FilmStrata, chunk_seed, chunks, make_sampler, mapped_samples
+from .wavefront import chunk_seed, counted_samples, make_sampler
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
 SEQUENCE_SEED = 0x5EE7
@@ -90,8 +90,6 @@ class SeenEmission:
         self.sampler = make_sampler("independent", 1)  # lens samples
         # Every film point is splatted with weight 1 / cover(x) (density 1);
         # the image divides each pixel by all the film points it got (images()).
-        self.density = mi.Float(np.ones(cameras.pixel_total, np.float32))
-        self.observers = mi.UInt32(np.arange(len(cameras.observers), dtype=np.uint32))
         #: Film points per global pixel so far (the next index in its sequence).
         self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
         self.passes = 0
@@ -120,16 +118,11 @@ class SeenEmission:
         t0 = time.perf_counter()
         n_edge = self.edge_count(spp, path_seconds)
         counts = np.where(self.edge, np.uint32(n_edge), np.uint32(1))
-        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
-        bits = max(1, int(self.total.max() + n_edge - 1).bit_length())
-        first = mi.UInt32(self.total.copy())  # (mi.UInt32 would share self.total's memory)
-        strata = FilmStrata(self.sequence, self.observers, first, True, True, bits)
         lanes = int(counts.sum(dtype=np.int64))
-        for ci, (start, count) in enumerate(chunks(lanes, 1, self.max_lanes)):
-            seed = chunk_seed(self.seed, self.passes, SEQUENCE_SEED + 1 + ci)
-            s = mapped_samples(
-                self.cameras, self.sampler, cumulative, self.density, start, count, seed, strata
-            )
+        for s in counted_samples(
+            self.cameras, self.sampler, counts, self.total, self.sequence,
+            self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
+        ):  # fmt: skip
             ray = self.cameras.sample_ray(s.observer, s.film, s.lens, 0.0)
             si = self.scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
             # (Where the ray leaves the scene: the environment emitter, if any.)

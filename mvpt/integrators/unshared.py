@@ -53,7 +53,7 @@ from ..sharing.materials import GLOSSY, NONE, MaterialTable
 from . import independent
 from .emitter_cv import corner_values, pixel_corners
 from .pathcore import PathSettings
-from .wavefront import FilmStrata, chunk_seed, chunks, make_sampler, mapped_samples
+from .wavefront import chunk_seed, counted_samples, make_sampler
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
 SEQUENCE_SEED = 0xE57A
@@ -105,8 +105,6 @@ class UnsharedPaths:
         self.seed = seed
         self.max_lanes = max_lanes
         self.sampler = make_sampler("independent", 1)
-        self.density = mi.Float(np.ones(cameras.pixel_total, np.float32))
-        self.observers = mi.UInt32(np.arange(len(cameras.observers), dtype=np.uint32))
         self.observer_count = len(cameras.observers)
         #: Extra paths per global pixel so far (the next index in its film sequence).
         self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
@@ -134,16 +132,11 @@ class UnsharedPaths:
             return
         t0 = time.perf_counter()
         counts = np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
-        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
-        bits = max(1, int(self.total.max() + n_extra - 1).bit_length())
-        first = mi.UInt32(self.total.copy())  # (mi.UInt32 would share self.total's memory)
-        strata = FilmStrata(self.sequence, self.observers, first, True, True, bits)
         lanes = int(counts.sum(dtype=np.int64))
-        for ci, (start, count) in enumerate(chunks(lanes, 1, self.max_lanes)):
-            seed = chunk_seed(self.seed, self.passes, SEQUENCE_SEED + 1 + ci)
-            samples = mapped_samples(
-                self.cameras, self.sampler, cumulative, self.density, start, count, seed, strata
-            )
+        for samples in counted_samples(
+            self.cameras, self.sampler, counts, self.total, self.sequence,
+            self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
+        ):  # fmt: skip
             independent.render_chunk(
                 self.scene, self.cameras, self.film, self.sampler, samples, path, self.stats
             )

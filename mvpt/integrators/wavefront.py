@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
@@ -165,6 +166,37 @@ def mapped_samples(
         )
     density = dr.gather(mi.Float, density, pixel)
     return _samples_in(cameras, sampler, pixel, count, density, film_u, where)
+
+
+def counted_samples(
+    cameras: CameraArray,
+    sampler: mi.Sampler,
+    counts: np.ndarray,
+    first: np.ndarray,
+    sequence_seed: int,
+    seed: int,
+    pass_index: int,
+    chunk_base: int,
+    max_lanes: int,
+) -> Iterator[NativeSamples]:
+    """A pass that gives global pixel q ``counts[q]`` film points, points
+    ``first[q]``, ``first[q] + 1``, ... of q's own sequence (one pattern per
+    pixel, :func:`stratified_offsets`), density 1, in chunks of at most
+    ``max_lanes`` lanes (chunk c seeded by ``chunk_seed(seed, pass_index,
+    chunk_base + c)``).  For the estimators with a map of their own
+    (mvpt.integrators.seen_emission, mvpt.integrators.unshared)."""
+    cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
+    ends = first.astype(np.int64) + counts
+    bits = max(1, int(ends.max() - 1).bit_length())
+    observers = mi.UInt32(np.arange(len(cameras.observers), dtype=np.uint32))
+    # (A copy: mi.UInt32 of a NumPy array shares its memory on the LLVM
+    # backend, and the callers update their counters in place.)
+    strata = FilmStrata(sequence_seed, observers, mi.UInt32(first.copy()), True, True, bits)
+    density = dr.full(mi.Float, 1.0, cameras.pixel_total)
+    lanes = int(counts.sum(dtype=np.int64))
+    for ci, (start, count) in enumerate(chunks(lanes, 1, max_lanes)):
+        chunk = chunk_seed(seed, pass_index, chunk_base + ci)
+        yield mapped_samples(cameras, sampler, cumulative, density, start, count, chunk, strata)
 
 
 def stratified_offsets(
