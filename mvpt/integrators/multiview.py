@@ -2,17 +2,21 @@
 
 Per chunk of P native samples (prefixes) and its M member observers (all K
 observers of a static scene; the ones open at the chunk's time in motion
-passes), ``P * M`` pair lanes:
+passes), ``Q * M`` pair lanes for the Q prefixes whose hit is shareable:
 
 1. prefix (P lanes): native observer l, film point, lens sample u; primary
-   ray; hit y; is y shareable (:mod:`mvpt.sharing.materials`)?
+   ray; hit y; is y shareable (:mod:`mvpt.sharing.materials`)?  The Q
+   shareable ones are gathered (compacted): camera rays that miss and
+   unshared surfaces get no pair lanes (cornell-box grid:5x5:0.05, where 10 %
+   of the prefixes miss, 256x256, 8 spp: 28.7-29.6 s -> 26.9-27.7 s a render;
+   grid:3x3, 32 spp: 31.1 -> 27.5 s; the images the same);
 2. shift + cheap tests (pair lanes, :mod:`mvpt.sharing.shift`), film
    densities g_k, and one shadow ray per candidate (visibility V_k);
 3. selection (pair lanes): one Russian roulette on p_mat (paper eqs. 15-17;
    times p_jac, eq. 13, with ``jacobian_selection``) decides the set S of
    observers that receive the path (l always);
 4. MIS denominators (pair lanes, :mod:`mvpt.sharing.weights`);
-5. the shared vertex (P lanes): the bounce is sampled from the uniform mixture
+5. the shared vertex (Q lanes): the bounce is sampled from the uniform mixture
    of the lobes of S (pick one member, sample its lobe; pdf = mean of the
    members' pdfs, paper eq. 18); one light sample, MIS-weighted against the
    mixture; the rest of the path by :func:`~mvpt.integrators.pathcore.trace_path`;
@@ -121,15 +125,36 @@ def render_chunk(
     on_emitter = emitter != None  # noqa: E711 (Dr.Jit pointer comparison)
     if not options.share_emitters:
         shareable &= ~on_emitter
-    timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter)
+    # Pair lanes for the Q shareable prefixes only, gathered (``_q``): camera
+    # rays that miss and unshared surfaces are ordinary paths, with no pair lanes.
+    q_index = dr.compress(shareable)
+    Q = dr.width(q_index)
+    timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter, q_index)
+    if Q == 0:
+        L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
+        native_density = samples.density * film.coverage(samples.observer, samples.film)
+        splat(film, step, samples.observer, samples.film, L, 1.0 / native_density)
+        timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
+        _count_stats(stats, step, samples, P, M, 0, None, None)
+        return
+    si_q = dr.gather(mi.SurfaceInteraction3f, si, q_index)
+    observer_q = dr.gather(mi.UInt32, samples.observer, q_index)
+    film_q = dr.gather(mi.Point2f, samples.film, q_index)
+    lens_q = dr.gather(mi.Point2f, samples.lens, q_index)
+    density_q = samples.density
+    if not isinstance(density_q, float):
+        density_q = dr.gather(mi.Float, samples.density, q_index)
+    mode_q = dr.gather(mi.UInt32, mat_mode, q_index)
+    alpha_q = dr.gather(mi.Float, alpha, q_index)
+    on_emitter_q = dr.gather(mi.Bool, on_emitter, q_index)
 
     # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
     pairs, k, sh = shift_to_observers(
-        cameras, si, samples.observer, samples.film, samples.lens, shareable, members
+        cameras, si_q, observer_q, film_q, lens_q, mi.Bool(True), members
     )
     p = pairs.p
-    mode_k = dr.gather(mi.UInt32, mat_mode, p)
-    alpha_k = dr.gather(mi.Float, alpha, p)
+    mode_k = dr.gather(mi.UInt32, mode_q, p)
+    alpha_k = dr.gather(mi.Float, alpha_q, p)
     shared_pair = sh.candidate & ~sh.native
     vis = sh.native | (shared_pair & visible(scene, sh, shared_pair))
     # rho_k(w_k): k's own lobe at its peak, for the material selection.
@@ -145,15 +170,13 @@ def render_chunk(
     else:
         pix_k, _ = film.pixel_index(k, sh.film)
         density = dr.gather(mi.Float, density_map, pix_k, sh.candidate)
-        density = dr.select(sh.native, dr.gather(mi.Float, samples.density, p), density)
+        density = dr.select(sh.native, dr.gather(mi.Float, density_q, p), density)
     # Tent observers: the native density at x_k also holds the filter's cover(x_k).
     density = density * film.coverage(k, sh.film)
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
-    l_e = pairs.index(
-        p, dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, samples.observer, p))
-    )
+    l_e = pairs.index(p, dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, observer_q, p)))
     p_sel = mi.Float(1.0)
     if options.jacobian_selection:
         p_sel *= p_jacobian(dr.gather(mi.Float, sh.g, l_e), sh.g)
@@ -162,9 +185,9 @@ def render_chunk(
         rho_l = sh.si.bsdf().pdf(ctx, sh.si, w_l, glossy & ~sh.native)
         p_sel *= p_material(rho_l, rho_kk, alpha_k, mode_k)
     rng = mi.PCG32(
-        size=P * M,
+        size=Q * M,
         initstate=dr.opaque(mi.UInt64, seed),
-        initseq=mi.UInt64(dr.arange(mi.UInt32, P * M)),
+        initseq=mi.UInt64(dr.arange(mi.UInt32, Q * M)),
     )
     selected = sh.native | (vis & ~sh.native & (rng.next_float32() < p_sel))
 
@@ -175,11 +198,11 @@ def render_chunk(
         eligible = sh.candidate
     else:
         eligible = selected
-    on = selected & dr.gather(mi.Bool, shareable, p)  # k receives a shared contribution
-    dr.eval(eligible, selected, on)
+    on = selected  # k receives a shared contribution (every prefix here is shareable)
+    dr.eval(eligible, selected)
     denom = denominators(
         pairs,
-        si,
+        si_q,
         sh.g,
         density,
         wi,
@@ -194,46 +217,55 @@ def render_chunk(
     weight = dr.select(on, sh.g / denom, 0.0)
     timer.lap("selection", weight, selected)
 
-    # 5. Shared vertex: member choice, mixture bounce, NEE, suffix (P lanes) --
-    n_sel, member = pairs.choose(selected, sampler.next_1d())
-    si_m = mi.SurfaceInteraction3f(si)
-    si_m.wi = dr.gather(mi.Vector3f, wi, pairs.index(dr.arange(mi.UInt32, P), member))
-    bsdf = si.bsdf()
-    bs, _ = bsdf.sample(ctx, si_m, sampler.next_1d(), sampler.next_2d(), si.is_valid())
+    # 5. Shared vertex: member choice, mixture bounce, NEE (Q lanes) ---------
+    # (The sampler's dimensions are drawn for all P lanes, as the suffix
+    # draws them, and gathered: the stratification is the sampler's own.)
+    u_member = dr.gather(mi.Float, sampler.next_1d(), q_index)
+    u_lobe = dr.gather(mi.Float, sampler.next_1d(), q_index)
+    u_bounce = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
+    u_light = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
+    n_sel, member = pairs.choose(selected, u_member)
+    si_m = mi.SurfaceInteraction3f(si_q)
+    si_m.wi = dr.gather(mi.Vector3f, wi, pairs.index(dr.arange(mi.UInt32, Q), member))
+    bsdf = si_q.bsdf()
+    bs, _ = bsdf.sample(ctx, si_m, u_lobe, u_bounce, True)
     depth_ok = path.max_depth > 1
-    active_em = shareable & depth_ok & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-    ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
+    active_em = depth_ok & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+    ds, em_weight = scene.sample_emitter_direction(si_q, u_light, True, active_em)
     active_em &= ds.pdf != 0.0
-    wo_light = si.to_local(ds.d)
+    wo_light = si_q.to_local(ds.d)
     dr.eval(bs, ds, em_weight, active_em, member)
 
     # Members' lobes at the two shared directions.  A lobe that depends on the
     # view direction only through cos(theta_i) > 0 (diffuse) is evaluated once
     # per prefix, with wi = n: f_k(w) = f_n(w) [cos theta_i,k > 0]; the others
     # once per member.  The mixture pdfs are summed over the members in one
-    # loop on P lanes, and the members' values are left to the splat's kernel:
+    # loop on Q lanes, and the members' values are left to the splat's kernel:
     # no pair-lane array is stored here.  (Storing f and pdf of both directions
     # per pair lane took 1.4 of 10 s on grid:5x5:0.05 at 256x256, 4 spp; without
     # them the suffix stage is 20 % shorter against the visibility stage, the
     # splat 8 % longer: about 4 % in all, the images equal to 1e-6.)
-    view_free = materials.view_free(si, shareable)
-    si_n = mi.SurfaceInteraction3f(si)
+    view_free = materials.view_free(si_q, True)
+    si_n = mi.SurfaceInteraction3f(si_q)
     si_n.wi = mi.Vector3f(0.0, 0.0, 1.0)
     f_n_bounce, pdf_n_bounce = bsdf.eval_pdf(ctx, si_n, bs.wo, view_free)
     f_n_light, pdf_n_light = bsdf.eval_pdf(ctx, si_n, wo_light, view_free & active_em)
     sum_bounce, sum_light = mixture_sums(
-        pairs, si, wi, on, active_em, view_free, bs.wo, wo_light, pdf_n_bounce, pdf_n_light
+        pairs, si_q, wi, on, active_em, view_free, bs.wo, wo_light, pdf_n_bounce, pdf_n_light
     )
     p_mix = sum_bounce / mi.Float(n_sel)
     p_mix_light = sum_light / mi.Float(n_sel)
     dr.eval(f_n_bounce, f_n_light, p_mix, p_mix_light)
 
-    # The suffix: shareable prefixes continue from y along the mixture sample,
-    # the others are ordinary paths from their camera ray.
-    start_ray = mi.Ray3f(ray)
-    bounce_ray = si.spawn_ray(si.to_world(bs.wo))
-    start_ray = dr.select(shareable, bounce_ray, start_ray)
-    go = ~shareable | (depth_ok & (p_mix > 0) & (bs.pdf > 0))
+    # The suffix (P lanes): shareable prefixes continue from y along the
+    # mixture sample, the others are ordinary paths from their camera ray.
+    wo_p = dr.zeros(mi.Vector3f, P)
+    dr.scatter(wo_p, bs.wo, q_index)
+    p_mix_p = dr.zeros(mi.Float, P)
+    dr.scatter(p_mix_p, dr.select(bs.pdf > 0, p_mix, 0.0), q_index)
+    bounce_ray = si.spawn_ray(si.to_world(wo_p))
+    start_ray = dr.select(shareable, bounce_ray, mi.Ray3f(ray))
+    go = ~shareable | (depth_ok & (p_mix_p > 0))
     L_i = trace_path(
         scene,
         sampler,
@@ -242,7 +274,7 @@ def render_chunk(
         active=go,
         depth=dr.select(shareable, mi.UInt32(1), mi.UInt32(0)),
         prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
-        prev_pdf=dr.select(shareable, p_mix, 1.0),
+        prev_pdf=dr.select(shareable, p_mix_p, 1.0),
         prev_delta=~shareable,
     )
     w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
@@ -269,11 +301,11 @@ def render_chunk(
     # Emission of y towards k (only where y is on an emitter: one shape lookup
     # per prefix), unless the emission seen directly is estimated on its own.
     if path.emission_seen_directly:
-        emitter_on = on & dr.gather(mi.Bool, on_emitter, p)
+        emitter_on = on & dr.gather(mi.Bool, on_emitter_q, p)
         Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     else:
         Le = mi.Spectrum(0.0)
-    L_i_k = dr.gather(mi.Spectrum, L_i, p, on)
+    L_i_k = dr.gather(mi.Spectrum, L_i, dr.gather(mi.UInt32, q_index, p), on)
     direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
     # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
     # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
@@ -285,21 +317,32 @@ def render_chunk(
     splat(film, step, k, sh.film, radiance, weight, on)
     timer.lap("splat", film.data, film.weight_sum, film.nonfinite)
 
-    shareable_n = _count(shareable)
-    _add(stats, "paths", P)
-    _add(stats, "camera_rays", P)
-    _add(stats, "shareable_paths", shareable_n)
-    _add(stats, "candidate_shifts", shareable_n * (M - 1))
     _add(stats, "passed_cheap_tests", _count(shared_pair))
     _add(stats, "visibility_rays", _count(shared_pair))
     _add(stats, "visible", _count(vis & ~sh.native))
     _add(stats, "kept_by_roulette", _count(selected & ~sh.native))
+    _count_stats(stats, step, samples, P, M, Q, shareable, (k, on))
+
+
+def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:
+    """Paths, rays, shareable paths and contributions of a chunk (``shared`` =
+    (observer, receives) of its pair lanes, None where it has none)."""
+    _add(stats, "paths", P)
+    _add(stats, "camera_rays", P)
+    _add(stats, "shareable_paths", Q)
+    _add(stats, "candidate_shifts", Q * (M - 1))
+    for key in ("passed_cheap_tests", "visibility_rays", "visible", "kept_by_roulette"):
+        stats.setdefault(key, 0)
     # (Unshareable prefixes reach their own group; the others, each selected group.)
-    _add(stats, "contributions", contributions(step, samples.observer, ~shareable))
-    _add(stats, "contributions", contributions(step, k, on))
+    unshared = dr.full(mi.Bool, True, P) if shareable is None else ~shareable
+    _add(stats, "contributions", contributions(step, samples.observer, unshared))
+    if shared is not None:
+        _add(stats, "contributions", contributions(step, *shared))
     if step is not None:
-        outside = outside_shutter(step, samples.observer, ~shareable)
-        _add(stats, "shared_outside_shutter", outside + outside_shutter(step, k, on))
+        outside = outside_shutter(step, samples.observer, unshared)
+        if shared is not None:
+            outside += outside_shutter(step, *shared)
+        _add(stats, "shared_outside_shutter", outside)
 
 
 @dr.syntax
