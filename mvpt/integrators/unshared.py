@@ -31,8 +31,9 @@ one's is sigma^2 at the independent cost c_ind:
     u = sqrt(K c_mv / c_ind).
 
 In time mode c_mv and c_ind are this render's measured seconds per path (the
-pass's multi-view paths; this estimator's earlier passes), on the first pass
-and in spp mode (reproducible) c_mv / c_ind = DEFAULT_COST_RATIO.  The
+pass's multi-view paths; this estimator's earlier passes but the first, of
+MIN_TIMED_LANES paths or more); until then and in spp mode (reproducible)
+c_mv / c_ind = DEFAULT_COST_RATIO.  The
 counts depend on timings, never on the estimator's random numbers.
 Box-filter observers only (a tent sample's density must be the same N
 cover(x) in every pixel).
@@ -60,6 +61,8 @@ SEQUENCE_SEED = 0xE57A
 #: c_mv / c_ind before any pass is measured, and in spp mode (about what
 #: cornell-glossy grid:3x3:0.05 measures: 19 against 38 spp in equal time).
 DEFAULT_COST_RATIO = 2.0
+#: Fewest extra paths in a pass whose time measures c_ind.
+MIN_TIMED_LANES = 1 << 16
 #: A deliberately broken estimator, for the test that must fail on it: the
 #: unshared pixels divided by the multi-view samples alone.
 BROKEN_COUNTS = False
@@ -111,7 +114,7 @@ class UnsharedPaths:
         self.stats: dict = {}
         self.passes = 0
         self.seconds = 0.0
-        #: Seconds per extra path: the fastest pass after the first (which compiles).
+        #: Seconds per extra path (see render_pass); None: not measured yet.
         self.path_seconds: float | None = None
 
     def extra_count(self, spp: int, mv_seconds: float | None) -> int:
@@ -143,11 +146,13 @@ class UnsharedPaths:
             dr.sync_thread()  # (the kernels run asynchronously: the time must see them)
         self.total += counts
         seconds = time.perf_counter() - t0
-        if self.passes > 0:  # the fastest pass: the first compiled the kernels
+        # The cost per path: the fastest pass but the first (it compiles the
+        # kernels), of passes large enough that their fixed cost does not count
+        # (else c_mv / c_ind stays DEFAULT_COST_RATIO: at 64x64 on 2x2 views a
+        # first pass's 4,400 paths took 113 us each, which made u = 1).
+        if self.passes > 0 and lanes >= MIN_TIMED_LANES:
             per_path = seconds / lanes
             self.path_seconds = min(per_path, self.path_seconds or per_path)
-        elif self.path_seconds is None:
-            self.path_seconds = seconds / lanes
         self.passes += 1
         self.seconds += seconds
 
