@@ -67,3 +67,24 @@ def test_extra_paths_where_the_method_cannot_share():
     ):
         _, stats = render_job(scene, observers, off.validate())
         assert "unshared_paths" not in stats
+
+
+def test_extra_count_from_the_costs():
+    """u = sqrt(K c_mv / c_ind): the default cost ratio until c_ind is
+    measured; small or first passes leave the estimate alone."""
+    from mvpt.integrators import unshared
+
+    scene, observers = _setup(rig="grid:2x2:0.05", res=32)
+    cameras = CameraArray(observers)
+    pixels = unshared_pixels(scene, cameras, MaterialTable(scene), 0.05)
+    extra = unshared.UnsharedPaths(scene, cameras, pixels, 0, 1 << 20)
+    # K = 4, ratio 2: u = sqrt(8) = 2.83 -> 1.83 x 16 = 29.
+    assert extra.extra_count(16, None) == extra.extra_count(16, 1.0) == 29
+    extra.path_seconds = 1e-6  # c_mv = 1 s / (16 x 4096 pixels) = 15.3 us: ratio 15.3
+    assert extra.extra_count(16, 1.0) == round((np.sqrt(4 * 1.0 / (16 * 4096) / 1e-6) - 1) * 16)
+    path = replace(unshared.PathSettings(), emission_seen_directly=True)
+    for _ in range(2):  # a first pass and a small one: not timed
+        extra.path_seconds = None
+        extra.render_pass(16, path, 1.0)
+    assert extra.path_seconds is None
+    assert extra.total[pixels].min() > 0
