@@ -7,24 +7,17 @@ fail).  Here: where its film points go, that its passes continue one
 sequence, and where the renderer leaves the term to the paths.
 """
 
-from dataclasses import replace
-
-import mitsuba as mi
 import numpy as np
+from scenes import builtin_views
 
 from mvpt.camera import CameraArray
 from mvpt.integrators import render_job
 from mvpt.integrators.seen_emission import SeenEmission, edge_pixels
 from mvpt.job import RenderSettings
-from mvpt.observers import parse_rig
-from mvpt.scene.builtin import get_builtin
 
 
 def _setup(rig="stereo:0.065", res=48):
-    builtin = get_builtin("cornell-box")
-    scene = mi.load_dict(builtin.build())
-    observers = [replace(o, width=res, height=res) for o in parse_rig(rig, builtin.camera)]
-    return scene, observers
+    return builtin_views("cornell-box", rig, res)
 
 
 def test_edge_pixels_hold_every_partly_lit_pixel():

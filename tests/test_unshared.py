@@ -7,26 +7,20 @@ sphere, alpha 0.01, is unshared, and the broken count that must fail).
 Here: which pixels get them, how many, and where the renderer leaves them out.
 """
 
-from dataclasses import replace
-
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+from scenes import builtin_views
 
 from mvpt.camera import CameraArray
 from mvpt.integrators import render_job
 from mvpt.integrators.unshared import unshared_pixels
 from mvpt.job import RenderSettings
-from mvpt.observers import parse_rig
-from mvpt.scene.builtin import get_builtin
 from mvpt.sharing.materials import GLOSSY, MaterialTable
 
 
 def _setup(rig="stereo:0.065", res=48):
-    builtin = get_builtin("cornell-glossy")
-    scene = mi.load_dict(builtin.build())
-    observers = [replace(o, width=res, height=res) for o in parse_rig(rig, builtin.camera)]
-    return scene, observers
+    return builtin_views("cornell-glossy", rig, res)
 
 
 def test_unshared_pixels_hold_the_sharp_surfaces():
@@ -82,7 +76,7 @@ def test_extra_count_from_the_costs():
     assert extra.extra_count(16, None) == extra.extra_count(16, 1.0) == 29
     extra.path_seconds = 1e-6  # c_mv = 1 s / (16 x 4096 pixels) = 15.3 us: ratio 15.3
     assert extra.extra_count(16, 1.0) == round((np.sqrt(4 * 1.0 / (16 * 4096) / 1e-6) - 1) * 16)
-    path = replace(unshared.PathSettings(), emission_seen_directly=True)
+    path = unshared.PathSettings()
     for _ in range(2):  # a first pass and a small one: not timed
         extra.path_seconds = None
         extra.render_pass(16, path, 1.0)
