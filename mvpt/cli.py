@@ -384,6 +384,15 @@ def render(
             " unshared_alpha); default on.",
         ),
     ] = None,
+    view_patterns: Annotated[
+        bool | None,
+        typer.Option(
+            "--view-patterns/--no-view-patterns",
+            help="multiview: the shared vertex's bounce and light samples from one pattern per"
+            " pass, the same in every pixel of the rig (lower error per pixel, but neighbouring"
+            " pixels err alike: turn off for denoising or animation); default on.",
+        ),
+    ] = None,
     share_emitters: Annotated[
         bool | None,
         typer.Option(
@@ -456,6 +465,7 @@ def render(
             "material_selection": material_selection,
             "share_emitters": share_emitters,
             "unshared_paths": unshared_paths,
+            "view_patterns": view_patterns,
             "merge_coincident": merge_coincident,
             "weights": weights,
         }

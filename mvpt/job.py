@@ -85,6 +85,10 @@ class MultiviewSettings:
     #: ``unshared_alpha`` (static renders; mvpt.integrators.unshared).
     unshared_paths: bool = True
     unshared_alpha: float = 0.05
+    #: The shared vertex's bounce and light samples from one pattern per pass,
+    #: the same in every pixel, the views on consecutive segments of one
+    #: sequence (static renders, uniform passes; mvpt.integrators.view_patterns).
+    view_patterns: bool = True
     weights: str = "unbiased"
     #: Motion passes: observers equal but for their shutter (the frames of a
     #: still camera) are one technique at a time t: one path per pixel, splatted

@@ -9,7 +9,8 @@ per case) and the block chi-square per degree of freedom under its limit.
 
 The broken variants below (visibility left out of the denominator, the sum
 over the selected observers only) fail the same check: see
-test_broken_weights_are_detected.
+test_broken_weights_are_detected; so do a broken seen-emission estimator,
+uncounted unshared paths and view patterns with a fixed shift.
 """
 
 from dataclasses import replace
@@ -158,6 +159,23 @@ def test_broken_unshared_paths_are_detected(monkeypatch):
     z_view, chi2, limit = _compare("cornell-glossy", _rig("cornell-glossy", "stereo:0.065"))
     print(f"broken unshared paths: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def test_broken_view_patterns_are_detected(monkeypatch):
+    """The shared vertex's patterns with one fixed shift for every render (each
+    render then integrates the light and the bounce with the same points): the
+    check fails."""
+    from mvpt.integrators import view_patterns
+
+    monkeypatch.setattr(view_patterns, "BROKEN_SHIFT", True)
+    z_view, chi2, limit = _compare("cornell-box", _rig("cornell-box", "stereo:0.065"))
+    print(f"broken view patterns: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def test_view_patterns_off():
+    """The sampler's own per-pixel patterns at the shared vertex."""
+    _assert_unbiased("cornell-box", _rig("cornell-box", "stereo:0.065"), view_patterns=False)
 
 
 def test_sharing_off_is_the_independent_method():

@@ -37,6 +37,7 @@ from .timing import (
     traced_pixels_per_step,
 )
 from .unshared import UnsharedPaths, unshared_pixels
+from .view_patterns import ViewPatterns
 from .wavefront import (
     FilmStrata,
     chunk_seed,
@@ -73,6 +74,8 @@ MAX_SAMPLES_PER_STEP = 8
 FILM_STRATA_SEED = 0x2C1B3C6D
 #: Chunk index of the per-half seed of the static passes' film sequences.
 FILM_SEQUENCE_SEED = 0x68E31DA4
+#: Chunk index of the per-pass seed of the shared vertex's patterns (view_patterns).
+VIEW_PATTERN_SEED = 0x3C6EF372
 
 
 def render_job(
@@ -606,10 +609,14 @@ class Renderer:
         if self.settings.film_strata != "off":
             per_pixel = self.settings.film_strata == "per-pixel"
             strata = (self.film_sequence(pass_index), self.film_sequence_start(film), per_pixel)
+        patterns = None
+        if self.settings.method == "multiview" and self.options.view_patterns:
+            pattern_seed = chunk_seed(self.settings.seed, pass_index, VIEW_PATTERN_SEED)
+            patterns = ViewPatterns(pattern_seed, spp, len(self.observers))
         for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
             samples = native_samples(self.cameras, sampler, spp, start, count, seed, strata)
-            self.render_chunk(film, sampler, samples, seed, None, None)
+            self.render_chunk(film, sampler, samples, seed, None, None, patterns)
 
     def render_mapped(self, film: Film, seed_base, step, mapped: bool, strata=None) -> None:
         """sample_map.counts samples per pixel (adaptive map or the open observers);
@@ -635,7 +642,7 @@ class Renderer:
         pass_index, step_index = seed_base
         return chunk_seed(self.settings.seed, pass_index, chunk_index + 7919 * step_index)
 
-    def render_chunk(self, film, sampler, samples, seed, density_map, step) -> None:
+    def render_chunk(self, film, sampler, samples, seed, density_map, step, patterns=None) -> None:
         # A time at which one observer (or one group of coincident ones) is open
         # has nobody to shift to: the multi-view method is then path tracing, at
         # its cost, splatted into the group's open members.
@@ -663,6 +670,7 @@ class Renderer:
                 density_map=density_map,
                 step=step,
                 members=self.all_members if step is None else Members.of(step.shares_host),
+                patterns=patterns,
             )
         else:
             independent.render_chunk(

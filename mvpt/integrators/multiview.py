@@ -44,6 +44,7 @@ from ..sharing.shift import Members, shift_to_observers, visible
 from ..sharing.weights import denominators
 from .pathcore import PathSettings, power_heuristic, trace_path
 from .timing import TimeStep, contributions, outside_shutter, splat
+from .view_patterns import BOUNCE, LIGHT, ViewPatterns
 from .wavefront import NativeSamples
 
 STAT_KEYS = (
@@ -97,6 +98,7 @@ def render_chunk(
     members: Members,
     density_map: mi.Float | None = None,
     step: TimeStep | None = None,
+    patterns: ViewPatterns | None = None,
 ) -> None:
     """Trace one chunk of shared paths and splat every contribution.
 
@@ -104,6 +106,8 @@ def render_chunk(
     pixel for adaptive passes (None: uniform, D = 1).  ``step`` (motion
     passes): the time of this chunk, who is open, the time weights.
     ``members``: the observers that share paths here (all, or those open at t).
+    ``patterns`` (uniform passes): the shared vertex's bounce and light samples
+    from one pattern per pass (:mod:`mvpt.integrators.view_patterns`), else the sampler's.
     """
     M = members.count
     P = samples.count
@@ -224,6 +228,14 @@ def render_chunk(
     u_lobe = dr.gather(mi.Float, sampler.next_1d(), q_index)
     u_bounce = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
     u_light = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
+    if patterns is not None and samples.sample is not None:
+        # One pattern per pass for every pixel, the views on consecutive
+        # segments of one sequence: a pixel's own samples and those the other
+        # views send it are stratified together (cornell-box stereo:0.065,
+        # 256x256, 20 s, two seeds: variance 1.58e-5 -> 1.30e-5 at equal spp).
+        sample_q = dr.gather(mi.UInt32, samples.sample, q_index)
+        u_bounce = patterns.point(BOUNCE, observer_q, sample_q)
+        u_light = patterns.point(LIGHT, observer_q, sample_q)
     n_sel, member = pairs.choose(selected, u_member)
     si_m = mi.SurfaceInteraction3f(si_q)
     si_m.wi = dr.gather(mi.Vector3f, wi, pairs.index(dr.arange(mi.UInt32, Q), member))

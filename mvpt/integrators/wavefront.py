@@ -66,6 +66,9 @@ class NativeSamples:
     count: int
     #: Native density of each lane's pixel, n(p) / n_ref (1 for uniform passes).
     density: mi.Float | float = 1.0
+    #: Uniform passes: each lane's number j among its pixel's spp samples of
+    #: the pass (for mvpt.integrators.view_patterns); None in mapped passes.
+    sample: mi.UInt32 | None = None
 
 
 def chunks(total_lanes: int, spp: int, max_lanes: int) -> Iterator[tuple[int, int]]:
@@ -105,16 +108,20 @@ def native_samples(
     lane = _seeded_lanes(sampler, spp, start, count, seed)
     spp_opaque = dr.opaque(mi.UInt32, spp)
     pixel = lane // spp_opaque
+    sample = lane - pixel * spp_opaque
     if strata is None:
-        return _samples_in(cameras, sampler, pixel, count, 1.0)
-    sequence_seed, first, per_pixel = strata
-    where = cameras.pixel_of(pixel)
-    k = where[0]
-    local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
-    index = lane - pixel * spp_opaque + dr.opaque(mi.UInt32, first)
-    bits = int(first + spp - 1).bit_length()
-    film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel, bits)
-    return _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
+        samples = _samples_in(cameras, sampler, pixel, count, 1.0)
+    else:
+        sequence_seed, first, per_pixel = strata
+        where = cameras.pixel_of(pixel)
+        k = where[0]
+        local = pixel - dr.gather(mi.UInt32, cameras.pixel_offset, k)
+        index = sample + dr.opaque(mi.UInt32, first)
+        bits = int(first + spp - 1).bit_length()
+        film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel, bits)
+        samples = _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
+    samples.sample = sample
+    return samples
 
 
 @dataclass
