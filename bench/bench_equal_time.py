@@ -39,6 +39,10 @@ Metrics per view, then averaged over views:
 * MSE after a fixed tone map ``clip(v, 0, 1)^(1/2.2)`` on x and ref, per pixel,
   corrected with ``mean((t(h1) - t(h2))^2) / 4`` (approximate: the tone map is
   not linear, so this only holds when the reference noise is small);
+* the linear MSE of the means of 8x8 pixel blocks, corrected the same way
+  (exactly): the error above the scale of a pixel, where errors correlated
+  between pixels do not average out (the multi-view method's view patterns
+  make neighbouring pixels err alike);
 * fireflies: pixels whose luminance error exceeds 10 x the reference's
   luminance + 0.1.
 
@@ -133,7 +137,10 @@ FUNNEL = ("candidate_shifts", "passed_cheap_tests", "visible", "kept_by_roulette
 STAGES = ("prefix", "visibility", "selection", "suffix", "splat")
 #: The stages the independent method has no counterpart of.
 OVERHEAD_STAGES = ("visibility", "selection", "splat")
-METRICS = ("mse", "relmse", "tonemap_mse")
+METRICS = ("mse", "relmse", "tonemap_mse", "block_mse")
+#: Side of the blocks of ``block_mse``: the error at scales above a pixel
+#: (where errors correlated between pixels do not average out).
+ERROR_BLOCK = 8
 CONTRIB_GRIDS = (1, 2, 3, 4, 5)
 BIAS_RIG = "grid:3x3:0.05"
 BIAS_WEIGHTS = ("paper", "selected", "unbiased")
@@ -382,7 +389,10 @@ def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
     tm_var = (tonemap(h1) - tonemap(h2)) ** 2 / 4.0
     y_ref = ref @ LUMA
     fireflies = np.abs(x @ LUMA - y_ref) > FIREFLY_FACTOR * y_ref + FIREFLY_OFFSET
+    bx, b1, b2 = (_block_means(a, ERROR_BLOCK) for a in (x, h1, h2))
     out = {
+        "block_mse_raw": ((bx - 0.5 * (b1 + b2)) ** 2).mean(),
+        "block_mse_ref_var": ((b1 - b2) ** 2 / 4.0).mean(),
         "mse_raw": err2.mean(),
         "mse_ref_var": ref_var.mean(),
         "relmse_raw": (err2 / denom).mean(),
@@ -395,6 +405,12 @@ def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
     for m in METRICS:
         out[m] = out[f"{m}_raw"] - out[f"{m}_ref_var"]
     return {k: float(v) for k, v in out.items()}
+
+
+def _block_means(v: np.ndarray, b: int) -> np.ndarray:
+    """Means of b x b pixel blocks of an (H, W, 3) image (H and W multiples of b)."""
+    h, w, c = v.shape
+    return v.reshape(h // b, b, w // b, b, c).mean(axis=(1, 3))
 
 
 def image_metrics(images: np.ndarray, ref: dict) -> dict:
@@ -749,7 +765,11 @@ def render_markdown(data: dict) -> str:
             "reference, averaged over views; *corrected* = the reference's own variance removed "
             "(`mean((x-ref)^2) - mean((h1-h2)^2)/4`). Ratio = independent / multi-view "
             "(> 1: multi-view better; with MSE ~ 1/time it is the time-to-equal-quality "
-            "speed-up). Targets apply to the corrected linear MSE ratio.\n\n"
+            "speed-up). Targets apply to the corrected linear MSE ratio. "
+            f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE: the linear MSE of the means of "
+            f"{ERROR_BLOCK}x{ERROR_BLOCK} pixel blocks (corrected the same way), the error at "
+            "scales above a pixel, where errors correlated between pixels (the multi-view "
+            "method's view patterns) do not average out.\n\n"
         )
         headers = [
             "config",
@@ -762,6 +782,7 @@ def render_markdown(data: dict) -> str:
             "MSE x time ratio",
             "relMSE ratio",
             "tonemapped MSE ratio",
+            f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE ratio",
             "fireflies ind / mv",
             "target",
             "met?",
@@ -782,6 +803,7 @@ def render_markdown(data: dict) -> str:
                     _fmt(r["mse_time_normalized"]),
                     _fmt(r["relmse"]),
                     _fmt(r["tonemap_mse"]),
+                    _fmt(r["block_mse"]),
                     f"{ind['fireflies']:.1f} / {mv['fireflies']:.1f}",
                     "—" if e["target"] is None else f">= {e['target']:g}",
                     met,
@@ -991,7 +1013,12 @@ def plot_ratios(data: dict, path: Path) -> Path | None:
 
     configs = et["configs"]
     labels = [e["config"].replace(":", "\n", 1) for e in configs]
-    series = [("mse", "linear MSE"), ("relmse", "relative MSE"), ("tonemap_mse", "tone-mapped MSE")]
+    series = [
+        ("mse", "linear MSE"),
+        ("relmse", "relative MSE"),
+        ("tonemap_mse", "tone-mapped MSE"),
+        ("block_mse", f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE"),
+    ]
     x = np.arange(len(configs))
     width = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(configs)), 4.2))
