@@ -175,6 +175,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--repeats", type=int, default=1, help="timed renders per method and config")
     p.add_argument("--max-depth", type=int, default=8)
     p.add_argument(
+        "--view-patterns",
+        action="store_true",
+        help="multi-view renders with view_patterns on (mvpt.integrators.view_patterns)",
+    )
+    p.add_argument(
         "--reference-spp",
         type=int,
         default=None,
@@ -463,6 +468,8 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
     K = len(observers)
     log(f"equal time: {config}, {K} views at {args.resolution}^2, {args.seconds:g} s per method")
     common = {"max_depth": args.max_depth}
+    if args.view_patterns:
+        common["multiview"] = {"view_patterns": True}
 
     warmup = {}
     for method in METHODS:
@@ -766,7 +773,12 @@ def render_markdown(data: dict) -> str:
             "(`mean((x-ref)^2) - mean((h1-h2)^2)/4`). Ratio = independent / multi-view "
             "(> 1: multi-view better; with MSE ~ 1/time it is the time-to-equal-quality "
             "speed-up). Targets apply to the corrected linear MSE ratio. "
-            f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE: the linear MSE of the means of "
+            + (
+                "**The multi-view method with `view_patterns` on** (not the default). "
+                if et.get("view_patterns")
+                else "The multi-view method with its defaults (`view_patterns` off). "
+            )
+            + f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE: the linear MSE of the means of "
             f"{ERROR_BLOCK}x{ERROR_BLOCK} pixel blocks (corrected the same way), the error at "
             "scales above a pixel, where errors correlated between pixels (the multi-view "
             "method's view patterns) do not average out.\n\n"
@@ -803,7 +815,7 @@ def render_markdown(data: dict) -> str:
                     _fmt(r["mse_time_normalized"]),
                     _fmt(r["relmse"]),
                     _fmt(r["tonemap_mse"]),
-                    _fmt(r["block_mse"]),
+                    _fmt(r.get("block_mse")),
                     f"{ind['fireflies']:.1f} / {mv['fireflies']:.1f}",
                     "—" if e["target"] is None else f">= {e['target']:g}",
                     met,
@@ -1023,7 +1035,7 @@ def plot_ratios(data: dict, path: Path) -> Path | None:
     width = 0.8 / len(series)
     fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(configs)), 4.2))
     for i, (key, label) in enumerate(series):
-        vals = [e["ratios"][key] for e in configs]
+        vals = [e["ratios"].get(key) for e in configs]
         vals = [v if v is not None and math.isfinite(v) else 0.0 for v in vals]
         ax.bar(x + (i - (len(series) - 1) / 2) * width, vals, width, label=label)
     for xi, e in zip(x, configs, strict=True):
@@ -1082,7 +1094,14 @@ def plot_contributions(data: dict, path: Path) -> Path | None:
 
 
 #: Settings that must match for equal-time entries of one results file to be merged.
-EQUAL_TIME_KEYS = ("resolution", "seconds", "repeats", "max_depth", "reference_factor")
+EQUAL_TIME_KEYS = (
+    "resolution",
+    "seconds",
+    "repeats",
+    "max_depth",
+    "reference_factor",
+    "view_patterns",
+)
 
 
 def write_all(data: dict, args: argparse.Namespace, log) -> str:
@@ -1133,6 +1152,7 @@ def main(argv: list[str] | None = None) -> dict:
             "reference_factor": args.reference_factor,
             "reference_spp_option": args.reference_spp,
             "reduced": args.resolution < FULL_RESOLUTION or args.seconds < FULL_SECONDS,
+            "view_patterns": args.view_patterns,
         }
         # Configs of an earlier run with the same settings are kept (a subset can be rerun).
         prev = data.get("equal_time") or {}

@@ -389,8 +389,9 @@ def render(
         typer.Option(
             "--view-patterns/--no-view-patterns",
             help="multiview: the shared vertex's bounce and light samples from one pattern per"
-            " pass, the same in every pixel of the rig (lower error per pixel, but neighbouring"
-            " pixels err alike: turn off for denoising or animation); default on.",
+            " pass, the same in every pixel of the rig: lower error per pixel, but neighbouring"
+            " pixels err alike (worse over blocks of pixels, for denoisers and in animation);"
+            " default off.",
         ),
     ] = None,
     share_emitters: Annotated[

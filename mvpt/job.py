@@ -88,7 +88,9 @@ class MultiviewSettings:
     #: The shared vertex's bounce and light samples from one pattern per pass,
     #: the same in every pixel, the views on consecutive segments of one
     #: sequence (static renders, uniform passes; mvpt.integrators.view_patterns).
-    view_patterns: bool = True
+    #: Off by default: lower error per pixel, but correlated between pixels
+    #: (8x8-block MSE 7x the independent method's on stereo at equal time).
+    view_patterns: bool = False
     weights: str = "unbiased"
     #: Motion passes: observers equal but for their shutter (the frames of a
     #: still camera) are one technique at a time t: one path per pixel, splatted

@@ -59,9 +59,11 @@ def test_time_budget_counts_only_the_renderers_own_time():
         time.sleep(0.3)
         paused += 0.3
     wall = time.perf_counter() - t0
+    # A renderer that counted the pauses would stop after one or two passes.
     assert renderer.stats["passes"] >= 3
-    # (Its last pass may overrun under load: 0.76 s once on a busy machine.)
-    assert 0.4 < renderer.seconds < 1.0
+    # (Its last pass may overrun under load, sized at an earlier pass's speed:
+    # 0.76 s and 1.36 s seen on a busy machine, in the whole suite.)
+    assert 0.4 < renderer.seconds < 2.0
     assert abs(wall - paused - renderer.seconds) < 0.1
 
     jobs = [replace(settings, time=0.4), replace(settings, method="multiview", time=0.4)]

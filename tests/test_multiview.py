@@ -99,10 +99,12 @@ def _assert_unbiased(name, observers, **options):
     assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
 
 
+@pytest.mark.parametrize("view_patterns", [False, True])
 @pytest.mark.parametrize("rig", ["stereo:0.065", "grid:3x3:0.05"])
 @pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])
-def test_unbiased(name, rig):
-    _assert_unbiased(name, _rig(name, rig))
+def test_unbiased(name, rig, view_patterns):
+    """The defaults, and with the shared vertex's view patterns on."""
+    _assert_unbiased(name, _rig(name, rig), view_patterns=view_patterns)
 
 
 @pytest.mark.parametrize("weights", ["paper", "selected"])
@@ -168,14 +170,10 @@ def test_broken_view_patterns_are_detected(monkeypatch):
     from mvpt.integrators import view_patterns
 
     monkeypatch.setattr(view_patterns, "BROKEN_SHIFT", True)
-    z_view, chi2, limit = _compare("cornell-box", _rig("cornell-box", "stereo:0.065"))
+    rig = _rig("cornell-box", "stereo:0.065")
+    z_view, chi2, limit = _compare("cornell-box", rig, view_patterns=True)
     print(f"broken view patterns: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
-
-
-def test_view_patterns_off():
-    """The sampler's own per-pixel patterns at the shared vertex."""
-    _assert_unbiased("cornell-box", _rig("cornell-box", "stereo:0.065"), view_patterns=False)
 
 
 def test_sharing_off_is_the_independent_method():

@@ -229,10 +229,11 @@ def render_chunk(
     u_bounce = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
     u_light = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
     if patterns is not None and samples.sample is not None:
-        # One pattern per pass for every pixel, the views on consecutive
-        # segments of one sequence: a pixel's own samples and those the other
-        # views send it are stratified together (cornell-box stereo:0.065,
-        # 256x256, 20 s, two seeds: variance 1.58e-5 -> 1.30e-5 at equal spp).
+        # (view_patterns on) One pattern per pass for every pixel, the views on
+        # consecutive segments of one sequence: a pixel's own samples and those
+        # the other views send it are stratified together (cornell-box
+        # stereo:0.065, 256x256, 20 s, two seeds: per-pixel variance 1.58e-5 ->
+        # 1.30e-5 at equal spp; errors correlated between pixels).
         sample_q = dr.gather(mi.UInt32, samples.sample, q_index)
         u_bounce = patterns.point(BOUNCE, observer_q, sample_q)
         u_light = patterns.point(LIGHT, observer_q, sample_q)

@@ -30,9 +30,11 @@ shift) are independent of each other: each path is distributed as with
 independent samples, and the estimator's expectation is unchanged.
 
 The cost is correlation between pixels: the same points in every pixel of a
-pass make neighbouring pixels err alike (the error is lower per pixel and
-spread over larger areas; docs/derivations.md, "One sample pattern per pass").
-``view_patterns = false`` gives the sampler's own per-pixel patterns back.
+pass make neighbouring pixels err alike.  The error is lower per pixel and
+higher over blocks of pixels (at equal time the MSE of 8x8 block means was
+7x the independent method's on stereo), so it is off by default
+(``view_patterns = true`` turns it on; docs/derivations.md, "One sample
+pattern per pass").
 """
 
 from __future__ import annotations
