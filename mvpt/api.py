@@ -17,14 +17,14 @@ from __future__ import annotations
 import contextlib
 import re
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import backend
 from .errors import MvptError
-from .job import Job
+from .job import Job, MultiviewSettings
 from .observers import Observer, parse_rig, validate_observers
 
 
@@ -182,6 +182,7 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         "seed": settings.seed,
         "max_depth": settings.max_depth,
         "adaptive": settings.adaptive,
+        **(_multiview_options(settings) if settings.method == "multiview" else {}),
         "observers": len(observers),
         "resolution": {o.name: [o.width, o.height] for o in observers},
         **stats,
@@ -190,6 +191,11 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         "msamples_per_s": native / seconds / 1e6 if seconds > 0 else 0.0,
     }
     return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
+
+
+def _multiview_options(settings) -> dict:
+    """The multi-view method's study switches, defaults filled in (stats.json)."""
+    return {"multiview": asdict(MultiviewSettings.from_dict(settings.multiview))}
 
 
 def render(job: Job, progress: bool | None = None) -> RenderResult:

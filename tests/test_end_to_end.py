@@ -44,6 +44,10 @@ def test_sharing_off_shares_nothing(tmp_path):
     )
     assert stats["contributions_per_path"] == 1.0
     assert stats["kept_by_roulette"] == 0
+    # stats.json records the study switches, the defaults filled in.
+    assert stats["multiview"]["share"] is False
+    assert stats["multiview"]["view_patterns"] is False
+    assert stats["multiview"]["weights"] == "unbiased"
 
 
 def test_time_budget(tmp_path):

@@ -79,6 +79,9 @@ def test_time_budget_renders_whole_passes():
     scene = mi.load_dict(builtin.build())
     obs = replace(builtin.camera, width=32, height=32)
     settings = RenderSettings(time=1.0, sampler="independent")
+    # Compile first: on a busy machine the first pass's compilation alone once
+    # took the whole second, and the render stopped after it.
+    render_job(scene, [obs], replace(settings, time=1e-6))
     images, stats = render_job(scene, [obs], settings)
     # Two passes of 4 spp, then passes as large as fit in 1/4 of the budget,
     # the last one cut to the time left.
