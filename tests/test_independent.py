@@ -78,9 +78,10 @@ def test_time_budget_renders_whole_passes():
     builtin = get_builtin("cornell-box")
     scene = mi.load_dict(builtin.build())
     obs = replace(builtin.camera, width=32, height=32)
-    settings = RenderSettings(time=1.0, sampler="independent")
-    # Compile first: on a busy machine the first pass's compilation alone once
-    # took the whole second, and the render stopped after it.
+    settings = RenderSettings(time=2.0, sampler="independent")
+    # Compile first, and a budget of 2 s: in the whole suite on a busy machine
+    # a first pass once took most of a 1 s budget (compiled or not), and the
+    # render stopped after it.
     render_job(scene, [obs], replace(settings, time=1e-6))
     images, stats = render_job(scene, [obs], settings)
     # Two passes of 4 spp, then passes as large as fit in 1/4 of the budget,
