@@ -394,7 +394,7 @@ def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
     tm_var = (tonemap(h1) - tonemap(h2)) ** 2 / 4.0
     y_ref = ref @ LUMA
     fireflies = np.abs(x @ LUMA - y_ref) > FIREFLY_FACTOR * y_ref + FIREFLY_OFFSET
-    bx, b1, b2 = (_block_means(a, ERROR_BLOCK) for a in (x, h1, h2))
+    bx, b1, b2 = (block_means(a, ERROR_BLOCK) for a in (x, h1, h2))
     out = {
         "block_mse_raw": ((bx - 0.5 * (b1 + b2)) ** 2).mean(),
         "block_mse_ref_var": ((b1 - b2) ** 2 / 4.0).mean(),
@@ -410,12 +410,6 @@ def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
     for m in METRICS:
         out[m] = out[f"{m}_raw"] - out[f"{m}_ref_var"]
     return {k: float(v) for k, v in out.items()}
-
-
-def _block_means(v: np.ndarray, b: int) -> np.ndarray:
-    """Means of b x b pixel blocks of an (H, W, 3) image (H and W multiples of b)."""
-    h, w, c = v.shape
-    return v.reshape(h // b, b, w // b, b, c).mean(axis=(1, 3))
 
 
 def image_metrics(images: np.ndarray, ref: dict) -> dict:
@@ -622,9 +616,10 @@ def run_contributions(args: argparse.Namespace, log) -> dict:
 # --------------------------------------------------------------------------- bias
 
 
-def block_means(lum: np.ndarray, b: int) -> np.ndarray:
-    h, w = (lum.shape[0] // b) * b, (lum.shape[1] // b) * b
-    return lum[:h, :w].reshape(h // b, b, w // b, b).mean(axis=(1, 3))
+def block_means(v: np.ndarray, b: int) -> np.ndarray:
+    """Means of the whole b x b pixel blocks of an (H, W) or (H, W, C) image."""
+    h, w = (v.shape[0] // b) * b, (v.shape[1] // b) * b
+    return v[:h, :w].reshape(h // b, b, w // b, b, *v.shape[2:]).mean(axis=(1, 3))
 
 
 def bias_figures(images: np.ndarray, ref: np.ndarray) -> dict:
