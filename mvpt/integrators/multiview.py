@@ -226,9 +226,12 @@ def render_chunk(
     # draws them, and gathered: the stratification is the sampler's own.)
     u_member = dr.gather(mi.Float, sampler.next_1d(), q_index)
     u_lobe = dr.gather(mi.Float, sampler.next_1d(), q_index)
-    u_bounce = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
-    u_light = dr.gather(mi.Point2f, sampler.next_2d(), q_index)
-    if patterns is not None and samples.sample is not None:
+    # (Drawn with patterns too: the suffix's dimensions come after these.)
+    u_bounce, u_light = sampler.next_2d(), sampler.next_2d()
+    if patterns is None:
+        u_bounce = dr.gather(mi.Point2f, u_bounce, q_index)
+        u_light = dr.gather(mi.Point2f, u_light, q_index)
+    else:
         # (view_patterns on) One pattern per pass for every pixel, the views on
         # consecutive segments of one sequence: a pixel's own samples and those
         # the other views send it are stratified together (cornell-box
