@@ -338,6 +338,18 @@ def render(
             " pixels); 'off' leaves it to the sampler.",
         ),
     ] = None,
+    vertex_strata: Annotated[
+        bool | None,
+        typer.Option(
+            "--vertex-strata/--no-vertex-strata",
+            help="Take the light and bounce samples at each path's first vertex (the"
+            " camera ray's hit, multiview's shared vertex) from the same Sobol points as"
+            " the film points, scrambled per pixel: stratified over all the passes and"
+            " jointly with the film point, so that the part of a pixel that another view"
+            " receives is well spread too (unbiased; default on; needs --film-strata on)."
+            "  Off: the --sampler's, stratified within one pass.",
+        ),
+    ] = None,
     seen_emission: Annotated[
         float | None,
         typer.Option(
@@ -458,6 +470,7 @@ def render(
             control_variate=control_variate,
             emitter_control_variate=emitter_control_variate,
             film_strata=film_strata,
+            vertex_strata=vertex_strata,
             seen_emission=seen_emission,
         )
         study = {

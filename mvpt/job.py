@@ -23,6 +23,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     control_variate = false        # weight-sum control variate (default: motion, adaptive)
     emitter_control_variate = true # where that is off: beta = Le inside lights
     film_strata = "shared"         # film points over all passes: shared, per-pixel, off
+    vertex_strata = true           # first vertex's light and bounce samples on that sequence
     seen_emission = 0.03           # emission seen directly on its own (0: by the paths)
 
     [render.multiview]             # free-form options of the multi-view method
@@ -157,6 +158,12 @@ class RenderSettings:
     #: the pixels of an observer ("shared"), one per pixel ("per-pixel"), or
     #: the sampler's ("off").  See FILM_STRATA.
     film_strata: str = "shared"
+    #: The first vertex's light and bounce samples from the same points of the
+    #: pixel's Sobol sequence as its film points, Owen-scrambled per pixel
+    #: (mvpt.integrators.sobol), so that they are stratified over all the
+    #: passes and jointly with the film point; uniform passes with
+    #: film_strata on.  False: the sampler's, stratified within a pass.
+    vertex_strata: bool = True
     #: The emission seen directly (a camera ray's first hit) estimated on its
     #: own with camera rays only (mvpt.integrators.seen_emission), in the
     #: pixels that a light's edge may cross: this share of a pass's time in
@@ -183,6 +190,10 @@ class RenderSettings:
             raise MvptError(
                 f"unknown film strata {self.film_strata!r}; use one of {', '.join(FILM_STRATA)}",
                 key="film_strata",
+            )
+        if not isinstance(self.vertex_strata, bool):
+            raise MvptError(
+                f"must be true or false, got {self.vertex_strata!r}", key="vertex_strata"
             )
         if not (isinstance(self.seen_emission, (int, float)) and self.seen_emission >= 0):
             raise MvptError(
@@ -463,6 +474,7 @@ RENDER_KEYS = (
     "control_variate",
     "emitter_control_variate",
     "film_strata",
+    "vertex_strata",
     "seen_emission",
     "multiview",
 )
@@ -483,6 +495,7 @@ _RENDER_TYPES = {
     "control_variate": _as_bool,
     "emitter_control_variate": _as_bool,
     "film_strata": _as_str,
+    "vertex_strata": _as_bool,
     "seen_emission": _as_float,
     "multiview": _as_table,
 }

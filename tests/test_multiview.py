@@ -10,7 +10,8 @@ per case) and the block chi-square per degree of freedom under its limit.
 The broken variants below (visibility left out of the denominator, the sum
 over the selected observers only) fail the same check: see
 test_broken_weights_are_detected; so do a broken seen-emission estimator,
-uncounted unshared paths and view patterns with a fixed shift.
+uncounted unshared paths, view patterns with a fixed shift and the first
+vertex's Sobol samples scrambled alike everywhere.
 """
 
 from dataclasses import replace
@@ -44,7 +45,15 @@ def _rig(name: str, rig: str) -> tuple[Observer, ...]:
 
 
 def _runs(
-    name, observers, method, spp, seed0, control_variate=True, seen_emission=0.03, **multiview
+    name,
+    observers,
+    method,
+    spp,
+    seed0,
+    control_variate=True,
+    seen_emission=0.03,
+    vertex_strata=True,
+    **multiview,
 ) -> np.ndarray:
     """(runs, views, H, W, 3) for views of equal size, else a list per run."""
     out = []
@@ -56,6 +65,7 @@ def _runs(
             sampler="multijitter",
             control_variate=control_variate,
             seen_emission=seen_emission,
+            vertex_strata=vertex_strata,
             multiview=multiview,
         )
         images, _ = render_job(_scene(name), list(observers), settings)
@@ -66,8 +76,11 @@ def _runs(
 @lru_cache(maxsize=16)
 def _reference(name, observers):
     """The paths' own estimate of everything, the emission seen directly
-    included: independent of the seen-emission estimator the others use."""
-    return _runs(name, observers, "independent", SPP_REFERENCE, 1000, seen_emission=0.0)
+    included, with the sampler's samples at the first vertex: independent of
+    the seen-emission estimator and of the Sobol vertex samples the others use."""
+    return _runs(
+        name, observers, "independent", SPP_REFERENCE, 1000, seen_emission=0.0, vertex_strata=False
+    )
 
 
 def _compare(name, observers, control_variate=True, method="multiview", **options):
@@ -173,6 +186,23 @@ def test_broken_view_patterns_are_detected(monkeypatch):
     rig = _rig("cornell-box", "stereo:0.065")
     z_view, chi2, limit = _compare("cornell-box", rig, view_patterns=True)
     print(f"broken view patterns: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def test_the_samplers_vertex_samples():
+    """The first vertex's samples from the sampler (``vertex_strata = false``)."""
+    _assert_unbiased("cornell-glossy", _rig("cornell-glossy", "grid:3x3:0.05"), vertex_strata=False)
+
+
+def test_broken_vertex_strata_are_detected(monkeypatch):
+    """The first vertex's Sobol samples scrambled alike in every pixel and
+    render (each render integrates the light and the bounce with the same
+    points): the check fails."""
+    from mvpt.integrators import sobol
+
+    monkeypatch.setattr(sobol, "BROKEN_SCRAMBLE", True)
+    z_view, chi2, limit = _compare("cornell-box", _rig("cornell-box", "stereo:0.065"))
+    print(f"broken vertex strata: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 

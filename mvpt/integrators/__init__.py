@@ -609,13 +609,16 @@ class Renderer:
         if self.settings.film_strata != "off":
             per_pixel = self.settings.film_strata == "per-pixel"
             strata = (self.film_sequence(pass_index), self.film_sequence_start(film), per_pixel)
+        vertex_strata = strata is not None and self.settings.vertex_strata
         patterns = None
         if self.settings.method == "multiview" and self.options.view_patterns:
             pattern_seed = chunk_seed(self.settings.seed, pass_index, VIEW_PATTERN_SEED)
             patterns = ViewPatterns(pattern_seed, spp, len(self.observers))
         for ci, (start, count) in enumerate(chunks(total, spp, self.max_lanes)):
             seed = self.seed(seed_base, ci)
-            samples = native_samples(self.cameras, sampler, spp, start, count, seed, strata)
+            samples = native_samples(
+                self.cameras, sampler, spp, start, count, seed, strata, vertex_strata
+            )
             self.render_chunk(film, sampler, samples, seed, None, None, patterns)
 
     def render_mapped(self, film: Film, seed_base, step, mapped: bool, strata=None) -> None:

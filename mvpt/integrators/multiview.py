@@ -135,7 +135,7 @@ def render_chunk(
     Q = dr.width(q_index)
     timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter, q_index)
     if Q == 0:
-        L = trace_path(scene, sampler, ray, path, active=mi.Bool(True))
+        L = trace_path(scene, sampler, ray, path, mi.Bool(True), first_vertex=samples.vertex)
         native_density = samples.density * film.coverage(samples.observer, samples.film)
         splat(film, step, samples.observer, samples.film, L, 1.0 / native_density)
         timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
@@ -226,9 +226,15 @@ def render_chunk(
     # draws them, and gathered: the stratification is the sampler's own.)
     u_member = dr.gather(mi.Float, sampler.next_1d(), q_index)
     u_lobe = dr.gather(mi.Float, sampler.next_1d(), q_index)
-    # (Drawn with patterns too: the suffix's dimensions come after these.)
+    # (Drawn where they are replaced too: the suffix's dimensions come after these.)
     u_bounce, u_light = sampler.next_2d(), sampler.next_2d()
-    if patterns is None:
+    if samples.vertex is not None and patterns is None:
+        # The pixel's own sequence, jointly with its film point
+        # (mvpt.integrators.sobol): the parts of a pixel that the shift cuts
+        # out are well spread over the light and the lobe too.
+        u_light = dr.gather(mi.Point2f, samples.vertex[0], q_index)
+        u_bounce = dr.gather(mi.Point2f, samples.vertex[1], q_index)
+    elif patterns is None:
         u_bounce = dr.gather(mi.Point2f, u_bounce, q_index)
         u_light = dr.gather(mi.Point2f, u_light, q_index)
     else:
@@ -292,6 +298,7 @@ def render_chunk(
         prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
         prev_pdf=dr.select(shareable, p_mix_p, 1.0),
         prev_delta=~shareable,
+        first_vertex=samples.vertex,  # (used at depth 0: the unshared prefixes)
     )
     w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
     timer.lap("suffix", L_i, w_light)

@@ -57,6 +57,7 @@ def trace_path(
     prev_si: mi.SurfaceInteraction3f | None = None,
     prev_pdf: mi.Float | None = None,
     prev_delta: mi.Bool | None = None,
+    first_vertex: tuple[mi.Point2f, mi.Point2f] | None = None,
 ) -> mi.Spectrum:
     """Radiance arriving along ``ray`` (towards its origin), by path tracing.
 
@@ -65,6 +66,10 @@ def trace_path(
     sampled, for the MIS weight of the emission it hits: a camera ray has
     ``prev_delta = True`` (weight 1); a bounce sampled with pdf p at vertex x
     has ``prev_si = x, prev_pdf = p, prev_delta = False``.
+
+    ``first_vertex`` = (light, bounce) samples for the vertex at depth 0 (the
+    camera ray's hit; mvpt.integrators.sobol) in place of the sampler's,
+    which are drawn all the same (every vertex keeps its dimensions).
     """
     bsdf_ctx = mi.BSDFContext()
     ray = mi.Ray3f(ray)
@@ -81,6 +86,8 @@ def trace_path(
     mis_light = settings.broken != "no-light-mis"
     mis_bsdf = settings.broken != "no-bsdf-mis"
     seen_directly = settings.emission_seen_directly
+    given = first_vertex is not None
+    first_light, first_bounce = first_vertex if given else (None, None)
 
     while dr.hint(active, max_iterations=-1, label="mvpt path"):
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=depth == 0, active=active)
@@ -99,7 +106,10 @@ def trace_path(
         # Next-event estimation.
         active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
         # One light sample; em_weight = Le G / p_light, 0 if occluded.
-        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
+        u_light = sampler.next_2d()
+        if given:
+            u_light = dr.select(depth == 0, first_light, u_light)
+        ds, em_weight = scene.sample_emitter_direction(si, u_light, True, active_em)
         active_em &= ds.pdf != 0.0
         wo = si.to_local(ds.d)
         f_em, pdf_em = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
@@ -107,9 +117,10 @@ def trace_path(
         L += dr.select(active_em, beta * w_light * f_em * em_weight, 0.0)
 
         # BSDF sampling of the next direction.
-        bs, bsdf_weight = bsdf.sample(
-            bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next
-        )
+        u_lobe, u_bounce = sampler.next_1d(), sampler.next_2d()
+        if given:
+            u_bounce = dr.select(depth == 0, first_bounce, u_bounce)
+        bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, u_lobe, u_bounce, active_next)
         ray = si.spawn_ray(si.to_world(bs.wo))
         eta *= bs.eta
         beta *= bsdf_weight

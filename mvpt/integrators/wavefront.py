@@ -25,6 +25,7 @@ import numpy as np
 
 from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
+from .sobol import sobol, unit_float, vertex_samples
 
 
 def make_sampler(name: str, spp: int) -> mi.Sampler:
@@ -69,6 +70,9 @@ class NativeSamples:
     #: Uniform passes: each lane's number j among its pixel's spp samples of
     #: the pass (for mvpt.integrators.view_patterns); None in mapped passes.
     sample: mi.UInt32 | None = None
+    #: The first vertex's (light, bounce) samples, on the pixel's sequence
+    #: jointly with its film point (mvpt.integrators.sobol); None: the sampler's.
+    vertex: tuple[mi.Point2f, mi.Point2f] | None = None
 
 
 def chunks(total_lanes: int, spp: int, max_lanes: int) -> Iterator[tuple[int, int]]:
@@ -95,6 +99,7 @@ def native_samples(
     count: int,
     seed: int,
     strata: tuple[int, int, bool] | None = None,
+    vertex_strata: bool = False,
 ) -> NativeSamples:
     """Seed ``sampler`` for lanes [start, start + count) and draw film and lens samples.
 
@@ -103,7 +108,9 @@ def native_samples(
     :func:`stratified_offsets`, sample j of a pixel in this pass being point
     ``first + j`` of its sequence, so that a pixel's film points are
     stratified over all the passes that continue one sequence, not only
-    within a pass as the sampler stratifies them.
+    within a pass as the sampler stratifies them.  With ``vertex_strata``
+    (and ``strata``) the first vertex's light and bounce samples come from the
+    same points of the sequence (:func:`~mvpt.integrators.sobol.vertex_samples`).
     """
     lane = _seeded_lanes(sampler, spp, start, count, seed)
     spp_opaque = dr.opaque(mi.UInt32, spp)
@@ -120,6 +127,8 @@ def native_samples(
         bits = int(first + spp - 1).bit_length()
         film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel, bits)
         samples = _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
+        if vertex_strata:
+            samples.vertex = vertex_samples(pixel, index, chunk_seed(sequence_seed, 1, 0), bits)
     samples.sample = sample
     return samples
 
@@ -240,17 +249,10 @@ def stratified_offsets(
     key = mi.UInt64(stream) << 32
     seq = (key | mi.UInt64(pixel)) if per_pixel else key
     rng = mi.PCG32(size=1, initstate=dr.opaque(mi.UInt64, pass_seed), initseq=seq)
-    # Dimension 1: van der Corput (bit reversal); dimension 2: Sobol's second
-    # dimension, direction numbers v_0 = 2^31, v_b = v_(b-1) ^ (v_(b-1) >> 1).
-    x = dr.brev(index) ^ rng.next_uint32()
-    y = rng.next_uint32()
-    v = 1 << 31
-    # Whole bytes of bits: a new count is a new kernel (compiled once per process).
-    for b in range(min(32, 8 * max(1, -(-bits // 8)))):
-        y ^= dr.select((index & (1 << b)) != 0, mi.UInt32(v), mi.UInt32(0))
-        v ^= v >> 1
-    scale = 2.0**-24  # the top 24 bits: exact in float32, and < 1
-    return mi.Point2f(mi.Float(x >> 8) * scale, mi.Float(y >> 8) * scale)
+    # Sobol dimensions 0 (van der Corput) and 1: a (0, 2)-sequence.
+    x = sobol(index, 0) ^ rng.next_uint32()
+    y = sobol(index, 1, bits) ^ rng.next_uint32()
+    return mi.Point2f(unit_float(x), unit_float(y))
 
 
 def _seeded_lanes(sampler: mi.Sampler, per_pixel: int, start: int, count: int, seed: int):

@@ -1,0 +1,138 @@
+"""The Sobol sequence, randomised, for the film points and the first vertex.
+
+A pixel's native samples are numbered along one sequence over all the passes
+of a render (index i = the samples it already has + j).  Sample i takes
+
+* its film point from Sobol dimensions 0 and 1, digitally shifted (XOR) per
+  observer or per pixel (:func:`~mvpt.integrators.wavefront.stratified_offsets`);
+* the light sample and the bounce sample of its first vertex (the camera
+  ray's hit, the multi-view method's shared vertex y) from dimensions
+  ``LIGHT_DIMS`` and ``BOUNCE_DIMS`` of the same point i, Owen-scrambled per
+  pixel (:func:`vertex_samples`).
+
+Because the film point and the vertex samples come from one point of one
+sequence, a pixel's samples are stratified jointly: those whose film point
+lies in a part of the pixel are themselves well spread over the light and
+the BSDF lobe.  That is what the multi-view method needs.  The samples that
+view j shifts into pixel q of view k are the parts of two to four pixels of
+j that the shift cuts out by film position.  With a sampler that pairs
+dimensions at random (multijitter: an independent permutation per
+dimension) each part is a random subset of its pixel's strata, and half of
+q's estimate is nearly plain Monte Carlo.  cornell-box stereo:0.065,
+256x256, 20 s per render, 3 seeds, rendered in turn: the per-pixel variance
+ratio independent / multi-view went from 1.19 to 1.46 with dimensions
+(2, 3) and (4, 5) shifted per pixel, 1.50 Owen-scrambled; the independent
+method itself gained 1.04-1.08 from the same samples, and uses them too.
+
+Unbiased: each scrambled coordinate is finally XORed with a uniform random
+32-bit value of its own (per pixel, per dimension), so every single sample's
+coordinates are uniform and independent of each other and of the film
+point's shift; the samples of one pixel are dependent (that is the
+stratification), which leaves the expectation of their sum unchanged.
+Pixels are scrambled independently, so their errors are not correlated.
+
+Direction numbers: Joe and Kuo's (new-joe-kuo-6.21201) for dimensions 1-6,
+dimension 0 being van der Corput's radical inverse (bit reversal).
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+#: (degree s, coefficients a, initial m_1..m_s) of Sobol dimensions 1..6
+#: (Joe and Kuo's d = 2..7: primitive polynomials x+1, x^2+x+1, x^3+x+1,
+#: x^3+x^2+1, x^4+x+1, x^4+x^3+1).
+JOE_KUO = (
+    (1, 0, (1,)),
+    (2, 1, (1, 3)),
+    (3, 1, (1, 3, 1)),
+    (3, 2, (1, 1, 1)),
+    (4, 1, (1, 1, 3, 3)),
+    (4, 4, (1, 3, 5, 13)),
+)
+
+#: The first vertex's two 2D samples: dimensions of the film point's Sobol point.
+LIGHT_DIMS = (4, 5)
+BOUNCE_DIMS = (2, 3)
+
+
+def _directions(s: int, a: int, m: tuple[int, ...]) -> tuple[int, ...]:
+    """The 32 direction numbers v_k = m_k 2^(32-k) (k = 1..32) of one dimension:
+    m_k = 2 a_1 m_(k-1) ^ 4 a_2 m_(k-2) ^ ... ^ 2^s m_(k-s) ^ m_(k-s)
+    (Bratley and Fox), a_i the bits of ``a`` from the highest."""
+    m = list(m)
+    for k in range(s, 32):
+        new = m[k - s] ^ (m[k - s] << s)
+        for i in range(1, s):
+            if (a >> (s - 1 - i)) & 1:
+                new ^= m[k - i] << i
+        m.append(new)
+    return tuple(m[k] << (31 - k) for k in range(32))
+
+
+#: DIRECTIONS[d][b]: the 32-bit column b of dimension d's generator matrix.
+DIRECTIONS = (tuple(1 << (31 - b) for b in range(32)),) + tuple(_directions(*d) for d in JOE_KUO)
+
+
+def index_bits(bits: int) -> int:
+    """The bit count a Sobol loop runs over for indices below 2^bits: whole
+    bytes (a new count is a new kernel, compiled once per process)."""
+    return min(32, 8 * max(1, -(-bits // 8)))
+
+
+def sobol(index: mi.UInt32, dim: int, bits: int = 32) -> mi.UInt32:
+    """Coordinate ``dim`` of Sobol point ``index`` as a 32-bit fraction
+    (the XOR of the direction numbers of index's set bits); every index must
+    be below 2^bits."""
+    if dim == 0:
+        return dr.brev(index)
+    out = mi.UInt32(0)
+    for b, v in enumerate(DIRECTIONS[dim][: index_bits(bits)]):
+        out ^= dr.select((index & (1 << b)) != 0, mi.UInt32(v), mi.UInt32(0))
+    return out
+
+
+def owen_scramble(x: mi.UInt32, seed: mi.UInt32) -> mi.UInt32:
+    """A nested uniform (Owen) scramble of the 32-bit fraction x, hashed
+    (Burley, "Practical hash-based Owen scrambling", JCGT 2020): in the
+    bit-reversed word each step changes a bit only as a function of the bits
+    below it, i.e. each digit of x is permuted as a function of the digits
+    before it, so a (t, m, s)-net stays one."""
+    x = dr.brev(x)
+    x ^= x * 0x3D20ADEA
+    x += seed
+    x *= (seed >> 16) | 1
+    x ^= x * 0x05526C56
+    x ^= x * 0x53A22864
+    return dr.brev(x)
+
+
+def unit_float(x: mi.UInt32) -> mi.Float:
+    """The top 24 bits of a 32-bit fraction as a float in [0, 1) (exact)."""
+    return mi.Float(x >> 8) * 2.0**-24
+
+
+#: A deliberately broken scramble for the test that must fail on it: the
+#: same scramble in every pixel and render (then the samples are not uniform).
+BROKEN_SCRAMBLE = False
+
+
+def vertex_samples(
+    pixel: mi.UInt32, index: mi.UInt32, seed: int, bits: int
+) -> tuple[mi.Point2f, mi.Point2f]:
+    """(light, bounce) samples of the first vertex of sample ``index`` of
+    global pixel ``pixel`` in the sequence seeded by ``seed``: Sobol
+    dimensions ``LIGHT_DIMS`` and ``BOUNCE_DIMS``, each Owen-scrambled and
+    then XOR-shifted by random 32-bit values of its pixel."""
+    state = 0x5EED if BROKEN_SCRAMBLE else seed
+    rng = mi.PCG32(
+        size=1,
+        initstate=dr.opaque(mi.UInt64, state),
+        initseq=mi.UInt64(0) if BROKEN_SCRAMBLE else mi.UInt64(pixel),
+    )
+    u = []
+    for d in LIGHT_DIMS + BOUNCE_DIMS:
+        scramble, shift = rng.next_uint32(), rng.next_uint32()
+        u.append(unit_float(owen_scramble(sobol(index, d, bits), scramble) ^ shift))
+    return mi.Point2f(u[0], u[1]), mi.Point2f(u[2], u[3])
