@@ -131,6 +131,10 @@ def render_chunk(
         shareable &= ~on_emitter
     # Pair lanes for the Q shareable prefixes only, gathered (``_q``): camera
     # rays that miss and unshared surfaces are ordinary paths, with no pair lanes.
+    # (Everything the prefix kernel computes is evaluated first: compressing
+    # the mask alone evaluated it in a kernel of its own, and the primary rays
+    # were traced twice, 0.26 of 5.1 s on stereo at 256x256, 32 spp.)
+    dr.eval(si, mat_mode, alpha, shareable, on_emitter)
     q_index = dr.compress(shareable)
     Q = dr.width(q_index)
     timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter, q_index)
