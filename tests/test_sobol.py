@@ -59,7 +59,7 @@ def test_the_points_are_nets(m):
     with the film's x or y, each a 3D net with t <= 3 (the samples whose film
     point lies in a part of the pixel are spread over the light and the lobe)."""
     index = np.arange(2**m)
-    u = {d: _fractions(index, d) for d in range(6)}
+    u = {d: _fractions(index, d) for d in range(8)}
     assert _t_value(np.stack([u[0], u[1]], axis=1)) == 0
     for a, b in (S.BOUNCE_DIMS, S.LIGHT_DIMS):
         assert _t_value(np.stack([u[a], u[b]], axis=1)) <= 1 + (m >= 8) * 2
@@ -91,7 +91,7 @@ def test_cut_parts_of_a_pixel_are_stratified():
     pixel = mi.UInt32(np.full(64, 9, dtype=np.uint32))
     for seed in range(4):
         film = stratified_offsets(pixel, mi.UInt32(0), index, seed, per_pixel=True, bits=6)
-        _, bounce = S.vertex_samples(pixel, index, seed, bits=6)
+        bounce = S.vertex_samples(pixel, index, seed, bits=6).bounce
         x = np.array(film.x)
         words = (np.array([np.array(bounce.x), np.array(bounce.y)]).T * 2**24).astype(np.uint64)
         words <<= np.uint64(8)
@@ -100,21 +100,28 @@ def test_cut_parts_of_a_pixel_are_stratified():
             assert _t_value(words[half]) <= 1
 
 
+def _coordinates(v: S.VertexSamples) -> np.ndarray:
+    """(lanes, 3, 2): light, bounce, (lobe, member)."""
+    pairs = [(v.light.x, v.light.y), (v.bounce.x, v.bounce.y), (v.lobe, v.member)]
+    return np.array([[np.array(a), np.array(b)] for a, b in pairs]).transpose(2, 0, 1)
+
+
 def _over_renders(n: int) -> np.ndarray:
-    """(n, 2, 2): sample 5 of pixel 3 in n renders (sequence seeds): light and bounce."""
-    out = []
-    for seed in range(n):
-        light, bounce = S.vertex_samples(mi.UInt32(3), mi.UInt32(5), seed, bits=8)
-        out.append([[light.x[0], light.y[0]], [bounce.x[0], bounce.y[0]]])
-    return np.array(out)
+    """(n, 3, 2): sample 5 of pixel 3 in n renders (sequence seeds)."""
+    return np.concatenate(
+        [
+            _coordinates(S.vertex_samples(mi.UInt32(3), mi.UInt32(5), seed, bits=8))
+            for seed in range(n)
+        ]
+    )
 
 
 def _assert_uniform_and_independent(u: np.ndarray) -> None:
-    """u: (n, 2 samples, 2 coordinates): each coordinate uniform on 64 bins,
-    each 2D sample on 4 x 4 cells (chi-square under dof + 4 sqrt(2 dof)); the
-    four coordinates uncorrelated (|r| < 4 / sqrt(n))."""
-    n = len(u)
-    for d in range(2):
+    """u: (n, 3 pairs, 2 coordinates): each coordinate uniform on 64 bins,
+    each pair on 4 x 4 cells (chi-square under dof + 4 sqrt(2 dof)); the six
+    coordinates uncorrelated (|r| < 4 / sqrt(n))."""
+    n, pairs, _ = u.shape
+    for d in range(pairs):
         for c in range(2):
             hist, _ = np.histogram(u[:, d, c], bins=64, range=(0, 1))
             expected = n / 64
@@ -122,19 +129,17 @@ def _assert_uniform_and_independent(u: np.ndarray) -> None:
         hist, _, _ = np.histogram2d(u[:, d, 0], u[:, d, 1], bins=4, range=[[0, 1], [0, 1]])
         expected = n / 16
         assert ((hist - expected) ** 2 / expected).sum() < 15 + 4 * np.sqrt(30)
-    r = np.corrcoef(u.reshape(n, 4).T)[np.triu_indices(4, 1)]
+    r = np.corrcoef(u.reshape(n, 2 * pairs).T)[np.triu_indices(2 * pairs, 1)]
     assert np.abs(r).max() < 4 / np.sqrt(n), f"correlations {np.round(r, 3)}"
 
 
 def test_vertex_samples_are_uniform_and_independent_over_renders():
-    """One sample's light and bounce points over 512 renders: each uniform on
-    [0, 1)^2 and uncorrelated, so each path is distributed as with
+    """One sample's light, bounce, lobe and member samples over 512 renders:
+    each uniform and all uncorrelated, so each path is distributed as with
     independent samples; also over pixels within one render."""
     _assert_uniform_and_independent(_over_renders(512))
     pixels = mi.UInt32(np.arange(4096, dtype=np.uint32))
-    light, bounce = S.vertex_samples(pixels, mi.UInt32(5), 11, bits=8)
-    u = np.array([[np.array(light.x), np.array(light.y)], [np.array(bounce.x), np.array(bounce.y)]])
-    _assert_uniform_and_independent(u.transpose(2, 0, 1))
+    _assert_uniform_and_independent(_coordinates(S.vertex_samples(pixels, mi.UInt32(5), 11, 8)))
 
 
 def test_a_fixed_scramble_is_detected(monkeypatch):

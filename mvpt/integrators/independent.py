@@ -35,7 +35,7 @@ def render_chunk(
     """
     t = 0.0 if step is None else step.t
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
-    L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex)
+    L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex())
     density = samples.density * film.coverage(samples.observer, samples.film)
     splat(film, step, samples.observer, samples.film, L, 1.0 / density)
     dr.eval(film.data, film.weight_sum, film.nonfinite)

@@ -139,7 +139,7 @@ def render_chunk(
     Q = dr.width(q_index)
     timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter, q_index)
     if Q == 0:
-        L = trace_path(scene, sampler, ray, path, mi.Bool(True), first_vertex=samples.vertex)
+        L = trace_path(scene, sampler, ray, path, mi.Bool(True), first_vertex=samples.vertex())
         native_density = samples.density * film.coverage(samples.observer, samples.film)
         splat(film, step, samples.observer, samples.film, L, 1.0 / native_density)
         timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
@@ -226,22 +226,23 @@ def render_chunk(
     timer.lap("selection", weight, selected)
 
     # 5. Shared vertex: member choice, mixture bounce, NEE (Q lanes) ---------
-    # (The sampler's dimensions are drawn for all P lanes, as the suffix
-    # draws them, and gathered: the stratification is the sampler's own.)
-    u_member = dr.gather(mi.Float, sampler.next_1d(), q_index)
-    u_lobe = dr.gather(mi.Float, sampler.next_1d(), q_index)
-    # (Drawn where they are replaced too: the suffix's dimensions come after these.)
-    u_bounce, u_light = sampler.next_2d(), sampler.next_2d()
-    if samples.vertex is not None and patterns is None:
+    # The sampler's dimensions are drawn for all P lanes, used or not (the
+    # suffix's dimensions come after these).
+    drawn = (sampler.next_1d(), sampler.next_1d(), sampler.next_2d(), sampler.next_2d())
+    vertex = samples.vertex(q_index)
+    if vertex is not None:
         # The pixel's own sequence, jointly with its film point
         # (mvpt.integrators.sobol): the parts of a pixel that the shift cuts
         # out are well spread over the light and the lobe too.
-        u_light = dr.gather(mi.Point2f, samples.vertex[0], q_index)
-        u_bounce = dr.gather(mi.Point2f, samples.vertex[1], q_index)
-    elif patterns is None:
-        u_bounce = dr.gather(mi.Point2f, u_bounce, q_index)
-        u_light = dr.gather(mi.Point2f, u_light, q_index)
-    else:
+        u_member, u_lobe, u_bounce, u_light = (
+            vertex.member,
+            vertex.lobe,
+            vertex.bounce,
+            vertex.light,
+        )
+    else:  # the sampler's, gathered
+        u_member, u_lobe, u_bounce, u_light = (dr.gather(type(u), u, q_index) for u in drawn)
+    if patterns is not None:
         # (view_patterns on) One pattern per pass for every pixel, the views on
         # consecutive segments of one sequence: a pixel's own samples and those
         # the other views send it are stratified together (cornell-box
@@ -260,7 +261,6 @@ def render_chunk(
     ds, em_weight = scene.sample_emitter_direction(si_q, u_light, True, active_em)
     active_em &= ds.pdf != 0.0
     wo_light = si_q.to_local(ds.d)
-    dr.eval(bs, ds, em_weight, active_em, member)
 
     # Members' lobes at the two shared directions.  A lobe that depends on the
     # view direction only through cos(theta_i) > 0 (diffuse) is evaluated once
@@ -281,7 +281,8 @@ def render_chunk(
     )
     p_mix = sum_bounce / mi.Float(n_sel)
     p_mix_light = sum_light / mi.Float(n_sel)
-    dr.eval(f_n_bounce, f_n_light, p_mix, p_mix_light)
+    # (One kernel for the whole shared vertex: 0.09 of 4.6 s on stereo, 256x256, 32 spp.)
+    dr.eval(bs, ds, em_weight, active_em, member, f_n_bounce, f_n_light, p_mix, p_mix_light)
 
     # The suffix (P lanes): shareable prefixes continue from y along the
     # mixture sample, the others are ordinary paths from their camera ray.
@@ -302,7 +303,7 @@ def render_chunk(
         prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
         prev_pdf=dr.select(shareable, p_mix_p, 1.0),
         prev_delta=~shareable,
-        first_vertex=samples.vertex,  # (used at depth 0: the unshared prefixes)
+        first_vertex=samples.vertex(),  # (used at depth 0: the unshared prefixes)
     )
     w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
     timer.lap("suffix", L_i, w_light)

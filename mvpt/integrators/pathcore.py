@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from .sobol import VertexSamples
+
 
 @dataclass(frozen=True)
 class PathSettings:
@@ -57,7 +59,7 @@ def trace_path(
     prev_si: mi.SurfaceInteraction3f | None = None,
     prev_pdf: mi.Float | None = None,
     prev_delta: mi.Bool | None = None,
-    first_vertex: tuple[mi.Point2f, mi.Point2f] | None = None,
+    first_vertex: VertexSamples | None = None,
 ) -> mi.Spectrum:
     """Radiance arriving along ``ray`` (towards its origin), by path tracing.
 
@@ -67,9 +69,9 @@ def trace_path(
     ``prev_delta = True`` (weight 1); a bounce sampled with pdf p at vertex x
     has ``prev_si = x, prev_pdf = p, prev_delta = False``.
 
-    ``first_vertex`` = (light, bounce) samples for the vertex at depth 0 (the
-    camera ray's hit; mvpt.integrators.sobol) in place of the sampler's,
-    which are drawn all the same (every vertex keeps its dimensions).
+    ``first_vertex``: the light, bounce and lobe samples of the vertex at
+    depth 0 (the camera ray's hit; mvpt.integrators.sobol) in place of the
+    sampler's, which are drawn all the same (every vertex keeps its dimensions).
     """
     bsdf_ctx = mi.BSDFContext()
     ray = mi.Ray3f(ray)
@@ -87,7 +89,6 @@ def trace_path(
     mis_bsdf = settings.broken != "no-bsdf-mis"
     seen_directly = settings.emission_seen_directly
     given = first_vertex is not None
-    first_light, first_bounce = first_vertex if given else (None, None)
 
     while dr.hint(active, max_iterations=-1, label="mvpt path"):
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=depth == 0, active=active)
@@ -108,7 +109,7 @@ def trace_path(
         # One light sample; em_weight = Le G / p_light, 0 if occluded.
         u_light = sampler.next_2d()
         if given:
-            u_light = dr.select(depth == 0, first_light, u_light)
+            u_light = dr.select(depth == 0, first_vertex.light, u_light)
         ds, em_weight = scene.sample_emitter_direction(si, u_light, True, active_em)
         active_em &= ds.pdf != 0.0
         wo = si.to_local(ds.d)
@@ -119,7 +120,8 @@ def trace_path(
         # BSDF sampling of the next direction.
         u_lobe, u_bounce = sampler.next_1d(), sampler.next_2d()
         if given:
-            u_bounce = dr.select(depth == 0, first_bounce, u_bounce)
+            u_lobe = dr.select(depth == 0, first_vertex.lobe, u_lobe)
+            u_bounce = dr.select(depth == 0, first_vertex.bounce, u_bounce)
         bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, u_lobe, u_bounce, active_next)
         ray = si.spawn_ray(si.to_world(bs.wo))
         eta *= bs.eta

@@ -5,10 +5,11 @@ of a render (index i = the samples it already has + j).  Sample i takes
 
 * its film point from Sobol dimensions 0 and 1, digitally shifted (XOR) per
   observer or per pixel (:func:`~mvpt.integrators.wavefront.stratified_offsets`);
-* the light sample and the bounce sample of its first vertex (the camera
-  ray's hit, the multi-view method's shared vertex y) from dimensions
-  ``LIGHT_DIMS`` and ``BOUNCE_DIMS`` of the same point i, Owen-scrambled per
-  pixel (:func:`vertex_samples`).
+* the light sample, the bounce sample and the lobe choice of its first
+  vertex (the camera ray's hit, the multi-view method's shared vertex y),
+  and there the multi-view method's choice of a member's lobe, from
+  dimensions ``LIGHT_DIMS``, ``BOUNCE_DIMS``, ``LOBE_DIM`` and ``MEMBER_DIM``
+  of the same point i, Owen-scrambled per pixel (:func:`vertex_samples`).
 
 Because the film point and the vertex samples come from one point of one
 sequence, a pixel's samples are stratified jointly: those whose film point
@@ -31,18 +32,20 @@ point's shift; the samples of one pixel are dependent (that is the
 stratification), which leaves the expectation of their sum unchanged.
 Pixels are scrambled independently, so their errors are not correlated.
 
-Direction numbers: Joe and Kuo's (new-joe-kuo-6.21201) for dimensions 1-6,
+Direction numbers: Joe and Kuo's (new-joe-kuo-6.21201) for dimensions 1-7,
 dimension 0 being van der Corput's radical inverse (bit reversal).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 
-#: (degree s, coefficients a, initial m_1..m_s) of Sobol dimensions 1..6
-#: (Joe and Kuo's d = 2..7: primitive polynomials x+1, x^2+x+1, x^3+x+1,
-#: x^3+x^2+1, x^4+x+1, x^4+x^3+1).
+#: (degree s, coefficients a, initial m_1..m_s) of Sobol dimensions 1..7
+#: (Joe and Kuo's d = 2..8: primitive polynomials x+1, x^2+x+1, x^3+x+1,
+#: x^3+x^2+1, x^4+x+1, x^4+x^3+1, x^5+x^2+1).
 JOE_KUO = (
     (1, 0, (1,)),
     (2, 1, (1, 3)),
@@ -50,11 +53,14 @@ JOE_KUO = (
     (3, 2, (1, 1, 1)),
     (4, 1, (1, 1, 3, 3)),
     (4, 4, (1, 3, 5, 13)),
+    (5, 2, (1, 1, 5, 5, 17)),
 )
 
-#: The first vertex's two 2D samples: dimensions of the film point's Sobol point.
+#: The first vertex's samples: dimensions of the film point's Sobol point.
 LIGHT_DIMS = (4, 5)
 BOUNCE_DIMS = (2, 3)
+LOBE_DIM = 6  # the BSDF's lobe choice
+MEMBER_DIM = 7  # the multi-view method's choice of the member whose lobe is sampled
 
 
 def _directions(s: int, a: int, m: tuple[int, ...]) -> tuple[int, ...]:
@@ -118,12 +124,20 @@ def unit_float(x: mi.UInt32) -> mi.Float:
 BROKEN_SCRAMBLE = False
 
 
-def vertex_samples(
-    pixel: mi.UInt32, index: mi.UInt32, seed: int, bits: int
-) -> tuple[mi.Point2f, mi.Point2f]:
-    """(light, bounce) samples of the first vertex of sample ``index`` of
-    global pixel ``pixel`` in the sequence seeded by ``seed``: Sobol
-    dimensions ``LIGHT_DIMS`` and ``BOUNCE_DIMS``, each Owen-scrambled and
+@dataclass
+class VertexSamples:
+    """The samples of a path's first vertex (the camera ray's hit)."""
+
+    light: mi.Point2f
+    bounce: mi.Point2f
+    lobe: mi.Float
+    member: mi.Float
+
+
+def vertex_samples(pixel: mi.UInt32, index: mi.UInt32, seed: int, bits: int) -> VertexSamples:
+    """The first vertex's samples of sample ``index`` of global pixel ``pixel``
+    in the sequence seeded by ``seed``: Sobol dimensions ``LIGHT_DIMS``,
+    ``BOUNCE_DIMS``, ``LOBE_DIM`` and ``MEMBER_DIM``, each Owen-scrambled and
     then XOR-shifted by random 32-bit values of its pixel."""
     state = 0x5EED if BROKEN_SCRAMBLE else seed
     rng = mi.PCG32(
@@ -131,8 +145,11 @@ def vertex_samples(
         initstate=dr.opaque(mi.UInt64, state),
         initseq=mi.UInt64(0) if BROKEN_SCRAMBLE else mi.UInt64(pixel),
     )
-    u = []
-    for d in LIGHT_DIMS + BOUNCE_DIMS:
+
+    def coordinate(d: int) -> mi.Float:
         scramble, shift = rng.next_uint32(), rng.next_uint32()
-        u.append(unit_float(owen_scramble(sobol(index, d, bits), scramble) ^ shift))
-    return mi.Point2f(u[0], u[1]), mi.Point2f(u[2], u[3])
+        return unit_float(owen_scramble(sobol(index, d, bits), scramble) ^ shift)
+
+    light = mi.Point2f(*(coordinate(d) for d in LIGHT_DIMS))
+    bounce = mi.Point2f(*(coordinate(d) for d in BOUNCE_DIMS))
+    return VertexSamples(light, bounce, coordinate(LOBE_DIM), coordinate(MEMBER_DIM))

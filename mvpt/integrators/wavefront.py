@@ -25,7 +25,7 @@ import numpy as np
 
 from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
-from .sobol import sobol, unit_float, vertex_samples
+from .sobol import VertexSamples, sobol, unit_float, vertex_samples
 
 
 def make_sampler(name: str, spp: int) -> mi.Sampler:
@@ -70,9 +70,23 @@ class NativeSamples:
     #: Uniform passes: each lane's number j among its pixel's spp samples of
     #: the pass (for mvpt.integrators.view_patterns); None in mapped passes.
     sample: mi.UInt32 | None = None
-    #: The first vertex's (light, bounce) samples, on the pixel's sequence
-    #: jointly with its film point (mvpt.integrators.sobol); None: the sampler's.
-    vertex: tuple[mi.Point2f, mi.Point2f] | None = None
+    #: With vertex strata: the seed of the first vertex's samples on the
+    #: pixels' sequences (mvpt.integrators.sobol), each lane's index in its
+    #: pixel's sequence and a bound 2^bits on those; None: the sampler's.
+    vertex_seed: int | None = None
+    index: mi.UInt32 | None = None
+    index_bits: int = 32
+
+    def vertex(self, lanes: mi.UInt32 | None = None) -> VertexSamples | None:
+        """The first vertex's samples of every lane, or of
+        ``lanes`` only (computed there, in the kernel that uses them: gathered
+        from all lanes they took a kernel of their own); None: the sampler's."""
+        if self.vertex_seed is None:
+            return None
+        pixel, index = self.pixel, self.index
+        if lanes is not None:
+            pixel, index = dr.gather(mi.UInt32, pixel, lanes), dr.gather(mi.UInt32, index, lanes)
+        return vertex_samples(pixel, index, self.vertex_seed, self.index_bits)
 
 
 def chunks(total_lanes: int, spp: int, max_lanes: int) -> Iterator[tuple[int, int]]:
@@ -128,7 +142,8 @@ def native_samples(
         film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel, bits)
         samples = _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
         if vertex_strata:
-            samples.vertex = vertex_samples(pixel, index, chunk_seed(sequence_seed, 1, 0), bits)
+            samples.vertex_seed = chunk_seed(sequence_seed, 1, 0)
+            samples.index, samples.index_bits = index, bits
     samples.sample = sample
     return samples
 
