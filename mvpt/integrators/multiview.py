@@ -134,7 +134,11 @@ def render_chunk(
     # (Everything the prefix kernel computes is evaluated first: compressing
     # the mask alone evaluated it in a kernel of its own, and the primary rays
     # were traced twice, 0.26 of 5.1 s on stereo at 256x256, 32 spp.)
-    dr.eval(si, mat_mode, alpha, shareable, on_emitter)
+    # The native samples too: the later stages gather from them (from lazy
+    # arrays each gather source was recomputed in a kernel of its own).
+    dr.eval(
+        si, mat_mode, alpha, shareable, on_emitter, samples.observer, samples.film, samples.lens
+    )
     q_index = dr.compress(shareable)
     Q = dr.width(q_index)
     timer.lap("prefix", si, mat_mode, alpha, shareable, on_emitter, q_index)
@@ -147,22 +151,18 @@ def render_chunk(
         return
     si_q = dr.gather(mi.SurfaceInteraction3f, si, q_index)
     observer_q = dr.gather(mi.UInt32, samples.observer, q_index)
-    film_q = dr.gather(mi.Point2f, samples.film, q_index)
-    lens_q = dr.gather(mi.Point2f, samples.lens, q_index)
-    density_q = samples.density
-    if not isinstance(density_q, float):
-        density_q = dr.gather(mi.Float, samples.density, q_index)
-    mode_q = dr.gather(mi.UInt32, mat_mode, q_index)
-    alpha_q = dr.gather(mi.Float, alpha, q_index)
-    on_emitter_q = dr.gather(mi.Bool, on_emitter, q_index)
 
     # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
     pairs, k, sh = shift_to_observers(
-        cameras, si_q, observer_q, film_q, lens_q, mi.Bool(True), members
+        cameras, si, samples.observer, samples.film, samples.lens, mi.Bool(True), members, q_index
     )
     p = pairs.p
-    mode_k = dr.gather(mi.UInt32, mode_q, p)
-    alpha_k = dr.gather(mi.Float, alpha_q, p)
+    # Pair-lane values of the prefix are gathered from the chunk's arrays
+    # (``_p`` = lane of the pair's prefix among the chunk's P), not from the
+    # ``_q`` copies: a gather from a gathered array takes a kernel per array.
+    lane_p = dr.gather(mi.UInt32, q_index, p)
+    mode_k = dr.gather(mi.UInt32, mat_mode, lane_p)
+    alpha_k = dr.gather(mi.Float, alpha, lane_p)
     shared_pair = sh.candidate & ~sh.native
     vis = sh.native | (shared_pair & visible(scene, sh, shared_pair))
     # rho_k(w_k): k's own lobe at its peak, for the material selection.
@@ -178,13 +178,15 @@ def render_chunk(
     else:
         pix_k, _ = film.pixel_index(k, sh.film)
         density = dr.gather(mi.Float, density_map, pix_k, sh.candidate)
-        density = dr.select(sh.native, dr.gather(mi.Float, density_q, p), density)
+        density = dr.select(sh.native, dr.gather(mi.Float, samples.density, lane_p), density)
     # Tent observers: the native density at x_k also holds the filter's cover(x_k).
     density = density * film.coverage(k, sh.film)
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k) = p_jac * p_mat -----------
-    l_e = pairs.index(p, dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, observer_q, p)))
+    l_e = pairs.index(
+        p, dr.gather(mi.UInt32, members.slot, dr.gather(mi.UInt32, samples.observer, lane_p))
+    )
     p_sel = mi.Float(1.0)
     if options.jacobian_selection:
         p_sel *= p_jacobian(dr.gather(mi.Float, sh.g, l_e), sh.g)
@@ -281,8 +283,12 @@ def render_chunk(
     )
     p_mix = sum_bounce / mi.Float(n_sel)
     p_mix_light = sum_light / mi.Float(n_sel)
-    # (One kernel for the whole shared vertex: 0.09 of 4.6 s on stereo, 256x256, 32 spp.)
-    dr.eval(bs, ds, em_weight, active_em, member, f_n_bounce, f_n_light, p_mix, p_mix_light)
+    # (One kernel for the whole shared vertex, what the splat gathers included:
+    # split in three, 0.1 of 4.6 s on stereo, 256x256, 32 spp.)
+    dr.eval(
+        bs, ds, em_weight, active_em, member, f_n_bounce, f_n_light, p_mix, p_mix_light,
+        wo_light, view_free,
+    )  # fmt: skip
 
     # The suffix (P lanes): shareable prefixes continue from y along the
     # mixture sample, the others are ordinary paths from their camera ray.
@@ -306,7 +312,8 @@ def render_chunk(
         first_vertex=samples.vertex(),  # (used at depth 0: the unshared prefixes)
     )
     w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
-    timer.lap("suffix", L_i, w_light)
+    light_q = em_weight * w_light  # Le G / p_L * w_L of the shared light sample
+    timer.lap("suffix", L_i, light_q)
 
     # 6. Splat --------------------------------------------------------------
     native_density = samples.density * film.coverage(samples.observer, samples.film)
@@ -329,12 +336,12 @@ def render_chunk(
     # Emission of y towards k (only where y is on an emitter: one shape lookup
     # per prefix), unless the emission seen directly is estimated on its own.
     if path.emission_seen_directly:
-        emitter_on = on & dr.gather(mi.Bool, on_emitter_q, p)
+        emitter_on = on & dr.gather(mi.Bool, on_emitter, lane_p)
         Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     else:
         Le = mi.Spectrum(0.0)
-    L_i_k = dr.gather(mi.Spectrum, L_i, dr.gather(mi.UInt32, q_index, p), on)
-    direct = f_light * dr.gather(mi.Spectrum, em_weight * w_light, p, em_on)
+    L_i_k = dr.gather(mi.Spectrum, L_i, lane_p, on)
+    direct = f_light * dr.gather(mi.Spectrum, light_q, p, em_on)
     # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
     # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
     # the whole contribution, its light sample and emission with it (1 % of the

@@ -60,13 +60,17 @@ def shift_to_observers(
     lens: mi.Point2f,
     shareable: mi.Bool,
     members: Members,
+    lanes: mi.UInt32 | None = None,
 ) -> tuple[PairLanes, mi.UInt32, PairShift]:
     """Expand P prefixes to P * M pair lanes; returns (pair lanes, observer k, shift).
 
-    Every native observer must be a member.
+    ``lanes``: prefix p is entry ``lanes[p]`` of the arrays given (the
+    shareable ones of a chunk, gathered straight from the chunk's arrays:
+    from a gathered copy, each of its fields took a kernel of its own);
+    None: entry p.  Every native observer must be a member.
     """
-    pairs = PairLanes.make(dr.width(native), members.count)
-    p = pairs.p
+    pairs = PairLanes.make(dr.width(native if lanes is None else lanes), members.count)
+    p = pairs.p if lanes is None else dr.gather(mi.UInt32, lanes, pairs.p)
     k = dr.gather(mi.UInt32, members.ids, pairs.slot)
     si_k = dr.gather(mi.SurfaceInteraction3f, si, p)
     l = dr.gather(mi.UInt32, native, p)
