@@ -342,9 +342,10 @@ def render(
         bool | None,
         typer.Option(
             "--vertex-strata/--no-vertex-strata",
-            help="Take the light and bounce samples at each path's first vertex (the"
-            " camera ray's hit, multiview's shared vertex) from the same Sobol points as"
-            " the film points, scrambled per pixel: stratified over all the passes and"
+            help="Take the light, bounce and lobe samples at each path's first vertex (the"
+            " camera ray's hit; multiview's shared vertex, with its choice of member) from"
+            " the same Sobol points as the film points, scrambled per pixel: stratified"
+            " over all the passes and"
             " jointly with the film point, so that the part of a pixel that another view"
             " receives is well spread too (unbiased; default on; needs --film-strata on)."
             "  Off: the --sampler's, stratified within one pass.",

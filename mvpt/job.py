@@ -23,7 +23,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     control_variate = false        # weight-sum control variate (default: motion, adaptive)
     emitter_control_variate = true # where that is off: beta = Le inside lights
     film_strata = "shared"         # film points over all passes: shared, per-pixel, off
-    vertex_strata = true           # first vertex's light and bounce samples on that sequence
+    vertex_strata = true           # first vertex's samples on that sequence too
     seen_emission = 0.03           # emission seen directly on its own (0: by the paths)
 
     [render.multiview]             # free-form options of the multi-view method
@@ -158,8 +158,9 @@ class RenderSettings:
     #: the pixels of an observer ("shared"), one per pixel ("per-pixel"), or
     #: the sampler's ("off").  See FILM_STRATA.
     film_strata: str = "shared"
-    #: The first vertex's light and bounce samples from the same points of the
-    #: pixel's Sobol sequence as its film points, Owen-scrambled per pixel
+    #: The first vertex's light, bounce and lobe samples (and the multi-view
+    #: member choice) from the same points of the pixel's Sobol sequence as
+    #: its film points, Owen-scrambled per pixel
     #: (mvpt.integrators.sobol), so that they are stratified over all the
     #: passes and jointly with the film point; uniform passes with
     #: film_strata on.  False: the sampler's, stratified within a pass.

@@ -350,12 +350,18 @@ def render_chunk(
     indirect = dr.select(p_mix_k > 0, f_bounce * L_i_k / p_mix_k, 0.0)
     radiance = Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0)
     splat(film, step, k, sh.film, radiance, weight, on)
-    timer.lap("splat", film.data, film.weight_sum, film.nonfinite)
+    # The statistics' masks in the splat's kernel (each left to its own count
+    # took a kernel: 1.5 % of a stereo render).
+    visible_shared, kept = vis & ~sh.native, selected & ~sh.native
+    timer.lap(
+        "splat", film.data, film.weight_sum, film.nonfinite, shared_pair, visible_shared, kept
+    )
 
-    _add(stats, "passed_cheap_tests", _count(shared_pair))
-    _add(stats, "visibility_rays", _count(shared_pair))
-    _add(stats, "visible", _count(vis & ~sh.native))
-    _add(stats, "kept_by_roulette", _count(selected & ~sh.native))
+    passed = _count(shared_pair)
+    _add(stats, "passed_cheap_tests", passed)
+    _add(stats, "visibility_rays", passed)
+    _add(stats, "visible", _count(visible_shared))
+    _add(stats, "kept_by_roulette", _count(kept))
     _count_stats(stats, step, samples, P, M, Q, shareable, (k, on))
 
 
@@ -370,7 +376,10 @@ def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:
         stats.setdefault(key, 0)
     # (Unshareable prefixes reach their own group; the others, each selected group.)
     unshared = dr.full(mi.Bool, True, P) if shareable is None else ~shareable
-    _add(stats, "contributions", contributions(step, samples.observer, unshared))
+    if step is None:  # one contribution each: the P - Q prefixes not compacted
+        _add(stats, "contributions", P - Q)
+    else:
+        _add(stats, "contributions", contributions(step, samples.observer, unshared))
     if shared is not None:
         _add(stats, "contributions", contributions(step, *shared))
     if step is not None:

@@ -123,7 +123,7 @@ def native_samples(
     ``first + j`` of its sequence, so that a pixel's film points are
     stratified over all the passes that continue one sequence, not only
     within a pass as the sampler stratifies them.  With ``vertex_strata``
-    (and ``strata``) the first vertex's light and bounce samples come from the
+    (and ``strata``) the first vertex's light, bounce and lobe samples come from the
     same points of the sequence (:func:`~mvpt.integrators.sobol.vertex_samples`).
     """
     lane = _seeded_lanes(sampler, spp, start, count, seed)
