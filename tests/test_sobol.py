@@ -55,14 +55,16 @@ def test_direction_numbers_are_sobols():
 
 @pytest.mark.parametrize("m", [4, 6, 8])
 def test_the_points_are_nets(m):
-    """Film (0, 1): a (0, m, 2)-net; each vertex sample a (t <= 1, m, 2)-net;
-    with the film's x or y, each a 3D net with t <= 3 (the samples whose film
-    point lies in a part of the pixel are spread over the light and the lobe)."""
+    """Film (0, 1): a (0, m, 2)-net; the bounce sample a (t <= 1, m, 2)-net,
+    the light sample t <= 3; with the film's x or y, each a 3D net with t <= 3
+    (the samples whose film point lies in a part of the pixel are spread over
+    the light and the lobe)."""
     index = np.arange(2**m)
     u = {d: _fractions(index, d) for d in range(8)}
     assert _t_value(np.stack([u[0], u[1]], axis=1)) == 0
-    for a, b in (S.BOUNCE_DIMS, S.LIGHT_DIMS):
-        assert _t_value(np.stack([u[a], u[b]], axis=1)) <= 1 + (m >= 8) * 2
+    # (Measured at 2^4, 2^6, 2^8 points: bounce 0, 1, 1; light 0, 1, 3.)
+    for (a, b), bound in ((S.BOUNCE_DIMS, 1), (S.LIGHT_DIMS, 3)):
+        assert _t_value(np.stack([u[a], u[b]], axis=1)) <= bound
         for film in (0, 1):
             assert _t_value(np.stack([u[film], u[a], u[b]], axis=1)) <= 3
 
