@@ -131,11 +131,11 @@ def render_chunk(
         shareable &= ~on_emitter
     # Pair lanes for the Q shareable prefixes only, gathered (``_q``): camera
     # rays that miss and unshared surfaces are ordinary paths, with no pair lanes.
-    # (Everything the prefix kernel computes is evaluated first: compressing
-    # the mask alone evaluated it in a kernel of its own, and the primary rays
-    # were traced twice, 0.26 of 5.1 s on stereo at 256x256, 32 spp.)
-    # The native samples too: the later stages gather from them (from lazy
-    # arrays each gather source was recomputed in a kernel of its own).
+    # (Everything the prefix kernel computes is evaluated first, the native
+    # samples included: compressing the mask alone evaluated it in a kernel of
+    # its own and traced the primary rays twice, 0.26 of 5.1 s on stereo at
+    # 256x256, 32 spp; and each lazy array a later stage gathers from was
+    # recomputed in a kernel of its own.)
     dr.eval(
         si, mat_mode, alpha, shareable, on_emitter, samples.observer, samples.film, samples.lens
     )
@@ -150,7 +150,6 @@ def render_chunk(
         _count_stats(stats, step, samples, P, M, 0, None, None)
         return
     si_q = dr.gather(mi.SurfaceInteraction3f, si, q_index)
-    observer_q = dr.gather(mi.UInt32, samples.observer, q_index)
 
     # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
     pairs, k, sh = shift_to_observers(
@@ -250,6 +249,7 @@ def render_chunk(
         # the other views send it are stratified together (cornell-box
         # stereo:0.065, 256x256, 20 s, two seeds: per-pixel variance 1.58e-5 ->
         # 1.30e-5 at equal spp; errors correlated between pixels).
+        observer_q = dr.gather(mi.UInt32, samples.observer, q_index)
         sample_q = dr.gather(mi.UInt32, samples.sample, q_index)
         u_bounce = patterns.point(BOUNCE, observer_q, sample_q)
         u_light = patterns.point(LIGHT, observer_q, sample_q)
@@ -375,18 +375,17 @@ def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:
     for key in ("passed_cheap_tests", "visibility_rays", "visible", "kept_by_roulette"):
         stats.setdefault(key, 0)
     # (Unshareable prefixes reach their own group; the others, each selected group.)
-    unshared = dr.full(mi.Bool, True, P) if shareable is None else ~shareable
-    if step is None:  # one contribution each: the P - Q prefixes not compacted
-        _add(stats, "contributions", P - Q)
-    else:
-        _add(stats, "contributions", contributions(step, samples.observer, unshared))
     if shared is not None:
         _add(stats, "contributions", contributions(step, *shared))
-    if step is not None:
-        outside = outside_shutter(step, samples.observer, unshared)
-        if shared is not None:
-            outside += outside_shutter(step, *shared)
-        _add(stats, "shared_outside_shutter", outside)
+    if step is None:  # one contribution each: the P - Q prefixes not compacted
+        _add(stats, "contributions", P - Q)
+        return
+    unshared = dr.full(mi.Bool, True, P) if shareable is None else ~shareable
+    _add(stats, "contributions", contributions(step, samples.observer, unshared))
+    outside = outside_shutter(step, samples.observer, unshared)
+    if shared is not None:
+        outside += outside_shutter(step, *shared)
+    _add(stats, "shared_outside_shutter", outside)
 
 
 @dr.syntax
