@@ -81,3 +81,25 @@ def weight_sum_check(sums: np.ndarray, floor: float = 1e-5) -> tuple[float, floa
     blocks = np.array([[block_means(v, 4) for v in run] for run in sums])
     z_blocks = z(blocks).ravel()
     return float(np.abs(z_views).max()), chi2_per_dof(z_blocks), chi2_limit(z_blocks.size, runs)
+
+
+def chi2_uniform(hist: np.ndarray) -> float:
+    """Chi-square of a histogram against uniform counts."""
+    expected = hist.sum() / hist.size
+    return float(((hist - expected) ** 2 / expected).sum())
+
+
+def assert_uniform_and_independent(u: np.ndarray) -> None:
+    """u: (n, samples, 2 coordinates) of points meant to be independent and
+    uniform on [0, 1): each coordinate on 64 bins and each 2D sample on 4 x 4
+    cells uniform (chi-square under its mean plus 4 standard deviations,
+    dof + 4 sqrt(2 dof)); all coordinates uncorrelated (|r| < 4 / sqrt(n))."""
+    n, samples, _ = u.shape
+    for d in range(samples):
+        for c in range(2):
+            hist, _ = np.histogram(u[:, d, c], bins=64, range=(0, 1))
+            assert chi2_uniform(hist) < 63 + 4 * np.sqrt(126), f"sample {d}, coordinate {c}"
+        hist, _, _ = np.histogram2d(u[:, d, 0], u[:, d, 1], bins=4, range=[[0, 1], [0, 1]])
+        assert chi2_uniform(hist) < 15 + 4 * np.sqrt(30), f"sample {d}: 4 x 4 cells"
+    r = np.corrcoef(u.reshape(n, 2 * samples).T)[np.triu_indices(2 * samples, 1)]
+    assert np.abs(r).max() < 4 / np.sqrt(n), f"correlations {np.round(r, 3)}"

@@ -4,6 +4,7 @@ views of a pass, and uniform and independent over renders (so unbiased)."""
 import mitsuba as mi
 import numpy as np
 import pytest
+from mcstats import assert_uniform_and_independent
 
 from mvpt.integrators import view_patterns as patterns
 from mvpt.integrators.view_patterns import BOUNCE, LIGHT, ViewPatterns
@@ -60,36 +61,15 @@ def _over_renders(n_renders: int) -> np.ndarray:
     return np.array(out)
 
 
-def _chi2(hist: np.ndarray) -> float:
-    """Chi-square of a histogram against uniform counts."""
-    expected = hist.sum() / hist.size
-    return float(((hist - expected) ** 2 / expected).sum())
-
-
-def _assert_uniform_and_independent(u: np.ndarray) -> None:
-    """u: (n, 2 dimensions, 2 coordinates).  Each coordinate on 64 bins and each
-    dimension on 4 x 4 cells uniform (chi-square under its mean plus 4 standard
-    deviations, dof + 4 sqrt(2 dof)); all four coordinates uncorrelated."""
-    n = len(u)
-    for dim in range(2):
-        for c in range(2):
-            hist, _ = np.histogram(u[:, dim, c], bins=64, range=(0, 1))
-            assert _chi2(hist) < 63 + 4 * np.sqrt(126), f"dimension {dim}, coordinate {c}"
-        hist, _, _ = np.histogram2d(u[:, dim, 0], u[:, dim, 1], bins=4, range=[[0, 1], [0, 1]])
-        assert _chi2(hist) < 15 + 4 * np.sqrt(30), f"dimension {dim}: 4 x 4 cells"
-    r = np.corrcoef(u.reshape(n, 4).T)[np.triu_indices(4, 1)]
-    assert np.abs(r).max() < 4 / np.sqrt(n), f"correlations {np.round(r, 3)}"
-
-
 def test_points_are_uniform_and_independent_over_renders():
     """One sample's two 2D points over 512 renders (pass seeds): each uniform on
     [0, 1)^2, and the dimensions uncorrelated; so each path is distributed as
     with independent samples."""
-    _assert_uniform_and_independent(_over_renders(512))
+    assert_uniform_and_independent(_over_renders(512))
 
 
 def test_a_fixed_shift_is_detected(monkeypatch):
     """The same shift in every render: the points are not uniform over renders."""
     monkeypatch.setattr(patterns, "BROKEN_SHIFT", True)
     with pytest.raises(AssertionError):
-        _assert_uniform_and_independent(_over_renders(512))
+        assert_uniform_and_independent(_over_renders(512))

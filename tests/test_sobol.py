@@ -7,6 +7,7 @@ import itertools
 import mitsuba as mi
 import numpy as np
 import pytest
+from mcstats import assert_uniform_and_independent
 
 from mvpt.integrators import sobol as S
 from mvpt.integrators.wavefront import stratified_offsets
@@ -118,34 +119,17 @@ def _over_renders(n: int) -> np.ndarray:
     )
 
 
-def _assert_uniform_and_independent(u: np.ndarray) -> None:
-    """u: (n, 3 pairs, 2 coordinates): each coordinate uniform on 64 bins,
-    each pair on 4 x 4 cells (chi-square under dof + 4 sqrt(2 dof)); the six
-    coordinates uncorrelated (|r| < 4 / sqrt(n))."""
-    n, pairs, _ = u.shape
-    for d in range(pairs):
-        for c in range(2):
-            hist, _ = np.histogram(u[:, d, c], bins=64, range=(0, 1))
-            expected = n / 64
-            assert ((hist - expected) ** 2 / expected).sum() < 63 + 4 * np.sqrt(126)
-        hist, _, _ = np.histogram2d(u[:, d, 0], u[:, d, 1], bins=4, range=[[0, 1], [0, 1]])
-        expected = n / 16
-        assert ((hist - expected) ** 2 / expected).sum() < 15 + 4 * np.sqrt(30)
-    r = np.corrcoef(u.reshape(n, 2 * pairs).T)[np.triu_indices(2 * pairs, 1)]
-    assert np.abs(r).max() < 4 / np.sqrt(n), f"correlations {np.round(r, 3)}"
-
-
 def test_vertex_samples_are_uniform_and_independent_over_renders():
     """One sample's light, bounce, lobe and member samples over 512 renders:
     each uniform and all uncorrelated, so each path is distributed as with
     independent samples; also over pixels within one render."""
-    _assert_uniform_and_independent(_over_renders(512))
+    assert_uniform_and_independent(_over_renders(512))
     pixels = mi.UInt32(np.arange(4096, dtype=np.uint32))
-    _assert_uniform_and_independent(_coordinates(S.vertex_samples(pixels, mi.UInt32(5), 11, 8)))
+    assert_uniform_and_independent(_coordinates(S.vertex_samples(pixels, mi.UInt32(5), 11, 8)))
 
 
 def test_a_fixed_scramble_is_detected(monkeypatch):
     """The same scramble in every render: not uniform over renders."""
     monkeypatch.setattr(S, "BROKEN_SCRAMBLE", True)
     with pytest.raises(AssertionError):
-        _assert_uniform_and_independent(_over_renders(512))
+        assert_uniform_and_independent(_over_renders(512))
