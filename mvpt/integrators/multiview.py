@@ -318,21 +318,22 @@ def render_chunk(
     # 6. Splat --------------------------------------------------------------
     native_density = samples.density * film.coverage(samples.observer, samples.film)
     splat(film, step, samples.observer, samples.film, L_i, 1.0 / native_density, ~shareable)
-    # Members' BSDF values (f cos) at the two shared directions (see step 5).
+    # The members' BSDF values (f cos) at the two shared directions (see step 5).
+    # View-free lobes (diffuse): every member in front of y gets the same
+    # value, f_n(w_L) Le G / p_L w_L + f_n(w_o) L_i / p_mix, formed once per
+    # prefix (Q lanes) and gathered; the others evaluate their own lobe.
     em_on = on & dr.gather(mi.Bool, active_em, p)
     free_k = dr.gather(mi.Bool, view_free, p)
     front_k = free_k & (mi.Frame3f.cos_theta(wi) > 0)
+    own_k = on & ~free_k
+    L_i_q = dr.gather(mi.Spectrum, L_i, q_index)
+    free_q = dr.select(active_em, f_n_light * light_q, 0.0) + dr.select(
+        p_mix > 0, f_n_bounce * L_i_q / p_mix, 0.0
+    )
     bsdf_k = sh.si.bsdf()
-    f_bounce = dr.select(
-        free_k,
-        dr.gather(mi.Spectrum, f_n_bounce, p, front_k & on),
-        bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, bs.wo, p), on & ~free_k),
-    )
-    f_light = dr.select(
-        free_k,
-        dr.gather(mi.Spectrum, f_n_light, p, front_k & em_on),
-        bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p), em_on & ~free_k),
-    )
+    f_bounce = bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, bs.wo, p, own_k), own_k)
+    own_em = em_on & ~free_k
+    f_light = bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p, own_em), own_em)
     # Emission of y towards k (only where y is on an emitter: one shape lookup
     # per prefix), unless the emission seen directly is estimated on its own.
     if path.emission_seen_directly:
@@ -340,15 +341,17 @@ def render_chunk(
         Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     else:
         Le = mi.Spectrum(0.0)
-    L_i_k = dr.gather(mi.Spectrum, L_i, lane_p, on)
-    direct = f_light * dr.gather(mi.Spectrum, light_q, p, em_on)
+    L_i_k = dr.gather(mi.Spectrum, L_i, lane_p, own_k)
+    direct = f_light * dr.gather(mi.Spectrum, light_q, p, own_em)
     # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
     # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
     # the whole contribution, its light sample and emission with it (1 % of the
     # weight on cornell-moving-cubes' alpha = 0.001 cube; the weight sums found it).
-    p_mix_k = dr.gather(mi.Float, p_mix, p, on)
+    p_mix_k = dr.gather(mi.Float, p_mix, p, own_k)
     indirect = dr.select(p_mix_k > 0, f_bounce * L_i_k / p_mix_k, 0.0)
-    radiance = Le + dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0)
+    own = dr.select(own_em, direct, 0.0) + dr.select(own_k, indirect, 0.0)
+    shared = dr.gather(mi.Spectrum, free_q, p, on & front_k)
+    radiance = Le + dr.select(own_k, own, dr.select(on & front_k, shared, 0.0))
     splat(film, step, k, sh.film, radiance, weight, on)
     # The statistics' masks in the splat's kernel (each left to its own count
     # took a kernel: 1.5 % of a stereo render).
