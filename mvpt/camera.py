@@ -57,8 +57,36 @@ class Projection:
     scale2: mi.Float  # s^2 = (W / (2 tan(fov_x/2)))^2
 
 
+@dataclass
+class CameraParams:
+    """One observer's parameters per lane (:meth:`CameraArray.params`)."""
+
+    left: mi.Vector3f
+    up: mi.Vector3f
+    forward: mi.Vector3f
+    origin: mi.Point3f
+    tan_x: mi.Float
+    aspect: mi.Float
+    focus: mi.Float
+    near: mi.Float
+    width: mi.Float
+    height: mi.Float
+    radius: mi.Float
+
+
+#: Floats per observer in CameraArray's packed record (five 4-float packets).
+RECORD_PACKETS = 5
+
+
 class CameraArray:
-    """All observers of a job as Dr.Jit arrays of length K (one entry each)."""
+    """All observers of a job as Dr.Jit arrays of length K (one entry each).
+
+    The parameters a kernel needs per lane are also packed into one record
+    per observer, read with 4-float packet gathers (:meth:`params`): on the
+    LLVM backend a packet gather of 4 floats costs about as much as 1.4
+    gathers of one (measured: 16 floats per lane, 5.6 ns as 16 gathers, 1.9 ns
+    as 4 packets, 2 cores), and the shift gathers them for every pair lane.
+    """
 
     def __init__(self, observers: list[Observer]):
         self.observers = list(observers)
@@ -95,6 +123,17 @@ class CameraArray:
         #: Tent pixel filter per observer (radius 1 pixel); box otherwise.
         self.tent = mi.Bool([o.pixel_filter == "tent" for o in observers])
         self.any_tent = any(o.pixel_filter == "tent" for o in observers)
+        record = np.zeros((K, RECORD_PACKETS, 4), dtype=np.float32)
+        record[:, 0, :3], record[:, 0, 3] = left, tan_x
+        record[:, 1, :3], record[:, 1, 3] = up, width / height
+        record[:, 2, :3], record[:, 2, 3] = fwd, np.array(self.focus, dtype=np.float32)
+        record[:, 3, :3], record[:, 3, 3] = org, np.array(self.near, dtype=np.float32)
+        record[:, 4, 0], record[:, 4, 1] = width, height
+        record[:, 4, 2] = np.array(self.radius, dtype=np.float32)
+        self.record = mi.Float(record.ravel())
+        #: (width, height, first global pixel, tent) per observer, packed likewise.
+        film = np.stack([width, height, offsets, np.array(self.tent, dtype=np.uint32)], axis=1)
+        self.film_record = mi.UInt32(film.astype(np.uint32).ravel())
 
     def split_pixels(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Per observer name: its rows of a (pixel_total, C) host array as (H, W, C)."""
@@ -108,14 +147,31 @@ class CameraArray:
     def _g(self, tp, arr, k):
         return dr.gather(tp, arr, k)
 
-    def frame(self, k: mi.UInt32):
-        g = self._g
-        return (
-            g(mi.Vector3f, self.left, k),
-            g(mi.Vector3f, self.up, k),
-            g(mi.Vector3f, self.forward, k),
-            g(mi.Point3f, self.origin, k),
+    def params(self, k: mi.UInt32) -> CameraParams:
+        """Observer k's parameters per lane, in five packet gathers."""
+        base = k * RECORD_PACKETS
+        a, b, c, d, e = (dr.gather(mi.Vector4f, self.record, base + i) for i in range(5))
+        return CameraParams(
+            left=mi.Vector3f(a.x, a.y, a.z),
+            up=mi.Vector3f(b.x, b.y, b.z),
+            forward=mi.Vector3f(c.x, c.y, c.z),
+            origin=mi.Point3f(d.x, d.y, d.z),
+            tan_x=a.w,
+            aspect=b.w,
+            focus=c.w,
+            near=d.w,
+            width=e.x,
+            height=e.y,
+            radius=e.z,
         )
+
+    def film_params(self, k: mi.UInt32) -> mi.Vector4u:
+        """(width, height, first global pixel, tent) of observer k, one packet gather."""
+        return dr.gather(mi.Vector4u, self.film_record, k)
+
+    def frame(self, k: mi.UInt32):
+        c = self.params(k)
+        return c.left, c.up, c.forward, c.origin
 
     def film_offset(self, k: mi.UInt32, u: mi.Point2f) -> mi.Point2f:
         """Film sample inside a pixel from a canonical 2D sample: uniform (box) or,
@@ -129,8 +185,7 @@ class CameraArray:
         """Lens point in the camera frame (x, y; z = 0): R_k * concentric_disk(u)."""
         if not self.has_lens:
             return mi.Point2f(0.0)
-        r = self._g(mi.Float, self.radius, k)
-        return mi.warp.square_to_uniform_disk_concentric(lens_u) * r
+        return mi.warp.square_to_uniform_disk_concentric(lens_u) * self.params(k).radius
 
     def pixel_of(self, global_pixel: mi.UInt32):
         """(observer index, x, y) of a global pixel index (observers' pixels concatenated)."""
@@ -151,47 +206,39 @@ class CameraArray:
     # -- primary rays ----------------------------------------------------
     def sample_ray(self, k: mi.UInt32, film: mi.Point2f, lens_u: mi.Point2f, time=0.0):
         """Primary ray of observer k through film position ``film`` (pixels)."""
-        left, up, fwd, org = self.frame(k)
-        tan_x = self._g(mi.Float, self.tan_x, k)
-        aspect = self._g(mi.Float, self.aspect, k)
-        w = mi.Float(self._g(mi.UInt32, self.width, k))
-        h = mi.Float(self._g(mi.UInt32, self.height, k))
+        c = self.params(k)
+        left, up, fwd, org = c.left, c.up, c.forward, c.origin
+        tan_x, aspect, w, h, focus = c.tan_x, c.aspect, c.width, c.height, c.focus
         a = (1.0 - 2.0 * film.x / w) * tan_x
         b = (1.0 - 2.0 * film.y / h) * tan_x / aspect
-        focus = self._g(mi.Float, self.focus, k)
         lens = self.lens_offset(k, lens_u)
         # Local direction from the lens point to the focus point F (a, b, 1).
         d_local = dr.normalize(mi.Vector3f(a * focus - lens.x, b * focus - lens.y, focus))
         o = org + left * lens.x + up * lens.y
         d = left * d_local.x + up * d_local.y + fwd * d_local.z
-        near = self._g(mi.Float, self.near, k)
-        near_t = near / d_local.z
+        near_t = c.near / d_local.z
         ray = mi.Ray3f(o + d * near_t, d, time=dr.opaque(mi.Float, time))
         return ray
 
     # -- projection ------------------------------------------------------
     def project(self, k: mi.UInt32, y: mi.Point3f, lens_u: mi.Point2f) -> Projection:
         """Film point of y seen by observer k through lens sample u (the shift)."""
-        left, up, fwd, org = self.frame(k)
-        tan_x = self._g(mi.Float, self.tan_x, k)
-        aspect = self._g(mi.Float, self.aspect, k)
-        w = mi.Float(self._g(mi.UInt32, self.width, k))
-        h = mi.Float(self._g(mi.UInt32, self.height, k))
+        c = self.params(k)
+        left, up, fwd, org = c.left, c.up, c.forward, c.origin
+        tan_x, aspect, w, h, focus = c.tan_x, c.aspect, c.width, c.height, c.focus
         lens = self.lens_offset(k, lens_u)
         rel = y - org
         # q = y_local - L (camera frame)
         q = mi.Vector3f(dr.dot(rel, left) - lens.x, dr.dot(rel, up) - lens.y, dr.dot(rel, fwd))
         inv_qz = dr.rcp(q.z)
-        focus = self._g(mi.Float, self.focus, k)
         # Point on the focus plane, divided by F: (L + q F / q_z).xy / F
         a = lens.x / focus + q.x * inv_qz
         b = lens.y / focus + q.y * inv_qz
         fx = 0.5 * w * (1.0 - a / tan_x)
         fy = 0.5 * h * (1.0 - b * aspect / tan_x)
-        near = self._g(mi.Float, self.near, k)
         dist = dr.norm(q)
         # Primary rays start on the plane z = near_clip of the camera frame.
-        in_front = q.z > near
+        in_front = q.z > c.near
         # Native film samples cover [0, W) (box) or [-1/2, W + 1/2) (tent).
         m = dr.select(self._g(mi.Bool, self.tent, k), 0.5, 0.0) if self.any_tent else 0.0
         inside = (fx >= -m) & (fx < w + m) & (fy >= -m) & (fy < h + m)

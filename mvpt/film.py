@@ -120,13 +120,11 @@ class Film:
 
     def pixel_index(self, k: mi.UInt32, film: mi.Point2f) -> tuple[mi.UInt32, mi.Bool]:
         """Global pixel index of film position ``film`` of observer k (box filter)."""
-        cams = self.cameras
-        w = dr.gather(mi.UInt32, cams.width, k)
-        h = dr.gather(mi.UInt32, cams.height, k)
+        w, h, offset, _ = self.cameras.film_params(k)
         x = mi.UInt32(dr.clip(mi.Int32(dr.floor(film.x)), 0, mi.Int32(w) - 1))
         y = mi.UInt32(dr.clip(mi.Int32(dr.floor(film.y)), 0, mi.Int32(h) - 1))
         inside = (film.x >= 0) & (film.y >= 0) & (film.x < mi.Float(w)) & (film.y < mi.Float(h))
-        return dr.gather(mi.UInt32, cams.pixel_offset, k) + y * w + x, inside
+        return offset + y * w + x, inside
 
     def coverage(self, k: mi.UInt32, film: mi.Point2f) -> mi.Float | float:
         """Native film-sample density at ``film`` per sample per pixel: 1 (box) or cover(x)."""

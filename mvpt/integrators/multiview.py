@@ -153,7 +153,7 @@ def render_chunk(
 
     # 2. Shift, cheap tests, visibility (pair lanes) ------------------------
     pairs, k, sh = shift_to_observers(
-        cameras, si, samples.observer, samples.film, samples.lens, mi.Bool(True), members, q_index
+        cameras, si, samples.observer, samples.film, samples.lens, members, q_index
     )
     p = pairs.p
     # Pair-lane values of the prefix are gathered from the chunk's arrays
@@ -322,36 +322,27 @@ def render_chunk(
     # View-free lobes (diffuse): every member in front of y gets the same
     # value, f_n(w_L) Le G / p_L w_L + f_n(w_o) L_i / p_mix, formed once per
     # prefix (Q lanes) and gathered; the others evaluate their own lobe.
+    # (grid:5x5:0.05, 256x256, 4 spp, two renders: splat kernels 9.8-10.2 s
+    # with the five factors gathered per pair lane, 8.9-9.1 s so, with atomic
+    # splats; expanded, 4.3 s, and 3.6 s with the own-lobe code left out where
+    # every shareable lobe is view-free.)
     em_on = on & dr.gather(mi.Bool, active_em, p)
-    free_k = dr.gather(mi.Bool, view_free, p)
-    front_k = free_k & (mi.Frame3f.cos_theta(wi) > 0)
-    own_k = on & ~free_k
     L_i_q = dr.gather(mi.Spectrum, L_i, q_index)
     free_q = dr.select(active_em, f_n_light * light_q, 0.0) + dr.select(
         p_mix > 0, f_n_bounce * L_i_q / p_mix, 0.0
     )
-    bsdf_k = sh.si.bsdf()
-    f_bounce = bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, bs.wo, p, own_k), own_k)
-    own_em = em_on & ~free_k
-    f_light = bsdf_k.eval(ctx, sh.si, dr.gather(mi.Vector3f, wo_light, p, own_em), own_em)
+    free_k = mi.Bool(True) if materials.all_view_free else dr.gather(mi.Bool, view_free, p)
+    front_k = on & free_k & (mi.Frame3f.cos_theta(wi) > 0)
+    radiance = dr.select(front_k, dr.gather(mi.Spectrum, free_q, p, front_k), 0.0)
+    if not materials.all_view_free:
+        radiance += own_lobes(
+            sh.si, p, lane_p, on & ~free_k, em_on & ~free_k, bs.wo, wo_light, L_i, light_q, p_mix
+        )
     # Emission of y towards k (only where y is on an emitter: one shape lookup
     # per prefix), unless the emission seen directly is estimated on its own.
     if path.emission_seen_directly:
         emitter_on = on & dr.gather(mi.Bool, on_emitter, lane_p)
-        Le = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
-    else:
-        Le = mi.Spectrum(0.0)
-    L_i_k = dr.gather(mi.Spectrum, L_i, lane_p, own_k)
-    direct = f_light * dr.gather(mi.Spectrum, light_q, p, own_em)
-    # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
-    # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
-    # the whole contribution, its light sample and emission with it (1 % of the
-    # weight on cornell-moving-cubes' alpha = 0.001 cube; the weight sums found it).
-    p_mix_k = dr.gather(mi.Float, p_mix, p, own_k)
-    indirect = dr.select(p_mix_k > 0, f_bounce * L_i_k / p_mix_k, 0.0)
-    own = dr.select(own_em, direct, 0.0) + dr.select(own_k, indirect, 0.0)
-    shared = dr.gather(mi.Spectrum, free_q, p, on & front_k)
-    radiance = Le + dr.select(own_k, own, dr.select(on & front_k, shared, 0.0))
+        radiance += sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     splat(film, step, k, sh.film, radiance, weight, on)
     # The statistics' masks in the splat's kernel (each left to its own count
     # took a kernel: 1.5 % of a stereo render).
@@ -366,6 +357,26 @@ def render_chunk(
     _add(stats, "visible", _count(visible_shared))
     _add(stats, "kept_by_roulette", _count(kept))
     _count_stats(stats, step, samples, P, M, Q, shareable, (k, on))
+
+
+def own_lobes(si_k, p, lane_p, on, em_on, wo, wo_light, L_i, light_q, p_mix) -> mi.Spectrum:
+    """f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix on the pair lanes ``on``
+    whose member evaluates its own lobe (not view-free): ``si_k`` with wi
+    towards k; ``wo``, ``wo_light``, ``light_q`` and ``p_mix`` per prefix (Q
+    lanes, index p), ``L_i`` per chunk lane (index ``lane_p``)."""
+    ctx = mi.BSDFContext()
+    bsdf_k = si_k.bsdf()
+    f_bounce = bsdf_k.eval(ctx, si_k, dr.gather(mi.Vector3f, wo, p, on), on)
+    f_light = bsdf_k.eval(ctx, si_k, dr.gather(mi.Vector3f, wo_light, p, em_on), em_on)
+    direct = f_light * dr.gather(mi.Spectrum, light_q, p, em_on)
+    # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
+    # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
+    # the whole contribution, its light sample and emission with it (1 % of the
+    # weight on cornell-moving-cubes' alpha = 0.001 cube; the weight sums found it).
+    p_mix_k = dr.gather(mi.Float, p_mix, p, on)
+    L_i_k = dr.gather(mi.Spectrum, L_i, lane_p, on)
+    indirect = dr.select(p_mix_k > 0, f_bounce * L_i_k / p_mix_k, 0.0)
+    return dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0)
 
 
 def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:

@@ -123,6 +123,11 @@ class MaterialTable:
         self.entries = entries
         #: Whether any surface has a glossy lobe (else p_mat = 1 everywhere).
         self.has_glossy = any(mode >= GLOSSY for mode, _ in entries.values())
+        #: Whether every shareable surface is view-free (then no member of a
+        #: shared vertex evaluates a lobe of its own).
+        self.all_view_free = all(
+            view_free[rid] for rid, (mode, _) in entries.items() if mode != NONE
+        )
 
     def lookup(self, si: mi.SurfaceInteraction3f, active) -> tuple[mi.UInt32, mi.Float]:
         """(mode, alpha) of the BSDF at each lane's surface point (NONE where invalid)."""
