@@ -43,6 +43,7 @@ from ..sharing.selection import lobe_peak, p_jacobian, p_material
 from ..sharing.shift import Members, shift_to_observers, visible
 from ..sharing.weights import denominators
 from .pathcore import PathSettings, power_heuristic, trace_path
+from .sobol import VertexSamples
 from .timing import TimeStep, contributions, outside_shutter, splat
 from .view_patterns import BOUNCE, LIGHT, ViewPatterns
 from .wavefront import NativeSamples
@@ -309,7 +310,7 @@ def render_chunk(
         prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
         prev_pdf=dr.select(shareable, p_mix_p, 1.0),
         prev_delta=~shareable,
-        first_vertex=samples.vertex(),  # (used at depth 0: the unshared prefixes)
+        first_vertex=unshared_vertex(samples, shareable),
     )
     w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
     light_q = em_weight * w_light  # Le G / p_L * w_L of the shared light sample
@@ -357,6 +358,28 @@ def render_chunk(
     _add(stats, "visible", _count(visible_shared))
     _add(stats, "kept_by_roulette", _count(kept))
     _count_stats(stats, step, samples, P, M, Q, shareable, (k, on))
+
+
+def unshared_vertex(samples: NativeSamples, shareable: mi.Bool) -> VertexSamples | None:
+    """The first-vertex samples of the suffix's lanes at depth 0, the unshared
+    prefixes (the shareable ones used theirs at y): computed on those lanes
+    only and scattered into the chunk's lanes (0 elsewhere).  Computed on
+    every lane in the suffix's kernel they took 0.1 of 6.2 s on stereo at
+    256x256, 64 spp, where 6 % of the prefixes are unshared."""
+    lanes = dr.compress(~shareable)
+    if samples.vertex_seed is None or dr.width(lanes) == 0:
+        return None  # (no lane at depth 0: the sampler's samples, unused)
+    v = samples.vertex(lanes)
+    P = dr.width(shareable)
+
+    def spread(x):
+        out = dr.zeros(type(x), P)
+        dr.scatter(out, x, lanes)
+        return out
+
+    return VertexSamples(
+        light=spread(v.light), bounce=spread(v.bounce), lobe=spread(v.lobe), member=mi.Float(0.0)
+    )
 
 
 def own_lobes(si_k, p, lane_p, on, em_on, wo, wo_light, L_i, light_q, p_mix) -> mi.Spectrum:
