@@ -87,6 +87,21 @@ def test_delta_and_missed_rays_are_not_shared():
     assert mode[0] == NONE
 
 
+@pytest.mark.parametrize(
+    "bsdf, expected",
+    [
+        ({"type": "diffuse"}, True),
+        ({"type": "twosided", "bsdf": {"type": "diffuse"}}, False),
+        ({"type": "roughplastic", **GGX}, False),
+        ({"type": "conductor"}, True),  # not shareable: no lobe of its own to evaluate
+    ],
+)
+def test_all_view_free(bsdf, expected):
+    """The multi-view splat leaves out the members' own lobes only where every
+    shareable BSDF is view-free (Mitsuba's diffuse; twosided is not known to be)."""
+    assert MaterialTable(_scene_with(bsdf)).all_view_free is expected
+
+
 def test_unknown_plugin_warns_and_is_not_shared():
     bitmap = {"type": "bitmap", "data": mi.TensorXf(np.full((2, 2, 3), 0.5, dtype=np.float32))}
     scene = _scene_with({"type": "normalmap", "normalmap": bitmap, "bsdf": {"type": "diffuse"}})
