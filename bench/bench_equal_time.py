@@ -4,7 +4,9 @@ For each config (scene x rig) both methods render the same observers for the
 same wall-clock budget (``RenderSettings(time=SECONDS)``), both with the
 ``multijitter`` sampler (the independent method's best sampler; the
 multi-view method's prefixes are stratified the same way).  Each method first
-renders one untimed warm-up pass (it includes JIT compilation); then the two
+renders one untimed warm-up pass (it includes JIT compilation) and one
+untimed render of a whole wavefront (``warmup_fill_spp``: the working set is
+allocated and touched once, as in every later pass); then the two
 timed renders of a repetition run in turn, one pass of each at a time
 (``mvpt.integrators.render_interleaved``), each counting only its own time
 against its budget, so that both see the same machine load (rendered one
@@ -456,6 +458,22 @@ def summarize_multiview(stats_list: list[dict], seconds: float) -> dict:
     }
 
 
+def warmup_fill_spp(observers) -> int:
+    """The spp of a render whose one pass fills a whole wavefront (>= 4).
+
+    A process's first render at full wavefront size runs slower than the
+    next: its arrays are new memory, touched for the first time (cornell-box
+    stereo:0.065, 256x256, 37 spp, rendered twice in one process: the
+    multi-view method's kernels took 5.15 s, then 4.45 s, also with every
+    kernel compiled before; the independent method's 3.8 and 4.1 s).  The
+    timed renders reach that size in their third pass, so the warm-up goes
+    there first, for both methods alike."""
+    from mvpt.job import RenderSettings
+
+    pixels = sum(o.width * o.height for o in observers)
+    return max(4, -(-RenderSettings().wavefront_size // pixels))
+
+
 def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
     scene_name, _, rig = config.partition(":")
     scene, observers = load_config(scene_name, rig, args.resolution)
@@ -466,10 +484,15 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
         common["multiview"] = {"view_patterns": True}
 
     warmup = {}
+    fill = warmup_fill_spp(observers)
     for method in METHODS:
         r = render(scene, observers, method=method, time=WARMUP_TIME, seed=WARMUP_SEED, **common)
-        warmup[method] = r["seconds"]
-        log(f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.0f} spp)")
+        f = render(scene, observers, method=method, spp=fill, seed=WARMUP_SEED, **common)
+        warmup[method] = r["seconds"] + f["seconds"]
+        log(
+            f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.0f} spp), "
+            f"{f['seconds']:6.2f} s ({fill} spp, a whole wavefront)"
+        )
 
     runs: dict[str, list[dict]] = {m: [] for m in METHODS}
     for rep in range(args.repeats):
@@ -762,9 +785,10 @@ def render_markdown(data: dict) -> str:
             f"Each method renders every view of a config at {et['resolution']}x{et['resolution']} "
             f"for {et['seconds']:g} s (`RenderSettings(time=...)`, sampler {SAMPLER}, max depth "
             f"{et['max_depth']}, {et['repeats']} repetition(s), after one untimed warm-up pass "
-            "each; the two methods of a repetition render in turn, one pass at a time, each "
-            "counting only its own time). Metrics per view against a two-half independent "
-            "reference, averaged over views; *corrected* = the reference's own variance removed "
+            "and one untimed render of a whole wavefront each; the two methods of a repetition "
+            "render in turn, one pass at a time, each counting only its own time). Metrics per "
+            "view against a two-half independent reference, averaged over views; *corrected* = "
+            "the reference's own variance removed "
             "(`mean((x-ref)^2) - mean((h1-h2)^2)/4`). Ratio = independent / multi-view "
             "(> 1: multi-view better; with MSE ~ 1/time it is the time-to-equal-quality "
             "speed-up). Targets apply to the corrected linear MSE ratio. "
