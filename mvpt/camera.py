@@ -74,7 +74,7 @@ class CameraParams:
     radius: mi.Float
 
 
-#: Floats per observer in CameraArray's packed record (five 4-float packets).
+#: 4-float packets per observer in CameraArray's packed record.
 RECORD_PACKETS = 5
 
 

@@ -61,13 +61,13 @@ SUB_BIN_BUDGET_BYTES = 128 << 20
 #: Motion steps of small films are the case: 16K lanes a scatter.
 EXPAND_MIN_SLOTS_PER_LANE = 16
 #: Nor where one film copy is larger than EXPAND_MAX_COPY_BYTES (the largest
-#: measured).  With the splat kernels of pair lanes laid out slot-major
-#: (2-4M lanes a kernel), atomics cost about 18 ns per splat on 2 cores and
-#: the copies win wherever they fit: grid:5x5:0.05 at 256x256, one bin
-#: (20 MB), 4 spp: splat kernels 9.0 s atomic, 5.4 s expanded (1.0 s of it
-#: the copies' sums), the render 16.0 -> 13.2 s; grid:3x3 with 2 x 2 bins
-#: (38 MB), 8 spp: 2.7 -> 1.9 s.  (An earlier 16 MB limit came from the
-#: same 38 MB case measured before that layout: 2.1 s expanded, 1.6 s atomic.)
+#: measured).  In the multi-view splat kernels (2-4M pair lanes each) atomics
+#: cost about 18 ns per splat on 2 cores and the copies win wherever they
+#: fit: grid:5x5:0.05 at 256x256, one bin (20 MB), 4 spp: splat kernels 9.0 s
+#: atomic, 5.4 s expanded (1.0 s of it the copies' sums), the render 16.0 ->
+#: 13.2 s; grid:3x3 with 2 x 2 bins (38 MB), 8 spp: 2.7 -> 1.9 s.  (An earlier
+#: 16 MB limit came from the same 38 MB case measured two days before, 2.1 s
+#: expanded against 1.6 s atomic, with other splat kernels; it no longer holds.)
 EXPAND_MAX_COPY_BYTES = 64 << 20
 
 
