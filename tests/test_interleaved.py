@@ -71,7 +71,11 @@ def test_time_budget_counts_only_the_renderers_own_time():
     results = render_interleaved(scene, observers, jobs)
     wall = time.perf_counter() - t0
     seconds = [stats["seconds"] for _, stats in results]
-    assert all(0.3 < s < 0.9 for s in seconds), seconds
+    # Each job renders about its own 0.4 s: one that counted the other's time
+    # too would stop near 0.2 s.  (Above: a pass of a size not seen before
+    # compiles its kernels inside the budget; 0.97 s seen in a clean clone,
+    # whose kernel cache had not seen the changed kernels.)
+    assert all(0.3 < s < 1.5 for s in seconds), seconds
     assert sum(seconds) <= wall + 0.05
 
 
