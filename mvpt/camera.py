@@ -169,10 +169,6 @@ class CameraArray:
         """(width, height, first global pixel, tent) of observer k, one packet gather."""
         return dr.gather(mi.Vector4u, self.film_record, k)
 
-    def frame(self, k: mi.UInt32):
-        c = self.params(k)
-        return c.left, c.up, c.forward, c.origin
-
     def film_offset(self, k: mi.UInt32, u: mi.Point2f) -> mi.Point2f:
         """Film sample inside a pixel from a canonical 2D sample: uniform (box) or,
         for tent observers, the pixel centre plus a tent-distributed offset in [-1, 1]^2."""
