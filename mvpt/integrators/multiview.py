@@ -160,7 +160,7 @@ def render_chunk(
     # Pair-lane values of the prefix are gathered from the chunk's arrays
     # (``_p`` = lane of the pair's prefix among the chunk's P), not from the
     # ``_q`` copies: a gather from a gathered array takes a kernel per array.
-    lane_p = dr.gather(mi.UInt32, q_index, p)
+    lane_p = sh.lane
     mode_k = dr.gather(mi.UInt32, mat_mode, lane_p)
     alpha_k = dr.gather(mi.Float, alpha, lane_p)
     shared_pair = sh.candidate & ~sh.native
@@ -366,8 +366,10 @@ def unshared_vertex(samples: NativeSamples, shareable: mi.Bool) -> VertexSamples
     only and scattered into the chunk's lanes (0 elsewhere).  Computed on
     every lane in the suffix's kernel they took 0.1 of 6.2 s on stereo at
     256x256, 64 spp, where 6 % of the prefixes are unshared."""
+    if samples.vertex_seed is None:
+        return None  # the sampler's
     lanes = dr.compress(~shareable)
-    if samples.vertex_seed is None or dr.width(lanes) == 0:
+    if dr.width(lanes) == 0:
         return None  # (no lane at depth 0: the sampler's samples, unused)
     v = samples.vertex(lanes)
     P = dr.width(shareable)

@@ -47,6 +47,7 @@ class PairShift:
     film: mi.Point2f  # k's film point
     g: mi.Float  # film density g_k = |d x_k / d A_y|
     native: mi.Bool  # k == l
+    lane: mi.UInt32  # the chunk lane of the pair's prefix
     candidate: mi.Bool  # passed the cheap tests (always true for the native pair)
     lens_point: mi.Point3f  # k's lens point
     near_point: mi.Point3f  # where the segment y -> lens point crosses k's near plane
@@ -89,6 +90,7 @@ def shift_to_observers(
         film=film,
         g=g,
         native=is_native,
+        lane=lane,
         candidate=candidate,
         lens_point=proj.lens_point,
         near_point=near_point,
