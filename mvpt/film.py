@@ -131,11 +131,10 @@ class Film:
         cams = self.cameras
         if not cams.any_tent:
             return 1.0
-        w = mi.Float(dr.gather(mi.UInt32, cams.width, k))
-        h = mi.Float(dr.gather(mi.UInt32, cams.height, k))
-        cx = dr.clip(dr.minimum(film.x + 0.5, w + 0.5 - film.x), 0.0, 1.0)
-        cy = dr.clip(dr.minimum(film.y + 0.5, h + 0.5 - film.y), 0.0, 1.0)
-        return dr.select(dr.gather(mi.Bool, cams.tent, k), cx * cy, 1.0)
+        w, h, _, tent = cams.film_params(k)
+        cx = dr.clip(dr.minimum(film.x + 0.5, mi.Float(w) + 0.5 - film.x), 0.0, 1.0)
+        cy = dr.clip(dr.minimum(film.y + 0.5, mi.Float(h) + 0.5 - film.y), 0.0, 1.0)
+        return dr.select(tent != 0, cx * cy, 1.0)
 
     def sub_bin(self, film: mi.Point2f) -> mi.UInt32 | int:
         """Which 2 x 2 sub-pixel bin of its pixel the film point lies in (0 with one bin)."""
@@ -174,15 +173,13 @@ class Film:
         dr.scatter_add(self.nonfinite, mi.UInt32(1), mi.UInt32(0), active & ~finite)
         active &= finite
         cams = self.cameras
-        tent = dr.gather(mi.Bool, cams.tent, k) if cams.any_tent else mi.Bool(False)
+        w, h, offset, tent = cams.film_params(k)
+        tent = (tent != 0) if cams.any_tent else mi.Bool(False)
         index, inside = self.pixel_index(k, film)
         self._add(index, value, weight, active & inside & ~tent, self.sub_bin(film))
         if not cams.any_tent:
             return
         # Tent: the four pixels whose centres are within one pixel of x.
-        w = dr.gather(mi.UInt32, cams.width, k)
-        h = dr.gather(mi.UInt32, cams.height, k)
-        offset = dr.gather(mi.UInt32, cams.pixel_offset, k)
         x0 = mi.Int32(dr.floor(film.x - 0.5))
         y0 = mi.Int32(dr.floor(film.y - 0.5))
         for dx in (0, 1):
