@@ -144,9 +144,6 @@ class CameraArray:
         return out
 
     # -- helpers -----------------------------------------------------------
-    def _g(self, tp, arr, k):
-        return dr.gather(tp, arr, k)
-
     def params(self, k: mi.UInt32) -> CameraParams:
         """Observer k's parameters per lane, in five packet gathers."""
         base = k * RECORD_PACKETS
@@ -174,7 +171,7 @@ class CameraArray:
         for tent observers, the pixel centre plus a tent-distributed offset in [-1, 1]^2."""
         if not self.any_tent:
             return mi.Point2f(u)
-        tent = self._g(mi.Bool, self.tent, k)
+        tent = self.film_params(k)[3] != 0  # (width, height, first pixel, tent)
         return dr.select(tent, 0.5 + mi.warp.square_to_tent(u), u)
 
     def lens_offset(self, k: mi.UInt32, lens_u: mi.Point2f) -> mi.Point2f:
@@ -236,7 +233,7 @@ class CameraArray:
         # Primary rays start on the plane z = near_clip of the camera frame.
         in_front = q.z > c.near
         # Native film samples cover [0, W) (box) or [-1/2, W + 1/2) (tent).
-        m = dr.select(self._g(mi.Bool, self.tent, k), 0.5, 0.0) if self.any_tent else 0.0
+        m = dr.select(self.film_params(k)[3] != 0, 0.5, 0.0) if self.any_tent else 0.0
         inside = (fx >= -m) & (fx < w + m) & (fy >= -m) & (fy < h + m)
         lens_world = org + left * lens.x + up * lens.y
         direction = (lens_world - y) / dist
