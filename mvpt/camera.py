@@ -104,32 +104,24 @@ class CameraArray:
         self.pixel_offsets_host = offsets
         self.pixel_total = int(pixels.sum())
 
-        def v3(a):
-            return mi.Vector3f(a[:, 0], a[:, 1], a[:, 2])
-
-        self.left, self.up, self.forward = v3(left), v3(up), v3(fwd)
-        self.origin = mi.Point3f(org[:, 0], org[:, 1], org[:, 2])
-        self.tan_x = mi.Float(tan_x)
-        self.aspect = mi.Float(width / height)
         self.width = mi.UInt32(width)
         self.height = mi.UInt32(height)
         self.pixel_offset = mi.UInt32(offsets)
-        self.radius = mi.Float([o.aperture_radius for o in observers])
-        self.focus = mi.Float([o.focus_distance if o.is_thin_lens else 1.0 for o in observers])
-        self.near = mi.Float([o.near_clip for o in observers])
         self.t0 = mi.Float([o.t0 for o in observers])
         self.t1 = mi.Float([o.t1 for o in observers])
         self.has_lens = any(o.is_thin_lens for o in observers)
         #: Tent pixel filter per observer (radius 1 pixel); box otherwise.
         self.tent = mi.Bool([o.pixel_filter == "tent" for o in observers])
         self.any_tent = any(o.pixel_filter == "tent" for o in observers)
+        #: The lens and film parameters per observer, packed (:meth:`params`).
         record = np.zeros((K, RECORD_PACKETS, 4), dtype=np.float32)
         record[:, 0, :3], record[:, 0, 3] = left, tan_x
         record[:, 1, :3], record[:, 1, 3] = up, width / height
-        record[:, 2, :3], record[:, 2, 3] = fwd, np.array(self.focus, dtype=np.float32)
-        record[:, 3, :3], record[:, 3, 3] = org, np.array(self.near, dtype=np.float32)
+        record[:, 2, :3] = fwd
+        record[:, 2, 3] = [o.focus_distance if o.is_thin_lens else 1.0 for o in observers]
+        record[:, 3, :3], record[:, 3, 3] = org, [o.near_clip for o in observers]
         record[:, 4, 0], record[:, 4, 1] = width, height
-        record[:, 4, 2] = np.array(self.radius, dtype=np.float32)
+        record[:, 4, 2] = [o.aperture_radius for o in observers]
         self.record = mi.Float(record.ravel())
         #: (width, height, first global pixel, tent) per observer, packed likewise.
         film = np.stack([width, height, offsets, np.array(self.tent, dtype=np.uint32)], axis=1)
