@@ -118,18 +118,9 @@ def render_chunk(
     ctx = mi.BSDFContext()
 
     # 1. Prefix ------------------------------------------------------------
-    ray = cameras.sample_ray(
-        samples.observer, samples.film, samples.lens, 0.0 if step is None else step.t
+    ray, si, mat_mode, alpha, shareable, on_emitter = trace_prefix(
+        scene, cameras, samples, step, materials, options, M
     )
-    si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
-    mat_mode, alpha = materials.lookup(si, True)
-    shareable = si.is_valid() & (mat_mode != NONE)
-    if not options.share or M == 1:
-        shareable &= False
-    emitter = si.emitter(scene)
-    on_emitter = emitter != None  # noqa: E711 (Dr.Jit pointer comparison)
-    if not options.share_emitters:
-        shareable &= ~on_emitter
     # Pair lanes for the Q shareable prefixes only, gathered (``_q``): camera
     # rays that miss and unshared surfaces are ordinary paths, with no pair lanes.
     # (Everything the prefix kernel computes is evaluated first, the native
@@ -202,12 +193,7 @@ def render_chunk(
     selected = sh.native | (vis & ~sh.native & (rng.next_float32() < p_sel))
 
     # 4. MIS denominators ---------------------------------------------------
-    if options.weights == "unbiased":
-        eligible = vis
-    elif options.weights == "paper":
-        eligible = sh.candidate
-    else:
-        eligible = selected
+    eligible = eligible_observers(options, vis, sh.candidate, selected)
     on = selected  # k receives a shared contribution (every prefix here is shareable)
     dr.eval(eligible, selected)
     denom = denominators(
@@ -228,32 +214,7 @@ def render_chunk(
     timer.lap("selection", weight, selected)
 
     # 5. Shared vertex: member choice, mixture bounce, NEE (Q lanes) ---------
-    # The sampler's dimensions are drawn for all P lanes, used or not (the
-    # suffix's dimensions come after these).
-    drawn = (sampler.next_1d(), sampler.next_1d(), sampler.next_2d(), sampler.next_2d())
-    vertex = samples.vertex(q_index)
-    if vertex is not None:
-        # The pixel's own sequence, jointly with its film point
-        # (mvpt.integrators.sobol): the parts of a pixel that the shift cuts
-        # out are well spread over the light and the lobe too.
-        u_member, u_lobe, u_bounce, u_light = (
-            vertex.member,
-            vertex.lobe,
-            vertex.bounce,
-            vertex.light,
-        )
-    else:  # the sampler's, gathered
-        u_member, u_lobe, u_bounce, u_light = (dr.gather(type(u), u, q_index) for u in drawn)
-    if patterns is not None:
-        # (view_patterns on) One pattern per pass for every pixel, the views on
-        # consecutive segments of one sequence: a pixel's own samples and those
-        # the other views send it are stratified together (cornell-box
-        # stereo:0.065, 256x256, 20 s, two seeds: per-pixel variance 1.58e-5 ->
-        # 1.30e-5 at equal spp; errors correlated between pixels).
-        observer_q = dr.gather(mi.UInt32, samples.observer, q_index)
-        sample_q = dr.gather(mi.UInt32, samples.sample, q_index)
-        u_bounce = patterns.point(BOUNCE, observer_q, sample_q)
-        u_light = patterns.point(LIGHT, observer_q, sample_q)
+    u_member, u_lobe, u_bounce, u_light = vertex_samples_of(sampler, samples, q_index, patterns)
     n_sel, member = pairs.choose(selected, u_member)
     si_m = mi.SurfaceInteraction3f(si_q)
     si_m.wi = dr.gather(mi.Vector3f, wi, pairs.index(dr.arange(mi.UInt32, Q), member))
@@ -291,27 +252,13 @@ def render_chunk(
         wo_light, view_free,
     )  # fmt: skip
 
-    # The suffix (P lanes): shareable prefixes continue from y along the
-    # mixture sample, the others are ordinary paths from their camera ray.
+    # The suffix (P lanes): the shared vertex's values scattered to the chunk's lanes.
     wo_p = dr.zeros(mi.Vector3f, P)
     dr.scatter(wo_p, bs.wo, q_index)
     p_mix_p = dr.zeros(mi.Float, P)
     dr.scatter(p_mix_p, dr.select(bs.pdf > 0, p_mix, 0.0), q_index)
-    bounce_ray = si.spawn_ray(si.to_world(wo_p))
-    start_ray = dr.select(shareable, bounce_ray, mi.Ray3f(ray))
-    go = ~shareable | (depth_ok & (p_mix_p > 0))
-    L_i = trace_path(
-        scene,
-        sampler,
-        start_ray,
-        path,
-        active=go,
-        depth=dr.select(shareable, mi.UInt32(1), mi.UInt32(0)),
-        prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
-        prev_pdf=dr.select(shareable, p_mix_p, 1.0),
-        prev_delta=~shareable,
-        first_vertex=unshared_vertex(samples, shareable),
-    )
+    first_vertex = unshared_vertex(samples, shareable)
+    L_i = continue_path(scene, sampler, path, ray, si, shareable, wo_p, p_mix_p, first_vertex)
     w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
     light_q = em_weight * w_light  # Le G / p_L * w_L of the shared light sample
     timer.lap("suffix", L_i, light_q)
@@ -329,15 +276,21 @@ def render_chunk(
     # every shareable lobe is view-free.)
     em_on = on & dr.gather(mi.Bool, active_em, p)
     L_i_q = dr.gather(mi.Spectrum, L_i, q_index)
-    free_q = dr.select(active_em, f_n_light * light_q, 0.0) + dr.select(
-        p_mix > 0, f_n_bounce * L_i_q / p_mix, 0.0
-    )
+    free_q = view_free_radiance(active_em, f_n_light, light_q, p_mix, f_n_bounce, L_i_q)
     free_k = mi.Bool(True) if materials.all_view_free else dr.gather(mi.Bool, view_free, p)
     front_k = on & free_k & (mi.Frame3f.cos_theta(wi) > 0)
     radiance = dr.select(front_k, dr.gather(mi.Spectrum, free_q, p, front_k), 0.0)
     if not materials.all_view_free:
+        own, em_own = on & ~free_k, em_on & ~free_k
         radiance += own_lobes(
-            sh.si, p, lane_p, on & ~free_k, em_on & ~free_k, bs.wo, wo_light, L_i, light_q, p_mix
+            sh.si,
+            own,
+            em_own,
+            dr.gather(mi.Vector3f, bs.wo, p, own),
+            dr.gather(mi.Vector3f, wo_light, p, em_own),
+            dr.gather(mi.Spectrum, L_i, lane_p, own),
+            dr.gather(mi.Spectrum, light_q, p, em_own),
+            dr.gather(mi.Float, p_mix, p, own),
         )
     # Emission of y towards k (only where y is on an emitter: one shape lookup
     # per prefix), unless the emission seen directly is estimated on its own.
@@ -358,6 +311,107 @@ def render_chunk(
     _add(stats, "visible", _count(visible_shared))
     _add(stats, "kept_by_roulette", _count(kept))
     _count_stats(stats, step, samples, P, M, Q, shareable, (k, on))
+
+
+def trace_prefix(scene, cameras, samples, step, materials, options, M: int):
+    """The camera ray of every native sample, its hit y, y's material mode and
+    alpha, whether y is shared (``shareable``) and whether it is on an emitter."""
+    ray = cameras.sample_ray(
+        samples.observer, samples.film, samples.lens, 0.0 if step is None else step.t
+    )
+    si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
+    mat_mode, alpha = materials.lookup(si, True)
+    shareable = si.is_valid() & (mat_mode != NONE)
+    if not options.share or M == 1:
+        shareable &= False
+    on_emitter = si.emitter(scene) != None  # noqa: E711 (Dr.Jit pointer comparison)
+    if not options.share_emitters:
+        shareable &= ~on_emitter
+    return ray, si, mat_mode, alpha, shareable, on_emitter
+
+
+def eligible_observers(options: MultiviewSettings, vis, candidate, selected) -> mi.Bool:
+    """The members j whose term D_j g_j p_sel(j -> k) enters the denominators:
+    those that could have produced the prefix (unbiased), or the study
+    variants' approximations (mvpt.sharing.weights)."""
+    if options.weights == "unbiased":
+        return vis
+    if options.weights == "paper":
+        return candidate
+    return selected
+
+
+def vertex_samples_of(sampler, samples: NativeSamples, lanes, patterns):
+    """(u_member, u_lobe, u_bounce, u_light) of the shared vertex of the lanes
+    ``lanes`` (None: all).  The sampler's dimensions are drawn for all the
+    chunk's lanes, used or not (the suffix's dimensions come after these)."""
+    drawn = (sampler.next_1d(), sampler.next_1d(), sampler.next_2d(), sampler.next_2d())
+    vertex = samples.vertex(lanes)
+    if vertex is not None:
+        # The pixel's own sequence, jointly with its film point
+        # (mvpt.integrators.sobol): the parts of a pixel that the shift cuts
+        # out are well spread over the light and the lobe too.
+        u = [vertex.member, vertex.lobe, vertex.bounce, vertex.light]
+    elif lanes is None:
+        u = list(drawn)
+    else:  # the sampler's, gathered
+        u = [dr.gather(type(x), x, lanes) for x in drawn]
+    if patterns is not None:
+        # (view_patterns on) One pattern per pass for every pixel, the views on
+        # consecutive segments of one sequence: a pixel's own samples and those
+        # the other views send it are stratified together (cornell-box
+        # stereo:0.065, 256x256, 20 s, two seeds: per-pixel variance 1.58e-5 ->
+        # 1.30e-5 at equal spp; errors correlated between pixels).
+        observer, sample = samples.observer, samples.sample
+        if lanes is not None:
+            observer = dr.gather(mi.UInt32, observer, lanes)
+            sample = dr.gather(mi.UInt32, sample, lanes)
+        u[2] = patterns.point(BOUNCE, observer, sample)
+        u[3] = patterns.point(LIGHT, observer, sample)
+    return tuple(u)
+
+
+def continue_path(scene, sampler, path, ray, si, shareable, wo, p_mix, first_vertex):
+    """The suffix, one lane per native sample: shareable prefixes continue
+    from y along the mixture sample ``wo`` (local, pdf ``p_mix``, 0 where none
+    was sampled), the others are ordinary paths from their camera ray."""
+    bounce_ray = si.spawn_ray(si.to_world(wo))
+    go = ~shareable | ((path.max_depth > 1) & (p_mix > 0))
+    return trace_path(
+        scene,
+        sampler,
+        dr.select(shareable, bounce_ray, mi.Ray3f(ray)),
+        path,
+        active=go,
+        depth=dr.select(shareable, mi.UInt32(1), mi.UInt32(0)),
+        prev_si=dr.select(shareable, si, dr.zeros(mi.SurfaceInteraction3f)),
+        prev_pdf=dr.select(shareable, p_mix, 1.0),
+        prev_delta=~shareable,
+        first_vertex=first_vertex,
+    )
+
+
+def view_free_radiance(active_em, f_n_light, light, p_mix, f_n_bounce, L_i) -> mi.Spectrum:
+    """f_n(w_L) Le G / p_L w_L + f_n(w_o) L_i / p_mix: what a shared vertex on
+    a view-free lobe sends every member in front of it (one value per prefix).
+    Where the bounce failed (p_mix = 0) the indirect term is 0, not 0 / 0."""
+    direct = dr.select(active_em, f_n_light * light, 0.0)
+    return direct + dr.select(p_mix > 0, f_n_bounce * L_i / p_mix, 0.0)
+
+
+def member_pdfs(bsdf, si, wi_k, on_k, view_free, active_em, wo, wo_light, pdf_n, pdf_n_light):
+    """Member k's BSDF sampling pdfs at the bounce ``wo`` and the light sample
+    ``wo_light`` (0 where k does not receive the prefix, ``on_k``), for the
+    mixture pdf (paper eq. 18).  View-free lobes take the prefix's own pdf,
+    with wi = n, where cos(theta_i,k) > 0; the others evaluate k's lobe."""
+    ctx = mi.BSDFContext()
+    si_k = mi.SurfaceInteraction3f(si)
+    si_k.wi = wi_k
+    front = view_free & (mi.Frame3f.cos_theta(wi_k) > 0)
+    own = on_k & ~view_free
+    pdf = dr.select(front, pdf_n, bsdf.pdf(ctx, si_k, wo, own))
+    pdf_light = dr.select(front, pdf_n_light, bsdf.pdf(ctx, si_k, wo_light, own & active_em))
+    return dr.select(on_k, pdf, 0.0), dr.select(on_k & active_em, pdf_light, 0.0)
 
 
 def unshared_vertex(samples: NativeSamples, shareable: mi.Bool) -> VertexSamples | None:
@@ -384,24 +438,20 @@ def unshared_vertex(samples: NativeSamples, shareable: mi.Bool) -> VertexSamples
     )
 
 
-def own_lobes(si_k, p, lane_p, on, em_on, wo, wo_light, L_i, light_q, p_mix) -> mi.Spectrum:
-    """f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix on the pair lanes ``on``
-    whose member evaluates its own lobe (not view-free): ``si_k`` with wi
-    towards k; ``wo``, ``wo_light``, ``light_q`` and ``p_mix`` per prefix (Q
-    lanes, index p), ``L_i`` per chunk lane (index ``lane_p``)."""
+def own_lobes(si_k, on, em_on, wo, wo_light, L_i, light, p_mix) -> mi.Spectrum:
+    """f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix on the lanes ``on`` whose
+    member k evaluates its own lobe (not view-free): ``si_k`` with wi towards
+    k, the prefix's values per lane (``light`` = Le G / p_L w_L)."""
     ctx = mi.BSDFContext()
     bsdf_k = si_k.bsdf()
-    f_bounce = bsdf_k.eval(ctx, si_k, dr.gather(mi.Vector3f, wo, p, on), on)
-    f_light = bsdf_k.eval(ctx, si_k, dr.gather(mi.Vector3f, wo_light, p, em_on), em_on)
-    direct = f_light * dr.gather(mi.Spectrum, light_q, p, em_on)
+    f_bounce = bsdf_k.eval(ctx, si_k, wo, on)
+    f_light = bsdf_k.eval(ctx, si_k, wo_light, em_on)
     # Where the bounce failed (p_mix = 0: no direction sampled, e.g. below a
     # nearly specular lobe) the indirect term is 0, not 0 / 0: a NaN would drop
     # the whole contribution, its light sample and emission with it (1 % of the
     # weight on cornell-moving-cubes' alpha = 0.001 cube; the weight sums found it).
-    p_mix_k = dr.gather(mi.Float, p_mix, p, on)
-    L_i_k = dr.gather(mi.Spectrum, L_i, lane_p, on)
-    indirect = dr.select(p_mix_k > 0, f_bounce * L_i_k / p_mix_k, 0.0)
-    return dr.select(em_on, direct, 0.0) + dr.select(on, indirect, 0.0)
+    indirect = dr.select(p_mix > 0, f_bounce * L_i / p_mix, 0.0)
+    return dr.select(em_on, f_light * light, 0.0) + dr.select(on, indirect, 0.0)
 
 
 def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:
@@ -434,7 +484,6 @@ def mixture_sums(pairs, si, wi, on, active_em, view_free, wo, wo_light, pdf_n, p
     (paper eq. 18 times n_sel): one symbolic loop over the member slots on P
     lanes.  View-free lobes (``view_free``) add the prefix's own pdf, with wi
     = n, where cos(theta_i,k) > 0; the others evaluate k's lobe."""
-    ctx = mi.BSDFContext()
     bsdf = si.bsdf()
     p = dr.arange(mi.UInt32, pairs.P)
     sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
@@ -442,13 +491,11 @@ def mixture_sums(pairs, si, wi, on, active_em, view_free, wo, wo_light, pdf_n, p
     while dr.hint(i < pairs.M, label="mvpt mixture pdfs"):
         e = pairs.index(p, i)
         on_e = dr.gather(mi.Bool, on, e)
-        si_k = mi.SurfaceInteraction3f(si)
-        si_k.wi = dr.gather(mi.Vector3f, wi, e, on_e)
-        front = view_free & (mi.Frame3f.cos_theta(si_k.wi) > 0)
-        own = on_e & ~view_free
-        pdf = dr.select(front, pdf_n, bsdf.pdf(ctx, si_k, wo, own))
-        pdf_light = dr.select(front, pdf_n_light, bsdf.pdf(ctx, si_k, wo_light, own & active_em))
-        sum_bounce += dr.select(on_e, pdf, 0.0)
-        sum_light += dr.select(on_e & active_em, pdf_light, 0.0)
+        wi_e = dr.gather(mi.Vector3f, wi, e, on_e)
+        pdf, pdf_light = member_pdfs(
+            bsdf, si, wi_e, on_e, view_free, active_em, wo, wo_light, pdf_n, pdf_n_light
+        )
+        sum_bounce += pdf
+        sum_light += pdf_light
         i += 1
     return sum_bounce, sum_light

@@ -32,13 +32,16 @@ class Members:
     ids: mi.UInt32
     slot: mi.UInt32
     count: int
+    ids_host: tuple[int, ...] = ()
 
     @staticmethod
     def of(member_mask: np.ndarray) -> Members:
         ids = np.flatnonzero(member_mask).astype(np.uint32)
         slot = np.full(len(member_mask), len(ids), dtype=np.uint32)
         slot[ids] = np.arange(len(ids), dtype=np.uint32)
-        return Members(ids=mi.UInt32(ids), slot=mi.UInt32(slot), count=len(ids))
+        return Members(
+            ids=mi.UInt32(ids), slot=mi.UInt32(slot), count=len(ids), ids_host=tuple(map(int, ids))
+        )
 
 
 @dataclass
@@ -72,20 +75,43 @@ def shift_to_observers(
     pairs = PairLanes.make(dr.width(lanes), members.count)
     k = dr.gather(mi.UInt32, members.ids, pairs.slot)
     lane = dr.gather(mi.UInt32, lanes, pairs.p)
-    si_k = dr.gather(mi.SurfaceInteraction3f, si, lane)
-    l = dr.gather(mi.UInt32, native, lane)
-    u = dr.gather(mi.Point2f, lens, lane)
+    shift = shift_to(
+        cameras,
+        dr.gather(mi.SurfaceInteraction3f, si, lane),
+        dr.gather(mi.UInt32, native, lane),
+        dr.gather(mi.Point2f, native_film, lane),
+        dr.gather(mi.Point2f, lens, lane),
+        k,
+        lane,
+    )
+    return pairs, k, shift
+
+
+def shift_to(
+    cameras: CameraArray,
+    si: mi.SurfaceInteraction3f,
+    native: mi.UInt32,
+    native_film: mi.Point2f,
+    lens: mi.Point2f,
+    k: mi.UInt32,
+    lane: mi.UInt32,
+) -> PairShift:
+    """The shift of each lane's prefix (hit ``si``, native observer and film
+    point, lens sample) to observer ``k``, and its cheap tests: per pair lane
+    (:func:`shift_to_observers`) or per prefix lane, one member at a time
+    (:mod:`mvpt.integrators.fused`).  ``si`` is copied, not changed."""
+    si_k = mi.SurfaceInteraction3f(si)
     wi_native = mi.Vector3f(si_k.wi)
-    is_native = k == l
-    proj = cameras.project(k, si_k.p, u)
+    is_native = k == native
+    proj = cameras.project(k, si_k.p, lens)
     same_side = dr.dot(si_k.n, proj.direction) * dr.dot(si_k.n, si_k.to_world(wi_native)) > 0
     candidate = is_native | (proj.valid & same_side)
     g = CameraArray.film_density(proj, si_k.n)
     si_k.wi = dr.select(is_native, wi_native, si_k.to_local(proj.direction))
-    film = dr.select(is_native, dr.gather(mi.Point2f, native_film, lane), proj.film)
+    film = dr.select(is_native, native_film, proj.film)
     near = cameras.params(k).near
     near_point = proj.lens_point + (si_k.p - proj.lens_point) * (near / proj.q_z)
-    shift = PairShift(
+    return PairShift(
         si=si_k,
         film=film,
         g=g,
@@ -95,7 +121,6 @@ def shift_to_observers(
         lens_point=proj.lens_point,
         near_point=near_point,
     )
-    return pairs, k, shift
 
 
 def visible(scene: mi.Scene, shift: PairShift, active: mi.Bool) -> mi.Bool:

@@ -107,22 +107,30 @@ def _pairwise_sums(
 ):
     """sum_j a_j p_sel(j -> k), a_j = D_j g_j [j eligible], by a symbolic loop over j:
     one compiled kernel, no Python loop per observer."""
-    bsdf_ctx = mi.BSDFContext()
     bsdf = si_k.bsdf() if use_material else None
     total = mi.Float(0.0)
     j = mi.UInt32(0)
     while dr.hint(j < pairs.M, label="mvpt denominator"):
         e_j = pairs.index(p, j)
         a_j = dr.gather(mi.Float, a, e_j)
-        ok = a_j > 0
-        p_sel = mi.Float(1.0)
-        if use_jacobian:
-            p_sel *= p_jacobian(dr.gather(mi.Float, g, e_j, ok), g_k)
-        if use_material:
-            glossy = ok & (mode >= GLOSSY) & (j != slot)
-            w_j = lobe_peak(dr.gather(mi.Vector3f, wi, e_j, glossy))
-            rho = bsdf.pdf(bsdf_ctx, si_k, w_j, glossy)
-            p_sel *= p_material(rho, rho_peak_k, alpha, mode)
-        total += dr.select(j == slot, a_j, a_j * p_sel)
+        needed = a_j > 0
+        glossy = needed & (mode >= GLOSSY) & (j != slot) if use_material else None
+        g_j = dr.gather(mi.Float, g, e_j, needed) if use_jacobian else None
+        wi_j = dr.gather(mi.Vector3f, wi, e_j, glossy) if use_material else None
+        total += term(a_j, j == slot, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha)
         j += 1
     return total
+
+
+def term(a_j, same, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha) -> mi.Float:
+    """Observer j's term a_j p_sel(j -> k) of k's denominator, a_j = D_j g_j
+    [j eligible]; ``same``: j = k (p_sel = 1).  ``g_j`` is None without the
+    Jacobian selection, ``wi_j`` (the local direction towards j, evaluated
+    where ``glossy``) None without the material selection."""
+    p_sel = mi.Float(1.0)
+    if g_j is not None:
+        p_sel *= p_jacobian(g_j, g_k)
+    if wi_j is not None:
+        rho = bsdf.pdf(mi.BSDFContext(), si_k, lobe_peak(wi_j), glossy)
+        p_sel *= p_material(rho, rho_peak_k, alpha, mode)
+    return dr.select(same, a_j, a_j * p_sel)
