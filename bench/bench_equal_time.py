@@ -137,6 +137,11 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 FIREFLY_FACTOR, FIREFLY_OFFSET = 10.0, 0.1
 FUNNEL = ("candidate_shifts", "passed_cheap_tests", "visible", "kept_by_roulette")
 STAGES = ("prefix", "visibility", "selection", "suffix", "splat")
+#: The equal-time renders' split also has the fused chunks' seconds (one
+#: kernel each: mvpt.integrators.fused), which have no stages to tell apart.
+SPLIT_KEYS = (*STAGES, "fused")
+#: The multi-view method with every chunk in stages, for the split per stage.
+STAGED = {"fused_max_members": 0}
 #: The stages the independent method has no counterpart of.
 OVERHEAD_STAGES = ("visibility", "selection", "splat")
 METRICS = ("mse", "relmse", "tonemap_mse", "block_mse")
@@ -436,11 +441,11 @@ def ratio(a: float, b: float) -> float | None:
 def summarize_multiview(stats_list: list[dict], seconds: float) -> dict:
     """The multi-view statistics of the timed renders, summed over repetitions."""
     total: dict = {}
-    split = dict.fromkeys(STAGES, 0.0)
+    split = dict.fromkeys(SPLIT_KEYS, 0.0)
     for st in stats_list:
         for k in ("paths", "shareable_paths", "contributions", "visibility_rays", *FUNNEL):
             total[k] = total.get(k, 0) + int(st.get(k, 0))
-        for k in STAGES:
+        for k in SPLIT_KEYS:
             split[k] += float(st.get("seconds_split", {}).get(k, 0.0))
     paths = max(total.get("paths", 0), 1)
     cand = max(total.get("candidate_shifts", 0), 1)
@@ -600,29 +605,36 @@ def run_contributions(args: argparse.Namespace, log) -> dict:
         scene, observers = load_config("cornell-box", rig, res)
         common = {"spp": spp, "max_depth": args.max_depth}
         row = {"rig": rig, "observers": len(observers)}
-        for method in METHODS:
-            render(scene, observers, method=method, seed=WARMUP_SEED, **common)  # warm-up
-            r = render(scene, observers, method=method, seed=0, **common)
+        # The multi-view method as it renders (fused where the rig fits), and
+        # in stages for the seconds per stage.
+        variants = {m: (m, {}) for m in METHODS} | {"staged": ("multiview", STAGED)}
+        for name, (method, options) in variants.items():
+            kw = {"method": method, "multiview": options, **common}
+            render(scene, observers, seed=WARMUP_SEED, **kw)  # warm-up
+            r = render(scene, observers, seed=0, **kw)
             st = r["stats"]
             paths = max(int(st.get("paths", 0)), 1)
-            row[f"{method}_seconds"] = r["seconds"]
-            row[f"{method}_us_per_path"] = 1e6 * r["seconds"] / paths
-            if method == "multiview":
-                split = st.get("seconds_split", {})
+            row[f"{name}_seconds"] = r["seconds"]
+            row[f"{name}_us_per_path"] = 1e6 * r["seconds"] / paths
+            if name == "multiview":
                 row["paths"] = paths
                 row["contributions_per_path"] = float(st.get("contributions_per_path", 0.0))
+                row["funnel"] = {k: int(st.get(k, 0)) for k in FUNNEL}
+                row["fused"] = st.get("seconds_split", {}).get("fused", 0.0) > 0
+            if name == "staged":
+                split = st.get("seconds_split", {})
                 row["us_per_path_by_stage"] = {k: 1e6 * split.get(k, 0.0) / paths for k in STAGES}
                 row["overhead_us_per_path"] = sum(
                     row["us_per_path_by_stage"][k] for k in OVERHEAD_STAGES
                 )
-                row["funnel"] = {k: int(st.get(k, 0)) for k in FUNNEL}
         row["us_per_contribution"] = row["multiview_us_per_path"] / max(
             row["contributions_per_path"], 1e-9
         )
         log(
             f"  {rig:14s} K={row['observers']:2d}  contributions/path "
             f"{row['contributions_per_path']:5.2f}  overhead {row['overhead_us_per_path']:6.2f} "
-            f"us/path  mv {row['multiview_us_per_path']:6.2f} us/path  "
+            f"us/path (staged)  mv {row['multiview_us_per_path']:6.2f} us/path "
+            f"(staged {row['staged_us_per_path']:6.2f})  "
             f"ind {row['independent_us_per_path']:6.2f} us/path"
         )
         rows.append(row)
@@ -887,7 +899,7 @@ def render_markdown(data: dict) -> str:
             "passed cheap tests",
             "visible",
             "kept by roulette",
-            *[f"{s} s" for s in STAGES],
+            *[f"{s} s" for s in SPLIT_KEYS],
         ]
         rows = []
         for e in et["configs"]:
@@ -903,8 +915,9 @@ def render_markdown(data: dict) -> str:
                     _pct(f["visible"]),
                     _pct(f["kept_by_roulette"]),
                     *[
-                        f"{s['seconds_split'][k]:.1f} ({_pct(s['seconds_split_fraction'][k], 0)})"
-                        for k in STAGES
+                        f"{s['seconds_split'].get(k, 0.0):.1f} "
+                        f"({_pct(s['seconds_split_fraction'].get(k, 0.0), 0)})"
+                        for k in SPLIT_KEYS
                     ],
                 ]
             )
@@ -944,15 +957,16 @@ def render_markdown(data: dict) -> str:
         out.append(
             f"\n#### Contributions per path vs observers\n\n{ct['scene']}, grid:NxN:0.05, "
             f"{ct['resolution']}x{ct['resolution']}, {ct['spp']} spp (one render each after a "
-            "warm-up; not an equal-time run). Overhead = "
+            "warm-up; not an equal-time run). Overhead (of the render in stages) = "
             f"{' + '.join(ct['overhead_stages'])} stages per path.\n\n"
         )
         headers = [
             "rig",
             "K",
             "contrib. / path",
-            "overhead us / path",
+            "overhead us / path (staged)",
             *[f"{s} us" for s in STAGES],
+            "staged us / path",
             "mv us / path",
             "ind us / path",
             "mv us / contribution",
@@ -964,7 +978,8 @@ def render_markdown(data: dict) -> str:
                 f"{r['contributions_per_path']:.2f}",
                 f"{r['overhead_us_per_path']:.2f}",
                 *[f"{r['us_per_path_by_stage'][s]:.2f}" for s in STAGES],
-                f"{r['multiview_us_per_path']:.2f}",
+                f"{r.get('staged_us_per_path', math.nan):.2f}",
+                f"{r['multiview_us_per_path']:.2f}" + (" (fused)" if r.get("fused") else ""),
                 f"{r['independent_us_per_path']:.2f}",
                 f"{r['us_per_contribution']:.2f}",
             ]

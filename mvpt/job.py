@@ -98,6 +98,14 @@ class MultiviewSettings:
     #: into each open one (mvpt.integrators.timing).  Off: each is traced and
     #: shared through the shift, visibility ray and MIS weight like any other.
     merge_coincident: bool = True
+    #: Chunks shared among at most this many observers run as one kernel
+    #: (mvpt.integrators.fused: each prefix's members one after another in
+    #: straight-line code), larger ones in stages over pair lanes; 0: always
+    #: in stages.  The same estimator either way.  (cornell-box, 256x256, cost
+    #: per path against the independent method, fused / staged: stereo
+    #: 1.01-1.10 / 1.25-1.42, grid:3x3 1.27-1.58 / 1.57-1.93, grid:5x5
+    #: 2.21-2.41 / 2.77-4.15; grid:5x5 compiles in 6.5 s, once.)
+    fused_max_members: int = 25
 
     @staticmethod
     def from_dict(options: dict) -> MultiviewSettings:
@@ -112,6 +120,12 @@ class MultiviewSettings:
             raise MvptError(
                 f"must be a number >= 0 (a GGX/Beckmann alpha), not {s.unshared_alpha!r}",
                 key="render.multiview.unshared_alpha",
+            )
+        fmax = s.fused_max_members
+        if isinstance(fmax, bool) or not isinstance(fmax, int) or fmax < 0:
+            raise MvptError(
+                f"must be a whole number >= 0 (0: never fused), not {fmax!r}",
+                key="render.multiview.fused_max_members",
             )
         if s.weights not in WEIGHT_MODES:
             raise MvptError(

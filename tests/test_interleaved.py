@@ -51,7 +51,8 @@ def test_time_budget_counts_only_the_renderers_own_time():
     or two); ``render_interleaved`` gives each job its own budget."""
     scene, observers = _setup()
     settings = RenderSettings(method="independent", time=0.5, sampler="independent")
-    render_job(scene, observers, replace(settings, time=1e-6))  # compile first
+    for method in ("independent", "multiview"):  # compile first
+        render_job(scene, observers, replace(settings, method=method, time=1e-6))
     renderer = Renderer(scene, observers, settings, None, False, False)
     t0 = time.perf_counter()
     paused = 0.0

@@ -120,8 +120,17 @@ def test_unbiased(name, rig, view_patterns):
     _assert_unbiased(name, _rig(name, rig), view_patterns=view_patterns)
 
 
+@pytest.mark.parametrize("rig", ["stereo:0.065", "grid:3x3:0.05"])
+@pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])
+def test_unbiased_in_stages(name, rig):
+    """The staged layout (mvpt.integrators.multiview), which rigs of more than
+    ``fused_max_members`` observers take; the cases above run fused."""
+    _assert_unbiased(name, _rig(name, rig), fused_max_members=0)
+
+
+@pytest.mark.parametrize("fused_max_members", [25, 0])
 @pytest.mark.parametrize("weights", ["paper", "selected"])
-def test_broken_weights_are_detected(weights):
+def test_broken_weights_are_detected(weights, fused_max_members):
     """The approximate weights are biased, and the unbiasedness check sees it.
 
     With the paper's Jacobian roulette on: without any roulette (p_sel = 1 on
@@ -141,6 +150,7 @@ def test_broken_weights_are_detected(weights):
         control_variate=False,
         weights=weights,
         jacobian_selection=True,
+        fused_max_members=fused_max_members,
     )
     print(f"broken {weights}: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"{weights}: chi2 {chi2:.2f}, z {z_view:.1f} passed"
@@ -214,8 +224,10 @@ def test_one_observer_rig():
     _assert_unbiased("cornell-glossy", _rig("cornell-glossy", "single"))
 
 
-def test_jacobian_selection_on():
-    """The paper's roulette on p_jac * p_mat: the O(M^2) denominator loop on every lane.
+@pytest.mark.parametrize("fused_max_members", [25, 0])
+def test_jacobian_selection_on(fused_max_members):
+    """The paper's roulette on p_jac * p_mat: the O(M^2) denominator on every
+    lane, fused and in stages (their roulettes draw different streams).
 
     (The default, p_sel = 1, shares with every visible candidate: test_unbiased.)
     """
@@ -224,13 +236,18 @@ def test_jacobian_selection_on():
         _rig("cornell-glossy", "grid:3x3:0.05"),
         jacobian_selection=True,
         material_selection=True,
+        fused_max_members=fused_max_members,
     )
 
 
-def test_material_selection_on():
-    """The roulette on p_mat alone: the O(M^2) denominator loop on the glossy lanes."""
+@pytest.mark.parametrize("fused_max_members", [25, 0])
+def test_material_selection_on(fused_max_members):
+    """The roulette on p_mat alone: the O(M^2) denominator on the glossy lanes."""
     _assert_unbiased(
-        "cornell-glossy", _rig("cornell-glossy", "stereo:0.065"), material_selection=True
+        "cornell-glossy",
+        _rig("cornell-glossy", "stereo:0.065"),
+        material_selection=True,
+        fused_max_members=fused_max_members,
     )
 
 

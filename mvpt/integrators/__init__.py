@@ -23,7 +23,7 @@ from ..film import Film, combine_halves
 from ..job import RenderSettings
 from ..observers import Observer
 from ..sharing.shift import Members
-from . import independent, multiview
+from . import fused, independent, multiview
 from .emitter_cv import emitter_bins
 from .pathcore import PathSettings
 from .seen_emission import SeenEmission
@@ -659,7 +659,9 @@ class Renderer:
                 receivers = int(step.receiver_count_host[step.traced_host].sum())
             self.stats["contributions"] += samples.count * receivers
         if self.settings.method == "multiview" and not alone:
-            multiview.render_chunk(
+            members = self.all_members if step is None else Members.of(step.shares_host)
+            fuse = fused.fits(self.options, self.materials, members.count)
+            (fused if fuse else multiview).render_chunk(
                 self.scene,
                 self.cameras,
                 film,
@@ -672,7 +674,7 @@ class Renderer:
                 self.stats,
                 density_map=density_map,
                 step=step,
-                members=self.all_members if step is None else Members.of(step.shares_host),
+                members=members,
                 patterns=patterns,
             )
         else:

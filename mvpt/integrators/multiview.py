@@ -59,7 +59,8 @@ STAT_KEYS = (
     "camera_rays",
     "visibility_rays",
 )
-TIME_KEYS = ("prefix", "visibility", "selection", "suffix", "splat")
+#: Seconds per stage; "fused": the chunks of mvpt.integrators.fused, one kernel each.
+TIME_KEYS = ("prefix", "visibility", "selection", "suffix", "splat", "fused")
 
 
 def _add(stats: dict, key: str, value) -> None:
@@ -139,7 +140,7 @@ def render_chunk(
         native_density = samples.density * film.coverage(samples.observer, samples.film)
         splat(film, step, samples.observer, samples.film, L, 1.0 / native_density)
         timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
-        _count_stats(stats, step, samples, P, M, 0, None, None)
+        count_stats(stats, step, samples, P, M, 0, None, [])
         return
     si_q = dr.gather(mi.SurfaceInteraction3f, si, q_index)
 
@@ -310,7 +311,7 @@ def render_chunk(
     _add(stats, "visibility_rays", passed)
     _add(stats, "visible", _count(visible_shared))
     _add(stats, "kept_by_roulette", _count(kept))
-    _count_stats(stats, step, samples, P, M, Q, shareable, (k, on))
+    count_stats(stats, step, samples, P, M, Q, shareable, [(k, on)])
 
 
 def trace_prefix(scene, cameras, samples, step, materials, options, M: int):
@@ -454,9 +455,9 @@ def own_lobes(si_k, on, em_on, wo, wo_light, L_i, light, p_mix) -> mi.Spectrum:
     return dr.select(em_on, f_light * light, 0.0) + dr.select(on, indirect, 0.0)
 
 
-def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:
-    """Paths, rays, shareable paths and contributions of a chunk (``shared`` =
-    (observer, receives) of its pair lanes, None where it has none)."""
+def count_stats(stats, step, samples, P, M, Q, shareable, shared: list) -> None:
+    """Paths, rays, shareable paths and contributions of a chunk (``shared``:
+    (observer, receives) of its pair lanes, or one such pair per member slot)."""
     _add(stats, "paths", P)
     _add(stats, "camera_rays", P)
     _add(stats, "shareable_paths", Q)
@@ -464,16 +465,16 @@ def _count_stats(stats, step, samples, P, M, Q, shareable, shared) -> None:
     for key in ("passed_cheap_tests", "visibility_rays", "visible", "kept_by_roulette"):
         stats.setdefault(key, 0)
     # (Unshareable prefixes reach their own group; the others, each selected group.)
-    if shared is not None:
-        _add(stats, "contributions", contributions(step, *shared))
-    if step is None:  # one contribution each: the P - Q prefixes not compacted
+    for k, on in shared:
+        _add(stats, "contributions", contributions(step, k, on))
+    if step is None:  # one contribution each: the P - Q prefixes not shared
         _add(stats, "contributions", P - Q)
         return
     unshared = dr.full(mi.Bool, True, P) if shareable is None else ~shareable
     _add(stats, "contributions", contributions(step, samples.observer, unshared))
     outside = outside_shutter(step, samples.observer, unshared)
-    if shared is not None:
-        outside += outside_shutter(step, *shared)
+    for k, on in shared:
+        outside += outside_shutter(step, k, on)
     _add(stats, "shared_outside_shutter", outside)
 
 

@@ -50,7 +50,7 @@ class PairShift:
     film: mi.Point2f  # k's film point
     g: mi.Float  # film density g_k = |d x_k / d A_y|
     native: mi.Bool  # k == l
-    lane: mi.UInt32  # the chunk lane of the pair's prefix
+    lane: mi.UInt32 | None  # the chunk lane of the pair's prefix (None: the lane's own)
     candidate: mi.Bool  # passed the cheap tests (always true for the native pair)
     lens_point: mi.Point3f  # k's lens point
     near_point: mi.Point3f  # where the segment y -> lens point crosses k's near plane
@@ -94,7 +94,7 @@ def shift_to(
     native_film: mi.Point2f,
     lens: mi.Point2f,
     k: mi.UInt32,
-    lane: mi.UInt32,
+    lane: mi.UInt32 | None,
 ) -> PairShift:
     """The shift of each lane's prefix (hit ``si``, native observer and film
     point, lens sample) to observer ``k``, and its cheap tests: per pair lane

@@ -1,0 +1,104 @@
+"""The fused multi-view kernel is the staged one, laid out differently.
+
+mvpt.integrators.fused traces a chunk in one kernel, each prefix's members in
+straight-line code; mvpt.integrators.multiview in stages over pair lanes.
+Without a selection roulette (the default) both draw the same samples in the
+same order, so one seed gives the same image: every feature a chunk can
+carry is rendered both ways and compared pixel by pixel (the unbiasedness
+tests of test_multiview, test_adaptive and test_motion then cover both).
+With a roulette their random streams differ: those cases are checked for
+unbiasedness in each layout (test_multiview).
+"""
+
+from dataclasses import replace
+
+import mitsuba as mi
+import numpy as np
+import pytest
+from test_motion import _moving_cubes_frames
+from test_multiview import _rig, _scene
+
+from mvpt.errors import MvptError
+from mvpt.integrators import fused, render_job
+from mvpt.job import MultiviewSettings, RenderSettings
+from mvpt.scene.builtin import get_builtin
+from mvpt.sharing.materials import MaterialTable
+
+COUNTS = ("paths", "shareable_paths", "passed_cheap_tests", "visible", "contributions")
+
+
+def _both(scene, observers, animation=None, **settings):
+    """(images, stats) of one seed rendered fused, then in stages."""
+    settings = {"sampler": "multijitter", **settings}
+    out = []
+    for limit in (64, 0):
+        s = RenderSettings(
+            method="multiview", seed=3, multiview={"fused_max_members": limit}, **settings
+        )
+        out.append(render_job(scene, list(observers), s, animation=animation))
+    return out
+
+
+def _assert_same(observers, fused_run, staged_run):
+    (a, stats_a), (b, stats_b) = fused_run, staged_run
+    assert stats_a["seconds_split"]["fused"] > 0 and stats_b["seconds_split"]["fused"] == 0
+    for key in COUNTS:
+        assert stats_a[key] == stats_b[key], key
+    for o in observers:
+        assert a[o.name].mean() > 0
+        np.testing.assert_allclose(a[o.name], b[o.name], rtol=2e-4, atol=2e-6)
+
+
+@pytest.mark.parametrize(
+    "name, rig", [("cornell-box", "stereo:0.065"), ("cornell-glossy", "grid:3x3:0.05")]
+)
+def test_fused_equals_staged(name, rig):
+    """Diffuse members (one value per prefix) and glossy ones (their own lobes)."""
+    observers = _rig(name, rig)
+    _assert_same(observers, *_both(_scene(name), observers, spp=8))
+
+
+def test_fused_equals_staged_with_lenses_tents_and_resolutions():
+    base = replace(get_builtin("cornell-glossy").camera, width=32, height=32)
+    observers = (
+        replace(base, name="pinhole", pixel_filter="tent"),
+        replace(
+            base,
+            name="lens",
+            origin=(0.06, 0, 3.9),
+            target=(0.06, 0, 0),
+            width=24,
+            height=40,
+            fov=50,
+            aperture_radius=0.05,
+            focus_distance=3.5,
+        ),
+    )
+    _assert_same(observers, *_both(_scene("cornell-glossy"), observers, spp=8))
+
+
+def test_fused_equals_staged_with_an_adaptive_map():
+    observers = _rig("cornell-glossy", "stereo:0.065")
+    runs = _both(_scene("cornell-glossy"), observers, spp=16, adaptive=True)
+    _assert_same(observers, *runs)
+
+
+def test_fused_equals_staged_in_motion_passes():
+    """Time steps, shutters and merged coincident frames (two eyes x three frames)."""
+    builtin, observers = _moving_cubes_frames(shutter=2, eyes=True)
+    scene = mi.load_dict(builtin.build())
+    runs = _both(scene, observers, builtin.animation(), spp=4, sampler="independent")
+    _assert_same(observers, *runs)
+
+
+def test_which_chunks_are_fused():
+    materials = MaterialTable(_scene("cornell-glossy"))
+    default = MultiviewSettings()
+    assert fused.fits(default, materials, 2) and fused.fits(default, materials, 25)
+    assert not fused.fits(default, materials, 26)
+    assert not fused.fits(MultiviewSettings(fused_max_members=0), materials, 2)
+    # The O(M^2) denominators of a selection roulette: fused for small rigs only.
+    jacobian = MultiviewSettings(jacobian_selection=True)
+    assert fused.fits(jacobian, materials, 9) and not fused.fits(jacobian, materials, 10)
+    with pytest.raises(MvptError, match="fused_max_members"):
+        MultiviewSettings.from_dict({"fused_max_members": -1})
