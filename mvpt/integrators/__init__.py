@@ -228,7 +228,9 @@ class Renderer:
             self.materials = multiview.MaterialTable(scene)
             #: Static passes share among every observer.
             self.all_members = Members.of(np.ones(len(observers), dtype=bool))
-            # P prefixes expand to P * K pair lanes: bound those.
+            # P prefixes expand to P * K pair lanes: bound those.  (Fused chunks
+            # store no pair lanes, but whole wavefronts were no faster there:
+            # grid:5x5, 256x256, 4 spp, 11.7-11.9 s a render, 10.8-12.4 s so.)
             self.max_lanes = max(self.spp_pass, settings.wavefront_size // len(observers))
         #: Motion passes: each observer's film-point stream (timing.film_streams).
         self.film_streams = film_streams(observers, self.groups)

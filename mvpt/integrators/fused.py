@@ -55,7 +55,7 @@ from .multiview import (
     view_free_radiance,
 )
 from .pathcore import PathSettings, power_heuristic
-from .timing import TimeStep, splat
+from .timing import TimeStep, closed_per_lane, splat, splats_per_lane
 from .view_patterns import ViewPatterns
 from .wavefront import NativeSamples
 
@@ -223,19 +223,22 @@ def render_chunk(
         splat(film, step, k, sh.film, radiance, weight[i], on)
 
     # Statistics, counted per prefix in the same kernel.
-    counts = [mi.UInt32(0) for _ in range(3)]
-    for i in range(M):
+    counts = [mi.UInt32(0) for _ in range(5)]
+    for i, k in enumerate(ks):
         counts[0] += mi.UInt32(candidate[i] & ~native[i])
         counts[1] += mi.UInt32(vis[i] & ~native[i])
         counts[2] += mi.UInt32(selected[i] & ~native[i])
-    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts, *selected)
-    passed, visible_shared, kept = (int(dr.sum(c)[0]) for c in counts)
+        counts[3] += splats_per_lane(step, k, selected[i])
+        if step is not None:
+            counts[4] += closed_per_lane(step, k, selected[i])
+    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts)
+    passed, visible_shared, kept, shared, outside = (int(dr.sum(c)[0]) for c in counts)
     stats["passed_cheap_tests"] = stats.get("passed_cheap_tests", 0) + passed
     stats["visibility_rays"] = stats.get("visibility_rays", 0) + passed
     stats["visible"] = stats.get("visible", 0) + visible_shared
     stats["kept_by_roulette"] = stats.get("kept_by_roulette", 0) + kept
     Q = int(dr.count(shareable)[0])
-    count_stats(stats, step, samples, P, M, Q, shareable, list(zip(ks, selected, strict=True)))
+    count_stats(stats, step, samples, P, M, Q, shareable, shared, outside)
 
 
 def _native_value(native: list, values: list, default):

@@ -26,6 +26,11 @@ passes), ``Q * M`` pair lanes for the Q prefixes whose hit is shareable:
 
 Sharing off (``share = False``) makes every y unshareable: the estimator is
 then the independent method exactly.
+
+This is the staged layout, for large rigs: each stage's kernels do not grow
+with M.  Rigs of up to ``MultiviewSettings.fused_max_members`` observers run
+the same estimator in one kernel per chunk (:mod:`mvpt.integrators.fused`),
+from the step functions below that both layouts share.
 """
 
 from __future__ import annotations
@@ -140,7 +145,7 @@ def render_chunk(
         native_density = samples.density * film.coverage(samples.observer, samples.film)
         splat(film, step, samples.observer, samples.film, L, 1.0 / native_density)
         timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
-        count_stats(stats, step, samples, P, M, 0, None, [])
+        count_stats(stats, step, samples, P, M, 0, None, 0, 0)
         return
     si_q = dr.gather(mi.SurfaceInteraction3f, si, q_index)
 
@@ -311,7 +316,8 @@ def render_chunk(
     _add(stats, "visibility_rays", passed)
     _add(stats, "visible", _count(visible_shared))
     _add(stats, "kept_by_roulette", _count(kept))
-    count_stats(stats, step, samples, P, M, Q, shareable, [(k, on)])
+    outside = 0 if step is None else outside_shutter(step, k, on)
+    count_stats(stats, step, samples, P, M, Q, shareable, contributions(step, k, on), outside)
 
 
 def trace_prefix(scene, cameras, samples, step, materials, options, M: int):
@@ -455,9 +461,10 @@ def own_lobes(si_k, on, em_on, wo, wo_light, L_i, light, p_mix) -> mi.Spectrum:
     return dr.select(em_on, f_light * light, 0.0) + dr.select(on, indirect, 0.0)
 
 
-def count_stats(stats, step, samples, P, M, Q, shareable, shared: list) -> None:
+def count_stats(stats, step, samples, P, M, Q, shareable, shared: int, outside: int) -> None:
     """Paths, rays, shareable paths and contributions of a chunk (``shared``:
-    (observer, receives) of its pair lanes, or one such pair per member slot)."""
+    the film splats of its shared contributions; ``outside``: how many of them
+    went to closed shutters, motion passes)."""
     _add(stats, "paths", P)
     _add(stats, "camera_rays", P)
     _add(stats, "shareable_paths", Q)
@@ -465,16 +472,13 @@ def count_stats(stats, step, samples, P, M, Q, shareable, shared: list) -> None:
     for key in ("passed_cheap_tests", "visibility_rays", "visible", "kept_by_roulette"):
         stats.setdefault(key, 0)
     # (Unshareable prefixes reach their own group; the others, each selected group.)
-    for k, on in shared:
-        _add(stats, "contributions", contributions(step, k, on))
+    _add(stats, "contributions", shared)
     if step is None:  # one contribution each: the P - Q prefixes not shared
         _add(stats, "contributions", P - Q)
         return
     unshared = dr.full(mi.Bool, True, P) if shareable is None else ~shareable
     _add(stats, "contributions", contributions(step, samples.observer, unshared))
-    outside = outside_shutter(step, samples.observer, unshared)
-    for k, on in shared:
-        outside += outside_shutter(step, k, on)
+    outside += outside_shutter(step, samples.observer, unshared)
     _add(stats, "shared_outside_shutter", outside)
 
 

@@ -277,22 +277,31 @@ def splat(
         film.splat(k_r, film_point, radiance, w_r, active & ok)
 
 
-def _total(values: mi.UInt32, active: mi.Bool) -> int:
-    n = dr.sum(dr.select(active, values, 0))
+def _total(values: mi.UInt32) -> int:
+    n = dr.sum(values)
     return int(n[0]) if dr.width(n) else 0
 
 
-def contributions(step: TimeStep | None, k: mi.UInt32, active: mi.Bool) -> int:
-    """How many film splats the active contributions for observers k make."""
+def splats_per_lane(step: TimeStep | None, k: mi.UInt32, active: mi.Bool) -> mi.UInt32:
+    """How many film splats each active contribution for observer k makes."""
     if step is None or step.receiver_count is None:
-        return int(dr.count(active)[0]) if dr.width(active) else 0
-    return _total(dr.gather(mi.UInt32, step.receiver_count, k), active)
+        return mi.UInt32(active)
+    return dr.select(active, dr.gather(mi.UInt32, step.receiver_count, k), 0)
 
 
-def outside_shutter(step: TimeStep, k: mi.UInt32, active: mi.Bool) -> int:
+def closed_per_lane(step: TimeStep, k: mi.UInt32, active: mi.Bool) -> mi.UInt32:
     """How many of those splats land in a film whose shutter is closed at t
     (must be 0; only the broken ``share_any_time`` variant makes any)."""
     if step.closed_receivers is None:
-        closed = ~dr.gather(mi.Bool, step.open, k)
-        return int(dr.count(active & closed)[0]) if dr.width(active) else 0
-    return _total(dr.gather(mi.UInt32, step.closed_receivers, k), active)
+        return mi.UInt32(active & ~dr.gather(mi.Bool, step.open, k))
+    return dr.select(active, dr.gather(mi.UInt32, step.closed_receivers, k), 0)
+
+
+def contributions(step: TimeStep | None, k: mi.UInt32, active: mi.Bool) -> int:
+    """The film splats of the active contributions for observers k, in all."""
+    return _total(splats_per_lane(step, k, active))
+
+
+def outside_shutter(step: TimeStep, k: mi.UInt32, active: mi.Bool) -> int:
+    """The splats of the active contributions for k into closed films, in all."""
+    return _total(closed_per_lane(step, k, active))
