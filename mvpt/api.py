@@ -237,6 +237,14 @@ def render_halves_in_turn(
         for job in jobs
         for i in range(2)
     ]
+    # One untimed pass of each job first: the JIT compiles its kernels there,
+    # not inside the timed budget (a fused multi-view kernel of a 3x3 rig takes
+    # 2-3 s to compile).  The demo on a cold kernel cache: multi-view 8 spp
+    # and an MSE ratio of 0.65 without it, 20 spp and 1.88 with it, 28 spp and
+    # 4.34 once every kernel is cached (the rest: kernels compiled for pass
+    # sizes the warm-up does not have; the sampler's sample count is a literal).
+    warm_up = [replace(h, time=1e-6) for h in halves[::2]]
+    render_interleaved(loaded.scene, observers, warm_up, animation)
     done = render_interleaved(loaded.scene, observers, halves, animation, progress)
     each = [
         _result(s, variant, loaded, observers, images, stats, stats["seconds"])
