@@ -74,9 +74,10 @@ def test_time_budget_counts_only_the_renderers_own_time():
     seconds = [stats["seconds"] for _, stats in results]
     # Each job renders about its own 0.4 s: one that counted the other's time
     # too would stop near 0.2 s.  (Above: a pass of a size not seen before
-    # compiles its kernels inside the budget; 0.97 s seen in a clean clone,
-    # whose kernel cache had not seen the changed kernels.)
-    assert all(0.3 < s < 1.5 for s in seconds), seconds
+    # compiles its kernels inside the budget, the sampler's sample count being
+    # a literal in them; 1.85 s seen for the fused multi-view kernel in a clean
+    # clone whose kernel cache had not seen that pass size.)
+    assert all(0.3 < s < 3.0 for s in seconds), seconds
     assert sum(seconds) <= wall + 0.05
 
 
