@@ -20,10 +20,12 @@ from ..adaptive import PILOT_PASSES, SampleMap, relative_error
 from ..camera import CameraArray
 from ..errors import MvptError
 from ..film import Film, combine_halves
-from ..job import RenderSettings
+from ..job import MultiviewSettings, RenderSettings
 from ..observers import Observer
+from ..sharing.materials import MaterialTable
 from ..sharing.shift import Members
 from . import fused, independent, multiview
+from .context import Chunk, RenderContext
 from .emitter_cv import emitter_bins
 from .pathcore import PathSettings
 from .seen_emission import SeenEmission
@@ -222,10 +224,10 @@ class Renderer:
         #: Motion passes: coincident observers as one technique (multi-view only).
         self.groups = None
         if settings.method == "multiview":
-            self.options = multiview.MultiviewSettings.from_dict(settings.multiview)
+            self.options = MultiviewSettings.from_dict(settings.multiview)
             if self.options.merge_coincident and self.options.share:
                 self.groups = coincidence_groups(observers)
-            self.materials = multiview.MaterialTable(scene)
+            self.materials = MaterialTable(scene)
             #: Static passes share among every observer.
             self.all_members = Members.of(np.ones(len(observers), dtype=bool))
             # P prefixes expand to P * K pair lanes: bound those.  (Fused chunks
@@ -663,26 +665,16 @@ class Renderer:
         if self.settings.method == "multiview" and not alone:
             members = self.all_members if step is None else Members.of(step.shares_host)
             fuse = fused.fits(self.options, self.materials, members.count)
-            (fused if fuse else multiview).render_chunk(
-                self.scene,
-                self.cameras,
-                film,
-                sampler,
-                samples,
-                self.path,
-                self.options,
-                self.materials,
-                seed ^ 0x5BD1E995,
-                self.stats,
-                density_map=density_map,
-                step=step,
-                members=members,
-                patterns=patterns,
+            ctx = RenderContext(
+                self.scene, self.cameras, self.path, self.stats, self.options, self.materials
             )
+            chunk = Chunk(
+                film, sampler, samples, seed ^ 0x5BD1E995, density_map, step, members, patterns
+            )
+            (fused if fuse else multiview).render_chunk(ctx, chunk)
         else:
-            independent.render_chunk(
-                self.scene, self.cameras, film, sampler, samples, self.path, self.stats, step
-            )
+            ctx = RenderContext(self.scene, self.cameras, self.path, self.stats)
+            independent.render_chunk(ctx, Chunk(film, sampler, samples, seed, step=step))
         # Kernel launches are asynchronous: wait, so that time budgets and the
         # progress bar measure finished work.
         dr.sync_thread()

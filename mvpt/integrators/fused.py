@@ -36,13 +36,12 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from ..camera import CameraArray
-from ..film import Film
 from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, MaterialTable
 from ..sharing.selection import lobe_peak, p_jacobian, p_material
-from ..sharing.shift import Members, shift_to, visible
+from ..sharing.shift import shift_to, visible
 from ..sharing.weights import term
+from .context import Chunk, RenderContext
 from .multiview import (
     Timer,
     continue_path,
@@ -54,10 +53,8 @@ from .multiview import (
     vertex_samples_of,
     view_free_radiance,
 )
-from .pathcore import PathSettings, power_heuristic
-from .timing import TimeStep, closed_per_lane, splat, splats_per_lane
-from .view_patterns import ViewPatterns
-from .wavefront import NativeSamples
+from .pathcore import power_heuristic
+from .timing import closed_per_lane, splat, splats_per_lane
 
 #: With a selection roulette on (Jacobian, or material in a scene with glossy
 #: lobes) the denominators are O(M^2) unrolled terms: fused up to this many
@@ -74,24 +71,14 @@ def fits(options: MultiviewSettings, materials: MaterialTable, members: int) -> 
     return members <= limit
 
 
-def render_chunk(
-    scene: mi.Scene,
-    cameras: CameraArray,
-    film: Film,
-    sampler: mi.Sampler,
-    samples: NativeSamples,
-    path: PathSettings,
-    options: MultiviewSettings,
-    materials: MaterialTable,
-    seed: int,
-    stats: dict,
-    members: Members,
-    density_map: mi.Float | None = None,
-    step: TimeStep | None = None,
-    patterns: ViewPatterns | None = None,
-) -> None:
+def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     """Trace one chunk of shared paths and splat every contribution, in one
     kernel (arguments as :func:`mvpt.integrators.multiview.render_chunk`)."""
+    scene, cameras, path, stats = ctx.scene, ctx.cameras, ctx.path, ctx.stats
+    options, materials = ctx.options, ctx.materials
+    film, sampler, samples, seed = chunk.film, chunk.sampler, chunk.samples, chunk.seed
+    members, density_map = chunk.members, chunk.density_map
+    step, patterns = chunk.step, chunk.patterns
     M, P = members.count, samples.count
     use_material = options.material_selection and materials.has_glossy
     ctx = mi.BSDFContext()

@@ -9,23 +9,12 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from ..camera import CameraArray
-from ..film import Film
-from .pathcore import PathSettings, trace_path
-from .timing import TimeStep, splat
-from .wavefront import NativeSamples
+from .context import Chunk, RenderContext
+from .pathcore import trace_path
+from .timing import splat
 
 
-def render_chunk(
-    scene: mi.Scene,
-    cameras: CameraArray,
-    film: Film,
-    sampler: mi.Sampler,
-    samples: NativeSamples,
-    path: PathSettings,
-    stats: dict,
-    step: TimeStep | None = None,
-) -> None:
+def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     """Trace one path per native sample and splat L / D into its own pixel.
 
     D = n(p) / n_ref is the native density of the pixel (1 for uniform passes);
@@ -33,6 +22,8 @@ def render_chunk(
     of coincident observers (multi-view method), splats into each open member
     (mvpt.integrators.timing).
     """
+    scene, cameras, path, stats = ctx.scene, ctx.cameras, ctx.path, ctx.stats
+    film, sampler, samples, step = chunk.film, chunk.sampler, chunk.samples, chunk.step
     t = 0.0 if step is None else step.t
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex())

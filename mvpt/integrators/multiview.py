@@ -40,17 +40,16 @@ import time
 import drjit as dr
 import mitsuba as mi
 
-from ..camera import CameraArray
-from ..film import Film
 from ..job import MultiviewSettings
-from ..sharing.materials import GLOSSY, NONE, MaterialTable
+from ..sharing.materials import GLOSSY, NONE
 from ..sharing.selection import lobe_peak, p_jacobian, p_material
-from ..sharing.shift import Members, shift_to_observers, visible
+from ..sharing.shift import shift_to_observers, visible
 from ..sharing.weights import denominators
-from .pathcore import PathSettings, power_heuristic, trace_path
+from .context import Chunk, RenderContext
+from .pathcore import power_heuristic, trace_path
 from .sobol import VertexSamples
-from .timing import TimeStep, contributions, outside_shutter, splat
-from .view_patterns import BOUNCE, LIGHT, ViewPatterns
+from .timing import contributions, outside_shutter, splat
+from .view_patterns import BOUNCE, LIGHT
 from .wavefront import NativeSamples
 
 STAT_KEYS = (
@@ -91,22 +90,7 @@ class Timer:
         self.t = now
 
 
-def render_chunk(
-    scene: mi.Scene,
-    cameras: CameraArray,
-    film: Film,
-    sampler: mi.Sampler,
-    samples: NativeSamples,
-    path: PathSettings,
-    options: MultiviewSettings,
-    materials: MaterialTable,
-    seed: int,
-    stats: dict,
-    members: Members,
-    density_map: mi.Float | None = None,
-    step: TimeStep | None = None,
-    patterns: ViewPatterns | None = None,
-) -> None:
+def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     """Trace one chunk of shared paths and splat every contribution.
 
     ``density_map`` holds the native density n(p) / n_ref of every global
@@ -116,6 +100,11 @@ def render_chunk(
     ``patterns`` (uniform passes): the shared vertex's bounce and light samples
     from one pattern per pass (:mod:`mvpt.integrators.view_patterns`), else the sampler's.
     """
+    scene, cameras, path, stats = ctx.scene, ctx.cameras, ctx.path, ctx.stats
+    options, materials = ctx.options, ctx.materials
+    film, sampler, samples, seed = chunk.film, chunk.sampler, chunk.samples, chunk.seed
+    members, density_map = chunk.members, chunk.density_map
+    step, patterns = chunk.step, chunk.patterns
     M = members.count
     P = samples.count
     # p_mat = 1 on diffuse surfaces: skip its BSDF evaluations in diffuse scenes.

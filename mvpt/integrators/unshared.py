@@ -52,6 +52,7 @@ from ..camera import CameraArray
 from ..film import Film
 from ..sharing.materials import GLOSSY, NONE, MaterialTable
 from . import independent
+from .context import Chunk, RenderContext
 from .emitter_cv import corner_values, pixel_corners
 from .pathcore import PathSettings
 from .wavefront import chunk_seed, counted_samples, make_sampler
@@ -140,9 +141,8 @@ class UnsharedPaths:
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
         ):  # fmt: skip
-            independent.render_chunk(
-                self.scene, self.cameras, self.film, self.sampler, samples, path, self.stats
-            )
+            ctx = RenderContext(self.scene, self.cameras, path, self.stats)
+            independent.render_chunk(ctx, Chunk(self.film, self.sampler, samples, self.seed))
             dr.sync_thread()  # (the kernels run asynchronously: the time must see them)
         self.total += counts
         seconds = time.perf_counter() - t0

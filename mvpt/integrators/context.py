@@ -1,0 +1,48 @@
+"""What a method's ``render_chunk`` is given: the render's context and one chunk.
+
+Every method (independent, multi-view staged, multi-view fused) has the same
+signature, ``render_chunk(ctx: RenderContext, chunk: Chunk) -> None``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mitsuba as mi
+
+from ..camera import CameraArray
+from ..film import Film
+from .pathcore import PathSettings
+from .wavefront import NativeSamples
+
+
+@dataclass
+class RenderContext:
+    """The same for every chunk of a render."""
+
+    scene: mi.Scene
+    cameras: CameraArray
+    path: PathSettings
+    #: Counters and timings, summed over the chunks (stats.json).
+    stats: dict = field(default_factory=dict)
+    #: Multi-view only: its settings and the scene's material table.
+    options: object | None = None
+    materials: object | None = None
+
+
+@dataclass
+class Chunk:
+    """One chunk of native samples and where it goes."""
+
+    film: Film
+    sampler: mi.Sampler
+    samples: NativeSamples
+    seed: int
+    #: Adaptive passes: the native density n(p) / n_ref of every pixel (None: D = 1).
+    density_map: mi.Float | None = None
+    #: Motion passes: the chunk's time, who is open, the time weights.
+    step: object | None = None
+    #: Multi-view: the observers that share paths here (all, or those open at t).
+    members: object | None = None
+    #: Multi-view, uniform passes: the shared vertex's samples from one pattern per pass.
+    patterns: object | None = None
