@@ -14,7 +14,6 @@ The CLI (:mod:`mvpt.cli`) is a thin layer over :func:`render`.
 
 from __future__ import annotations
 
-import contextlib
 import re
 import time
 from dataclasses import asdict, dataclass, replace
@@ -131,29 +130,6 @@ def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list
     if job.pixel_filter is not None:
         observers = [replace(o, pixel_filter=job.pixel_filter) for o in observers]
     return validate_observers(observers)
-
-
-def _progress(enabled: bool, total: float, description: str):
-    if not enabled:
-        return contextlib.nullcontext(None)
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.percentage:>5.1f}%"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-        transient=False,
-    )
 
 
 def _load(job: Job):

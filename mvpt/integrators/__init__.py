@@ -22,6 +22,7 @@ from ..errors import MvptError
 from ..film import Film, combine_halves
 from ..job import MultiviewSettings, RenderSettings
 from ..observers import Observer
+from ..progress import progress_bar
 from ..sharing.materials import MaterialTable
 from ..sharing.shift import Members
 from . import fused, independent, multiview
@@ -145,8 +146,6 @@ def render_interleaved(
     in one run and 996 in another, an hour apart.)  ``progress``: one bar for
     all the jobs (of their summed budgets where all are timed).
     """
-    from ..api import _progress
-
     # One binding for all: each pass poses the geometry at its own step times.
     # (With a second live binding of the same scene, the second job's images
     # differed from the same job rendered alone.)
@@ -159,7 +158,7 @@ def render_interleaved(
         running = [r.passes() for r in renderers]
         geometry_seconds = [0.0] * len(renderers)
         timed = all(s.time is not None for s in settings)
-        with _progress(progress, 0, "render") as bar:
+        with progress_bar(progress) as bar:
             task = None
             if bar is not None:
                 total = sum(s.time for s in settings) if timed else None
@@ -423,8 +422,6 @@ class Renderer:
         renderers driven in turn, pass by pass (:func:`render_interleaved`),
         each get their whole budget under the same machine load.
         """
-        from ..api import _progress
-
         settings = self.settings
         budget = settings.time or 0.0
         resumed = time.perf_counter()
@@ -432,7 +429,7 @@ class Renderer:
         def elapsed() -> float:
             return self.seconds + time.perf_counter() - resumed
 
-        with _progress(progress, 0, "render") as bar:
+        with progress_bar(progress) as bar:
             task = None
             if bar is not None:
                 total = budget if self.timed else self.passes_wanted
