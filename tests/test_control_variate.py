@@ -113,7 +113,7 @@ def test_control_variate_removes_the_count_noise_on_the_light():
     light's border costs about as much as the control variate saves (there,
     1.3x more variance).  Off, the render is one pass whose film points follow
     one sequence, which covers the light's border better than two halves:
-    that is why static renders leave it off by default (Renderer.film_sequence)."""
+    that is why static renders leave it off by default (Schedule.film_sequence)."""
     observers = _rig("grid:3x3:0.05", 64)
     for strata in ("shared", "per-pixel"):
         on, _ = _renders(observers, "multiview", 8, control_variate=True, film_strata=strata)
@@ -158,12 +158,14 @@ def test_spp_mode_pass_plan(method, spp, pixel_filter, plan):
     observers = _rig("stereo:0.065", 8, pixel_filter)
     settings = RenderSettings(method=method, spp=spp, control_variate=True).validate()
     renderer = Renderer(_scene(), observers, settings, None, False, False)
-    assert renderer.plan == plan
-    assert renderer.independent_halves == (plan is not None or spp == 1 and method == "multiview")
+    assert renderer.schedule.plan == plan
+    assert renderer.schedule.independent_halves == (
+        plan is not None or spp == 1 and method == "multiview"
+    )
     for cv in (False, None):
         off = RenderSettings(method=method, spp=spp, control_variate=cv).validate()
         renderer = Renderer(_scene(), observers, off, None, False, False)
-        assert renderer.plan is None and not renderer.independent_halves
+        assert renderer.schedule.plan is None and not renderer.schedule.independent_halves
 
 
 def test_spp_mode_renders_exactly_the_spp_asked():

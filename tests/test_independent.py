@@ -125,12 +125,12 @@ def test_film_points_are_stratified_over_the_passes_of_a_half():
     scene = mi.load_dict(builtin.build())
     obs = [replace(builtin.camera, name=f"v{i}", width=16, height=8) for i in range(2)]
     one = Renderer(scene, obs, RenderSettings(spp=16, time=1.0), None, False, False)
-    assert len({one.film_sequence(p) for p in range(4)}) == 1
+    assert len({one.schedule.film_sequence(p) for p in range(4)}) == 1
     one.halves[0].add_samples(8)  # pass 0 went to half a: pass 1 goes on from point 8
-    assert one.film_sequence_start(one.halves[1]) == 8
+    assert one.schedule.film_sequence_start(one.halves[1], one.halves) == 8
     settings = RenderSettings(method="multiview", spp=16, control_variate=True)
     renderer = Renderer(scene, obs, settings, None, False, False)
-    seeds = [renderer.film_sequence(p) for p in range(4)]
+    seeds = [renderer.schedule.film_sequence(p) for p in range(4)]
     assert seeds[0] == seeds[2] and seeds[1] == seeds[3] and seeds[0] != seeds[1]
 
     for per_pixel in (False, True):

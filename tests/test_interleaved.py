@@ -8,6 +8,7 @@ import mitsuba as mi
 import numpy as np
 
 from mvpt.integrators import Renderer, render_interleaved, render_job
+from mvpt.integrators.schedule import seconds_per_spp
 from mvpt.job import RenderSettings
 from mvpt.scene.builtin import get_builtin
 
@@ -84,8 +85,8 @@ def test_time_budget_counts_only_the_renderers_own_time():
 def test_time_mode_speed_leaves_out_the_first_pass():
     """The pass-size estimate is the seconds per spp of the passes after the
     first (which compiles), over all of them, not the latest pass alone."""
-    assert Renderer.seconds_per_spp([4], [2.0]) == 0.5
-    assert Renderer.seconds_per_spp([4, 4, 8], [9.0, 1.0, 1.4]) == 2.4 / 12
+    assert seconds_per_spp([4], [2.0]) == 0.5
+    assert seconds_per_spp([4, 4, 8], [9.0, 1.0, 1.4]) == 2.4 / 12
 
 
 def test_interleaved_motion_renders_equal_the_renders_alone():

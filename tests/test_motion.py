@@ -271,11 +271,9 @@ def test_stratified_film_offsets_are_uniform_and_cover_the_pixel_evenly():
     [(16384, 16, 4), (32768, 16, 2), (1 << 20, 16, 1), (1024, 64, 8), (1024, 6, 3), (1024, 1, 1)],
 )
 def test_samples_per_time_step(traced, spp, expected):
-    from mvpt.integrators import Renderer
+    from mvpt.integrators.schedule import samples_per_step
 
-    renderer = Renderer.__new__(Renderer)
-    renderer.traced_pixels_per_step = traced
-    assert renderer.samples_per_step(spp) == expected
+    assert samples_per_step(traced, spp) == expected
 
 
 def test_time_steps_are_stratified_within_and_across_passes():

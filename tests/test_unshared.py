@@ -76,9 +76,8 @@ def test_extra_count_from_the_costs():
     assert extra.extra_count(16, None) == extra.extra_count(16, 1.0) == 29
     extra.path_seconds = 1e-6  # c_mv = 1 s / (16 x 4096 pixels) = 15.3 us: ratio 15.3
     assert extra.extra_count(16, 1.0) == round((np.sqrt(4 * 1.0 / (16 * 4096) / 1e-6) - 1) * 16)
-    path = unshared.PathSettings()
     for _ in range(2):  # a first pass and a small one: not timed
         extra.path_seconds = None
-        extra.render_pass(16, path, 1.0)
+        extra.render_pass(16, 1.0)
     assert extra.path_seconds is None
     assert extra.total[pixels].min() > 0

@@ -9,7 +9,7 @@ the render's random numbers,
 has the mean of S / n: E[C_i / n - e_i] = 0.  The halves' control variate
 (mvpt.film.combine_halves) takes beta from the other half film, which needs
 two independent halves; a static render does better with one film sequence
-over all its passes (Renderer.film_sequence) and then has no independent
+over all its passes (Schedule.film_sequence) and then has no independent
 half to take beta from.
 
 Inside a light seen directly the radiance is the emitted one, constant or

@@ -76,7 +76,10 @@ def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
 
 
 class SeenEmission:
-    """Accumulates the emission seen directly, in a film of its own (one bin per pixel)."""
+    """Accumulates the emission seen directly, in a film of its own (one bin per
+    pixel); a side estimator (mvpt.integrators.side)."""
+
+    key = "seen_emission"
 
     def __init__(
         self, scene: mi.Scene, cameras: CameraArray, share: float, seed: int, max_lanes: int
@@ -157,7 +160,16 @@ class SeenEmission:
             total = np.full_like(total, max(self.passes, 1))
         return self.cameras.split_pixels(self.film.pixel_sums() / total[:, None])
 
-    def stats(self) -> dict:
+    def add_to(self, images: dict[str, np.ndarray], n: float) -> dict[str, np.ndarray]:
+        """The paths' images (the light reflected) plus the emission seen directly."""
+        for name, image in self.images().items():
+            images[name] = images[name] + image
+        return images
+
+    def nonfinite_count(self) -> int:
+        return self.film.nonfinite_count()
+
+    def summary(self) -> dict:
         edge = int(self.edge.sum())
         return {
             "rays": self.rays,

@@ -92,7 +92,10 @@ def unshared_pixels(
 
 
 class UnsharedPaths:
-    """Extra independent paths in the unshared pixels, in a film of their own."""
+    """Extra independent paths in the unshared pixels, in a film of their own;
+    a side estimator (mvpt.integrators.side)."""
+
+    key = "unshared_paths"
 
     def __init__(
         self,
@@ -101,8 +104,11 @@ class UnsharedPaths:
         pixels: np.ndarray,
         seed: int,
         max_lanes: int,
+        path: PathSettings | None = None,
     ):
         self.scene, self.cameras = scene, cameras
+        #: The settings of its paths (the main paths').
+        self.path = path or PathSettings()
         self.pixels = pixels
         self.film = Film(cameras, sub_bins=False, weights=False)
         self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
@@ -129,19 +135,20 @@ class UnsharedPaths:
         u = math.sqrt(self.observer_count * ratio)
         return max(0, round((u - 1.0) * spp))
 
-    def render_pass(self, spp: int, path: PathSettings, mv_seconds: float | None = None) -> None:
-        """:meth:`extra_count` more paths (settings ``path``) in every unshared pixel."""
+    def render_pass(self, spp: int, mv_seconds: float | None = None) -> None:
+        """:meth:`extra_count` more paths in every unshared pixel (the pass's
+        multi-view paths took ``mv_seconds``)."""
         n_extra = self.extra_count(spp, mv_seconds)
         if n_extra == 0:
             return
         t0 = time.perf_counter()
         counts = np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
         lanes = int(counts.sum(dtype=np.int64))
+        ctx = RenderContext(self.scene, self.cameras, self.path, self.stats)
         for samples in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
         ):  # fmt: skip
-            ctx = RenderContext(self.scene, self.cameras, path, self.stats)
             independent.render_chunk(ctx, Chunk(self.film, self.sampler, samples, self.seed))
             dr.sync_thread()  # (the kernels run asynchronously: the time must see them)
         self.total += counts
@@ -156,7 +163,7 @@ class UnsharedPaths:
         self.passes += 1
         self.seconds += seconds
 
-    def combine(self, images: dict[str, np.ndarray], n_mv: float) -> dict[str, np.ndarray]:
+    def add_to(self, images: dict[str, np.ndarray], n_mv: float) -> dict[str, np.ndarray]:
         """The multi-view images (``n_mv`` samples per pixel) with the extra
         paths added in: (n_mv I_mv + S_extra) / (n_mv + n_extra) per pixel."""
         n_extra = self.total.astype(np.float32)[:, None]
@@ -169,6 +176,9 @@ class UnsharedPaths:
             n = counts[name]
             out[name] = (np.float32(n_mv) * image + extra[name]) / (np.float32(n_mv) + n)
         return out
+
+    def nonfinite_count(self) -> int:
+        return self.film.nonfinite_count()
 
     def summary(self) -> dict:
         unshared = int(self.pixels.sum())

@@ -1,0 +1,78 @@
+"""Several jobs of one scene and rig rendered in turn, a pass of each at a time.
+
+For comparisons at equal time on a machine whose speed drifts: every job
+runs under the same load, and each counts only its own time against its
+budget (:meth:`~mvpt.integrators.renderer.Renderer.passes`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import mitsuba as mi
+
+from ..job import RenderSettings
+from ..observers import Observer
+from ..progress import progress_bar
+from .renderer import Renderer, bound_animation
+
+
+def render_interleaved(
+    scene: mi.Scene,
+    observers: list[Observer],
+    settings: list[RenderSettings],
+    animation=None,
+    progress: bool = False,
+) -> list[tuple[dict, dict]]:
+    """Render several jobs in turn, one pass of each at a time, until every
+    one has finished; returns (images, stats) per job.
+
+    ``stats["seconds"]`` is the job's own time, the finishing (image
+    formation) included.  ``progress``: one bar for all the jobs (of their
+    summed budgets where all are timed).
+    """
+    # One binding for all: each pass poses the geometry at its own step times
+    # (a second live binding of the same scene would change the second's images).
+    with bound_animation(animation, scene) as bound:
+        renderers = []
+        for s in settings:
+            renderer = Renderer(scene, observers, s, None, False, False)
+            renderer.set_motion(bound)
+            renderers.append(renderer)
+        geometry_seconds = _in_turn(renderers, bound, progress)
+        results = []
+        for r, geometry in zip(renderers, geometry_seconds, strict=True):
+            t0 = time.perf_counter()
+            images, stats = r.finish()
+            stats["seconds"] = r.seconds + time.perf_counter() - t0
+            if bound is not None:
+                stats["seconds_setting_geometry"] = geometry
+            results.append((images, stats))
+    return results
+
+
+def _in_turn(renderers: list[Renderer], bound, progress: bool) -> list[float]:
+    """A pass of each renderer in turn until all are done; returns each one's
+    seconds spent posing the geometry."""
+    running = [r.passes() for r in renderers]
+    geometry_seconds = [0.0] * len(renderers)
+    timed = all(r.timed for r in renderers)
+    with progress_bar(progress) as bar:
+        task = None
+        if bar is not None:
+            total = sum(r.settings.time for r in renderers) if timed else None
+            task = bar.add_task(f"{len(renderers)} renders in turn", total=total)
+        while any(p is not None for p in running):
+            for i, p in enumerate(running):
+                if p is None:
+                    continue
+                before = bound.seconds_spent() if bound is not None else 0.0
+                if next(p, None) is None:
+                    running[i] = None
+                if bound is not None:
+                    geometry_seconds[i] += bound.seconds_spent() - before
+                if bar is not None:
+                    bar.update(task, completed=sum(r.seconds for r in renderers))
+        if bar is not None and timed:  # the last passes are cut to what is left
+            bar.update(task, completed=total)
+    return geometry_seconds

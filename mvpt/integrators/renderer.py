@@ -1,0 +1,388 @@
+"""The Renderer: passes of native samples over all observers, with any method.
+
+Prepare (the method, the pass schedule, the half films, the side
+estimators), render pass after pass (uniform, from the adaptive sample map,
+or a sequence of motion time steps, each in chunks the method renders),
+finish (the half films combined, the side estimators folded in, the stats).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..adaptive import PILOT_PASSES, SampleMap, relative_error
+from ..camera import CameraArray
+from ..errors import MvptError
+from ..film import Film, combine_halves
+from ..job import RenderSettings
+from ..observers import Observer
+from ..progress import progress_bar
+from .context import Chunk
+from .emitter_cv import emitter_bins
+from .methods import METHODS
+from .pathcore import PathSettings
+from .schedule import Schedule, seconds_per_spp
+from .seen_emission import SeenEmission
+from .timing import film_streams, needs_time, traced_pixels_per_step
+from .wavefront import chunks, make_sampler, mapped_samples, native_samples
+
+
+def render_job(
+    scene: mi.Scene,
+    observers: list[Observer],
+    settings: RenderSettings,
+    progress: bool = False,
+    path: PathSettings | None = None,
+    broken_density: bool = False,
+    animation=None,
+    broken_time: bool = False,
+) -> tuple[dict, dict]:
+    """Render all observers; returns (images by name, stats).
+
+    Passes: see mvpt.integrators.schedule (spp mode, time mode, adaptive).
+    Motion (``animation`` moves geometry, or the shutters differ): every pass
+    is a sequence of time steps (mvpt.integrators.timing); the geometry is set
+    to each step's time and put back as loaded when rendering ends.
+
+    ``path``, ``broken_density`` and ``broken_time`` build deliberately broken
+    estimators for tests (uniform densities in the weights whatever the map;
+    sharing with observers whose shutter is closed).
+    """
+    renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
+    with bound_animation(animation, scene) as bound:
+        renderer.set_motion(bound)
+        renderer.run(progress)
+    return renderer.finish()
+
+
+@contextmanager
+def bound_animation(animation, scene: mi.Scene):
+    """The animation bound to the scene (None where nothing moves), the scene
+    put back as loaded on leaving."""
+    bound = animation.bind(scene) if animation is not None and not animation.is_static else None
+    try:
+        yield bound
+    finally:
+        if bound is not None:
+            bound.restore()
+
+
+class Renderer:
+    """Passes of native samples over all observers, with any method (METHODS)."""
+
+    def __init__(self, scene, observers, settings, path, broken_density, broken_time):
+        if settings.adaptive and any(o.pixel_filter != "box" for o in observers):
+            raise MvptError(
+                "adaptive sampling with the tent filter is not available yet; use the box filter",
+                key="pixel_filter",
+            )
+        self.scene, self.observers, self.settings = scene, observers, settings
+        self.cameras = CameraArray(observers)
+        self.halves: tuple[Film, Film] | None = None
+        #: The path settings as given; set_motion decides who estimates the
+        #: emission seen directly (self.path: the ones the passes use).
+        self.path_given = path or PathSettings(
+            max_depth=settings.max_depth, rr_depth=settings.rr_depth
+        )
+        self.broken_density = broken_density
+        self.stats: dict = {"passes": 0}
+        #: Seconds spent rendering passes so far (what a time budget counts).
+        self.seconds = 0.0
+        self.timed = settings.time is not None
+        self.adaptive = settings.adaptive
+        self.schedule = Schedule(settings, observers, broken_time)
+        self.method = METHODS[settings.method](
+            scene, observers, settings, self.schedule.spp_pass, broken_time
+        )
+        #: Motion passes: each observer's film-point stream (timing.film_streams).
+        self.film_streams = film_streams(observers, self.method.groups)
+        self.sample_map = SampleMap(self.cameras)
+        self.errors: list[float] = []
+        #: Wall time of the adaptive sampler itself (error estimates, maps).
+        self.sampler_seconds = 0.0
+        self.pixels_per_view = np.array([o.pixel_count for o in observers])
+        # Adaptive and motion passes have varying counts per pixel: the
+        # independent sampler fits them (Mitsuba's stratified samplers do not).
+        self.map_sampler = make_sampler("independent", 1)
+        #: Adaptive passes: the next film-sequence index of each pixel, per half.
+        pixels = self.cameras.pixel_total
+        self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
+        self.seen: SeenEmission | None = None
+        self.set_motion(None)
+
+    def set_motion(self, bound) -> None:
+        """Whether passes are time steps (``bound``: the animation bound to the
+        scene, None where nothing moves), and what follows from it: the side
+        estimators, the control variate, the films, the plan, the context."""
+        self.bound = bound
+        self.motion = needs_time(self.observers, bound is not None)
+        if self.motion and self.adaptive:
+            raise MvptError(
+                "adaptive sampling of animations or of differing shutters is not available yet",
+                key="adaptive",
+            )
+        s = self.settings
+        static_uniform = not self.motion and not self.adaptive
+        #: The emission seen directly, estimated on its own (static, uniform
+        #: passes only: mvpt.integrators.seen_emission); None: by the paths.
+        #: Built once (its edge pixels trace rays), whatever the calls here.
+        if not (s.seen_emission > 0 and static_uniform):
+            self.seen = None
+        elif self.seen is None:
+            self.seen = SeenEmission(
+                self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
+            )
+        self.path = replace(self.path_given, emission_seen_directly=self.seen is None)
+        #: The side estimators (mvpt.integrators.side), in the order they are folded in.
+        self.sides = []
+        if static_uniform:
+            self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
+        if self.seen is not None:
+            self.sides.append(self.seen)
+        #: The control variate: as asked, or by default where the two half
+        #: films are independent anyway (adaptive: its error estimate; motion:
+        #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
+        cv = s.control_variate
+        self.control_variate = cv if cv is not None else self.adaptive or self.motion
+        #: Whether pixels' weight sums vary (the control variates have work):
+        #: shifted samples, or the tent filter's splats in a static scene.
+        self.weights_vary = self.method.shifts_samples or (
+            self.cameras.any_tent and not self.motion
+        )
+        self.make_films()
+        traced = None
+        if self.motion:
+            groups = self.method.groups
+            traced = traced_pixels_per_step(self.observers, groups, self.pixels_per_view)
+        independent_halves = self.adaptive or (self.control_variate and self.weights_vary)
+        self.schedule.configure(self.motion, independent_halves, self.method.groups, traced)
+        self.ctx = self.method.context(self.scene, self.cameras, self.path, self.stats)
+
+    def make_films(self) -> None:
+        """Even and odd passes go to two half films: their difference is the
+        error estimate, and each one's radiance is the other's control variate.
+        Sub-pixel bins where samples are shifted between different cameras
+        (the multi-view method, but for the frames of one still camera, which
+        are merged) and the control variate is on: their splats land anywhere
+        in a pixel.  Without it, one bin: splats into a 4x smaller film (the
+        emitter control variate then works per pixel)."""
+        shifted = self.method.shifts_samples and self.control_variate
+        groups = self.method.groups
+        if shifted and self.motion and groups is not None:
+            shifted = len(set(groups.tolist())) > 1
+        # The weight sums C serve the control variates (and their tests' weight-sum
+        # check); with the emission seen directly on its own neither runs, and
+        # the splats skip a fourth of their scatters.
+        weights = self.control_variate or self.seen is None
+        layout = (shifted, weights)
+        if self.halves is None or self.film_layout != layout:
+            self.halves = tuple(Film(self.cameras, shifted, weights) for _ in range(2))
+            self.film_layout = layout
+
+    # -- the pass loop ----------------------------------------------------------
+    def run(self, progress: bool) -> None:
+        for _ in self.passes(progress):
+            pass
+
+    def passes(self, progress: bool = False) -> Iterator[int]:
+        """Render pass after pass; yields the number of passes done after each.
+
+        The time budget counts only the time spent in here (``self.seconds``),
+        not the time between a yield and the next resumption, so that
+        renderers driven in turn, pass by pass (mvpt.integrators.interleaved),
+        each get their whole budget under the same machine load.
+        """
+        budget = self.settings.time or 0.0
+        resumed = time.perf_counter()
+
+        def elapsed() -> float:
+            return self.seconds + time.perf_counter() - resumed
+
+        with progress_bar(progress) as bar:
+            task = None
+            if bar is not None:
+                total = budget if self.timed else self.schedule.passes_wanted
+                name = f"{self.settings.method} [{len(self.observers)} views]"
+                task = bar.add_task(name, total=total)
+            pass_index = 0
+            spp = self.schedule.pass_spp(0)
+            pass_spps = self.stats["pass_spp"] = []
+            pass_seconds = []
+            while spp > 0:
+                t_pass = time.perf_counter()
+                self.render_pass(pass_index, spp)
+                pass_spps.append(spp)
+                pass_seconds.append(time.perf_counter() - t_pass)
+                pass_index += 1
+                self.stats["passes"] = pass_index
+                speed = seconds_per_spp(pass_spps, pass_seconds)
+                self.schedule.grow(pass_index, speed)
+                error = self.measure_error(pass_index)
+                if bar is not None:
+                    spp_now = self.sample_map.total.sum() / self.cameras.pixel_total
+                    text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
+                    done = min(elapsed(), budget) if self.timed else pass_index
+                    bar.update(task, completed=done, description=text)
+                self.seconds += time.perf_counter() - resumed
+                yield pass_index
+                resumed = time.perf_counter()
+                left = budget - elapsed()
+                spp = self.schedule.next_spp(pass_index, left, pass_seconds[-1], speed, error)
+        self.seconds += time.perf_counter() - resumed
+
+    def measure_error(self, passes_done: int) -> float | None:
+        """Adaptive passes after the pilots: the mean relative error estimate."""
+        if not self.adaptive or passes_done < PILOT_PASSES:
+            return None
+        t_err = time.perf_counter()
+        error = float(np.mean(self.relative_error()))
+        self.errors.append(error)
+        self.sampler_seconds += time.perf_counter() - t_err
+        return error
+
+    def relative_error(self) -> np.ndarray:
+        a, b = self.halves
+        return relative_error(a.images(), b.images(), self.cameras)
+
+    # -- one pass -----------------------------------------------------------------
+    def render_pass(self, pass_index: int, spp: int) -> None:
+        """One pass: a sequence of time steps, from the sample map, or uniform."""
+        film = self.halves[pass_index % 2]
+        if self.motion:
+            self.render_time_steps(film, pass_index, spp)
+        elif self.adaptive and pass_index >= PILOT_PASSES:
+            self.render_adaptive(film, pass_index)
+        else:
+            self.sample_map.set_uniform(spp)
+            self.sample_map.record()
+            t_paths = time.perf_counter()
+            self.render_uniform(film, pass_index, spp)
+            path_seconds = time.perf_counter() - t_paths if self.timed else None
+            for side in self.sides:
+                side.render_pass(spp, path_seconds)
+            if self.adaptive:  # the pilots: each pixel's next film-sequence index
+                self.pixel_counters[pass_index % 2] += self.sample_map.counts.astype(np.uint32)
+        film.add_samples(spp)
+
+    def render_uniform(self, film: Film, pass_index: int, spp: int) -> None:
+        """spp samples in every pixel, stratified by the configured sampler; the
+        film points on their sequences (Schedule.film_sequence)."""
+        sampler = self.schedule.pass_sampler(spp)
+        strata = self.schedule.uniform_strata(pass_index, film, self.halves)
+        vertex_strata = strata is not None and self.settings.vertex_strata
+        patterns = self.method.patterns(self.schedule.view_pattern_seed(pass_index), spp)
+        total = self.cameras.pixel_total * spp
+        for ci, (start, count) in enumerate(chunks(total, spp, self.method.max_lanes)):
+            seed = self.schedule.chunk_seed(pass_index, 0, ci)
+            samples = native_samples(
+                self.cameras, sampler, spp, start, count, seed, strata, vertex_strata
+            )
+            self.render_chunk(Chunk(film, sampler, samples, seed, patterns=patterns))
+
+    def render_adaptive(self, film: Film, pass_index: int) -> None:
+        """An adaptive pass: the sample map from the halves' error estimate,
+        each pixel's film points going on along its half's sequence."""
+        t_map = time.perf_counter()
+        self.sample_map.set_from_error(self.relative_error(), self.schedule.spp_pass)
+        self.sampler_seconds += time.perf_counter() - t_map
+        self.sample_map.record()
+        counters = self.pixel_counters[pass_index % 2]
+        strata = self.schedule.map_strata(pass_index, counters, self.sample_map.counts)
+        self.render_mapped(film, pass_index, 0, self.schedule.spp_pass, None, strata)
+        counters += self.sample_map.counts.astype(np.uint32)
+
+    def render_time_steps(self, film: Film, pass_index: int, spp: int) -> None:
+        """A motion pass: its time steps in turn, the geometry posed at each
+        step's time, the film points of each stream counting up over the steps."""
+        sequence_seed = self.schedule.film_sequence(pass_index)
+        counters = np.zeros(len(self.observers), dtype=np.uint32)
+        for step_index, step in enumerate(self.schedule.time_steps(pass_index, spp)):
+            if self.bound is not None:
+                self.bound.set_time(step.t)
+            # step.spp native samples per pixel of every traced (open) observer.
+            traced_pixels = np.repeat(step.traced_host, self.pixels_per_view)
+            self.sample_map.counts = traced_pixels.astype(np.uint32) * np.uint32(step.spp)
+            self.sample_map.record()
+            strata = self.schedule.step_strata(sequence_seed, self.film_streams, counters, step)
+            self.render_mapped(film, pass_index, step_index, None, step, strata)
+
+    def render_mapped(self, film, pass_index, step_index, n_ref, step, strata) -> None:
+        """sample_map.counts samples per pixel (adaptive map, n_ref its mean
+        spp; or the open observers, n_ref None); ``strata``: see
+        :func:`~mvpt.integrators.wavefront.mapped_samples`."""
+        counts = self.sample_map.counts
+        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]))
+        # D = n(p) / n_ref: the native density each estimator divides by.
+        density_host = counts.astype(np.float32) / np.float32(n_ref or 1)
+        if self.broken_density:
+            density_host = np.ones_like(density_host)
+        density = mi.Float(np.maximum(density_host, 1e-30))
+        density_map = density if n_ref is not None else None
+        lanes = self.sample_map.lanes
+        for ci, (start, count) in enumerate(chunks(lanes, 1, self.method.max_lanes)):
+            seed = self.schedule.chunk_seed(pass_index, step_index, ci)
+            samples = mapped_samples(
+                self.cameras, self.map_sampler, cumulative, density, start, count, seed, strata
+            )
+            self.render_chunk(Chunk(film, self.map_sampler, samples, seed, density_map, step))
+
+    def render_chunk(self, chunk: Chunk) -> None:
+        self.method.render_chunk(self.ctx, chunk)
+        # Kernel launches are asynchronous: wait, so that time budgets and the
+        # progress bar measure finished work.
+        dr.sync_thread()
+
+    # -- results ----------------------------------------------------------------
+    def fixed_beta(self):
+        """The emitter control variate's beta where the halves' one is off and
+        the weight sums vary (mvpt.integrators.emitter_cv); static scenes only
+        (a moving light has no one Le per bin)."""
+        off = self.control_variate or not self.settings.emitter_control_variate
+        # (Where the emission seen directly has its own estimate, the paths'
+        # images hold none of it: nothing for beta = Le to cancel.)
+        if off or self.motion or not self.weights_vary or self.seen is not None:
+            return None
+        return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
+
+    def finish(self) -> tuple[dict, dict]:
+        """The images (the half films combined, the side estimators folded in) and the stats."""
+        stats = self.stats
+        images, stats["control_variate"], stats["_weight_sums"] = combine_halves(
+            *self.halves, self.control_variate, self.fixed_beta()
+        )
+        stats["nonfinite_samples"] = sum(h.nonfinite_count() for h in self.halves)
+        n = sum(h.spp for h in self.halves)
+        for side in self.sides:
+            images = side.add_to(images, n)
+            stats[side.key] = side.summary()
+            stats["nonfinite_samples"] += side.nonfinite_count()
+        if self.bound is not None:
+            stats["seconds_setting_geometry"] = self.bound.seconds_spent()
+        schedule = self.schedule
+        if self.timed and not self.adaptive:
+            stats["time_pass_spp"] = schedule.time_pass_spp
+        if self.motion:
+            stats["time_steps_per_pass"] = schedule.time_steps_in(schedule.pass_spp(0))
+            stats["samples_per_time_step"] = schedule.samples_per_step(schedule.pass_spp(0))
+        if "contributions" in stats:
+            stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
+        per_view_spp = self.sample_map.per_observer(self.sample_map.total)
+        stats["spp"] = {o.name: float(per_view_spp[o.name].mean()) for o in self.observers}
+        if self.adaptive:
+            stats["adaptive_sampling"] = {
+                "errors_per_pass": self.errors,
+                "pilot_passes": PILOT_PASSES,
+                "sampler_seconds": self.sampler_seconds,
+            }
+            stats["_maps"] = {
+                "samples": per_view_spp,
+                "error": self.sample_map.per_observer(self.relative_error().astype(np.float32)),
+            }
+        return images, stats

@@ -1,0 +1,266 @@
+"""The pass schedule: how many passes, of how many samples, with which seeds and strata.
+
+Three modes (:class:`Schedule`):
+
+- spp mode: one pass of ``settings.spp``, or two equal half passes and the
+  remainder where the weight-sum control variate needs both half films;
+- time mode: two passes of TIME_MODE_PASS_SPP, then passes as large as fit in
+  1 / PASSES_PER_BUDGET of the budget, the last one cut to the time left;
+- adaptive: passes of TIME_MODE_PASS_SPP per pixel on average, the first
+  PILOT_PASSES uniform, then from the sample map, until the spp, the time or
+  the target error.
+
+Motion passes are each a sequence of time steps (:meth:`Schedule.time_steps`).
+Even passes go to half film a, odd ones to half film b.  Every seed here is a
+function of the render's seed and the pass, step and chunk indices only.
+"""
+
+from __future__ import annotations
+
+import mitsuba as mi
+import numpy as np
+
+from ..film import Film
+from ..job import RenderSettings
+from ..observers import Observer
+from .timing import TimeStep, pass_times, steps_per_pass, time_steps
+from .wavefront import (
+    FilmStrata,
+    chunk_seed,
+    exact_sampler,
+    largest_exact_count,
+    make_sampler,
+)
+
+#: Samples per pixel of one pass in time-budget mode (the first two passes;
+#: then as many as fit in 1 / PASSES_PER_BUDGET of the budget, up to MAX_PASS_SPP).
+#: Mitsuba's samplers stratify a pixel's samples within a pass only, and each
+#: pass has a fixed cost: a few large passes beat many small ones.
+TIME_MODE_PASS_SPP = 4
+PASSES_PER_BUDGET = 4
+MAX_PASS_SPP = 256
+#: Motion time steps: each traced pixel takes s native samples at the step's
+#: time, s the smallest count that gives a step MIN_STEP_LANES lanes on average
+#: (every step has a fixed cost of tracing and launching before its first path),
+#: at most MAX_SAMPLES_PER_STEP and at most half the pass's spp (>= 2 distinct
+#: times per pass in every shutter).
+MIN_STEP_LANES = 1 << 16
+MAX_SAMPLES_PER_STEP = 8
+#: Chunk index of the per-pass seed of the motion film strata (not a chunk's).
+FILM_STRATA_SEED = 0x2C1B3C6D
+#: Chunk index of the per-half seed of the static passes' film sequences.
+FILM_SEQUENCE_SEED = 0x68E31DA4
+#: Chunk index of the per-pass seed of the shared vertex's patterns (view_patterns).
+VIEW_PATTERN_SEED = 0x3C6EF372
+
+
+def seconds_per_spp(pass_spps: list[int], pass_seconds: list[float]) -> float:
+    """Time mode's speed estimate: the seconds per spp of all passes but the
+    first (it compiles the kernels), or of the first alone.  All of them, not
+    the latest alone: single passes' times vary too much to size the next."""
+    first = 1 if len(pass_spps) > 1 else 0
+    return sum(pass_seconds[first:]) / sum(pass_spps[first:])
+
+
+def samples_per_step(traced_pixels: int, spp: int) -> int:
+    """s, the native samples per traced pixel of each time step of a pass of
+    ``spp`` (``traced_pixels`` pixels traced a step on average): enough for
+    MIN_STEP_LANES lanes a step, <= MAX_SAMPLES_PER_STEP, <= spp / 2.
+    Unbiased for any s (the density D = s divides them)."""
+    want = -(-MIN_STEP_LANES // max(1, int(traced_pixels)))
+    return int(max(1, min(want, MAX_SAMPLES_PER_STEP, spp // 2)))
+
+
+class Schedule:
+    """The passes of one render: their spp, samplers, seeds, film sequences and time steps."""
+
+    def __init__(self, settings: RenderSettings, observers: list[Observer], broken_time: bool):
+        self.settings, self.observers, self.broken_time = settings, observers, broken_time
+        self.timed = settings.time is not None
+        self.adaptive = settings.adaptive
+        spp = TIME_MODE_PASS_SPP if (self.timed or self.adaptive) else settings.spp
+        self.sampler = make_sampler(settings.sampler, spp)
+        # Some samplers round the count (multijitter: 32 -> 35); use what they give.
+        self.spp_pass = self.sampler.sample_count()
+        #: spp mode: the spp of each pass (see configure); None: see pass_spp.
+        self.plan: list[int] | None = None
+        self.passes_wanted = 1
+        if self.adaptive and not self.timed:
+            self.passes_wanted = max(1, -(-settings.spp // self.spp_pass))
+
+    def configure(
+        self, motion: bool, independent_halves: bool, groups, traced_pixels: int | None
+    ) -> None:
+        """Plan the passes once motion and the halves are known.
+
+        spp mode: one pass of ``spp``, or, with ``independent_halves`` (the
+        control variate has work and needs two half films), two equal passes
+        as large as the sampler stratifies exactly (<= spp / 2) and the
+        remainder in the fewest exact passes: the total is exactly ``spp``
+        (multijitter: 64 -> 30 + 30 + 4).  Independent motion renders keep one
+        pass: their time strata span it.  ``groups``: coincident observers
+        (timing.coincidence_groups); ``traced_pixels``: pixels traced per
+        time step on average (motion only).
+        """
+        s = self.settings
+        self.motion, self.groups, self.traced_pixels = motion, groups, traced_pixels
+        #: Independent halves for the control variate and the adaptive error
+        #: estimate; otherwise one film sequence spans all the passes.
+        self.independent_halves = independent_halves
+        self.pass_samplers: dict[int, mi.Sampler] = {self.spp_pass: self.sampler}
+        #: Time mode: the spp of the coming passes (grows after two, see grow).
+        self.time_pass_spp = self.spp_pass
+        if self.timed or self.adaptive or not independent_halves or s.spp < 2:
+            self.plan = None
+            return
+        half = largest_exact_count(s.sampler, s.spp // 2)
+        plan = [half, half]
+        while sum(plan) < s.spp:
+            plan.append(largest_exact_count(s.sampler, s.spp - sum(plan)))
+        self.plan = plan
+        self.passes_wanted = len(plan)
+
+    # -- pass sizes --------------------------------------------------------------
+    def pass_spp(self, pass_index: int) -> int:
+        if self.plan is not None:
+            return self.plan[pass_index]
+        return self.time_pass_spp if self.timed and not self.adaptive else self.spp_pass
+
+    def pass_sampler(self, spp: int) -> mi.Sampler:
+        if spp not in self.pass_samplers:
+            self.pass_samplers[spp] = exact_sampler(self.settings.sampler, spp)
+        return self.pass_samplers[spp]
+
+    def grow(self, passes_done: int, seconds_per_spp: float) -> None:
+        """Time mode: after two passes of TIME_MODE_PASS_SPP, make the coming
+        passes as large as fit in 1 / PASSES_PER_BUDGET of the budget at the
+        speed measured so far (re-fitted after every pass; they never shrink):
+        stratified samplers stratify within a pass only."""
+        if not self.timed or self.adaptive or passes_done < 2:
+            return
+        fit = int(self.settings.time / PASSES_PER_BUDGET / max(seconds_per_spp, 1e-9))
+        fit = min(fit, MAX_PASS_SPP)
+        self.time_pass_spp = max(self.time_pass_spp, self.exact_time_pass(fit))
+
+    def exact_time_pass(self, limit: int) -> int:
+        """The largest time-mode pass spp <= limit that the pass's sampler
+        stratifies exactly (motion passes use the independent sampler)."""
+        return largest_exact_count("independent" if self.motion else self.settings.sampler, limit)
+
+    def fit_time_pass(self, spp: int, seconds_left: float, seconds_per_spp: float) -> int:
+        """Time mode: the next pass's spp, cut to what fits in the time left (at
+        the measured speed, with a 5 % margin), so that the budget is spent;
+        0 where not even 1 spp fits.  The film points follow their sequence
+        whatever the pass sizes."""
+        fit = int(0.95 * seconds_left / max(seconds_per_spp, 1e-9))
+        if fit >= spp:
+            return spp
+        if fit < 1:
+            return 0
+        return self.exact_time_pass(fit)
+
+    def next_spp(
+        self, passes_done: int, seconds_left: float, last_pass: float, sps: float, error
+    ) -> int:
+        """The spp of the next pass, 0 to stop: time mode fits it to the time
+        left (``sps`` seconds per spp); adaptive stops at the budget (the next
+        pass would take about ``last_pass`` seconds) or at the target error."""
+        if self.timed and not self.adaptive:
+            return self.fit_time_pass(self.pass_spp(passes_done), seconds_left, sps)
+        if self.timed:
+            if last_pass > seconds_left:
+                return 0
+        elif passes_done >= self.passes_wanted:
+            return 0
+        target = self.settings.target_error
+        if target is not None and error is not None and error <= target:
+            return 0
+        return self.pass_spp(passes_done)
+
+    # -- seeds and film sequences ------------------------------------------------
+    def chunk_seed(self, pass_index: int, step_index: int, chunk_index: int) -> int:
+        return chunk_seed(self.settings.seed, pass_index, chunk_index + 7919 * step_index)
+
+    def view_pattern_seed(self, pass_index: int) -> int:
+        return chunk_seed(self.settings.seed, pass_index, VIEW_PATTERN_SEED)
+
+    def film_sequence(self, pass_index: int) -> int:
+        """The seed of the film-point sequence of a pass.
+
+        With ``film_strata`` "shared" or "per-pixel" the film points of a pixel
+        follow one sequence over all the passes of the render (a stratified
+        sampler stratifies within a pass only: a light's border crossing a
+        pixel would be sampled by chance across passes).  Where the halves
+        must be independent (the control variate, the adaptive error estimate)
+        each half draws a sequence of its own.  With "off", each pass starts a
+        sequence of its own.  Motion passes keep one sequence per pass: there
+        the film points are stratified over the pass's time steps.
+        """
+        if self.settings.film_strata == "off" or self.motion:
+            return chunk_seed(self.settings.seed, pass_index, FILM_STRATA_SEED)
+        half = pass_index % 2 if self.independent_halves else 0
+        return chunk_seed(self.settings.seed, half, FILM_SEQUENCE_SEED)
+
+    def film_sequence_start(self, film: Film, halves: tuple[Film, Film]) -> int:
+        """The index in its sequence of a uniform pass's first film point: the
+        samples already in its half film, or in both where one sequence spans
+        the render."""
+        return int(film.spp if self.independent_halves else sum(h.spp for h in halves))
+
+    def uniform_strata(self, pass_index: int, film: Film, halves) -> tuple | None:
+        """(sequence seed, first index, per pixel) of a uniform pass's film
+        points (wavefront.native_samples); None: the sampler's."""
+        if self.settings.film_strata == "off":
+            return None
+        per_pixel = self.settings.film_strata == "per-pixel"
+        return self.film_sequence(pass_index), self.film_sequence_start(film, halves), per_pixel
+
+    def map_strata(self, pass_index: int, first: np.ndarray, counts: np.ndarray):
+        """Adaptive passes: each pixel's film points go on from ``first`` (its
+        next index in its half's sequence); None with ``film_strata`` off."""
+        if self.settings.film_strata == "off":
+            return None
+        per_pixel = self.settings.film_strata != "shared"
+        # A copy: mi.UInt32 of a NumPy array shares its memory on the LLVM
+        # backend, and the caller's counters are updated in place.
+        first = first.copy()
+        bits = (int((first + counts).max()) - 1).bit_length()
+        observers = mi.UInt32(np.arange(len(self.observers), dtype=np.uint32))
+        seed = self.film_sequence(pass_index)
+        return FilmStrata(seed, observers, mi.UInt32(first), True, per_pixel, bits)
+
+    # -- motion ------------------------------------------------------------------
+    def samples_per_step(self, spp: int) -> int:
+        return samples_per_step(self.traced_pixels, spp)
+
+    def time_steps_in(self, spp: int) -> int:
+        """Time steps of a motion pass of ``spp`` samples per pixel."""
+        return -(-steps_per_pass(self.observers, 1) * spp // self.samples_per_step(spp))
+
+    def time_steps(self, pass_index: int, spp: int) -> list[TimeStep]:
+        """The time steps of a motion pass, stratified within the pass and
+        across the passes of its half film (golden-ratio offsets); the two
+        halves draw their own shifts, so that they stay independent (the
+        control variate needs that)."""
+        seed = self.settings.seed
+        rng = np.random.default_rng([seed, pass_index])
+        n_steps = self.time_steps_in(spp)
+        shifts = np.random.default_rng([seed, 7, pass_index % 2]).random(n_steps)
+        unit_times = pass_times(pass_index // 2, shifts)
+        return time_steps(
+            self.observers, n_steps, rng, self.broken_time, spp, self.groups,
+            self.samples_per_step(spp), unit_times,
+        )  # fmt: skip
+
+    def step_strata(
+        self, sequence_seed: int, streams: np.ndarray, counters: np.ndarray, step: TimeStep
+    ) -> FilmStrata:
+        """A time step's film points, stratified over the pass's steps: each
+        stream (observer, or group of coincident ones) counts up from
+        ``counters``, which this advances by the step's samples."""
+        first = counters[streams]
+        stream_ids = mi.UInt32(streams.astype(np.uint32))
+        bits = (int(first.max()) + int(step.spp) - 1).bit_length()
+        strata = FilmStrata(sequence_seed, stream_ids, mi.UInt32(first), False, True, bits)
+        counters[streams[step.traced_host]] += np.uint32(step.spp)
+        return strata

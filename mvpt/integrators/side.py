@@ -1,0 +1,35 @@
+"""Side estimators: parts of the image estimated on their own, beside the main paths.
+
+Each one renders its share of every static, uniform pass into a film of its
+own and, when the render finishes, folds its estimate into the images:
+
+- :class:`~mvpt.integrators.seen_emission.SeenEmission`: the emission seen
+  directly (the paths then estimate the light reflected);
+- :class:`~mvpt.integrators.unshared.UnsharedPaths`: multi-view, more
+  independent paths in the pixels it cannot share.
+
+(The emitter control variate has no pass share nor film: its fixed beta is
+an input of the half films' combination, mvpt.film.combine_halves.)
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+
+class SideEstimator(Protocol):
+    #: Its entry in the stats (stats.json).
+    key: str
+
+    def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
+        """Its share of a pass of ``spp`` samples per pixel whose paths took
+        ``path_seconds`` (time mode; None in spp mode: reproducible counts)."""
+
+    def add_to(self, images: dict[str, np.ndarray], n: float) -> dict[str, np.ndarray]:
+        """The finished images (``n`` samples per pixel) with its estimate folded in."""
+
+    def summary(self) -> dict: ...
+
+    def nonfinite_count(self) -> int: ...
