@@ -27,6 +27,8 @@ Unbiasedness
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .camera import CameraArray
@@ -101,3 +103,52 @@ def relative_error(half_a: dict, half_b: dict, cameras: CameraArray) -> np.ndarr
         err = 0.5 * np.abs(a - b) / (np.abs(mean) + RELATIVE_EPS)
         parts.append(_box3(err).ravel())
     return np.concatenate(parts)
+
+
+class AdaptiveSampler:
+    """The adaptive sampler of one render: the sample map of each pass after
+    the pilots, each pixel's next film-sequence index per half film, the
+    error estimates; ``seconds``: its own wall time (estimates, maps)."""
+
+    def __init__(self, sample_map: SampleMap):
+        self.map = sample_map
+        self.cameras = sample_map.cameras
+        pixels = self.cameras.pixel_total
+        #: The next film-sequence index of each pixel, per half film.
+        self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
+        self.errors: list[float] = []
+        self.seconds = 0.0
+
+    def relative_error(self, halves) -> np.ndarray:
+        a, b = halves
+        return relative_error(a.images(), b.images(), self.cameras)
+
+    def measure(self, halves) -> float:
+        """The mean relative error estimate of the two half films (kept per pass)."""
+        t0 = time.perf_counter()
+        error = float(np.mean(self.relative_error(halves)))
+        self.errors.append(error)
+        self.seconds += time.perf_counter() - t0
+        return error
+
+    def set_map(self, halves, mean_spp: int) -> None:
+        """The sample map of the next pass, from the halves' error estimate."""
+        t0 = time.perf_counter()
+        self.map.set_from_error(self.relative_error(halves), mean_spp)
+        self.seconds += time.perf_counter() - t0
+
+    def advance(self, half: int) -> None:
+        """After a pass into half film ``half``: its pixels' sequences go on."""
+        self.pixel_counters[half] += self.map.counts.astype(np.uint32)
+
+    def stats(self) -> dict:
+        return {
+            "errors_per_pass": self.errors,
+            "pilot_passes": PILOT_PASSES,
+            "sampler_seconds": self.seconds,
+        }
+
+    def maps(self, halves, per_view_spp: dict) -> dict:
+        """The per-observer maps written next to the images (samples, error)."""
+        error = self.relative_error(halves).astype(np.float32)
+        return {"samples": per_view_spp, "error": self.map.per_observer(error)}

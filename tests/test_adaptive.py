@@ -151,7 +151,7 @@ def test_adaptive_film_sequences_count_each_pixels_samples():
     settings = RenderSettings(spp=16, adaptive=True, sampler="independent").validate()
     renderer = Renderer(_scene("cornell-box"), list(observers), settings, None, False, False)
     renderer.run(False)
-    a, b = renderer.pixel_counters
+    a, b = renderer.adaptive_sampler.pixel_counters
     assert a.min() >= 4 and b.min() >= 4  # the two uniform pilot passes of 4 spp
     assert np.array_equal(a.astype(np.int64) + b, renderer.sample_map.total.astype(np.int64))
     assert a.max() > 2 * a.min(), "the map did not adapt"

@@ -17,7 +17,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..adaptive import PILOT_PASSES, SampleMap, relative_error
+from ..adaptive import PILOT_PASSES, AdaptiveSampler, SampleMap
 from ..camera import CameraArray
 from ..errors import MvptError
 from ..film import Film, combine_halves
@@ -103,17 +103,13 @@ class Renderer:
         )
         #: Motion passes: each observer's film-point stream (timing.film_streams).
         self.film_streams = film_streams(observers, self.method.groups)
+        #: Native samples per pixel: this pass's and the totals.
         self.sample_map = SampleMap(self.cameras)
-        self.errors: list[float] = []
-        #: Wall time of the adaptive sampler itself (error estimates, maps).
-        self.sampler_seconds = 0.0
+        self.adaptive_sampler = AdaptiveSampler(self.sample_map) if self.adaptive else None
         self.pixels_per_view = np.array([o.pixel_count for o in observers])
         # Adaptive and motion passes have varying counts per pixel: the
         # independent sampler fits them (Mitsuba's stratified samplers do not).
         self.map_sampler = make_sampler("independent", 1)
-        #: Adaptive passes: the next film-sequence index of each pixel, per half.
-        pixels = self.cameras.pixel_total
-        self.pixel_counters = [np.zeros(pixels, dtype=np.uint32) for _ in range(2)]
         self.seen: SeenEmission | None = None
         self.set_motion(None)
 
@@ -224,7 +220,9 @@ class Renderer:
                 self.stats["passes"] = pass_index
                 speed = seconds_per_spp(pass_spps, pass_seconds)
                 self.schedule.grow(pass_index, speed)
-                error = self.measure_error(pass_index)
+                error = None
+                if self.adaptive and pass_index >= PILOT_PASSES:
+                    error = self.adaptive_sampler.measure(self.halves)
                 if bar is not None:
                     spp_now = self.sample_map.total.sum() / self.cameras.pixel_total
                     text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
@@ -236,20 +234,6 @@ class Renderer:
                 left = budget - elapsed()
                 spp = self.schedule.next_spp(pass_index, left, pass_seconds[-1], speed, error)
         self.seconds += time.perf_counter() - resumed
-
-    def measure_error(self, passes_done: int) -> float | None:
-        """Adaptive passes after the pilots: the mean relative error estimate."""
-        if not self.adaptive or passes_done < PILOT_PASSES:
-            return None
-        t_err = time.perf_counter()
-        error = float(np.mean(self.relative_error()))
-        self.errors.append(error)
-        self.sampler_seconds += time.perf_counter() - t_err
-        return error
-
-    def relative_error(self) -> np.ndarray:
-        a, b = self.halves
-        return relative_error(a.images(), b.images(), self.cameras)
 
     # -- one pass -----------------------------------------------------------------
     def render_pass(self, pass_index: int, spp: int) -> None:
@@ -267,8 +251,8 @@ class Renderer:
             path_seconds = time.perf_counter() - t_paths if self.timed else None
             for side in self.sides:
                 side.render_pass(spp, path_seconds)
-            if self.adaptive:  # the pilots: each pixel's next film-sequence index
-                self.pixel_counters[pass_index % 2] += self.sample_map.counts.astype(np.uint32)
+            if self.adaptive:  # the pilots: each pixel's sequences go on
+                self.adaptive_sampler.advance(pass_index % 2)
         film.add_samples(spp)
 
     def render_uniform(self, film: Film, pass_index: int, spp: int) -> None:
@@ -289,14 +273,13 @@ class Renderer:
     def render_adaptive(self, film: Film, pass_index: int) -> None:
         """An adaptive pass: the sample map from the halves' error estimate,
         each pixel's film points going on along its half's sequence."""
-        t_map = time.perf_counter()
-        self.sample_map.set_from_error(self.relative_error(), self.schedule.spp_pass)
-        self.sampler_seconds += time.perf_counter() - t_map
+        sampler, half = self.adaptive_sampler, pass_index % 2
+        sampler.set_map(self.halves, self.schedule.spp_pass)
         self.sample_map.record()
-        counters = self.pixel_counters[pass_index % 2]
-        strata = self.schedule.map_strata(pass_index, counters, self.sample_map.counts)
+        first = sampler.pixel_counters[half]
+        strata = self.schedule.map_strata(pass_index, first, self.sample_map.counts)
         self.render_mapped(film, pass_index, 0, self.schedule.spp_pass, None, strata)
-        counters += self.sample_map.counts.astype(np.uint32)
+        sampler.advance(half)
 
     def render_time_steps(self, film: Film, pass_index: int, spp: int) -> None:
         """A motion pass: its time steps in turn, the geometry posed at each
@@ -365,24 +348,12 @@ class Renderer:
             stats["nonfinite_samples"] += side.nonfinite_count()
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
-        schedule = self.schedule
-        if self.timed and not self.adaptive:
-            stats["time_pass_spp"] = schedule.time_pass_spp
-        if self.motion:
-            stats["time_steps_per_pass"] = schedule.time_steps_in(schedule.pass_spp(0))
-            stats["samples_per_time_step"] = schedule.samples_per_step(schedule.pass_spp(0))
+        stats.update(self.schedule.stats())
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
         per_view_spp = self.sample_map.per_observer(self.sample_map.total)
         stats["spp"] = {o.name: float(per_view_spp[o.name].mean()) for o in self.observers}
         if self.adaptive:
-            stats["adaptive_sampling"] = {
-                "errors_per_pass": self.errors,
-                "pilot_passes": PILOT_PASSES,
-                "sampler_seconds": self.sampler_seconds,
-            }
-            stats["_maps"] = {
-                "samples": per_view_spp,
-                "error": self.sample_map.per_observer(self.relative_error().astype(np.float32)),
-            }
+            stats["adaptive_sampling"] = self.adaptive_sampler.stats()
+            stats["_maps"] = self.adaptive_sampler.maps(self.halves, per_view_spp)
         return images, stats

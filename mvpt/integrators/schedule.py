@@ -229,6 +229,16 @@ class Schedule:
         seed = self.film_sequence(pass_index)
         return FilmStrata(seed, observers, mi.UInt32(first), True, per_pixel, bits)
 
+    def stats(self) -> dict:
+        """Its entries in the stats: time mode's last pass size, motion's steps."""
+        out = {}
+        if self.timed and not self.adaptive:
+            out["time_pass_spp"] = self.time_pass_spp
+        if self.motion:
+            out["time_steps_per_pass"] = self.time_steps_in(self.pass_spp(0))
+            out["samples_per_time_step"] = self.samples_per_step(self.pass_spp(0))
+        return out
+
     # -- motion ------------------------------------------------------------------
     def samples_per_step(self, spp: int) -> int:
         return samples_per_step(self.traced_pixels, spp)
