@@ -124,24 +124,8 @@ class Renderer:
                 "adaptive sampling of animations or of differing shutters is not available yet",
                 key="adaptive",
             )
+        self.set_side_estimators()
         s = self.settings
-        static_uniform = not self.motion and not self.adaptive
-        #: The emission seen directly, estimated on its own (static, uniform
-        #: passes only: mvpt.integrators.seen_emission); None: by the paths.
-        #: Built once (its edge pixels trace rays), whatever the calls here.
-        if not (s.seen_emission > 0 and static_uniform):
-            self.seen = None
-        elif self.seen is None:
-            self.seen = SeenEmission(
-                self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
-            )
-        self.path = replace(self.path_given, emission_seen_directly=self.seen is None)
-        #: The side estimators (mvpt.integrators.side), in the order they are folded in.
-        self.sides = []
-        if static_uniform:
-            self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
-        if self.seen is not None:
-            self.sides.append(self.seen)
         #: The control variate: as asked, or by default where the two half
         #: films are independent anyway (adaptive: its error estimate; motion:
         #: a film sequence per pass).  See :data:`mvpt.job.RenderSettings`.
@@ -160,6 +144,26 @@ class Renderer:
         independent_halves = self.adaptive or (self.control_variate and self.weights_vary)
         self.schedule.configure(self.motion, independent_halves, self.method.groups, traced)
         self.ctx = self.method.context(self.scene, self.cameras, self.path, self.stats)
+
+    def set_side_estimators(self) -> None:
+        """The side estimators (mvpt.integrators.side) of static, uniform
+        passes, in the order they are folded in: the method's own, then the
+        emission seen directly (``self.seen``; None: the paths estimate it).
+        Each is built once (they trace rays to find their pixels)."""
+        s = self.settings
+        static_uniform = not self.motion and not self.adaptive
+        if not (s.seen_emission > 0 and static_uniform):
+            self.seen = None
+        elif self.seen is None:
+            self.seen = SeenEmission(
+                self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
+            )
+        self.path = replace(self.path_given, emission_seen_directly=self.seen is None)
+        self.sides = []
+        if static_uniform:
+            self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
+        if self.seen is not None:
+            self.sides.append(self.seen)
 
     def make_films(self) -> None:
         """Even and odd passes go to two half films: their difference is the
