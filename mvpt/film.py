@@ -39,16 +39,14 @@ import numpy as np
 from .camera import CameraArray
 
 #: Largest film copy set (bytes, all threads together) for expanded splats
-#: (64 views at 512x512 on 2 threads would take 400 MB more: atomics there).
+#: (beyond it, atomics: very large films would take hundreds of MB more).
 EXPAND_BUDGET_BYTES = 256 << 20
 #: Sub-pixel bins per pixel (2 x 2) of the box-filter accumulators, for the
 #: control variate (combine_halves); one bin where the two half films would
 #: take more than SUB_BIN_BUDGET_BYTES.  The bins make splats dearer (each
 #: expanded splat kernel zeroes and adds up per-thread film copies 4x larger):
-#: on grid:3x3:0.05 at 256x256 (75 MB of bins) the splat stage went from 17 %
-#: to 25 % of the time for 25 % less MSE (the light's border); on grid:5x5:0.05
-#: at 256x256 (210 MB) a sample cost about 35 % more, so that one keeps 1 bin
-#: (equal time, MSE ratio x time ratio: 2.45 with 1 bin, 2.54 with 4: a wash).
+#: worth it for moderate films (less error at lights' borders), a wash at
+#: equal time for large ones.
 SUB_SIDE = 2
 SUB_BINS = SUB_SIDE * SUB_SIDE
 SUB_BIN_BUDGET_BYTES = 128 << 20
@@ -56,18 +54,12 @@ SUB_BIN_BUDGET_BYTES = 128 << 20
 
 #: Expanded splats pay for zeroing and adding up whole film copies in every
 #: kernel; atomics pay per splat.  Expand only where a scatter has at least
-#: slots / EXPAND_MIN_SLOTS_PER_LANE lanes (measured on 2 cores: 32K splats into
-#: 2M slots 3.1 ms expanded vs 0.9 ms atomic; 128K even; 512K 10 vs 15 ms).
-#: Motion steps of small films are the case: 16K lanes a scatter.
+#: slots / EXPAND_MIN_SLOTS_PER_LANE lanes (small scatters, such as the motion
+#: steps of small films, are cheaper with atomics).
 EXPAND_MIN_SLOTS_PER_LANE = 16
-#: Nor where one film copy is larger than EXPAND_MAX_COPY_BYTES (the largest
-#: measured).  In the multi-view splat kernels (2-4M pair lanes each) atomics
-#: cost about 18 ns per splat on 2 cores and the copies win wherever they
-#: fit: grid:5x5:0.05 at 256x256, one bin (20 MB), 4 spp: splat kernels 9.0 s
-#: atomic, 5.4 s expanded (1.0 s of it the copies' sums), the render 16.0 ->
-#: 13.2 s; grid:3x3 with 2 x 2 bins (38 MB), 8 spp: 2.7 -> 1.9 s.  (An earlier
-#: 16 MB limit came from the same 38 MB case measured two days before, 2.1 s
-#: expanded against 1.6 s atomic, with other splat kernels; it no longer holds.)
+#: Nor where one film copy is larger than EXPAND_MAX_COPY_BYTES (larger ones
+#: untried).  In the multi-view splat kernels (millions of pair lanes each)
+#: the copies win over atomics wherever they fit.
 EXPAND_MAX_COPY_BYTES = 64 << 20
 
 
@@ -75,10 +67,9 @@ def _sum_bins(x: np.ndarray) -> np.ndarray:
     """Sum over axis 1 (the bins) of a (pixels, bins[, 3]) array.
 
     ``np.einsum``, not ``x.sum(axis=1)``: in a process that has converted a
-    Dr.Jit array to NumPy, NumPy's reductions over a middle axis became about
-    8x slower (25 ms instead of 3 ms for 37K pixels x 4 bins x 3; einsum
-    0.7 ms), which made the adaptive sampler's error estimate 0.9 s per pass
-    on 9 views at 256x256.  The cause is not understood; the sum is the same.
+    Dr.Jit array to NumPy, NumPy's reductions over a middle axis become several
+    times slower (the adaptive sampler's error estimate runs them every pass).
+    The cause is not understood; the sum is the same.
     """
     return np.einsum("pb...->p...", x)
 
@@ -86,10 +77,9 @@ def _sum_bins(x: np.ndarray) -> np.ndarray:
 def _reduce_mode(slots: int, floats: int, lanes: int) -> dr.ReduceMode:
     """How splats of ``lanes`` lanes add into a film of ``slots`` slots and
     ``floats`` floats (3 or 4 per slot).  On the LLVM backend, atomic
-    additions are about 3x slower than ``Expand`` (one private film copy per
-    thread, added up once per kernel; measured on 4M splats into a 25-view
-    128x128 film) as long as the copies are small enough to keep and the
-    scatter is large enough to pay for them."""
+    additions are slower than ``Expand`` (one private film copy per thread,
+    added up once per kernel) as long as the copies are small enough to keep
+    and the scatter is large enough to pay for them."""
     if dr.backend_v(mi.Float) == dr.JitBackend.LLVM:
         threads = max(1, dr.thread_count())
         large = lanes * EXPAND_MIN_SLOTS_PER_LANE >= slots

@@ -15,10 +15,8 @@ is unbiased, so their sum is.
 
 Why: on a light's border the first term is a discontinuous function of the
 film point.  Its multi-view estimate is made of samples shifted in from other
-views, whose number and place in a pixel are random: on cornell-box
-grid:5x5:0.05 at 256x256 (30 s) the 0.16 % of the pixels that the lights'
-borders cross held 52-60 % of the multi-view method's variance and 37-41 %
-of the independent method's.
+views, whose number and place in a pixel are random: the few pixels that
+the lights' borders cross can hold about half of either method's variance.
 
 Where the film points go: the map is fixed by the scene, the cameras, the
 pass sizes and the paths' time, never by this estimator's own random
@@ -134,9 +132,7 @@ class SeenEmission:
             self.film.splat(s.observer, s.film, Le, weight)
             dr.eval(self.film.data, self.film.weight_sum, self.film.nonfinite)
             # Wait for the kernel (it runs asynchronously): the time budget
-            # must see it.  (Before ``first`` was a copy, the += below raced
-            # with it: film points skipped or repeated along the sequences,
-            # 14x the variance at lights' edges.)
+            # must see it, and the += of the totals below must not race with it.
             dr.sync_thread()
         self.film.add_samples(1)  # (not the divisor: see images())
         self.total += counts
@@ -154,7 +150,7 @@ class SeenEmission:
         shift of its sequence) and N(q) is fixed by the map, never by the
         points, so the mean is unbiased whatever the passes' sizes.  (Dividing
         each pass by its own count and averaging the passes is unbiased too,
-        but weights a small first pass like a large one: 10x the variance.)"""
+        but weights a small first pass like a large one: far more variance.)"""
         total = np.maximum(self.total, 1).astype(np.float32)
         if BROKEN_DENSITY:
             total = np.full_like(total, max(self.passes, 1))

@@ -19,11 +19,8 @@ view j shifts into pixel q of view k are the parts of two to four pixels of
 j that the shift cuts out by film position.  With a sampler that pairs
 dimensions at random (multijitter: an independent permutation per
 dimension) each part is a random subset of its pixel's strata, and half of
-q's estimate is nearly plain Monte Carlo.  cornell-box stereo:0.065,
-256x256, 20 s per render, 3 seeds, rendered in turn: the per-pixel variance
-ratio independent / multi-view went from 1.19 to 1.46 with dimensions
-(2, 3) and (4, 5) shifted per pixel, 1.50 Owen-scrambled; the independent
-method itself gained 1.04-1.08 from the same samples, and uses them too.
+q's estimate is nearly plain Monte Carlo.  The independent method gains
+from the same samples, and uses them too.
 
 Unbiased: each scrambled coordinate is finally XORed with a uniform random
 32-bit value of its own (per pixel, per dimension), so every single sample's

@@ -15,10 +15,9 @@ the golden-ratio sequence, which leaves at most three gap lengths between any
 number of its points: the times are stratified within and across passes.
 The two halves (even and odd passes) draw their own r_i: they must stay
 independent for the weight-sum control variate (mvpt.film.combine_halves).
-(One common offset per pass, a regular grid, was worse: its times and the
-film points of :func:`~mvpt.integrators.wavefront.stratified_offsets` then
-both follow the sample index, and in one run of the motion benchmark the MSE
-rose by 13-60 %.)  Each step gives every pixel of every
+(Not one common offset per pass, a regular grid: its times and the film
+points of :func:`~mvpt.integrators.wavefront.stratified_offsets` would then
+both follow the sample index.)  Each step gives every pixel of every
 traced observer ``spp_step`` native samples, so the pass estimate of
 observer k's pixel is
 
@@ -104,10 +103,7 @@ def film_streams(observers: list[Observer], groups: np.ndarray | None) -> np.nda
     open at once (a path then reaches all the open members with one film
     point), else its own.  Where no shutters of a group overlap, every time
     has one open member, and a stream per group would hand each member pieces
-    of one sequence scattered over the others' samples (cornell-moving-cubes
-    frames:8:24:0.5, 128x128, 12 s, 2 renders: multi-view MSE 9.4e-5 with the
-    group's stream, 7.6e-5 with its own, independent 8.0e-5; at shutter 2 the
-    group's was better, 5.8e-5 against 7.0e-5)."""
+    of one sequence scattered over the others' samples."""
     own = np.arange(len(observers))
     if groups is None:
         return own

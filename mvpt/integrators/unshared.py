@@ -5,10 +5,8 @@ know) or whose glossy lobe is so sharp that no other observer's view falls
 in it gets, per native sample, one contribution: its own path.  At equal
 time the multi-view method traces fewer paths per pixel than the independent
 method, so there it is worse than the independent method by the ratio of
-their costs per path (cornell-glossy grid:3x3:0.05, 256x256, 20 s: the 3 %
-of the pixels on the copper sphere, alpha 0.01, held 69 % of the multi-view
-method's variance, at 2.4x the independent method's there; the rest of the
-image had a quarter of the independent method's variance).
+their costs per path (on a sharp glossy sphere, a few per cent of the
+pixels can hold most of the multi-view method's variance).
 
 So the *unshared pixels* U, those with a corner whose ray (lens centre, time
 0; :func:`~mvpt.integrators.emitter_cv.corner_values`) meets such a surface,
@@ -59,8 +57,8 @@ from .wavefront import chunk_seed, counted_samples, make_sampler
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
 SEQUENCE_SEED = 0xE57A
-#: c_mv / c_ind before any pass is measured, and in spp mode (about what
-#: cornell-glossy grid:3x3:0.05 measures: 19 against 38 spp in equal time).
+#: c_mv / c_ind before any pass is measured, and in spp mode (about what a
+#: glossy grid rig measures).
 DEFAULT_COST_RATIO = 2.0
 #: Fewest extra paths in a pass whose time measures c_ind.
 MIN_TIMED_LANES = 1 << 16
@@ -155,8 +153,8 @@ class UnsharedPaths:
         seconds = time.perf_counter() - t0
         # The cost per path: the fastest pass but the first (it compiles the
         # kernels), of passes large enough that their fixed cost does not count
-        # (else c_mv / c_ind stays DEFAULT_COST_RATIO: at 64x64 on 2x2 views a
-        # first pass's 4,400 paths took 113 us each, which made u = 1).
+        # (else c_mv / c_ind stays DEFAULT_COST_RATIO: a small pass's cost per
+        # path is mostly its fixed cost, which would make u = 1).
         if self.passes > 0 and lanes >= MIN_TIMED_LANES:
             per_path = seconds / lanes
             self.path_seconds = min(per_path, self.path_seconds or per_path)
