@@ -205,3 +205,19 @@ def _one_per_cell(u: np.ndarray) -> bool:
     """Whether each pixel's 16 points lie one in each cell of the 4 x 4 grid."""
     cells = (u[..., 0] * 4).astype(int) * 4 + (u[..., 1] * 4).astype(int)
     return bool((np.sort(cells, axis=1) == np.arange(16)).all())
+
+
+def test_every_method_of_a_job_has_its_renderer():
+    """The job files' method names and the renderer's registry agree, and the
+    side estimators implement their protocol (mvpt.integrators.side)."""
+    from mvpt.integrators.methods import METHODS as REGISTRY
+    from mvpt.integrators.seen_emission import SeenEmission
+    from mvpt.integrators.side import SideEstimator
+    from mvpt.integrators.unshared import UnsharedPaths
+    from mvpt.job import METHODS
+
+    assert set(REGISTRY) == set(METHODS)
+    for side in (SeenEmission, UnsharedPaths):
+        for name in ("key", "render_pass", "add_to", "summary", "nonfinite_count"):
+            assert hasattr(side, name), (side.__name__, name)
+            assert hasattr(SideEstimator, name) or name in SideEstimator.__annotations__

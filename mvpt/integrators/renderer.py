@@ -228,16 +228,18 @@ class Renderer:
                 if self.adaptive and pass_index >= PILOT_PASSES:
                     error = self.adaptive_sampler.measure(self.halves)
                 if bar is not None:
-                    spp_now = self.sample_map.total.sum() / self.cameras.pixel_total
-                    text = f"{spp_now:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
                     done = min(elapsed(), budget) if self.timed else pass_index
-                    bar.update(task, completed=done, description=text)
+                    bar.update(task, completed=done, description=self.progress_text(error))
                 self.seconds += time.perf_counter() - resumed
                 yield pass_index
                 resumed = time.perf_counter()
                 left = budget - elapsed()
                 spp = self.schedule.next_spp(pass_index, left, pass_seconds[-1], speed, error)
         self.seconds += time.perf_counter() - resumed
+
+    def progress_text(self, error: float | None) -> str:
+        spp = self.sample_map.total.sum() / self.cameras.pixel_total
+        return f"{spp:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
 
     # -- one pass -----------------------------------------------------------------
     def render_pass(self, pass_index: int, spp: int) -> None:
