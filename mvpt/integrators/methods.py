@@ -38,6 +38,9 @@ MULTIVIEW_SEED = 0x5BD1E995
 
 
 class Method(Protocol):
+    """Built once per render, its prepare step:
+    ``(scene, observers, settings, spp_pass, broken_time)``."""
+
     #: Its samples land in other views' pixels: the pixels' weight sums vary.
     shifts_samples: bool
     #: Motion: coincident observers traced as one (None: each on its own).
