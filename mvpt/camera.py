@@ -1,35 +1,19 @@
 """Observers packed into Dr.Jit arrays: primary rays, projection, film Jacobians.
 
-The camera model is Mitsuba's ``perspective`` / ``thinlens`` sensor, written
-out so that every observer of a job can be evaluated in one kernel (the
-observer index is a per-lane value, parameters are gathered from arrays).
+Mitsuba's ``perspective`` / ``thinlens`` sensors written out, so that every
+observer of a job is evaluated in one kernel (the observer index is a per-lane
+value; its parameters are gathered from arrays).  Camera frame as Mitsuba's
+``look_at``: x = left, y = up, z = forward.  Film point ``(fx, fy)`` in pixels
+maps to ``(a, b, 1)`` on the plane z = 1, with ``a = (1 - 2 fx / W) tan(fov_x / 2)``
+and ``b = (1 - 2 fy / H) tan(fov_x / 2) / aspect``; a thin lens of radius R and
+focus distance F starts the ray at ``L = R * disk(u)`` (Shirley's concentric
+map of the canonical aperture sample u) through ``F * (a, b, 1)``.  Rays weigh
+1, so a pixel is the plain average of its samples.
 
-Camera frame (Mitsuba's ``look_at``): x = left, y = up, z = forward.  A film
-position ``(fx, fy)`` in pixels (``0 <= fx < W``) maps to the point
-
-    a = (1 - 2 fx / W) tan(fov_x / 2),   b = (1 - 2 fy / H) tan(fov_x / 2) / aspect
-
-on the plane z = 1 (aspect = W / H).  A pinhole ray goes from the camera
-origin through ``(a, b, 1)``.  A thin lens of radius R and focus distance F
-starts at the lens point ``L = R * disk(u)`` (u the canonical 2D aperture
-sample, disk = Shirley's concentric map) and passes through the focus point
-``F * (a, b, 1)``.  Both sensors weight the ray by 1: with film points drawn
-uniformly per pixel and u uniformly, the pixel value is the plain average.
-
-Projection (the shift of the multi-view method): given a world point y and
-the canonical lens sample u, observer k's lens point is ``L_k = R_k disk(u)``
-(so lens offsets scale by R_k / R_l, paper eq. 3) and its film point is where
-the ray from L_k through y crosses k's focus plane, seen from the centre:
-``(a, b) = (L + q F / q_z).xy / F`` with ``q = y_local - L``.
-
-Film Jacobian (derived in docs/derivations.md, checked by finite differences
-in tests/test_camera.py): at fixed u, the film-area density per unit surface
-area at y is
-
-    g = |d film / d A_y| = s^2 |q| |cos_y| / q_z^3,   s = W / (2 tan(fov_x / 2))
-
-in pixels^2 per unit area; cos_y is the cosine between the surface normal at
-y and q.  It does not depend on F.
+The projection (:meth:`CameraArray.project`, the multi-view shift) and the film
+Jacobian ``g = s^2 |q| |cos_y| / q_z^3`` (:meth:`CameraArray.film_density`) are
+derived in docs/derivations.md and checked by finite differences in
+tests/test_camera.py.
 """
 
 from __future__ import annotations
@@ -82,10 +66,9 @@ class CameraArray:
     """All observers of a job as Dr.Jit arrays of length K (one entry each).
 
     The parameters a kernel needs per lane are also packed into one record
-    per observer, read with 4-float packet gathers (:meth:`params`): on the
-    LLVM backend a packet gather of 4 floats costs about as much as 1.4
-    gathers of one (measured: 16 floats per lane, 5.6 ns as 16 gathers, 1.9 ns
-    as 4 packets, 2 cores), and the shift gathers them for every pair lane.
+    per observer, read with 4-float packet gathers (:meth:`params`): the shift
+    reads them for every pair lane, and a packet gather costs far less than
+    four one-float gathers (timings in docs/tuning.md).
     """
 
     def __init__(self, observers: list[Observer]):
@@ -180,9 +163,8 @@ class CameraArray:
         )
         k = mi.UInt32(dr.maximum(k, 1) - 1)
         local = global_pixel - dr.gather(mi.UInt32, offsets, k)
-        # max(w, 1): Dr.Jit's LLVM backend computes integer division on the
-        # padding lanes of a partial SIMD packet too, where a gathered w is 0
-        # (SIGFPE for wavefront sizes that are not a multiple of the width).
+        # max(w, 1): the LLVM backend also divides on the padding lanes of a partial
+        # SIMD packet, where the gathered w is 0 (SIGFPE otherwise).
         w = dr.maximum(dr.gather(mi.UInt32, self.width, k), 1)
         y = local // w
         x = local - y * w
