@@ -23,8 +23,8 @@ import numpy as np
 
 from . import backend
 from .errors import MvptError
-from .job import Job, MultiviewSettings
-from .observers import Observer, parse_rig, validate_observers
+from .job import Job
+from .observers import Observer, open_together, validate_observers
 
 
 @dataclass
@@ -123,7 +123,8 @@ def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list
             def path(t):
                 return animation.camera.at(base, t)
 
-        observers = parse_rig(job.rig, cameras[0], path) if job.rig else list(cameras)
+        rig = job.parsed_rig()
+        observers = rig.build(cameras[0], path) if rig else list(cameras)
     if job.resolution is not None:
         w, h = job.resolution
         observers = [replace(o, width=w, height=h) for o in observers]
@@ -133,8 +134,9 @@ def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list
 
 
 def _load(job: Job):
-    """(settings, Mitsuba variant, loaded scene, animation, observers) of a job."""
-    settings = job.settings.validate()
+    """(settings, Mitsuba variant, loaded scene, animation, observers) of a job;
+    the settings' method is "independent" or "multiview" ("auto" resolved)."""
+    settings = job.validate().settings
     variant = backend.set_backend(settings.backend)
     from .scene.loader import load_scene
 
@@ -142,6 +144,9 @@ def _load(job: Job):
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
     observers = resolve_observers(job, loaded.cameras, animation)
+    if settings.method == "auto":
+        method = "multiview" if open_together(observers) else "independent"
+        settings = replace(settings, method=method, method_asked="auto")
     return settings, variant, loaded, animation, observers
 
 
@@ -152,6 +157,7 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     stats = {
         "method": settings.method,
+        "method_asked": settings.method_asked or settings.method,
         "scene": loaded.source,
         "variant": variant,
         "sampler": settings.sampler,
@@ -170,8 +176,8 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
 
 
 def _multiview_options(settings) -> dict:
-    """The multi-view method's study switches, defaults filled in (stats.json)."""
-    return {"multiview": asdict(MultiviewSettings.from_dict(settings.multiview))}
+    """The multi-view method's switches, defaults filled in (stats.json)."""
+    return {"multiview": asdict(settings.multiview)}
 
 
 def render(job: Job, progress: bool | None = None) -> RenderResult:

@@ -8,18 +8,24 @@ Every :class:`~mvpt.errors.MvptError` is printed as ``mvpt: error: MESSAGE``
 on one line of stderr with exit status 2; Ctrl-C exits with status 130.
 """
 
+import dataclasses
+import inspect
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+import typer.core
 
 from . import __version__
+from .compare import CompareOptions
 from .errors import MvptError
+from .job import Job, load_job
 from .observers import RIG_SYNTAX
+from .settings import MultiviewSettings, RenderSettings, Spec, specs
 
 #: One line on what each rig does (the syntax itself comes from RIG_SYNTAX).
 RIG_DESCRIPTIONS = {
@@ -29,8 +35,6 @@ RIG_DESCRIPTIONS = {
     "orbit": "N cameras on an arc of DEGREES around the target",
     "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS]",
 }
-
-RIG_LIST = ", ".join(RIG_SYNTAX.values())
 
 
 def _rig_table() -> str:
@@ -54,6 +58,7 @@ Examples:
   mvpt render --scene cornell-box --rig grid:3x3:0.05 --spp 64
   mvpt render --scene room.xml -D spp=64 -D light=2.5 --rig stereo:0.065
   mvpt render jobs/grid.toml --method independent --out out/grid
+  mvpt compare jobs/grid.toml --time 10
 """
 
 APP_EPILOG = (
@@ -64,9 +69,16 @@ APP_EPILOG = (
 RENDER_HELP = """\
 Render a scene from every observer of a rig (or of a job file).
 
-Settings come from JOB.toml if given, then the flags override them.  Output:
+Settings come from JOB.toml if given, then the flags override them; every
+flag but -D is also a job-file key (docs/options.md).  Output:
 OUT/views/NAME.exr (linear RGB), OUT/views/NAME.png (sRGB preview),
 OUT/contact-sheet.png and OUT/stats.json.
+
+\b
+Examples:
+  mvpt render --scene cornell-box --rig stereo:0.065 --spp 64
+  mvpt render --scene cornell-moving-cubes --rig frames:24:24 --time 60
+  mvpt render job.toml --spp 256 --out out/final -q
 """
 
 app = typer.Typer(
@@ -149,6 +161,129 @@ def _version(value: bool) -> None:
 
 
 # ---------------------------------------------------------------------------
+# Options generated from the settings' declarations (mvpt.settings)
+# ---------------------------------------------------------------------------
+
+#: Every declared option by name: the Job's, the render settings', the multi-view switches'.
+OPTIONS: dict[str, Spec] = {
+    s.name: s for cls in (Job, RenderSettings, MultiviewSettings) for s in specs(cls)
+}
+
+
+def option_help(spec: Spec) -> str:
+    """A flag's help: the declaration's line, its choices where the metavar hides them,
+    and its default."""
+    o, text = spec.option, spec.option.help
+    if o.choices and o.metavar:
+        text += f" One of: {', '.join(o.choices)}."
+    if spec.default_text is None or (spec.kind is bool and not o.negatable):
+        return text
+    return f"{text} Default: {spec.default_text}."
+
+
+def _metavar(spec: Spec) -> str | None:
+    o = spec.option
+    if spec.kind is bool:
+        return None
+    return o.metavar or ("|".join(o.choices) if o.choices else None)
+
+
+def _parameter(spec: Spec) -> inspect.Parameter:
+    """The typer parameter of one declared option; None means "not given"."""
+    o = spec.option
+    decls = [spec.flag]
+    if spec.kind is bool and o.negatable:
+        decls = [f"{spec.flag}/--no-{spec.flag[2:]}"]
+    if o.short:
+        decls.insert(0, o.short)
+    kind = spec.kind if spec.kind in (bool, int, float) else str
+    info = typer.Option(
+        *decls,
+        metavar=_metavar(spec),
+        help=option_help(spec),
+        show_default=False,
+        rich_help_panel=o.panel,
+    )
+    return inspect.Parameter(
+        spec.name,
+        inspect.Parameter.KEYWORD_ONLY,
+        default=None,
+        annotation=Annotated[kind | None, info],
+    )
+
+
+def _with_options(*names: str) -> Callable:
+    """Give a command ``def f(..., **options)`` a flag for each named declared option
+    (all of them, in declaration order, if none are named)."""
+    chosen = [OPTIONS[n] for n in names] if names else [s for s in OPTIONS.values() if s.option.cli]
+
+    def decorate(command: Callable) -> Callable:
+        signature = inspect.signature(command)
+        own = [p for p in signature.parameters.values() if p.kind is not p.VAR_KEYWORD]
+        last = [p.replace(kind=p.KEYWORD_ONLY) for p in own if p.name == "define"]
+        first = [p for p in own if p.name != "define"]
+        params = first + [_parameter(s) for s in chosen] + last
+        command.__signature__ = signature.replace(parameters=params)
+        return command
+
+    return decorate
+
+
+class _PanelCommand(typer.core.TyperCommand):
+    """Plain help with the options grouped in their panels (``rich_help_panel``)."""
+
+    def format_options(self, ctx, formatter) -> None:
+        arguments, panels = [], {"Options": []}
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is None:
+                continue
+            if param.param_type_name == "argument":
+                arguments.append(record)
+            else:
+                panels.setdefault(getattr(param, "rich_help_panel", None) or "Options", []).append(
+                    record
+                )
+        if arguments:
+            with formatter.section("Arguments"):
+                formatter.write_dl(arguments)
+        for title, records in panels.items():
+            if records:
+                with formatter.section(title):
+                    formatter.write_dl(records)
+
+
+JobFile = Annotated[
+    Path | None,
+    typer.Argument(
+        metavar="JOB.toml",
+        help="TOML job file (scene, rig, [render], [[observers]], ...); its relative"
+        " paths are relative to its folder.",
+        show_default=False,
+    ),
+]
+Defines = Annotated[
+    list[str] | None,
+    typer.Option(
+        "-D",
+        "--define",
+        metavar="NAME=VALUE",
+        help="Set the XML scene parameter $NAME (repeatable), like 'mitsuba -D'.",
+    ),
+]
+
+
+def _job(ctx: typer.Context, job_file: Path | None, define: list[str] | None, options: dict) -> Job:
+    """The job file's job (or the defaults) with the flags on top, validated."""
+    if options.get("spp") is not None and options.get("time") is not None:
+        raise MvptError("give either --spp N or --time SECONDS, not both", key="--spp")
+    job = load_job(job_file) if job_file is not None else Job()
+    global_backend = (ctx.obj or {}).get("backend")
+    options = {**options, "backend": options.get("backend") or global_backend}
+    return job.with_overrides(params=_parse_defines(define) or None, **options).validate()
+
+
+# ---------------------------------------------------------------------------
 # Commands
 # ---------------------------------------------------------------------------
 
@@ -160,9 +295,8 @@ def _root(
         str | None,
         typer.Option(
             "--backend",
-            metavar="llvm|cuda",
-            help="Dr.Jit backend for every command: llvm (CPU, the default, or $MVPT_BACKEND)"
-            " or cuda (NVIDIA GPU).",
+            metavar=_metavar(OPTIONS["backend"]),
+            help=option_help(OPTIONS["backend"]) + "  For every command.",
         ),
     ] = None,
     version: Annotated[
@@ -175,328 +309,20 @@ def _root(
     ctx.obj = {"backend": backend}
 
 
-@app.command(help=RENDER_HELP, epilog=_rig_table(), no_args_is_help=False)
+@app.command(help=RENDER_HELP, epilog=_rig_table(), no_args_is_help=False, cls=_PanelCommand)
+@_with_options()
 def render(
-    ctx: typer.Context,
-    job_file: Annotated[
-        Path | None,
-        typer.Argument(
-            metavar="JOB.toml",
-            help="TOML job file (scene, rig, [render], [[observers]], ...); its relative"
-            " paths are relative to its folder.",
-            show_default=False,
-        ),
-    ] = None,
-    scene: Annotated[
-        str | None,
-        typer.Option(
-            "--scene",
-            metavar="NAME|FILE.xml",
-            help="Built-in scene name (see 'mvpt scenes'; default cornell-box) or a Mitsuba"
-            " XML file.",
-        ),
-    ] = None,
-    rig: Annotated[
-        str | None,
-        typer.Option(
-            "--rig",
-            metavar="SPEC",
-            help=f"Camera rig around the scene's camera, one of: {RIG_LIST}."
-            " Example: grid:3x3:0.05.  Default: the scene's own camera(s).",
-        ),
-    ] = None,
-    method: Annotated[
-        str | None,
-        typer.Option(
-            "--method",
-            metavar="independent|multiview",
-            help="independent: one path per sample per view (default); multiview: paths"
-            " shared between views.",
-        ),
-    ] = None,
-    spp: Annotated[
-        int | None,
-        typer.Option("--spp", metavar="N", help="Samples per pixel per view, N >= 1 (default 16)."),
-    ] = None,
-    time: Annotated[
-        float | None,
-        typer.Option(
-            "--time",
-            metavar="SECONDS",
-            help="Render for this many seconds instead of a fixed --spp.",
-        ),
-    ] = None,
-    resolution: Annotated[
-        str | None,
-        typer.Option(
-            "--resolution",
-            metavar="WxH",
-            help="Film size of every view in pixels, e.g. 256x256.",
-        ),
-    ] = None,
-    max_depth: Annotated[
-        int | None,
-        typer.Option(
-            "--max-depth", metavar="D", help="Longest path in bounces, D >= 1 (default 8)."
-        ),
-    ] = None,
-    pixel_filter: Annotated[
-        str | None,
-        typer.Option(
-            "--pixel-filter",
-            metavar="box|tent",
-            help="Pixel filter of every view: box (default) or tent (radius 1 pixel, as the"
-            " paper uses for motion blur).",
-        ),
-    ] = None,
-    seed: Annotated[
-        int | None,
-        typer.Option("--seed", metavar="S", help="Random seed, a whole number >= 0 (default 0)."),
-    ] = None,
-    sampler: Annotated[
-        str | None,
-        typer.Option(
-            "--sampler",
-            metavar="NAME",
-            help="Mitsuba sampler: independent, stratified, multijitter (default), orthogonal"
-            " or ldsampler.",
-        ),
-    ] = None,
-    backend: Annotated[
-        str | None,
-        typer.Option(
-            "--backend",
-            metavar="llvm|cuda",
-            help="Dr.Jit backend: llvm (CPU, default) or cuda (NVIDIA GPU).",
-        ),
-    ] = None,
-    out: Annotated[
-        str | None,
-        typer.Option(
-            "--out",
-            metavar="DIR",
-            help="Output folder (default: the job file's 'out', else out/SCENE).",
-        ),
-    ] = None,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress bar; only the summary line.")
-    ] = False,
-    adaptive: Annotated[
-        bool | None,
-        typer.Option(
-            "--adaptive/--no-adaptive",
-            help="Adaptive sampling: two uniform pilot passes, then native samples where the"
-            " estimated error is (all views' pixels at once).  Stops at --spp (on average),"
-            " --time or --target-error.",
-        ),
-    ] = None,
-    target_error: Annotated[
-        float | None,
-        typer.Option(
-            "--target-error",
-            metavar="E",
-            help="With --adaptive: stop once the mean relative error estimate is below E"
-            " (e.g. 0.02).",
-        ),
-    ] = None,
-    control_variate: Annotated[
-        bool | None,
-        typer.Option(
-            "--control-variate/--no-control-variate",
-            help="Correct each pixel by how far its sum of sample weights fell from its"
-            " expectation, with the other half-render's radiance (unbiased).  It removes"
-            " the noise in how many shared samples land in a pixel (multiview) and of the"
-            " tent filter's splats, but needs two independent half-renders: in --spp mode"
-            " such renders run in two large passes (and a small remainder).  Default: on"
-            " for --adaptive and for motion, off for static scenes, whose film points then"
-            " follow one sequence over the whole render (less noise at edges).",
-        ),
-    ] = None,
-    emitter_control_variate: Annotated[
-        bool | None,
-        typer.Option(
-            "--emitter-cv/--no-emitter-cv",
-            help="Where --control-variate is off and --seen-emission is 0: correct the"
-            " pixels inside a light seen"
-            " directly by how far their sample weights fell from their expectation, times"
-            " the light's radiance, found by one ray through each pixel corner (fixed by"
-            " the scene and the cameras, so unbiased; default on).  It removes the noise"
-            " in how many shared samples land inside a light (multiview).",
-        ),
-    ] = None,
-    film_strata: Annotated[
-        str | None,
-        typer.Option(
-            "--film-strata",
-            metavar="MODE",
-            help="How film points are stratified over all the passes of a render (the"
-            " --sampler stratifies within one pass; time-budget and multi-view renders run"
-            " many): 'shared' (default) gives all the pixels of a view one randomly shifted"
-            " Sobol pattern (one per half-render with --control-variate), so that the"
-            " samples another view shifts into a pixel are a whole, shifted copy of that"
-            " pattern; 'per-pixel' shifts it per pixel (errors uncorrelated between"
-            " pixels); 'off' leaves it to the sampler.",
-        ),
-    ] = None,
-    vertex_strata: Annotated[
-        bool | None,
-        typer.Option(
-            "--vertex-strata/--no-vertex-strata",
-            help="Take the light, bounce and lobe samples at each path's first vertex (the"
-            " camera ray's hit; multiview's shared vertex, with its choice of member) from"
-            " the same Sobol points as the film points, scrambled per pixel: stratified"
-            " over all the passes and"
-            " jointly with the film point, so that the part of a pixel that another view"
-            " receives is well spread too (unbiased; default on; needs --film-strata on)."
-            "  Off: the --sampler's, stratified within one pass.",
-        ),
-    ] = None,
-    seen_emission: Annotated[
-        float | None,
-        typer.Option(
-            "--seen-emission",
-            metavar="SHARE",
-            help="Estimate the emission seen directly (a camera ray's first hit) on its own,"
-            " with camera rays only, and the light reflected with the paths (unbiased):"
-            " SHARE of the render's time (with --time; with --spp, SHARE times the path"
-            " samples) goes to camera rays in the pixels that a light's edge may cross"
-            " (found by rays through the pixel corners), one per pass to the others."
-            "  Static scenes without --adaptive; 0 leaves it to the paths.  Default 0.03.",
-        ),
-    ] = None,
-    share: Annotated[
-        bool | None,
-        typer.Option(
-            "--share/--no-share",
-            help="multiview: share paths between views (default on; off = independent"
-            " method in distribution).",
-        ),
-    ] = None,
-    jacobian_selection: Annotated[
-        bool | None,
-        typer.Option(
-            "--jacobian-selection/--no-jacobian-selection",
-            help="multiview: roulette on the shift's Jacobian, paper eq. 13 (default off: the"
-            " unbiased weight bounds every contribution by the native estimate).",
-        ),
-    ] = None,
-    material_selection: Annotated[
-        bool | None,
-        typer.Option(
-            "--material-selection/--no-material-selection",
-            help="multiview: roulette on the BSDF lobe overlap, paper eqs. 15-17 (default off:"
-            " the mixture bounce already bounds each view's BSDF weight; measured better off).",
-        ),
-    ] = None,
-    unshared_paths: Annotated[
-        bool | None,
-        typer.Option(
-            "--unshared-paths/--no-unshared-paths",
-            help="multiview: more paths, by the independent method, in the pixels that see a"
-            " surface it cannot share (a delta lobe, or glossy with alpha < 0.05; job key"
-            " unshared_alpha); default on.",
-        ),
-    ] = None,
-    view_patterns: Annotated[
-        bool | None,
-        typer.Option(
-            "--view-patterns/--no-view-patterns",
-            help="multiview: the shared vertex's bounce and light samples from one pattern per"
-            " pass, the same in every pixel of the rig: lower error per pixel, but neighbouring"
-            " pixels err alike (worse over blocks of pixels, for denoisers and in animation);"
-            " default off.",
-        ),
-    ] = None,
-    share_emitters: Annotated[
-        bool | None,
-        typer.Option(
-            "--share-emitters/--no-share-emitters",
-            help="multiview: share points on emitters seen directly (default on; off is the"
-            " teaching code's rule).",
-        ),
-    ] = None,
-    merge_coincident: Annotated[
-        bool | None,
-        typer.Option(
-            "--merge-coincident/--no-merge-coincident",
-            help="multiview, animations: frames of one still camera whose shutters are open"
-            " at a time t are one camera there: one path per pixel, added to each open"
-            " frame (default on; off: each frame traced and shifted like any view).",
-        ),
-    ] = None,
-    weights: Annotated[
-        str | None,
-        typer.Option(
-            "--weights",
-            metavar="unbiased|paper|selected",
-            help="multiview MIS weights: unbiased (default), or the biased approximations"
-            " 'paper' (eq. 19, no visibility in the denominator) and 'selected' (sum over"
-            " the selected views only), for studies.",
-        ),
-    ] = None,
-    define: Annotated[
-        list[str] | None,
-        typer.Option(
-            "-D",
-            "--define",
-            metavar="NAME=VALUE",
-            help="Set the XML scene parameter $NAME (repeatable), like 'mitsuba -D'.",
-        ),
-    ] = None,
+    ctx: typer.Context, job_file: JobFile = None, define: Defines = None, **options: Any
 ) -> None:
-    from .job import Job, load_job
-
     with _user_errors():
-        if spp is not None and time is not None:
-            raise MvptError("give either --spp N or --time SECONDS, not both", key="--spp")
-        job = load_job(job_file) if job_file is not None else Job()
-        global_backend = (ctx.obj or {}).get("backend")
-        job = job.with_overrides(
-            scene=scene,
-            rig=rig,
-            method=method,
-            spp=spp,
-            time=time,
-            resolution=resolution,
-            pixel_filter=pixel_filter,
-            max_depth=max_depth,
-            seed=seed,
-            sampler=sampler,
-            backend=backend or global_backend,
-            out=out,
-            params=_parse_defines(define) or None,
-            quiet=quiet or None,
-            adaptive=adaptive,
-            target_error=target_error,
-            control_variate=control_variate,
-            emitter_control_variate=emitter_control_variate,
-            film_strata=film_strata,
-            vertex_strata=vertex_strata,
-            seen_emission=seen_emission,
-        )
-        study = {
-            "share": share,
-            "jacobian_selection": jacobian_selection,
-            "material_selection": material_selection,
-            "share_emitters": share_emitters,
-            "unshared_paths": unshared_paths,
-            "view_patterns": view_patterns,
-            "merge_coincident": merge_coincident,
-            "weights": weights,
-        }
-        job.settings.multiview = job.settings.multiview | {
-            k: v for k, v in study.items() if v is not None
-        }
-        job.validate()
-        out_dir = job.out or os.path.join("out", job.scene_stem)
-        job.out = out_dir
-
+        job = _job(ctx, job_file, define, options)
+        job.out = job.out_dir
         _set_backend(job.settings.backend)
         from . import api
 
-        result = api.render(job, progress=not quiet)
-        result.save(out_dir)
-        typer.echo(_summary(len(result.images), out_dir, dict(result.stats or {})))
+        result = api.render(job, progress=not job.settings.quiet)
+        result.save(job.out)
+        typer.echo(_summary(len(result.images), job.out, dict(result.stats or {})))
 
 
 @app.command(
@@ -516,22 +342,32 @@ def scenes() -> None:
     " list the files written.",
     short_help="Render a small demonstration into DIR.",
 )
+@_with_options("quiet")
 def demo(
     ctx: typer.Context,
     out: Annotated[str, typer.Option("--out", metavar="DIR", help="Output folder.")] = "demo-out",
+    **options: Any,
 ) -> None:
     with _user_errors():
         _set_backend((ctx.obj or {}).get("backend"))
         from . import api
 
-        written = api.render_demo(out, progress=True)
+        written = api.render_demo(out, progress=not options["quiet"])
         files = _written_files(written, out)
         typer.echo(f"demo written to {out}" + (":" if files else ""))
         for f in files:
             typer.echo(f"  {f}")
 
 
-COMPARE_HELP = """\
+#: CompareOptions' defaults, for the help of the flags that set them.
+_COMPARE = {f.name: f.default for f in dataclasses.fields(CompareOptions)}
+
+
+def _on(value: bool) -> str:
+    return "on" if value else "off"
+
+
+COMPARE_HELP = """\\
 Does it help on my scene?  Render the job at equal wall time with Mitsuba's
 'path' (its better sampler of multijitter and ldsampler), the independent and
 the multi-view method; measure their errors against a reference (a long
@@ -541,7 +377,10 @@ self-contained page), OUT/summary.json, OUT/summary.md, plots and the images.
 """
 
 
-@app.command(help=COMPARE_HELP, short_help="Equal-time comparison with an HTML report.")
+@app.command(
+    help=COMPARE_HELP, short_help="Equal-time comparison with an HTML report.", cls=_PanelCommand
+)
+@_with_options("scene", "rig", "resolution", "max_depth", "seed", "quiet")
 def compare(
     ctx: typer.Context,
     job_file: Annotated[
@@ -577,81 +416,66 @@ def compare(
         ),
     ] = None,
     reference_factor: Annotated[
-        float,
-        typer.Option("--reference-factor", metavar="F", help="Reference time = F x SECONDS."),
-    ] = 8.0,
+        float | None,
+        typer.Option(
+            "--reference-factor",
+            metavar="F",
+            help=f"Reference time = F x SECONDS (default {_COMPARE['reference_factor']:g}).",
+        ),
+    ] = None,
     curves: Annotated[
-        bool,
+        bool | None,
         typer.Option(
             "--curves/--no-curves",
-            help="Also render at SECONDS/4 and SECONDS/2 for the convergence plot.",
+            help="Also render at SECONDS/4 and SECONDS/2 for the convergence plot"
+            f" (default {_on(_COMPARE['curves'])}).",
         ),
-    ] = True,
+    ] = None,
     cache: Annotated[
-        bool,
-        typer.Option("--cache/--no-cache", help="Reuse and store references in the cache."),
-    ] = True,
+        bool | None,
+        typer.Option(
+            "--cache/--no-cache",
+            help=f"Reuse and store references in the cache (default {_on(_COMPARE['use_cache'])}).",
+        ),
+    ] = None,
     adaptive: Annotated[
-        bool,
+        bool | None,
         typer.Option("--adaptive", help="Also compare the adaptive multi-view method."),
-    ] = False,
-    scene: Annotated[
-        str | None,
-        typer.Option("--scene", metavar="NAME|FILE.xml", help="Built-in scene or XML file."),
     ] = None,
-    rig: Annotated[
-        str | None, typer.Option("--rig", metavar="SPEC", help=f"Camera rig: {RIG_LIST}.")
-    ] = None,
-    resolution: Annotated[
-        str | None, typer.Option("--resolution", metavar="WxH", help="Film size of every view.")
-    ] = None,
-    max_depth: Annotated[
-        int | None, typer.Option("--max-depth", metavar="D", help="Longest path in bounces.")
-    ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", metavar="S", help="Random seed.")] = None,
     out: Annotated[
         str | None,
         typer.Option("--out", metavar="DIR", help="Output folder (default out/compare-SCENE)."),
     ] = None,
-    define: Annotated[
-        list[str] | None,
-        typer.Option("-D", "--define", metavar="NAME=VALUE", help="XML scene parameter."),
-    ] = None,
+    define: Defines = None,
+    **options: Any,
 ) -> None:
-    from .job import Job, load_job
-
     with _user_errors():
-        job = load_job(job_file) if job_file is not None else Job()
-        job = job.with_overrides(
-            scene=scene,
-            rig=rig,
-            resolution=resolution,
-            max_depth=max_depth,
-            seed=seed,
-            backend=(ctx.obj or {}).get("backend"),
-            params=_parse_defines(define) or None,
-        )
-        job.validate()
+        job = _job(ctx, job_file, define, options)
         _set_backend(job.settings.backend)
-        from .compare import CompareOptions
         from .compare import compare as run_compare
 
-        options = CompareOptions(
-            seconds=time,
-            out=out,
-            reference_dir=reference,
-            reference_spp=reference_spp,
-            reference_factor=reference_factor,
-            curves=curves,
-            adaptive=adaptive,
-            use_cache=cache,
-        )
-        summary = run_compare(job, options)
+        given = {
+            "seconds": time,
+            "out": out,
+            "reference_dir": reference,
+            "reference_spp": reference_spp,
+            "reference_factor": reference_factor,
+            "curves": curves,
+            "adaptive": adaptive,
+            "use_cache": cache,
+        }
+        compare_options = CompareOptions(**{k: v for k, v in given.items() if v is not None})
+        log = {"log": _silent} if job.settings.quiet else {}
+        summary = run_compare(job, compare_options, **log)
         for key, m in summary["methods"].items():
             line = f"{m['label']}: RMSE {m['rmse']:.4g}"
             if key != "path":
                 line += f", speed-up over path {m['speedup']:.2f}x"
             typer.echo(line)
+
+
+def _silent(message: str) -> None:
+    pass
 
 
 def main() -> None:

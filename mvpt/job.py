@@ -45,8 +45,7 @@ folder.  Every mistake raises :class:`~mvpt.errors.MvptError` naming the key
 
 from __future__ import annotations
 
-import difflib
-import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field, fields, replace
@@ -54,189 +53,26 @@ from pathlib import Path
 from typing import Any
 
 from .errors import MvptError
-from .observers import Observer, parse_rig, validate_observers
+from .observers import PIXEL_FILTERS, RIG_SYNTAX, Observer, Rig, validate_observers
 from .scene.animation import Animation, parse_animation
+from .settings import (  # noqa: F401  (re-exported: settings were defined here)
+    BACKENDS,
+    FILM_STRATA,
+    METHODS,
+    SAMPLERS,
+    TUNING,
+    WEIGHT_MODES,
+    MultiviewSettings,
+    RenderSettings,
+    check,
+    field_names,
+    from_table,
+    option,
+)
+from .values import as_float, as_int, as_str, as_table, as_vec3, bad_type, check_keys, rekey
 
-METHODS = ("independent", "multiview")
-#: MIS weights of the multi-view method (see mvpt.sharing.weights).
-WEIGHT_MODES = ("unbiased", "paper", "selected")
-SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
-FILM_STRATA = ("shared", "per-pixel", "off")
-BACKENDS = ("llvm", "cuda")
-
-
-@dataclass(frozen=True)
-class MultiviewSettings:
-    """Study switches (job table ``[render.multiview]``)."""
-
-    share: bool = True
-    #: Off by default: with the unbiased weight a contribution is at most the
-    #: native estimate f_k / D_k (the denominator holds D_k g_k), so the
-    #: Jacobian roulette is not needed against fireflies; it only adds roulette
-    #: noise and an O(M^2) denominator (docs/derivations.md, "Selection").
-    jacobian_selection: bool = False
-    #: Off by default too: the mixture bounce bounds each member's BSDF weight
-    #: by n_sel f_k / pdf_k, and on cornell-glossy grid:3x3:0.05 sharing every
-    #: glossy vertex won at equal time in all 5 paired runs (the O(M^2) roulette
-    #: of glossy lanes costs spp; docs/derivations.md, "Selection").
-    material_selection: bool = False
-    share_emitters: bool = True
-    #: More paths, traced by the independent method, in the pixels that see a
-    #: surface the method does not share, or a glossy lobe with alpha below
-    #: ``unshared_alpha`` (static renders; mvpt.integrators.unshared).
-    unshared_paths: bool = True
-    unshared_alpha: float = 0.05
-    #: The shared vertex's bounce and light samples from one pattern per pass,
-    #: the same in every pixel, the views on consecutive segments of one
-    #: sequence (static renders, uniform passes; mvpt.integrators.view_patterns).
-    #: Off by default: lower error per pixel, but correlated between pixels
-    #: (8x8-block MSE 7x the independent method's on stereo at equal time).
-    view_patterns: bool = False
-    weights: str = "unbiased"
-    #: Motion passes: observers equal but for their shutter (the frames of a
-    #: still camera) are one technique at a time t: one path per pixel, splatted
-    #: into each open one (mvpt.integrators.timing).  Off: each is traced and
-    #: shared through the shift, visibility ray and MIS weight like any other.
-    merge_coincident: bool = True
-    #: Chunks shared among at most this many observers run as one kernel
-    #: (mvpt.integrators.fused: each prefix's members one after another in
-    #: straight-line code), larger ones in stages over pair lanes; 0: always
-    #: in stages.  The same estimator either way.  (cornell-box, 256x256, cost
-    #: per path against the independent method, fused / staged: stereo
-    #: 1.01-1.10 / 1.25-1.42, grid:3x3 1.27-1.58 / 1.57-1.93, grid:5x5
-    #: 2.21-2.41 / 2.77-4.15; grid:5x5 compiles in 6.5 s, once.)
-    fused_max_members: int = 25
-
-    @staticmethod
-    def from_dict(options: dict) -> MultiviewSettings:
-        known = MultiviewSettings.__dataclass_fields__
-        for key in options:
-            if key not in known:
-                raise MvptError(
-                    f"unknown option; known: {', '.join(known)}", key=f"render.multiview.{key}"
-                )
-        s = MultiviewSettings(**options)
-        if not isinstance(s.unshared_alpha, int | float) or not s.unshared_alpha >= 0:
-            raise MvptError(
-                f"must be a number >= 0 (a GGX/Beckmann alpha), not {s.unshared_alpha!r}",
-                key="render.multiview.unshared_alpha",
-            )
-        fmax = s.fused_max_members
-        if isinstance(fmax, bool) or not isinstance(fmax, int) or fmax < 0:
-            raise MvptError(
-                f"must be a whole number >= 0 (0: never fused), not {fmax!r}",
-                key="render.multiview.fused_max_members",
-            )
-        if s.weights not in WEIGHT_MODES:
-            raise MvptError(
-                f"unknown weights {s.weights!r}; use one of {', '.join(WEIGHT_MODES)}",
-                key="render.multiview.weights",
-            )
-        return s
-
-
-@dataclass
-class RenderSettings:
-    """How to render.  ``spp`` and ``time`` exclude each other (time wins if set)."""
-
-    method: str = "independent"
-    spp: int = 16
-    time: float | None = None
-    max_depth: int = 8
-    rr_depth: int = 5
-    seed: int = 0
-    sampler: str = "multijitter"
-    backend: str | None = None
-    #: Largest number of samples in one wavefront (bounds memory).
-    wavefront_size: int = 1 << 22
-    quiet: bool = False
-    #: Adaptive sampling (mvpt.adaptive): pilot passes, then a sample map.
-    adaptive: bool = False
-    #: Stop once the mean relative error estimate is below this (adaptive only).
-    target_error: float | None = None
-    #: The weight-sum control variate (mvpt.film.combine_halves): needs two
-    #: independent half films (spp mode then splits multi-view and tent renders
-    #: in two); unbiased; no effect where every pixel's weights sum to exactly
-    #: its sample count (independent method, box filter, static scene).
-    #: None (the default): on for adaptive and motion renders, whose halves are
-    #: independent anyway; off for static ones, whose film points then follow
-    #: one sequence over the whole render, which measured better (see
-    #: Renderer.film_sequence).
-    control_variate: bool | None = None
-    #: Where that is off: the emitter control variate (mvpt.integrators.emitter_cv),
-    #: a beta fixed by rays through the bins' corners inside lights seen directly.
-    emitter_control_variate: bool = True
-    #: Film points stratified over all the passes of a half film by a Sobol
-    #: sequence (mvpt.integrators.wavefront.stratified_offsets) instead of by
-    #: the sampler, which stratifies within one pass only: one pattern for all
-    #: the pixels of an observer ("shared"), one per pixel ("per-pixel"), or
-    #: the sampler's ("off").  See FILM_STRATA.
-    film_strata: str = "shared"
-    #: The first vertex's light, bounce and lobe samples (and the multi-view
-    #: member choice) from the same points of the pixel's Sobol sequence as
-    #: its film points, Owen-scrambled per pixel
-    #: (mvpt.integrators.sobol), so that they are stratified over all the
-    #: passes and jointly with the film point; uniform passes with
-    #: film_strata on.  False: the sampler's, stratified within a pass.
-    vertex_strata: bool = True
-    #: The emission seen directly (a camera ray's first hit) estimated on its
-    #: own with camera rays only (mvpt.integrators.seen_emission), in the
-    #: pixels that a light's edge may cross: this share of a pass's time in
-    #: time mode, of its path samples (as camera rays) in spp mode; 0: the
-    #: paths estimate it.  Static, non-adaptive renders only (elsewhere the
-    #: paths do it).
-    seen_emission: float = 0.03
-    #: Multi-view options (issue 3): see mvpt.integrators.multiview.
-    multiview: dict = field(default_factory=dict)
-
-    def validate(self) -> RenderSettings:
-        if not isinstance(self.multiview, dict):
-            raise MvptError("must be a table of options", key="render.multiview")
-        MultiviewSettings.from_dict(self.multiview)
-        if self.method not in METHODS:
-            raise MvptError(
-                f"unknown method {self.method!r}; use one of {', '.join(METHODS)}", key="method"
-            )
-        if self.sampler not in SAMPLERS:
-            raise MvptError(
-                f"unknown sampler {self.sampler!r}; use one of {', '.join(SAMPLERS)}", key="sampler"
-            )
-        if self.film_strata not in FILM_STRATA:
-            raise MvptError(
-                f"unknown film strata {self.film_strata!r}; use one of {', '.join(FILM_STRATA)}",
-                key="film_strata",
-            )
-        if not isinstance(self.vertex_strata, bool):
-            raise MvptError(
-                f"must be true or false, got {self.vertex_strata!r}", key="vertex_strata"
-            )
-        if not (isinstance(self.seen_emission, (int, float)) and self.seen_emission >= 0):
-            raise MvptError(
-                f"must be a share >= 0 (of the render's time), got {self.seen_emission!r}",
-                key="seen_emission",
-            )
-        if self.time is None and not (isinstance(self.spp, int) and self.spp >= 1):
-            raise MvptError(f"must be a whole number >= 1, got {self.spp!r}", key="spp")
-        if self.time is not None and not self.time > 0:
-            raise MvptError(f"must be > 0 seconds, got {self.time!r}", key="time")
-        if not (isinstance(self.max_depth, int) and self.max_depth >= 1):
-            raise MvptError(f"must be a whole number >= 1, got {self.max_depth!r}", key="max_depth")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise MvptError(f"must be a whole number >= 0, got {self.seed!r}", key="seed")
-        if self.target_error is not None:
-            if not self.adaptive:
-                raise MvptError("needs adaptive sampling (--adaptive)", key="target_error")
-            if not self.target_error > 0:
-                raise MvptError(f"must be > 0, got {self.target_error!r}", key="target_error")
-        if self.wavefront_size < 1024:
-            raise MvptError(f"must be >= 1024, got {self.wavefront_size}", key="wavefront_size")
-        return self
-
-
-_SETTINGS_FIELDS = tuple(f.name for f in fields(RenderSettings))
-
-#: A camera used only to check that a rig spec parses (the real base is the scene's).
-_PROBE_CAMERA = Observer(name="cam", origin=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0))
+_RENDER_FIELDS = field_names(RenderSettings)
+_MULTIVIEW_FIELDS = field_names(MultiviewSettings)
 
 
 @dataclass
@@ -250,52 +86,90 @@ class Job:
     the scene's own sensors.  ``resolution`` overrides every observer's film.
     """
 
-    scene: str = "cornell-box"
+    scene: str = option(
+        "cornell-box",
+        "Built-in scene name (see 'mvpt scenes') or a Mitsuba XML file.",
+        metavar="NAME|FILE.xml",
+    )
     params: dict[str, str] = field(default_factory=dict)
-    rig: str | None = None
+    rig: str | None = option(
+        None,
+        f"Camera rig around the scene's camera, one of: {', '.join(RIG_SYNTAX.values())}.",
+        metavar="SPEC",
+        default_text="the scene's own camera(s)",
+    )
     observers: list[Observer] | None = None
-    resolution: tuple[int, int] | None = None
-    #: Pixel filter of every observer ("box" or "tent"), overriding theirs.
-    pixel_filter: str | None = None
+    resolution: tuple[int, int] | None = option(
+        None,
+        "Film size of every view in pixels, e.g. 256x256.",
+        metavar="WxH",
+        default_text="the scene's",
+    )
+    pixel_filter: str | None = option(
+        None,
+        "Pixel filter of every view: box, or tent (radius 1 pixel, for motion blur).",
+        choices=PIXEL_FILTERS,
+        default_text="the observers' (box)",
+        panel=TUNING,
+    )
     settings: RenderSettings = field(default_factory=RenderSettings)
-    out: str | None = None
+    out: str | None = option(None, "Output folder.", metavar="DIR", default_text="out/SCENE")
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
     animation: Animation | None = None
+    #: ``rig`` parsed, by :meth:`parsed_rig`.
+    _rig: Rig | None = field(default=None, init=False, repr=False, compare=False)
 
     def with_overrides(self, **overrides: Any) -> Job:
         """A copy with every given non-None value replaced.
 
         Keys are Job fields (``scene``, ``rig``, ``resolution``, ``out``,
-        ``params``, ``observers``, ``settings``) or RenderSettings fields
-        (``spp``, ``time``, ``method``, ``seed``, ...).  ``params`` are merged
-        into the job's own (like ``-D`` on top of a job file); ``resolution``
-        may be ``"WxH"``; a ``rig`` drops the job's explicit observers and an
-        ``spp`` drops its time budget, so the override is what takes effect.
+        ``params``, ``observers``, ``settings``), RenderSettings fields
+        (``spp``, ``time``, ``method``, ``seed``, ...) or MultiviewSettings
+        fields (``weights``, ``share``, ...).  ``params`` are merged into the
+        job's own (like ``-D`` on top of a job file); ``resolution`` may be
+        ``"WxH"``; a ``rig`` drops the job's explicit observers and an ``spp``
+        drops its time budget, so the override is what takes effect.
         """
-        job_fields = {f.name for f in fields(Job)}
-        unknown = [k for k in overrides if k not in job_fields and k not in _SETTINGS_FIELDS]
+        job_fields = {f.name for f in fields(Job) if f.init}
+        known = job_fields | set(_RENDER_FIELDS) | set(_MULTIVIEW_FIELDS)
+        unknown = [k for k in overrides if k not in known]
         if unknown:
             raise TypeError(f"Job.with_overrides() got unknown keys: {', '.join(unknown)}")
         given = {k: v for k, v in overrides.items() if v is not None}
 
         settings = given.pop("settings", self.settings)
-        settings_changes = {k: given.pop(k) for k in list(given) if k in _SETTINGS_FIELDS}
-        if "spp" in settings_changes and "time" not in settings_changes:
-            settings_changes["time"] = None
-        settings = replace(settings, multiview=dict(settings.multiview), **settings_changes)
-
-        changes: dict[str, Any] = {"settings": settings, "params": dict(self.params)}
+        switches = {k: given.pop(k) for k in list(given) if k in _MULTIVIEW_FIELDS}
+        changes = {k: given.pop(k) for k in list(given) if k in _RENDER_FIELDS}
+        if "spp" in changes and "time" not in changes:
+            changes["time"] = None
+        if switches:
+            multiview = MultiviewSettings.from_dict(changes.get("multiview", settings.multiview))
+            changes["multiview"] = replace(multiview, **switches)
+        job_changes: dict[str, Any] = {
+            "settings": replace(settings, **changes),
+            "params": dict(self.params),
+        }
         if "params" in given:
-            changes["params"].update({str(k): str(v) for k, v in given.pop("params").items()})
+            job_changes["params"].update({str(k): str(v) for k, v in given.pop("params").items()})
         if "resolution" in given:
             given["resolution"] = parse_resolution(given["resolution"])
         if "rig" in given and "observers" not in given:
-            changes["observers"] = None
+            job_changes["observers"] = None
         elif self.observers is not None:
-            changes["observers"] = list(self.observers)
-        changes.update(given)
-        return replace(self, **changes)
+            job_changes["observers"] = list(self.observers)
+        job_changes.update(given)
+        return replace(self, **job_changes)
+
+    def parsed_rig(self) -> Rig | None:
+        """``rig`` parsed and checked (once; again only if ``rig`` has changed)."""
+        if self.rig is None:
+            return None
+        if not isinstance(self.rig, str):
+            raise MvptError(f"must be a rig spec string, got {self.rig!r}", key="rig")
+        if self._rig is None or self._rig.spec != self.rig:
+            self._rig = Rig.parse(self.rig)
+        return self._rig
 
     def validate(self) -> Job:
         """Raise MvptError naming the first bad key; return self when all is well."""
@@ -309,10 +183,7 @@ class Job:
             parse_resolution(self.resolution)
         if self.rig is not None and self.observers is not None:
             raise MvptError("give either a rig or explicit [[observers]], not both", key="rig")
-        if self.rig is not None:
-            if not isinstance(self.rig, str):
-                raise MvptError(f"must be a rig spec string, got {self.rig!r}", key="rig")
-            parse_rig(self.rig, _PROBE_CAMERA)
+        self.parsed_rig()
         if self.observers is not None:
             if not self.observers:
                 raise MvptError(
@@ -326,11 +197,7 @@ class Job:
             validate_observers(observers)
         if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
             raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
-        backend = self.settings.backend
-        if backend is not None and backend not in BACKENDS:
-            raise MvptError(
-                f"unknown backend {backend!r}; use one of: {', '.join(BACKENDS)}", key="backend"
-            )
+        check(self)
         self.settings.validate()
         return self
 
@@ -338,6 +205,11 @@ class Job:
     def scene_stem(self) -> str:
         """The scene's short name: the built-in name or the XML file's stem."""
         return Path(self.scene).stem if self.scene.endswith(".xml") else self.scene
+
+    @property
+    def out_dir(self) -> str:
+        """Where the images go: ``out``, else ``out/SCENE``."""
+        return self.out or os.path.join("out", self.scene_stem)
 
 
 def _check_scene(scene: Any) -> None:
@@ -354,11 +226,6 @@ def _check_scene(scene: Any) -> None:
             raise MvptError(f"scene file {scene} does not exist", key="scene")
         return
     get_builtin(scene)  # raises the "unknown scene ... built-in scenes are ..." error
-
-
-# ---------------------------------------------------------------------------
-# Parsing helpers
-# ---------------------------------------------------------------------------
 
 
 def parse_resolution(value: Any, key: str = "resolution") -> tuple[int, int]:
@@ -378,157 +245,31 @@ def parse_resolution(value: Any, key: str = "resolution") -> tuple[int, int]:
     return (int(w), int(h))
 
 
-def _type_name(value: Any) -> str:
-    return {
-        bool: "a boolean",
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        list: "an array",
-        dict: "a table",
-    }.get(type(value), type(value).__name__)
-
-
-def _bad_type(value: Any, expected: str, key: str, source: str | None) -> MvptError:
-    return MvptError(
-        f"must be {expected}, got {value!r} ({_type_name(value)})", key=key, source=source
-    )
-
-
-def _as_int(value: Any, key: str, source: str | None) -> int:
-    if isinstance(value, int) and not isinstance(value, bool):
-        return value
-    raise _bad_type(value, "a whole number", key, source)
-
-
-def _as_float(value: Any, key: str, source: str | None) -> float:
-    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
-        return float(value)
-    raise _bad_type(value, "a finite number", key, source)
-
-
-def _as_str(value: Any, key: str, source: str | None) -> str:
-    if isinstance(value, str):
-        return value
-    raise _bad_type(value, "a string", key, source)
-
-
-def _as_bool(value: Any, key: str, source: str | None) -> bool:
-    if isinstance(value, bool):
-        return value
-    raise _bad_type(value, "true or false", key, source)
-
-
-def _as_vec3(value: Any, key: str, source: str | None) -> tuple[float, float, float]:
-    if isinstance(value, list) and len(value) == 3:
-        return tuple(_as_float(v, f"{key}[{i}]", source) for i, v in enumerate(value))  # type: ignore[return-value]
-    raise _bad_type(value, "three numbers [x, y, z]", key, source)
-
-
-def _as_table(value: Any, key: str, source: str | None) -> dict:
-    if isinstance(value, dict):
-        return value
-    raise _bad_type(value, "a table", key, source)
-
-
-def _check_keys(table: dict, known: tuple[str, ...], prefix: str, source: str | None) -> None:
-    for name in table:
-        if name not in known:
-            key = f"{prefix}{name}"
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
-            where = f"[{prefix.rstrip('.')}]" if prefix else "the top level"
-            raise MvptError(
-                f"unknown key; {hint}known keys in {where}: {', '.join(known)}",
-                key=key,
-                source=source,
-            )
-
-
-def _rekey(err: MvptError, key_prefix: str, source: str | None) -> MvptError:
-    """The same error with ``key_prefix`` in front of its key and ``source`` set."""
-    message = str(err)
-    if err.source and message.startswith(f"{err.source}: "):
-        message = message[len(err.source) + 2 :]
-    if err.key and message.startswith(f"{err.key}: "):
-        message = message[len(err.key) + 2 :]
-    key = f"{key_prefix}{err.key}" if err.key else key_prefix.rstrip(".") or None
-    return MvptError(message, key=key, source=source)
-
-
 # ---------------------------------------------------------------------------
 # Job files
 # ---------------------------------------------------------------------------
 
-TOP_KEYS = (
-    "scene",
-    "rig",
-    "resolution",
-    "pixel_filter",
-    "out",
-    "params",
-    "render",
-    "observers",
-    "animation",
-    "deform",
-    "camera_path",
-)
+#: Top-level keys declared as Job options (scene, rig, resolution, pixel_filter, out).
+_JOB_OPTIONS = field_names(Job)
 ANIMATION_KEYS = ("animation", "deform", "camera_path")
-RENDER_KEYS = (
-    "method",
-    "spp",
-    "time",
-    "max_depth",
-    "rr_depth",
-    "seed",
-    "sampler",
-    "backend",
-    "wavefront_size",
-    "adaptive",
-    "target_error",
-    "control_variate",
-    "emitter_control_variate",
-    "film_strata",
-    "vertex_strata",
-    "seen_emission",
-    "multiview",
-)
+TOP_KEYS = (*_JOB_OPTIONS, "params", "render", "observers", *ANIMATION_KEYS)
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
 
-_RENDER_TYPES = {
-    "method": _as_str,
-    "spp": _as_int,
-    "time": _as_float,
-    "max_depth": _as_int,
-    "rr_depth": _as_int,
-    "seed": _as_int,
-    "sampler": _as_str,
-    "backend": _as_str,
-    "wavefront_size": _as_int,
-    "adaptive": _as_bool,
-    "target_error": _as_float,
-    "control_variate": _as_bool,
-    "emitter_control_variate": _as_bool,
-    "film_strata": _as_str,
-    "vertex_strata": _as_bool,
-    "seen_emission": _as_float,
-    "multiview": _as_table,
-}
 
 _OBSERVER_TYPES = {
-    "name": _as_str,
-    "origin": _as_vec3,
-    "target": _as_vec3,
-    "up": _as_vec3,
-    "fov": _as_float,
-    "width": _as_int,
-    "height": _as_int,
-    "aperture_radius": _as_float,
-    "focus_distance": _as_float,
-    "t0": _as_float,
-    "t1": _as_float,
-    "pixel_filter": _as_str,
-    "near_clip": _as_float,
+    "name": as_str,
+    "origin": as_vec3,
+    "target": as_vec3,
+    "up": as_vec3,
+    "fov": as_float,
+    "width": as_int,
+    "height": as_int,
+    "aperture_radius": as_float,
+    "focus_distance": as_float,
+    "t0": as_float,
+    "t1": as_float,
+    "pixel_filter": as_str,
+    "near_clip": as_float,
 }
 
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
@@ -569,8 +310,8 @@ def _resolve_path(value: str, folder: Path) -> str:
 
 def _parse_observer(table: Any, i: int, source: str) -> Observer:
     key = f"observers[{i}]"
-    table = _as_table(table, key, source)
-    _check_keys(table, OBSERVER_KEYS, f"{key}.", source)
+    table = as_table(table, key, source)
+    check_keys(table, OBSERVER_KEYS, f"{key}.", source)
     for required in ("origin", "target"):
         if required not in table:
             raise MvptError(
@@ -584,7 +325,40 @@ def _parse_observer(table: Any, i: int, source: str) -> Observer:
     try:
         return obs.validate(key=key)
     except MvptError as e:
-        raise _rekey(e, "", source) from None
+        raise rekey(e, "", source) from None
+
+
+def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
+    """The Job options given at the top level of a job file, paths resolved."""
+    values: dict[str, Any] = {}
+    for name in _JOB_OPTIONS:
+        if name not in data:
+            continue
+        if name == "resolution":
+            try:
+                values[name] = parse_resolution(data[name])
+            except MvptError as e:
+                raise rekey(e, "", source) from None
+            continue
+        value = as_str(data[name], name, source)
+        if name == "out" or (
+            name == "scene" and (value.lower().endswith(".xml") or "/" in value or "\\" in value)
+        ):
+            value = _resolve_path(value, folder)
+        values[name] = value
+    return values
+
+
+def _params(table: Any, source: str) -> dict[str, str]:
+    """``[params]``: XML substitutions as strings (numbers and booleans converted)."""
+    params = {}
+    for name, value in as_table(table, "params", source).items():
+        if isinstance(value, bool):
+            value = "true" if value else "false"
+        elif isinstance(value, int | float):
+            value = str(value)
+        params[name] = as_str(value, f"params.{name}", source)
+    return params
 
 
 def load_job(path: str | Path) -> Job:
@@ -594,53 +368,25 @@ def load_job(path: str | Path) -> Job:
     data = _read_toml(path)
     folder = path.parent
 
-    _check_keys(data, TOP_KEYS, "", source)
-    job = Job()
-
-    if "scene" in data:
-        scene = _as_str(data["scene"], "scene", source)
-        if scene.lower().endswith(".xml") or "/" in scene or "\\" in scene:
-            scene = _resolve_path(scene, folder)
-        job.scene = scene
-    if "rig" in data:
-        job.rig = _as_str(data["rig"], "rig", source)
-    if "resolution" in data:
-        try:
-            job.resolution = parse_resolution(data["resolution"])
-        except MvptError as e:
-            raise _rekey(e, "", source) from None
-    if "pixel_filter" in data:
-        job.pixel_filter = _as_str(data["pixel_filter"], "pixel_filter", source)
-    if "out" in data:
-        job.out = _resolve_path(_as_str(data["out"], "out", source), folder)
-
+    check_keys(data, TOP_KEYS, "", source)
+    job = Job(**_top_level(data, folder, source))
     if "params" in data:
-        params = _as_table(data["params"], "params", source)
-        for name, value in params.items():
-            if isinstance(value, bool):
-                value = "true" if value else "false"
-            elif isinstance(value, int | float):
-                value = str(value)
-            job.params[name] = _as_str(value, f"params.{name}", source)
-
+        job.params = _params(data["params"], source)
     if "render" in data:
-        render = _as_table(data["render"], "render", source)
-        _check_keys(render, RENDER_KEYS, "render.", source)
-        values = {
-            name: _RENDER_TYPES[name](v, f"render.{name}", source) for name, v in render.items()
-        }
+        values = from_table(RenderSettings, data["render"], "render.", source)
         if "spp" in values and "time" in values:
             raise MvptError(
                 "give either render.spp or render.time, not both", key="render.time", source=source
             )
-        job.settings = RenderSettings(**values)
-
+        try:
+            job.settings = RenderSettings(**values)
+        except MvptError as e:
+            raise rekey(e, "", source) from None
     if "observers" in data:
         tables = data["observers"]
         if not isinstance(tables, list):
-            raise _bad_type(tables, "an array of [[observers]] tables", "observers", source)
+            raise bad_type(tables, "an array of [[observers]] tables", "observers", source)
         job.observers = [_parse_observer(t, i, source) for i, t in enumerate(tables)]
-
     if any(k in data for k in ANIMATION_KEYS):
         job.animation = parse_animation(
             {k: data[k] for k in ANIMATION_KEYS if k in data}, source, folder
@@ -649,6 +395,6 @@ def load_job(path: str | Path) -> Job:
     try:
         job.validate()
     except MvptError as e:
-        prefix = "render." if e.key in _SETTINGS_FIELDS else ""
-        raise _rekey(e, prefix, source) from None
+        prefix = "render." if e.key in _RENDER_FIELDS else ""
+        raise rekey(e, prefix, source) from None
     return job

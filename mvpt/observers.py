@@ -130,21 +130,52 @@ def _vec(a) -> Vec3:
 # ---------------------------------------------------------------------------
 
 
+def _check_single() -> None:
+    pass
+
+
+def _check_stereo(iod: float, convergence: float | None = None) -> None:
+    if not iod > 0:
+        raise MvptError(f"interocular distance must be > 0, got {iod}", key="rig")
+    if convergence is not None and not convergence > 0:
+        raise MvptError(f"convergence distance must be > 0, got {convergence}", key="rig")
+
+
+def _check_grid(columns: int, rows: int, spacing: float) -> None:
+    if columns < 1 or rows < 1:
+        raise MvptError(f"grid needs at least 1x1 cameras, got {columns}x{rows}", key="rig")
+    if columns * rows > 1 and not spacing > 0:
+        raise MvptError(f"grid spacing must be > 0, got {spacing}", key="rig")
+
+
+def _check_orbit(count: int, degrees: float) -> None:
+    if count < 1:
+        raise MvptError(f"orbit needs at least 1 camera, got {count}", key="rig")
+    if not (0 <= degrees <= 360):
+        raise MvptError(f"orbit arc must lie in [0, 360] degrees, got {degrees}", key="rig")
+
+
+def _check_frames(frames: int, fps: float = 24.0, shutter: float = 0.5) -> None:
+    if frames < 1:
+        raise MvptError(f"frames needs at least 1 frame, got {frames}", key="rig")
+    if not fps > 0:
+        raise MvptError(f"fps must be > 0, got {fps}", key="rig")
+    if not shutter > 0:
+        raise MvptError(f"shutter fraction must be > 0, got {shutter}", key="rig")
+
+
 def rig_single(base: Observer) -> list[Observer]:
     return [base]
 
 
 def rig_stereo(base: Observer, iod: float, convergence: float | None = None) -> list[Observer]:
     """Left and right eye ``iod`` apart; parallel unless a convergence distance is given."""
-    if not iod > 0:
-        raise MvptError(f"interocular distance must be > 0, got {iod}", key="rig")
+    _check_stereo(iod, convergence)
     right, _, forward = base.basis()
     out = []
     for name, sign in (("left", -1.0), ("right", 1.0)):
         cam = base.moved(sign * 0.5 * iod * right, f"{base.name}-{name}" if base.name else name)
         if convergence is not None:
-            if not convergence > 0:
-                raise MvptError(f"convergence distance must be > 0, got {convergence}", key="rig")
             focus = np.asarray(base.origin) + convergence * forward
             cam = replace(cam, target=_vec(focus))
         out.append(cam)
@@ -153,10 +184,7 @@ def rig_stereo(base: Observer, iod: float, convergence: float | None = None) -> 
 
 def rig_grid(base: Observer, columns: int, rows: int, spacing: float) -> list[Observer]:
     """An N x M camera array in the base camera's image plane, row-major from the top left."""
-    if columns < 1 or rows < 1:
-        raise MvptError(f"grid needs at least 1x1 cameras, got {columns}x{rows}", key="rig")
-    if columns * rows > 1 and not spacing > 0:
-        raise MvptError(f"grid spacing must be > 0, got {spacing}", key="rig")
+    _check_grid(columns, rows, spacing)
     right, up, _ = base.basis()
     out = []
     for r in range(rows):
@@ -169,10 +197,7 @@ def rig_grid(base: Observer, columns: int, rows: int, spacing: float) -> list[Ob
 
 def rig_orbit(base: Observer, count: int, degrees: float) -> list[Observer]:
     """``count`` cameras on an arc of ``degrees`` around the target, centred on the base."""
-    if count < 1:
-        raise MvptError(f"orbit needs at least 1 camera, got {count}", key="rig")
-    if not (0 <= degrees <= 360):
-        raise MvptError(f"orbit arc must lie in [0, 360] degrees, got {degrees}", key="rig")
+    _check_orbit(count, degrees)
     axis = np.asarray(base.up, dtype=float)
     axis /= np.linalg.norm(axis)
     t = np.asarray(base.target, dtype=float)
@@ -203,12 +228,7 @@ def rig_frames(
     ``camera_path`` (optional) maps a time to an Observer pose (used by animated
     jobs); the pose at the frame's mid-exposure is taken.
     """
-    if frames < 1:
-        raise MvptError(f"frames needs at least 1 frame, got {frames}", key="rig")
-    if not fps > 0:
-        raise MvptError(f"fps must be > 0, got {fps}", key="rig")
-    if not shutter > 0:
-        raise MvptError(f"shutter fraction must be > 0, got {shutter}", key="rig")
+    _check_frames(frames, fps, shutter)
     out = []
     for i in range(frames):
         t0, t1 = i / fps, (i + shutter) / fps
@@ -226,49 +246,95 @@ RIG_SYNTAX = {
 }
 
 
+@dataclass(frozen=True)
+class Rig:
+    """A rig spec parsed and checked; :meth:`build` puts it around a base camera."""
+
+    spec: str
+    kind: str
+    args: tuple
+
+    @staticmethod
+    def parse(spec: str) -> Rig:
+        """Parse a spec such as ``grid:3x3:0.05``; MvptError (key ``rig``) if it is wrong."""
+        kind, _, rest = spec.strip().partition(":")
+        fields = rest.split(":") if rest else []
+
+        def fail(msg: str) -> MvptError:
+            syntax = RIG_SYNTAX.get(kind)
+            hint = (
+                f"expected {syntax}" if syntax else "use one of: " + ", ".join(RIG_SYNTAX.values())
+            )
+            return MvptError(f"{msg} in {spec.strip()!r}; {hint}", key="rig")
+
+        def num(s: str, cast=float):
+            try:
+                value = cast(s)
+            except ValueError:
+                what = "a whole number" if cast is int else "a number"
+                raise fail(f"{s!r} is not {what}") from None
+            if not math.isfinite(value):
+                raise fail(f"{s!r} is not a finite number")
+            return value
+
+        args: tuple | None = None
+        if kind == "single" and not fields:
+            args = ()
+        elif kind == "stereo" and 1 <= len(fields) <= 2:
+            args = (num(fields[0]), num(fields[1]) if len(fields) > 1 else None)
+        elif kind == "grid" and len(fields) == 2:
+            m = re.fullmatch(r"(\d+)x(\d+)", fields[0])
+            if not m:
+                raise fail(f"{fields[0]!r} is not NxM")
+            args = (int(m.group(1)), int(m.group(2)), num(fields[1]))
+        elif kind == "orbit" and len(fields) == 2:
+            args = (num(fields[0], int), num(fields[1]))
+        elif kind == "frames" and 1 <= len(fields) <= 3:
+            fps = num(fields[1]) if len(fields) > 1 else 24.0
+            shutter = num(fields[2]) if len(fields) > 2 else 0.5
+            args = (num(fields[0], int), fps, shutter)
+        elif kind in RIG_SYNTAX:
+            raise fail("wrong number of fields")
+        else:
+            raise fail(f"unknown rig {kind!r}")
+        _RIGS[kind][0](*args)
+        return Rig(spec, kind, args)
+
+    def build(self, base: Observer, camera_path=None) -> list[Observer]:
+        """The observers around ``base``; ``camera_path`` (a function of time
+        returning an Observer pose) moves the camera of a ``frames`` rig."""
+        make = _RIGS[self.kind][1]
+        if self.kind == "frames":
+            return make(base, *self.args, camera_path=camera_path)
+        return make(base, *self.args)
+
+
+#: Each rig's check of its arguments and its builder.
+_RIGS = {
+    "single": (_check_single, rig_single),
+    "stereo": (_check_stereo, rig_stereo),
+    "grid": (_check_grid, rig_grid),
+    "orbit": (_check_orbit, rig_orbit),
+    "frames": (_check_frames, rig_frames),
+}
+
+
 def parse_rig(spec: str, base: Observer, camera_path=None) -> list[Observer]:
-    """Build the observers of a rig spec such as ``grid:3x3:0.05`` around ``base``.
+    """Build the observers of a rig spec such as ``grid:3x3:0.05`` around ``base``."""
+    return Rig.parse(spec).build(base, camera_path)
 
-    ``camera_path`` (a function of time returning an Observer pose) moves the
-    camera of a ``frames`` rig; other rigs ignore it.
-    """
-    spec = spec.strip()
-    kind, _, rest = spec.partition(":")
-    args = rest.split(":") if rest else []
 
-    def fail(msg: str) -> MvptError:
-        syntax = RIG_SYNTAX.get(kind)
-        hint = f"expected {syntax}" if syntax else "use one of: " + ", ".join(RIG_SYNTAX.values())
-        return MvptError(f"{msg} in {spec!r}; {hint}", key="rig")
-
-    def num(s: str, cast=float):
-        try:
-            value = cast(s)
-        except ValueError:
-            what = "a whole number" if cast is int else "a number"
-            raise fail(f"{s!r} is not {what}") from None
-        if not math.isfinite(value):
-            raise fail(f"{s!r} is not a finite number")
-        return value
-
-    if kind == "single" and not args:
-        return rig_single(base)
-    if kind == "stereo" and 1 <= len(args) <= 2:
-        return rig_stereo(base, num(args[0]), num(args[1]) if len(args) > 1 else None)
-    if kind == "grid" and len(args) == 2:
-        m = re.fullmatch(r"(\d+)x(\d+)", args[0])
-        if not m:
-            raise fail(f"{args[0]!r} is not NxM")
-        return rig_grid(base, int(m.group(1)), int(m.group(2)), num(args[1]))
-    if kind == "orbit" and len(args) == 2:
-        return rig_orbit(base, num(args[0], int), num(args[1]))
-    if kind == "frames" and 1 <= len(args) <= 3:
-        fps = num(args[1]) if len(args) > 1 else 24.0
-        shutter = num(args[2]) if len(args) > 2 else 0.5
-        return rig_frames(base, num(args[0], int), fps, shutter, camera_path=camera_path)
-    if kind in RIG_SYNTAX:
-        raise fail("wrong number of fields")
-    raise fail(f"unknown rig {kind!r}")
+def open_together(observers: list[Observer]) -> bool:
+    """Whether two observers are open at a time: their shutters [t0, t1] overlap
+    (intervals that only touch do not; an instant inside another's interval does)."""
+    order = sorted(observers, key=lambda o: (o.t0, o.t1))
+    for i, a in enumerate(order):
+        for b in order[i + 1 :]:
+            if b.t0 > a.t1:
+                break
+            if b.t0 < a.t1 or a.t0 == a.t1 or b.t0 == b.t1:
+                return True
+    return False
 
 
 def validate_observers(observers: list[Observer]) -> list[Observer]:

@@ -7,8 +7,6 @@ only by a deferred import is still a circle in the design.
 import ast
 from pathlib import Path
 
-import pytest
-
 import mvpt
 
 ROOT = Path(mvpt.__file__).parent
@@ -79,7 +77,6 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
-@pytest.mark.xfail(strict=True, reason="job <-> scene.animation, until settings are declared once")
 def test_no_import_circle():
     cycle = _cycle(import_graph())
     assert cycle is None, "import circle: " + " -> ".join(cycle)

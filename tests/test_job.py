@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from mvpt.errors import MvptError
-from mvpt.job import Job, RenderSettings, load_job, parse_resolution
+from mvpt.job import Job, MultiviewSettings, RenderSettings, load_job, parse_resolution
 from mvpt.observers import Observer, validate_observers
 
 GOOD = """\
@@ -57,7 +57,8 @@ def test_valid_job_parses(tmp_path):
     assert job.observers is None
     s = job.settings
     assert (s.method, s.spp, s.time, s.max_depth, s.seed) == ("independent", 64, None, 6, 3)
-    assert (s.sampler, s.backend, s.multiview) == ("stratified", "llvm", {"weights": "paper"})
+    assert (s.sampler, s.backend) == ("stratified", "llvm")
+    assert s.multiview == MultiviewSettings(weights="paper")
 
 
 def test_minimal_job_uses_defaults(tmp_path):
@@ -213,7 +214,7 @@ def test_with_overrides_returns_a_copy():
     assert new.rig == "stereo:0.065" and new.resolution == (64, 32)
     assert new.params == {"a": "1", "b": "2"}
     # the original is untouched
-    assert job.settings.spp == 4 and job.settings.method == "independent"
+    assert job.settings.spp == 4 and job.settings.method == "auto"
     assert job.rig is None and job.params == {"a": "1"}
 
 

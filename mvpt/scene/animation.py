@@ -52,6 +52,7 @@ import numpy as np
 
 from ..errors import MvptError
 from ..observers import Observer
+from ..values import as_float, as_str, as_table, as_vec3, bad_type, check_keys, rekey
 
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
@@ -486,8 +487,6 @@ def parse_animation(
     Mesh files resolve from ``folder`` (default: the folder of ``source``).
     Errors name the TOML path, e.g. ``animation[0].keys[2].t``.
     """
-    from ..job import _as_float, _as_str, _as_table, _as_vec3, _bad_type, _check_keys, _rekey
-
     if isinstance(table, list):
         table = {"animation": table}
     folder = Path(folder) if folder is not None else (Path(source).parent if source else Path())
@@ -495,53 +494,53 @@ def parse_animation(
     def array(name: str) -> list:
         value = table.get(name, [])
         if not isinstance(value, list):
-            raise _bad_type(value, f"an array of [[{name}]] tables", name, source)
+            raise bad_type(value, f"an array of [[{name}]] tables", name, source)
         return value
 
     def vec(value, n: int, key: str) -> tuple:
         if n == 3:
-            return _as_vec3(value, key, source)
+            return as_vec3(value, key, source)
         if isinstance(value, list) and len(value) == n:
-            return tuple(_as_float(v, f"{key}[{j}]", source) for j, v in enumerate(value))
-        raise _bad_type(value, f"{n} numbers [axis x, y, z, degrees]", key, source)
+            return tuple(as_float(v, f"{key}[{j}]", source) for j, v in enumerate(value))
+        raise bad_type(value, f"{n} numbers [axis x, y, z, degrees]", key, source)
 
     def build(cls, prefix: str, **kw):
         """Construct ``cls``; its own checks get ``prefix`` and ``source`` added."""
         try:
             return cls(**kw)
         except MvptError as e:
-            raise _rekey(e, prefix, source) from None
+            raise rekey(e, prefix, source) from None
 
     tracks = []
     for i, tr in enumerate(array("animation")):
         key = f"animation[{i}]"
-        tr = _as_table(tr, key, source)
-        _check_keys(tr, TRACK_KEYS, f"{key}.", source)
+        tr = as_table(tr, key, source)
+        check_keys(tr, TRACK_KEYS, f"{key}.", source)
         if "id" not in tr or "keys" not in tr:
             missing = "id" if "id" not in tr else "keys"
             raise MvptError("is missing", key=f"{key}.{missing}", source=source)
         raw_keys = tr["keys"]
         if not isinstance(raw_keys, list) or not raw_keys:
-            raise _bad_type(raw_keys, "a non-empty array of keys", f"{key}.keys", source)
+            raise bad_type(raw_keys, "a non-empty array of keys", f"{key}.keys", source)
         keys = []
         for j, k in enumerate(raw_keys):
             kk = f"{key}.keys[{j}]"
-            k = _as_table(k, kk, source)
-            _check_keys(k, KEYFRAME_KEYS, f"{kk}.", source)
+            k = as_table(k, kk, source)
+            check_keys(k, KEYFRAME_KEYS, f"{kk}.", source)
             if "t" not in k:
                 raise MvptError("is missing", key=f"{kk}.t", source=source)
-            values: dict[str, Any] = {"t": _as_float(k["t"], f"{kk}.t", source)}
+            values: dict[str, Any] = {"t": as_float(k["t"], f"{kk}.t", source)}
             for name, n in (("translate", 3), ("rotate", 4), ("scale", 3)):
                 if name in k:
                     values[name] = vec(k[name], n, f"{kk}.{name}")
             keys.append(Keyframe(**values))
         pivot = vec(tr["pivot"], 3, f"{key}.pivot") if "pivot" in tr else None
-        interp = _as_str(tr.get("interpolation", "linear"), f"{key}.interpolation", source)
+        interp = as_str(tr.get("interpolation", "linear"), f"{key}.interpolation", source)
         tracks.append(
             build(
                 Track,
                 f"{key}.",
-                id=_as_str(tr["id"], f"{key}.id", source),
+                id=as_str(tr["id"], f"{key}.id", source),
                 keys=tuple(keys),
                 interpolation=interp,
                 pivot=pivot,
@@ -551,19 +550,19 @@ def parse_animation(
     meshes = []
     for i, d in enumerate(array("deform")):
         key = f"deform[{i}]"
-        d = _as_table(d, key, source)
-        _check_keys(d, DEFORM_KEYS, f"{key}.", source)
+        d = as_table(d, key, source)
+        check_keys(d, DEFORM_KEYS, f"{key}.", source)
         for required in DEFORM_KEYS:
             if required not in d:
                 raise MvptError("is missing", key=f"{key}.{required}", source=source)
         files, times = d["files"], d["times"]
         if not isinstance(files, list):
-            raise _bad_type(files, "an array of mesh file names", f"{key}.files", source)
+            raise bad_type(files, "an array of mesh file names", f"{key}.files", source)
         if not isinstance(times, list):
-            raise _bad_type(times, "an array of times", f"{key}.times", source)
+            raise bad_type(times, "an array of times", f"{key}.times", source)
         paths = []
         for j, f in enumerate(files):
-            p = Path(_as_str(f, f"{key}.files[{j}]", source)).expanduser()
+            p = Path(as_str(f, f"{key}.files[{j}]", source)).expanduser()
             p = p if p.is_absolute() else folder / p
             if not p.is_file():
                 raise MvptError(
@@ -573,9 +572,9 @@ def parse_animation(
         seq = build(
             MeshSequence,
             f"{key}.",
-            id=_as_str(d["id"], f"{key}.id", source),
+            id=as_str(d["id"], f"{key}.id", source),
             files=tuple(paths),
-            times=tuple(_as_float(t, f"{key}.times[{j}]", source) for j, t in enumerate(times)),
+            times=tuple(as_float(t, f"{key}.times[{j}]", source) for j, t in enumerate(times)),
         )
         meshes.append(seq)
 
@@ -583,17 +582,17 @@ def parse_animation(
     cam_keys = []
     for i, c in enumerate(array("camera_path")):
         key = f"camera_path[{i}]"
-        c = _as_table(c, key, source)
-        _check_keys(c, CAMERA_KEYS, f"{key}.", source)
+        c = as_table(c, key, source)
+        check_keys(c, CAMERA_KEYS, f"{key}.", source)
         for required in ("t", "origin", "target"):
             if required not in c:
                 raise MvptError("is missing", key=f"{key}.{required}", source=source)
-        values = {"t": _as_float(c["t"], f"{key}.t", source)}
+        values = {"t": as_float(c["t"], f"{key}.t", source)}
         for name in ("origin", "target", "up"):
             if name in c:
-                values[name] = _as_vec3(c[name], f"{key}.{name}", source)
+                values[name] = as_vec3(c[name], f"{key}.{name}", source)
         if "fov" in c:
-            values["fov"] = _as_float(c["fov"], f"{key}.fov", source)
+            values["fov"] = as_float(c["fov"], f"{key}.fov", source)
         cam_keys.append(CameraKey(**values))
     if cam_keys:
         camera = build(CameraPath, "", keys=tuple(cam_keys))
