@@ -24,7 +24,7 @@ import numpy as np
 from . import backend
 from .errors import MvptError
 from .job import Job
-from .observers import Observer, open_together, validate_observers
+from .observers import Observer, validate_observers
 
 
 @dataclass
@@ -144,10 +144,7 @@ def _load(job: Job):
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
     observers = resolve_observers(job, loaded.cameras, animation)
-    if settings.method == "auto":
-        method = "multiview" if open_together(observers) else "independent"
-        settings = replace(settings, method=method, method_asked="auto")
-    return settings, variant, loaded, animation, observers
+    return settings.for_observers(observers), variant, loaded, animation, observers
 
 
 def _result(settings, variant, loaded, observers, images, stats, seconds) -> RenderResult:

@@ -1,7 +1,8 @@
 """Jobs: a scene, its observers and the render settings.
 
 A job can be built in code, read from a TOML job file (:func:`load_job`) or
-from CLI flags; all three end up as one :class:`Job`.
+from CLI flags; all three end up as one :class:`Job`.  The render settings and
+their keys are declared in :mod:`mvpt.settings`.
 
 A job file looks like this (every key but ``scene`` is optional)::
 
@@ -13,8 +14,8 @@ A job file looks like this (every key but ``scene`` is optional)::
     [params]                       # XML $name substitutions
     spp = "64"
 
-    [render]
-    method = "independent"         # or "multiview"
+    [render]                       # every key: docs/options.md
+    method = "auto"                # or "independent", "multiview"
     spp = 64                       # or: time = 30.0 (seconds)
     max_depth = 8
     seed = 0
@@ -26,7 +27,8 @@ A job file looks like this (every key but ``scene`` is optional)::
     vertex_strata = true           # first vertex's samples on that sequence too
     seen_emission = 0.03           # emission seen directly on its own (0: by the paths)
 
-    [render.multiview]             # free-form options of the multi-view method
+    [render.multiview]             # switches of the multi-view method
+    weights = "unbiased"
 
     [[observers]]                  # explicit observers instead of a rig
     name = "left"

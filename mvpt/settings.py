@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import MvptError
+from .observers import Observer, open_together
 from .values import as_bool, as_float, as_int, as_str, as_table, bad_type, check_keys
 
 METHODS = ("auto", "independent", "multiview")
@@ -350,6 +351,14 @@ class RenderSettings:
 
     def __post_init__(self):
         self.multiview = MultiviewSettings.from_dict(self.multiview)
+
+    def for_observers(self, observers: list[Observer]) -> RenderSettings:
+        """A copy with method "auto" resolved: multiview where two observers are
+        open at a time, independent otherwise (itself if the method is not auto)."""
+        if self.method != "auto":
+            return self
+        method = "multiview" if open_together(observers) else "independent"
+        return dataclasses.replace(self, method=method, method_asked="auto")
 
     def validate(self) -> RenderSettings:
         """Raise MvptError naming the first bad setting; return self when all is well."""

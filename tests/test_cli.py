@@ -218,3 +218,42 @@ def test_python_m_mvpt_is_light():
                        capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and r.stderr.startswith("mvpt: error: rig: unknown rig")
     assert "Traceback" not in r.stderr
+
+
+def test_render_study_flags_set_the_multiview_switches(fake_api):
+    r = invoke("render", "--method", "multiview", "--weights", "paper", "--no-share", "-q")
+    assert r.exit_code == 0, r.output
+    mv = fake_api["job"].settings.multiview
+    assert (mv.weights, mv.share, mv.unshared_paths) == ("paper", False, True)
+
+
+def test_render_bad_switch_is_one_clean_line(fake_api):
+    assert_clean_error(invoke("render", "--weights", "fair"), "render.multiview.weights", "paper")
+
+
+@pytest.fixture
+def fake_compare(monkeypatch, fake_api):
+    import mvpt.compare
+
+    calls = {}
+
+    def compare(job, options, log=None):
+        calls.update(job=job, options=options, log=log)
+        return {"methods": {"path": {"label": "path", "rmse": 0.5}}}
+
+    monkeypatch.setattr(mvpt.compare, "compare", compare)
+    return calls
+
+
+def test_compare_quiet_turns_the_log_off(fake_compare):
+    r = invoke("compare", "--time", "2", "--rig", "stereo:0.065", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert fake_compare["log"] is not None and fake_compare["log"]("x") is None
+    assert fake_compare["options"].seconds == 2.0 and fake_compare["options"].curves is True
+    assert fake_compare["job"].rig == "stereo:0.065"
+    assert r.stdout.strip() == "path: RMSE 0.5"
+
+
+def test_compare_logs_by_default(fake_compare):
+    assert invoke("compare", "--time", "2").exit_code == 0
+    assert fake_compare["log"] is None  # the compare code's own (stderr)
