@@ -6,7 +6,7 @@ point at the same time.  See README.md for the CLI; the Python API::
 
     import mvpt
     job = mvpt.Job(scene="cornell-box", rig="grid:3x3:0.05", resolution=(128, 128))
-    job.settings.method = "multiview"
+    job.settings.spp = 64              # every setting: docs/options.md
     result = mvpt.render(job)          # selects the backend (llvm unless told otherwise)
 
 Names are imported lazily so that ``import mvpt`` (and ``mvpt --help``) does
@@ -17,7 +17,8 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "Job": ("mvpt.job", "Job"),
-    "RenderSettings": ("mvpt.job", "RenderSettings"),
+    "RenderSettings": ("mvpt.settings", "RenderSettings"),
+    "MultiviewSettings": ("mvpt.settings", "MultiviewSettings"),
     "load_job": ("mvpt.job", "load_job"),
     "render": ("mvpt.api", "render"),
     "RenderResult": ("mvpt.api", "RenderResult"),

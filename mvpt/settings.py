@@ -19,7 +19,7 @@ from typing import Any
 
 from .errors import MvptError
 from .observers import Observer, open_together
-from .values import as_bool, as_float, as_int, as_str, as_table, bad_type, check_keys
+from .values import as_bool, as_float, as_int, as_str, as_table, bad_type, check_keys, rekey
 
 METHODS = ("auto", "independent", "multiview")
 #: MIS weights of the multi-view method (see mvpt.sharing.weights).
@@ -119,7 +119,11 @@ def from_table(cls: type, table: Any, prefix: str, source: str | None) -> dict[s
     for name, value in table.items():
         spec, key = by_name[name], f"{prefix}{name}"
         if _is_settings(spec.kind):
-            values[name] = spec.kind(**from_table(spec.kind, value, f"{key}.", source))
+            nested = from_table(spec.kind, value, f"{key}.", source)
+            try:
+                values[name] = spec.kind(**nested)
+            except MvptError as e:
+                raise rekey(e, "", source) from None
         else:
             values[name] = _READERS[spec.kind](value, key, source)
     return values
@@ -374,4 +378,5 @@ def field_names(cls: type) -> tuple[str, ...]:
     return tuple(s.name for s in specs(cls))
 
 
+# Job.with_overrides takes the names of both: they must not clash.
 assert not set(field_names(RenderSettings)) & set(field_names(MultiviewSettings))

@@ -74,6 +74,7 @@ def test_bounds_and_choices_come_from_the_declarations(tmp_path, cls, prefix):
         with pytest.raises(MvptError) as info:
             load_job(path)
         assert info.value.key == prefix + spec.name, str(info.value)
+        assert str(info.value).startswith(f"{path}: {prefix}{spec.name}: ")
 
 
 def test_unknown_key_has_a_did_you_mean(tmp_path):
