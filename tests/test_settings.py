@@ -31,7 +31,10 @@ def _given(spec):
     """A value of the declared type for a job file: the default, else a valid one."""
     if spec.default is not None:
         return spec.default
-    return {bool: True, float: 0.5, str: (spec.option.choices or ("x",))[-1]}[spec.kind]
+    lowest = spec.option.min if spec.option.min is not None else 1
+    return {bool: True, int: int(lowest), float: 0.5, str: (spec.option.choices or ("x",))[-1]}[
+        spec.kind
+    ]
 
 
 def test_every_declared_key_is_read_from_a_job_file(tmp_path):
