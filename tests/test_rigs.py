@@ -8,6 +8,7 @@ import pytest
 from mvpt.errors import MvptError
 from mvpt.observers import (
     Observer,
+    Rig,
     parse_rig,
     rig_frames,
     rig_grid,
@@ -180,3 +181,26 @@ def test_parse_rig_errors(spec, words):
     assert "\n" not in str(info.value)
     for word in words:
         assert word in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ("stereo:-1", "interocular distance must be > 0"),
+        ("grid:0x3:0.1", "at least 1x1"),
+        ("orbit:3:400", "[0, 360]"),
+        ("frames:2:0", "fps must be > 0"),
+        ("grid:3:0.1", "is not NxM"),
+    ],
+)
+def test_rig_spec_is_checked_without_a_camera(spec, words):
+    with pytest.raises(MvptError) as info:
+        Rig.parse(spec)
+    assert info.value.key == "rig" and words in str(info.value)
+
+
+def test_parsed_rig_builds_what_parse_rig_builds():
+    base = Observer(name="cam", origin=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0))
+    rig = Rig.parse("grid:3x2:0.05")
+    assert (rig.kind, rig.args) == ("grid", (3, 2, 0.05))
+    assert rig.build(base) == parse_rig("grid:3x2:0.05", base)
