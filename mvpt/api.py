@@ -138,6 +138,10 @@ def _load(job: Job):
     the settings' method is "independent" or "multiview" ("auto" resolved)."""
     settings = job.validate().settings
     variant = backend.set_backend(settings.backend)
+    if settings.threads is not None:
+        import drjit
+
+        drjit.set_thread_count(settings.threads)
     from .scene.loader import load_scene
 
     loaded = load_scene(job.scene, job.params)

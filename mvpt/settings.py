@@ -278,6 +278,9 @@ class RenderSettings:
         choices=BACKENDS,
         default_text="llvm, or $MVPT_BACKEND",
     )
+    threads: int | None = option(
+        None, "CPU threads of the LLVM backend.", min=1, metavar="N", default_text="Dr.Jit's"
+    )
     quiet: bool = option(
         False, "No progress bar; only the summary line.", short="-q", negatable=False, toml=False
     )
