@@ -47,7 +47,7 @@ class RenderResult:
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
         frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/."""
-        from .io import contact_sheet, write_exr, write_png, write_stats
+        from .io import contact_sheet, write_adaptive_maps, write_exr, write_png, write_stats
 
         out = Path(out_dir)
         written = []
@@ -66,7 +66,7 @@ class RenderResult:
         if movie is not None:
             written.append(movie)
         if self.maps:
-            written += save_adaptive_maps(out / "adaptive", self.maps)
+            written += write_adaptive_maps(out / "adaptive", self.maps)
         return written
 
 
@@ -76,34 +76,6 @@ def _frame_rate(observers: list[Observer]) -> float | None:
         return None
     step = observers[1].t0 - observers[0].t0
     return 1.0 / step if step > 0 else None
-
-
-def save_adaptive_maps(folder: Path, maps: dict) -> list[Path]:
-    """Per view: NAME-samples.png (native samples per pixel, colour scale) and
-    NAME-error.exr (the relative error estimate that drove the map)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .io import write_exr
-
-    folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, counts in maps["samples"].items():
-        h, w = counts.shape
-        fig, ax = plt.subplots(figsize=(4.5, 4.5 * h / w + 0.3), dpi=100)
-        im = ax.imshow(counts, cmap="viridis", interpolation="nearest")
-        ax.set_title(f"{name}: native samples per pixel", fontsize=9)
-        ax.axis("off")
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
-        path = folder / f"{name}-samples.png"
-        fig.savefig(path, bbox_inches="tight")
-        plt.close(fig)
-        err = folder / f"{name}-error.exr"
-        write_exr(err, maps["error"][name].astype(np.float32))
-        written += [path, err]
-    return written
 
 
 def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list[Observer]:
@@ -191,9 +163,8 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
 def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:
     """Render ``job`` for ``seconds`` as two independent halves (seeds s and s + 1).
 
-    The image is the mean of the halves; for an unbiased estimator the
-    per-pixel variance of that mean is E[(h1 - h2)^2] / 4, so
-    ``stats["rmse_estimate"]`` (per view) measures the error without a reference.
+    The image is the mean of the halves; ``stats["rmse_estimate"]`` (per view)
+    measures its error without a reference (:func:`mvpt.compare.equal_time.halves_rmse`).
     """
     return render_halves_in_turn([job], seconds, progress)[0]
 
@@ -201,143 +172,47 @@ def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderRes
 def render_halves_in_turn(
     jobs: list[Job], seconds: float, progress: bool = False
 ) -> list[RenderResult]:
-    """:func:`render_halves` of jobs that differ only in their settings (the
-    scene, rig and observers of the first), all halves rendered in turn, a
-    pass of each at a time (:func:`mvpt.integrators.render_interleaved`):
-    every job gets its ``seconds`` under the same machine load."""
-    from .integrators import render_interleaved
+    """:func:`render_halves` of jobs that differ only in their settings (the scene,
+    rig and observers of the first), at equal time: all halves in turn, a pass of
+    each at a time, after an untimed warm-up pass (:mod:`mvpt.compare.equal_time`)."""
+    from .compare import equal_time
 
     _, variant, loaded, animation, observers = _load(jobs[0])
-    halves = [
-        replace(job.settings, time=seconds / 2, seed=job.settings.seed + i).validate()
-        for job in jobs
-        for i in range(2)
-    ]
-    # One untimed pass of each job first: the JIT compiles its kernels there,
-    # not inside the timed budget (a fused multi-view kernel of a 3x3 rig takes
-    # 2-3 s to compile).  The demo on a cold kernel cache: multi-view 8 spp
-    # and an MSE ratio of 0.65 without it, 20 spp and 1.88 with it, 28 spp and
-    # 4.34 once every kernel is cached (the rest: kernels compiled for pass
-    # sizes the warm-up does not have; the sampler's sample count is a literal).
-    warm_up = [replace(h, time=1e-6) for h in halves[::2]]
-    render_interleaved(loaded.scene, observers, warm_up, animation)
-    done = render_interleaved(loaded.scene, observers, halves, animation, progress)
-    each = [
-        _result(s, variant, loaded, observers, images, stats, stats["seconds"])
-        for s, (images, stats) in zip(halves, done, strict=True)
-    ]
-    return [_combine_halves(a, b) for a, b in zip(each[::2], each[1::2], strict=True)]
+    settings = [job.settings for job in jobs]
+    pairs = equal_time.halves(loaded.scene, observers, settings, seconds, animation, progress)
+
+    def result(run):
+        return _result(run.settings, variant, loaded, observers, run.images, run.stats, run.seconds)
+
+    return [_combine_halves(result(a), result(b)) for a, b in pairs]
 
 
 def _combine_halves(a: RenderResult, b: RenderResult) -> RenderResult:
+    from .compare.equal_time import halves_rmse
+
     images = {n: 0.5 * (a.images[n] + b.images[n]) for n in a.images}
-    rmse = {n: float(np.sqrt(np.mean((a.images[n] - b.images[n]) ** 2) / 4.0)) for n in a.images}
-
-    # The same after a fixed tone map (clip to [0, 1], gamma 2.2): approximate,
-    # since the tone map is not linear, but insensitive to fireflies.
-    def tone(x):
-        return np.clip(x, 0.0, 1.0) ** (1 / 2.2)
-
-    rmse_tm = {
-        n: float(np.sqrt(np.mean((tone(a.images[n]) - tone(b.images[n])) ** 2) / 4.0))
-        for n in a.images
-    }
     stats = dict(a.stats)
     stats["seconds"] = a.stats["seconds"] + b.stats["seconds"]
     stats["spp"] = {n: a.stats["spp"][n] + b.stats["spp"][n] for n in a.stats["spp"]}
     stats["halves"] = [a.stats, b.stats]
-    stats["rmse_estimate"] = rmse
-    stats["rmse_estimate_tonemapped"] = rmse_tm
+    stats["rmse_estimate"] = {n: halves_rmse(a.images[n], b.images[n]) for n in a.images}
+    stats["rmse_estimate_tonemapped"] = {
+        n: halves_rmse(a.images[n], b.images[n], tonemapped=True) for n in a.images
+    }
     return RenderResult(observers=a.observers, images=images, stats=stats)
 
 
-DEMO_SECONDS = 20.0
-
-
 def render_demo(
-    out_dir: str | Path = "demo-out", progress: bool = True, seconds: float = DEMO_SECONDS
+    out_dir: str | Path = "demo-out", progress: bool = True, seconds: float | None = None
 ) -> RenderResult:
-    """The built-in demo: ``cornell-box`` seen by a 3x3 camera grid at 256x256.
+    """The built-in demo: ``cornell-box`` seen by a 3x3 camera grid at 256x256, the
+    multi-view and the independent method at equal time, as halves.  Writes the
+    multi-view render (:meth:`RenderResult.save`) and the comparison report
+    (:func:`mvpt.compare.demo.write`) into ``out_dir``."""
+    from .compare import demo
 
-    Renders the multi-view method and, for the same wall time, the independent
-    method (in turn, a pass of each at a time: the same machine load); writes
-    the multi-view views plus ``comparison.png`` (the centre view, independent |
-    multi-view) and ``comparison.md`` / ``comparison.json`` (RMSE per view,
-    estimated from two independent halves of each render).
-    """
-    from .io import to_srgb8, write_stats
-
-    job = Job(scene="cornell-box", rig="grid:3x3:0.05", resolution=(256, 256))
-    job.settings.method = "multiview"
-    independent_job = replace(job, settings=replace(job.settings, method="independent"))
-    multiview, independent = render_halves_in_turn([job, independent_job], seconds, progress)
+    seconds = demo.DEMO_SECONDS if seconds is None else seconds
+    multiview, independent = render_halves_in_turn(list(demo.demo_jobs()), seconds, progress)
     multiview.save(out_dir)
-    out = Path(out_dir)
-    rows = []
-    for o in multiview.observers:
-        ri = independent.stats["rmse_estimate"][o.name]
-        rm = multiview.stats["rmse_estimate"][o.name]
-        ti = independent.stats["rmse_estimate_tonemapped"][o.name]
-        tm = multiview.stats["rmse_estimate_tonemapped"][o.name]
-        rows.append(
-            {
-                "view": o.name,
-                "rmse_independent": ri,
-                "rmse_multiview": rm,
-                "mse_ratio": (ri / rm) ** 2 if rm > 0 else float("inf"),
-                "mse_ratio_tonemapped": (ti / tm) ** 2 if tm > 0 else float("inf"),
-                "spp_independent": independent.stats["spp"][o.name],
-                "spp_multiview": multiview.stats["spp"][o.name],
-            }
-        )
-    centre = multiview.observers[len(multiview.observers) // 2].name
-    from PIL import Image
-
-    side = np.concatenate(
-        [to_srgb8(independent.images[centre]), to_srgb8(multiview.images[centre])], axis=1
-    )
-    picture = Image.fromarray(side)
-    from PIL import ImageDraw
-
-    draw = ImageDraw.Draw(picture)
-    width = side.shape[1] // 2
-    for i, (label, result) in enumerate((("independent", independent), ("multi-view", multiview))):
-        spp = result.stats["spp"][centre]
-        draw.text((i * width + 6, 4), f"{label}, {seconds:g} s, {spp:.0f} spp", fill=(255, 255, 0))
-    picture.save(out / "comparison.png")
-    lines = [
-        f"# Equal-time comparison: cornell-box, grid:3x3:0.05, 256x256, {seconds:g} s per method",
-        "",
-        "RMSE of linear radiance, estimated from two independent halves of each render",
-        "(sqrt(mean((h1 - h2)^2) / 4); valid for unbiased estimators, no reference needed).",
-        "MSE ratio = independent / multiview = the time-to-equal-quality speed-up; the",
-        "tone-mapped ratio (clip to [0, 1], gamma 2.2) is approximate and ignores fireflies.",
-        "",
-        "| view | spp independent | spp multiview (native) | RMSE independent | RMSE multiview"
-        " | MSE ratio | MSE ratio, tone-mapped |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['view']} | {r['spp_independent']:.0f} | {r['spp_multiview']:.0f} |"
-            f" {r['rmse_independent']:.5f} | {r['rmse_multiview']:.5f} | {r['mse_ratio']:.2f} |"
-            f" {r['mse_ratio_tonemapped']:.2f} |"
-        )
-    mean_ratio = float(np.mean([r["mse_ratio"] for r in rows]))
-    mean_tm = float(np.mean([r["mse_ratio_tonemapped"] for r in rows]))
-    lines += [
-        "",
-        f"Mean MSE ratio over views: {mean_ratio:.2f} (tone-mapped: {mean_tm:.2f})",
-        "",
-    ]
-    (out / "comparison.md").write_text("\n".join(lines))
-    write_stats(
-        out / "comparison.json",
-        {
-            "seconds_per_method": seconds,
-            "views": rows,
-            "mean_mse_ratio": mean_ratio,
-            "mean_mse_ratio_tonemapped": mean_tm,
-        },
-    )
+    demo.write(out_dir, multiview, independent, seconds)
     return multiview

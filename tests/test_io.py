@@ -102,3 +102,14 @@ def test_stats_round_trip_numpy(tmp_path):
     }
     assert isinstance(back["seed"], int) and not math.isnan(back["seconds"])
     assert path.read_text().startswith('{\n  "method"')
+
+
+def test_adaptive_maps(tmp_path):
+    from mvpt.io import write_adaptive_maps
+
+    counts = np.arange(12, dtype=np.float64).reshape(3, 4)
+    maps = {"samples": {"cam": counts}, "error": {"cam": counts / 10}}
+    written = write_adaptive_maps(tmp_path / "adaptive", maps)
+    assert [p.name for p in written] == ["cam-samples.png", "cam-error.exr"]
+    assert Image.open(written[0]).size[0] > 4
+    np.testing.assert_allclose(read_exr(written[1])[..., 0], counts / 10, rtol=1e-6)

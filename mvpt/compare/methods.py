@@ -6,40 +6,27 @@
   time is spent; the pass size doubles (up to :data:`MAX_PASS_SPP`) while a pass
   takes under 1/32 of the budget, so that per-call overhead does not dominate.
   ``np.array(img)`` inside the timed region forces Dr.Jit's asynchronous
-  kernels to finish.
-* :func:`render_ours`: our methods through :func:`mvpt.integrators.render_job`
-  (it returns NumPy images, so it has finished when it returns);
-  :func:`render_ours_in_turn`: several of them at equal time, in turn, a pass
-  of each at a time (:func:`mvpt.integrators.render_interleaved`).
-
-Both stop like ``render_job`` does: before a pass that would overrun the budget.
+  kernels to finish.  It stops like ``render_job`` does: before a pass that
+  would overrun the budget.
+* :func:`settings_for`: the settings of our methods by name ('independent',
+  'multiview', 'multiview-adaptive'), rendered by :mod:`mvpt.compare.equal_time`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import fields, replace
 
 import numpy as np
 
 from ..job import RenderSettings
 from ..observers import Observer
+from .equal_time import Run
 
 #: The samplers tried for Mitsuba's ``path``; the better one is kept.
 MITSUBA_SAMPLERS = ("multijitter", "ldsampler")
 PASS_SPP = 4
 MAX_PASS_SPP = 64
-
-
-@dataclass
-class Run:
-    """One finished render: images by view name, wall seconds, spp per view, stats."""
-
-    method: str
-    images: dict[str, np.ndarray]
-    seconds: float
-    spp: dict[str, float]
-    stats: dict = field(default_factory=dict)
 
 
 def has_adaptive() -> bool:
@@ -122,58 +109,15 @@ class MitsubaPath:
         return Run("path", images, seconds_used, spp_used, stats)
 
 
-def _settings(base: RenderSettings, method, seconds, spp, seed, adaptive) -> RenderSettings:
-    changes = {"method": method, "time": seconds, "seed": seed, "quiet": True}
+def settings_for(
+    base: RenderSettings, name: str, seconds: float | None = None, spp: int | None = None,
+    seed: int = 0,
+) -> RenderSettings:  # fmt: skip
+    """Our method ``name`` ('independent', 'multiview', 'multiview-adaptive') on the
+    job's ``base`` settings, for ``seconds`` or ``spp``, quiet."""
+    changes = {"method": name.removesuffix("-adaptive"), "time": seconds, "seed": seed}
     if spp is not None:
         changes["spp"] = spp
-    if adaptive:
+    if name.endswith("-adaptive"):
         changes["adaptive"] = True
-    return replace(base, multiview=dict(base.multiview), **changes).validate()
-
-
-def _run(name: str, images: dict, stats: dict, seconds: float) -> Run:
-    spp_used = {k: float(v) for k, v in stats["spp"].items()}
-    return Run(
-        name, {k: np.asarray(v, np.float32) for k, v in images.items()}, seconds, spp_used, stats
-    )
-
-
-def render_ours_in_turn(
-    scene, observers: list[Observer], base: RenderSettings, names: list[str], seconds: float,
-    seed: int,
-) -> list[Run]:  # fmt: skip
-    """Our methods ``names`` ('independent', 'multiview', 'multiview-adaptive')
-    for ``seconds`` each, rendered in turn one pass at a time
-    (:func:`~mvpt.integrators.render_interleaved`): each gets its budget under
-    the same machine load, and ``Run.seconds`` is its own time."""
-    from ..integrators import render_interleaved
-
-    jobs = [
-        _settings(base, n.removesuffix("-adaptive"), seconds, None, seed, n.endswith("-adaptive"))
-        for n in names
-    ]
-    results = render_interleaved(scene, observers, jobs)
-    return [
-        _run(n, images, stats, stats["seconds"])
-        for n, (images, stats) in zip(names, results, strict=True)
-    ]
-
-
-def render_ours(
-    scene,
-    observers: list[Observer],
-    base: RenderSettings,
-    method: str,
-    seconds: float | None = None,
-    spp: int | None = None,
-    seed: int = 0,
-    adaptive: bool = False,
-) -> Run:
-    """Our ``method`` ('independent' or 'multiview') for ``seconds`` or ``spp``."""
-    from ..integrators import render_job
-
-    settings = _settings(base, method, seconds, spp, seed, adaptive)
-    t0 = time.perf_counter()
-    images, stats = render_job(scene, observers, settings)
-    elapsed = time.perf_counter() - t0
-    return _run(f"{method}-adaptive" if adaptive else method, images, stats, elapsed)
+    return replace(base, multiview=dict(base.multiview), quiet=True, **changes).validate()

@@ -163,18 +163,16 @@ def cached(key: dict, budget: dict) -> Reference | None:
 
 def render(scene, observers, settings, key: dict, budget: dict, log) -> Reference:
     """Render a two-half independent reference for ``budget`` ({"seconds"} or {"spp"})."""
-    from .methods import render_ours
+    from .equal_time import render_one
+    from .methods import settings_for
 
     halves, seconds, spp = [], 0.0, 0.0
     for seed in REFERENCE_SEEDS:
         if "spp" in budget:
-            run = render_ours(
-                scene, observers, settings, "independent", spp=max(1, budget["spp"] // 2), seed=seed
-            )
+            half = settings_for(settings, "independent", spp=max(1, budget["spp"] // 2), seed=seed)
         else:
-            run = render_ours(
-                scene, observers, settings, "independent", seconds=budget["seconds"] / 2, seed=seed
-            )
+            half = settings_for(settings, "independent", seconds=budget["seconds"] / 2, seed=seed)
+        run = render_one(scene, observers, half)
         halves.append(run.images)
         seconds += run.seconds
         spp += min(run.spp.values())

@@ -2,12 +2,13 @@
 
 Steps: load the scene and observers; check a given reference (before any
 render, so a wrong one fails fast); warm up every method (one untimed pass,
-which includes JIT compilation); get the reference (given, cached, or a long
-independent render of ``reference_factor`` x S, or ``reference_spp``); a short
-trial of Mitsuba's samplers at the first budget keeps the better one; then each
-method renders at every budget (S/4, S/2, S, or only S), interleaved by
-budget, our methods in turn, a pass of each at a time (each counts its own
-time: the same machine load for all); errors, speed-ups, plots,
+which includes JIT compilation: :func:`~mvpt.compare.equal_time.warm_up` for
+ours); get the reference (given, cached, or a long independent render of
+``reference_factor`` x S, or ``reference_spp``); a short trial of Mitsuba's
+samplers at the first budget keeps the better one; then each method renders at
+every budget (S/4, S/2, S, or only S), interleaved by budget, our methods in
+turn, a pass of each at a time (:func:`~mvpt.compare.equal_time.in_turn`: each
+counts its own time, the same machine load for all); errors, speed-ups, plots,
 ``summary.json``/``.md`` and ``report.html``.
 """
 
@@ -20,15 +21,9 @@ from pathlib import Path
 from .. import backend
 from ..errors import MvptError
 from ..job import Job
-from . import metrics, reference
-from .methods import (
-    MITSUBA_SAMPLERS,
-    MitsubaPath,
-    Run,
-    has_adaptive,
-    render_ours,
-    render_ours_in_turn,
-)
+from . import equal_time, metrics, reference
+from .equal_time import Run
+from .methods import MITSUBA_SAMPLERS, MitsubaPath, has_adaptive, settings_for
 
 LABELS = {
     "path": "Mitsuba path",
@@ -49,7 +44,6 @@ STAT_KEYS = (
     "passes",
     "nonfinite_samples",
 )
-WARMUP_SECONDS = 1e-6  # a budget this small stops after the first pass
 
 
 def _stderr(message: str) -> None:
@@ -144,19 +138,15 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 
-    def run_ours(name: str, budget: float, seed: int) -> Run:
-        method = name.removesuffix("-adaptive")
-        return render_ours(
-            scene, observers, settings, method, seconds=budget, seed=seed, adaptive="-" in name
-        )
+    def ours_for(budget: float, seed: int) -> list:
+        return [settings_for(settings, n, seconds=budget, seed=seed) for n in ours]
 
     paths = {
         s: MitsubaPath(scene, observers, s, settings.max_depth, settings.rr_depth)
         for s in MITSUBA_SAMPLERS
     }
     log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
-    for name in ours:
-        run_ours(name, WARMUP_SECONDS, 10_000)
+    equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000))
     for p in paths.values():
         p.render(spp=4, seed=10_000)
 
@@ -186,7 +176,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
             e = _evaluate(r, ref, observers)
         runs["path"].append(r)
         evals["path"].append(e)
-        for r in render_ours_in_turn(scene, observers, settings, ours, b, settings.seed + j):
+        for r in equal_time.in_turn(scene, observers, ours_for(b, settings.seed + j), names=ours):
             runs[r.method].append(r)
             evals[r.method].append(_evaluate(r, ref, observers))
         log(f"compare: budget {b:.3g} s done")

@@ -1,7 +1,9 @@
-"""Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json, MP4."""
+"""Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json, MP4,
+adaptive sample maps."""
 
 from mvpt.io.contact import contact_sheet
 from mvpt.io.exr import read_exr, write_exr
+from mvpt.io.maps import write_adaptive_maps
 from mvpt.io.png import to_srgb8, write_png
 from mvpt.io.stats import read_stats, write_stats
 from mvpt.io.video import write_mp4
@@ -11,6 +13,7 @@ __all__ = [
     "read_exr",
     "read_stats",
     "to_srgb8",
+    "write_adaptive_maps",
     "write_exr",
     "write_mp4",
     "write_png",
