@@ -3,56 +3,34 @@
 For each config (scene x rig) both methods render the same observers for the
 same wall-clock budget (``RenderSettings(time=SECONDS)``), both with the
 ``multijitter`` sampler (the independent method's best sampler; the
-multi-view method's prefixes are stratified the same way).  Each method first
-renders one untimed warm-up pass (it includes JIT compilation) and one
-untimed render of a whole wavefront (``warmup_fill_spp``: the working set is
-allocated and touched once, as in every later pass); then the two
-timed renders of a repetition run in turn, one pass of each at a time
-(``mvpt.integrators.render_interleaved``), each counting only its own time
-against its budget, so that both see the same machine load (rendered one
-after the other, the independent method reached 724 spp on stereo in one
-run and 996 in another).  The method that starts flips per config and per
-repetition.  Both methods use the same seeds (repetition ``r`` has seed
-``r``).  In time mode a render runs two passes of 4 spp, then passes as large
-as fit in 1/4 of the budget at the speed measured so far (a stratified
-sampler stratifies within a pass only), the last one cut to the time left.
-Both use the defaults for a static scene: film points on one Sobol sequence
-over the whole render, one pattern per view, no weight-sum control variate
-(it needs two independent half films, and two sequences of n / 2 cover a
-light's border worse than one of n).
+multi-view method's prefixes are stratified the same way), through the
+equal-time driver :mod:`mvpt.compare.equal_time`: one untimed warm-up pass
+each (it includes JIT compilation) and one untimed render of a whole
+wavefront (``warmup_fill_spp``: the working set allocated and touched once, as
+in every later pass); then the two timed renders of a repetition run in turn,
+one pass of each at a time, each counting only its own time against its
+budget, so that both see the same machine load.  The method that starts flips
+per config and per repetition.  Both methods use the same seeds (repetition
+``r`` has seed ``r``) and the defaults for a static scene (film points on one
+Sobol sequence over the whole render, one pattern per view, no weight-sum
+control variate).
 
 Reference: a long independent render (multijitter) in TWO halves with
 different seeds, cached in ``bench/cache/`` as ``.npz`` keyed by a hash of
 (scene, rig, resolution, spp, max depth, sampler, seeds, mvpt version).  Its
 spp is at least ``--reference-factor`` (4) times the spp the independent
 method reached in the timed render, rounded up to the next value
-``2 x (4m)^2`` (so that caches are reused; see the notes below), unless
-``--reference-spp`` sets it.  With
-``ref = (h1 + h2) / 2`` an unbiased estimate of the true MSE of an image x is
-``mean((x - ref)^2) - mean((h1 - h2)^2) / 4``: the reference's own variance is
-removed.  Both the raw and the corrected values are reported; ratios use the
-corrected ones.
-
-Metrics per view, then averaged over views:
-
-* linear MSE (RGB);
-* relative MSE: mean of ``(x - ref)^2 / (ref^2 + 1e-2)`` (per channel, averaged),
-  corrected the same way (approximately: the denominator holds the noisy ref);
-* MSE after a fixed tone map ``clip(v, 0, 1)^(1/2.2)`` on x and ref, per pixel,
-  corrected with ``mean((t(h1) - t(h2))^2) / 4`` (approximate: the tone map is
-  not linear, so this only holds when the reference noise is small);
-* the linear MSE of the means of 8x8 pixel blocks, corrected the same way
-  (exactly): the error above the scale of a pixel, where errors correlated
-  between pixels do not average out (the multi-view method's view patterns
-  make neighbouring pixels err alike);
-* fireflies: pixels whose luminance error exceeds 10 x the reference's
-  luminance + 0.1.
+``2 x (4m)^2`` (so that caches are reused), unless ``--reference-spp`` sets
+it.  Metrics (``common.view_metrics``) per view, then averaged over views,
+each corrected by the reference's own variance: linear MSE, relative MSE,
+tone-mapped MSE (approximate), the MSE of 8x8 block means (the error above the
+scale of a pixel, where errors correlated between pixels do not average out)
+and fireflies.
 
 Per config: the ratios independent / multi-view of each metric (the
 time-to-equal-quality speed-up when MSE ~ 1 / time), the spp each method
 reached and the multi-view statistics (contributions per path, the selection
-funnel, the seconds per stage).  Targets (corrected linear MSE ratio):
-cornell-box stereo >= 1.5, grid 3x3 >= 3, grid 5x5 >= 5; cornell-glossy 3x3 >= 2.
+funnel, the seconds per stage), against the targets in ``TARGETS``.
 
 Two further series (``--parts``):
 
@@ -73,16 +51,12 @@ Results: ``bench/results/equal-time-<backend>.json``, ``.md`` and ``.png``
     .venv/bin/python bench/bench_equal_time.py --resolution 128 --seconds 20
     .venv/bin/python bench/bench_equal_time.py --configs cornell-box:stereo:0.065 --parts equal-time
 
-Notes.  The time budget is checked between passes, so every pass must have
-finished when it is checked; on the LLVM backend kernel launches are
-asynchronous.  ``render_job`` now waits after each chunk; this script also
-makes every pass end with ``dr.sync_thread()`` (harmless when already done;
-``--no-pass-sync`` turns it off) and records each render's real wall time.
-Reference halves use ``(4m)^2`` spp: on the LLVM backend a wavefront whose
-size is not a multiple of 16 lanes crashes with SIGFPE (an integer division
-by a gathered width, zero in the masked tail lanes, in
-``CameraArray.pixel_of``), and multijitter rounds other counts to sizes that
-can hit it.
+Notes.  The time budget is checked between passes and kernel launches are
+asynchronous on the LLVM backend, so every pass ends with
+``dr.sync_thread()`` (``--no-pass-sync`` turns it off).  Reference halves use
+``(4m)^2`` spp: multijitter stratifies that exactly, and it keeps every
+wavefront chunk a multiple of 16 lanes (on the LLVM backend a wavefront of
+another size can crash with SIGFPE in ``CameraArray.pixel_of``).
 """
 
 from __future__ import annotations
@@ -91,23 +65,35 @@ import argparse
 import faulthandler
 import math
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from common import (
+    ERROR_BLOCK,
+    LUMA,
+    METRICS,
     RESULTS_DIR,
+    block_means,
+    fmt,
+    image_metrics,
+    load_builtin,
     load_reference,
     machine_info,
+    machine_line,
     markdown_table,
+    pct,
     peak_rss_mib,
+    ratio,
     read_json,
     render_reference,
+    run_entry,
+    sci,
     select_backend,
-    timed,
     write_json,
     write_text,
 )
+
+from mvpt.compare import equal_time
 
 SAMPLER = "multijitter"
 DEFAULT_CONFIGS = (
@@ -130,11 +116,6 @@ PARTS = ("equal-time", "contributions", "bias")
 METHODS = ("independent", "multiview")
 WARMUP_SEED = 10_000
 REFERENCE_SEEDS = (1_000_001, 1_000_002)
-#: A warm-up is one pass: a time budget this small stops after the first pass.
-WARMUP_TIME = 1e-6
-REL_EPS = 1e-2
-LUMA = np.array([0.2126, 0.7152, 0.0722])
-FIREFLY_FACTOR, FIREFLY_OFFSET = 10.0, 0.1
 FUNNEL = ("candidate_shifts", "passed_cheap_tests", "visible", "kept_by_roulette")
 STAGES = ("prefix", "visibility", "selection", "suffix", "splat")
 #: The equal-time renders' split also has the fused chunks' seconds (one
@@ -144,10 +125,6 @@ SPLIT_KEYS = (*STAGES, "fused")
 STAGED = {"fused_max_members": 0}
 #: The stages the independent method has no counterpart of.
 OVERHEAD_STAGES = ("visibility", "selection", "splat")
-METRICS = ("mse", "relmse", "tonemap_mse", "block_mse")
-#: Side of the blocks of ``block_mse``: the error at scales above a pixel
-#: (where errors correlated between pixels do not average out).
-ERROR_BLOCK = 8
 CONTRIB_GRIDS = (1, 2, 3, 4, 5)
 BIAS_RIG = "grid:3x3:0.05"
 BIAS_WEIGHTS = ("paper", "selected", "unbiased")
@@ -261,54 +238,19 @@ def install_pass_sync() -> None:
 
 def load_config(scene_name: str, rig: str, resolution: int):
     """(Mitsuba scene, observers at resolution x resolution) of a built-in scene and rig."""
-    import mitsuba as mi
-
-    from mvpt.observers import parse_rig
-    from mvpt.scene.builtin import get_builtin
-
-    builtin = get_builtin(scene_name)
-    scene = mi.load_dict(builtin.build())
-    observers = [
-        replace(o, width=resolution, height=resolution) for o in parse_rig(rig, builtin.camera)
-    ]
+    _, scene, observers = load_builtin(scene_name, rig, resolution)
     return scene, observers
 
 
-def render(scene, observers, log_name: str | None = None, **settings) -> dict:
-    """One ``render_job``; returns images as (K, H, W, 3) float32, stats and wall seconds."""
-    from mvpt.integrators import render_job
+def _settings(**settings):
     from mvpt.job import RenderSettings
 
-    s = RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
-    seconds, (images, stats) = timed(lambda: render_job(scene, observers, s))
-    return _entry(observers, images, stats, seconds)
+    return RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
 
 
-def render_in_turn(scene, observers, methods, **settings) -> list[dict]:
-    """Each method's render as :func:`render` gives it, the methods rendered in
-    turn one pass at a time (``render_interleaved``): each gets its own
-    budget under the same machine load; ``seconds`` is its own time."""
-    from mvpt.integrators import render_interleaved
-    from mvpt.job import RenderSettings
-
-    jobs = [
-        RenderSettings(sampler=SAMPLER, quiet=True, method=m, **settings).validate()
-        for m in methods
-    ]
-    return [
-        _entry(observers, images, stats, stats["seconds"])
-        for images, stats in render_interleaved(scene, observers, jobs)
-    ]
-
-
-def _entry(observers, images: dict, stats: dict, seconds: float) -> dict:
-    """A render as the benchmark keeps it: images (K, H, W, 3), stats, seconds, spp."""
-    stack = np.stack([images[o.name] for o in observers])
-    return {"images": stack, "stats": stats, "seconds": seconds, "spp": _spp(stats)}
-
-
-def _spp(stats: dict) -> float:
-    return float(max(stats["spp"].values())) if stats.get("spp") else 0.0
+def render(scene, observers, **settings) -> dict:
+    """One render on its own (references, fixed-spp series), as ``common.entry`` keeps it."""
+    return run_entry(equal_time.render_one(scene, observers, _settings(**settings)), observers)
 
 
 # ----------------------------------------------------------------------- reference
@@ -383,58 +325,6 @@ def get_reference(
     return render_reference(key, scene_name, render_half, REFERENCE_SEEDS, log, no_cache, eta)
 
 
-# ------------------------------------------------------------------------- metrics
-
-
-def tonemap(v: np.ndarray) -> np.ndarray:
-    return np.clip(v, 0.0, 1.0) ** (1.0 / 2.2)
-
-
-def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
-    """Metrics of one view x (H, W, 3) against the two-half reference (h1, h2)."""
-    x, h1, h2 = (a.astype(np.float64) for a in (x, h1, h2))
-    ref = 0.5 * (h1 + h2)
-    err2 = (x - ref) ** 2
-    ref_var = (h1 - h2) ** 2 / 4.0  # per-pixel variance estimate of ref
-    denom = ref**2 + REL_EPS
-    tm_err2 = (tonemap(x) - tonemap(ref)) ** 2
-    tm_var = (tonemap(h1) - tonemap(h2)) ** 2 / 4.0
-    y_ref = ref @ LUMA
-    fireflies = np.abs(x @ LUMA - y_ref) > FIREFLY_FACTOR * y_ref + FIREFLY_OFFSET
-    bx, b1, b2 = (block_means(a, ERROR_BLOCK) for a in (x, h1, h2))
-    out = {
-        "block_mse_raw": ((bx - 0.5 * (b1 + b2)) ** 2).mean(),
-        "block_mse_ref_var": ((b1 - b2) ** 2 / 4.0).mean(),
-        "mse_raw": err2.mean(),
-        "mse_ref_var": ref_var.mean(),
-        "relmse_raw": (err2 / denom).mean(),
-        "relmse_ref_var": (ref_var / denom).mean(),
-        "tonemap_mse_raw": tm_err2.mean(),
-        "tonemap_mse_ref_var": tm_var.mean(),
-        "fireflies": float(fireflies.sum()),
-        "mean_rel_diff": x.mean() / ref.mean() - 1.0 if ref.mean() else float("nan"),
-    }
-    for m in METRICS:
-        out[m] = out[f"{m}_raw"] - out[f"{m}_ref_var"]
-    return {k: float(v) for k, v in out.items()}
-
-
-def image_metrics(images: np.ndarray, ref: dict) -> dict:
-    """Per-view metrics (K views) averaged over the views; ``per_view`` keeps them."""
-    per_view = [view_metrics(x, a, b) for x, a, b in zip(images, ref["h1"], ref["h2"], strict=True)]
-    mean = {k: float(np.mean([v[k] for v in per_view])) for k in per_view[0]}
-    return {**mean, "per_view": per_view}
-
-
-def ratio(a: float, b: float) -> float | None:
-    """a / b, or None when it means nothing (b <= 0, or both zero)."""
-    if b > 0 and a >= 0:
-        return a / b
-    if a > 0 and b == 0:
-        return math.inf
-    return None
-
-
 # ---------------------------------------------------------------------- equal time
 
 
@@ -464,14 +354,9 @@ def summarize_multiview(stats_list: list[dict], seconds: float) -> dict:
 
 
 def warmup_fill_spp(observers) -> int:
-    """The spp of a render whose one pass fills a whole wavefront (>= 4).
-
-    A process's first render at full wavefront size runs slower than the
-    next: its arrays are new memory, touched for the first time (cornell-box
-    stereo:0.065, 256x256, 37 spp, rendered twice in one process: the
-    multi-view method's kernels took 5.15 s, then 4.45 s, also with every
-    kernel compiled before; the independent method's 3.8 and 4.1 s).  The
-    timed renders reach that size in their third pass, so the warm-up goes
+    """The spp of a render whose one pass fills a whole wavefront (>= 4): a process's
+    first render at full wavefront size is slower (its arrays are new memory), and
+    the timed renders reach that size in their third pass, so the warm-up goes
     there first, for both methods alike."""
     from mvpt.job import RenderSettings
 
@@ -488,22 +373,18 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
     if args.view_patterns:
         common["multiview"] = {"view_patterns": True}
 
-    warmup = {}
     fill = warmup_fill_spp(observers)
-    for method in METHODS:
-        r = render(scene, observers, method=method, time=WARMUP_TIME, seed=WARMUP_SEED, **common)
-        f = render(scene, observers, method=method, spp=fill, seed=WARMUP_SEED, **common)
-        warmup[method] = r["seconds"] + f["seconds"]
-        log(
-            f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.0f} spp), "
-            f"{f['seconds']:6.2f} s ({fill} spp, a whole wavefront)"
-        )
+    jobs = [_settings(method=m, seed=WARMUP_SEED, **common) for m in METHODS]
+    warmup = equal_time.warm_up(scene, observers, jobs, fill_spp=fill)
+    warmup = dict(zip(METHODS, warmup, strict=True))
+    log("  warm-up " + ", ".join(f"{m} {s:.2f} s" for m, s in warmup.items()) + f" ({fill} spp)")
 
     runs: dict[str, list[dict]] = {m: [] for m in METHODS}
     for rep in range(args.repeats):
         order = METHODS if (index + rep) % 2 == 0 else METHODS[::-1]
-        timed_runs = render_in_turn(scene, observers, order, time=args.seconds, seed=rep, **common)
-        for method, r in zip(order, timed_runs, strict=True):
+        jobs = [_settings(method=m, time=args.seconds, seed=rep, **common) for m in order]
+        for method, run in zip(order, equal_time.in_turn(scene, observers, jobs), strict=True):
+            r = run_entry(run, observers)
             runs[method].append(r)
             log(f"  rep {rep} {method:11s} {r['seconds']:6.2f} s, {r['spp']:.0f} spp")
             if r["seconds"] > 1.25 * args.seconds + 5:
@@ -585,8 +466,8 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
         "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     log(
-        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {_fmt(ratios['mse'])}; "
-        f"relMSE {_fmt(ratios['relmse'])}; tonemap {_fmt(ratios['tonemap_mse'])}; "
+        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {fmt(ratios['mse'])}; "
+        f"relMSE {fmt(ratios['relmse'])}; tonemap {fmt(ratios['tonemap_mse'])}; "
         f"contributions/path {mv_stats['contributions_per_path']:.2f}"
     )
     return entry
@@ -651,18 +532,13 @@ def run_contributions(args: argparse.Namespace, log) -> dict:
 # --------------------------------------------------------------------------- bias
 
 
-def block_means(v: np.ndarray, b: int) -> np.ndarray:
-    """Means of the whole b x b pixel blocks of an (H, W) or (H, W, C) image."""
-    h, w = (v.shape[0] // b) * b, (v.shape[1] // b) * b
-    return v[:h, :w].reshape(h // b, b, w // b, b, *v.shape[2:]).mean(axis=(1, 3))
-
-
 def bias_figures(images: np.ndarray, ref: np.ndarray) -> dict:
     """Mean relative difference of the views' means; mean over 8x8 blocks of |diff| / ref."""
     view_rel, block_rel = [], []
     for x, r in zip(images.astype(np.float64), ref, strict=True):
         view_rel.append(x.mean() / r.mean() - 1.0)
-        bx, br = block_means(x @ LUMA, BIAS_BLOCK), block_means(r @ LUMA, BIAS_BLOCK)
+        luma = np.array(LUMA)
+        bx, br = block_means(x @ luma, BIAS_BLOCK), block_means(r @ luma, BIAS_BLOCK)
         ok = br > 1e-6
         block_rel.append(float(np.mean(np.abs(bx[ok] - br[ok]) / br[ok])))
     return {
@@ -762,22 +638,6 @@ def run_bias(args: argparse.Namespace, log) -> dict:
 # --------------------------------------------------------------------------- output
 
 
-def _fmt(v, digits: int = 2) -> str:
-    if v is None:
-        return "n/a"
-    if v == math.inf:
-        return "inf"
-    return f"{v:.{digits}f}"
-
-
-def _e(v: float) -> str:
-    return f"{v:.3e}"
-
-
-def _pct(v: float, digits: int = 1) -> str:
-    return f"{100 * v:.{digits}f} %"
-
-
 def is_reduced(data: dict) -> bool:
     return data["resolution"] < FULL_RESOLUTION or data["seconds"] < FULL_SECONDS
 
@@ -841,12 +701,12 @@ def render_markdown(data: dict) -> str:
                     f"{np.mean(ind['spp']):.0f}",
                     f"{np.mean(mv['spp']):.0f}",
                     f"{np.mean(ind['seconds']):.1f} / {np.mean(mv['seconds']):.1f}",
-                    _fmt(r["mse"]),
-                    _fmt(r["mse_raw"]),
-                    _fmt(r["mse_time_normalized"]),
-                    _fmt(r["relmse"]),
-                    _fmt(r["tonemap_mse"]),
-                    _fmt(r.get("block_mse")),
+                    fmt(r["mse"]),
+                    fmt(r["mse_raw"]),
+                    fmt(r["mse_time_normalized"]),
+                    fmt(r["relmse"]),
+                    fmt(r["tonemap_mse"]),
+                    fmt(r.get("block_mse")),
                     f"{ind['fireflies']:.1f} / {mv['fireflies']:.1f}",
                     "—" if e["target"] is None else f">= {e['target']:g}",
                     met,
@@ -875,12 +735,12 @@ def render_markdown(data: dict) -> str:
                     [
                         f"`{e['config']}`",
                         method,
-                        _e(x["mse_raw"]),
-                        _e(x["mse_ref_var"]),
-                        _e(x["mse"]),
-                        _e(x["relmse"]),
-                        _e(x["tonemap_mse_raw"]),
-                        _e(x["tonemap_mse"]),
+                        sci(x["mse_raw"]),
+                        sci(x["mse_ref_var"]),
+                        sci(x["mse"]),
+                        sci(x["relmse"]),
+                        sci(x["tonemap_mse_raw"]),
+                        sci(x["tonemap_mse"]),
                         f"{x['fireflies']:.1f}",
                         f"{100 * x['mean_rel_diff']:+.2f} %",
                     ]
@@ -909,14 +769,14 @@ def render_markdown(data: dict) -> str:
                 [
                     f"`{e['config']}`",
                     f"{s['contributions_per_path']:.2f}",
-                    _pct(s["shareable_fraction"]),
+                    pct(s["shareable_fraction"]),
                     f"{s['funnel']['candidate_shifts']:,}",
-                    _pct(f["passed_cheap_tests"]),
-                    _pct(f["visible"]),
-                    _pct(f["kept_by_roulette"]),
+                    pct(f["passed_cheap_tests"]),
+                    pct(f["visible"]),
+                    pct(f["kept_by_roulette"]),
                     *[
                         f"{s['seconds_split'].get(k, 0.0):.1f} "
-                        f"({_pct(s['seconds_split_fraction'].get(k, 0.0), 0)})"
+                        f"({pct(s['seconds_split_fraction'].get(k, 0.0), 0)})"
                         for k in SPLIT_KEYS
                     ],
                 ]
@@ -936,10 +796,10 @@ def render_markdown(data: dict) -> str:
             [
                 f"`{e['config']}`",
                 f"{e['reference']['spp']:.0f}",
-                _fmt(e["reference"]["spp_over_independent"], 1),
+                fmt(e["reference"]["spp_over_independent"], 1),
                 f"{e['reference']['seconds']:.1f}",
                 "yes" if e["reference"]["cached"] else "no",
-                _pct(e["reference"]["ref_var_over_multiview_mse_raw"] or 0.0),
+                pct(e["reference"]["ref_var_over_multiview_mse_raw"] or 0.0),
             ]
             for e in et["configs"]
         ]
@@ -1034,17 +894,8 @@ def render_markdown(data: dict) -> str:
         )
         out.append(markdown_table(headers, rows))
 
-    out.append(
-        f"\nMachine: {m['cpu_count']} CPUs ({m['drjit_threads']} Dr.Jit threads), "
-        f"{m['platform']}, Python {m['python']}, Mitsuba {m['mitsuba']}, Dr.Jit {m['drjit']}"
-        + (f", GPU {m['gpu']}" if m.get("gpu") else "")
-        + (
-            ". Every render pass waited for its kernels (pass sync on)."
-            if data.get("pass_sync")
-            else "."
-        )
-        + "\n"
-    )
+    synced = ". Every render pass waited for its kernels (pass sync on)."
+    out.append(machine_line(m, synced if data.get("pass_sync") else "."))
     return "".join(out)
 
 
