@@ -12,12 +12,12 @@ For each shutter fraction (``--shutters``, default 0.5 1 2 4) both methods
 render the same observers for the same wall time (``RenderSettings(time=S)``,
 ``--seconds``, default 12 s) with the ``independent`` sampler (motion passes
 use it anyway for all but the film points, which are stratified over each
-pass's time steps), after one untimed warm-up each (it includes JIT
-compilation).  The timed renders of a repetition run in turn, one pass of
-each at a time (``mvpt.integrators.render_interleaved``), each counting only
-its own time, so that all see the same machine load; which one starts flips
-per fraction and repetition.  Every
-``render_job`` gets the scene's animation.  At the fractions of
+pass's time steps), through the equal-time driver
+(:mod:`mvpt.compare.equal_time`): one untimed warm-up pass each (it includes
+JIT compilation), then the timed renders of a repetition in turn, one pass of
+each at a time, each counting only its own time, so that all see the same
+machine load; which one starts flips per fraction and repetition.  Every
+render gets the scene's animation.  At the fractions of
 ``--shifted-at`` (default 2) a third render, ``multiview-shifted``, turns off
 the merging of coincident frames (``merge_coincident = false``: every frame
 is traced and its paths shifted to the others like any observer's), to show
@@ -50,23 +50,29 @@ import argparse
 import faulthandler
 import math
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from bench_equal_time import _e, _fmt, image_metrics, ratio
 from common import (
     RESULTS_DIR,
+    fmt,
+    image_metrics,
+    load_builtin,
     load_reference,
     machine_info,
+    machine_line,
     markdown_table,
     peak_rss_mib,
+    ratio,
     render_reference,
+    run_entry,
+    sci,
     select_backend,
-    timed,
     write_json,
     write_text,
 )
+
+from mvpt.compare import equal_time
 
 SCENE = "cornell-moving-cubes"
 FRAMES, FPS = 8, 24
@@ -81,7 +87,6 @@ VARIANTS = {
     "multiview-shifted": ("multiview", {"merge_coincident": False}),
 }
 WARMUP_SEED = 10_000
-WARMUP_TIME = 1e-6  # one pass
 REFERENCE_SEEDS = (2_000_001, 2_000_002)
 
 
@@ -116,47 +121,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def load(shutter: float, resolution: int):
-    import mitsuba as mi
+    return load_builtin(SCENE, f"frames:{FRAMES}:{FPS}:{shutter:g}", resolution)
 
-    from mvpt.observers import parse_rig
-    from mvpt.scene.builtin import get_builtin
 
-    builtin = get_builtin(SCENE)
-    scene = mi.load_dict(builtin.build())
-    base = replace(builtin.camera, width=resolution, height=resolution)
-    observers = parse_rig(f"frames:{FRAMES}:{FPS}:{shutter:g}", base)
-    return builtin, scene, observers
+def _settings(**settings):
+    from mvpt.job import RenderSettings
+
+    return RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
 
 
 def render(builtin, scene, observers, **settings) -> dict:
-    from mvpt.integrators import render_job
-    from mvpt.job import RenderSettings
-
-    s = RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
-    seconds, (images, stats) = timed(
-        lambda: render_job(scene, observers, s, animation=builtin.animation())
-    )
-    return _entry(observers, images, stats, seconds)
-
-
-def render_in_turn(builtin, scene, observers, jobs: list[dict]) -> list[dict]:
-    """The jobs' renders as :func:`render` gives them, rendered in turn one pass
-    at a time (``render_interleaved``): each gets its own budget under the
-    same machine load; ``seconds`` is its own time."""
-    from mvpt.integrators import render_interleaved
-    from mvpt.job import RenderSettings
-
-    settings = [RenderSettings(sampler=SAMPLER, quiet=True, **j).validate() for j in jobs]
-    done = render_interleaved(scene, observers, settings, animation=builtin.animation())
-    return [_entry(observers, images, stats, stats["seconds"]) for images, stats in done]
-
-
-def _entry(observers, images: dict, stats: dict, seconds: float) -> dict:
-    """A render as the benchmark keeps it: images (K, H, W, 3), stats, seconds and
-    the mean spp over the frames."""
-    stack = np.stack([images[o.name] for o in observers])
-    spp = float(np.mean(list(stats["spp"].values()))) if stats.get("spp") else 0.0
-    return {"images": stack, "stats": stats, "seconds": seconds, "spp": spp}
+    """One render on its own (the reference halves), as ``common.run_entry`` keeps it."""
+    run = equal_time.render_one(scene, observers, _settings(**settings), builtin.animation())
+    return run_entry(run, observers, spp="mean")
 
 
 def reference_key(shutter: float, resolution: int, spp: int, max_depth: int) -> dict:
@@ -200,20 +177,20 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
         method, options = VARIANTS[name]
         return {"method": method, "multiview": options, **common}
 
-    warmup = {}
-    for name in names:
-        r = render(builtin, scene, observers, time=WARMUP_TIME, seed=WARMUP_SEED,
-                   **settings(name))  # fmt: skip
-        warmup[name] = r["seconds"]
-        log(f"  warm-up {name:17s} {r['seconds']:6.2f} s ({r['spp']:.1f} spp)")
+    jobs = [_settings(seed=WARMUP_SEED, **settings(name)) for name in names]
+    warmup = equal_time.warm_up(scene, observers, jobs, builtin.animation())
+    warmup = dict(zip(names, warmup, strict=True))
+    log("  warm-up " + ", ".join(f"{n} {s:.2f} s" for n, s in warmup.items()))
     reps: dict[str, list[dict]] = {m: [] for m in names}
     for rep in range(args.repeats):
         order = names if (index + rep) % 2 == 0 else names[::-1]
         jobs = [
-            {"time": args.seconds, "seed": index + 1000 * rep, **settings(name)} for name in order
+            _settings(time=args.seconds, seed=index + 1000 * rep, **settings(name))
+            for name in order
         ]
-        for name, r in zip(order, render_in_turn(builtin, scene, observers, jobs), strict=True):
-            reps[name].append(r)
+        done = equal_time.in_turn(scene, observers, jobs, builtin.animation(), names=order)
+        for name, run in zip(order, done, strict=True):
+            reps[name].append(r := run_entry(run, observers, spp="mean"))
             log(f"  rep {rep} {name:17s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
     runs = {m: reps[m][0] for m in names}  # statistics from the first repetition
 
@@ -276,10 +253,10 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
     if entry["target"] is not None and ratios["mse"] is not None:
         entry["target_met"] = ratios["mse"] >= entry["target"]
     if shifted is not None:
-        log(f"  shifted: MSE {shifted['mse']:.3e} ratio {_fmt(ratios['mse_shifted'])}")
+        log(f"  shifted: MSE {shifted['mse']:.3e} ratio {fmt(ratios['mse_shifted'])}")
     log(
-        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {_fmt(ratios['mse'])}, relMSE "
-        f"ratio {_fmt(ratios['relmse'])}, contrib/path {mv['contributions_per_path']}, "
+        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {fmt(ratios['mse'])}, relMSE "
+        f"ratio {fmt(ratios['relmse'])}, contrib/path {mv['contributions_per_path']}, "
         f"outside shutter {mv['shared_outside_shutter']}"
     )
     return entry
@@ -330,14 +307,14 @@ def render_markdown(data: dict) -> str:
                 f"{ind['spp']:.1f}",
                 f"{mv['spp']:.1f}",
                 f"{ind['seconds']:.1f} / {mv['seconds']:.1f}",
-                _fmt(r["mse"]),
-                _fmt(r["relmse"]),
-                _fmt(r["mse_raw"]),
-                f"{_fmt(r['mse_shifted'])} / {_fmt(r['relmse_shifted'])}"
+                fmt(r["mse"]),
+                fmt(r["relmse"]),
+                fmt(r["mse_raw"]),
+                f"{fmt(r['mse_shifted'])} / {fmt(r['relmse_shifted'])}"
                 if "mse_shifted" in r
                 else "—",
                 f"{ind.get('samples_per_time_step')} / {mv.get('samples_per_time_step')}",
-                _fmt(mv["contributions_per_path"]),
+                fmt(mv["contributions_per_path"]),
                 str(mv["shared_outside_shutter"]),
                 f"{100 * ind['geometry_share']:.1f} % / {100 * mv['geometry_share']:.1f} %",
                 tgt,
@@ -353,18 +330,13 @@ def render_markdown(data: dict) -> str:
             x = e[method]
             rows.append(
                 [
-                    f"{e['shutter']:g}", method, _e(x["mse_raw"]), _e(x["mse_ref_var"]),
-                    _e(x["mse"]), _e(x["relmse"]), f"{e['reference']['spp']:.0f}",
+                    f"{e['shutter']:g}", method, sci(x["mse_raw"]), sci(x["mse_ref_var"]),
+                    sci(x["mse"]), sci(x["relmse"]), f"{e['reference']['spp']:.0f}",
                     f"{e['reference']['seconds']:.1f}", "yes" if e["reference"]["cached"] else "no",
                 ]
             )  # fmt: skip
     out.append(markdown_table(headers, rows))
-    out.append(
-        f"\nMachine: {m['cpu_count']} CPUs ({m['drjit_threads']} Dr.Jit threads), "
-        f"{m['platform']}, Python {m['python']}, Mitsuba {m['mitsuba']}, Dr.Jit {m['drjit']}"
-        + (f", GPU {m['gpu']}" if m.get("gpu") else "")
-        + ".\n"
-    )
+    out.append(machine_line(m))
     return "".join(out)
 
 
