@@ -3,10 +3,12 @@
 For each scene (cornell-glossy and cornell-moving-cubes, the latter static:
 adaptive sampling of animations is not available yet) with ``grid:3x3:0.05``,
 the multi-view method renders for a few wall-time budgets with uniform
-sampling and with ``adaptive=True``.  Errors are against a two-half
-independent reference (noise-corrected linear MSE, and relative MSE).  Also
-reported: the share of the wall time spent in the adaptive sampler itself
-(error estimates and sample maps).
+sampling and with ``adaptive=True``, the two at equal time through
+:mod:`mvpt.compare.equal_time` (one untimed warm-up pass each, then, per
+budget, both in turn, a pass of each at a time).  Errors are against a
+two-half independent reference (noise-corrected linear MSE, and relative
+MSE).  Also reported: the share of the wall time spent in the adaptive
+sampler itself (error estimates and sample maps).
 
     .venv/bin/python bench/bench_adaptive.py [--resolution 64] [--budgets 4 8 16]
 """
@@ -15,19 +17,68 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS_DIR, machine_info, select_backend, write_json  # noqa: E402
+from common import RESULTS_DIR, load_builtin, machine_info, select_backend, write_json  # noqa: E402
 
 SCENES = ("cornell-glossy", "cornell-moving-cubes")
+RIG = "grid:3x3:0.05"
+REFERENCE_SEEDS = (1000, 2000)
+SEED = 7
 
 
 def _stack(images, observers):
     return np.stack([images[o.name] for o in observers])
+
+
+def _row(name, adaptive, budget, run, observers, ref, ref_var) -> dict:
+    x = _stack(run.images, observers)
+    stats = run.stats
+    mse = float(np.mean((x - ref) ** 2)) - ref_var
+    sampler_s = stats.get("adaptive_sampling", {}).get("sampler_seconds", 0.0)
+    seconds = float(sum(stats["seconds_split"].values())) + sampler_s
+    return {
+        "scene": name,
+        "adaptive": adaptive,
+        "budget_s": budget,
+        "passes": stats["passes"],
+        "spp": float(np.mean(list(stats["spp"].values()))),
+        "rmse": float(np.sqrt(max(mse, 0.0))),
+        "rel_mse": float(np.mean((x - ref) ** 2 / (ref**2 + 1e-2))),
+        "sampler_share": sampler_s / seconds if seconds > 0 else 0.0,
+    }
+
+
+def run_scene(name: str, args) -> list[dict]:
+    """Rows of one scene: uniform then adaptive, each over the budgets."""
+    from mvpt.compare import equal_time
+    from mvpt.job import RenderSettings
+
+    _, scene, observers = load_builtin(name, RIG, args.resolution)
+    halves = []
+    for seed in REFERENCE_SEEDS:
+        half = RenderSettings(spp=args.reference_spp, seed=seed, quiet=True)
+        halves.append(_stack(equal_time.render_one(scene, observers, half).images, observers))
+    ref = 0.5 * (halves[0] + halves[1])
+    ref_var = float(np.mean((halves[0] - halves[1]) ** 2) / 4)
+
+    def jobs(budget: float) -> list[RenderSettings]:
+        return [
+            RenderSettings(method="multiview", time=budget, adaptive=a, seed=SEED, quiet=True)
+            for a in (False, True)
+        ]
+
+    equal_time.warm_up(scene, observers, jobs(args.budgets[0]))
+    rows = {False: [], True: []}
+    for budget in args.budgets:
+        runs = equal_time.in_turn(scene, observers, jobs(budget))
+        for adaptive, run in zip((False, True), runs, strict=True):
+            rows[adaptive].append(_row(name, adaptive, budget, run, observers, ref, ref_var))
+            print(rows[adaptive][-1], flush=True)
+    return rows[False] + rows[True]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -36,6 +87,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--resolution", type=int, default=64)
     ap.add_argument("--budgets", type=float, nargs="+", default=[4.0, 8.0, 16.0])
     ap.add_argument("--reference-spp", type=int, default=576)
+    ap.add_argument("--out-dir", type=Path, default=RESULTS_DIR, help="where results go")
     args = ap.parse_args(argv)
     variant = select_backend(args.backend)
 
@@ -43,66 +95,24 @@ def main(argv: list[str] | None = None) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import mitsuba as mi
-
-    from mvpt.integrators import render_job
-    from mvpt.job import RenderSettings
-    from mvpt.observers import parse_rig
-    from mvpt.scene.builtin import get_builtin
 
     rows = []
     fig, axes = plt.subplots(1, len(SCENES), figsize=(5 * len(SCENES), 4))
     for ax, name in zip(np.atleast_1d(axes), SCENES, strict=True):
-        builtin = get_builtin(name)
-        scene = mi.load_dict(builtin.build())
-        base = replace(builtin.camera, width=args.resolution, height=args.resolution)
-        observers = parse_rig("grid:3x3:0.05", base)
-        halves = []
-        for seed in (1000, 2000):
-            ref_settings = RenderSettings(spp=args.reference_spp, seed=seed)
-            halves.append(_stack(render_job(scene, observers, ref_settings)[0], observers))
-        ref = 0.5 * (halves[0] + halves[1])
-        ref_var = float(np.mean((halves[0] - halves[1]) ** 2) / 4)
-        for adaptive in (False, True):
-            # Warm-up (JIT compilation is not timed).
-            render_job(
-                scene, observers, RenderSettings(method="multiview", time=0.5, adaptive=adaptive)
-            )
-            curve = []
-            for budget in args.budgets:
-                settings = RenderSettings(
-                    method="multiview", time=budget, adaptive=adaptive, seed=7
-                )
-                images, stats = render_job(scene, observers, settings)
-                x = _stack(images, observers)
-                mse = float(np.mean((x - ref) ** 2)) - ref_var
-                rel = float(np.mean((x - ref) ** 2 / (ref**2 + 1e-2)))
-                sampler_s = stats.get("adaptive_sampling", {}).get("sampler_seconds", 0.0)
-                seconds = float(sum(stats["seconds_split"].values())) + sampler_s
-                row = {
-                    "scene": name,
-                    "adaptive": adaptive,
-                    "budget_s": budget,
-                    "passes": stats["passes"],
-                    "spp": float(np.mean(list(stats["spp"].values()))),
-                    "rmse": float(np.sqrt(max(mse, 0.0))),
-                    "rel_mse": rel,
-                    "sampler_share": sampler_s / seconds if seconds > 0 else 0.0,
-                }
-                rows.append(row)
-                curve.append(row)
-                print(row, flush=True)
-            label = "adaptive" if adaptive else "uniform"
+        scene_rows = run_scene(name, args)
+        rows += scene_rows
+        for adaptive, label in ((False, "uniform"), (True, "adaptive")):
+            curve = [r for r in scene_rows if r["adaptive"] == adaptive]
             ax.loglog([r["budget_s"] for r in curve], [r["rmse"] for r in curve], "o-", label=label)
-        ax.set_title(f"{name}, grid:3x3:0.05, {args.resolution}x{args.resolution}")
+        ax.set_title(f"{name}, {RIG}, {args.resolution}x{args.resolution}")
         ax.set_xlabel("seconds")
         ax.set_ylabel("RMSE (linear, noise-corrected)")
         ax.legend()
-    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(RESULTS_DIR / f"adaptive-{args.backend}.png", dpi=100)
+    fig.savefig(args.out_dir / f"adaptive-{args.backend}.png", dpi=100)
     write_json(
-        RESULTS_DIR / f"adaptive-{args.backend}.json",
+        args.out_dir / f"adaptive-{args.backend}.json",
         {"rows": rows, "machine": machine_info(variant), "reference_spp": args.reference_spp},
     )
     lines = [
@@ -121,7 +131,7 @@ def main(argv: list[str] | None = None) -> None:
             f" {r['passes']} | {r['spp']:.1f} | {r['rmse']:.5f} | {r['rel_mse']:.5f} |"
             f" {100 * r['sampler_share']:.1f} % |"
         )
-    (RESULTS_DIR / f"adaptive-{args.backend}.md").write_text("\n".join(lines) + "\n")
+    (args.out_dir / f"adaptive-{args.backend}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
