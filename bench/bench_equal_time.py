@@ -567,14 +567,9 @@ def run_bias(args: argparse.Namespace, log) -> dict:
     ref_noise = bias_figures(ref["h1"], ref["h2"].astype(np.float64))
     rows = []
 
-    # The approximate weights with the paper's roulette (p_jac * p_mat): without a
-    # roulette the teaching code's "selected" sum is the unbiased one.  First
-    # with neither control variate (each undoes part of a weight's bias: the
-    # weights' own bias is the figure), then with the halves' one (what it leaves).
-    # A case's third entry: "none", "halves" (weight-sum control variate) or
-    # "default" (a static render's defaults).  Every case estimates the emission
-    # seen directly on its own (seen_emission, the default): the weights' bias
-    # is in what the paths carry.
+    # The approximate weights with the paper's roulette (without one, "selected" is
+    # unbiased), with neither control variate (the weights' own bias), then with the
+    # halves' one.  A case's control variate: "none", "halves" or "default".
     def approximate(cv: str) -> list[tuple]:
         tag = ", control variate" if cv == "halves" else ""
         return [

@@ -28,13 +28,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from common import (
     RESULTS_DIR,
+    load_builtin,
     machine_info,
+    machine_line,
     markdown_table,
     median,
     peak_rss_mib,
@@ -87,13 +88,8 @@ def run_case(scene_name: str, sampler: str, args: argparse.Namespace, log) -> di
     from mvpt.camera import sensor_dict
     from mvpt.integrators import render_job
     from mvpt.job import RenderSettings
-    from mvpt.observers import parse_rig
-    from mvpt.scene.builtin import get_builtin
 
-    builtin = get_builtin(scene_name)
-    scene = mi.load_dict(builtin.build())
-    res = args.resolution
-    observers = [replace(o, width=res, height=res) for o in parse_rig(args.rig, builtin.camera)]
+    _, scene, observers = load_builtin(scene_name, args.rig, args.resolution)
     sensors = [mi.load_dict(sensor_dict(o, args.spp, sampler)) for o in observers]
     integrator = mi.load_dict({"type": "path", "max_depth": args.max_depth})
 
@@ -211,13 +207,8 @@ def render_markdown(data: dict) -> str:
                 f"{e['peak_rss_mib']:.0f}",
             ]
         )
-    tail = (
-        f"\nMachine: {m['cpu_count']} CPUs ({m['drjit_threads']} Dr.Jit threads), "
-        f"{m['platform']}, Python {m['python']}, Mitsuba {m['mitsuba']}, "
-        f"Dr.Jit {m['drjit']}"
-        + (f", GPU {m['gpu']}" if m.get("gpu") else "")
-        + ". Peak RSS is the process's peak so far (it includes earlier cases of the same run).\n"
-    )
+    peak = " Peak RSS is the process's peak so far (it includes earlier cases of the same run)."
+    tail = machine_line(m, "." + peak)
     return head + markdown_table(headers, rows) + tail
 
 
