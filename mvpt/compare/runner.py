@@ -96,9 +96,8 @@ def _get_reference(options, scene, observers, settings, key, seconds, log):
     return ref
 
 
-def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
-    """Run the comparison; writes into ``options.out`` and returns the summary dict."""
-    settings = job.settings.validate()
+def _seconds(options: CompareOptions, settings) -> float:
+    """The equal time budget S, after the options are checked."""
     seconds = options.seconds if options.seconds is not None else settings.time
     if seconds is None:
         raise MvptError("give the equal time budget in seconds, e.g. --time 10", key="--time")
@@ -108,6 +107,54 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         raise MvptError("must be >= 2 (two halves)", key="--reference-spp")
     if not options.reference_factor > 0:
         raise MvptError("must be > 0", key="--reference-factor")
+    return seconds
+
+
+def _given_reference(options: CompareOptions, key: dict, observers):
+    """The ``--reference`` folder, checked against the job; None when not given."""
+    if not options.reference_dir:
+        return None
+    folder = Path(options.reference_dir)
+    if not folder.is_dir():
+        raise MvptError(f"{folder} is not a folder", key="--reference")
+    given = reference.load(folder)
+    reference.check(given, key, observers)
+    return given
+
+
+def _notes(options: CompareOptions, job: Job, loaded, log) -> tuple[list[str], bool]:
+    """(notes for the summary, whether the adaptive method is compared)."""
+    notes = []
+    adaptive = options.adaptive and has_adaptive()
+    if options.adaptive and not adaptive:
+        notes.append("--adaptive: the adaptive multi-view method is not available yet")
+    animation = job.animation or loaded.animation
+    if animation is not None and not animation.is_static:
+        notes.append(
+            "the scene is animated; Mitsuba's path cannot replay mvpt's keyframes, so every"
+            " method is compared on the scene as loaded (no motion)"
+        )
+    for n in notes:
+        log("mvpt: note: " + n)
+    return notes, adaptive
+
+
+def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, log):
+    """Mitsuba's samplers for the first budget: ({sampler: (run, errors)}, the better one)."""
+    trial = {}
+    for s, p in paths.items():
+        r = p.render(seconds=budget, seed=seed)
+        trial[s] = (r, _evaluate(r, ref, observers))
+    best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
+    rmse = ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial)
+    log(f"compare: Mitsuba samplers at {budget:.3g} s: {rmse}; keeping {best}")
+    return trial, best
+
+
+def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
+    """Run the comparison; writes into ``options.out`` and returns the summary dict."""
+    settings = job.settings.validate()
+    seconds = _seconds(options, settings)
     variant = backend.set_backend(settings.backend)
     from ..api import resolve_observers
     from ..scene.loader import load_scene
@@ -115,26 +162,8 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     loaded = load_scene(job.scene, job.params)
     observers = resolve_observers(job, loaded.cameras)
     key = reference.job_key(loaded.source, job.params, observers, settings.max_depth)
-    given = None
-    if options.reference_dir:
-        folder = Path(options.reference_dir)
-        if not folder.is_dir():
-            raise MvptError(f"{folder} is not a folder", key="--reference")
-        given = reference.load(folder)
-        reference.check(given, key, observers)
-
-    notes = []
-    adaptive = options.adaptive and has_adaptive()
-    if options.adaptive and not adaptive:
-        notes.append("--adaptive: the adaptive multi-view method is not available yet")
-        log("mvpt: note: " + notes[-1])
-    animation = job.animation or loaded.animation
-    if animation is not None and not animation.is_static:
-        notes.append(
-            "the scene is animated; Mitsuba's path cannot replay mvpt's keyframes, so every"
-            " method is compared on the scene as loaded (no motion)"
-        )
-        log("mvpt: note: " + notes[-1])
+    given = _given_reference(options, key, observers)
+    notes, adaptive = _notes(options, job, loaded, log)
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 
@@ -154,20 +183,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     budgets = _budgets(seconds, options.curves)
     runs: dict[str, list[Run]] = {n: [] for n in ["path", *ours]}
     evals: dict[str, list[dict]] = {n: [] for n in runs}
-
-    # Mitsuba's sampler: a short trial at the first budget keeps the better one.
-    trial = {}
-    for s, p in paths.items():
-        r = p.render(seconds=budgets[0], seed=settings.seed)
-        trial[s] = (r, _evaluate(r, ref, observers))
-    best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
-    log(
-        "compare: Mitsuba samplers at {:.3g} s: {}; keeping {}".format(
-            budgets[0],
-            ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial),
-            best,
-        )
-    )
+    trial, best = _sampler_trial(paths, budgets[0], settings.seed, ref, observers, log)
     for j, b in enumerate(budgets):
         if j == 0:
             r, e = trial[best]
@@ -184,22 +200,11 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     from .summary import build, write
 
     summary = build(
-        job=job,
-        loaded=loaded,
-        observers=observers,
-        variant=variant,
-        seconds=seconds,
-        budgets=budgets,
-        runs=runs,
-        evals=evals,
-        ref=ref,
-        key=key,
-        sampler_trial={s: trial[s][1]["overall"] for s in trial},
-        best_sampler=best,
-        labels=LABELS,
-        stat_keys=STAT_KEYS,
-        notes=notes,
-    )
+        job=job, loaded=loaded, observers=observers, variant=variant, seconds=seconds,
+        budgets=budgets, runs=runs, evals=evals, ref=ref, key=key,
+        sampler_trial={s: trial[s][1]["overall"] for s in trial}, best_sampler=best,
+        labels=LABELS, stat_keys=STAT_KEYS, notes=notes,
+    )  # fmt: skip
     out = Path(options.out or Path("out") / f"compare-{loaded.name}")
     write(out, summary, runs, ref, observers)
     log(f"compare: wrote {out}/report.html, summary.json, summary.md")
