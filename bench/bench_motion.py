@@ -167,32 +167,61 @@ def get_reference(builtin, scene, observers, key: dict, no_cache: bool, log) -> 
     return render_reference(key, "motion", render_half, REFERENCE_SEEDS, log, no_cache)
 
 
-def run_shutter(index: int, shutter: float, args, log) -> dict:
-    builtin, scene, observers = load(shutter, args.resolution)
-    log(f"shutter {shutter:g}: {len(observers)} frames at {args.resolution}^2, {args.seconds:g} s")
-    common = {"max_depth": args.max_depth}
-    names = list(METHODS) + (["multiview-shifted"] if shutter in args.shifted_at else [])
+def timed_runs(index: int, names: list[str], builtin, scene, observers, args, log):
+    """(warm-up seconds, timed runs) per method: the warm-up, then the repetitions,
+    the methods of each in turn (the order flips)."""
 
-    def settings(name: str) -> dict:
+    def settings(name: str, **kw):
         method, options = VARIANTS[name]
-        return {"method": method, "multiview": options, **common}
+        return _settings(method=method, multiview=options, max_depth=args.max_depth, **kw)
 
-    jobs = [_settings(seed=WARMUP_SEED, **settings(name)) for name in names]
+    jobs = [settings(name, seed=WARMUP_SEED) for name in names]
     warmup = equal_time.warm_up(scene, observers, jobs, builtin.animation())
     warmup = dict(zip(names, warmup, strict=True))
     log("  warm-up " + ", ".join(f"{n} {s:.2f} s" for n, s in warmup.items()))
     reps: dict[str, list[dict]] = {m: [] for m in names}
     for rep in range(args.repeats):
         order = names if (index + rep) % 2 == 0 else names[::-1]
-        jobs = [
-            _settings(time=args.seconds, seed=index + 1000 * rep, **settings(name))
-            for name in order
-        ]
+        jobs = [settings(name, time=args.seconds, seed=index + 1000 * rep) for name in order]
         done = equal_time.in_turn(scene, observers, jobs, builtin.animation(), names=order)
         for name, run in zip(order, done, strict=True):
             reps[name].append(r := run_entry(run, observers, spp="mean"))
             log(f"  rep {rep} {name:17s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
-    runs = {m: reps[m][0] for m in names}  # statistics from the first repetition
+    return warmup, reps
+
+
+def method_figures(reps: list[dict], warmup_s: float, ref: dict) -> dict:
+    """One method's metrics (averaged over repetitions) and the first one's statistics."""
+    r = reps[0]
+    per_rep = [image_metrics(x["images"], ref) for x in reps]
+    m = {k: float(np.mean([x[k] for x in per_rep])) for k in per_rep[0] if k != "per_view"}
+    st = r["stats"]
+    geo = float(st.get("seconds_setting_geometry", 0.0))
+    return {
+        **m,
+        "mse_per_repeat": [x["mse"] for x in per_rep],
+        "spp": float(np.mean([x["spp"] for x in reps])),
+        "spp_per_frame": st.get("spp"),
+        "seconds": float(np.mean([x["seconds"] for x in reps])),
+        "warmup_s": warmup_s,
+        "passes": st.get("passes"),
+        "time_steps_per_pass": st.get("time_steps_per_pass"),
+        "samples_per_time_step": st.get("samples_per_time_step"),
+        "seconds_setting_geometry": geo,
+        "geometry_share": geo / r["seconds"] if r["seconds"] else None,
+        "contributions_per_path": st.get("contributions_per_path"),
+        "shared_outside_shutter": st.get("shared_outside_shutter"),
+        "kept_by_roulette": st.get("kept_by_roulette"),
+        "nonfinite_samples": st.get("nonfinite_samples"),
+    }
+
+
+def run_shutter(index: int, shutter: float, args, log) -> dict:
+    """One shutter fraction's entry of the results file."""
+    builtin, scene, observers = load(shutter, args.resolution)
+    log(f"shutter {shutter:g}: {len(observers)} frames at {args.resolution}^2, {args.seconds:g} s")
+    names = list(METHODS) + (["multiview-shifted"] if shutter in args.shifted_at else [])
+    warmup, reps = timed_runs(index, names, builtin, scene, observers, args, log)
 
     spp_ind = float(np.mean([r["spp"] for r in reps["independent"]]))
     want = args.reference_spp or args.reference_factor * spp_ind
@@ -202,30 +231,7 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
         reference_key(shutter, args.resolution, ref_spp, args.max_depth), args.no_cache, log,
     )  # fmt: skip
 
-    methods = {}
-    for method in names:
-        r = runs[method]
-        per_rep = [image_metrics(x["images"], ref) for x in reps[method]]
-        m = {k: float(np.mean([x[k] for x in per_rep])) for k in per_rep[0] if k != "per_view"}
-        st = r["stats"]
-        geo = float(st.get("seconds_setting_geometry", 0.0))
-        methods[method] = {
-            **m,
-            "mse_per_repeat": [x["mse"] for x in per_rep],
-            "spp": float(np.mean([x["spp"] for x in reps[method]])),
-            "spp_per_frame": st.get("spp"),
-            "seconds": float(np.mean([x["seconds"] for x in reps[method]])),
-            "warmup_s": warmup[method],
-            "passes": st.get("passes"),
-            "time_steps_per_pass": st.get("time_steps_per_pass"),
-            "samples_per_time_step": st.get("samples_per_time_step"),
-            "seconds_setting_geometry": geo,
-            "geometry_share": geo / r["seconds"] if r["seconds"] else None,
-            "contributions_per_path": st.get("contributions_per_path"),
-            "shared_outside_shutter": st.get("shared_outside_shutter"),
-            "kept_by_roulette": st.get("kept_by_roulette"),
-            "nonfinite_samples": st.get("nonfinite_samples"),
-        }
+    methods = {m: method_figures(reps[m], warmup[m], ref) for m in names}
     ind, mv = methods["independent"], methods["multiview"]
     ratios = {k: ratio(ind[k], mv[k]) for k in ("mse", "relmse", "mse_raw", "relmse_raw")}
     shifted = methods.get("multiview-shifted")
