@@ -239,3 +239,14 @@ def test_reference_key_and_check(tmp_path):
     with pytest.raises(MvptError, match="has origin"):
         reference.check(ref, reference.job_key(str(scene), {}, [moved], 8) | {
             "scene_sha256": key["scene_sha256"]}, [moved])  # fmt: skip
+
+
+def test_submodules_do_not_import_the_package():
+    """mvpt.compare's submodules import one another, never the package's __init__ (which
+    imports the runner, and with it everything)."""
+    from test_imports import import_graph
+
+    graph = import_graph()
+    users = [m for m, deps in graph.items() if "mvpt.compare" in deps and m != "mvpt.compare"]
+    assert not [m for m in users if m.startswith("mvpt.compare.")]
+    assert "mvpt.compare" not in graph["mvpt.api"]
