@@ -9,7 +9,10 @@
     left = result.images["cam-left"]          # (128, 128, 3) float32, linear
     result.save("out/stereo")                 # views/*.exr, views/*.png, contact sheet, stats
 
-The CLI (:mod:`mvpt.cli`) is a thin layer over :func:`render`.
+:func:`render_halves` renders a job as two halves, whose difference estimates its
+error; :func:`render_demo` is ``mvpt demo``.  Both run on the equal-time driver
+(:mod:`mvpt.compare.equal_time`).  The CLI (:mod:`mvpt.cli`) is a thin layer over
+this module.
 """
 
 from __future__ import annotations
