@@ -188,7 +188,7 @@ def render_halves_in_turn(
     from .compare import equal_time
 
     _, variant, loaded, animation, observers = _load(jobs[0])
-    settings = [job.settings for job in jobs]
+    settings = [job.settings.for_observers(observers) for job in jobs]
     pairs = equal_time.halves(loaded.scene, observers, settings, seconds, animation, progress)
 
     def result(run):

@@ -248,13 +248,6 @@ class MultiviewSettings:
         check_keys(options, known, "render.multiview.", None)
         return MultiviewSettings(**options)
 
-    # A mapping too, so that callers that copy it with dict() keep working.
-    def keys(self) -> tuple[str, ...]:
-        return tuple(s.name for s in specs(MultiviewSettings))
-
-    def __getitem__(self, name: str) -> Any:
-        return getattr(self, name)
-
 
 @dataclass
 class RenderSettings:

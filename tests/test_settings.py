@@ -102,7 +102,7 @@ def test_multiview_parsed_once_into_settings():
     s = RenderSettings(method="multiview", multiview={"fused_max_members": 0})
     assert s.multiview == MultiviewSettings(fused_max_members=0)
     assert MultiviewSettings.from_dict(s.multiview) is s.multiview
-    assert dict(s.multiview)["fused_max_members"] == 0
+    assert s.multiview.fused_max_members == 0
     assert dataclasses.asdict(s.multiview)["weights"] == "unbiased"
     with pytest.raises(MvptError) as info:
         RenderSettings(multiview={"fused_max_members": -1})

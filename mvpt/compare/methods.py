@@ -120,4 +120,4 @@ def settings_for(
         changes["spp"] = spp
     if name.endswith("-adaptive"):
         changes["adaptive"] = True
-    return replace(base, multiview=dict(base.multiview), quiet=True, **changes).validate()
+    return replace(base, quiet=True, **changes).validate()
