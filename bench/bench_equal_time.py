@@ -3,56 +3,34 @@
 For each config (scene x rig) both methods render the same observers for the
 same wall-clock budget (``RenderSettings(time=SECONDS)``), both with the
 ``multijitter`` sampler (the independent method's best sampler; the
-multi-view method's prefixes are stratified the same way).  Each method first
-renders one untimed warm-up pass (it includes JIT compilation) and one
-untimed render of a whole wavefront (``warmup_fill_spp``: the working set is
-allocated and touched once, as in every later pass); then the two
-timed renders of a repetition run in turn, one pass of each at a time
-(``mvpt.integrators.render_interleaved``), each counting only its own time
-against its budget, so that both see the same machine load (rendered one
-after the other, the independent method reached 724 spp on stereo in one
-run and 996 in another).  The method that starts flips per config and per
-repetition.  Both methods use the same seeds (repetition ``r`` has seed
-``r``).  In time mode a render runs two passes of 4 spp, then passes as large
-as fit in 1/4 of the budget at the speed measured so far (a stratified
-sampler stratifies within a pass only), the last one cut to the time left.
-Both use the defaults for a static scene: film points on one Sobol sequence
-over the whole render, one pattern per view, no weight-sum control variate
-(it needs two independent half films, and two sequences of n / 2 cover a
-light's border worse than one of n).
+multi-view method's prefixes are stratified the same way), through the
+equal-time driver :mod:`mvpt.compare.equal_time`: one untimed warm-up pass
+each (it includes JIT compilation) and one untimed render of a whole
+wavefront (``warmup_fill_spp``: the working set allocated and touched once, as
+in every later pass); then the two timed renders of a repetition run in turn,
+one pass of each at a time, each counting only its own time against its
+budget, so that both see the same machine load.  The method that starts flips
+per config and per repetition.  Both methods use the same seeds (repetition
+``r`` has seed ``r``) and the defaults for a static scene (film points on one
+Sobol sequence over the whole render, one pattern per view, no weight-sum
+control variate).
 
 Reference: a long independent render (multijitter) in TWO halves with
 different seeds, cached in ``bench/cache/`` as ``.npz`` keyed by a hash of
 (scene, rig, resolution, spp, max depth, sampler, seeds, mvpt version).  Its
 spp is at least ``--reference-factor`` (4) times the spp the independent
 method reached in the timed render, rounded up to the next value
-``2 x (4m)^2`` (so that caches are reused; see the notes below), unless
-``--reference-spp`` sets it.  With
-``ref = (h1 + h2) / 2`` an unbiased estimate of the true MSE of an image x is
-``mean((x - ref)^2) - mean((h1 - h2)^2) / 4``: the reference's own variance is
-removed.  Both the raw and the corrected values are reported; ratios use the
-corrected ones.
-
-Metrics per view, then averaged over views:
-
-* linear MSE (RGB);
-* relative MSE: mean of ``(x - ref)^2 / (ref^2 + 1e-2)`` (per channel, averaged),
-  corrected the same way (approximately: the denominator holds the noisy ref);
-* MSE after a fixed tone map ``clip(v, 0, 1)^(1/2.2)`` on x and ref, per pixel,
-  corrected with ``mean((t(h1) - t(h2))^2) / 4`` (approximate: the tone map is
-  not linear, so this only holds when the reference noise is small);
-* the linear MSE of the means of 8x8 pixel blocks, corrected the same way
-  (exactly): the error above the scale of a pixel, where errors correlated
-  between pixels do not average out (the multi-view method's view patterns
-  make neighbouring pixels err alike);
-* fireflies: pixels whose luminance error exceeds 10 x the reference's
-  luminance + 0.1.
+``2 x (4m)^2`` (so that caches are reused), unless ``--reference-spp`` sets
+it.  Metrics (``common.view_metrics``) per view, then averaged over views,
+each corrected by the reference's own variance: linear MSE, relative MSE,
+tone-mapped MSE (approximate), the MSE of 8x8 block means (the error above the
+scale of a pixel, where errors correlated between pixels do not average out)
+and fireflies.
 
 Per config: the ratios independent / multi-view of each metric (the
 time-to-equal-quality speed-up when MSE ~ 1 / time), the spp each method
 reached and the multi-view statistics (contributions per path, the selection
-funnel, the seconds per stage).  Targets (corrected linear MSE ratio):
-cornell-box stereo >= 1.5, grid 3x3 >= 3, grid 5x5 >= 5; cornell-glossy 3x3 >= 2.
+funnel, the seconds per stage), against the targets in ``TARGETS``.
 
 Two further series (``--parts``):
 
@@ -67,22 +45,20 @@ Two further series (``--parts``):
   pass/fail; an independent render with the same spp gives the noise floor).
 
 Results: ``bench/results/equal-time-<backend>.json``, ``.md`` and ``.png``
-(a bar plot of the ratios).  The full run is ``--resolution 256 --seconds 60``.
+(a bar plot of the ratios; ``equal_time_report.py``).  The single renders, the
+references and the two series are in ``equal_time_series.py``.  The full run is
+``--resolution 256 --seconds 60``.
 
     .venv/bin/python bench/bench_equal_time.py                          # full run
     .venv/bin/python bench/bench_equal_time.py --resolution 128 --seconds 20
     .venv/bin/python bench/bench_equal_time.py --configs cornell-box:stereo:0.065 --parts equal-time
 
-Notes.  The time budget is checked between passes, so every pass must have
-finished when it is checked; on the LLVM backend kernel launches are
-asynchronous.  ``render_job`` now waits after each chunk; this script also
-makes every pass end with ``dr.sync_thread()`` (harmless when already done;
-``--no-pass-sync`` turns it off) and records each render's real wall time.
-Reference halves use ``(4m)^2`` spp: on the LLVM backend a wavefront whose
-size is not a multiple of 16 lanes crashes with SIGFPE (an integer division
-by a gathered width, zero in the masked tail lanes, in
-``CameraArray.pixel_of``), and multijitter rounds other counts to sizes that
-can hit it.
+Notes.  The time budget is checked between passes and kernel launches are
+asynchronous on the LLVM backend, so every pass ends with
+``dr.sync_thread()`` (``--no-pass-sync`` turns it off).  Reference halves use
+``(4m)^2`` spp: multijitter stratifies that exactly, and it keeps every
+wavefront chunk a multiple of 16 lanes (on the LLVM backend a wavefront of
+another size can crash with SIGFPE in ``CameraArray.pixel_of``).
 """
 
 from __future__ import annotations
@@ -91,25 +67,46 @@ import argparse
 import faulthandler
 import math
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from common import (
+    METRICS,
     RESULTS_DIR,
-    load_reference,
+    fmt,
+    image_metrics,
     machine_info,
-    markdown_table,
     peak_rss_mib,
+    ratio,
     read_json,
-    render_reference,
+    run_entry,
     select_backend,
-    timed,
     write_json,
     write_text,
 )
+from equal_time_report import (
+    FULL_RESOLUTION,
+    FULL_SECONDS,
+    METHODS,
+    SAMPLER,
+    SPLIT_KEYS,
+    plot_contributions,
+    plot_ratios,
+    render_markdown,
+)
+from equal_time_series import (
+    FUNNEL,
+    WARMUP_SEED,
+    bench_settings,
+    get_reference,
+    load_config,
+    run_bias,
+    run_contributions,
+    spp_ladder,
+)
 
-SAMPLER = "multijitter"
+from mvpt.compare import equal_time
+
 DEFAULT_CONFIGS = (
     "cornell-box:stereo:0.065",
     "cornell-box:grid:3x3:0.05",
@@ -124,34 +121,7 @@ TARGETS = {
     "cornell-box:grid:5x5:0.05": 5.0,
     "cornell-glossy:grid:3x3:0.05": 2.0,
 }
-FULL_RESOLUTION = 256
-FULL_SECONDS = 60.0
 PARTS = ("equal-time", "contributions", "bias")
-METHODS = ("independent", "multiview")
-WARMUP_SEED = 10_000
-REFERENCE_SEEDS = (1_000_001, 1_000_002)
-#: A warm-up is one pass: a time budget this small stops after the first pass.
-WARMUP_TIME = 1e-6
-REL_EPS = 1e-2
-LUMA = np.array([0.2126, 0.7152, 0.0722])
-FIREFLY_FACTOR, FIREFLY_OFFSET = 10.0, 0.1
-FUNNEL = ("candidate_shifts", "passed_cheap_tests", "visible", "kept_by_roulette")
-STAGES = ("prefix", "visibility", "selection", "suffix", "splat")
-#: The equal-time renders' split also has the fused chunks' seconds (one
-#: kernel each: mvpt.integrators.fused), which have no stages to tell apart.
-SPLIT_KEYS = (*STAGES, "fused")
-#: The multi-view method with every chunk in stages, for the split per stage.
-STAGED = {"fused_max_members": 0}
-#: The stages the independent method has no counterpart of.
-OVERHEAD_STAGES = ("visibility", "selection", "splat")
-METRICS = ("mse", "relmse", "tonemap_mse", "block_mse")
-#: Side of the blocks of ``block_mse``: the error at scales above a pixel
-#: (where errors correlated between pixels do not average out).
-ERROR_BLOCK = 8
-CONTRIB_GRIDS = (1, 2, 3, 4, 5)
-BIAS_RIG = "grid:3x3:0.05"
-BIAS_WEIGHTS = ("paper", "selected", "unbiased")
-BIAS_BLOCK = 8
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -259,182 +229,6 @@ def install_pass_sync() -> None:
     Film.add_samples = add_samples
 
 
-def load_config(scene_name: str, rig: str, resolution: int):
-    """(Mitsuba scene, observers at resolution x resolution) of a built-in scene and rig."""
-    import mitsuba as mi
-
-    from mvpt.observers import parse_rig
-    from mvpt.scene.builtin import get_builtin
-
-    builtin = get_builtin(scene_name)
-    scene = mi.load_dict(builtin.build())
-    observers = [
-        replace(o, width=resolution, height=resolution) for o in parse_rig(rig, builtin.camera)
-    ]
-    return scene, observers
-
-
-def render(scene, observers, log_name: str | None = None, **settings) -> dict:
-    """One ``render_job``; returns images as (K, H, W, 3) float32, stats and wall seconds."""
-    from mvpt.integrators import render_job
-    from mvpt.job import RenderSettings
-
-    s = RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
-    seconds, (images, stats) = timed(lambda: render_job(scene, observers, s))
-    return _entry(observers, images, stats, seconds)
-
-
-def render_in_turn(scene, observers, methods, **settings) -> list[dict]:
-    """Each method's render as :func:`render` gives it, the methods rendered in
-    turn one pass at a time (``render_interleaved``): each gets its own
-    budget under the same machine load; ``seconds`` is its own time."""
-    from mvpt.integrators import render_interleaved
-    from mvpt.job import RenderSettings
-
-    jobs = [
-        RenderSettings(sampler=SAMPLER, quiet=True, method=m, **settings).validate()
-        for m in methods
-    ]
-    return [
-        _entry(observers, images, stats, stats["seconds"])
-        for images, stats in render_interleaved(scene, observers, jobs)
-    ]
-
-
-def _entry(observers, images: dict, stats: dict, seconds: float) -> dict:
-    """A render as the benchmark keeps it: images (K, H, W, 3), stats, seconds, spp."""
-    stack = np.stack([images[o.name] for o in observers])
-    return {"images": stack, "stats": stats, "seconds": seconds, "spp": _spp(stats)}
-
-
-def _spp(stats: dict) -> float:
-    return float(max(stats["spp"].values())) if stats.get("spp") else 0.0
-
-
-# ----------------------------------------------------------------------- reference
-
-
-def spp_ladder(n: float) -> int:
-    """The smallest total reference spp >= n of the form 2 * (4m)^2 (two halves).
-
-    Each half's spp is a square of a multiple of 4: multijitter stratifies it
-    exactly (no rounding), and it is a multiple of 16, which keeps every
-    wavefront chunk a multiple of 16 lanes (see the note in the module docstring).
-    """
-    m = max(1, math.ceil(math.sqrt(max(n, 2) / 2) / 4))
-    return 2 * (4 * m) ** 2
-
-
-def ladder_values(lo: float, hi: float) -> list[int]:
-    out, v = [], spp_ladder(lo)
-    while v <= hi:
-        out.append(v)
-        v = spp_ladder(v + 1)
-    return out
-
-
-def reference_key(scene: str, rig: str, resolution: int, spp: int, max_depth: int) -> dict:
-    import mvpt
-
-    return {
-        "scene": scene,
-        "rig": rig,
-        "resolution": resolution,
-        "spp": spp,
-        "max_depth": max_depth,
-        "sampler": SAMPLER,
-        "seeds": list(REFERENCE_SEEDS),
-        "mvpt": mvpt.__version__,
-    }
-
-
-def get_reference(
-    scene,
-    observers,
-    scene_name: str,
-    rig: str,
-    resolution: int,
-    spp: int,
-    max_depth: int,
-    log,
-    *,
-    reuse_up_to: int | None = None,
-    no_cache: bool = False,
-    estimate_s: float | None = None,
-) -> dict:
-    """A two-half independent reference of ``spp`` total (cached); reuses a cached one
-    with more spp, up to ``reuse_up_to``."""
-    if not no_cache:
-        candidates = [spp] + [v for v in ladder_values(spp, reuse_up_to or spp) if v != spp]
-        for s in candidates:
-            key = reference_key(scene_name, rig, resolution, s, max_depth)
-            ref = load_reference(key, scene_name)
-            if ref is not None:
-                log(f"  reference: cached, {ref['spp_actual']:.0f} spp ({ref['path']})")
-                return ref
-    key = reference_key(scene_name, rig, resolution, spp, max_depth)
-    eta = f", estimated {estimate_s:.0f} s" if estimate_s else ""
-
-    def render_half(seed):
-        return render(
-            scene, observers, method="independent", spp=spp // 2, max_depth=max_depth, seed=seed
-        )
-
-    return render_reference(key, scene_name, render_half, REFERENCE_SEEDS, log, no_cache, eta)
-
-
-# ------------------------------------------------------------------------- metrics
-
-
-def tonemap(v: np.ndarray) -> np.ndarray:
-    return np.clip(v, 0.0, 1.0) ** (1.0 / 2.2)
-
-
-def view_metrics(x: np.ndarray, h1: np.ndarray, h2: np.ndarray) -> dict:
-    """Metrics of one view x (H, W, 3) against the two-half reference (h1, h2)."""
-    x, h1, h2 = (a.astype(np.float64) for a in (x, h1, h2))
-    ref = 0.5 * (h1 + h2)
-    err2 = (x - ref) ** 2
-    ref_var = (h1 - h2) ** 2 / 4.0  # per-pixel variance estimate of ref
-    denom = ref**2 + REL_EPS
-    tm_err2 = (tonemap(x) - tonemap(ref)) ** 2
-    tm_var = (tonemap(h1) - tonemap(h2)) ** 2 / 4.0
-    y_ref = ref @ LUMA
-    fireflies = np.abs(x @ LUMA - y_ref) > FIREFLY_FACTOR * y_ref + FIREFLY_OFFSET
-    bx, b1, b2 = (block_means(a, ERROR_BLOCK) for a in (x, h1, h2))
-    out = {
-        "block_mse_raw": ((bx - 0.5 * (b1 + b2)) ** 2).mean(),
-        "block_mse_ref_var": ((b1 - b2) ** 2 / 4.0).mean(),
-        "mse_raw": err2.mean(),
-        "mse_ref_var": ref_var.mean(),
-        "relmse_raw": (err2 / denom).mean(),
-        "relmse_ref_var": (ref_var / denom).mean(),
-        "tonemap_mse_raw": tm_err2.mean(),
-        "tonemap_mse_ref_var": tm_var.mean(),
-        "fireflies": float(fireflies.sum()),
-        "mean_rel_diff": x.mean() / ref.mean() - 1.0 if ref.mean() else float("nan"),
-    }
-    for m in METRICS:
-        out[m] = out[f"{m}_raw"] - out[f"{m}_ref_var"]
-    return {k: float(v) for k, v in out.items()}
-
-
-def image_metrics(images: np.ndarray, ref: dict) -> dict:
-    """Per-view metrics (K views) averaged over the views; ``per_view`` keeps them."""
-    per_view = [view_metrics(x, a, b) for x, a, b in zip(images, ref["h1"], ref["h2"], strict=True)]
-    mean = {k: float(np.mean([v[k] for v in per_view])) for k in per_view[0]}
-    return {**mean, "per_view": per_view}
-
-
-def ratio(a: float, b: float) -> float | None:
-    """a / b, or None when it means nothing (b <= 0, or both zero)."""
-    if b > 0 and a >= 0:
-        return a / b
-    if a > 0 and b == 0:
-        return math.inf
-    return None
-
-
 # ---------------------------------------------------------------------- equal time
 
 
@@ -464,14 +258,9 @@ def summarize_multiview(stats_list: list[dict], seconds: float) -> dict:
 
 
 def warmup_fill_spp(observers) -> int:
-    """The spp of a render whose one pass fills a whole wavefront (>= 4).
-
-    A process's first render at full wavefront size runs slower than the
-    next: its arrays are new memory, touched for the first time (cornell-box
-    stereo:0.065, 256x256, 37 spp, rendered twice in one process: the
-    multi-view method's kernels took 5.15 s, then 4.45 s, also with every
-    kernel compiled before; the independent method's 3.8 and 4.1 s).  The
-    timed renders reach that size in their third pass, so the warm-up goes
+    """The spp of a render whose one pass fills a whole wavefront (>= 4): a process's
+    first render at full wavefront size is slower (its arrays are new memory), and
+    the timed renders reach that size in their third pass, so the warm-up goes
     there first, for both methods alike."""
     from mvpt.job import RenderSettings
 
@@ -479,38 +268,30 @@ def warmup_fill_spp(observers) -> int:
     return max(4, -(-RenderSettings().wavefront_size // pixels))
 
 
-def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
-    scene_name, _, rig = config.partition(":")
-    scene, observers = load_config(scene_name, rig, args.resolution)
-    K = len(observers)
-    log(f"equal time: {config}, {K} views at {args.resolution}^2, {args.seconds:g} s per method")
-    common = {"max_depth": args.max_depth}
-    if args.view_patterns:
-        common["multiview"] = {"view_patterns": True}
-
-    warmup = {}
+def timed_runs(index: int, scene, observers, args, common: dict, log) -> tuple[dict, dict]:
+    """(warm-up seconds, timed runs) per method: the warm-up, then the repetitions,
+    each the two methods in turn (the one that starts flips)."""
     fill = warmup_fill_spp(observers)
-    for method in METHODS:
-        r = render(scene, observers, method=method, time=WARMUP_TIME, seed=WARMUP_SEED, **common)
-        f = render(scene, observers, method=method, spp=fill, seed=WARMUP_SEED, **common)
-        warmup[method] = r["seconds"] + f["seconds"]
-        log(
-            f"  warm-up {method:11s} {r['seconds']:6.2f} s ({r['spp']:.0f} spp), "
-            f"{f['seconds']:6.2f} s ({fill} spp, a whole wavefront)"
-        )
-
+    jobs = [bench_settings(method=m, seed=WARMUP_SEED, **common) for m in METHODS]
+    warmup = equal_time.warm_up(scene, observers, jobs, fill_spp=fill)
+    warmup = dict(zip(METHODS, warmup, strict=True))
+    log("  warm-up " + ", ".join(f"{m} {s:.2f} s" for m, s in warmup.items()) + f" ({fill} spp)")
     runs: dict[str, list[dict]] = {m: [] for m in METHODS}
     for rep in range(args.repeats):
         order = METHODS if (index + rep) % 2 == 0 else METHODS[::-1]
-        timed_runs = render_in_turn(scene, observers, order, time=args.seconds, seed=rep, **common)
-        for method, r in zip(order, timed_runs, strict=True):
+        jobs = [bench_settings(method=m, time=args.seconds, seed=rep, **common) for m in order]
+        for method, run in zip(order, equal_time.in_turn(scene, observers, jobs), strict=True):
+            r = run_entry(run, observers)
             runs[method].append(r)
             log(f"  rep {rep} {method:11s} {r['seconds']:6.2f} s, {r['spp']:.0f} spp")
             if r["seconds"] > 1.25 * args.seconds + 5:
-                log(
-                    f"  WARNING: {method} took {r['seconds']:.1f} s for a {args.seconds:g} s budget"
-                )
+                log(f"  WARNING: {method} took {r['seconds']:.1f} s for {args.seconds:g} s")
+    return warmup, runs
 
+
+def config_reference(scene, observers, scene_name, rig, runs, args, log) -> dict:
+    """The reference of a config: ``--reference-factor`` x the independent spp (on the
+    ladder), or ``--reference-spp``."""
     spp_ind = max(r["spp"] for r in runs["independent"])
     s_ind = float(np.mean([r["seconds"] for r in runs["independent"]]))
     if args.reference_spp:
@@ -522,20 +303,15 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
     factor = ref_spp / spp_ind if spp_ind else math.inf
     if factor < args.reference_factor:
         log(f"  note: reference has only {factor:.1f}x the independent spp (the correction helps)")
-    ref = get_reference(
-        scene,
-        observers,
-        scene_name,
-        rig,
-        args.resolution,
-        ref_spp,
-        args.max_depth,
-        log,
-        reuse_up_to=reuse,
-        no_cache=args.no_cache,
+    return get_reference(
+        scene, observers, scene_name, rig, args.resolution, ref_spp, args.max_depth, log,
+        reuse_up_to=reuse, no_cache=args.no_cache,
         estimate_s=s_ind * ref_spp / spp_ind if spp_ind else None,
-    )
+    )  # fmt: skip
 
+
+def method_figures(runs: dict, warmup: dict, ref: dict) -> tuple[dict, dict]:
+    """(metrics per method, averaged over repetitions; ratios independent / multi-view)."""
     methods = {}
     for method in METHODS:
         reps = [image_metrics(r["images"], ref) for r in runs[method]]
@@ -557,13 +333,36 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
     ratios["mse_time_normalized"] = (
         ratios["mse"] * t_ind / t_mv if ratios["mse"] not in (None, math.inf) else ratios["mse"]
     )
+    return methods, ratios
+
+
+def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
+    """One config's entry of the results file."""
+    scene_name, _, rig = config.partition(":")
+    scene, observers = load_config(scene_name, rig, args.resolution)
+    log(f"equal time: {config}, {len(observers)} views at {args.resolution}^2, "
+        f"{args.seconds:g} s per method")  # fmt: skip
+    common = {"max_depth": args.max_depth}
+    if args.view_patterns:
+        common["multiview"] = {"view_patterns": True}
+    warmup, runs = timed_runs(index, scene, observers, args, common, log)
+    ref = config_reference(scene, observers, scene_name, rig, runs, args, log)
+    methods, ratios = method_figures(runs, warmup, ref)
+    ind, mv = methods["independent"], methods["multiview"]
+    spp_ind = max(ind["spp"])
     target = TARGETS.get(config)
-    mv_stats = summarize_multiview([r["stats"] for r in runs["multiview"]], float(t_mv))
-    entry = {
+    seconds_mv = float(np.mean(mv["seconds"]))
+    mv_stats = summarize_multiview([r["stats"] for r in runs["multiview"]], seconds_mv)
+    log(
+        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {fmt(ratios['mse'])}; "
+        f"relMSE {fmt(ratios['relmse'])}; tonemap {fmt(ratios['tonemap_mse'])}; "
+        f"contributions/path {mv_stats['contributions_per_path']:.2f}"
+    )
+    return {
         "config": config,
         "scene": scene_name,
         "rig": rig,
-        "observers": K,
+        "observers": len(observers),
         "repeats": args.repeats,
         "independent": ind,
         "multiview": mv,
@@ -584,547 +383,6 @@ def run_config(index: int, config: str, args: argparse.Namespace, log) -> dict:
         "peak_rss_mib": peak_rss_mib(),
         "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    log(
-        f"  MSE ind {ind['mse']:.3e} mv {mv['mse']:.3e} ratio {_fmt(ratios['mse'])}; "
-        f"relMSE {_fmt(ratios['relmse'])}; tonemap {_fmt(ratios['tonemap_mse'])}; "
-        f"contributions/path {mv_stats['contributions_per_path']:.2f}"
-    )
-    return entry
-
-
-# ------------------------------------------------------------------ contributions
-
-
-def run_contributions(args: argparse.Namespace, log) -> dict:
-    """Contributions per path and sharing overhead per path vs the number of observers."""
-    res, spp = args.contrib_resolution, args.contrib_spp
-    log(f"contributions: cornell-box grid:NxN:0.05, N = 1..5, {res}^2, {spp} spp")
-    rows = []
-    for n in CONTRIB_GRIDS:
-        rig = f"grid:{n}x{n}:0.05"
-        scene, observers = load_config("cornell-box", rig, res)
-        common = {"spp": spp, "max_depth": args.max_depth}
-        row = {"rig": rig, "observers": len(observers)}
-        # The multi-view method as it renders (fused where the rig fits), and
-        # in stages for the seconds per stage.
-        variants = {m: (m, {}) for m in METHODS} | {"staged": ("multiview", STAGED)}
-        for name, (method, options) in variants.items():
-            kw = {"method": method, "multiview": options, **common}
-            render(scene, observers, seed=WARMUP_SEED, **kw)  # warm-up
-            r = render(scene, observers, seed=0, **kw)
-            st = r["stats"]
-            paths = max(int(st.get("paths", 0)), 1)
-            row[f"{name}_seconds"] = r["seconds"]
-            row[f"{name}_us_per_path"] = 1e6 * r["seconds"] / paths
-            if name == "multiview":
-                row["paths"] = paths
-                row["contributions_per_path"] = float(st.get("contributions_per_path", 0.0))
-                row["funnel"] = {k: int(st.get(k, 0)) for k in FUNNEL}
-                row["fused"] = st.get("seconds_split", {}).get("fused", 0.0) > 0
-            if name == "staged":
-                split = st.get("seconds_split", {})
-                row["us_per_path_by_stage"] = {k: 1e6 * split.get(k, 0.0) / paths for k in STAGES}
-                row["overhead_us_per_path"] = sum(
-                    row["us_per_path_by_stage"][k] for k in OVERHEAD_STAGES
-                )
-        row["us_per_contribution"] = row["multiview_us_per_path"] / max(
-            row["contributions_per_path"], 1e-9
-        )
-        log(
-            f"  {rig:14s} K={row['observers']:2d}  contributions/path "
-            f"{row['contributions_per_path']:5.2f}  overhead {row['overhead_us_per_path']:6.2f} "
-            f"us/path (staged)  mv {row['multiview_us_per_path']:6.2f} us/path "
-            f"(staged {row['staged_us_per_path']:6.2f})  "
-            f"ind {row['independent_us_per_path']:6.2f} us/path"
-        )
-        rows.append(row)
-    return {
-        "scene": "cornell-box",
-        "resolution": res,
-        "spp": spp,
-        "max_depth": args.max_depth,
-        "overhead_stages": list(OVERHEAD_STAGES),
-        "rows": rows,
-    }
-
-
-# --------------------------------------------------------------------------- bias
-
-
-def block_means(v: np.ndarray, b: int) -> np.ndarray:
-    """Means of the whole b x b pixel blocks of an (H, W) or (H, W, C) image."""
-    h, w = (v.shape[0] // b) * b, (v.shape[1] // b) * b
-    return v[:h, :w].reshape(h // b, b, w // b, b, *v.shape[2:]).mean(axis=(1, 3))
-
-
-def bias_figures(images: np.ndarray, ref: np.ndarray) -> dict:
-    """Mean relative difference of the views' means; mean over 8x8 blocks of |diff| / ref."""
-    view_rel, block_rel = [], []
-    for x, r in zip(images.astype(np.float64), ref, strict=True):
-        view_rel.append(x.mean() / r.mean() - 1.0)
-        bx, br = block_means(x @ LUMA, BIAS_BLOCK), block_means(r @ LUMA, BIAS_BLOCK)
-        ok = br > 1e-6
-        block_rel.append(float(np.mean(np.abs(bx[ok] - br[ok]) / br[ok])))
-    return {
-        "view_mean_rel_diff": float(np.mean(view_rel)),
-        "view_mean_rel_diff_max_abs": float(np.max(np.abs(view_rel))),
-        "view_mean_rel_diff_per_view": [float(v) for v in view_rel],
-        "block_abs_rel_diff": float(np.mean(block_rel)),
-    }
-
-
-def run_bias(args: argparse.Namespace, log) -> dict:
-    res, spp = args.bias_resolution, args.bias_spp
-    log(f"bias: cornell-box {BIAS_RIG} at {res}^2, {spp} spp per render")
-    scene, observers = load_config("cornell-box", BIAS_RIG, res)
-    ref = get_reference(
-        scene,
-        observers,
-        "cornell-box",
-        BIAS_RIG,
-        res,
-        spp_ladder(args.bias_reference_spp),
-        args.max_depth,
-        log,
-        no_cache=args.no_cache,
-    )
-    ref_img = 0.5 * (ref["h1"].astype(np.float64) + ref["h2"].astype(np.float64))
-    # The reference's own noise in the same figures (half against half).
-    ref_noise = bias_figures(ref["h1"], ref["h2"].astype(np.float64))
-    rows = []
-
-    # The approximate weights with the paper's roulette (p_jac * p_mat): without a
-    # roulette the teaching code's "selected" sum is the unbiased one.  First
-    # with neither control variate (each undoes part of a weight's bias: the
-    # weights' own bias is the figure), then with the halves' one (what it leaves).
-    # A case's third entry: "none", "halves" (weight-sum control variate) or
-    # "default" (a static render's defaults).  Every case estimates the emission
-    # seen directly on its own (seen_emission, the default): the weights' bias
-    # is in what the paths carry.
-    def approximate(cv: str) -> list[tuple]:
-        tag = ", control variate" if cv == "halves" else ""
-        return [
-            ("multiview", {"weights": w, "jacobian_selection": True}, cv,
-             f"multiview weights={w}, p_jac on{tag}")
-            for w in BIAS_WEIGHTS[:2]
-        ]  # fmt: skip
-
-    cases = [("independent", {}, "default", "independent (noise floor)"), *approximate("none")]
-    cases += [("multiview", {"jacobian_selection": True}, "none", "multiview unbiased, p_jac on")]
-    cases += [("multiview", {}, "none", "multiview unbiased, no control variate")]
-    cases += [("multiview", {}, "default", "multiview default (unbiased)")]
-    cases += [("multiview", {}, "halves", "multiview unbiased, control variate")]
-    cases += approximate("halves")
-    for method, options, control_variate, label in cases:
-        common = {
-            "spp": spp,
-            "max_depth": args.max_depth,
-            "multiview": options,
-            "control_variate": control_variate == "halves",
-            "emitter_control_variate": control_variate == "default",
-        }
-        render(scene, observers, method=method, seed=WARMUP_SEED, **{**common, "spp": 4})
-        r = render(scene, observers, method=method, seed=1, **common)
-        fig = bias_figures(r["images"], ref_img)
-        rows.append(
-            {
-                "case": label,
-                "method": method,
-                "options": options,
-                "control_variate": control_variate,
-                "spp": r["spp"],
-                "seconds": r["seconds"],
-                **fig,
-            }
-        )
-        log(
-            f"  {label:48s} view-mean diff {100 * fig['view_mean_rel_diff']:+.2f} % "
-            f"(max |.| {100 * fig['view_mean_rel_diff_max_abs']:.2f} %), "
-            f"8x8 blocks |diff|/ref {100 * fig['block_abs_rel_diff']:.2f} %  ({r['seconds']:.1f} s)"
-        )
-    return {
-        "scene": "cornell-box",
-        "rig": BIAS_RIG,
-        "resolution": res,
-        "spp": spp,
-        "max_depth": args.max_depth,
-        "block": BIAS_BLOCK,
-        "reference": {
-            "spp": ref["spp_actual"],
-            "seconds": ref["seconds"],
-            "cached": ref["cached"],
-            "half_vs_half": ref_noise,
-        },
-        "rows": rows,
-    }
-
-
-# --------------------------------------------------------------------------- output
-
-
-def _fmt(v, digits: int = 2) -> str:
-    if v is None:
-        return "n/a"
-    if v == math.inf:
-        return "inf"
-    return f"{v:.{digits}f}"
-
-
-def _e(v: float) -> str:
-    return f"{v:.3e}"
-
-
-def _pct(v: float, digits: int = 1) -> str:
-    return f"{100 * v:.{digits}f} %"
-
-
-def is_reduced(data: dict) -> bool:
-    return data["resolution"] < FULL_RESOLUTION or data["seconds"] < FULL_SECONDS
-
-
-def render_markdown(data: dict) -> str:
-    m = data["machine"]
-    out = [f"### Equal time: independent vs multi-view, {data['backend']} ({m['variant']})\n\n"]
-    et = data.get("equal_time")
-    if et:
-        if is_reduced(et):
-            out.append(
-                f"**Reduced run**: `--resolution {et['resolution']} --seconds {et['seconds']:g}` "
-                f"(the full run is `--resolution {FULL_RESOLUTION} --seconds {FULL_SECONDS:g}`); "
-                "the ratios at full size may differ.\n\n"
-            )
-        out.append(
-            f"Each method renders every view of a config at {et['resolution']}x{et['resolution']} "
-            f"for {et['seconds']:g} s (`RenderSettings(time=...)`, sampler {SAMPLER}, max depth "
-            f"{et['max_depth']}, {et['repeats']} repetition(s), after one untimed warm-up pass "
-            "and one untimed render of a whole wavefront each; the two methods of a repetition "
-            "render in turn, one pass at a time, each counting only its own time). Metrics per "
-            "view against a two-half independent reference, averaged over views; *corrected* = "
-            "the reference's own variance removed "
-            "(`mean((x-ref)^2) - mean((h1-h2)^2)/4`). Ratio = independent / multi-view "
-            "(> 1: multi-view better; with MSE ~ 1/time it is the time-to-equal-quality "
-            "speed-up). Targets apply to the corrected linear MSE ratio. "
-            + (
-                "**The multi-view method with `view_patterns` on** (not the default). "
-                if et.get("view_patterns")
-                else "The multi-view method with its defaults (`view_patterns` off). "
-            )
-            + f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE: the linear MSE of the means of "
-            f"{ERROR_BLOCK}x{ERROR_BLOCK} pixel blocks (corrected the same way), the error at "
-            "scales above a pixel, where errors correlated between pixels (the multi-view "
-            "method's view patterns) do not average out.\n\n"
-        )
-        headers = [
-            "config",
-            "views",
-            "spp ind",
-            "spp mv",
-            "s ind / mv",
-            "MSE ratio",
-            "MSE ratio (raw)",
-            "MSE x time ratio",
-            "relMSE ratio",
-            "tonemapped MSE ratio",
-            f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE ratio",
-            "fireflies ind / mv",
-            "target",
-            "met?",
-        ]
-        rows = []
-        for e in et["configs"]:
-            r, ind, mv = e["ratios"], e["independent"], e["multiview"]
-            met = "—" if e["target_met"] is None else ("met" if e["target_met"] else "NOT met")
-            rows.append(
-                [
-                    f"`{e['config']}`",
-                    str(e["observers"]),
-                    f"{np.mean(ind['spp']):.0f}",
-                    f"{np.mean(mv['spp']):.0f}",
-                    f"{np.mean(ind['seconds']):.1f} / {np.mean(mv['seconds']):.1f}",
-                    _fmt(r["mse"]),
-                    _fmt(r["mse_raw"]),
-                    _fmt(r["mse_time_normalized"]),
-                    _fmt(r["relmse"]),
-                    _fmt(r["tonemap_mse"]),
-                    _fmt(r.get("block_mse")),
-                    f"{ind['fireflies']:.1f} / {mv['fireflies']:.1f}",
-                    "—" if e["target"] is None else f">= {e['target']:g}",
-                    met,
-                ]
-            )
-        out.append(markdown_table(headers, rows))
-
-        out.append("\nAbsolute values (mean over views; fireflies per view):\n\n")
-        headers = [
-            "config",
-            "method",
-            "MSE raw",
-            "ref var",
-            "MSE corrected",
-            "relMSE corr.",
-            "tonemapped MSE raw",
-            "tonemapped MSE corr.",
-            "fireflies",
-            "mean vs ref",
-        ]
-        rows = []
-        for e in et["configs"]:
-            for method in METHODS:
-                x = e[method]
-                rows.append(
-                    [
-                        f"`{e['config']}`",
-                        method,
-                        _e(x["mse_raw"]),
-                        _e(x["mse_ref_var"]),
-                        _e(x["mse"]),
-                        _e(x["relmse"]),
-                        _e(x["tonemap_mse_raw"]),
-                        _e(x["tonemap_mse"]),
-                        f"{x['fireflies']:.1f}",
-                        f"{100 * x['mean_rel_diff']:+.2f} %",
-                    ]
-                )
-        out.append(markdown_table(headers, rows))
-
-        out.append(
-            "\nMulti-view statistics of the timed renders (funnel as a fraction of the "
-            "candidate shifts = shareable paths x (K - 1); time split over the stages):\n\n"
-        )
-        headers = [
-            "config",
-            "contrib. / path",
-            "shareable",
-            "candidate shifts",
-            "passed cheap tests",
-            "visible",
-            "kept by roulette",
-            *[f"{s} s" for s in SPLIT_KEYS],
-        ]
-        rows = []
-        for e in et["configs"]:
-            s = e["multiview_stats"]
-            f = s["funnel_fraction_of_candidates"]
-            rows.append(
-                [
-                    f"`{e['config']}`",
-                    f"{s['contributions_per_path']:.2f}",
-                    _pct(s["shareable_fraction"]),
-                    f"{s['funnel']['candidate_shifts']:,}",
-                    _pct(f["passed_cheap_tests"]),
-                    _pct(f["visible"]),
-                    _pct(f["kept_by_roulette"]),
-                    *[
-                        f"{s['seconds_split'].get(k, 0.0):.1f} "
-                        f"({_pct(s['seconds_split_fraction'].get(k, 0.0), 0)})"
-                        for k in SPLIT_KEYS
-                    ],
-                ]
-            )
-        out.append(markdown_table(headers, rows))
-
-        out.append("\nReferences (independent, two halves with different seeds):\n\n")
-        headers = [
-            "config",
-            "spp",
-            "x independent spp",
-            "render s",
-            "cached",
-            "ref var / mv raw MSE",
-        ]
-        rows = [
-            [
-                f"`{e['config']}`",
-                f"{e['reference']['spp']:.0f}",
-                _fmt(e["reference"]["spp_over_independent"], 1),
-                f"{e['reference']['seconds']:.1f}",
-                "yes" if e["reference"]["cached"] else "no",
-                _pct(e["reference"]["ref_var_over_multiview_mse_raw"] or 0.0),
-            ]
-            for e in et["configs"]
-        ]
-        out.append(markdown_table(headers, rows))
-        out.append(
-            "\nThe correction is exact in expectation for the linear MSE. For the relative MSE "
-            "the denominator holds the noisy reference and for the tone-mapped MSE the tone map "
-            "is not linear, so there the correction is approximate (good while the reference "
-            "variance is a small part of the raw value: see the last column). "
-            "'MSE x time ratio' rescales the MSE ratio by the render times actually used.\n"
-        )
-
-    ct = data.get("contributions")
-    if ct:
-        out.append(
-            f"\n#### Contributions per path vs observers\n\n{ct['scene']}, grid:NxN:0.05, "
-            f"{ct['resolution']}x{ct['resolution']}, {ct['spp']} spp (one render each after a "
-            "warm-up; not an equal-time run). Overhead (of the render in stages) = "
-            f"{' + '.join(ct['overhead_stages'])} stages per path.\n\n"
-        )
-        headers = [
-            "rig",
-            "K",
-            "contrib. / path",
-            "overhead us / path (staged)",
-            *[f"{s} us" for s in STAGES],
-            "staged us / path",
-            "mv us / path",
-            "ind us / path",
-            "mv us / contribution",
-        ]
-        rows = [
-            [
-                f"`{r['rig']}`",
-                str(r["observers"]),
-                f"{r['contributions_per_path']:.2f}",
-                f"{r['overhead_us_per_path']:.2f}",
-                *[f"{r['us_per_path_by_stage'][s]:.2f}" for s in STAGES],
-                f"{r.get('staged_us_per_path', math.nan):.2f}",
-                f"{r['multiview_us_per_path']:.2f}" + (" (fused)" if r.get("fused") else ""),
-                f"{r['independent_us_per_path']:.2f}",
-                f"{r['us_per_contribution']:.2f}",
-            ]
-            for r in ct["rows"]
-        ]
-        out.append(markdown_table(headers, rows))
-        smallest = min(ct["rows"], key=lambda r: r["observers"])
-        out.append(
-            "\nPer-path times of the small rigs are dominated by fixed per-kernel costs "
-            f"(K = {smallest['observers']}: {smallest.get('paths', 0):,} paths per render). "
-            "Plot: `multiview-contributions.png`.\n"
-        )
-
-    bi = data.get("bias")
-    if bi:
-        ref = bi["reference"]
-        out.append(
-            f"\n#### Bias of the approximate weights\n\n{bi['scene']} `{bi['rig']}` at "
-            f"{bi['resolution']}x{bi['resolution']}, {bi['spp']} spp per render, against an "
-            f"independent reference of {ref['spp']:.0f} spp. A figure, not a pass/fail: the "
-            "independent row is the noise floor of the same figures.\n\n"
-        )
-        headers = [
-            "render",
-            "spp",
-            "s",
-            "mean rel. diff of view means",
-            "max \\|.\\| over views",
-            f"mean over {bi['block']}x{bi['block']} blocks of \\|diff\\|/ref",
-        ]
-        rows = [
-            [
-                r["case"],
-                f"{r['spp']:.0f}",
-                f"{r['seconds']:.1f}",
-                f"{100 * r['view_mean_rel_diff']:+.2f} %",
-                f"{100 * r['view_mean_rel_diff_max_abs']:.2f} %",
-                f"{100 * r['block_abs_rel_diff']:.2f} %",
-            ]
-            for r in bi["rows"]
-        ]
-        hh = ref["half_vs_half"]
-        rows.append(
-            [
-                "reference half vs half",
-                f"{ref['spp'] / 2:.0f}",
-                f"{ref['seconds']:.1f}",
-                f"{100 * hh['view_mean_rel_diff']:+.2f} %",
-                f"{100 * hh['view_mean_rel_diff_max_abs']:.2f} %",
-                f"{100 * hh['block_abs_rel_diff']:.2f} %",
-            ]
-        )
-        out.append(markdown_table(headers, rows))
-
-    out.append(
-        f"\nMachine: {m['cpu_count']} CPUs ({m['drjit_threads']} Dr.Jit threads), "
-        f"{m['platform']}, Python {m['python']}, Mitsuba {m['mitsuba']}, Dr.Jit {m['drjit']}"
-        + (f", GPU {m['gpu']}" if m.get("gpu") else "")
-        + (
-            ". Every render pass waited for its kernels (pass sync on)."
-            if data.get("pass_sync")
-            else "."
-        )
-        + "\n"
-    )
-    return "".join(out)
-
-
-def plot_ratios(data: dict, path: Path) -> Path | None:
-    et = data.get("equal_time")
-    if not et or not et["configs"]:
-        return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    configs = et["configs"]
-    labels = [e["config"].replace(":", "\n", 1) for e in configs]
-    series = [
-        ("mse", "linear MSE"),
-        ("relmse", "relative MSE"),
-        ("tonemap_mse", "tone-mapped MSE"),
-        ("block_mse", f"{ERROR_BLOCK}x{ERROR_BLOCK}-block MSE"),
-    ]
-    x = np.arange(len(configs))
-    width = 0.8 / len(series)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(configs)), 4.2))
-    for i, (key, label) in enumerate(series):
-        vals = [e["ratios"].get(key) for e in configs]
-        vals = [v if v is not None and math.isfinite(v) else 0.0 for v in vals]
-        ax.bar(x + (i - (len(series) - 1) / 2) * width, vals, width, label=label)
-    for xi, e in zip(x, configs, strict=True):
-        if e["target"] is not None:
-            ax.hlines(e["target"], xi - 0.45, xi + 0.45, colors="k", linestyles="--", lw=1.2)
-    ax.axhline(1.0, color="grey", lw=0.8)
-    ax.set_xticks(x, labels, fontsize=8)
-    ax.set_ylabel("independent / multi-view (corrected)")
-    title = f"Equal time ({et['seconds']:g} s, {et['resolution']}^2, {data['backend']})"
-    if is_reduced(et):
-        title += " - reduced run"
-    ax.set_title(title)
-    ax.plot([], [], "k--", lw=1.2, label="target (linear MSE)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def plot_contributions(data: dict, path: Path) -> Path | None:
-    ct = data.get("contributions")
-    if not ct:
-        return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = ct["rows"]
-    k = [r["observers"] for r in rows]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.8))
-    a1.plot(k, [r["contributions_per_path"] for r in rows], "o-", label="measured")
-    a1.plot(k, k, ":", color="grey", label="K (all observers)")
-    a1.set_xlabel("observers K")
-    a1.set_ylabel("contributions per path")
-    a1.legend(fontsize=8)
-    a1.grid(alpha=0.3)
-    a2.plot(k, [r["overhead_us_per_path"] for r in rows], "o-", label="sharing overhead")
-    a2.plot(k, [r["multiview_us_per_path"] for r in rows], "s-", label="multi-view total")
-    a2.plot(k, [r["independent_us_per_path"] for r in rows], "^-", label="independent total")
-    a2.set_yscale("log")
-    a2.set_xlabel("observers K")
-    a2.set_ylabel("microseconds per path (log)")
-    a2.legend(fontsize=8)
-    a2.grid(alpha=0.3)
-    fig.suptitle(
-        f"{ct['scene']} grid:NxN:0.05, {ct['resolution']}^2, {ct['spp']} spp, {data['backend']}"
-    )
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
 
 
 #: Settings that must match for equal-time entries of one results file to be merged.

@@ -2,12 +2,13 @@
 
 Steps: load the scene and observers; check a given reference (before any
 render, so a wrong one fails fast); warm up every method (one untimed pass,
-which includes JIT compilation); get the reference (given, cached, or a long
-independent render of ``reference_factor`` x S, or ``reference_spp``); a short
-trial of Mitsuba's samplers at the first budget keeps the better one; then each
-method renders at every budget (S/4, S/2, S, or only S), interleaved by
-budget, our methods in turn, a pass of each at a time (each counts its own
-time: the same machine load for all); errors, speed-ups, plots,
+which includes JIT compilation: :func:`~mvpt.compare.equal_time.warm_up` for
+ours); get the reference (given, cached, or a long independent render of
+``reference_factor`` x S, or ``reference_spp``); a short trial of Mitsuba's
+samplers at the first budget keeps the better one; then each method renders at
+every budget (S/4, S/2, S, or only S), interleaved by budget, our methods in
+turn, a pass of each at a time (:func:`~mvpt.compare.equal_time.in_turn`: each
+counts its own time, the same machine load for all); errors, speed-ups, plots,
 ``summary.json``/``.md`` and ``report.html``.
 """
 
@@ -20,15 +21,9 @@ from pathlib import Path
 from .. import backend
 from ..errors import MvptError
 from ..job import Job
-from . import metrics, reference
-from .methods import (
-    MITSUBA_SAMPLERS,
-    MitsubaPath,
-    Run,
-    has_adaptive,
-    render_ours,
-    render_ours_in_turn,
-)
+from . import equal_time, metrics, reference
+from .equal_time import Run
+from .methods import MITSUBA_SAMPLERS, MitsubaPath, has_adaptive, settings_for
 
 LABELS = {
     "path": "Mitsuba path",
@@ -49,7 +44,6 @@ STAT_KEYS = (
     "passes",
     "nonfinite_samples",
 )
-WARMUP_SECONDS = 1e-6  # a budget this small stops after the first pass
 
 
 def _stderr(message: str) -> None:
@@ -102,9 +96,8 @@ def _get_reference(options, scene, observers, settings, key, seconds, log):
     return ref
 
 
-def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
-    """Run the comparison; writes into ``options.out`` and returns the summary dict."""
-    settings = job.settings.validate()
+def _seconds(options: CompareOptions, settings) -> float:
+    """The equal time budget S, after the options are checked."""
     seconds = options.seconds if options.seconds is not None else settings.time
     if seconds is None:
         raise MvptError("give the equal time budget in seconds, e.g. --time 10", key="--time")
@@ -114,6 +107,54 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         raise MvptError("must be >= 2 (two halves)", key="--reference-spp")
     if not options.reference_factor > 0:
         raise MvptError("must be > 0", key="--reference-factor")
+    return seconds
+
+
+def _given_reference(options: CompareOptions, key: dict, observers):
+    """The ``--reference`` folder, checked against the job; None when not given."""
+    if not options.reference_dir:
+        return None
+    folder = Path(options.reference_dir)
+    if not folder.is_dir():
+        raise MvptError(f"{folder} is not a folder", key="--reference")
+    given = reference.load(folder)
+    reference.check(given, key, observers)
+    return given
+
+
+def _notes(options: CompareOptions, job: Job, loaded, log) -> tuple[list[str], bool]:
+    """(notes for the summary, whether the adaptive method is compared)."""
+    notes = []
+    adaptive = options.adaptive and has_adaptive()
+    if options.adaptive and not adaptive:
+        notes.append("--adaptive: the adaptive multi-view method is not available yet")
+    animation = job.animation or loaded.animation
+    if animation is not None and not animation.is_static:
+        notes.append(
+            "the scene is animated; Mitsuba's path cannot replay mvpt's keyframes, so every"
+            " method is compared on the scene as loaded (no motion)"
+        )
+    for n in notes:
+        log("mvpt: note: " + n)
+    return notes, adaptive
+
+
+def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, log):
+    """Mitsuba's samplers for the first budget: ({sampler: (run, errors)}, the better one)."""
+    trial = {}
+    for s, p in paths.items():
+        r = p.render(seconds=budget, seed=seed)
+        trial[s] = (r, _evaluate(r, ref, observers))
+    best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
+    rmse = ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial)
+    log(f"compare: Mitsuba samplers at {budget:.3g} s: {rmse}; keeping {best}")
+    return trial, best
+
+
+def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
+    """Run the comparison; writes into ``options.out`` and returns the summary dict."""
+    settings = job.settings.validate()
+    seconds = _seconds(options, settings)
     variant = backend.set_backend(settings.backend)
     from ..api import resolve_observers
     from ..scene.loader import load_scene
@@ -121,42 +162,20 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     loaded = load_scene(job.scene, job.params)
     observers = resolve_observers(job, loaded.cameras)
     key = reference.job_key(loaded.source, job.params, observers, settings.max_depth)
-    given = None
-    if options.reference_dir:
-        folder = Path(options.reference_dir)
-        if not folder.is_dir():
-            raise MvptError(f"{folder} is not a folder", key="--reference")
-        given = reference.load(folder)
-        reference.check(given, key, observers)
-
-    notes = []
-    adaptive = options.adaptive and has_adaptive()
-    if options.adaptive and not adaptive:
-        notes.append("--adaptive: the adaptive multi-view method is not available yet")
-        log("mvpt: note: " + notes[-1])
-    animation = job.animation or loaded.animation
-    if animation is not None and not animation.is_static:
-        notes.append(
-            "the scene is animated; Mitsuba's path cannot replay mvpt's keyframes, so every"
-            " method is compared on the scene as loaded (no motion)"
-        )
-        log("mvpt: note: " + notes[-1])
+    given = _given_reference(options, key, observers)
+    notes, adaptive = _notes(options, job, loaded, log)
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 
-    def run_ours(name: str, budget: float, seed: int) -> Run:
-        method = name.removesuffix("-adaptive")
-        return render_ours(
-            scene, observers, settings, method, seconds=budget, seed=seed, adaptive="-" in name
-        )
+    def ours_for(budget: float, seed: int) -> list:
+        return [settings_for(settings, n, seconds=budget, seed=seed) for n in ours]
 
     paths = {
         s: MitsubaPath(scene, observers, s, settings.max_depth, settings.rr_depth)
         for s in MITSUBA_SAMPLERS
     }
     log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
-    for name in ours:
-        run_ours(name, WARMUP_SECONDS, 10_000)
+    equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000))
     for p in paths.values():
         p.render(spp=4, seed=10_000)
 
@@ -164,20 +183,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     budgets = _budgets(seconds, options.curves)
     runs: dict[str, list[Run]] = {n: [] for n in ["path", *ours]}
     evals: dict[str, list[dict]] = {n: [] for n in runs}
-
-    # Mitsuba's sampler: a short trial at the first budget keeps the better one.
-    trial = {}
-    for s, p in paths.items():
-        r = p.render(seconds=budgets[0], seed=settings.seed)
-        trial[s] = (r, _evaluate(r, ref, observers))
-    best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
-    log(
-        "compare: Mitsuba samplers at {:.3g} s: {}; keeping {}".format(
-            budgets[0],
-            ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial),
-            best,
-        )
-    )
+    trial, best = _sampler_trial(paths, budgets[0], settings.seed, ref, observers, log)
     for j, b in enumerate(budgets):
         if j == 0:
             r, e = trial[best]
@@ -186,7 +192,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
             e = _evaluate(r, ref, observers)
         runs["path"].append(r)
         evals["path"].append(e)
-        for r in render_ours_in_turn(scene, observers, settings, ours, b, settings.seed + j):
+        for r in equal_time.in_turn(scene, observers, ours_for(b, settings.seed + j), names=ours):
             runs[r.method].append(r)
             evals[r.method].append(_evaluate(r, ref, observers))
         log(f"compare: budget {b:.3g} s done")
@@ -194,22 +200,11 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     from .summary import build, write
 
     summary = build(
-        job=job,
-        loaded=loaded,
-        observers=observers,
-        variant=variant,
-        seconds=seconds,
-        budgets=budgets,
-        runs=runs,
-        evals=evals,
-        ref=ref,
-        key=key,
-        sampler_trial={s: trial[s][1]["overall"] for s in trial},
-        best_sampler=best,
-        labels=LABELS,
-        stat_keys=STAT_KEYS,
-        notes=notes,
-    )
+        job=job, loaded=loaded, observers=observers, variant=variant, seconds=seconds,
+        budgets=budgets, runs=runs, evals=evals, ref=ref, key=key,
+        sampler_trial={s: trial[s][1]["overall"] for s in trial}, best_sampler=best,
+        labels=LABELS, stat_keys=STAT_KEYS, notes=notes,
+    )  # fmt: skip
     out = Path(options.out or Path("out") / f"compare-{loaded.name}")
     write(out, summary, runs, ref, observers)
     log(f"compare: wrote {out}/report.html, summary.json, summary.md")
