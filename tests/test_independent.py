@@ -216,7 +216,7 @@ def test_every_method_of_a_job_has_its_renderer():
     from mvpt.integrators.unshared import UnsharedPaths
     from mvpt.job import METHODS
 
-    assert set(REGISTRY) == set(METHODS)
+    assert set(REGISTRY) == set(METHODS) - {"auto"}  # (auto: resolved by mvpt.api)
     for side in (SeenEmission, UnsharedPaths):
         for name in ("key", "render_pass", "add_to", "summary", "nonfinite_count"):
             assert hasattr(side, name), (side.__name__, name)

@@ -98,9 +98,10 @@ class Renderer:
         self.timed = settings.time is not None
         self.adaptive = settings.adaptive
         self.schedule = Schedule(settings, observers, broken_time)
-        self.method = METHODS[settings.method](
-            scene, observers, settings, self.schedule.spp_pass, broken_time
-        )
+        # "auto" is resolved for the rig by mvpt.api (RenderSettings.for_observers);
+        # a caller that leaves it gets the independent method, as before "auto" existed.
+        name = "independent" if settings.method == "auto" else settings.method
+        self.method = METHODS[name](scene, observers, settings, self.schedule.spp_pass, broken_time)
         #: Motion passes: each observer's film-point stream (timing.film_streams).
         self.film_streams = film_streams(observers, self.method.groups)
         #: Native samples per pixel: this pass's and the totals.
