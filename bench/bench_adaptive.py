@@ -60,7 +60,7 @@ def run_scene(name: str, args) -> list[dict]:
     _, scene, observers = load_builtin(name, RIG, args.resolution)
     halves = []
     for seed in REFERENCE_SEEDS:
-        half = RenderSettings(spp=args.reference_spp, seed=seed, quiet=True)
+        half = RenderSettings(method="independent", spp=args.reference_spp, seed=seed, quiet=True)
         halves.append(_stack(equal_time.render_one(scene, observers, half).images, observers))
     ref = 0.5 * (halves[0] + halves[1])
     ref_var = float(np.mean((halves[0] - halves[1]) ** 2) / 4)

@@ -127,7 +127,8 @@ def load(shutter: float, resolution: int):
 def _settings(**settings):
     from mvpt.job import RenderSettings
 
-    return RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
+    settings = {"method": "independent", "sampler": SAMPLER, "quiet": True, **settings}
+    return RenderSettings(**settings).validate()
 
 
 def render(builtin, scene, observers, **settings) -> dict:

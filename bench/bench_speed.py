@@ -103,7 +103,12 @@ def run_case(scene_name: str, sampler: str, args: argparse.Namespace, log) -> di
 
     def ours(seed: int) -> list[np.ndarray]:
         settings = RenderSettings(
-            spp=args.spp, max_depth=args.max_depth, sampler=sampler, seed=seed, quiet=True
+            method="independent",
+            spp=args.spp,
+            max_depth=args.max_depth,
+            sampler=sampler,
+            seed=seed,
+            quiet=True,
         )
         images, stats = render_job(scene, observers, settings)
         spp_used.update(stats["spp"])

@@ -43,7 +43,8 @@ def load_config(scene_name: str, rig: str, resolution: int):
 def bench_settings(**settings):
     from mvpt.job import RenderSettings
 
-    return RenderSettings(sampler=SAMPLER, quiet=True, **settings).validate()
+    settings = {"method": "independent", "sampler": SAMPLER, "quiet": True, **settings}
+    return RenderSettings(**settings).validate()
 
 
 def render(scene, observers, **settings) -> dict:

@@ -132,7 +132,7 @@ def test_the_map_follows_the_error():
 def test_target_error_stops_early_and_maps_are_written(tmp_path):
     scene = _scene("cornell-box")
     obs = list(_rig("cornell-box", "stereo:0.065"))
-    settings = RenderSettings(spp=400, adaptive=True, target_error=10.0)
+    settings = RenderSettings(method="independent", spp=400, adaptive=True, target_error=10.0)
     images, stats = render_job(scene, obs, settings)
     assert stats["passes"] == 2  # the pilot's estimate already meets the target
     maps = stats.pop("_maps")
@@ -148,7 +148,9 @@ def test_adaptive_film_sequences_count_each_pixels_samples():
     from mvpt.integrators import Renderer
 
     observers = _rig("cornell-box", "stereo:0.065")
-    settings = RenderSettings(spp=16, adaptive=True, sampler="independent").validate()
+    settings = RenderSettings(
+        method="independent", spp=16, adaptive=True, sampler="independent"
+    ).validate()
     renderer = Renderer(_scene("cornell-box"), list(observers), settings, None, False, False)
     renderer.run(False)
     a, b = renderer.adaptive_sampler.pixel_counters

@@ -25,7 +25,9 @@ SPP = 36  # multijitter stratifies 6 x 6 exactly
 
 
 def _ours(scene, obs, seed, broken=None):
-    settings = RenderSettings(spp=SPP, seed=seed, sampler="multijitter", max_depth=8)
+    settings = RenderSettings(
+        method="independent", spp=SPP, seed=seed, sampler="multijitter", max_depth=8
+    )
     path = PathSettings(max_depth=8, broken=broken)
     images, _ = render_job(scene, [obs], settings, path=path)
     return images[obs.name]
@@ -78,7 +80,7 @@ def test_time_budget_renders_whole_passes():
     builtin = get_builtin("cornell-box")
     scene = mi.load_dict(builtin.build())
     obs = replace(builtin.camera, width=32, height=32)
-    settings = RenderSettings(time=2.0, sampler="independent")
+    settings = RenderSettings(method="independent", time=2.0, sampler="independent")
     # Compile first, and a budget of 2 s: in the whole suite on a busy machine
     # a first pass once took most of a 1 s budget (compiled or not), and the
     # render stopped after it.
@@ -124,7 +126,9 @@ def test_film_points_are_stratified_over_the_passes_of_a_half():
     builtin = get_builtin("cornell-box")
     scene = mi.load_dict(builtin.build())
     obs = [replace(builtin.camera, name=f"v{i}", width=16, height=8) for i in range(2)]
-    one = Renderer(scene, obs, RenderSettings(spp=16, time=1.0), None, False, False)
+    one = Renderer(
+        scene, obs, RenderSettings(method="independent", spp=16, time=1.0), None, False, False
+    )
     assert len({one.schedule.film_sequence(p) for p in range(4)}) == 1
     one.halves[0].add_samples(8)  # pass 0 went to half a: pass 1 goes on from point 8
     assert one.schedule.film_sequence_start(one.halves[1], one.halves) == 8
@@ -216,7 +220,7 @@ def test_every_method_of_a_job_has_its_renderer():
     from mvpt.integrators.unshared import UnsharedPaths
     from mvpt.job import METHODS
 
-    assert set(REGISTRY) == set(METHODS) - {"auto"}  # (auto: resolved by mvpt.api)
+    assert set(REGISTRY) == set(METHODS) - {"auto"}  # (auto: resolved for the rig)
     for side in (SeenEmission, UnsharedPaths):
         for name in ("key", "render_pass", "add_to", "summary", "nonfinite_count"):
             assert hasattr(side, name), (side.__name__, name)

@@ -83,6 +83,7 @@ class Renderer:
                 "adaptive sampling with the tent filter is not available yet; use the box filter",
                 key="pixel_filter",
             )
+        settings = settings.for_observers(observers)  # method "auto" resolved for the rig
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)
         self.halves: tuple[Film, Film] | None = None
@@ -98,10 +99,9 @@ class Renderer:
         self.timed = settings.time is not None
         self.adaptive = settings.adaptive
         self.schedule = Schedule(settings, observers, broken_time)
-        # "auto" is resolved for the rig by mvpt.api (RenderSettings.for_observers);
-        # a caller that leaves it gets the independent method, as before "auto" existed.
-        name = "independent" if settings.method == "auto" else settings.method
-        self.method = METHODS[name](scene, observers, settings, self.schedule.spp_pass, broken_time)
+        self.method = METHODS[settings.method](
+            scene, observers, settings, self.schedule.spp_pass, broken_time
+        )
         #: Motion passes: each observer's film-point stream (timing.film_streams).
         self.film_streams = film_streams(observers, self.method.groups)
         #: Native samples per pixel: this pass's and the totals.
