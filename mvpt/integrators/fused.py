@@ -1,20 +1,14 @@
 """The multi-view method in one kernel per chunk, for rigs of a few observers.
 
-The same estimator as :mod:`mvpt.integrators.multiview`, step for step (the
-prefix, the shift and its cheap tests, the visibility rays, the roulette, the
-unbiased denominators, the mixture bounce, the shared light sample, the
-suffix, the splats), but laid out on the chunk's P prefix lanes only: each
-prefix handles its M members one after another in straight-line code (a
-Python loop over the member slots, unrolled when the kernel is traced), so
-nothing is stored between the stages and the whole chunk is one kernel, as
-in the independent method.
-
-Why: the staged method keeps every stage's results in arrays (pair lanes,
-Q lanes, P lanes) and launches a dozen kernels per chunk.  On a stereo pair
-that bookkeeping is most of the cost sharing adds (cornell-box stereo,
-256x256, 64 spp, 2 cores: 1.0-1.1 s per render on top of the 3.7-4.0 s the
-paths themselves take).  The unrolled code grows with M (the denominators
-with M^2 where a selection is on), so the staged method takes over above
+The steps of :mod:`mvpt.integrators.estimator`, scheduled on the chunk's P
+prefix lanes only: each prefix handles its M members one after another in
+straight-line code (a Python loop over the member slots, unrolled when the
+kernel is traced), so nothing is stored between the steps and the whole
+chunk is one kernel, as in the independent method.  The staged layout
+(:mod:`mvpt.integrators.multiview`) keeps every step's results in arrays and
+launches a dozen kernels per chunk; on small rigs that bookkeeping is most of
+what sharing costs.  The unrolled code grows with M (the denominators with
+M^2 where a selection is on), so the staged layout takes over above
 ``MultiviewSettings.fused_max_members`` observers.
 
 Per prefix p (native observer l, hit y) and member slot i (observer k_i):
@@ -38,28 +32,35 @@ import mitsuba as mi
 
 from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, MaterialTable
-from ..sharing.selection import lobe_peak, p_jacobian, p_material
-from ..sharing.shift import shift_to, visible
-from ..sharing.weights import term
+from ..sharing.shift import shift_to
+from ..sharing.weights import slot_denominators, technique_density
 from .context import Chunk, RenderContext
-from .multiview import (
+from .estimator import (
+    Lanes,
+    SharedSplat,
     Timer,
     continue_path,
     count_stats,
     eligible_observers,
+    member_density,
     member_pdfs,
-    own_lobes,
+    mis_weight,
+    mixture,
+    peak_pdf,
+    roulette,
+    sample_shared_vertex,
+    splat_member,
+    splat_native,
     trace_prefix,
     vertex_samples_of,
     view_free_radiance,
+    visibility,
 )
-from .pathcore import power_heuristic
-from .timing import closed_per_lane, splat, splats_per_lane
+from .timing import closed_per_lane, splats_per_lane
 
 #: With a selection roulette on (Jacobian, or material in a scene with glossy
 #: lobes) the denominators are O(M^2) unrolled terms: fused up to this many
-#: members only (grid:3x3:0.05 with the Jacobian selection: 5600 operations,
-#: compiled in 2.3 s once).
+#: members only, to keep the kernel's size and compile time in bounds.
 PAIRWISE_MAX_MEMBERS = 9
 
 
@@ -76,156 +77,106 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     kernel (arguments as :func:`mvpt.integrators.multiview.render_chunk`)."""
     scene, cameras, path, stats = ctx.scene, ctx.cameras, ctx.path, ctx.stats
     options, materials = ctx.options, ctx.materials
-    film, sampler, samples, seed = chunk.film, chunk.sampler, chunk.samples, chunk.seed
-    members, density_map = chunk.members, chunk.density_map
-    step, patterns = chunk.step, chunk.patterns
-    M, P = members.count, samples.count
+    film, samples, step = chunk.film, chunk.samples, chunk.step
+    M, P = chunk.members.count, samples.count
     use_material = options.material_selection and materials.has_glossy
-    ctx = mi.BSDFContext()
     timer = Timer(stats)
-    l = samples.observer
+    lanes = Lanes()  # every value is the lane's own prefix's
 
     # 1. Prefix: camera ray, hit y, shareable? ------------------------------
-    ray, si, mat_mode, alpha, shareable, on_emitter = trace_prefix(
+    ray, si, mode, alpha, shareable, on_emitter = trace_prefix(
         scene, cameras, samples, step, materials, options, M
     )
 
     # 2. Shift to each member, cheap tests, visibility, density D_i ---------
     # (Opaque: one kernel for every member set of M observers, not one per set.)
-    ks = [dr.opaque(mi.UInt32, k) for k in members.ids_host]
-    shifts = [shift_to(cameras, si, l, samples.film, samples.lens, k, None) for k in ks]
-    native, candidate, vis, density, rho_peak = [], [], [], [], []
+    ks = [dr.opaque(mi.UInt32, k) for k in chunk.members.ids]
+    l, film_l, lens = samples.observer, samples.film, samples.lens
+    shifts = [shift_to(cameras, si, l, film_l, lens, k, None) for k in ks]
+    native, candidate, other, vis, density = [], [], [], [], []
+    glossy, rho_peak = [], []
     for k, sh in zip(ks, shifts, strict=True):
         native.append(shareable & sh.native)
         candidate.append(shareable & sh.candidate)
-        other = candidate[-1] & ~sh.native
-        vis.append(native[-1] | (other & visible(scene, sh, other)))
-        if density_map is None:
-            d = mi.Float(1.0 if step is None else step.spp)
-        else:
-            pix_k, _ = film.pixel_index(k, sh.film)
-            d = dr.gather(mi.Float, density_map, pix_k, other)
-            d = dr.select(sh.native, samples.density, d)
-        # Tent observers: the native density at x_k also holds the filter's cover(x_k).
-        density.append(d * film.coverage(k, sh.film))
+        v, o = visibility(scene, sh, native[-1], candidate[-1])
+        vis.append(v)
+        other.append(o)
+        d = member_density(film, chunk.density_map, step, k, sh, lanes, samples.density, o)
+        density.append(d)
         if use_material:
-            glossy = candidate[-1] & (mat_mode >= GLOSSY)
-            rho_peak.append(sh.si.bsdf().pdf(ctx, sh.si, lobe_peak(sh.si.wi), glossy))
+            glossy.append(candidate[-1] & (mode >= GLOSSY))
+            rho_peak.append(peak_pdf(sh, glossy[-1]))
 
     # 3. Selection: one roulette per member on p_sel(l -> k) = p_jac * p_mat
     g_l = _native_value(native, [sh.g for sh in shifts], mi.Float(0.0))
     wi_l = _native_value(native, [sh.si.wi for sh in shifts], mi.Vector3f(si.wi))
+    g_l = g_l if options.jacobian_selection else None
+    wi_l = wi_l if use_material else None
     rng = mi.PCG32(
-        size=P, initstate=dr.opaque(mi.UInt64, seed), initseq=mi.UInt64(dr.arange(mi.UInt32, P))
+        size=P,
+        initstate=dr.opaque(mi.UInt64, chunk.seed),
+        initseq=mi.UInt64(dr.arange(mi.UInt32, P)),
     )
     selected = []
     for i, sh in enumerate(shifts):
-        p_sel = mi.Float(1.0)
-        if options.jacobian_selection:
-            p_sel *= p_jacobian(g_l, sh.g)
-        if use_material:
-            glossy = candidate[i] & ~native[i] & (mat_mode >= GLOSSY)
-            rho_l = sh.si.bsdf().pdf(ctx, sh.si, lobe_peak(wi_l), glossy)
-            p_sel *= p_material(rho_l, rho_peak[i], alpha, mat_mode)
-        kept = vis[i] & ~native[i] & (rng.next_float32() < p_sel)
-        selected.append(native[i] | kept)
+        g_i, rho_i = (glossy[i], rho_peak[i]) if use_material else (None, None)
+        u = rng.next_float32()
+        selected.append(roulette(sh, native[i], vis[i], u, g_l, wi_l, g_i, rho_i, mode, alpha))
 
-    # 4. MIS denominators d_i = sum_j D_j g_j p_sel(j -> k_i) [j eligible] ---
+    # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible] --
     a = [
-        dr.select(eligible_observers(options, vis[j], candidate[j], selected[j]), d * sh.g, 0.0)
-        for j, (d, sh) in enumerate(zip(density, shifts, strict=True))
+        technique_density(eligible_observers(options, v, c, s), d, sh.g)
+        for v, c, s, d, sh in zip(vis, candidate, selected, density, shifts, strict=True)
     ]
-    total = sum(a[1:], a[0])  # the denominator where every p_sel is 1
-    weight = []
-    for i, sh in enumerate(shifts):
-        if options.jacobian_selection or use_material:
-            bsdf_i = sh.si.bsdf() if use_material else None
-            denom = mi.Float(a[i])  # (a copy: += on a[i] itself would change it in place)
-            for j, sh_j in enumerate(shifts):
-                if j == i:
-                    continue
-                glossy = (a[j] > 0) & (mat_mode >= GLOSSY) if use_material else None
-                g_j = sh_j.g if options.jacobian_selection else None
-                wi_j = sh_j.si.wi if use_material else None
-                rho_i = rho_peak[i] if use_material else None
-                denom += term(a[j], False, g_j, wi_j, glossy, sh.g, sh.si, bsdf_i, rho_i,
-                              mat_mode, alpha)  # fmt: skip
-        else:
-            denom = total
-        weight.append(dr.select(selected[i], sh.g / denom, 0.0))
+    denoms = slot_denominators(
+        a, shifts, rho_peak, mode, alpha, options.jacobian_selection, use_material
+    )
+    weight = [mis_weight(s, sh.g, d) for s, sh, d in zip(selected, shifts, denoms, strict=True)]
 
     # 5. Shared vertex: member choice, mixture bounce, shared light sample --
+    sampler, patterns = chunk.sampler, chunk.patterns
     u_member, u_lobe, u_bounce, u_light = vertex_samples_of(sampler, samples, None, patterns)
     n_sel = mi.UInt32(0)
     for s in selected:
         n_sel += mi.UInt32(s)
     pick = dr.minimum(mi.UInt32(u_member * mi.Float(n_sel)), dr.maximum(n_sel, 1) - 1)
-    si_m = mi.SurfaceInteraction3f(si)
-    seen = mi.UInt32(0)
+    wi_m, seen = mi.Vector3f(si.wi), mi.UInt32(0)
     for s, sh in zip(selected, shifts, strict=True):
-        si_m.wi = dr.select(s & (seen == pick), sh.si.wi, si_m.wi)
+        wi_m = dr.select(s & (seen == pick), sh.si.wi, wi_m)
         seen += mi.UInt32(s)
-    bsdf = si.bsdf()
-    bs, _ = bsdf.sample(ctx, si_m, u_lobe, u_bounce, shareable)
-    active_em = shareable & (path.max_depth > 1) & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-    ds, em_weight = scene.sample_emitter_direction(si, u_light, True, active_em)
-    active_em &= ds.pdf != 0.0
-    wo_light = si.to_local(ds.d)
-    view_free = materials.view_free(si, shareable)
-    si_n = mi.SurfaceInteraction3f(si)
-    si_n.wi = mi.Vector3f(0.0, 0.0, 1.0)
-    f_n_bounce, pdf_n_bounce = bsdf.eval_pdf(ctx, si_n, bs.wo, view_free)
-    f_n_light, pdf_n_light = bsdf.eval_pdf(ctx, si_n, wo_light, view_free & active_em)
+    v = sample_shared_vertex(scene, path, materials, si, wi_m, shareable, u_lobe, u_bounce, u_light)
     sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
     for s, sh in zip(selected, shifts, strict=True):
-        pdf, pdf_light = member_pdfs(
-            bsdf, si, sh.si.wi, s, view_free, active_em, bs.wo, wo_light, pdf_n_bounce, pdf_n_light
-        )
+        pdf, pdf_light = member_pdfs(v, si, sh.si.wi, s)
         sum_bounce += pdf
         sum_light += pdf_light
-    # Paper eq. 18: the mixture pdf is the mean of the selected members' pdfs.
-    p_mix = dr.select(shareable & (bs.pdf > 0), sum_bounce / mi.Float(n_sel), 0.0)
-    p_mix_light = sum_light / mi.Float(n_sel)
+    p_mix, light = mixture(v, shareable, sum_bounce, sum_light, n_sel)
 
     # The suffix; unshared prefixes take their first vertex's own samples.
-    L_i = continue_path(scene, sampler, path, ray, si, shareable, bs.wo, p_mix, samples.vertex())
-    w_light = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, p_mix_light))
-    light = em_weight * w_light  # Le G / p_L * w_L of the shared light sample
+    L_i = continue_path(scene, sampler, path, ray, si, shareable, v.bs.wo, p_mix, samples.vertex())
 
     # 6. Splat: unshared prefixes into their own pixel, shared ones into S --
-    native_density = samples.density * film.coverage(l, samples.film)
-    splat(film, step, l, samples.film, L_i, 1.0 / native_density, ~shareable)
-    free = view_free_radiance(active_em, f_n_light, light, p_mix, f_n_bounce, L_i)
-    for i, (k, sh) in enumerate(zip(ks, shifts, strict=True)):
-        on = selected[i]
-        free_k = mi.Bool(True) if materials.all_view_free else view_free
-        front = on & free_k & (mi.Frame3f.cos_theta(sh.si.wi) > 0)
-        radiance = dr.select(front, free, 0.0)
-        if not materials.all_view_free:
-            own, em_own = on & ~free_k, on & active_em & ~free_k
-            radiance += own_lobes(sh.si, own, em_own, bs.wo, wo_light, L_i, light, p_mix)
-        if path.emission_seen_directly:
-            emitter_on = on & on_emitter
-            radiance += sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
-        splat(film, step, k, sh.film, radiance, weight[i], on)
+    splat_native(film, step, samples, L_i, ~shareable)
+    free = view_free_radiance(v, light, p_mix, L_i)
+    shared = SharedSplat(lanes, v, p_mix, light, free, L_i, on_emitter)
+    for k, sh, s, w in zip(ks, shifts, selected, weight, strict=True):
+        splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
 
     # Statistics, counted per prefix in the same kernel.
     counts = [mi.UInt32(0) for _ in range(5)]
     for i, k in enumerate(ks):
-        counts[0] += mi.UInt32(candidate[i] & ~native[i])
+        counts[0] += mi.UInt32(other[i])
         counts[1] += mi.UInt32(vis[i] & ~native[i])
         counts[2] += mi.UInt32(selected[i] & ~native[i])
         counts[3] += splats_per_lane(step, k, selected[i])
         if step is not None:
             counts[4] += closed_per_lane(step, k, selected[i])
     timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts)
-    passed, visible_shared, kept, shared, outside = (int(dr.sum(c)[0]) for c in counts)
-    stats["passed_cheap_tests"] = stats.get("passed_cheap_tests", 0) + passed
-    stats["visibility_rays"] = stats.get("visibility_rays", 0) + passed
-    stats["visible"] = stats.get("visible", 0) + visible_shared
-    stats["kept_by_roulette"] = stats.get("kept_by_roulette", 0) + kept
+    passed, seen_shared, kept, shared_splats, outside = (int(dr.sum(c)[0]) for c in counts)
     Q = int(dr.count(shareable)[0])
-    count_stats(stats, step, samples, P, M, Q, shareable, shared, outside)
+    count_stats(
+        stats, step, samples, P, M, Q, shareable, passed, seen_shared, kept, shared_splats, outside
+    )
 
 
 def _native_value(native: list, values: list, default):

@@ -44,3 +44,17 @@ def p_material(rho_peak_j: mi.Float, rho_peak_k: mi.Float, alpha: mi.Float, mode
     ratio = dr.select(dr.isfinite(ratio), ratio, 0.0)
     p = dr.power(ratio, dr.rcp(dr.maximum(alpha, 1e-4)))
     return dr.select(mode >= GLOSSY, p, 1.0)
+
+
+def p_select(g_j, g_k, wi_j, si_k, bsdf_k, glossy, rho_peak_k, alpha, mode) -> mi.Float:
+    """p_sel(j -> k) = p_jac(g_j, g_k) * p_mat(j -> k), the one function of the
+    roulette and of the denominators.  ``g_j`` None: no Jacobian selection;
+    ``wi_j`` None: no material selection (else rho_k(w_j) is evaluated with
+    ``bsdf_k`` at ``si_k``, wi towards k, where ``glossy``)."""
+    p_sel = mi.Float(1.0)
+    if g_j is not None:
+        p_sel *= p_jacobian(g_j, g_k)
+    if wi_j is not None:
+        rho = bsdf_k.pdf(mi.BSDFContext(), si_k, lobe_peak(wi_j), glossy)
+        p_sel *= p_material(rho, rho_peak_k, alpha, mode)
+    return p_sel

@@ -24,24 +24,24 @@ from ..camera import CameraArray
 from .pairs import PairLanes
 
 
-@dataclass
+@dataclass(frozen=True)
 class Members:
     """The observers sharing paths in one chunk: ``ids[i]`` for slot i < count;
     ``slot[k]`` is the slot of observer k (``count`` for non-members)."""
 
-    ids: mi.UInt32
+    ids: tuple[int, ...]
     slot: mi.UInt32
-    count: int
-    ids_host: tuple[int, ...] = ()
+
+    @property
+    def count(self) -> int:
+        return len(self.ids)
 
     @staticmethod
     def of(member_mask: np.ndarray) -> Members:
         ids = np.flatnonzero(member_mask).astype(np.uint32)
         slot = np.full(len(member_mask), len(ids), dtype=np.uint32)
         slot[ids] = np.arange(len(ids), dtype=np.uint32)
-        return Members(
-            ids=mi.UInt32(ids), slot=mi.UInt32(slot), count=len(ids), ids_host=tuple(map(int, ids))
-        )
+        return Members(ids=tuple(map(int, ids)), slot=mi.UInt32(slot))
 
 
 @dataclass
@@ -73,7 +73,7 @@ def shift_to_observers(
     observer must be a member.
     """
     pairs = PairLanes.make(dr.width(lanes), members.count)
-    k = dr.gather(mi.UInt32, members.ids, pairs.slot)
+    k = dr.gather(mi.UInt32, mi.UInt32(members.ids), pairs.slot)
     lane = dr.gather(mi.UInt32, lanes, pairs.p)
     shift = shift_to(
         cameras,

@@ -1,4 +1,4 @@
-"""The multi-view MIS weight (method.md, "Multi-view MIS weight").
+"""The multi-view MIS weight: its denominators, on pair lanes or per member slot.
 
 Every observer j is a sampling technique with native density D_j per unit of
 film area, lens sample and time (relative units: 1 for uniform spp).  In the
@@ -32,16 +32,21 @@ import mitsuba as mi
 from ..job import WEIGHT_MODES  # noqa: F401  (re-exported: the modes documented above)
 from .materials import GLOSSY
 from .pairs import PairLanes
-from .selection import lobe_peak, p_jacobian, p_material
+from .selection import p_select
+
+
+def technique_density(eligible, density, g) -> mi.Float:
+    """a_j = D_j g_j [j eligible]: technique j's density in the measure "hits
+    per unit area at y", 0 where j does not enter the denominators."""
+    return dr.select(eligible, density * g, 0.0)
 
 
 def denominators(
     pairs: PairLanes,
     si: mi.SurfaceInteraction3f,
+    a: mi.Float,
     g: mi.Float,
-    density: mi.Float,
     wi: mi.Vector3f,
-    eligible: mi.Bool,
     rho_peak_k: mi.Float,
     mode: mi.UInt32,
     alpha: mi.Float,
@@ -51,17 +56,15 @@ def denominators(
 ) -> mi.Float:
     """sum_j D_j g_j p_sel(j -> k) [j eligible] for every active pair lane (p, k).
 
-    ``si`` is the prefixes' hit (P lanes); ``g``, ``density`` (D_j at j's
-    pixel), ``wi`` (the local direction towards j at y) and ``eligible`` are
-    pair-lane arrays over the M members j of the chunk (:mod:`mvpt.sharing.pairs`);
-    ``eligible`` is "j could have produced this prefix" (or its approximation).
+    ``si`` is the prefixes' hit (P lanes); ``a`` (:func:`technique_density`),
+    ``g`` and ``wi`` (the local direction towards j at y) are pair-lane
+    arrays over the M members j of the chunk (:mod:`mvpt.sharing.pairs`).
 
     Where every p_sel(j -> k) is 1 (no Jacobian selection, and a diffuse y or
     no material selection) the sum is the same for every k of a prefix: one
     sum over its M pair lanes, O(M).  Otherwise it is a symbolic loop
     over j, O(M^2), run on the lanes that need it only (compacted).
     """
-    a = dr.select(eligible, density * g, 0.0)  # D_j g_j [j eligible]
     if use_jacobian:
         # Every active lane takes the pairwise loop: no separable sum needed.
         total = dr.zeros(mi.Float, dr.width(a))
@@ -122,15 +125,34 @@ def _pairwise_sums(
     return total
 
 
+def slot_denominators(a, shifts, rho_peak, mode, alpha, use_jacobian, use_material) -> list:
+    """sum_j a_j p_sel(j -> k_i) for every member slot i of a prefix lane, the
+    slots unrolled (:mod:`mvpt.integrators.fused`): ``a`` and ``shifts`` (the
+    shift to k_i) per slot, ``rho_peak`` (rho_k(w_k)) per slot with the
+    material selection.  Without a selection roulette every slot's sum is the
+    same, O(M); with one each slot sums its own terms, O(M^2)."""
+    if not (use_jacobian or use_material):
+        return [sum(a[1:], a[0])] * len(a)
+    out = []
+    for i, sh in enumerate(shifts):
+        bsdf_i = sh.si.bsdf() if use_material else None
+        denom = mi.Float(a[i])  # (a copy: += on a[i] itself would change it in place)
+        for j, sh_j in enumerate(shifts):
+            if j == i:
+                continue
+            glossy = (a[j] > 0) & (mode >= GLOSSY) if use_material else None
+            g_j = sh_j.g if use_jacobian else None
+            wi_j = sh_j.si.wi if use_material else None
+            rho_i = rho_peak[i] if use_material else None
+            denom += term(a[j], False, g_j, wi_j, glossy, sh.g, sh.si, bsdf_i, rho_i, mode, alpha)
+        out.append(denom)
+    return out
+
+
 def term(a_j, same, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha) -> mi.Float:
     """Observer j's term a_j p_sel(j -> k) of k's denominator, a_j = D_j g_j
     [j eligible]; ``same``: j = k (p_sel = 1).  ``g_j`` is None without the
     Jacobian selection, ``wi_j`` (the local direction towards j, evaluated
     where ``glossy``) None without the material selection."""
-    p_sel = mi.Float(1.0)
-    if g_j is not None:
-        p_sel *= p_jacobian(g_j, g_k)
-    if wi_j is not None:
-        rho = bsdf.pdf(mi.BSDFContext(), si_k, lobe_peak(wi_j), glossy)
-        p_sel *= p_material(rho, rho_peak_k, alpha, mode)
+    p_sel = p_select(g_j, g_k, wi_j, si_k, bsdf, glossy, rho_peak_k, alpha, mode)
     return dr.select(same, a_j, a_j * p_sel)
