@@ -319,6 +319,21 @@ def own_lobes(si_k, on, em_on, wo, wo_light, L_i, light, p_mix) -> mi.Spectrum:
     return dr.select(em_on, f_light * light, 0.0) + dr.select(on, indirect, 0.0)
 
 
+@dataclass
+class SharedSplat:
+    """What every member of a prefix is sent: the shared vertex ``v``, p_mix,
+    ``light`` = Le G / p_L w_L, ``free`` (:func:`view_free_radiance`) on the
+    shared vertex's lanes; L_i and ``on_emitter`` on the chunk's lanes."""
+
+    lanes: Lanes
+    v: SharedVertex
+    p_mix: mi.Float
+    light: mi.Spectrum
+    free: mi.Spectrum
+    L_i: mi.Spectrum
+    on_emitter: mi.Bool
+
+
 def splat_member(scene, path, materials, film, step, k, sh: PairShift, on, weight, shared):
     """Splat w_k (Le_k + f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix) into
     k's film at x_k on the lanes ``on`` (k in S).  ``shared``: the prefix's
@@ -347,21 +362,6 @@ def splat_member(scene, path, materials, film, step, k, sh: PairShift, on, weigh
         emitter_on = on & lanes.of_chunk(mi.Bool, s.on_emitter)
         radiance += sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
     splat(film, step, k, sh.film, radiance, weight, on)
-
-
-@dataclass
-class SharedSplat:
-    """What every member of a prefix is sent: the shared vertex ``v``, p_mix,
-    ``light`` = Le G / p_L w_L, ``free`` (:func:`view_free_radiance`) on the
-    shared vertex's lanes; L_i and ``on_emitter`` on the chunk's lanes."""
-
-    lanes: Lanes
-    v: SharedVertex
-    p_mix: mi.Float
-    light: mi.Spectrum
-    free: mi.Spectrum
-    L_i: mi.Spectrum
-    on_emitter: mi.Bool
 
 
 def splat_native(film, step, samples: NativeSamples, L, active=True) -> None:

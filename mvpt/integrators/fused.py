@@ -34,28 +34,8 @@ from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, MaterialTable
 from ..sharing.shift import shift_to
 from ..sharing.weights import slot_denominators, technique_density
+from . import estimator as est
 from .context import Chunk, RenderContext
-from .estimator import (
-    Lanes,
-    SharedSplat,
-    Timer,
-    continue_path,
-    count_stats,
-    eligible_observers,
-    member_density,
-    member_pdfs,
-    mis_weight,
-    mixture,
-    peak_pdf,
-    roulette,
-    sample_shared_vertex,
-    splat_member,
-    splat_native,
-    trace_prefix,
-    vertex_samples_of,
-    view_free_radiance,
-    visibility,
-)
 from .timing import closed_per_lane, splats_per_lane
 
 #: With a selection roulette on (Jacobian, or material in a scene with glossy
@@ -80,11 +60,11 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     film, samples, step = chunk.film, chunk.samples, chunk.step
     M, P = chunk.members.count, samples.count
     use_material = options.material_selection and materials.has_glossy
-    timer = Timer(stats)
-    lanes = Lanes()  # every value is the lane's own prefix's
+    timer = est.Timer(stats)
+    lanes = est.Lanes()  # every value is the lane's own prefix's
 
     # 1. Prefix: camera ray, hit y, shareable? ------------------------------
-    ray, si, mode, alpha, shareable, on_emitter = trace_prefix(
+    ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(
         scene, cameras, samples, step, materials, options, M
     )
 
@@ -98,14 +78,14 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     for k, sh in zip(ks, shifts, strict=True):
         native.append(shareable & sh.native)
         candidate.append(shareable & sh.candidate)
-        v, o = visibility(scene, sh, native[-1], candidate[-1])
+        v, o = est.visibility(scene, sh, native[-1], candidate[-1])
         vis.append(v)
         other.append(o)
-        d = member_density(film, chunk.density_map, step, k, sh, lanes, samples.density, o)
+        d = est.member_density(film, chunk.density_map, step, k, sh, lanes, samples.density, o)
         density.append(d)
         if use_material:
             glossy.append(candidate[-1] & (mode >= GLOSSY))
-            rho_peak.append(peak_pdf(sh, glossy[-1]))
+            rho_peak.append(est.peak_pdf(sh, glossy[-1]))
 
     # 3. Selection: one roulette per member on p_sel(l -> k) = p_jac * p_mat
     g_l = _native_value(native, [sh.g for sh in shifts], mi.Float(0.0))
@@ -121,21 +101,21 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     for i, sh in enumerate(shifts):
         g_i, rho_i = (glossy[i], rho_peak[i]) if use_material else (None, None)
         u = rng.next_float32()
-        selected.append(roulette(sh, native[i], vis[i], u, g_l, wi_l, g_i, rho_i, mode, alpha))
+        selected.append(est.roulette(sh, native[i], vis[i], u, g_l, wi_l, g_i, rho_i, mode, alpha))
 
     # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible] --
     a = [
-        technique_density(eligible_observers(options, v, c, s), d, sh.g)
+        technique_density(est.eligible_observers(options, v, c, s), d, sh.g)
         for v, c, s, d, sh in zip(vis, candidate, selected, density, shifts, strict=True)
     ]
     denoms = slot_denominators(
         a, shifts, rho_peak, mode, alpha, options.jacobian_selection, use_material
     )
-    weight = [mis_weight(s, sh.g, d) for s, sh, d in zip(selected, shifts, denoms, strict=True)]
+    weight = [est.mis_weight(s, sh.g, d) for s, sh, d in zip(selected, shifts, denoms, strict=True)]
 
     # 5. Shared vertex: member choice, mixture bounce, shared light sample --
     sampler, patterns = chunk.sampler, chunk.patterns
-    u_member, u_lobe, u_bounce, u_light = vertex_samples_of(sampler, samples, None, patterns)
+    u_member, u_lobe, u_bounce, u_light = est.vertex_samples_of(sampler, samples, None, patterns)
     n_sel = mi.UInt32(0)
     for s in selected:
         n_sel += mi.UInt32(s)
@@ -144,23 +124,27 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     for s, sh in zip(selected, shifts, strict=True):
         wi_m = dr.select(s & (seen == pick), sh.si.wi, wi_m)
         seen += mi.UInt32(s)
-    v = sample_shared_vertex(scene, path, materials, si, wi_m, shareable, u_lobe, u_bounce, u_light)
+    v = est.sample_shared_vertex(
+        scene, path, materials, si, wi_m, shareable, u_lobe, u_bounce, u_light
+    )
     sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
     for s, sh in zip(selected, shifts, strict=True):
-        pdf, pdf_light = member_pdfs(v, si, sh.si.wi, s)
+        pdf, pdf_light = est.member_pdfs(v, si, sh.si.wi, s)
         sum_bounce += pdf
         sum_light += pdf_light
-    p_mix, light = mixture(v, shareable, sum_bounce, sum_light, n_sel)
+    p_mix, light = est.mixture(v, shareable, sum_bounce, sum_light, n_sel)
 
     # The suffix; unshared prefixes take their first vertex's own samples.
-    L_i = continue_path(scene, sampler, path, ray, si, shareable, v.bs.wo, p_mix, samples.vertex())
+    L_i = est.continue_path(
+        scene, sampler, path, ray, si, shareable, v.bs.wo, p_mix, samples.vertex()
+    )
 
     # 6. Splat: unshared prefixes into their own pixel, shared ones into S --
-    splat_native(film, step, samples, L_i, ~shareable)
-    free = view_free_radiance(v, light, p_mix, L_i)
-    shared = SharedSplat(lanes, v, p_mix, light, free, L_i, on_emitter)
+    est.splat_native(film, step, samples, L_i, ~shareable)
+    free = est.view_free_radiance(v, light, p_mix, L_i)
+    shared = est.SharedSplat(lanes, v, p_mix, light, free, L_i, on_emitter)
     for k, sh, s, w in zip(ks, shifts, selected, weight, strict=True):
-        splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
+        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
 
     # Statistics, counted per prefix in the same kernel.
     counts = [mi.UInt32(0) for _ in range(5)]
@@ -174,7 +158,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts)
     passed, seen_shared, kept, shared_splats, outside = (int(dr.sum(c)[0]) for c in counts)
     Q = int(dr.count(shareable)[0])
-    count_stats(
+    est.count_stats(
         stats, step, samples, P, M, Q, shareable, passed, seen_shared, kept, shared_splats, outside
     )
 

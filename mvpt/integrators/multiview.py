@@ -41,34 +41,15 @@ from ..sharing.materials import GLOSSY
 from ..sharing.pairs import PairLanes
 from ..sharing.shift import PairShift, shift_to_observers
 from ..sharing.weights import denominators, technique_density
+from . import estimator as est
 from .context import Chunk, RenderContext
-from .estimator import (  # noqa: F401  (STAT_KEYS, TIME_KEYS: re-exported)
-    STAT_KEYS,
-    TIME_KEYS,
-    Lanes,
-    SharedSplat,
-    Timer,
-    continue_path,
-    count_stats,
-    eligible_observers,
-    member_density,
-    member_pdfs,
-    mis_weight,
-    mixture,
-    peak_pdf,
-    roulette,
-    sample_shared_vertex,
-    splat_member,
-    splat_native,
-    trace_prefix,
-    vertex_samples_of,
-    view_free_radiance,
-    visibility,
-)
 from .pathcore import trace_path
 from .sobol import VertexSamples
 from .timing import contributions, outside_shutter
 from .wavefront import NativeSamples
+
+#: The statistics and stage timings (re-exported: the renderer reads them here).
+STAT_KEYS, TIME_KEYS = est.STAT_KEYS, est.TIME_KEYS
 
 
 def _count(mask) -> int:
@@ -88,10 +69,10 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     scene, path, stats = ctx.scene, ctx.path, ctx.stats
     film, samples, step = chunk.film, chunk.samples, chunk.step
     M, P = chunk.members.count, samples.count
-    timer = Timer(stats)
+    timer = est.Timer(stats)
 
     # 1. Prefix ------------------------------------------------------------
-    ray, si, mode, alpha, shareable, on_emitter = trace_prefix(
+    ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(
         scene, ctx.cameras, samples, step, ctx.materials, ctx.options, M
     )
     # Pair lanes for the Q shareable prefixes only, gathered (``_q``).  What
@@ -104,9 +85,9 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     if Q == 0:
         first = samples.vertex()
         L = trace_path(scene, chunk.sampler, ray, path, mi.Bool(True), first_vertex=first)
-        splat_native(film, step, samples, L)
+        est.splat_native(film, step, samples, L)
         timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
-        count_stats(stats, step, samples, P, M, 0, None, 0, 0, 0, 0, 0)
+        est.count_stats(stats, step, samples, P, M, 0, None, 0, 0, 0, 0, 0)
         return
 
     # 2.-4. Shift, visibility, selection, weights (pair lanes) ---------------
@@ -122,21 +103,23 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     p_mix_p = dr.zeros(mi.Float, P)
     dr.scatter(p_mix_p, p_mix, q_index)
     first_vertex = unshared_vertex(samples, shareable)
-    L_i = continue_path(scene, chunk.sampler, path, ray, si, shareable, wo_p, p_mix_p, first_vertex)
+    L_i = est.continue_path(
+        scene, chunk.sampler, path, ray, si, shareable, wo_p, p_mix_p, first_vertex
+    )
     timer.lap("suffix", L_i, light)
 
     # 6. Splat --------------------------------------------------------------
-    splat_native(film, step, samples, L_i, ~shareable)
-    free = view_free_radiance(v, light, p_mix, dr.gather(mi.Spectrum, L_i, q_index))
-    shared = SharedSplat(pl.lanes, v, p_mix, light, free, L_i, on_emitter)
-    splat_member(scene, path, ctx.materials, film, step, k, sh, selected, pl.weight, shared)
+    est.splat_native(film, step, samples, L_i, ~shareable)
+    free = est.view_free_radiance(v, light, p_mix, dr.gather(mi.Spectrum, L_i, q_index))
+    shared = est.SharedSplat(pl.lanes, v, p_mix, light, free, L_i, on_emitter)
+    est.splat_member(scene, path, ctx.materials, film, step, k, sh, selected, pl.weight, shared)
     # The statistics' masks in the splat's kernel.
     timer.lap("splat", film.data, film.weight_sum, film.nonfinite, *pl.counts)
 
     passed, seen, kept = (_count(c) for c in pl.counts)
     outside = 0 if step is None else outside_shutter(step, k, selected)
     splats = contributions(step, k, selected)
-    count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside)
+    est.count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside)
 
 
 @dataclass
@@ -144,7 +127,7 @@ class _PairStage:
     """What stages 2-4 leave on the pair lanes for the shared vertex and the splat."""
 
     pairs: PairLanes
-    lanes: Lanes  # how a pair lane reads its prefix's values
+    lanes: est.Lanes  # how a pair lane reads its prefix's values
     k: mi.UInt32  # the member observer
     shift: PairShift
     selected: mi.Bool  # k in S
@@ -163,16 +146,18 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     )
     # A pair lane reads its prefix's values from the chunk's arrays (sh.lane),
     # not from ``_q`` copies: a gather from a gathered array takes a kernel.
-    lanes = Lanes(chunk=sh.lane, vertex=pairs.p)
+    lanes = est.Lanes(chunk=sh.lane, vertex=pairs.p)
     mode_k = dr.gather(mi.UInt32, mode, sh.lane)
     alpha_k = dr.gather(mi.Float, alpha, sh.lane)
-    vis, shared_pair = visibility(ctx.scene, sh, sh.native, sh.candidate)
+    vis, shared_pair = est.visibility(ctx.scene, sh, sh.native, sh.candidate)
     # rho_k(w_k): k's own lobe at its peak, for the material selection.
     glossy = sh.candidate & (mode_k >= GLOSSY)
-    rho_kk = peak_pdf(sh, glossy) if use_material else mi.Float(1)
+    rho_kk = est.peak_pdf(sh, glossy) if use_material else mi.Float(1)
     wi = mi.Vector3f(sh.si.wi)
     film, density_map, step = chunk.film, chunk.density_map, chunk.step
-    density = member_density(film, density_map, step, k, sh, lanes, samples.density, sh.candidate)
+    density = est.member_density(
+        film, density_map, step, k, sh, lanes, samples.density, sh.candidate
+    )
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k), l's values at its pair lane l_e.
@@ -187,17 +172,17 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
         initseq=mi.UInt64(dr.arange(mi.UInt32, Q * M)),
     )
     u = rng.next_float32()
-    selected = roulette(sh, sh.native, vis, u, g_l, wi_l, glossy, rho_kk, mode_k, alpha_k)
+    selected = est.roulette(sh, sh.native, vis, u, g_l, wi_l, glossy, rho_kk, mode_k, alpha_k)
 
     # 4. MIS weights --------------------------------------------------------
-    eligible = eligible_observers(options, vis, sh.candidate, selected)
+    eligible = est.eligible_observers(options, vis, sh.candidate, selected)
     dr.eval(eligible, selected)
     a = technique_density(eligible, density, sh.g)
     denom = denominators(
         pairs, si_q, a, sh.g, wi, rho_kk, mode_k, alpha_k,
         options.jacobian_selection, use_material, selected,
     )  # fmt: skip
-    weight = mis_weight(selected, sh.g, denom)
+    weight = est.mis_weight(selected, sh.g, denom)
     timer.lap("selection", weight, selected)
     counts = (shared_pair, vis & ~sh.native, selected & ~sh.native)
     return _PairStage(pairs, lanes, k, sh, selected, weight, wi, counts)
@@ -207,18 +192,18 @@ def _shared_vertex(ctx: RenderContext, chunk: Chunk, pl: _PairStage, si_q, q_ind
     """Stage 5 on the Q lanes: the member choice, the mixture bounce, the
     shared light sample; returns (vertex, p_mix, Le G / p_L w_L)."""
     pairs = pl.pairs
-    u_member, u_lobe, u_bounce, u_light = vertex_samples_of(
+    u_member, u_lobe, u_bounce, u_light = est.vertex_samples_of(
         chunk.sampler, chunk.samples, q_index, chunk.patterns
     )
     n_sel, member = pairs.choose(pl.selected, u_member)
     wi_m = dr.gather(mi.Vector3f, pl.wi, pairs.index(dr.arange(mi.UInt32, pairs.P), member))
-    v = sample_shared_vertex(
+    v = est.sample_shared_vertex(
         ctx.scene, ctx.path, ctx.materials, si_q, wi_m, mi.Bool(True), u_lobe, u_bounce, u_light
     )
     # The members' pdfs summed in one loop on Q lanes; their values are left
     # to the splat's kernel: no pair-lane array is stored here.
     sum_bounce, sum_light = mixture_sums(pairs, si_q, pl.wi, pl.selected, v)
-    p_mix, light = mixture(v, mi.Bool(True), sum_bounce, sum_light, n_sel)
+    p_mix, light = est.mixture(v, mi.Bool(True), sum_bounce, sum_light, n_sel)
     # One kernel for the whole shared vertex, what the splat gathers included.
     dr.eval(
         v.bs, v.ds, v.em_weight, v.active_em, member, v.f_n_bounce, v.f_n_light, p_mix, light,
@@ -261,7 +246,7 @@ def mixture_sums(pairs, si, wi, on, v):
         e = pairs.index(p, i)
         on_e = dr.gather(mi.Bool, on, e)
         wi_e = dr.gather(mi.Vector3f, wi, e, on_e)
-        pdf, pdf_light = member_pdfs(v, si, wi_e, on_e)
+        pdf, pdf_light = est.member_pdfs(v, si, wi_e, on_e)
         sum_bounce += pdf
         sum_light += pdf_light
         i += 1

@@ -5,10 +5,8 @@ sample.  A pixel q of view k sums its own native samples and the samples of
 the other views that land in q.  With a per-pixel stratified sampler the
 first set is stratified and the second is not: the samples of view j that
 land in q come from two to four pixels of j, parts of their patterns cut by
-film position, and at equal time that second half of the estimate is nearly
-plain Monte Carlo.  (cornell-box stereo:0.065, 256x256: at 20 s the
-independent method gained a factor 1.7 from multijitter over the
-independent sampler, the multi-view method only 1.4.)
+film position, and that second half of the estimate is nearly plain Monte
+Carlo.
 
 Here the two 2D samples of native sample j (of n this pass) of view k are
 
@@ -31,8 +29,7 @@ independent samples, and the estimator's expectation is unchanged.
 
 The cost is correlation between pixels: the same points in every pixel of a
 pass make neighbouring pixels err alike.  The error is lower per pixel and
-higher over blocks of pixels (at equal time the MSE of 8x8 block means was
-7x the independent method's on stereo), so it is off by default
+higher over blocks of pixels, so it is off by default
 (``view_patterns = true`` turns it on; docs/derivations.md, "One sample
 pattern per pass").
 """

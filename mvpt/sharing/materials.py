@@ -1,7 +1,7 @@
 """Which surfaces can share a path, and how sharp their lobes are.
 
-A BSDF at the shared vertex y decides two things (method.md, "Selection
-probabilities"): whether y is shared at all (never for BSDFs with a delta
+A BSDF at the shared vertex y decides two things (docs/derivations.md,
+"Selection"): whether y is shared at all (never for BSDFs with a delta
 lobe, nor for plugins we do not know), and the GGX/Beckmann roughness alpha
 that sets the material selection exponent 1 / alpha.  Both are looked up per
 lane from small tables indexed by the BSDF's registry id.

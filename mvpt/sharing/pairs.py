@@ -4,9 +4,9 @@ A chunk of P prefixes shared among its M member observers has ``P * M`` pair
 lanes, laid out slot-major: lane ``e = i * P + p``.  Consecutive lanes are
 then consecutive prefixes (neighbouring film samples) seen by the same
 observer, so the shadow rays of a SIMD packet run from nearby points to one
-camera: Embree traces such coherent packets about 2.7x faster than packets of
-one point seen by several cameras (measured on a 3x3 grid: 8.6 vs 24 ns per
-ray on 2 cores), and the splats of a packet land in nearby pixels of one film.
+camera (coherent packets, which Embree traces faster than packets of one
+point seen by several cameras), and the splats of a packet land in nearby
+pixels of one film.
 
 Sums over the members of each prefix (MIS denominators, mixture pdfs) and the
 choice of one member are symbolic loops over the M slots, on P lanes.

@@ -68,8 +68,8 @@ def shift_to_observers(
     """Expand Q prefixes to Q * M pair lanes; returns (pair lanes, observer k, shift).
 
     Prefix q is entry ``lanes[q]`` of the arrays given (the chunk's shareable
-    prefixes), gathered straight from the chunk's arrays (from a gathered
-    copy, each of its fields took a kernel of its own).  Every native
+    prefixes), gathered straight from the chunk's arrays (a gathered copy
+    would take a kernel per field).  Every native
     observer must be a member.
     """
     pairs = PairLanes.make(dr.width(lanes), members.count)
