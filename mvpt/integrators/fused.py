@@ -27,6 +27,8 @@ there are no stages to time apart.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import mitsuba as mi
 
@@ -55,43 +57,94 @@ def fits(options: MultiviewSettings, materials: MaterialTable, members: int) -> 
 def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     """Trace one chunk of shared paths and splat every contribution, in one
     kernel (arguments as :func:`mvpt.integrators.multiview.render_chunk`)."""
-    scene, cameras, path, stats = ctx.scene, ctx.cameras, ctx.path, ctx.stats
-    options, materials = ctx.options, ctx.materials
+    scene, path, stats, materials = ctx.scene, ctx.path, ctx.stats, ctx.materials
     film, samples, step = chunk.film, chunk.samples, chunk.step
     M, P = chunk.members.count, samples.count
-    use_material = options.material_selection and materials.has_glossy
     timer = est.Timer(stats)
-    lanes = est.Lanes()  # every value is the lane's own prefix's
 
     # 1. Prefix: camera ray, hit y, shareable? ------------------------------
     ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(
-        scene, cameras, samples, step, materials, options, M
+        scene, ctx.cameras, samples, step, materials, ctx.options, M
     )
 
-    # 2. Shift to each member, cheap tests, visibility, density D_i ---------
+    # 2.-4. Shift, visibility, selection, weights (one member slot after another)
+    sl = _slots(ctx, chunk, si, mode, alpha, shareable)
+
+    # 5. Shared vertex and the suffix ----------------------------------------
+    v, p_mix, light = _shared_vertex(ctx, chunk, sl, si, shareable)
+    # Unshared prefixes take their first vertex's own samples.
+    first_vertex = samples.vertex()
+    L_i = est.continue_path(
+        scene, chunk.sampler, path, ray, si, shareable, v.bs.wo, p_mix, first_vertex
+    )
+
+    # 6. Splat: unshared prefixes into their own pixel, shared ones into S --
+    est.splat_native(film, step, samples, L_i, ~shareable)
+    free = est.view_free_radiance(v, light, p_mix, L_i)
+    shared = est.SharedSplat(est.Lanes(), v, p_mix, light, free, L_i, on_emitter)
+    for k, sh, s, w in zip(sl.ks, sl.shifts, sl.selected, sl.weight, strict=True):
+        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
+
+    # Statistics, counted per prefix in the same kernel.
+    counts = [mi.UInt32(0) for _ in range(5)]
+    for k, o, vis, native, s in zip(sl.ks, sl.other, sl.vis, sl.native, sl.selected, strict=True):
+        counts[0] += mi.UInt32(o)
+        counts[1] += mi.UInt32(vis & ~native)
+        counts[2] += mi.UInt32(s & ~native)
+        counts[3] += splats_per_lane(step, k, s)
+        if step is not None:
+            counts[4] += closed_per_lane(step, k, s)
+    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts)
+    passed, seen, kept, splats, outside = (int(dr.sum(c)[0]) for c in counts)
+    Q = int(dr.count(shareable)[0])
+    est.count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside)
+
+
+@dataclass
+class _Slots:
+    """What steps 2-4 leave per member slot i (one list entry per slot)."""
+
+    ks: list  # observer k_i
+    shifts: list  # the shift to k_i
+    native: list  # k_i = l
+    other: list  # k_i != l passed the cheap tests
+    vis: list  # V_i
+    selected: list  # k_i in S
+    weight: list  # w_i
+
+
+def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slots:
+    """Steps 2-4 for every member slot, unrolled: shift, cheap tests,
+    visibility, D_i, the roulette and the MIS weights."""
+    options, materials, samples = ctx.options, ctx.materials, chunk.samples
+    use_material = options.material_selection and materials.has_glossy
+    lanes = est.Lanes()  # every value is the lane's own prefix's
     # (Opaque: one kernel for every member set of M observers, not one per set.)
     ks = [dr.opaque(mi.UInt32, k) for k in chunk.members.ids]
     l, film_l, lens = samples.observer, samples.film, samples.lens
-    shifts = [shift_to(cameras, si, l, film_l, lens, k, None) for k in ks]
+    shifts = [shift_to(ctx.cameras, si, l, film_l, lens, k, None) for k in ks]
+    film, density_map, step = chunk.film, chunk.density_map, chunk.step
     native, candidate, other, vis, density = [], [], [], [], []
     glossy, rho_peak = [], []
     for k, sh in zip(ks, shifts, strict=True):
         native.append(shareable & sh.native)
         candidate.append(shareable & sh.candidate)
-        v, o = est.visibility(scene, sh, native[-1], candidate[-1])
+        v, o = est.visibility(ctx.scene, sh, native[-1], candidate[-1])
         vis.append(v)
         other.append(o)
-        d = est.member_density(film, chunk.density_map, step, k, sh, lanes, samples.density, o)
-        density.append(d)
+        density.append(
+            est.member_density(film, density_map, step, k, sh, lanes, samples.density, o)
+        )
         if use_material:
             glossy.append(candidate[-1] & (mode >= GLOSSY))
             rho_peak.append(est.peak_pdf(sh, glossy[-1]))
 
-    # 3. Selection: one roulette per member on p_sel(l -> k) = p_jac * p_mat
+    # 3. Selection: one roulette per member on p_sel(l -> k_i).
     g_l = _native_value(native, [sh.g for sh in shifts], mi.Float(0.0))
     wi_l = _native_value(native, [sh.si.wi for sh in shifts], mi.Vector3f(si.wi))
     g_l = g_l if options.jacobian_selection else None
     wi_l = wi_l if use_material else None
+    P = samples.count
     rng = mi.PCG32(
         size=P,
         initstate=dr.opaque(mi.UInt64, chunk.seed),
@@ -103,7 +156,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
         u = rng.next_float32()
         selected.append(est.roulette(sh, native[i], vis[i], u, g_l, wi_l, g_i, rho_i, mode, alpha))
 
-    # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible] --
+    # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible].
     a = [
         technique_density(est.eligible_observers(options, v, c, s), d, sh.g)
         for v, c, s, d, sh in zip(vis, candidate, selected, density, shifts, strict=True)
@@ -112,55 +165,34 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
         a, shifts, rho_peak, mode, alpha, options.jacobian_selection, use_material
     )
     weight = [est.mis_weight(s, sh.g, d) for s, sh, d in zip(selected, shifts, denoms, strict=True)]
+    return _Slots(ks, shifts, native, other, vis, selected, weight)
 
-    # 5. Shared vertex: member choice, mixture bounce, shared light sample --
-    sampler, patterns = chunk.sampler, chunk.patterns
-    u_member, u_lobe, u_bounce, u_light = est.vertex_samples_of(sampler, samples, None, patterns)
+
+def _shared_vertex(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shareable):
+    """Step 5 per prefix: the member choice, the mixture bounce, the shared
+    light sample; returns (vertex, p_mix, Le G / p_L w_L)."""
+    u_member, u_lobe, u_bounce, u_light = est.vertex_samples_of(
+        chunk.sampler, chunk.samples, None, chunk.patterns
+    )
+    # The floor(u n_S)-th selected member's view direction.
     n_sel = mi.UInt32(0)
-    for s in selected:
+    for s in sl.selected:
         n_sel += mi.UInt32(s)
     pick = dr.minimum(mi.UInt32(u_member * mi.Float(n_sel)), dr.maximum(n_sel, 1) - 1)
     wi_m, seen = mi.Vector3f(si.wi), mi.UInt32(0)
-    for s, sh in zip(selected, shifts, strict=True):
+    for s, sh in zip(sl.selected, sl.shifts, strict=True):
         wi_m = dr.select(s & (seen == pick), sh.si.wi, wi_m)
         seen += mi.UInt32(s)
     v = est.sample_shared_vertex(
-        scene, path, materials, si, wi_m, shareable, u_lobe, u_bounce, u_light
+        ctx.scene, ctx.path, ctx.materials, si, wi_m, shareable, u_lobe, u_bounce, u_light
     )
     sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
-    for s, sh in zip(selected, shifts, strict=True):
+    for s, sh in zip(sl.selected, sl.shifts, strict=True):
         pdf, pdf_light = est.member_pdfs(v, si, sh.si.wi, s)
         sum_bounce += pdf
         sum_light += pdf_light
     p_mix, light = est.mixture(v, shareable, sum_bounce, sum_light, n_sel)
-
-    # The suffix; unshared prefixes take their first vertex's own samples.
-    L_i = est.continue_path(
-        scene, sampler, path, ray, si, shareable, v.bs.wo, p_mix, samples.vertex()
-    )
-
-    # 6. Splat: unshared prefixes into their own pixel, shared ones into S --
-    est.splat_native(film, step, samples, L_i, ~shareable)
-    free = est.view_free_radiance(v, light, p_mix, L_i)
-    shared = est.SharedSplat(lanes, v, p_mix, light, free, L_i, on_emitter)
-    for k, sh, s, w in zip(ks, shifts, selected, weight, strict=True):
-        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
-
-    # Statistics, counted per prefix in the same kernel.
-    counts = [mi.UInt32(0) for _ in range(5)]
-    for i, k in enumerate(ks):
-        counts[0] += mi.UInt32(other[i])
-        counts[1] += mi.UInt32(vis[i] & ~native[i])
-        counts[2] += mi.UInt32(selected[i] & ~native[i])
-        counts[3] += splats_per_lane(step, k, selected[i])
-        if step is not None:
-            counts[4] += closed_per_lane(step, k, selected[i])
-    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts)
-    passed, seen_shared, kept, shared_splats, outside = (int(dr.sum(c)[0]) for c in counts)
-    Q = int(dr.count(shareable)[0])
-    est.count_stats(
-        stats, step, samples, P, M, Q, shareable, passed, seen_shared, kept, shared_splats, outside
-    )
+    return v, p_mix, light
 
 
 def _native_value(native: list, values: list, default):
