@@ -99,10 +99,12 @@ class Lanes:
 # 1. Prefix -----------------------------------------------------------------
 
 
-def trace_prefix(scene, cameras, samples, step, materials, options, M: int):
+def trace_prefix(ctx, chunk):
     """The camera ray of every native sample, its hit y, y's material mode and
     alpha, whether y is shared (``shareable``) and whether it is on an emitter."""
-    ray = cameras.sample_ray(
+    scene, materials, options = ctx.scene, ctx.materials, ctx.options
+    samples, step, M = chunk.samples, chunk.step, chunk.members.count
+    ray = ctx.cameras.sample_ray(
         samples.observer, samples.film, samples.lens, 0.0 if step is None else step.t
     )
     si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)

@@ -63,9 +63,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     timer = est.Timer(stats)
 
     # 1. Prefix: camera ray, hit y, shareable? ------------------------------
-    ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(
-        scene, ctx.cameras, samples, step, materials, ctx.options, M
-    )
+    ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(ctx, chunk)
 
     # 2.-4. Shift, visibility, selection, weights (one member slot after another)
     sl = _slots(ctx, chunk, si, mode, alpha, shareable)

@@ -72,9 +72,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     timer = est.Timer(stats)
 
     # 1. Prefix ------------------------------------------------------------
-    ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(
-        scene, ctx.cameras, samples, step, ctx.materials, ctx.options, M
-    )
+    ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(ctx, chunk)
     # Pair lanes for the Q shareable prefixes only, gathered (``_q``).  What
     # the prefix kernel computes is evaluated first, the native samples
     # included, so that no later gather recomputes it in a kernel of its own.
