@@ -1,7 +1,8 @@
 """The fused multi-view kernel is the staged one, laid out differently.
 
 mvpt.integrators.fused traces a chunk in one kernel, each prefix's members in
-straight-line code; mvpt.integrators.multiview in stages over pair lanes.
+straight-line code; mvpt.integrators.multiview in stages over pair lanes;
+both schedule the steps of mvpt.integrators.estimator.
 Without a selection roulette (the default) both draw the same samples in the
 same order, so one seed gives the same image: every feature a chunk can
 carry is rendered both ways and compared pixel by pixel (the unbiasedness

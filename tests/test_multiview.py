@@ -302,8 +302,9 @@ def test_observers_of_different_resolutions_and_fovs():
 
 
 def test_view_free_lobes_equal_their_full_evaluation(monkeypatch):
-    """Diffuse members are evaluated once per prefix (mvpt.integrators.multiview,
-    step 5); evaluating every member's lobe instead gives the same image."""
+    """Diffuse members are evaluated once per prefix
+    (mvpt.integrators.estimator.SharedVertex); evaluating every member's lobe
+    instead gives the same image."""
     import mvpt.sharing.materials as materials
 
     observers = list(_rig("cornell-glossy", "grid:3x3:0.05"))

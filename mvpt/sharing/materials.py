@@ -148,7 +148,7 @@ class MaterialTable:
     def view_free(self, si: mi.SurfaceInteraction3f, active) -> mi.Bool:
         """Whether the BSDF at each lane depends on wi only through cos(theta_i) > 0
         (:data:`_VIEW_FREE_PLUGINS`): the members of a shared vertex then need no
-        evaluation of their own (see mvpt.integrators.multiview, step 5)."""
+        evaluation of their own (mvpt.integrators.estimator.SharedVertex)."""
         rid = dr.reinterpret_array(mi.UInt32, si.bsdf())
         active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._view_free))
         return dr.gather(mi.Bool, self._view_free, rid, active)
