@@ -1,7 +1,7 @@
 """Which surfaces can share a path, and how sharp their lobes are.
 
-A BSDF at the shared vertex y decides two things (method.md, "Selection
-probabilities"): whether y is shared at all (never for BSDFs with a delta
+A BSDF at the shared vertex y decides two things (docs/derivations.md,
+"Selection"): whether y is shared at all (never for BSDFs with a delta
 lobe, nor for plugins we do not know), and the GGX/Beckmann roughness alpha
 that sets the material selection exponent 1 / alpha.  Both are looked up per
 lane from small tables indexed by the BSDF's registry id.
@@ -148,7 +148,7 @@ class MaterialTable:
     def view_free(self, si: mi.SurfaceInteraction3f, active) -> mi.Bool:
         """Whether the BSDF at each lane depends on wi only through cos(theta_i) > 0
         (:data:`_VIEW_FREE_PLUGINS`): the members of a shared vertex then need no
-        evaluation of their own (see mvpt.integrators.multiview, step 5)."""
+        evaluation of their own (mvpt.integrators.estimator.SharedVertex)."""
         rid = dr.reinterpret_array(mi.UInt32, si.bsdf())
         active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._view_free))
         return dr.gather(mi.Bool, self._view_free, rid, active)

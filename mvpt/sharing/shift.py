@@ -24,24 +24,24 @@ from ..camera import CameraArray
 from .pairs import PairLanes
 
 
-@dataclass
+@dataclass(frozen=True)
 class Members:
     """The observers sharing paths in one chunk: ``ids[i]`` for slot i < count;
     ``slot[k]`` is the slot of observer k (``count`` for non-members)."""
 
-    ids: mi.UInt32
+    ids: tuple[int, ...]
     slot: mi.UInt32
-    count: int
-    ids_host: tuple[int, ...] = ()
+
+    @property
+    def count(self) -> int:
+        return len(self.ids)
 
     @staticmethod
     def of(member_mask: np.ndarray) -> Members:
         ids = np.flatnonzero(member_mask).astype(np.uint32)
         slot = np.full(len(member_mask), len(ids), dtype=np.uint32)
         slot[ids] = np.arange(len(ids), dtype=np.uint32)
-        return Members(
-            ids=mi.UInt32(ids), slot=mi.UInt32(slot), count=len(ids), ids_host=tuple(map(int, ids))
-        )
+        return Members(ids=tuple(map(int, ids)), slot=mi.UInt32(slot))
 
 
 @dataclass
@@ -68,12 +68,12 @@ def shift_to_observers(
     """Expand Q prefixes to Q * M pair lanes; returns (pair lanes, observer k, shift).
 
     Prefix q is entry ``lanes[q]`` of the arrays given (the chunk's shareable
-    prefixes), gathered straight from the chunk's arrays (from a gathered
-    copy, each of its fields took a kernel of its own).  Every native
+    prefixes), gathered straight from the chunk's arrays (a gathered copy
+    would take a kernel per field).  Every native
     observer must be a member.
     """
     pairs = PairLanes.make(dr.width(lanes), members.count)
-    k = dr.gather(mi.UInt32, members.ids, pairs.slot)
+    k = dr.gather(mi.UInt32, mi.UInt32(members.ids), pairs.slot)
     lane = dr.gather(mi.UInt32, lanes, pairs.p)
     shift = shift_to(
         cameras,
