@@ -21,7 +21,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..camera import CameraArray
-from ..job import MultiviewSettings, RenderSettings
+from ..job import RenderSettings
 from ..observers import Observer
 from ..sharing.materials import MaterialTable
 from ..sharing.shift import Members
@@ -97,7 +97,7 @@ class Multiview:
         broken_time: bool,
     ):
         #: The only place the multi-view options are read.
-        self.options = MultiviewSettings.from_dict(settings.multiview)
+        self.options = settings.multiview
         self.broken_time = broken_time
         self.groups = None
         if self.options.merge_coincident and self.options.share:
