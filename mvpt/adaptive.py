@@ -15,7 +15,7 @@ Error estimate
     that many views' paths already reach needs fewer native samples).  The map
     uses the relative error ``|A - B| / 2 / (I + 0.01)`` (luminance), smoothed
     over 3 x 3 pixels to damp its own noise.  This is the half-buffer estimate
-    that method.md names as a sound base; it needs no reference and is cheap.
+    estimate of the error; it needs no reference and is cheap.
 
 Unbiasedness
     A pass is unbiased whatever its map (the map is fixed before the pass),

@@ -7,7 +7,7 @@ each splatted value is ``f / D`` with ``D`` the sample density per pixel area,
 expressed in units of one sample per pixel per pass.  The image is the sum
 divided by the number of passes' worth of samples recorded with
 :meth:`Film.add_samples` (for the independent method: the spp), never by a
-sum of weights (a ratio estimator would be biased at edges; method.md).
+sum of weights (a ratio estimator would be biased at edges; docs/derivations.md).
 
 Each splat also adds its weight W (the value per unit radiance, f / D with f
 = 1, times the filter weight) to a weight sum C, kept per 2 x 2 sub-pixel bin

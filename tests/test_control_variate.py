@@ -199,7 +199,7 @@ def test_beta_from_the_other_half_is_what_keeps_it_unbiased():
     """The corrected image minus the plain one has mean exactly 0 (E[c] = 0, beta
     independent).  Taking beta from the same half turns the correction into
     the ratio estimator sum_i e_i S_i / C_i, which is biased at a light's
-    border (method.md): the same check catches that variant."""
+    border (docs/derivations.md): the same check catches that variant."""
     base = Observer("cam", (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), fov=40, width=16, height=16)
     observers = parse_rig("grid:3x3:0.05", base)
     scene = _light_edge()

@@ -366,7 +366,7 @@ class BoundAnimation:
                     )
                 self._to_world[tr.id] = mi.Transform4f(self.params[f"{tr.id}.to_world"])
                 # Dr.Jit bakes such a shape's transform into the kernels: every
-                # time step then recompiles them (measured: 40x slower than a mesh).
+                # time step then recompiles them (a mesh is much faster).
                 warnings.warn(
                     f"shape {tr.id!r} moves through its to_world transform, which recompiles "
                     "the kernels at every time step; a mesh (obj, ply, cube) moves fast",
