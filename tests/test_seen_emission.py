@@ -97,3 +97,98 @@ def test_films_skip_the_weight_sums_no_one_reads(monkeypatch):
     assert stats["control_variate"]["weight_sum_rms_deviation"] > 0
     for name in lean:
         np.testing.assert_allclose(lean[name], full[name], rtol=1e-5, atol=1e-6)
+
+
+# -- small lights: smaller than a pixel, or a few pixels across ---------------
+
+#: Side of each light in pixels: smaller than a pixel, one, three.
+LIGHT_PIXELS = (0.3, 1.0, 3.0)
+SMALL_RES, SMALL_FOV, SMALL_DISTANCE = 32, 40.0, 5.0
+
+
+def _small_lights_scene():
+    """A grey wall with a row of square lights facing the camera, each
+    LIGHT_PIXELS[i] pixels across, off the pixel grid; a dim sky lights the wall."""
+    import mitsuba as mi
+
+    from mvpt.observers import Observer
+
+    pixel = 2 * SMALL_DISTANCE * np.tan(np.radians(SMALL_FOV / 2)) / SMALL_RES
+    scene = {
+        "type": "scene",
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 0.2}},
+        "wall": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f().translate([0, 0, -1]).scale([4, 4, 4]),
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}},
+        },
+    }
+    for i, side in enumerate(LIGHT_PIXELS):
+        x = (i - 1) * 0.8 + 0.37 * pixel
+        scene[f"light{i}"] = {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f()
+            .translate([x, 0.21 * pixel, 0])
+            .scale([side * pixel / 2] * 3),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 50.0}},
+        }
+    observer = Observer(
+        name="cam", origin=(0, 0, SMALL_DISTANCE), target=(0, 0, 0), fov=SMALL_FOV,
+        width=SMALL_RES, height=SMALL_RES,
+    )  # fmt: skip
+    return mi.load_dict(scene), [observer]
+
+
+def _variance(scene, observers, seen_emission: float, runs: int = 12) -> float:
+    """The sum over pixels of each pixel's variance over independent seeds."""
+    images = []
+    for seed in range(runs):
+        s = RenderSettings(method="independent", spp=16, seed=seed, seen_emission=seen_emission)
+        images.append(render_job(scene, observers, s)[0]["cam"])
+    return float(np.var(np.stack(images), axis=0, ddof=1).sum())
+
+
+def test_small_lights_are_edge_pixels():
+    """Every pixel a small light covers is an edge pixel; the corner rays
+    alone miss the light smaller than a pixel."""
+    from mvpt.integrators import seen_emission
+
+    scene, observers = _small_lights_scene()
+    cameras = CameraArray(observers)
+    dense = SeenEmission(scene, cameras, 0.03, 0, 1 << 22)
+    dense.edge[:] = True
+    dense.edge_count = lambda spp, path_seconds=None: 1024
+    dense.render_pass(1)
+    lit = dense.images()["cam"][..., 0].ravel() > 0.2 + 1e-3  # above the sky-lit wall
+    assert lit.sum() >= 3
+    assert edge_pixels(scene, cameras)[lit].all()
+    saved = seen_emission.SMALL_LIGHT_PIXELS
+    try:
+        seen_emission.SMALL_LIGHT_PIXELS = 0.0  # the corner rays only
+        assert not edge_pixels(scene, cameras)[lit].all()
+    finally:
+        seen_emission.SMALL_LIGHT_PIXELS = saved
+
+
+def test_small_lights_are_no_worse_than_the_paths():
+    """With the default share the image's variance is at most the paths' own
+    (seen_emission 0) within the noise of the variance estimate; the corner
+    rays alone (the broken twin) give the pixels of the small lights a film
+    point a pass and are far worse."""
+    from mvpt.integrators import seen_emission
+
+    scene, observers = _small_lights_scene()
+    runs = 12
+    # A sum of per-pixel variances over `runs` seeds: relative standard error
+    # at most sqrt(2 / (runs - 1)) (one dominant pixel); 3 sigma.
+    limit = 1 + 3 * np.sqrt(2 / (runs - 1))
+    paths = _variance(scene, observers, 0.0, runs)
+    default = _variance(scene, observers, 0.03, runs)
+    assert default <= limit * paths, f"variance {default:.3g} against the paths' {paths:.3g}"
+    saved = seen_emission.SMALL_LIGHT_PIXELS
+    try:
+        seen_emission.SMALL_LIGHT_PIXELS = 0.0
+        broken = _variance(scene, observers, 0.03, runs)
+    finally:
+        seen_emission.SMALL_LIGHT_PIXELS = saved
+    assert broken > limit * paths, f"broken twin {broken:.3g} against the paths' {paths:.3g}"

@@ -23,7 +23,9 @@ pass sizes and the paths' time, never by this estimator's own random
 numbers, so any map is unbiased as long as every pixel gets >= 1 point per
 pass.  The *edge pixels*, those within one pixel of a pixel whose four
 corners see different emission (rays through the corners, lens centre, time
-0: :func:`~mvpt.integrators.emitter_cv.corner_radiance`), get in time mode
+0: :func:`~mvpt.integrators.emitter_cv.corner_radiance`), and the pixels of a
+light small enough on the film to slip between the corner rays
+(:func:`small_light_pixels`: its bounding box projected), get in time mode
 as many as fit in ``share`` of the time the pass's paths took, at the speed
 measured on the passes before (the same share of its time for either
 method), in spp mode (reproducible) and on the first pass ``share`` times
@@ -54,6 +56,13 @@ SEQUENCE_SEED = 0x5EE7
 #: A deliberately broken estimator, for the test that must fail on it: every
 #: pixel divided by the number of passes, not of its film points.
 BROKEN_DENSITY = False
+#: A light whose projected bounding box is at most this many pixels across in
+#: its narrower direction may fall between the corner rays: its pixels are edge pixels too (0: the
+#: corner rays only, a deliberately broken map for the test that must fail on it).
+SMALL_LIGHT_PIXELS = 4.0
+#: Lens samples whose projections bound a point's over the whole lens: the
+#: centre and the disk's four extremes (the film point is affine in the lens offset).
+LENS_EXTREMES = ((0.5, 0.5), (0.0, 0.5), (1.0, 0.5), (0.5, 0.0), (0.5, 1.0))
 
 
 def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
@@ -70,7 +79,46 @@ def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
         # Grown by one pixel (any of the 3 x 3 neighbours): a light's edge
         # that slips between two corners.
         flags.append((_box3(edge.astype(np.float32)) > 0).ravel())
-    return np.concatenate(flags)
+    return np.concatenate(flags) | small_light_pixels(scene, cameras)
+
+
+def small_light_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
+    """Per global pixel: does the projected bounding box (grown by one pixel) of
+    a light at most SMALL_LIGHT_PIXELS across (its narrower side) cover it?  Occlusion is ignored
+    (a hidden light only adds film points); a box reaching behind the camera is
+    left to the corner rays (it is large on the film)."""
+    flags = np.zeros(cameras.pixel_total, dtype=bool)
+    boxes = [e.get_shape().bbox() for e in scene.emitters() if e.get_shape() is not None]
+    if not boxes or SMALL_LIGHT_PIXELS <= 0:
+        return flags
+    corners = np.array(
+        [[[b.min, b.max][(c >> i) & 1][i] for i in range(3)] for b in boxes for c in range(8)],
+        dtype=np.float32,
+    )  # (8 B, 3): the 8 corners of each box
+    lens = np.repeat(np.array(LENS_EXTREMES, dtype=np.float32), len(corners), axis=0)
+    points = mi.Point3f(*np.tile(corners, (len(LENS_EXTREMES), 1)).T)
+    offset = 0
+    for k, obs in enumerate(cameras.observers):
+        ks = dr.full(mi.UInt32, k, len(lens))
+        proj = cameras.project(ks, points, mi.Point2f(*lens.T))
+        fx, fy = proj.film.x.numpy(), proj.film.y.numpy()
+        front = (proj.q_z.numpy() > obs.near_clip) & np.isfinite(fx) & np.isfinite(fy)
+        # (lens sample, box, corner) -> per box over its corners and lens samples
+        shape = (len(LENS_EXTREMES), len(boxes), 8)
+        fx, fy, front = fx.reshape(shape), fy.reshape(shape), front.reshape(shape)
+        view = flags[offset : offset + obs.pixel_count].reshape(obs.height, obs.width)
+        for b in range(len(boxes)):
+            if not front[:, b].all():
+                continue
+            x0, x1 = fx[:, b].min(), fx[:, b].max()
+            y0, y1 = fy[:, b].min(), fy[:, b].max()
+            if min(x1 - x0, y1 - y0) > SMALL_LIGHT_PIXELS:
+                continue
+            c0, c1 = max(int(np.floor(x0)) - 1, 0), min(int(np.floor(x1)) + 2, obs.width)
+            r0, r1 = max(int(np.floor(y0)) - 1, 0), min(int(np.floor(y1)) + 2, obs.height)
+            view[r0:r1, c0:c1] = True
+        offset += obs.pixel_count
+    return flags
 
 
 class SeenEmission:
