@@ -1,0 +1,176 @@
+"""The equal-time comparison over the public scene suite and the built-ins.
+
+Every scene of ``../shared/scenes/`` (each folder's ``scene.xml``) and every
+built-in scene, each rig, each film size: ``mvpt compare`` (Mitsuba ``path``
+with its better sampler, our independent, multi-view and adaptive multi-view
+methods at equal time against a long reference) run on it, one scene at a time.
+Rig spacings are a fixed fraction of the distance from the base camera to
+what its centre ray hits, so that they scale with the scene.
+
+    .venv/bin/python bench/bench_suite.py --seconds 30            # everything
+    .venv/bin/python bench/bench_suite.py --scenes tire --rigs grid --sizes 64 --seconds 2
+
+Writes ``suite-llvm.json`` and ``suite-llvm.md`` (one row per scene, rig and
+size) into ``--out-dir``; each comparison's own report goes to ``bench/cache/suite/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from common import machine_info, machine_line, select_backend
+
+ROOT = Path(__file__).resolve().parent.parent
+SUITE = ROOT.parent / "shared" / "scenes"
+RESULTS_DIR = ROOT / "bench" / "results"
+CACHE_DIR = ROOT / "bench" / "cache" / "suite"
+BUILTINS = ("cornell-box", "cornell-glossy")
+#: Rig spacing (grid) and interocular distance (stereo) as fractions of the
+#: base camera's distance to its centre hit (cornell-box: 4.9 units).
+GRID_FRACTION = 0.01
+STEREO_FRACTION = 0.013
+RIGS = {
+    "stereo": lambda d: f"stereo:{STEREO_FRACTION * d:.4g}",
+    "grid": lambda d: f"grid:4x4:{GRID_FRACTION * d:.4g}",
+    "orbit": lambda d: "orbit:8:30",
+}
+METHODS = ("independent", "multiview", "multiview-adaptive")
+
+
+def suite_scenes(names: list[str] | None) -> dict[str, str]:
+    """Scene name -> what ``--scene`` takes, the suite's folders then the built-ins."""
+    found = {p.parent.name: str(p) for p in sorted(SUITE.glob("*/scene.xml"))}
+    found.update({b: b for b in BUILTINS})
+    if names:
+        missing = [n for n in names if n not in found]
+        if missing:
+            raise SystemExit(f"unknown scene(s) {missing}; known: {', '.join(found)}")
+        found = {n: found[n] for n in names}
+    return found
+
+
+def centre_distance(spec: str) -> float:
+    """Distance from the base camera to the first hit of its centre ray."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from mvpt.scene.loader import load_scene
+
+    loaded = load_scene(spec, {})
+    cam = loaded.cameras[0]
+    origin, target = mi.Point3f(cam.origin), mi.Point3f(cam.target)
+    ray = mi.Ray3f(origin, dr.normalize(target - origin))
+    si = loaded.scene.ray_intersect(ray)
+    if si.is_valid()[0]:
+        return float(si.t[0])
+    return float(dr.norm(loaded.scene.bbox().extents())[0]) / 2
+
+
+def row(summary: dict, scene: str, rig: str, size: int) -> dict:
+    """What the suite's table keeps of one comparison."""
+    m = summary["methods"]
+    ind = m["independent"]
+
+    def cost_per_path(name: str) -> float | None:
+        # Seconds per path against the independent method's (same budget).
+        s, i = m[name]["stats"], ind["stats"]
+        if not s.get("paths") or not i.get("paths"):
+            return None
+        return (m[name]["seconds"] / s["paths"]) / (ind["seconds"] / i["paths"])
+
+    out = {"scene": scene, "rig": rig, "size": size, "seconds": summary["time"]}
+    out["mitsuba_sampler"] = summary["mitsuba_sampler"]
+    for name in METHODS:
+        if name not in m:
+            continue
+        out[name] = {
+            "speedup_mse": m[name]["speedup"],
+            "speedup_relmse": m[name]["speedup_relmse"],
+            "spp": m[name]["spp_mean"],
+            "contributions_per_path": m[name]["stats"].get("contributions_per_path"),
+            "cost_per_path": cost_per_path(name),
+        }
+    return out
+
+
+def markdown(rows: list[dict], info: dict) -> str:
+    head = (
+        "| scene | rig | size | S [s] | independent MSE / relMSE | multi-view MSE / relMSE "
+        "| adaptive MSE / relMSE | spp ind / mv | contrib./path | mv cost/path |"
+    )
+    lines = [
+        "### Equal time over the scene suite: speed-up over Mitsuba `path`",
+        "",
+        "Speed-up = Mitsuba's MSE x seconds / ours (its better sampler; > 1: ours faster to "
+        "equal quality), in linear MSE and relative MSE; cost per path against our "
+        "independent method's.",
+        "",
+        head,
+        "|" + "---|" * 10,
+    ]
+
+    def pair(r: dict, k: str) -> str:
+        v = r.get(k)
+        return f"{v['speedup_mse']:.2f} / {v['speedup_relmse']:.2f}" if v else "n/a"
+
+    for r in rows:
+        mv, ind = r["multiview"], r["independent"]
+        cost = mv["cost_per_path"]
+        lines.append(
+            f"| {r['scene']} | {r['rig']} | {r['size']} | {r['seconds']:g}"
+            f" | {pair(r, 'independent')} | {pair(r, 'multiview')}"
+            f" | {pair(r, 'multiview-adaptive')}"
+            f" | {ind['spp']:.0f} / {mv['spp']:.0f} | {mv['contributions_per_path'] or 0:.2f}"
+            f" | {'n/a' if cost is None else f'{cost:.2f}'} |"
+        )
+    lines.append(machine_line(info))
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenes", nargs="*", help="scene names (default: all)")
+    p.add_argument("--rigs", nargs="*", choices=list(RIGS), default=list(RIGS))
+    p.add_argument("--sizes", nargs="*", type=int, default=[64, 256])
+    p.add_argument("--seconds", type=float, default=30.0, help="equal time per method")
+    p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
+    p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    args = p.parse_args()
+    variant = select_backend(args.backend)
+
+    from mvpt.compare import CompareOptions, compare
+    from mvpt.job import Job, RenderSettings
+
+    rows = []
+    for name, spec in suite_scenes(args.scenes).items():
+        distance = centre_distance(spec)
+        for rig_name in args.rigs:
+            rig = RIGS[rig_name](distance)
+            for size in args.sizes:
+                settings = RenderSettings(backend=args.backend, quiet=True)
+                job = Job(scene=spec, rig=rig, resolution=(size, size), settings=settings)
+                out = CACHE_DIR / f"{name}-{rig_name}-{size}"
+                options = CompareOptions(
+                    seconds=args.seconds, out=str(out), curves=False, adaptive=True
+                )
+                summary = compare(job, options, log=lambda m: None)
+                rows.append(row(summary, name, rig, size))
+                r = rows[-1]
+                print(
+                    f"{name} {rig} {size}: multi-view {r['multiview']['speedup_mse']:.2f}x "
+                    f"(relMSE {r['multiview']['speedup_relmse']:.2f}x) over Mitsuba path",
+                    flush=True,
+                )
+    info = machine_info(variant)
+    stem = f"suite-{args.backend}"
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    (args.out_dir / f"{stem}.json").write_text(
+        json.dumps({"machine": info, "seconds": args.seconds, "rows": rows}, indent=2) + "\n"
+    )
+    (args.out_dir / f"{stem}.md").write_text(markdown(rows, info))
+
+
+if __name__ == "__main__":
+    main()
