@@ -84,9 +84,9 @@ def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
 
 def small_light_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
     """Per global pixel: does the projected bounding box (grown by one pixel) of
-    a light at most SMALL_LIGHT_PIXELS across (its narrower side) cover it?  Occlusion is ignored
-    (a hidden light only adds film points); a box reaching behind the camera is
-    left to the corner rays (it is large on the film)."""
+    a light at most SMALL_LIGHT_PIXELS across (its narrower side) cover it?
+    Occlusion is ignored (a hidden light only adds film points); a box reaching
+    behind the camera is left to the corner rays (it is large on the film)."""
     flags = np.zeros(cameras.pixel_total, dtype=bool)
     boxes = [e.get_shape().bbox() for e in scene.emitters() if e.get_shape() is not None]
     if not boxes or SMALL_LIGHT_PIXELS <= 0:
@@ -95,29 +95,29 @@ def small_light_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
         [[[b.min, b.max][(c >> i) & 1][i] for i in range(3)] for b in boxes for c in range(8)],
         dtype=np.float32,
     )  # (8 B, 3): the 8 corners of each box
-    lens = np.repeat(np.array(LENS_EXTREMES, dtype=np.float32), len(corners), axis=0)
-    points = mi.Point3f(*np.tile(corners, (len(LENS_EXTREMES), 1)).T)
-    offset = 0
-    for k, obs in enumerate(cameras.observers):
-        ks = dr.full(mi.UInt32, k, len(lens))
-        proj = cameras.project(ks, points, mi.Point2f(*lens.T))
-        fx, fy = proj.film.x.numpy(), proj.film.y.numpy()
-        front = (proj.q_z.numpy() > obs.near_clip) & np.isfinite(fx) & np.isfinite(fy)
-        # (lens sample, box, corner) -> per box over its corners and lens samples
-        shape = (len(LENS_EXTREMES), len(boxes), 8)
-        fx, fy, front = fx.reshape(shape), fy.reshape(shape), front.reshape(shape)
-        view = flags[offset : offset + obs.pixel_count].reshape(obs.height, obs.width)
-        for b in range(len(boxes)):
-            if not front[:, b].all():
-                continue
-            x0, x1 = fx[:, b].min(), fx[:, b].max()
-            y0, y1 = fy[:, b].min(), fy[:, b].max()
-            if min(x1 - x0, y1 - y0) > SMALL_LIGHT_PIXELS:
-                continue
-            c0, c1 = max(int(np.floor(x0)) - 1, 0), min(int(np.floor(x1)) + 2, obs.width)
-            r0, r1 = max(int(np.floor(y0)) - 1, 0), min(int(np.floor(y1)) + 2, obs.height)
-            view[r0:r1, c0:c1] = True
-        offset += obs.pixel_count
+    # One projection of every corner through every lens extreme into every view,
+    # lanes ordered (observer, lens sample, box, corner).
+    K, L, B = len(cameras.observers), len(LENS_EXTREMES), len(boxes)
+    ks = np.repeat(np.arange(K, dtype=np.uint32), L * 8 * B)
+    lens = np.tile(np.repeat(np.array(LENS_EXTREMES, dtype=np.float32), 8 * B, axis=0), (K, 1))
+    points = np.tile(corners, (K * L, 1))
+    proj = cameras.project(mi.UInt32(ks), mi.Point3f(*points.T), mi.Point2f(*lens.T))
+    near = np.repeat([o.near_clip for o in cameras.observers], L * 8 * B)
+    fx, fy = proj.film.x.numpy(), proj.film.y.numpy()
+    front = (proj.q_z.numpy() > near) & np.isfinite(fx) & np.isfinite(fy)
+    # Per (observer, box): over its corners and lens samples.
+    shape = (K, L, B, 8)
+    fx, fy, front = fx.reshape(shape), fy.reshape(shape), front.reshape(shape)
+    x0, x1 = fx.min(axis=(1, 3)), fx.max(axis=(1, 3))
+    y0, y1 = fy.min(axis=(1, 3)), fy.max(axis=(1, 3))
+    small = front.all(axis=(1, 3)) & (np.minimum(x1 - x0, y1 - y0) <= SMALL_LIGHT_PIXELS)
+    offsets = np.concatenate([[0], np.cumsum([o.pixel_count for o in cameras.observers])])
+    for k, b in zip(*np.nonzero(small), strict=True):
+        obs = cameras.observers[k]
+        view = flags[offsets[k] : offsets[k + 1]].reshape(obs.height, obs.width)
+        c0, c1 = max(int(np.floor(x0[k, b])) - 1, 0), min(int(np.floor(x1[k, b])) + 2, obs.width)
+        r0, r1 = max(int(np.floor(y0[k, b])) - 1, 0), min(int(np.floor(y1[k, b])) + 2, obs.height)
+        view[r0:r1, c0:c1] = True
     return flags
 
 
