@@ -19,7 +19,7 @@ A job file looks like this (every key but ``scene`` is optional)::
     spp = 64                       # or: time = 30.0 (seconds)
     max_depth = 8
     seed = 0
-    sampler = "multijitter"
+    sampler = "independent"
     backend = "llvm"               # or "cuda"
     control_variate = false        # weight-sum control variate (default: motion, adaptive)
     emitter_control_variate = true # where that is off: beta = Le inside lights

@@ -293,9 +293,11 @@ class RenderSettings:
         5, "Russian roulette from this depth on.", min=1, metavar="D", panel=TUNING
     )
     sampler: str = option(
-        "multijitter",
+        "independent",
         "Mitsuba sampler of the samples not taken from the Sobol sequences (film_strata, "
-        "vertex_strata).",
+        "vertex_strata): the lens and the path beyond the first vertex, or everything "
+        "with film_strata off.  The stratified ones bake the pass's spp into the kernels "
+        "(one compile per pass size).",
         choices=SAMPLERS,
         metavar="NAME",
         panel=TUNING,

@@ -152,11 +152,17 @@ def test_control_variate_removes_the_count_noise_on_the_light():
         ("independent", 8, "tent", [4, 4]),
     ],
 )
-def test_spp_mode_pass_plan(method, spp, pixel_filter, plan):
-    """With the control variate on: two halves; off, and by default for a static
-    scene: one pass (its film points on one sequence)."""
+@pytest.mark.parametrize("sampler", ["multijitter", "independent"])
+def test_spp_mode_pass_plan(method, spp, pixel_filter, plan, sampler):
+    """With the control variate on: two halves (as large as the sampler
+    stratifies exactly); off, and by default for a static scene: one pass
+    (its film points on one sequence)."""
+    if sampler == "independent" and plan is not None:
+        plan = [spp // 2, spp // 2] + ([1] if spp % 2 else [])
     observers = _rig("stereo:0.065", 8, pixel_filter)
-    settings = RenderSettings(method=method, spp=spp, control_variate=True).validate()
+    settings = RenderSettings(
+        method=method, spp=spp, control_variate=True, sampler=sampler
+    ).validate()
     renderer = Renderer(_scene(), observers, settings, None, False, False)
     assert renderer.schedule.plan == plan
     assert renderer.schedule.independent_halves == (

@@ -169,6 +169,8 @@ CASES = {
     """,
 }
 
+GOLDEN_SAMPLER = "multijitter"
+
 #: Counts that a refactor must not change either.
 COUNTS = ("paths", "contributions", "passes")
 
@@ -177,7 +179,9 @@ def _render(name: str, tmp_path: Path) -> mvpt.RenderResult:
     text = "\n".join(line.strip() for line in CASES[name].strip().splitlines())
     job_file = tmp_path / f"{name}.toml"
     job_file.write_text(text + "\n")
-    job = mvpt.load_job(job_file)
+    # The sampler the images were stored with (the default until the
+    # independent one took over, so that kernels do not depend on the spp).
+    job = mvpt.load_job(job_file).with_overrides(sampler=GOLDEN_SAMPLER)
     return mvpt.render(job, progress=False)
 
 

@@ -20,6 +20,7 @@ CASES = [
     ({"type": "principled", "roughness": 0.4}, GLOSSY_ROUGHNESS),
     ({"type": "twosided", "bsdf": {"type": "roughconductor", **GGX}}, GLOSSY),
     ({"type": "twosided", "bsdf": {"type": "diffuse"}}, DIFFUSE),
+    ({"type": "twosided", "bsdf": {"type": "principled", "roughness": 0.4}}, GLOSSY_ROUGHNESS),
     (
         {
             "type": "blendbsdf",
@@ -56,6 +57,7 @@ def _hit(scene):
         ({"type": "roughconductor", **GGX}, 0.2),
         ({"type": "twosided", "bsdf": {"type": "roughplastic", "alpha": 0.3}}, 0.3),
         ({"type": "principled", "roughness": 0.5}, 0.25),
+        ({"type": "twosided", "bsdf": {"type": "principled", "roughness": 0.5}}, 0.25),
         (
             {
                 "type": "blendbsdf",
@@ -98,8 +100,24 @@ def test_delta_and_missed_rays_are_not_shared():
 )
 def test_all_view_free(bsdf, expected):
     """The multi-view splat leaves out the members' own lobes only where every
-    shareable BSDF is view-free (Mitsuba's diffuse; twosided is not known to be)."""
+    shareable BSDF is view-free and black from behind (Mitsuba's diffuse;
+    twosided diffuse is view-free per side, and its back is not black)."""
     assert MaterialTable(_scene_with(bsdf)).all_view_free is expected
+
+
+@pytest.mark.parametrize(
+    "bsdf, expected",
+    [
+        ({"type": "diffuse"}, True),
+        ({"type": "twosided", "bsdf": {"type": "diffuse"}}, True),
+        ({"type": "twosided", "bsdf": {"type": "roughplastic", **GGX}}, False),
+        ({"type": "twosided", "bsdf": {"type": "principled"}}, False),
+        ({"type": "roughplastic", **GGX}, False),
+    ],
+)
+def test_view_free_per_lane(bsdf, expected):
+    scene = _scene_with(bsdf)
+    assert MaterialTable(scene).view_free(_hit(scene), True)[0] == expected
 
 
 def test_unknown_plugin_warns_and_is_not_shared():

@@ -301,17 +301,67 @@ def test_observers_of_different_resolutions_and_fovs():
     _assert_unbiased("cornell-glossy", observers)
 
 
-def test_view_free_lobes_equal_their_full_evaluation(monkeypatch):
+def _panels_from_behind() -> mi.Scene:
+    """Two twosided diffuse panels whose normals face away from the cameras
+    (seen from the back), one one-sided diffuse panel facing them, under a
+    constant sky and a small area light."""
+    flip = mi.ScalarTransform4f().rotate([1, 0, 0], 180)
+    return mi.load_dict(
+        {
+            "type": "scene",
+            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 0.3}},
+            "lamp": {
+                "type": "sphere",
+                "center": [0.6, 0.8, 1.5],
+                "radius": 0.2,
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 8.0}},
+            },
+            "back": {
+                "type": "rectangle",
+                "to_world": flip @ mi.ScalarTransform4f().scale(0.8),
+                "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse"}},
+            },
+            "tilted": {
+                "type": "rectangle",
+                "to_world": mi.ScalarTransform4f().translate([0.3, -0.3, 0.4])
+                @ mi.ScalarTransform4f().rotate([1, 1, 0], 120)
+                @ mi.ScalarTransform4f().scale(0.3),
+                "bsdf": {
+                    "type": "twosided",
+                    "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.7}},
+                },
+            },
+            "front": {
+                "type": "rectangle",
+                "to_world": mi.ScalarTransform4f().translate([-0.4, 0.4, 0.3])
+                @ mi.ScalarTransform4f().scale(0.25),
+                "bsdf": {"type": "diffuse"},
+            },
+        }
+    )
+
+
+@pytest.mark.parametrize("scene_name", ["cornell-glossy", "panels-from-behind"])
+def test_view_free_lobes_equal_their_full_evaluation(monkeypatch, scene_name):
     """Diffuse members are evaluated once per prefix
-    (mvpt.integrators.estimator.SharedVertex); evaluating every member's lobe
-    instead gives the same image."""
+    (mvpt.integrators.estimator.SharedVertex), twosided ones from the side the
+    native view sees; evaluating every member's lobe instead gives the same
+    image."""
     import mvpt.sharing.materials as materials
 
-    observers = list(_rig("cornell-glossy", "grid:3x3:0.05"))
+    if scene_name == "panels-from-behind":
+        scene = _panels_from_behind()
+        base = Observer(
+            name="cam", origin=(0, 0, 3), target=(0, 0, 0), fov=40, width=RES, height=RES
+        )
+        observers = parse_rig("grid:3x3:0.1", base)
+    else:
+        scene, observers = _scene(scene_name), list(_rig(scene_name, "grid:3x3:0.05"))
     settings = RenderSettings(method="multiview", spp=4, seed=5, sampler="multijitter")
-    images, _ = render_job(_scene("cornell-glossy"), observers, settings)
+    images, stats = render_job(scene, observers, settings)
+    assert stats["contributions_per_path"] > 4  # the paths are shared
     monkeypatch.setattr(materials, "_VIEW_FREE_PLUGINS", set())
-    full, _ = render_job(_scene("cornell-glossy"), observers, settings)
+    full, _ = render_job(scene, observers, settings)
     for o in observers:
         np.testing.assert_allclose(images[o.name], full[o.name], rtol=1e-4, atol=1e-6)
         assert images[o.name].mean() > 0

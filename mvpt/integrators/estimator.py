@@ -211,9 +211,11 @@ def vertex_samples_of(sampler, samples: NativeSamples, lanes, patterns):
 class SharedVertex:
     """The bounce and the light sample at y, and the view-free lobe's values.
 
-    A lobe that depends on the view direction only through cos(theta_i) > 0
-    (``view_free``, diffuse) is evaluated once per prefix with wi = n:
-    f_k(w) = f_n(w) [cos theta_i,k > 0]; other lobes once per member."""
+    A lobe that depends on the view direction only through the sign of
+    cos(theta_i) (``view_free``, diffuse, twosided diffuse) is evaluated once
+    per prefix with wi = s n, s = ``side`` the sign of the native view's
+    cos(theta_i): f_k(w) = f_sn(w) for every member k with the same sign
+    (the others, and other lobes, evaluate their own)."""
 
     bsdf: mi.BSDFPtr  # y's BSDF
     bs: mi.BSDFSample3f  # w_o ~ f_m (local)
@@ -222,6 +224,7 @@ class SharedVertex:
     active_em: mi.Bool
     wo_light: mi.Vector3f  # w_L (local)
     view_free: mi.Bool
+    side: mi.Float  # s = sign of cos(theta_i) of the native view at y
     f_n_bounce: mi.Spectrum
     pdf_n_bounce: mi.Float
     f_n_light: mi.Spectrum
@@ -241,26 +244,33 @@ def sample_shared_vertex(scene, path, materials, si, wi_m, active, u_lobe, u_bou
     active_em &= ds.pdf != 0.0
     wo_light = si.to_local(ds.d)
     view_free = materials.view_free(si, active)
+    side = dr.select(mi.Frame3f.cos_theta(si.wi) < 0, -1.0, 1.0)
     si_n = mi.SurfaceInteraction3f(si)
-    si_n.wi = mi.Vector3f(0.0, 0.0, 1.0)
+    si_n.wi = mi.Vector3f(0.0, 0.0, side)
     f_n_bounce, pdf_n_bounce = bsdf.eval_pdf(ctx, si_n, bs.wo, view_free)
     f_n_light, pdf_n_light = bsdf.eval_pdf(ctx, si_n, wo_light, view_free & active_em)
     return SharedVertex(
-        bsdf, bs, ds, em_weight, active_em, wo_light, view_free,
+        bsdf, bs, ds, em_weight, active_em, wo_light, view_free, side,
         f_n_bounce, pdf_n_bounce, f_n_light, pdf_n_light,
     )  # fmt: skip
+
+
+def takes_view_free_value(view_free, side, wi_k) -> mi.Bool:
+    """Whether member k (view direction ``wi_k``) takes the prefix's one
+    view-free value: a view-free lobe seen from the native view's side."""
+    return view_free & (mi.Frame3f.cos_theta(wi_k) * side > 0)
 
 
 def member_pdfs(v: SharedVertex, si, wi_k, on_k) -> tuple[mi.Float, mi.Float]:
     """pdf_k(w_o) and pdf_k(w_L) of member k (view direction ``wi_k``), 0 where
     k does not receive the prefix (``on_k``): the terms of p_mix.  View-free
-    lobes take pdf_n where cos(theta_i,k) > 0; the others evaluate k's lobe."""
+    lobes take pdf_n from the native's side; the others evaluate k's lobe."""
     ctx = mi.BSDFContext()
     si_k = mi.SurfaceInteraction3f(si)
     si_k.wi = wi_k
     bsdf = v.bsdf
-    front = v.view_free & (mi.Frame3f.cos_theta(wi_k) > 0)
-    own = on_k & ~v.view_free
+    front = takes_view_free_value(v.view_free, v.side, wi_k)
+    own = on_k & ~front
     pdf = dr.select(front, v.pdf_n_bounce, bsdf.pdf(ctx, si_k, v.bs.wo, own))
     pdf_light = dr.select(front, v.pdf_n_light, bsdf.pdf(ctx, si_k, v.wo_light, own & v.active_em))
     return dr.select(on_k, pdf, 0.0), dr.select(on_k & v.active_em, pdf_light, 0.0)
@@ -343,11 +353,13 @@ def splat_member(scene, path, materials, film, step, k, sh: PairShift, on, weigh
     value where k is in front of y; the others evaluate k's own lobe."""
     s, lanes = shared, shared.lanes
     free_k = mi.Bool(True) if materials.all_view_free else lanes.of_vertex(mi.Bool, s.v.view_free)
-    front = on & free_k & (mi.Frame3f.cos_theta(sh.si.wi) > 0)
+    side = lanes.of_vertex(mi.Float, s.v.side, on)
+    front = on & takes_view_free_value(free_k, side, sh.si.wi)
     radiance = dr.select(front, lanes.of_vertex(mi.Spectrum, s.free, front), 0.0)
+    # (All one-sided diffuse: a member behind the lobe gets f_k = 0, nothing to add.)
     if not materials.all_view_free:
-        own = on & ~free_k
-        em_own = on & lanes.of_vertex(mi.Bool, s.v.active_em) & ~free_k
+        own = on & ~front
+        em_own = own & lanes.of_vertex(mi.Bool, s.v.active_em, own)
         radiance += own_lobes(
             sh.si,
             own,

@@ -205,7 +205,7 @@ def _shared_vertex(ctx: RenderContext, chunk: Chunk, pl: _PairStage, si_q, q_ind
     # One kernel for the whole shared vertex, what the splat gathers included.
     dr.eval(
         v.bs, v.ds, v.em_weight, v.active_em, member, v.f_n_bounce, v.f_n_light, p_mix, light,
-        v.wo_light, v.view_free,
+        v.wo_light, v.view_free, v.side,
     )  # fmt: skip
     return v, p_mix, light
 

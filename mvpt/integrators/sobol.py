@@ -79,9 +79,10 @@ DIRECTIONS = (tuple(1 << (31 - b) for b in range(32)),) + tuple(_directions(*d) 
 
 
 def index_bits(bits: int) -> int:
-    """The bit count a Sobol loop runs over for indices below 2^bits: whole
-    bytes (a new count is a new kernel, compiled once per process)."""
-    return min(32, 8 * max(1, -(-bits // 8)))
+    """The bit count a Sobol loop runs over for indices below 2^bits: 16, 24
+    or 32 (a new count is a new kernel: one for every render under 65536
+    samples per pixel, not one more when a render passes 256)."""
+    return min(32, 8 * max(2, -(-bits // 8)))
 
 
 def sobol(index: mi.UInt32, dim: int, bits: int = 32) -> mi.UInt32:

@@ -14,7 +14,9 @@ roughconductor,    GLOSSY: alpha from ``eval_attribute_1("alpha")`` (textured
 roughplastic,      alphas work), lobe peak = mirror direction of the view
 roughdielectric    direction about the shading normal
 principled         GLOSSY: alpha = roughness^2 (``eval_attribute_1("roughness")``)
-twosided           as the BSDF it wraps (Mitsuba forwards the attribute)
+twosided           as the BSDFs it wraps (Mitsuba forwards the attribute):
+                   principled inside reads roughness, diffuse inside is
+                   view-free on either side
 blendbsdf          GLOSSY with the smallest alpha of its parts (conservative:
                    the sharper lobe shares less); DIFFUSE if both are diffuse
 delta lobes        NONE (smooth conductor/dielectric/plastic, thindielectric)
@@ -39,7 +41,8 @@ _PRINCIPLED = {"Principled", "PrincipledThin"}
 _BLEND = {"BlendBSDF"}
 #: BSDFs whose value and pdf depend on the view direction wi only through the
 #: sign of cos(theta_i): Mitsuba's diffuse is R(uv) / pi cos(theta_o) (pdf
-#: cos(theta_o) / pi) where cos(theta_i) > 0 and cos(theta_o) > 0, else 0.
+#: cos(theta_o) / pi) where cos(theta_i) > 0 and cos(theta_o) > 0, else 0;
+#: twosided diffuse is the front or the back diffuse lobe by that sign.
 _VIEW_FREE_PLUGINS = {"SmoothDiffuse"}
 
 
@@ -47,6 +50,20 @@ def plugin_name(bsdf: mi.BSDF) -> str:
     """The class name at the start of a BSDF description ("RoughConductor[...")."""
     m = re.match(r"\s*([A-Za-z0-9_]+)", str(bsdf))
     return m.group(1) if m else "?"
+
+
+def wrapped_names(bsdf: mi.BSDF) -> set[str]:
+    """The plugins a twosided BSDF wraps ("brdf[0] = Principled BSDF", "brdf[1] = ...")."""
+    return set(re.findall(r"brdf\[\d\]\s*=\s*([A-Za-z0-9_]+)", str(bsdf)))
+
+
+def is_view_free(bsdf: mi.BSDF) -> bool:
+    """Whether the BSDF depends on wi only through the sign of cos(theta_i)."""
+    name = plugin_name(bsdf)
+    if name in _TWOSIDED:
+        inner = wrapped_names(bsdf)
+        return bool(inner) and inner <= _VIEW_FREE_PLUGINS
+    return name in _VIEW_FREE_PLUGINS
 
 
 def _alphas(bsdf: mi.BSDF) -> list[float]:
@@ -76,6 +93,9 @@ def classify(bsdf: mi.BSDF) -> tuple[int, float]:
     if name in _PRINCIPLED:
         return GLOSSY_ROUGHNESS, -1.0
     if name in _TWOSIDED:
+        inner = wrapped_names(bsdf)
+        if inner and inner <= _PRINCIPLED:
+            return GLOSSY_ROUGHNESS, -1.0
         glossy = bool(flags & mi.BSDFFlags.Glossy)
         return (GLOSSY, -1.0) if glossy else (DIFFUSE, 0.0)
     if name in _BLEND:
@@ -91,7 +111,7 @@ class MaterialTable:
 
     def __init__(self, scene: mi.Scene):
         entries: dict[int, tuple[int, float]] = {}
-        view_free_ids = set()
+        view_free_ids, one_sided = set(), set()
         unknown = set()
         for shape in scene.shapes():
             bsdf = shape.bsdf()
@@ -104,8 +124,10 @@ class MaterialTable:
             if mode == NONE and not (bsdf.flags() & mi.BSDFFlags.Delta) and name not in known:
                 unknown.add(name)
             entries[rid] = (mode, alpha)
-            if name in _VIEW_FREE_PLUGINS:
+            if is_view_free(bsdf):
                 view_free_ids.add(rid)
+                if name not in _TWOSIDED:
+                    one_sided.add(rid)
         for name in sorted(unknown):
             warnings.warn(
                 f"BSDF plugin {name!r} is not known to mvpt's material selection; "
@@ -123,10 +145,12 @@ class MaterialTable:
         self.entries = entries
         #: Whether any surface has a glossy lobe (else p_mat = 1 everywhere).
         self.has_glossy = any(mode >= GLOSSY for mode, _ in entries.values())
-        #: Whether every shareable surface is view-free (then no member of a
-        #: shared vertex evaluates a lobe of its own).
+        #: Whether every shareable surface is view-free and black from behind
+        #: (one-sided diffuse): then no member of a shared vertex evaluates a
+        #: lobe of its own, not even one that sees y from the other side of
+        #: its shading normal than the native observer (there f_k = 0).
         self.all_view_free = all(
-            view_free[rid] for rid, (mode, _) in entries.items() if mode != NONE
+            rid in one_sided for rid, (mode, _) in entries.items() if mode != NONE
         )
 
     def lookup(self, si: mi.SurfaceInteraction3f, active) -> tuple[mi.UInt32, mi.Float]:
@@ -146,8 +170,8 @@ class MaterialTable:
         return mode, alpha
 
     def view_free(self, si: mi.SurfaceInteraction3f, active) -> mi.Bool:
-        """Whether the BSDF at each lane depends on wi only through cos(theta_i) > 0
-        (:data:`_VIEW_FREE_PLUGINS`): the members of a shared vertex then need no
+        """Whether the BSDF at each lane depends on wi only through the sign of
+        cos(theta_i) (:func:`is_view_free`): the members of a shared vertex then need no
         evaluation of their own (mvpt.integrators.estimator.SharedVertex)."""
         rid = dr.reinterpret_array(mi.UInt32, si.bsdf())
         active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._view_free))
