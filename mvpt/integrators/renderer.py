@@ -261,6 +261,11 @@ class Renderer:
             if self.adaptive:  # the pilots: each pixel's sequences go on
                 self.adaptive_sampler.advance(pass_index % 2)
         film.add_samples(spp)
+        # Nothing left queued (a side estimator's last scatters): it would be
+        # traced into the next kernel launched, the next pass's or another
+        # renderer's, and make it a new kernel, compiled inside a budget.
+        dr.eval()
+        dr.sync_thread()
 
     def render_uniform(self, film: Film, pass_index: int, spp: int) -> None:
         """spp samples in every pixel, stratified by the configured sampler; the
@@ -326,7 +331,8 @@ class Renderer:
     def render_chunk(self, chunk: Chunk) -> None:
         self.method.render_chunk(self.ctx, chunk)
         # Kernel launches are asynchronous: wait, so that time budgets and the
-        # progress bar measure finished work.
+        # progress bar measure finished work (queued scatters included).
+        dr.eval()
         dr.sync_thread()
 
     # -- results ----------------------------------------------------------------
