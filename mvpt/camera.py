@@ -25,6 +25,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from .arrays import jit_array
 from .observers import Observer
 
 
@@ -62,16 +63,6 @@ class CameraParams:
 RECORD_PACKETS = 5
 
 
-def _owned(tp, values: np.ndarray):
-    """A Dr.Jit array holding a copy of ``values`` in memory of its own.
-
-    An array made from a NumPy array shares NumPy's memory on the LLVM
-    backend, and Dr.Jit emits a packet gather from it or four single ones
-    depending on that memory's alignment: the same code would then be two
-    kernels, one compiled anew whenever an allocation lands the other way."""
-    return tp(values.tolist())
-
-
 class CameraArray:
     """All observers of a job as Dr.Jit arrays of length K (one entry each).
 
@@ -97,9 +88,9 @@ class CameraArray:
         self.pixel_offsets_host = offsets
         self.pixel_total = int(pixels.sum())
 
-        self.width = _owned(mi.UInt32, width)
-        self.height = _owned(mi.UInt32, height)
-        self.pixel_offset = _owned(mi.UInt32, offsets)
+        self.width = jit_array(mi.UInt32, width)
+        self.height = jit_array(mi.UInt32, height)
+        self.pixel_offset = jit_array(mi.UInt32, offsets)
         self.t0 = mi.Float([o.t0 for o in observers])
         self.t1 = mi.Float([o.t1 for o in observers])
         self.has_lens = any(o.is_thin_lens for o in observers)
@@ -115,10 +106,10 @@ class CameraArray:
         record[:, 3, :3], record[:, 3, 3] = org, [o.near_clip for o in observers]
         record[:, 4, 0], record[:, 4, 1] = width, height
         record[:, 4, 2] = [o.aperture_radius for o in observers]
-        self.record = _owned(mi.Float, record.ravel())
+        self.record = jit_array(mi.Float, record.ravel())
         #: (width, height, first global pixel, tent) per observer, packed likewise.
         film = np.stack([width, height, offsets, np.array(self.tent, dtype=np.uint32)], axis=1)
-        self.film_record = _owned(mi.UInt32, film.astype(np.uint32).ravel())
+        self.film_record = jit_array(mi.UInt32, film.astype(np.uint32).ravel())
 
     def split_pixels(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Per observer name: its rows of a (pixel_total, C) host array as (H, W, C)."""

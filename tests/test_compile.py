@@ -18,9 +18,14 @@ from mvpt.compare.equal_time import in_turn, warm_up
 from mvpt.job import RenderSettings
 
 
-def _kernel_hashes() -> set[str]:
-    """The hashes of the JIT kernels launched since the last call."""
-    return {k["hash"] for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT}
+def _kernel_hashes() -> dict[str, str]:
+    """The JIT kernels launched since the last call: hash -> the start of its IR."""
+    history = dr.kernel_history()
+    return {
+        k["hash"]: f"{k['operation_count']} ops: {k['ir'].getvalue()[:3000]}"
+        for k in history
+        if k.get("type") == dr.KernelType.JIT
+    }
 
 
 def _new_kernels(sampler: str, method: str) -> tuple[set, dict]:
@@ -36,7 +41,7 @@ def _new_kernels(sampler: str, method: str) -> tuple[set, dict]:
         timed = _kernel_hashes()
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
-    return timed - warm, run.stats
+    return {h: timed[h] for h in timed.keys() - warm.keys()}, run.stats
 
 
 @pytest.mark.parametrize("method", ["multiview", "independent"])
@@ -44,7 +49,7 @@ def test_time_budget_meets_no_new_kernel(method):
     new, stats = _new_kernels("independent", method)
     sizes = stats["pass_spp"]
     assert len(set(sizes)) >= 2, sizes  # the passes did change size
-    assert not new, f"{len(new)} kernels compiled inside the budget (pass spp {sizes})"
+    assert not new, f"{len(new)} kernels compiled inside the budget (pass spp {sizes}): {new}"
 
 
 def test_stratified_sampler_compiles_per_pass_size():

@@ -18,6 +18,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..adaptive import PILOT_PASSES, AdaptiveSampler, SampleMap
+from ..arrays import jit_array
 from ..camera import CameraArray
 from ..errors import MvptError
 from ..film import Film, combine_halves
@@ -313,12 +314,12 @@ class Renderer:
         spp; or the open observers, n_ref None); ``strata``: see
         :func:`~mvpt.integrators.wavefront.mapped_samples`."""
         counts = self.sample_map.counts
-        cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]))
+        cumulative = jit_array(mi.UInt32, np.concatenate([[0], np.cumsum(counts)[:-1]]))
         # D = n(p) / n_ref: the native density each estimator divides by.
         density_host = counts.astype(np.float32) / np.float32(n_ref or 1)
         if self.broken_density:
             density_host = np.ones_like(density_host)
-        density = mi.Float(np.maximum(density_host, 1e-30))
+        density = jit_array(mi.Float, np.maximum(density_host, 1e-30))
         density_map = density if n_ref is not None else None
         lanes = self.sample_map.lanes
         for ci, (start, count) in enumerate(chunks(lanes, 1, self.method.max_lanes)):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import mitsuba as mi
 import numpy as np
 
+from ..arrays import jit_array
 from ..film import Film
 from ..job import RenderSettings
 from ..observers import Observer
@@ -225,9 +226,9 @@ class Schedule:
         # backend, and the caller's counters are updated in place.
         first = first.copy()
         bits = (int((first + counts).max()) - 1).bit_length()
-        observers = mi.UInt32(np.arange(len(self.observers), dtype=np.uint32))
+        observers = jit_array(mi.UInt32, np.arange(len(self.observers)))
         seed = self.film_sequence(pass_index)
-        return FilmStrata(seed, observers, mi.UInt32(first), True, per_pixel, bits)
+        return FilmStrata(seed, observers, jit_array(mi.UInt32, first), True, per_pixel, bits)
 
     def stats(self) -> dict:
         """Its entries in the stats: time mode's last pass size, motion's steps."""
@@ -269,8 +270,9 @@ class Schedule:
         stream (observer, or group of coincident ones) counts up from
         ``counters``, which this advances by the step's samples."""
         first = counters[streams]
-        stream_ids = mi.UInt32(streams.astype(np.uint32))
+        stream_ids = jit_array(mi.UInt32, streams)
         bits = (int(first.max()) + int(step.spp) - 1).bit_length()
-        strata = FilmStrata(sequence_seed, stream_ids, mi.UInt32(first), False, True, bits)
+        first_ids = jit_array(mi.UInt32, first)
+        strata = FilmStrata(sequence_seed, stream_ids, first_ids, False, True, bits)
         counters[streams[step.traced_host]] += np.uint32(step.spp)
         return strata

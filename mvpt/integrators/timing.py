@@ -40,6 +40,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..arrays import jit_array
 from ..film import Film
 from ..observers import Observer
 
@@ -176,10 +177,10 @@ def time_steps(
         step = TimeStep(
             t=float(t),
             open_host=is_open,
-            open=mi.Bool(is_open),
+            open=jit_array(mi.Bool, is_open),
             shares_host=shares,
             traced_host=is_open,
-            weight=mi.Float((weight * pass_spp).astype(np.float32)),
+            weight=jit_array(mi.Float, weight * pass_spp),
             spp=spp_step,
         )
         if groups is not None:
@@ -239,9 +240,9 @@ def _add_leaders(step: TimeStep, groups: np.ndarray, rng: np.random.Generator) -
         count[leader] = len(members)
         closed[leader] = int((~step.open_host[members]).sum())
     step.shares_host, step.traced_host = leads, traced
-    step.receivers, step.R = mi.UInt32(table.ravel()), R
-    step.receiver_count_host, step.receiver_count = count, mi.UInt32(count)
-    step.closed_receivers = mi.UInt32(closed)
+    step.receivers, step.R = jit_array(mi.UInt32, table), R
+    step.receiver_count_host, step.receiver_count = count, jit_array(mi.UInt32, count)
+    step.closed_receivers = jit_array(mi.UInt32, closed)
 
 
 def splat(

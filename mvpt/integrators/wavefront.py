@@ -23,6 +23,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..arrays import jit_array
 from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
 from .sobol import VertexSamples, sobol, unit_float, vertex_samples
@@ -216,13 +217,12 @@ def counted_samples(
     ``max_lanes`` lanes (chunk c seeded by ``chunk_seed(seed, pass_index,
     chunk_base + c)``).  For the estimators with a map of their own
     (mvpt.integrators.seen_emission, mvpt.integrators.unshared)."""
-    cumulative = mi.UInt32(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.uint32))
+    cumulative = jit_array(mi.UInt32, np.concatenate([[0], np.cumsum(counts)[:-1]]))
     ends = first.astype(np.int64) + counts
     bits = max(1, int(ends.max() - 1).bit_length())
-    observers = mi.UInt32(np.arange(len(cameras.observers), dtype=np.uint32))
-    # (A copy: mi.UInt32 of a NumPy array shares its memory on the LLVM
-    # backend, and the callers update their counters in place.)
-    strata = FilmStrata(sequence_seed, observers, mi.UInt32(first.copy()), True, True, bits)
+    observers = jit_array(mi.UInt32, np.arange(len(cameras.observers)))
+    # (A copy: the callers update their counters in place.)
+    strata = FilmStrata(sequence_seed, observers, jit_array(mi.UInt32, first), True, True, bits)
     density = dr.full(mi.Float, 1.0, cameras.pixel_total)
     lanes = int(counts.sum(dtype=np.int64))
     for ci, (start, count) in enumerate(chunks(lanes, 1, max_lanes)):

@@ -20,6 +20,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..arrays import jit_array
 from ..camera import CameraArray
 from .pairs import PairLanes
 
@@ -41,7 +42,7 @@ class Members:
         ids = np.flatnonzero(member_mask).astype(np.uint32)
         slot = np.full(len(member_mask), len(ids), dtype=np.uint32)
         slot[ids] = np.arange(len(ids), dtype=np.uint32)
-        return Members(ids=tuple(map(int, ids)), slot=mi.UInt32(slot))
+        return Members(ids=tuple(map(int, ids)), slot=jit_array(mi.UInt32, slot))
 
 
 @dataclass
