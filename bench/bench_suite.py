@@ -68,6 +68,28 @@ def centre_distance(spec: str) -> float:
     return float(dr.norm(loaded.scene.bbox().extents())[0]) / 2
 
 
+SIDE_ESTIMATORS = ("seen_emission", "unshared_paths")
+
+
+def side_seconds(stats: dict) -> float:
+    """Seconds of a run's side estimators (the emission seen directly, the unshared
+    pixels' extra paths), which its total seconds include and its paths do not."""
+    return sum((stats.get(k) or {}).get("seconds", 0.0) for k in SIDE_ESTIMATORS)
+
+
+def kernel_cost_per_path(m: dict, name: str) -> float | None:
+    """Seconds per path of the multi-view path kernels (``seconds_split`` summed) over
+    the independent method's seconds per path, its side estimators' seconds taken off
+    (its paths then pay for its film and pass overhead, which ``seconds_split`` holds
+    only in part: its ``splat`` stage)."""
+    s, i = m[name]["stats"], m["independent"]["stats"]
+    split = s.get("seconds_split")
+    if not split or not s.get("paths") or not i.get("paths"):
+        return None
+    ind = (m["independent"]["seconds"] - side_seconds(i)) / i["paths"]
+    return (sum(split.values()) / s["paths"]) / ind if ind > 0 else None
+
+
 def row(summary: dict, scene: str, rig: str, size: int) -> dict:
     """What the suite's table keeps of one comparison."""
     m = summary["methods"]
@@ -82,49 +104,77 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
 
     out = {"scene": scene, "rig": rig, "size": size, "seconds": summary["time"]}
     out["mitsuba_sampler"] = summary["mitsuba_sampler"]
+    out["pixel_share"] = summary.get("pixel_share")
+    out["path"] = {"error_share": m["path"].get("error_share")}
     for name in METHODS:
         if name not in m:
             continue
         out[name] = {
             "speedup_mse": m[name]["speedup"],
             "speedup_relmse": m[name]["speedup_relmse"],
+            "speedup_block": m[name].get("speedup_block"),
             "spp": m[name]["spp_mean"],
             "contributions_per_path": m[name]["stats"].get("contributions_per_path"),
             "cost_per_path": cost_per_path(name),
+            "kernel_cost_per_path": kernel_cost_per_path(m, name),
+            "error_share": m[name].get("error_share"),
         }
     return out
 
 
+COLUMNS = (
+    "scene", "rig", "size", "S [s]", "independent MSE / relMSE", "multi-view MSE / relMSE",
+    "adaptive MSE / relMSE", "block MSE ind / mv / ad", "spp ind / mv", "contrib./path",
+    "mv cost/path", "mv kernel cost/path", "pixels emit/edge/sharp %",
+    "path error emit/edge/sharp %", "mv error emit/edge/sharp %",
+)  # fmt: skip
+
+
+def _num(v, spec: str = ".2f") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _shares(share: dict | None) -> str:
+    """Shares of the emitter, edge and sharp pixel classes, in per cent."""
+    if not share:
+        return "n/a"
+    return " / ".join(f"{100 * share[k]:.0f}" for k in ("emitter", "edge", "sharp"))
+
+
+def _cells(r: dict) -> list[str]:
+    def pair(k: str) -> str:
+        v = r.get(k)
+        return f"{v['speedup_mse']:.2f} / {v['speedup_relmse']:.2f}" if v else "n/a"
+
+    mv, ind = r["multiview"], r["independent"]
+    blocks = [_num((r.get(k) or {}).get("speedup_block")) for k in METHODS]
+    return [
+        r["scene"], r["rig"], str(r["size"]), f"{r['seconds']:g}", pair("independent"),
+        pair("multiview"), pair("multiview-adaptive"), " / ".join(blocks),
+        f"{ind['spp']:.0f} / {mv['spp']:.0f}", f"{mv['contributions_per_path'] or 0:.2f}",
+        _num(mv["cost_per_path"]), _num(mv.get("kernel_cost_per_path")),
+        _shares(r.get("pixel_share")), _shares((r.get("path") or {}).get("error_share")),
+        _shares(mv.get("error_share")),
+    ]  # fmt: skip
+
+
 def markdown(rows: list[dict], info: dict) -> str:
-    head = (
-        "| scene | rig | size | S [s] | independent MSE / relMSE | multi-view MSE / relMSE "
-        "| adaptive MSE / relMSE | spp ind / mv | contrib./path | mv cost/path |"
-    )
     lines = [
         "### Equal time over the scene suite: speed-up over Mitsuba `path`",
         "",
         "Speed-up = Mitsuba's MSE x seconds / ours (its better sampler; > 1: ours faster to "
-        "equal quality), in linear MSE and relative MSE; cost per path against our "
-        "independent method's.",
+        "equal quality), in linear MSE, relative MSE and the MSE of 8 x 8 block means "
+        "(low-frequency error); cost per path against our independent method's: all seconds "
+        "(mv cost/path), or the multi-view path kernels' alone (`seconds_split`) against the "
+        "independent seconds less its side estimators' (mv kernel cost/path). Error shares: "
+        "of a method's squared error (not corrected for the reference's noise), the part in "
+        "pixels that see a light / a geometric edge / a surface the multi-view method does not "
+        "share or a sharp gloss (the classes overlap); pixels: their fractions of the pixels.",
         "",
-        head,
-        "|" + "---|" * 10,
+        "| " + " | ".join(COLUMNS) + " |",
+        "|" + "---|" * len(COLUMNS),
     ]
-
-    def pair(r: dict, k: str) -> str:
-        v = r.get(k)
-        return f"{v['speedup_mse']:.2f} / {v['speedup_relmse']:.2f}" if v else "n/a"
-
-    for r in rows:
-        mv, ind = r["multiview"], r["independent"]
-        cost = mv["cost_per_path"]
-        lines.append(
-            f"| {r['scene']} | {r['rig']} | {r['size']} | {r['seconds']:g}"
-            f" | {pair(r, 'independent')} | {pair(r, 'multiview')}"
-            f" | {pair(r, 'multiview-adaptive')}"
-            f" | {ind['spp']:.0f} / {mv['spp']:.0f} | {mv['contributions_per_path'] or 0:.2f}"
-            f" | {'n/a' if cost is None else f'{cost:.2f}'} |"
-        )
+    lines += ["| " + " | ".join(_cells(r)) + " |" for r in rows]
     lines.append(machine_line(info))
     return "\n".join(lines)
 

@@ -45,3 +45,56 @@ def test_ratio_and_formatting():
     assert ratio(2.0, 1.0) == 2.0 and ratio(1.0, 0.0) == math.inf and ratio(0.0, 0.0) is None
     assert (fmt(None), fmt(math.inf), fmt(1.234)) == ("n/a", "inf", "1.23")
     assert pct(0.1234) == "12.3 %"
+
+
+def _method(speedup: float, seconds: float, stats: dict) -> dict:
+    share = {"emitter": 0.5, "edge": 0.25, "sharp": 0.125, "other": 0.25}
+    return {"speedup": speedup, "speedup_relmse": speedup / 2, "speedup_block": speedup / 4,
+            "spp_mean": 16.0, "seconds": seconds, "stats": stats, "error_share": share}  # fmt: skip
+
+
+def test_suite_row_and_markdown():
+    """bench_suite's row: block-MSE speed-ups, error shares, and the multi-view kernels'
+    cost per path against the independent method's less its side estimators."""
+    from bench_suite import markdown, row
+
+    ind_stats = {"paths": 1000, "seen_emission": {"seconds": 0.5}}
+    mv_stats = {"paths": 100, "contributions_per_path": 2.0, "unshared_paths": {"seconds": 1.0},
+                "seconds_split": {"prefix": 0.5, "splat": 0.5}}  # fmt: skip
+    summary = {
+        "time": 2.0,
+        "mitsuba_sampler": "multijitter",
+        "pixel_share": {"emitter": 0.01, "edge": 0.5, "sharp": 0.0, "other": 0.49},
+        "methods": {
+            "path": _method(1.0, 2.0, {}),
+            "independent": _method(3.0, 2.0, ind_stats),
+            "multiview": _method(8.0, 2.0, mv_stats),
+        },
+    }
+    r = row(summary, "box", "stereo:0.1", 16)
+    mv = r["multiview"]
+    assert (mv["speedup_block"], r["independent"]["speedup_block"]) == (2.0, 0.75)
+    assert mv["cost_per_path"] == pytest.approx(10.0)  # (2 / 100) / (2 / 1000)
+    assert mv["kernel_cost_per_path"] == pytest.approx(6.666667)  # (1 / 100) / (1.5 / 1000)
+    assert r["path"]["error_share"]["emitter"] == 0.5 and mv["error_share"]["sharp"] == 0.125
+    assert "multiview-adaptive" not in r
+    info = {"cpu_count": 2, "drjit_threads": 2, "platform": "Linux", "python": "3.11",
+            "mitsuba": "3.9.1", "drjit": "1.5.0"}  # fmt: skip
+    md = markdown([r], info)
+    head, rule, line = md.splitlines()[4:7]
+    assert head.count("|") == rule.count("|") == line.count("|")
+    assert "block MSE ind / mv / ad" in head and "mv kernel cost/path" in head
+    assert "| 0.75 / 2.00 / n/a |" in line and "| 10.00 | 6.67 |" in line
+    assert "| 1 / 50 / 0 | 50 / 25 / 12 | 50 / 25 / 12 |" in line
+
+
+def test_suite_markdown_of_older_rows():
+    """Rows written before the block MSE and the error shares still format (as n/a)."""
+    from bench_suite import markdown
+
+    path = RESULTS / "suite-grid64" / "suite-llvm.json"
+    if not path.is_file():
+        pytest.skip("no bench/results/suite-grid64/suite-llvm.json")
+    data = json.loads(path.read_text())
+    md = markdown(data["rows"], data["machine"])
+    assert md.count("\n| ") == len(data["rows"]) + 1 and "n/a / n/a / n/a" in md

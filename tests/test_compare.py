@@ -140,6 +140,115 @@ def test_builtin_scene(builtin_run):
     assert (out / "reference" / "reference.json").is_file()
 
 
+def test_builtin_scene_block_mse_and_error_shares(builtin_run):
+    out, s = builtin_run
+    share = s["pixel_share"]
+    assert set(share) == set(metrics.CLASSES) and share["emitter"] > 0 and share["edge"] > 0
+    assert share["sharp"] == 0 and sum(share.values()) >= 1.0
+    for key, m in s["methods"].items():
+        assert m["block_mse"] > 0 and m["per_view"]["cam-left"]["blocks"] == 4
+        assert np.isfinite(m["speedup_block"]) and m["per_view"]["cam-left"]["speedup_block"] > 0
+        e = m["error_share"]
+        assert all(0.0 <= e[c] <= 1.0 for c in metrics.CLASSES), (key, e)
+        assert sum(e.values()) >= 1.0 - 1e-9
+    assert s["methods"]["path"]["speedup_block"] == pytest.approx(1.0)
+    for k in ("seconds_split", "seen_emission"):
+        assert k in s["methods"]["multiview"]["stats"], k
+    assert "speed-up (block)" in (out / "summary.md").read_text()
+
+
+def test_pixel_classes_of_the_cornell_box():
+    """The light's pixels are ``emitter`` (against rays through 8 x 8 points per pixel),
+    its outline and the walls' corners ``edge``; the box is diffuse: nothing ``sharp``."""
+    import drjit as dr
+    import mitsuba as mi
+    from scenes import builtin_views
+
+    from mvpt.camera import CameraArray
+    from mvpt.integrators.emitter_cv import corner_values
+
+    scene, observers = builtin_views("cornell-box", "stereo:0.065", 16)
+    classes = metrics.pixel_classes(scene, observers)
+
+    def lit(si):
+        on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711
+        return mi.Color3f(dr.select(on, 1.0, 0.0))
+
+    cameras = CameraArray(observers)
+    for k, o in enumerate(observers):
+        c = classes[o.name]
+        dense = corner_values(scene, cameras, k, 128, 128, 8, lit)[..., 0]
+        cover = dense[:-1, :-1].reshape(16, 8, 16, 8).mean(axis=(1, 3))
+        # Any of the 9 x 9 points of the pixel, its edges included.
+        touch = np.lib.stride_tricks.sliding_window_view(dense, (9, 9))[::8, ::8].max((-2, -1))
+        assert c["emitter"].any() and np.all(c["emitter"][cover >= 0.25])
+        assert not np.any(c["emitter"] & (touch == 0))
+        assert np.all(c["edge"][c["emitter"]]) and 0 < c["edge"].mean() < 1
+        assert not c["sharp"].any()
+        assert np.array_equal(c["other"], ~(c["emitter"] | c["edge"] | c["sharp"]))
+
+
+def test_block_mse_by_hand():
+    """Block means of the complete 8 x 8 blocks; the border rows and columns are dropped."""
+    ref = np.zeros((17, 19, 3))
+    x = ref.copy()
+    x[:8, :8, 0] = 2.0  # one block's mean off by 2 in one channel
+    x[8:16, 8:16, 1] = np.where(np.indices((8, 8)).sum(0) % 2, 1.0, -1.0)  # mean 0
+    x[16, :, :] = x[:, 16:, :] = 100.0  # incomplete blocks
+    e = metrics.block_errors(x, ref)
+    # 2 x 2 blocks x 3 channels: one value 2^2, the rest 0.
+    assert e["blocks"] == 4 and e["block_mse"] == pytest.approx(4.0 / 12)
+    assert e["block_mse_ref_var"] == 0.0
+    h1, h2 = ref + 0.5, ref - 0.5  # ref's variance per block (H1 - H2)^2 / 4 = 1/4
+    e = metrics.block_errors(x, ref, (h1, h2))
+    assert e["block_mse_raw"] == pytest.approx(4.0 / 12)
+    assert e["block_mse"] == pytest.approx(4.0 / 12 - 0.25)
+    assert metrics.block_errors(x[:7], ref[:7])["block_mse"] is None
+
+
+def test_block_mse_noise_correction_is_unbiased():
+    """x = truth + a smooth bias + white noise, ref = the mean of two noisy halves: the
+    corrected block MSE is bias^2 + sigma^2 / 64 within four standard errors."""
+    rng = np.random.default_rng(7)
+    shape = (256, 256, 3)
+    yy = np.indices(shape[:2])[0][..., None] / shape[0]
+    truth = np.full(shape, 0.5)
+    bias = 0.02 * np.sin(2 * np.pi * yy) * np.ones(shape)
+    sx, sr = 0.3, 0.4
+    x = truth + bias + rng.normal(0, sx, shape)
+    h1, h2 = (truth + rng.normal(0, sr, shape) for _ in range(2))
+    e = metrics.block_errors(x, 0.5 * (h1 + h2), (h1, h2))
+    true = float((metrics.block_means(bias) ** 2).mean()) + sx**2 / 64
+    # Per block: (X - R)^2 - (H1 - H2)^2 / 4 estimates the true value; its spread.
+    xb, b1, b2 = (metrics.block_means(a) for a in (x, h1, h2))
+    per = (xb - 0.5 * (b1 + b2)) ** 2 - (b1 - b2) ** 2 / 4
+    se = per.std() / np.sqrt(per.size)
+    assert abs(e["block_mse"] - true) < 4 * se
+    assert abs(e["block_mse_raw"] - true) > 4 * se  # (the reference's noise is large here)
+    pixel = metrics.view_errors(x, 0.5 * (h1 + h2), (h1, h2))
+    assert pixel["mse"] == pytest.approx(sx**2, rel=0.05) and pixel["block_mse"] == e["block_mse"]
+
+
+def test_error_shares_of_overlapping_classes():
+    ref = np.zeros((4, 4, 3))
+    x = ref.copy()
+    x[0, 0] = 1.0  # squared error 3 (three channels)
+    x[3, 3, 0] = 1.0  # 1
+    emitter = np.zeros((4, 4), bool)
+    emitter[0, 0] = True
+    edge = emitter.copy()
+    edge[0, 1] = True
+    sharp = np.zeros_like(emitter)
+    classes = {"emitter": emitter, "edge": edge, "sharp": sharp, "other": ~(emitter | edge)}
+    sums = metrics.error_sums(x, ref, classes)
+    share = metrics.error_share([sums, sums])
+    assert share == {"emitter": 0.75, "edge": 0.75, "sharp": 0.0, "other": 0.25}
+    assert sum(share.values()) >= 1.0
+    assert metrics.pixel_share({"a": classes}) == {
+        "emitter": 1 / 16, "edge": 2 / 16, "sharp": 0.0, "other": 14 / 16}  # fmt: skip
+    assert metrics.error_share([metrics.error_sums(ref, ref, classes)])["edge"] == 0.0
+
+
 def test_reference_of_other_observers_is_refused(xml_job, builtin_run, cache):
     result = _compare(str(xml_job / "job.toml"), "--time", "0.5",
                       "--reference", str(builtin_run[0] / "reference"))  # fmt: skip
@@ -211,6 +320,10 @@ def test_metrics_subtract_reference_noise():
         "speedup_relmse": 1.0,
         "mse_ratio": 4.0,
     }
+    base["block_mse"], better["block_mse"] = 0.02, 0.001
+    assert metrics.speedup(base, 1.0, better, 2.0)["speedup_block"] == pytest.approx(10.0)
+    better["block_mse"] = None
+    assert metrics.speedup(base, 1.0, better, 2.0)["speedup_block"] is None
 
 
 def test_worst_region_finds_the_error():

@@ -182,12 +182,17 @@ def _stats(s: dict) -> str:
     return out
 
 
+def _opt(v, spec: str = ".2f") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
 def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
     """The whole report as one HTML string."""
     rows = [
         [v["label"], f"{v['seconds']:.2f}", f"{v['spp_mean']:.0f}", f"{v['rmse']:.4g}",
          f"{v['relmse']:.4g}", f"{v['mse_ratio']:.2f}", f"{v['speedup']:.2f}",
-         f"{v['speedup_relmse']:.2f}"]
+         f"{v['speedup_relmse']:.2f}", _opt(v.get("speedup_block")),
+         metrics.share_text(v.get("error_share"))]
         for v in s["methods"].values()
     ]  # fmt: skip
     overall = _table(
@@ -200,6 +205,8 @@ def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
             "MSE ratio",
             "speed-up (MSE)",
             "speed-up (relMSE)",
+            "speed-up (8x8 block MSE)",
+            "error share emit / edge / sharp / other",
         ],
         rows,
     )
@@ -215,7 +222,10 @@ def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
 Reference: {escape(ref["source"])}, {ref["spp"] or 0:.0f} spp. Mitsuba <code>path</code> sampler:
 {escape(s["mitsuba_sampler"])}. Speed-up = time-to-equal-quality ratio over Mitsuba's path
 ((MSE x seconds) of path / of the method; the relMSE column uses relative MSE, which the
-edges of directly seen lights do not dominate).</p>{notes}
+edges of directly seen lights do not dominate; the block column uses the MSE of 8 x 8 block
+means, which shows low-frequency error). Error share: the part of a method's squared error (not
+corrected for the reference's noise) in pixels that see a light, a geometric edge, a surface the
+multi-view method does not share or a sharp gloss, or none of these (they overlap).</p>{notes}
 <h2>Overall</h2>{overall}<h2>Plots</h2>{plots}{_stats(s)}<h2>Views</h2>{views}
 <script>{JS}</script></body></html>
 """

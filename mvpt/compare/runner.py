@@ -8,8 +8,9 @@ ours); get the reference (given, cached, or a long independent render of
 samplers at the first budget keeps the better one; then each method renders at
 every budget (S/4, S/2, S, or only S), interleaved by budget, our methods in
 turn, a pass of each at a time (:func:`~mvpt.compare.equal_time.in_turn`: each
-counts its own time, the same machine load for all); errors, speed-ups, plots,
-``summary.json``/``.md`` and ``report.html``.
+counts its own time, the same machine load for all); errors (per pixel, of
+8 x 8 block means, and their shares by pixel class: the classes are traced once,
+before the warm-up), speed-ups, plots, ``summary.json``/``.md`` and ``report.html``.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ STAT_KEYS = (
     "seconds_split",
     "passes",
     "nonfinite_samples",
+    "seen_emission",
+    "unshared_paths",
 )
 
 
@@ -68,14 +71,19 @@ def _budgets(seconds: float, curves: bool) -> list[float]:
     return [seconds / 4, seconds / 2, seconds] if curves else [seconds]
 
 
-def _evaluate(run: Run, ref: reference.Reference, observers) -> dict:
-    per_view = {}
+def _evaluate(run: Run, ref: reference.Reference, observers, classes: dict) -> dict:
+    """Errors per view and overall, with the error shares of the pixel ``classes``."""
+    per_view, sums = {}, []
     for o in observers:
         halves = (ref.halves[0][o.name], ref.halves[1][o.name]) if ref.halves else None
-        per_view[o.name] = metrics.view_errors(run.images[o.name], ref.images[o.name], halves)
+        x, r = run.images[o.name], ref.images[o.name]
+        per_view[o.name] = metrics.view_errors(x, r, halves)
         per_view[o.name]["spp"] = run.spp[o.name]
+        sums.append(metrics.error_sums(x, r, classes[o.name]))
+        per_view[o.name]["error_share"] = metrics.error_share(sums[-1:])
     pixels = {o.name: o.pixel_count for o in observers}
-    return {"per_view": per_view, "overall": metrics.overall(per_view, pixels)}
+    overall = metrics.overall(per_view, pixels) | {"error_share": metrics.error_share(sums)}
+    return {"per_view": per_view, "overall": overall}
 
 
 def _get_reference(options, scene, observers, settings, key, seconds, log):
@@ -139,12 +147,12 @@ def _notes(options: CompareOptions, job: Job, loaded, log) -> tuple[list[str], b
     return notes, adaptive
 
 
-def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, log):
+def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classes, log):
     """Mitsuba's samplers for the first budget: ({sampler: (run, errors)}, the better one)."""
     trial = {}
     for s, p in paths.items():
         r = p.render(seconds=budget, seed=seed)
-        trial[s] = (r, _evaluate(r, ref, observers))
+        trial[s] = (r, _evaluate(r, ref, observers, classes))
     best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
     rmse = ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial)
     log(f"compare: Mitsuba samplers at {budget:.3g} s: {rmse}; keeping {best}")
@@ -174,6 +182,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         s: MitsubaPath(scene, observers, s, settings.max_depth, settings.rr_depth)
         for s in MITSUBA_SAMPLERS
     }
+    classes = metrics.pixel_classes(scene, observers)
     log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
     equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000))
     for p in paths.values():
@@ -183,18 +192,18 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     budgets = _budgets(seconds, options.curves)
     runs: dict[str, list[Run]] = {n: [] for n in ["path", *ours]}
     evals: dict[str, list[dict]] = {n: [] for n in runs}
-    trial, best = _sampler_trial(paths, budgets[0], settings.seed, ref, observers, log)
+    trial, best = _sampler_trial(paths, budgets[0], settings.seed, ref, observers, classes, log)
     for j, b in enumerate(budgets):
         if j == 0:
             r, e = trial[best]
         else:
             r = paths[best].render(seconds=b, seed=settings.seed + j)
-            e = _evaluate(r, ref, observers)
+            e = _evaluate(r, ref, observers, classes)
         runs["path"].append(r)
         evals["path"].append(e)
         for r in equal_time.in_turn(scene, observers, ours_for(b, settings.seed + j), names=ours):
             runs[r.method].append(r)
-            evals[r.method].append(_evaluate(r, ref, observers))
+            evals[r.method].append(_evaluate(r, ref, observers, classes))
         log(f"compare: budget {b:.3g} s done")
 
     from .summary import build, write
@@ -204,6 +213,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         budgets=budgets, runs=runs, evals=evals, ref=ref, key=key,
         sampler_trial={s: trial[s][1]["overall"] for s in trial}, best_sampler=best,
         labels=LABELS, stat_keys=STAT_KEYS, notes=notes,
+        pixel_share=metrics.pixel_share(classes),
     )  # fmt: skip
     out = Path(options.out or Path("out") / f"compare-{loaded.name}")
     write(out, summary, runs, ref, observers)

@@ -19,6 +19,7 @@ def _curve(budgets, runs, evals) -> list[dict]:
             "mse": e["overall"]["mse"],
             "rmse": e["overall"]["rmse"],
             "relmse": e["overall"]["relmse"],
+            "block_mse": e["overall"].get("block_mse"),
         }
         for b, r, e in zip(budgets, runs, evals, strict=True)
     ]
@@ -26,9 +27,10 @@ def _curve(budgets, runs, evals) -> list[dict]:
 
 def build(
     *, job, loaded, observers, variant, seconds, budgets, runs, evals, ref, key, sampler_trial,
-    best_sampler, labels, stat_keys, notes,
+    best_sampler, labels, stat_keys, notes, pixel_share=None,
 ) -> dict:  # fmt: skip
-    """Everything the report shows, as plain data (the final budget S for the tables)."""
+    """Everything the report shows, as plain data (the final budget S for the tables);
+    ``pixel_share``: each pixel class's fraction of the pixels (metrics.pixel_share)."""
     base_run, base = runs["path"][-1], evals["path"][-1]
     methods = {}
     for name, method_runs in runs.items():
@@ -74,6 +76,7 @@ def build(
             "halves": ref.halves is not None,
         },
         "reference_cached": ref.source != "rendered",
+        "pixel_share": pixel_share,
         "methods": methods,
         "notes": notes,
     }
@@ -132,16 +135,25 @@ def markdown(s: dict) -> str:
         "quality ratio when MSE ~ 1/time; (relMSE) is the same with relative MSE, which the"
         " bright edges of directly seen lights do not dominate.",
         "",
+        "Speed-up (block) is the same with the MSE of 8 x 8 block means, which shows the"
+        " low-frequency error; error shares: of each method's squared error (not corrected"
+        " for the reference's noise), the part in pixels seeing a light / a geometric edge /"
+        " a surface the multi-view method does not share or a sharp gloss (they overlap).",
+        "",
         "| method | seconds | spp/view | RMSE | relMSE | MSE ratio | speed-up (MSE) |"
-        " speed-up (relMSE) |",
-        "|---|---|---|---|---|---|---|---|",
+        " speed-up (relMSE) | speed-up (block) | error emit / edge / sharp / other |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for v in m.values():
         lines.append(
             f"| {v['label']} | {v['seconds']:.2f} | {v['spp_mean']:.0f} | {v['rmse']:.4g} |"
             f" {v['relmse']:.4g} | {v['mse_ratio']:.2f} | {v['speedup']:.2f} |"
-            f" {v['speedup_relmse']:.2f} |"
+            f" {v['speedup_relmse']:.2f} | {_fmt(v.get('speedup_block'), '.2f')} |"
+            f" {metrics.share_text(v.get('error_share'))} |"
         )
+    if s.get("pixel_share"):
+        pixels = metrics.share_text(s["pixel_share"])
+        lines += ["", f"Pixels emit / edge / sharp / other: {pixels}."]
     lines += ["", "| view | " + " | ".join(f"{v['label']} RMSE" for v in m.values()) + " |"]
     lines.append("|---|" + "---|" * len(m))
     for view in s["observers"]:
