@@ -22,7 +22,7 @@ def _kernel_hashes() -> dict[str, str]:
     """The JIT kernels launched since the last call: hash -> the start of its IR."""
     history = dr.kernel_history()
     return {
-        k["hash"]: f"{k['operation_count']} ops: {k['ir'].getvalue()[:3000]}"
+        k["hash"]: f"{k['operation_count']} ops: {k['ir'].getvalue()}"
         for k in history
         if k.get("type") == dr.KernelType.JIT
     }

@@ -30,6 +30,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..arrays import jit_array
 from ..camera import CameraArray
 
 #: Corners whose Le differs by less than this (relative) count as one light.
@@ -67,7 +68,7 @@ def corner_values(
             np.arange(nx + 1, dtype=np.float32) / side,
             indexing="ij",
         )
-        film = mi.Point2f(gx.ravel(), gy.ravel())
+        film = mi.Point2f(jit_array(mi.Float, gx), jit_array(mi.Float, gy))
         observer = dr.opaque(mi.UInt32, k, gx.size)  # not a literal: one kernel for all views
         ray = cameras.sample_ray(observer, film, mi.Point2f(0.5, 0.5))
         band = np.array(value(scene.ray_intersect(ray)), dtype=np.float32).T  # (3, n) -> (n, 3)

@@ -46,6 +46,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..adaptive import _box3
+from ..arrays import jit_array
 from ..camera import CameraArray
 from ..film import Film
 from .emitter_cv import SAME_RADIANCE, corner_radiance, pixel_corners
@@ -101,7 +102,9 @@ def small_light_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
     ks = np.repeat(np.arange(K, dtype=np.uint32), L * 8 * B)
     lens = np.tile(np.repeat(np.array(LENS_EXTREMES, dtype=np.float32), 8 * B, axis=0), (K, 1))
     points = np.tile(corners, (K * L, 1))
-    proj = cameras.project(mi.UInt32(ks), mi.Point3f(*points.T), mi.Point2f(*lens.T))
+    points = mi.Point3f(*(jit_array(mi.Float, c) for c in points.T))
+    lens = mi.Point2f(*(jit_array(mi.Float, c) for c in lens.T))
+    proj = cameras.project(jit_array(mi.UInt32, ks), points, lens)
     near = np.repeat([o.near_clip for o in cameras.observers], L * 8 * B)
     fx, fy = proj.film.x.numpy(), proj.film.y.numpy()
     front = (proj.q_z.numpy() > near) & np.isfinite(fx) & np.isfinite(fy)
