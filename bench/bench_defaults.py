@@ -135,9 +135,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="time per render")
     p.add_argument("--repeats", type=int, default=2, help="seeds per scene")
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
+    p.add_argument("--threads", type=int, help="Dr.Jit CPU threads (default: all cores)")
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args(argv)
     variant = select_backend(args.backend)
+    if args.threads:
+        import drjit as dr
+
+        dr.set_thread_count(args.threads)
 
     from bench_suite import centre_distance
 

@@ -186,9 +186,14 @@ def main() -> None:
     p.add_argument("--sizes", nargs="*", type=int, default=[64, 256])
     p.add_argument("--seconds", type=float, default=30.0, help="equal time per method")
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
+    p.add_argument("--threads", type=int, help="Dr.Jit CPU threads (default: all cores)")
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args()
     variant = select_backend(args.backend)
+    if args.threads:
+        import drjit as dr
+
+        dr.set_thread_count(args.threads)
 
     from mvpt.compare import CompareOptions, compare
     from mvpt.job import Job, RenderSettings
