@@ -10,8 +10,9 @@ from dataclasses import replace
 
 import mitsuba as mi
 import numpy as np
+import pytest
 from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
-from test_multiview import RUNS, _reference, _rig, _scene
+from test_multiview import RES, RUNS, TIRE_CASE, _reference, _rig, _scene
 
 from mvpt.api import RenderResult
 from mvpt.integrators import render_job
@@ -38,8 +39,8 @@ def _adaptive_runs(name, observers, method, broken=False, control_variate=True):
     return runs, stats
 
 
-def _compare(name, rig, method, broken=False, control_variate=True):
-    observers = _rig(name, rig)
+def _compare(name, rig, method, broken=False, control_variate=True, res=RES):
+    observers = _rig(name, rig, res)
     ref = _reference(name, observers)
     runs, stats = _adaptive_runs(name, observers, method, broken, control_variate)
     counts = stats["_maps"]["samples"][observers[0].name]
@@ -56,8 +57,9 @@ def _compare(name, rig, method, broken=False, control_variate=True):
     return float(np.abs(np.concatenate(zv)).max()), chi2_per_dof(zb), chi2_limit(zb.size, RUNS)
 
 
-def test_adaptive_multiview_is_unbiased():
-    z_view, chi2, limit = _compare("cornell-glossy", "grid:3x3:0.05", "multiview")
+@pytest.mark.parametrize("name, rig, res", [("cornell-glossy", "grid:3x3:0.05", RES), TIRE_CASE])
+def test_adaptive_multiview_is_unbiased(name, rig, res):
+    z_view, chi2, limit = _compare(name, rig, "multiview", res=res)
     assert z_view < 4.5 and chi2 < limit, f"z {z_view:.1f}, chi2 {chi2:.2f} >= {limit:.2f}"
 
 

@@ -20,6 +20,9 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import weight_sum_check, zscores
+from test_multiview import TIRE, TIRE_RES, TIRE_RIG
+from test_multiview import _rig as _scene_rig
+from test_multiview import _scene as _any_scene
 
 from mvpt.film import combine_halves
 from mvpt.integrators import Renderer, render_job
@@ -42,32 +45,53 @@ def _rig(rig: str, res: int, pixel_filter: str = "box"):
     ]
 
 
-def _renders(observers, method, spp, **settings):
-    """RUNS renders: (images (R, K, H, W, 3), weight sums (R, K, H, W, 1)).
+def _renders(observers, method, spp, scene=None, **settings):
+    """RUNS renders of ``scene`` (default: the cornell box): (images (R, K, H,
+    W, 3), weight sums (R, K, H, W, 1)).
 
     The paths estimate the emission seen directly here (seen_emission 0, unless
     asked): what the control variates correct is in their images then."""
     settings.setdefault("seen_emission", 0.0)
+    scene = _scene() if scene is None else scene
     images, sums = [], []
     for r in range(RUNS):
         s = RenderSettings(method=method, spp=spp, seed=r, sampler="multijitter", **settings)
-        img, stats = render_job(_scene(), observers, s)
+        img, stats = render_job(scene, observers, s)
         images.append([img[o.name] for o in observers])
         sums.append([stats["_weight_sums"][o.name][..., None] for o in observers])
     return np.array(images), np.array(sums)
 
 
 @pytest.mark.parametrize(
-    ("method", "pixel_filter"),
-    [("multiview", "box"), ("multiview", "tent"), ("independent", "tent")],
+    ("method", "pixel_filter", "scene"),
+    [
+        ("multiview", "box", "cornell-box"),
+        ("multiview", "tent", "cornell-box"),
+        ("independent", "tent", "cornell-box"),
+        pytest.param("multiview", "box", TIRE, id="multiview-box-tire-small"),
+    ],
 )
-def test_weight_sums_are_one_in_expectation(method, pixel_filter):
+def test_weight_sums_are_one_in_expectation(method, pixel_filter, scene):
     """Per-pixel film patterns: with the default one per view, every block's
     sums move with that render's pattern, and the chi-square over blocks
-    (which counts them as independent) spreads wider than its limit allows."""
-    observers = _rig("grid:3x3:0.05", 32, pixel_filter)
+    (which counts them as independent) spreads wider than its limit allows.
+
+    Also on the suite's tire (tests/scenes/tire-small, TIRE_RES): textured
+    principled lobes in the denominators.  The image tests there run with
+    the control variate, which undoes weights all off by one factor; this
+    check is the one that sees them."""
+    if scene == TIRE:
+        rig = _scene_rig(TIRE, TIRE_RIG, TIRE_RES)
+        observers = [replace(o, pixel_filter=pixel_filter) for o in rig]
+    else:
+        observers = _rig("grid:3x3:0.05", 32, pixel_filter)
     _, sums = _renders(
-        observers, method, 16, film_strata="per-pixel", multiview={"jacobian_selection": True}
+        observers,
+        method,
+        16,
+        _any_scene(scene),
+        film_strata="per-pixel",
+        multiview={"jacobian_selection": True},
     )
     assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
     z_view, chi2, limit = weight_sum_check(sums)

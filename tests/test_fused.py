@@ -17,7 +17,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from test_motion import _moving_cubes_frames
-from test_multiview import _rig, _scene
+from test_multiview import RES, TIRE_CASE, _rig, _scene
 
 from mvpt.errors import MvptError
 from mvpt.integrators import fused, render_job
@@ -51,11 +51,13 @@ def _assert_same(observers, fused_run, staged_run):
 
 
 @pytest.mark.parametrize(
-    "name, rig", [("cornell-box", "stereo:0.065"), ("cornell-glossy", "grid:3x3:0.05")]
+    "name, rig, res",
+    [("cornell-box", "stereo:0.065", RES), ("cornell-glossy", "grid:3x3:0.05", RES), TIRE_CASE],
 )
-def test_fused_equals_staged(name, rig):
-    """Diffuse members (one value per prefix) and glossy ones (their own lobes)."""
-    observers = _rig(name, rig)
+def test_fused_equals_staged(name, rig, res):
+    """Diffuse members (one value per prefix), glossy ones (their own lobes),
+    and textured twosided principled ones (the tire)."""
+    observers = _rig(name, rig, res)
     _assert_same(observers, *_both(_scene(name), observers, spp=8))
 
 

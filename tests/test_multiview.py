@@ -12,10 +12,20 @@ over the selected observers only) fail the same check: see
 test_broken_weights_are_detected; so do a broken seen-emission estimator,
 uncounted unshared paths, view patterns with a fixed shift and the first
 vertex's Sobol samples scrambled alike everywhere.
+
+A scene is a built-in name or the path of a Mitsuba XML file (its first
+sensor is the rig's base camera).  Besides the built-in boxes, the cases
+parametrised on scenes run on TIRE, a small copy of the suite's `tire`
+(tests/scenes/tire-small: twosided principled BSDFs with bitmap textures, a
+string of small area lights, a constant sky) at TIRE_RES.  (These image
+checks run with the weight-sum control variate, which undoes MIS weights
+that are all off by one factor; tests/test_control_variate.py checks the
+weights' sums themselves, on the tire too.)
 """
 
 from dataclasses import replace
 from functools import lru_cache
+from pathlib import Path
 
 import mitsuba as mi
 import numpy as np
@@ -26,22 +36,38 @@ from mvpt.integrators import render_job
 from mvpt.job import RenderSettings
 from mvpt.observers import Observer, parse_rig
 from mvpt.scene.builtin import get_builtin
+from mvpt.scene.loader import load_scene
 
 RUNS = 8
 SPP_MULTIVIEW = 16
 SPP_REFERENCE = 144
 RES = 32
 
+#: The suite's `tire`, made small: its camera is ~100 units from the tire.
+TIRE = str(Path(__file__).parent / "scenes" / "tire-small" / "scene.xml")
+TIRE_RES = 16
+#: Its rig: 3 x 3 views 1 unit apart (about 1% of the distance to the tire).
+TIRE_RIG = "grid:3x3:1.0"
+#: The tire's (name, rig, res) for the cases parametrised on scenes.
+TIRE_CASE = pytest.param(TIRE, TIRE_RIG, TIRE_RES, id=f"tire-small-{TIRE_RIG}")
+
 
 @lru_cache(maxsize=4)
-def _scene(name: str):
-    return mi.load_dict(get_builtin(name).build())
+def _loaded(name: str) -> tuple[mi.Scene, Observer]:
+    """(scene, base camera) of a built-in name or of an XML file's path (its first sensor)."""
+    if name.endswith(".xml"):
+        loaded = load_scene(name)
+        return loaded.scene, loaded.cameras[0]
+    builtin = get_builtin(name)
+    return mi.load_dict(builtin.build()), builtin.camera
 
 
-def _rig(name: str, rig: str) -> tuple[Observer, ...]:
-    return tuple(
-        replace(o, width=RES, height=RES) for o in parse_rig(rig, get_builtin(name).camera)
-    )
+def _scene(name: str) -> mi.Scene:
+    return _loaded(name)[0]
+
+
+def _rig(name: str, rig: str, res: int = RES) -> tuple[Observer, ...]:
+    return tuple(replace(o, width=res, height=res) for o in parse_rig(rig, _loaded(name)[1]))
 
 
 def _runs(
@@ -107,25 +133,35 @@ def _compare(name, observers, control_variate=True, method="multiview", **option
 
 def _assert_unbiased(name, observers, **options):
     z_view, chi2, limit = _compare(name, observers, **options)
-    print(f"{name} {len(observers)} views {options}: z {z_view:.2f} chi2 {chi2:.2f} < {limit:.2f}")
+    label = Path(name).parent.name if name.endswith(".xml") else name
+    print(f"{label} {len(observers)} views {options}: z {z_view:.2f} chi2 {chi2:.2f} < {limit:.2f}")
     assert z_view < 4.5, f"a view mean is off by {z_view:.1f} sigma"
     assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
 
 
+#: (scene, rig, resolution) of the cases parametrised on scenes.
+SCENE_CASES = [
+    *[
+        (name, rig, RES)
+        for name in ("cornell-box", "cornell-glossy")
+        for rig in ("stereo:0.065", "grid:3x3:0.05")
+    ],
+    TIRE_CASE,
+]
+
+
 @pytest.mark.parametrize("view_patterns", [False, True])
-@pytest.mark.parametrize("rig", ["stereo:0.065", "grid:3x3:0.05"])
-@pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])
-def test_unbiased(name, rig, view_patterns):
+@pytest.mark.parametrize("name, rig, res", SCENE_CASES)
+def test_unbiased(name, rig, res, view_patterns):
     """The defaults, and with the shared vertex's view patterns on."""
-    _assert_unbiased(name, _rig(name, rig), view_patterns=view_patterns)
+    _assert_unbiased(name, _rig(name, rig, res), view_patterns=view_patterns)
 
 
-@pytest.mark.parametrize("rig", ["stereo:0.065", "grid:3x3:0.05"])
-@pytest.mark.parametrize("name", ["cornell-box", "cornell-glossy"])
-def test_unbiased_in_stages(name, rig):
+@pytest.mark.parametrize("name, rig, res", SCENE_CASES)
+def test_unbiased_in_stages(name, rig, res):
     """The staged layout (mvpt.integrators.multiview), which rigs of more than
     ``fused_max_members`` observers take; the cases above run fused."""
-    _assert_unbiased(name, _rig(name, rig), fused_max_members=0)
+    _assert_unbiased(name, _rig(name, rig, res), fused_max_members=0)
 
 
 @pytest.mark.parametrize("fused_max_members", [25, 0])

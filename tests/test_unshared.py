@@ -3,7 +3,9 @@
 
 Their unbiasedness is checked with the estimator they join
 (tests/test_multiview.py: test_unbiased on cornell-glossy, whose copper
-sphere, alpha 0.01, is unshared, and the broken count that must fail).
+sphere, alpha 0.01, is unshared, and on the suite's tire, whose textured
+principled tire is unshared in about 30% of the pixels; and the broken count
+that must fail).
 Here: which pixels get them, how many, and where the renderer leaves them out.
 """
 
