@@ -45,6 +45,18 @@ def test_unshared_pixels_hold_the_sharp_surfaces():
     assert not unshared_pixels(scene, cameras, materials, 0.005).any()
 
 
+def test_a_dense_rig_shares_the_sharp_lobe():
+    """Views 0.01 apart at about 4 units see the alpha = 0.01 sphere within
+    0.0025 rad of each other, inside its lobe: it is shared there, and only
+    the delta surfaces (none in this scene) would be unshared; 0.065 apart
+    (stereo, 0.016 rad) it is not."""
+    scene, observers = builtin_views("cornell-glossy", "grid:2x2:0.01", 48)
+    cameras = CameraArray(observers)
+    assert not unshared_pixels(scene, cameras, MaterialTable(scene), 0.05).any()
+    scene, observers = _setup()
+    assert unshared_pixels(scene, CameraArray(observers), MaterialTable(scene), 0.05).any()
+
+
 def test_extra_paths_where_the_method_cannot_share():
     """spp mode: (sqrt(2 K) - 1) spp extra paths per unshared pixel (K = 2
     views: 1 x 16); none for the independent method, with the switch
