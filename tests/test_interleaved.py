@@ -8,7 +8,7 @@ import mitsuba as mi
 import numpy as np
 
 from mvpt.integrators import Renderer, render_interleaved, render_job
-from mvpt.integrators.schedule import seconds_per_spp
+from mvpt.integrators.schedule import pass_cost, seconds_per_spp
 from mvpt.job import RenderSettings
 from mvpt.scene.builtin import get_builtin
 
@@ -87,6 +87,44 @@ def test_time_mode_speed_leaves_out_the_first_pass():
     first (which compiles), over all of them, not the latest pass alone."""
     assert seconds_per_spp([4], [2.0]) == 0.5
     assert seconds_per_spp([4, 4, 8], [9.0, 1.0, 1.4]) == 2.4 / 12
+
+
+def test_pass_cost_splits_the_fixed_cost_from_the_cost_per_spp():
+    """t = a + b n fitted over the passes after the first: passes of 4, 8 and 16
+    spp taking 0.6, 0.7 and 0.9 s are a = 0.5 s fixed and b = 0.025 s per spp;
+    one size alone gives no fixed cost; a fit that is not a cost falls back."""
+    a, b = pass_cost([4, 4, 8, 16], [9.0, 0.6, 0.7, 0.9])
+    assert abs(a - 0.5) < 1e-9 and abs(b - 0.025) < 1e-9
+    assert pass_cost([4, 4], [9.0, 1.0]) == (0.0, 0.25)
+    assert pass_cost([4, 4, 8], [9.0, 1.0, 0.5])[0] == 0.0  # slower small pass: b < 0
+
+
+def test_time_mode_grows_passes_past_a_large_fixed_cost():
+    """A pass's fixed cost a stays below FIXED_COST_SHARE of it: with a = 0.5 s
+    and b = 0.01 s per spp the passes grow towards 9 a / b = 450 spp (capped
+    at MAX_PASS_SPP, at most doubling a pass) even where a quarter of the
+    budget would fit fewer; without a fixed cost they fit a quarter of the
+    budget; the last pass is cut to the time left at the slower of the fit
+    and the last pass's own cost per spp."""
+    from mvpt.integrators.schedule import MAX_PASS_SPP, Schedule
+
+    settings = RenderSettings(method="independent", time=8.0).validate()
+    sched = Schedule(settings, [], False)
+    sched.configure(False, False, None, None)
+    sched.grow(2, (0.0, 0.01))
+    assert sched.time_pass_spp == 8  # the pass of two sizes
+    sched.grow(3, (0.0, 0.01))
+    assert sched.time_pass_spp == 16  # towards 8 s / 4 / 0.01 = 200, doubling
+    for passes in range(4, 10):
+        sched.grow(passes, (0.0, 0.01))
+    assert sched.time_pass_spp == 200
+    for passes in range(10, 14):
+        sched.grow(passes, (0.5, 0.01))
+    assert sched.time_pass_spp == MAX_PASS_SPP
+    # 3 s left: (0.95 * 3 - 0.5) / 0.01 = 234.99 spp; a last pass of 100 spp that
+    # took 1.5 s (b = 0.01) cuts it to the same, one that took 2.5 s to 117.
+    assert sched.fit_time_pass(256, 3.0, (0.5, 0.01), (100, 1.5)) == 234
+    assert sched.fit_time_pass(256, 3.0, (0.5, 0.01), (100, 2.5)) == 117
 
 
 def test_interleaved_motion_renders_equal_the_renders_alone():

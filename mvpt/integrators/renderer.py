@@ -29,7 +29,7 @@ from .context import Chunk
 from .emitter_cv import emitter_bins
 from .methods import METHODS
 from .pathcore import PathSettings
-from .schedule import Schedule, seconds_per_spp
+from .schedule import Schedule, pass_cost
 from .seen_emission import SeenEmission
 from .timing import film_streams, needs_time, traced_pixels_per_step
 from .wavefront import chunks, make_sampler, mapped_samples, native_samples
@@ -224,8 +224,8 @@ class Renderer:
                 pass_seconds.append(time.perf_counter() - t_pass)
                 pass_index += 1
                 self.stats["passes"] = pass_index
-                speed = seconds_per_spp(pass_spps, pass_seconds)
-                self.schedule.grow(pass_index, speed)
+                cost = pass_cost(pass_spps, pass_seconds)
+                self.schedule.grow(pass_index, cost)
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
                     error = self.adaptive_sampler.measure(self.halves)
@@ -236,7 +236,8 @@ class Renderer:
                 yield pass_index
                 resumed = time.perf_counter()
                 left = budget - elapsed()
-                spp = self.schedule.next_spp(pass_index, left, pass_seconds[-1], speed, error)
+                last = (pass_spps[-1], pass_seconds[-1])
+                spp = self.schedule.next_spp(pass_index, left, last, cost, error)
         self.seconds += time.perf_counter() - resumed
 
     def progress_text(self, error: float | None) -> str:

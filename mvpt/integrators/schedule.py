@@ -4,8 +4,10 @@ Three modes (:class:`Schedule`):
 
 - spp mode: one pass of ``settings.spp``, or two equal half passes and the
   remainder where the weight-sum control variate needs both half films;
-- time mode: two passes of TIME_MODE_PASS_SPP, then passes as large as fit in
-  1 / PASSES_PER_BUDGET of the budget, the last one cut to the time left;
+- time mode: two passes of TIME_MODE_PASS_SPP and one of twice that, then
+  passes as large as fit in 1 / PASSES_PER_BUDGET of the budget (or larger,
+  where a pass's fixed cost would be more than FIXED_COST_SHARE of it), the
+  last one cut to the time left;
 - adaptive: passes of TIME_MODE_PASS_SPP per pixel on average, the first
   PILOT_PASSES uniform, then from the sample map, until the spp, the time or
   the target error.
@@ -55,12 +57,42 @@ FILM_SEQUENCE_SEED = 0x68E31DA4
 VIEW_PATTERN_SEED = 0x3C6EF372
 
 
+#: Time mode sizes passes so that their fixed cost (tracing the kernels:
+#: a tenth of a second to a second a launch on scenes of many BSDFs) is at
+#: most this share of a pass.
+FIXED_COST_SHARE = 0.1
+
+
 def seconds_per_spp(pass_spps: list[int], pass_seconds: list[float]) -> float:
     """Time mode's speed estimate: the seconds per spp of all passes but the
     first (it compiles the kernels), or of the first alone.  All of them, not
     the latest alone: single passes' times vary too much to size the next."""
     first = 1 if len(pass_spps) > 1 else 0
     return sum(pass_seconds[first:]) / sum(pass_spps[first:])
+
+
+def pass_cost(pass_spps: list[int], pass_seconds: list[float]) -> tuple[float, float]:
+    """(a, b) of the model t = a + b n of a pass of n spp: the least-squares
+    fit over the passes but the first (it compiles), a the fixed seconds a
+    pass pays whatever its size (tracing and launching its kernels, the side
+    estimators' set-up), b the seconds per spp.  Where the sizes do not
+    differ yet, or the fit is not a cost (a < 0 or b <= 0), a = 0 and b =
+    :func:`seconds_per_spp`."""
+    first = 1 if len(pass_spps) > 1 else 0
+    n = [float(x) for x in pass_spps[first:]]
+    t = list(pass_seconds[first:])
+    flat = (0.0, seconds_per_spp(pass_spps, pass_seconds))
+    if len(set(n)) < 2:
+        return flat
+    mean_n, mean_t = sum(n) / len(n), sum(t) / len(t)
+    var = sum((x - mean_n) ** 2 for x in n)
+    b = sum((x - mean_n) * (y - mean_t) for x, y in zip(n, t, strict=True)) / var
+    a = mean_t - b * mean_n
+    if b <= 0:
+        return flat
+    if a < 0:
+        return 0.0, b
+    return a, b
 
 
 def samples_per_step(traced_pixels: int, spp: int) -> int:
@@ -132,15 +164,24 @@ class Schedule:
             self.pass_samplers[spp] = exact_sampler(self.settings.sampler, spp)
         return self.pass_samplers[spp]
 
-    def grow(self, passes_done: int, seconds_per_spp: float) -> None:
-        """Time mode: after two passes of TIME_MODE_PASS_SPP, make the coming
-        passes as large as fit in 1 / PASSES_PER_BUDGET of the budget at the
-        speed measured so far (re-fitted after every pass; they never shrink):
-        stratified samplers stratify within a pass only."""
+    def grow(self, passes_done: int, cost: tuple[float, float]) -> None:
+        """Time mode: after two passes of TIME_MODE_PASS_SPP, one of twice that
+        (two sizes: the fixed cost a of a pass and its cost b per spp can be
+        told apart, :func:`pass_cost`), then passes as large as fit in 1 /
+        PASSES_PER_BUDGET of the budget, or larger where the fixed cost would
+        otherwise be more than FIXED_COST_SHARE of a pass (re-fitted after
+        every pass; they never shrink; the last one is cut to the time left)."""
         if not self.timed or self.adaptive or passes_done < 2:
             return
-        fit = int(self.settings.time / PASSES_PER_BUDGET / max(seconds_per_spp, 1e-9))
-        fit = min(fit, MAX_PASS_SPP)
+        if passes_done == 2:
+            self.time_pass_spp = max(self.time_pass_spp, 2 * self.spp_pass)
+            return
+        a, b = cost
+        b = max(b, 1e-9)
+        in_budget = (self.settings.time / PASSES_PER_BUDGET - a) / b
+        fixed_small = a * (1 - FIXED_COST_SHARE) / FIXED_COST_SHARE / b
+        # (At most twice the last size: a fit of a few noisy passes can be far off.)
+        fit = min(int(max(in_budget, fixed_small)), 2 * self.time_pass_spp, MAX_PASS_SPP)
         self.time_pass_spp = max(self.time_pass_spp, self.exact_time_pass(fit))
 
     def exact_time_pass(self, limit: int) -> int:
@@ -148,12 +189,19 @@ class Schedule:
         stratifies exactly (motion passes use the independent sampler)."""
         return largest_exact_count("independent" if self.motion else self.settings.sampler, limit)
 
-    def fit_time_pass(self, spp: int, seconds_left: float, seconds_per_spp: float) -> int:
+    def fit_time_pass(
+        self, spp: int, seconds_left: float, cost: tuple[float, float], last=None
+    ) -> int:
         """Time mode: the next pass's spp, cut to what fits in the time left (at
-        the measured speed, with a 5 % margin), so that the budget is spent;
-        0 where not even 1 spp fits.  The film points follow their sequence
+        the measured cost a + b n, with a 5 % margin), so that the budget is
+        spent; 0 where not even 1 spp fits.  ``last``: (spp, seconds) of the
+        last pass; b is at least what it paid per spp beyond a (the fit lags
+        when the machine slows down).  The film points follow their sequence
         whatever the pass sizes."""
-        fit = int(0.95 * seconds_left / max(seconds_per_spp, 1e-9))
+        a, b = cost
+        if last is not None and last[0] > 0:
+            b = max(b, (last[1] - a) / last[0])
+        fit = int((0.95 * seconds_left - a) / max(b, 1e-9))
         if fit >= spp:
             return spp
         if fit < 1:
@@ -161,15 +209,16 @@ class Schedule:
         return self.exact_time_pass(fit)
 
     def next_spp(
-        self, passes_done: int, seconds_left: float, last_pass: float, sps: float, error
+        self, passes_done: int, seconds_left: float, last: tuple[int, float], cost, error
     ) -> int:
         """The spp of the next pass, 0 to stop: time mode fits it to the time
-        left (``sps`` seconds per spp); adaptive stops at the budget (the next
-        pass would take about ``last_pass`` seconds) or at the target error."""
+        left (``cost``: :func:`pass_cost`; ``last``: the last pass's spp and
+        seconds); adaptive stops at the budget (the next pass would take about
+        as long as the last) or at the target error."""
         if self.timed and not self.adaptive:
-            return self.fit_time_pass(self.pass_spp(passes_done), seconds_left, sps)
+            return self.fit_time_pass(self.pass_spp(passes_done), seconds_left, cost, last)
         if self.timed:
-            if last_pass > seconds_left:
+            if last[1] > seconds_left:
                 return 0
         elif passes_done >= self.passes_wanted:
             return 0
