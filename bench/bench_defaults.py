@@ -161,14 +161,18 @@ def main(argv: list[str] | None = None) -> None:
                 "ratios": summarise(results),
             }
         )
-        cells = ", ".join(f"{n} {v['mse_ratio']:.2f}" for n, v in rows[-1]["ratios"].items())
+        cells = ", ".join(
+            f"{n} {v['mse_ratio']:.2f}/{v['relmse_ratio']:.2f}"
+            for n, v in rows[-1]["ratios"].items()
+        )
         print(f"{name} {rig}: {cells}", flush=True)
-    info = machine_info(variant)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    stem = f"defaults-{args.backend}"
-    data = {"machine": info, "seconds": args.seconds, "rows": rows}
-    (args.out_dir / f"{stem}.json").write_text(json.dumps(data, indent=2) + "\n")
-    (args.out_dir / f"{stem}.md").write_text(markdown(rows, info, args.seconds))
+        # Written after every scene: a long run that stops keeps what it measured.
+        info = machine_info(variant)
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+        stem = f"defaults-{args.backend}"
+        data = {"machine": info, "seconds": args.seconds, "rows": rows}
+        (args.out_dir / f"{stem}.json").write_text(json.dumps(data, indent=2) + "\n")
+        (args.out_dir / f"{stem}.md").write_text(markdown(rows, info, args.seconds))
 
 
 if __name__ == "__main__":

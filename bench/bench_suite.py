@@ -187,6 +187,11 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=30.0, help="equal time per method")
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
     p.add_argument("--threads", type=int, help="Dr.Jit CPU threads (default: all cores)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="take the comparisons already in bench/cache/suite (same rig and size) as they are",
+    )
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     args = p.parse_args()
     variant = select_backend(args.backend)
@@ -210,7 +215,11 @@ def main() -> None:
                 options = CompareOptions(
                     seconds=args.seconds, out=str(out), curves=False, adaptive=True
                 )
-                summary = compare(job, options, log=lambda m: None)
+                cached = out / "summary.json"
+                if args.resume and cached.exists():
+                    summary = json.loads(cached.read_text())
+                else:
+                    summary = compare(job, options, log=lambda m: None)
                 rows.append(row(summary, name, rig, size))
                 r = rows[-1]
                 print(
