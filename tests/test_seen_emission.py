@@ -173,7 +173,8 @@ def test_small_lights_are_edge_pixels():
 def test_small_lights_are_no_worse_than_the_paths():
     """With the default share the image's variance is at most the paths' own
     (seen_emission 0) within the noise of the variance estimate; the corner
-    rays alone (the broken twin) give the pixels of the small lights a film
+    rays alone with one film point a pass outside their edges (the map
+    before issue 21, the broken twin) give the small lights' pixels a film
     point a pass and are far worse."""
     from mvpt.integrators import seen_emission
 
@@ -188,7 +189,9 @@ def test_small_lights_are_no_worse_than_the_paths():
     saved = seen_emission.SMALL_LIGHT_PIXELS
     try:
         seen_emission.SMALL_LIGHT_PIXELS = 0.0
+        seen_emission.ONE_A_PASS_ELSEWHERE = True
         broken = _variance(scene, observers, 0.03, runs)
     finally:
         seen_emission.SMALL_LIGHT_PIXELS = saved
+        seen_emission.ONE_A_PASS_ELSEWHERE = False
     assert broken > limit * paths, f"broken twin {broken:.3g} against the paths' {paths:.3g}"

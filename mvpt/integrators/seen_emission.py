@@ -31,7 +31,10 @@ measured on the passes before (the same share of its time for either
 method), in spp mode (reproducible) and on the first pass ``share`` times
 the pass's path samples, and never fewer than the paths had.  The other
 pixels, where the emission seen is constant as far as the corners tell (0
-almost everywhere), get one per pass.  Tent-filter observers get the edge
+almost everywhere), get as many as the paths had (one camera ray each: a
+light or a sun that slips between the corners is no worse off than with the
+paths; with one a pass, a sunlit gap in an interior made the error 5x the
+paths' own).  Tent-filter observers get the edge
 rate everywhere (a tent sample's density must be N cover(x), the same N in
 every pixel).  Each pixel's film points follow its own Sobol (0, 2)-sequence
 over all the passes (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
@@ -61,6 +64,9 @@ BROKEN_DENSITY = False
 #: its narrower direction may fall between the corner rays: its pixels are edge pixels too (0: the
 #: corner rays only, a deliberately broken map for the test that must fail on it).
 SMALL_LIGHT_PIXELS = 4.0
+#: The old map, deliberately broken for the test that must fail on it: one
+#: film point a pass in the pixels that are not edge pixels.
+ONE_A_PASS_ELSEWHERE = False
 #: Lens samples whose projections bound a point's over the whole lens: the
 #: centre and the disk's four extremes (the film point is affine in the lens offset).
 LENS_EXTREMES = ((0.5, 0.5), (0.0, 0.5), (1.0, 0.5), (0.5, 0.0), (0.5, 1.0))
@@ -160,16 +166,19 @@ class SeenEmission:
         if path_seconds is None or self.ray_seconds is None:
             rays = self.share * spp * self.edge.size
         else:
-            rays = self.share * path_seconds / self.ray_seconds - (self.edge.size - edges)
+            rays = self.share * path_seconds / self.ray_seconds
         return max(1, spp, int(rays / edges))
 
     def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
         """Film points for a pass of ``spp`` path samples per pixel (that
         took ``path_seconds`` in time mode): :meth:`edge_count` in each edge
-        pixel, 1 in the others (every pass continues each pixel's sequence)."""
+        pixel, ``spp`` in the others, as many as the paths would have had
+        there (a light the corner rays do not see, a sun through a gap, is
+        then no worse off than with the paths)."""
         t0 = time.perf_counter()
         n_edge = self.edge_count(spp, path_seconds)
-        counts = np.where(self.edge, np.uint32(n_edge), np.uint32(1))
+        other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
+        counts = np.where(self.edge, np.uint32(n_edge), np.uint32(other))
         lanes = int(counts.sum(dtype=np.int64))
         for s in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
