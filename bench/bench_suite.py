@@ -22,6 +22,8 @@ from pathlib import Path
 
 from common import machine_info, machine_line, select_backend
 
+from mvpt.compare.metrics import CLASSES, optional_text, share_text
+
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT.parent / "shared" / "scenes"
 RESULTS_DIR = ROOT / "bench" / "results"
@@ -130,15 +132,9 @@ COLUMNS = (
 )  # fmt: skip
 
 
-def _num(v, spec: str = ".2f") -> str:
-    return "n/a" if v is None else format(v, spec)
-
-
 def _shares(share: dict | None) -> str:
     """Shares of the emitter, edge and sharp pixel classes, in per cent."""
-    if not share:
-        return "n/a"
-    return " / ".join(f"{100 * share[k]:.0f}" for k in ("emitter", "edge", "sharp"))
+    return share_text(share, CLASSES[:3], unit="")
 
 
 def _cells(r: dict) -> list[str]:
@@ -147,12 +143,12 @@ def _cells(r: dict) -> list[str]:
         return f"{v['speedup_mse']:.2f} / {v['speedup_relmse']:.2f}" if v else "n/a"
 
     mv, ind = r["multiview"], r["independent"]
-    blocks = [_num((r.get(k) or {}).get("speedup_block")) for k in METHODS]
+    blocks = [optional_text((r.get(k) or {}).get("speedup_block")) for k in METHODS]
     return [
         r["scene"], r["rig"], str(r["size"]), f"{r['seconds']:g}", pair("independent"),
         pair("multiview"), pair("multiview-adaptive"), " / ".join(blocks),
         f"{ind['spp']:.0f} / {mv['spp']:.0f}", f"{mv['contributions_per_path'] or 0:.2f}",
-        _num(mv["cost_per_path"]), _num(mv.get("kernel_cost_per_path")),
+        optional_text(mv["cost_per_path"]), optional_text(mv.get("kernel_cost_per_path")),
         _shares(r.get("pixel_share")), _shares((r.get("path") or {}).get("error_share")),
         _shares(mv.get("error_share")),
     ]  # fmt: skip

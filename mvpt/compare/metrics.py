@@ -248,11 +248,17 @@ def error_share(sums: list[dict]) -> dict[str, float]:
     return {k: sum(s[k] for s in sums) / total if total > 0 else 0.0 for k in CLASSES}
 
 
-def share_text(share: dict | None) -> str:
-    """Shares by class as ``emitter / edge / sharp / other`` per cent ("n/a": none)."""
+def optional_text(v, spec: str = ".2f") -> str:
+    """``v`` formatted by ``spec``, or "n/a" where there is none (None)."""
+    return "n/a" if v is None else format(v, spec)
+
+
+def share_text(share: dict | None, classes=CLASSES, unit: str = " %") -> str:
+    """Shares of ``classes`` (default ``emitter / edge / sharp / other``) in per
+    cent, followed by ``unit`` ("n/a": none)."""
     if not share:
         return "n/a"
-    return " / ".join(f"{100 * share[k]:.0f}" for k in CLASSES) + " %"
+    return " / ".join(f"{100 * share[k]:.0f}" for k in classes) + unit
 
 
 def crop_size(width: int, height: int) -> int:

@@ -182,16 +182,12 @@ def _stats(s: dict) -> str:
     return out
 
 
-def _opt(v, spec: str = ".2f") -> str:
-    return "n/a" if v is None else format(v, spec)
-
-
 def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
     """The whole report as one HTML string."""
     rows = [
         [v["label"], f"{v['seconds']:.2f}", f"{v['spp_mean']:.0f}", f"{v['rmse']:.4g}",
          f"{v['relmse']:.4g}", f"{v['mse_ratio']:.2f}", f"{v['speedup']:.2f}",
-         f"{v['speedup_relmse']:.2f}", _opt(v.get("speedup_block")),
+         f"{v['speedup_relmse']:.2f}", metrics.optional_text(v.get("speedup_block")),
          metrics.share_text(v.get("error_share"))]
         for v in s["methods"].values()
     ]  # fmt: skip

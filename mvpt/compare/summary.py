@@ -9,6 +9,7 @@ import numpy as np
 
 from ..io import write_exr, write_stats
 from . import metrics, plots, reference
+from .metrics import optional_text
 
 
 def _curve(budgets, runs, evals) -> list[dict]:
@@ -82,10 +83,6 @@ def build(
     }
 
 
-def _fmt(v, spec=".4g") -> str:
-    return "n/a" if v is None else format(v, spec)
-
-
 def headline_row(s: dict) -> str:
     """One Markdown table row: scene, views, resolution, S, path RMSE, speed-ups."""
     m = s["methods"]
@@ -101,7 +98,7 @@ def headline_row(s: dict) -> str:
             for k in m
             if k != "path"
         ),
-        _fmt(m.get("multiview", {}).get("stats", {}).get("contributions_per_path"), ".2f"),
+        optional_text(m.get("multiview", {}).get("stats", {}).get("contributions_per_path"), ".2f"),
     ]
     return "| " + " | ".join(cells) + " |"
 
@@ -126,7 +123,7 @@ def markdown(s: dict) -> str:
         headline_header(s),
         headline_row(s),
         "",
-        f"Reference: {ref['source']}, {_fmt(ref['spp'], '.0f')} spp"
+        f"Reference: {ref['source']}, {optional_text(ref['spp'], '.0f')} spp"
         f" ({'two halves, its noise subtracted' if ref['halves'] else 'no halves'}).",
         f"Mitsuba `path` sampler: {s['mitsuba_sampler']} (trial: "
         + ", ".join(f"{k} RMSE {v['rmse']:.4g}" for k, v in s["mitsuba_sampler_trial"].items())
@@ -148,7 +145,7 @@ def markdown(s: dict) -> str:
         lines.append(
             f"| {v['label']} | {v['seconds']:.2f} | {v['spp_mean']:.0f} | {v['rmse']:.4g} |"
             f" {v['relmse']:.4g} | {v['mse_ratio']:.2f} | {v['speedup']:.2f} |"
-            f" {v['speedup_relmse']:.2f} | {_fmt(v.get('speedup_block'), '.2f')} |"
+            f" {v['speedup_relmse']:.2f} | {optional_text(v.get('speedup_block'), '.2f')} |"
             f" {metrics.share_text(v.get('error_share'))} |"
         )
     if s.get("pixel_share"):
@@ -165,7 +162,7 @@ def markdown(s: dict) -> str:
             "",
             "Multi-view selection funnel: "
             + " -> ".join(f"{k} {mv[k]:,.0f}" for k in plots.FUNNEL if k in mv)
-            + f"; contributions per path {_fmt(mv.get('contributions_per_path'), '.3f')}.",
+            + f"; contributions per path {optional_text(mv.get('contributions_per_path'), '.3f')}.",
         ]
         split = mv.get("seconds_split") or {}
         if split:

@@ -271,9 +271,7 @@ class Schedule:
         if self.settings.film_strata == "off":
             return None
         per_pixel = self.settings.film_strata != "shared"
-        # A copy: mi.UInt32 of a NumPy array shares its memory on the LLVM
-        # backend, and the caller's counters are updated in place.
-        first = first.copy()
+        # (jit_array copies: the caller's counters are updated in place.)
         bits = (int((first + counts).max()) - 1).bit_length()
         observers = jit_array(mi.UInt32, np.arange(len(self.observers)))
         seed = self.film_sequence(pass_index)
