@@ -337,6 +337,74 @@ def test_observers_of_different_resolutions_and_fovs():
     _assert_unbiased("cornell-glossy", observers)
 
 
+def _wall_in_front_of_a_camera() -> tuple[mi.Scene, list[Observer]]:
+    """A stereo pair 6 units from a lit back wall; a small panel 3 mm past the
+    right camera's near plane fills its view.  (A shadow ray shortened by
+    Mitsuba's relative ShadowEpsilon at the camera end, 6 x 9e-4 = 5 mm, misses
+    the panel.)"""
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 0.5}},
+            "back": {
+                "type": "rectangle",
+                "to_world": mi.ScalarTransform4f().scale(4.0),
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.8}},
+            },
+            "lamp": {
+                "type": "sphere",
+                "center": [0.5, 1.0, 2.0],
+                "radius": 0.3,
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 10.0}},
+            },
+            "panel": {
+                "type": "rectangle",
+                "to_world": mi.ScalarTransform4f().translate([0.5, 0, 6 - 0.013])
+                @ mi.ScalarTransform4f().scale(0.05),
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.2}},
+            },
+        }
+    )
+    cams = [
+        Observer(name=n, origin=(x, 0, 6), target=(x, 0, 0), fov=40, width=16, height=16)
+        for n, x in (("left", -0.5), ("right", 0.5))
+    ]
+    return scene, cams
+
+
+@pytest.mark.parametrize("broken", [False, True], ids=["visibility", "shortened-at-camera"])
+def test_a_wall_just_in_front_of_a_camera(monkeypatch, broken):
+    """The connection to a camera is blocked by a surface a few mm past its near
+    plane, as its own camera rays are: the right view's mean agrees with the
+    independent method's.  The twin (the shadow ray from the vertex to the near
+    plane, shortened at the camera end) sees the wall through the panel."""
+    import mvpt.integrators.estimator as estimator
+
+    if broken:
+
+        def shortened(scene, shift, active):
+            return ~scene.ray_test(shift.si.spawn_ray_to(shift.near_point), active)
+
+        monkeypatch.setattr(estimator, "visible", shortened)
+    scene, cams = _wall_in_front_of_a_camera()
+    means = {}
+    for method, spp in (("independent", 32), ("multiview", 16)):
+        runs = []
+        for r in range(RUNS):
+            settings = RenderSettings(method=method, spp=spp, seed=40 + r)
+            images, stats = render_job(scene, cams, settings)
+            runs.append([images[o.name].mean() for o in cams])
+        means[method] = np.array(runs)
+    z = np.abs(zscores(means["multiview"], means["independent"]))
+    print(f"view z scores {z}, {stats['contributions_per_path']:.2f} contributions per path")
+    if broken:  # the left view's paths reach the right camera through the panel
+        assert stats["contributions_per_path"] > 1.2
+        assert z.max() > 6
+    else:  # nothing is shared: each camera sees what the other cannot
+        assert stats["contributions_per_path"] < 1.001
+        assert z.max() < 4.5
+
+
 def _panels_from_behind() -> mi.Scene:
     """Two twosided diffuse panels whose normals face away from the cameras
     (seen from the back), one one-sided diffuse panel facing them, under a

@@ -125,6 +125,22 @@ def shift_to(
 
 
 def visible(scene: mi.Scene, shift: PairShift, active: mi.Bool) -> mi.Bool:
-    """Shadow ray from y to k's near plane (the camera ray of k starts there)."""
-    ray = shift.si.spawn_ray_to(shift.near_point)
+    """Is y the first hit of k's camera ray through it?  The shadow ray runs from
+    k's near plane (where that camera ray starts, with no epsilon) to y offset off
+    its surface, shortened there by Mitsuba's relative ShadowEpsilon.  (From y to
+    the near plane instead, that shortening would skip a wall a few thousandths
+    of the distance in front of the camera.)"""
+    si = shift.si
+    # Interaction::offset_p (not bound in Python): y moved off its surface towards k.
+    mag = (1 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
+    y = dr.fma(dr.mulsign(mag, dr.dot(si.n, shift.near_point - si.p)), si.n, si.p)
+    d = y - shift.near_point
+    dist = dr.norm(d)
+    ray = mi.Ray3f(
+        mi.Point3f(shift.near_point),
+        d / dist,
+        dist * (1 - mi.math.ShadowEpsilon),
+        si.time,
+        si.wavelengths,
+    )
     return ~scene.ray_test(ray, active)
