@@ -92,6 +92,20 @@ def kernel_cost_per_path(m: dict, name: str) -> float | None:
     return (sum(split.values()) / s["paths"]) / ind if ind > 0 else None
 
 
+def mv_over_independent(m: dict) -> dict:
+    """Multi-view over independent, MSE x seconds (and relative MSE): of the mean
+    errors, and the range of the repeats' own ratios (one ratio without repeats)."""
+    mv, ind = m["multiview"], m["independent"]
+    reps = list(zip(ind.get("repeat_speedups", []), mv.get("repeat_speedups", []), strict=True))
+    out = {}
+    for key in ("speedup", "speedup_relmse"):
+        ratios = [b[key] / a[key] for a, b in reps] or [mv[key] / ind[key]]
+        out[key] = mv[key] / ind[key]
+        out[key + "_range"] = [min(ratios), max(ratios)]
+    out["repeats"] = max(len(reps), 1)
+    return out
+
+
 def row(summary: dict, scene: str, rig: str, size: int) -> dict:
     """What the suite's table keeps of one comparison."""
     m = summary["methods"]
@@ -105,6 +119,7 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
         return (m[name]["seconds"] / s["paths"]) / (ind["seconds"] / i["paths"])
 
     out = {"scene": scene, "rig": rig, "size": size, "seconds": summary["time"]}
+    out["mv_over_independent"] = mv_over_independent(m)
     out["mitsuba_sampler"] = summary["mitsuba_sampler"]
     out["pixel_share"] = summary.get("pixel_share")
     out["path"] = {"error_share": m["path"].get("error_share")}
@@ -126,6 +141,7 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
 
 COLUMNS = (
     "scene", "rig", "size", "S [s]", "independent MSE / relMSE", "multi-view MSE / relMSE",
+    "mv over ind MSE [range] / relMSE [range]",
     "adaptive MSE / relMSE", "block MSE ind / mv / ad", "spp ind / mv", "contrib./path",
     "mv cost/path", "mv kernel cost/path", "pixels emit/edge/sharp %",
     "path error emit/edge/sharp %", "mv error emit/edge/sharp %",
@@ -137,6 +153,16 @@ def _shares(share: dict | None) -> str:
     return share_text(share, CLASSES[:3], unit="")
 
 
+def _over(v: dict | None) -> str:
+    """Multi-view over independent with the range over the repeats."""
+    if not v:
+        return "n/a"
+    return " / ".join(
+        f"{v[k]:.2f} [{v[k + '_range'][0]:.2f}-{v[k + '_range'][1]:.2f}]"
+        for k in ("speedup", "speedup_relmse")
+    )
+
+
 def _cells(r: dict) -> list[str]:
     def pair(k: str) -> str:
         v = r.get(k)
@@ -146,7 +172,8 @@ def _cells(r: dict) -> list[str]:
     blocks = [optional_text((r.get(k) or {}).get("speedup_block")) for k in METHODS]
     return [
         r["scene"], r["rig"], str(r["size"]), f"{r['seconds']:g}", pair("independent"),
-        pair("multiview"), pair("multiview-adaptive"), " / ".join(blocks),
+        pair("multiview"), _over(r.get("mv_over_independent")), pair("multiview-adaptive"),
+        " / ".join(blocks),
         f"{ind['spp']:.0f} / {mv['spp']:.0f}", f"{mv['contributions_per_path'] or 0:.2f}",
         optional_text(mv["cost_per_path"]), optional_text(mv.get("kernel_cost_per_path")),
         _shares(r.get("pixel_share")), _shares((r.get("path") or {}).get("error_share")),
@@ -165,7 +192,10 @@ def markdown(rows: list[dict], info: dict) -> str:
         "independent seconds less its side estimators' (mv kernel cost/path). Error shares: "
         "of a method's squared error (not corrected for the reference's noise), the part in "
         "pixels that see a light / a geometric edge / a surface the multi-view method does not "
-        "share or a sharp gloss (the classes overlap); pixels: their fractions of the pixels.",
+        "share or a sharp gloss (the classes overlap); pixels: their fractions of the pixels. "
+        "Errors and seconds are the means of R renders of each method, in turn (R in the "
+        "JSON); mv over ind: the multi-view method's speed-up over the independent one, with "
+        "the range of the R renders' own ratios.",
         "",
         "| " + " | ".join(COLUMNS) + " |",
         "|" + "---|" * len(COLUMNS),
@@ -181,6 +211,9 @@ def main() -> None:
     p.add_argument("--rigs", nargs="*", choices=list(RIGS), default=list(RIGS))
     p.add_argument("--sizes", nargs="*", type=int, default=[64, 256])
     p.add_argument("--seconds", type=float, default=30.0, help="equal time per method")
+    p.add_argument(
+        "--repeats", type=int, default=3, help="renders of each method at S (errors: their means)"
+    )
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
     p.add_argument("--threads", type=int, help="Dr.Jit CPU threads (default: all cores)")
     p.add_argument(
@@ -209,7 +242,11 @@ def main() -> None:
                 job = Job(scene=spec, rig=rig, resolution=(size, size), settings=settings)
                 out = CACHE_DIR / f"{name}-{rig_name}-{size}"
                 options = CompareOptions(
-                    seconds=args.seconds, out=str(out), curves=False, adaptive=True
+                    seconds=args.seconds,
+                    out=str(out),
+                    curves=False,
+                    adaptive=True,
+                    repeats=args.repeats,
                 )
                 cached = out / "summary.json"
                 if args.resume and cached.exists():
@@ -226,9 +263,8 @@ def main() -> None:
     info = machine_info(variant)
     stem = f"suite-{args.backend}"
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    (args.out_dir / f"{stem}.json").write_text(
-        json.dumps({"machine": info, "seconds": args.seconds, "rows": rows}, indent=2) + "\n"
-    )
+    data = {"machine": info, "seconds": args.seconds, "repeats": args.repeats, "rows": rows}
+    (args.out_dir / f"{stem}.json").write_text(json.dumps(data, indent=2) + "\n")
     (args.out_dir / f"{stem}.md").write_text(markdown(rows, info))
 
 

@@ -442,6 +442,16 @@ def compare(
         bool | None,
         typer.Option("--adaptive", help="Also compare the adaptive multi-view method."),
     ] = None,
+    repeats: Annotated[
+        int | None,
+        typer.Option(
+            "--repeats",
+            metavar="R",
+            help="Render every method R times at SECONDS and report the mean errors (one"
+            " render's MSE is noisy where fireflies are; default"
+            f" {_COMPARE['repeats']}).",
+        ),
+    ] = None,
     out: Annotated[
         str | None,
         typer.Option("--out", metavar="DIR", help="Output folder (default out/compare-SCENE)."),
@@ -463,6 +473,7 @@ def compare(
             "curves": curves,
             "adaptive": adaptive,
             "use_cache": cache,
+            "repeats": repeats,
         }
         compare_options = CompareOptions(**{k: v for k, v in given.items() if v is not None})
         log = {"log": _silent} if job.settings.quiet else {}

@@ -86,6 +86,15 @@ def test_suite_row_and_markdown():
     assert "block MSE ind / mv / ad" in head and "mv kernel cost/path" in head
     assert "| 0.75 / 2.00 / n/a |" in line and "| 10.00 | 6.67 |" in line
     assert "| 1 / 50 / 0 | 50 / 25 / 12 | 50 / 25 / 12 |" in line
+    assert "| 2.67 [2.67-2.67] / 2.67 [2.67-2.67] |" in line  # mv over independent
+    # With repeats: the ratio of the mean errors, and the range of each repeat's ratio.
+    for name, ups in (("independent", (2.0, 4.0)), ("multiview", (8.0, 6.0))):
+        summary["methods"][name]["repeat_speedups"] = [
+            {"speedup": u, "speedup_relmse": u / 2} for u in ups
+        ]
+    over = row(summary, "box", "stereo:0.1", 16)["mv_over_independent"]
+    assert over["speedup"] == pytest.approx(8 / 3) and over["repeats"] == 2
+    assert over["speedup_range"] == pytest.approx([1.5, 4.0])
 
 
 def test_suite_markdown_of_older_rows():

@@ -157,6 +157,39 @@ def test_builtin_scene_block_mse_and_error_shares(builtin_run):
     assert "speed-up (block)" in (out / "summary.md").read_text()
 
 
+def test_repeats_average_the_errors(tmp_path, cache):
+    """--repeats R: every method renders R times at S; its errors and seconds are
+    the means of the R, and each repeat's speed-up is kept."""
+    out = tmp_path / "out"
+    args = ["--scene", "cornell-box", "--rig", "stereo:0.065", "--resolution", "16x16"]
+    _ok(*args, "--time", "0.3", "--no-curves", "--repeats", "3", "--reference-spp", "64",
+        "--out", str(out))  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    for name, m in s["methods"].items():
+        reps = m["repeats"]
+        assert len(reps) == 3 and len({r["mse"] for r in reps}) == 3, name
+        assert m["mse"] == pytest.approx(np.mean([r["mse"] for r in reps]), rel=1e-9)
+        assert m["seconds"] == pytest.approx(np.mean([r["seconds"] for r in reps]), rel=1e-9)
+        assert len(m["repeat_speedups"]) == 3
+    path = s["methods"]["path"]
+    mv = s["methods"]["multiview"]
+    assert mv["speedup"] == pytest.approx(
+        path["mse"] * path["seconds"] / (mv["mse"] * mv["seconds"]), rel=1e-9
+    )
+    assert (
+        "must be >= 1" in _compare("--scene", "cornell-box", "--time", "1", "--repeats", "0").output
+    )
+
+
+def test_mean_errors_of_nested_evaluations():
+    a = {"overall": {"mse": 1.0, "limited": False, "block_mse": None}, "n": 2}
+    b = {"overall": {"mse": 3.0, "limited": True, "block_mse": 0.5}, "n": 4}
+    assert metrics.mean_errors([a, b]) == {
+        "overall": {"mse": 2.0, "limited": True, "block_mse": None},
+        "n": 3.0,
+    }
+
+
 def test_pixel_classes_of_the_cornell_box():
     """The light's pixels are ``emitter`` (against rays through 8 x 8 points per pixel),
     its outline and the walls' corners ``edge``; the box is diffuse: nothing ``sharp``."""

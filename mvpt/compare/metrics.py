@@ -248,6 +248,24 @@ def error_share(sums: list[dict]) -> dict[str, float]:
     return {k: sum(s[k] for s in sums) / total if total > 0 else 0.0 for k in CLASSES}
 
 
+def mean_errors(evals: list[dict]) -> dict:
+    """The errors of repeated renders averaged: every number of ``evals[0]`` (nested
+    dicts included) is the mean over the repeats, a flag is true where any is.
+    (The MSE of one render of a firefly-prone scene is itself heavy-tailed.)"""
+    first = evals[0]
+    out = {}
+    for k, v in first.items():
+        if isinstance(v, dict):
+            out[k] = mean_errors([e[k] for e in evals])
+        elif isinstance(v, bool):
+            out[k] = any(e[k] for e in evals)
+        elif isinstance(v, int | float) and all(e.get(k) is not None for e in evals):
+            out[k] = float(np.mean([e[k] for e in evals]))
+        else:
+            out[k] = v
+    return out
+
+
 def optional_text(v, spec: str = ".2f") -> str:
     """``v`` formatted by ``spec``, or "n/a" where there is none (None)."""
     return "n/a" if v is None else format(v, spec)

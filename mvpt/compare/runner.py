@@ -8,7 +8,9 @@ ours); get the reference (given, cached, or a long independent render of
 samplers at the first budget keeps the better one; then each method renders at
 every budget (S/4, S/2, S, or only S), interleaved by budget, our methods in
 turn, a pass of each at a time (:func:`~mvpt.compare.equal_time.in_turn`: each
-counts its own time, the same machine load for all); errors (per pixel, of
+counts its own time, the same machine load for all); with ``repeats`` R, R - 1
+more renders of each at S, in turn, and the errors at S are the means of the R;
+errors (per pixel, of
 8 x 8 block means, and their shares by pixel class: the classes are traced once,
 before the warm-up), speed-ups, plots, ``summary.json``/``.md`` and ``report.html``.
 """
@@ -16,8 +18,10 @@ before the warm-up), speed-ups, plots, ``summary.json``/``.md`` and ``report.htm
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from .. import backend
 from ..errors import MvptError
@@ -65,6 +69,8 @@ class CompareOptions:
     curves: bool = True
     adaptive: bool = False
     use_cache: bool = True
+    #: Renders of every method at S (seeds apart); the errors at S are their means.
+    repeats: int = 1
 
 
 def _budgets(seconds: float, curves: bool) -> list[float]:
@@ -84,6 +90,21 @@ def _evaluate(run: Run, ref: reference.Reference, observers, classes: dict) -> d
     pixels = {o.name: o.pixel_count for o in observers}
     overall = metrics.overall(per_view, pixels) | {"error_share": metrics.error_share(sums)}
     return {"per_view": per_view, "overall": overall}
+
+
+def _merge_repeats(runs: list[Run], evals: list[dict], repeats: int) -> None:
+    """The last ``repeats`` runs (all at S) become one: mean errors, seconds and spp,
+    the first one's images and stats; each repeat's overall errors are kept."""
+    rs, es = runs[-repeats:], evals[-repeats:]
+    merged = metrics.mean_errors(es)
+    merged["overall"]["repeats"] = [
+        {"seconds": r.seconds, **{k: e["overall"][k] for k in ("mse", "relmse", "block_mse")}}
+        for r, e in zip(rs, es, strict=True)
+    ]
+    spp = {k: float(np.mean([r.spp[k] for r in rs])) for k in rs[0].spp}
+    seconds = float(np.mean([r.seconds for r in rs]))
+    runs[-repeats:] = [replace(rs[0], seconds=seconds, spp=spp)]
+    evals[-repeats:] = [merged]
 
 
 def _get_reference(options, scene, observers, settings, key, seconds, log):
@@ -111,6 +132,8 @@ def _seconds(options: CompareOptions, settings) -> float:
         raise MvptError("give the equal time budget in seconds, e.g. --time 10", key="--time")
     if not seconds > 0:
         raise MvptError(f"must be > 0 seconds, got {seconds:g}", key="--time")
+    if options.repeats < 1:
+        raise MvptError(f"must be >= 1, got {options.repeats}", key="--repeats")
     if options.reference_spp is not None and options.reference_spp < 2:
         raise MvptError("must be >= 2 (two halves)", key="--reference-spp")
     if not options.reference_factor > 0:
@@ -205,6 +228,18 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
             runs[r.method].append(r)
             evals[r.method].append(_evaluate(r, ref, observers, classes))
         log(f"compare: budget {b:.3g} s done")
+    for i in range(1, options.repeats):
+        seed = settings.seed + 1000 * i
+        r = paths[best].render(seconds=seconds, seed=seed)
+        runs["path"].append(r)
+        evals["path"].append(_evaluate(r, ref, observers, classes))
+        for r in equal_time.in_turn(scene, observers, ours_for(seconds, seed), names=ours):
+            runs[r.method].append(r)
+            evals[r.method].append(_evaluate(r, ref, observers, classes))
+        log(f"compare: repeat {i + 1} of {options.repeats} at {seconds:.3g} s done")
+    if options.repeats > 1:
+        for n in runs:
+            _merge_repeats(runs[n], evals[n], options.repeats)
 
     from .summary import build, write
 

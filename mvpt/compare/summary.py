@@ -54,6 +54,11 @@ def build(
             "curve": _curve(budgets, method_runs, evals[name]),
             "stats": {k: run.stats[k] for k in stat_keys if k in run.stats},
         }
+        if "repeats" in ev["overall"]:  # each repeat against the path run of its round
+            methods[name]["repeat_speedups"] = [
+                metrics.speedup(b, b["seconds"], e, e["seconds"])
+                for b, e in zip(base["overall"]["repeats"], ev["overall"]["repeats"], strict=True)
+            ]
     return {
         "scene": loaded.name,
         "scene_source": loaded.source,
