@@ -111,12 +111,16 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
     m = summary["methods"]
     ind = m["independent"]
 
-    def cost_per_path(name: str) -> float | None:
-        # Seconds per path against the independent method's (same budget).
+    def cost_per_path(name: str, unshared_counted: bool = False) -> float | None:
+        # Seconds per path against the independent method's (same budget); with
+        # ``unshared_counted``, the unshared pixels' extra paths are paths too.
         s, i = m[name]["stats"], ind["stats"]
-        if not s.get("paths") or not i.get("paths"):
+        paths = s.get("paths", 0)
+        if unshared_counted:
+            paths += (s.get("unshared_paths") or {}).get("paths", 0)
+        if not paths or not i.get("paths"):
             return None
-        return (m[name]["seconds"] / s["paths"]) / (ind["seconds"] / i["paths"])
+        return (m[name]["seconds"] / paths) / (ind["seconds"] / i["paths"])
 
     out = {"scene": scene, "rig": rig, "size": size, "seconds": summary["time"]}
     out["mv_over_independent"] = mv_over_independent(m)
@@ -133,6 +137,7 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
             "spp": m[name]["spp_mean"],
             "contributions_per_path": m[name]["stats"].get("contributions_per_path"),
             "cost_per_path": cost_per_path(name),
+            "cost_per_traced_path": cost_per_path(name, unshared_counted=True),
             "kernel_cost_per_path": kernel_cost_per_path(m, name),
             "error_share": m[name].get("error_share"),
         }
@@ -143,7 +148,7 @@ COLUMNS = (
     "scene", "rig", "size", "S [s]", "independent MSE / relMSE", "multi-view MSE / relMSE",
     "mv over ind MSE [range] / relMSE [range]",
     "adaptive MSE / relMSE", "block MSE ind / mv / ad", "spp ind / mv", "contrib./path",
-    "mv cost/path", "mv kernel cost/path", "pixels emit/edge/sharp %",
+    "mv cost/path", "mv cost/traced path", "mv kernel cost/path", "pixels emit/edge/sharp %",
     "path error emit/edge/sharp %", "mv error emit/edge/sharp %",
 )  # fmt: skip
 
@@ -175,7 +180,8 @@ def _cells(r: dict) -> list[str]:
         pair("multiview"), _over(r.get("mv_over_independent")), pair("multiview-adaptive"),
         " / ".join(blocks),
         f"{ind['spp']:.0f} / {mv['spp']:.0f}", f"{mv['contributions_per_path'] or 0:.2f}",
-        optional_text(mv["cost_per_path"]), optional_text(mv.get("kernel_cost_per_path")),
+        optional_text(mv["cost_per_path"]), optional_text(mv.get("cost_per_traced_path")),
+        optional_text(mv.get("kernel_cost_per_path")),
         _shares(r.get("pixel_share")), _shares((r.get("path") or {}).get("error_share")),
         _shares(mv.get("error_share")),
     ]  # fmt: skip
@@ -188,7 +194,9 @@ def markdown(rows: list[dict], info: dict) -> str:
         "Speed-up = Mitsuba's MSE x seconds / ours (its better sampler; > 1: ours faster to "
         "equal quality), in linear MSE, relative MSE and the MSE of 8 x 8 block means "
         "(low-frequency error); cost per path against our independent method's: all seconds "
-        "(mv cost/path), or the multi-view path kernels' alone (`seconds_split`) against the "
+        "(mv cost/path), all seconds over every path traced, the unshared pixels' extra "
+        "independent paths counted (mv cost/traced path), or the multi-view path kernels' "
+        "alone (`seconds_split`) against the "
         "independent seconds less its side estimators' (mv kernel cost/path). Error shares: "
         "of a method's squared error (not corrected for the reference's noise), the part in "
         "pixels that see a light / a geometric edge / a surface the multi-view method does not "

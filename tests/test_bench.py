@@ -59,7 +59,8 @@ def test_suite_row_and_markdown():
     from bench_suite import markdown, row
 
     ind_stats = {"paths": 1000, "seen_emission": {"seconds": 0.5}}
-    mv_stats = {"paths": 100, "contributions_per_path": 2.0, "unshared_paths": {"seconds": 1.0},
+    mv_stats = {"paths": 100, "contributions_per_path": 2.0,
+                "unshared_paths": {"seconds": 1.0, "paths": 100},
                 "seconds_split": {"prefix": 0.5, "splat": 0.5}}  # fmt: skip
     summary = {
         "time": 2.0,
@@ -75,6 +76,7 @@ def test_suite_row_and_markdown():
     mv = r["multiview"]
     assert (mv["speedup_block"], r["independent"]["speedup_block"]) == (2.0, 0.75)
     assert mv["cost_per_path"] == pytest.approx(10.0)  # (2 / 100) / (2 / 1000)
+    assert mv["cost_per_traced_path"] == pytest.approx(5.0)  # (2 / (100 + 100)) / (2 / 1000)
     assert mv["kernel_cost_per_path"] == pytest.approx(6.666667)  # (1 / 100) / (1.5 / 1000)
     assert r["path"]["error_share"]["emitter"] == 0.5 and mv["error_share"]["sharp"] == 0.125
     assert "multiview-adaptive" not in r
@@ -84,7 +86,7 @@ def test_suite_row_and_markdown():
     head, rule, line = md.splitlines()[4:7]
     assert head.count("|") == rule.count("|") == line.count("|")
     assert "block MSE ind / mv / ad" in head and "mv kernel cost/path" in head
-    assert "| 0.75 / 2.00 / n/a |" in line and "| 10.00 | 6.67 |" in line
+    assert "| 0.75 / 2.00 / n/a |" in line and "| 10.00 | 5.00 | 6.67 |" in line
     assert "| 1 / 50 / 0 | 50 / 25 / 12 | 50 / 25 / 12 |" in line
     assert "| 2.67 [2.67-2.67] / 2.67 [2.67-2.67] |" in line  # mv over independent
     # With repeats: the ratio of the mean errors, and the range of each repeat's ratio.
