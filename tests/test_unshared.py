@@ -77,9 +77,10 @@ def test_extra_paths_where_the_method_cannot_share():
         assert "unshared_paths" not in stats
 
 
-def test_extra_count_from_the_costs():
+def test_extra_count_from_the_costs(monkeypatch):
     """u = sqrt(K c_mv / c_ind): the default cost ratio until c_ind is
-    measured; small or first passes leave the estimate alone."""
+    measured; small or first passes leave the estimate alone; in time mode the
+    paths wait for a launch of MIN_LAUNCH_LANES."""
     from mvpt.integrators import unshared
 
     scene, observers = _setup(rig="grid:2x2:0.05", res=32)
@@ -90,8 +91,15 @@ def test_extra_count_from_the_costs():
     assert extra.extra_count(16, None) == extra.extra_count(16, 1.0) == 29
     extra.path_seconds = 1e-6  # c_mv = 1 s / (16 x 4096 pixels) = 15.3 us: ratio 15.3
     assert extra.extra_count(16, 1.0) == round((np.sqrt(4 * 1.0 / (16 * 4096) / 1e-6) - 1) * 16)
-    for _ in range(2):  # a first pass and a small one: not timed
-        extra.path_seconds = None
-        extra.render_pass(16, 1.0)
-    assert extra.path_seconds is None
-    assert extra.total[pixels].min() > 0
+    # Time mode: the first launch at once (not timed: it compiles), then the paths
+    # are owed until a launch has MIN_LAUNCH_LANES of them.
+    extra.path_seconds = None
+    n = extra.extra_count(16, 1.0)
+    extra.render_pass(16, 1.0)
+    assert (extra.owed, extra.total.max(), extra.path_seconds) == (0, n, None)
+    monkeypatch.setattr(unshared, "MIN_LAUNCH_LANES", 2 * n * int(pixels.sum()))
+    extra.render_pass(16, 1.0)
+    assert (extra.owed, extra.total.max()) == (n, n)
+    extra.render_pass(16, 1.0)  # a small launch: not timed either
+    assert extra.owed == 0 and extra.path_seconds is None
+    assert extra.total[pixels].min() == extra.total.max() == 3 * n

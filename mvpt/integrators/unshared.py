@@ -64,6 +64,8 @@ SEQUENCE_SEED = 0xE57A
 DEFAULT_COST_RATIO = 2.0
 #: Fewest extra paths in a pass whose time measures c_ind.
 MIN_TIMED_LANES = 1 << 16
+#: Time mode: the fewest extra paths a launch takes but the first (render_pass).
+MIN_LAUNCH_LANES = 1 << 16
 #: A deliberately broken estimator, for the test that must fail on it: the
 #: unshared pixels divided by the multi-view samples alone.
 BROKEN_COUNTS = False
@@ -147,6 +149,8 @@ class UnsharedPaths:
         self.seconds = 0.0
         #: Seconds per extra path (see render_pass); None: not measured yet.
         self.path_seconds: float | None = None
+        #: Time mode: extra paths per unshared pixel owed to the next launch.
+        self.owed = 0
 
     def extra_count(self, spp: int, mv_seconds: float | None) -> int:
         """Extra paths per unshared pixel for a pass of ``spp`` multi-view
@@ -161,8 +165,17 @@ class UnsharedPaths:
 
     def render_pass(self, spp: int, mv_seconds: float | None = None) -> None:
         """:meth:`extra_count` more paths in every unshared pixel (the pass's
-        multi-view paths took ``mv_seconds``)."""
+        multi-view paths took ``mv_seconds``).  In time mode, after the first
+        launch (a warm-up pass compiles its kernel), they are owed until there are
+        MIN_LAUNCH_LANES of them: a launch has a fixed cost (tracing the path
+        kernel) that a few thousand paths do not pay for.  What is still owed at
+        the end is not rendered; the counts depend on timings only."""
         n_extra = self.extra_count(spp, mv_seconds)
+        if mv_seconds is not None:
+            self.owed += n_extra
+            if self.passes > 0 and self.owed * int(self.pixels.sum()) < MIN_LAUNCH_LANES:
+                return
+            n_extra, self.owed = self.owed, 0
         if n_extra == 0:
             return
         t0 = time.perf_counter()
@@ -211,4 +224,5 @@ class UnsharedPaths:
             "paths": int(self.stats.get("paths", 0)),
             "seconds": self.seconds,
             "extra_paths_per_pixel": float(self.total[self.pixels].mean()) if unshared else 0.0,
+            "owed_at_the_end": self.owed,
         }
