@@ -61,11 +61,12 @@ dr.kernel_history()
 seconds, compile_seconds, means = [], [], []
 for r in range(reps):
     t = time.perf_counter()
-    images, _ = render_job(scene, observers, replace(settings, seed=2 + r), animation=animation)
+    images, stats = render_job(scene, observers, replace(settings, seed=2 + r), animation=animation)
     seconds.append(time.perf_counter() - t)
     jit = [h for h in dr.kernel_history() if h.get("type") == dr.KernelType.JIT]
     ms = sum(h.get("codegen_time", 0) + h.get("backend_time", 0) for h in jit)
-    compile_seconds.append(ms / 1000)
+    # Trees with mvpt.kernels read the history themselves and report it.
+    compile_seconds.append(stats.get("compile_seconds", ms / 1000))
     means.append(float(np.mean([images[o.name].mean() for o in observers])))
 print(json.dumps({"seconds": seconds, "compile_seconds": compile_seconds, "means": means}))
 """

@@ -131,6 +131,10 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
     maps = stats.pop("_maps", None)
     stats.pop("_weight_sums", None)  # per-pixel arrays, for tests
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
+    # Kernel compile time (mvpt.kernels): all of this job's, warm-up included;
+    # render_seconds: ``seconds`` less the compile time inside it.
+    compile_seconds = stats.pop("compile_seconds", 0.0)
+    render_seconds = stats.pop("render_seconds", max(seconds - compile_seconds, 0.0))
     stats = {
         "method": settings.method,
         "method_asked": settings.method_asked or settings.method,
@@ -146,6 +150,8 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         **stats,
         "native_samples": native,
         "seconds": seconds,
+        "compile_seconds": compile_seconds,
+        "render_seconds": render_seconds,
         "msamples_per_s": native / seconds / 1e6 if seconds > 0 else 0.0,
     }
     return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
@@ -202,7 +208,9 @@ def _combine_halves(a: RenderResult, b: RenderResult) -> RenderResult:
 
     images = {n: 0.5 * (a.images[n] + b.images[n]) for n in a.images}
     stats = dict(a.stats)
-    stats["seconds"] = a.stats["seconds"] + b.stats["seconds"]
+    for key in ("seconds", "compile_seconds", "render_seconds", "warm_up_seconds"):
+        if key in a.stats or key in b.stats:
+            stats[key] = a.stats.get(key, 0.0) + b.stats.get(key, 0.0)
     stats["spp"] = {n: a.stats["spp"][n] + b.stats["spp"][n] for n in a.stats["spp"]}
     stats["halves"] = [a.stats, b.stats]
     stats["rmse_estimate"] = {n: halves_rmse(a.images[n], b.images[n]) for n in a.images}

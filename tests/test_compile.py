@@ -10,37 +10,29 @@ second set holds no kernel the first did not.  Its twin, the multijitter
 sampler (spp baked in), must show new kernels.
 """
 
-import drjit as dr
 import pytest
 from test_multiview import _rig, _scene
 
 from mvpt.compare.equal_time import in_turn, warm_up
 from mvpt.job import RenderSettings
+from mvpt.kernels import kernel_log
 
 
-def _kernel_hashes() -> dict[str, str]:
-    """The JIT kernels launched since the last call: hash -> the start of its IR."""
-    history = dr.kernel_history()
-    return {
-        k["hash"]: f"{k['operation_count']} ops: {k['ir'].getvalue()}"
-        for k in history
-        if k.get("type") == dr.KernelType.JIT
-    }
+def _kernel_hashes(log) -> dict[str, str]:
+    """The JIT kernels of a kernel log: hash -> its IR."""
+    return {k["hash"]: f"{k['operation_count']} ops: {k['ir']}" for k in log.entries}
 
 
 def _new_kernels(sampler: str, method: str) -> tuple[set, dict]:
     scene, observers = _scene("cornell-glossy"), list(_rig("cornell-glossy", "stereo:0.065"))
     settings = RenderSettings(method=method, time=1.5, seed=2, sampler=sampler, quiet=True)
     settings = settings.validate()
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()
+    with kernel_log(keep_ir=True) as log:
         warm_up(scene, observers, [settings])
-        warm = _kernel_hashes()
+    warm = _kernel_hashes(log)
+    with kernel_log(keep_ir=True) as log:
         (run,) = in_turn(scene, observers, [settings])
-        timed = _kernel_hashes()
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    timed = _kernel_hashes(log)
     return {h: timed[h] for h in timed.keys() - warm.keys()}, run.stats
 
 
@@ -57,3 +49,24 @@ def test_stratified_sampler_compiles_per_pass_size():
     new, stats = _new_kernels("multijitter", "multiview")
     assert len(set(stats["pass_spp"])) >= 2
     assert new
+
+
+def test_stats_tell_compile_from_render_time(tmp_path):
+    """stats.json has compile_seconds (kernel compile time, mvpt.kernels) apart
+    from render_seconds; a second identical render finds its kernels in memory."""
+    import drjit as dr
+
+    from mvpt.api import render
+    from mvpt.io import read_stats
+    from mvpt.job import Job
+
+    job = Job(scene="cornell-box", rig="stereo:0.065", resolution=(16, 12))
+    job.settings.spp, job.settings.quiet = 2, True
+    dr.flush_kernel_cache()  # the first render compiles, or reads the disk cache
+    first = render(job)
+    second = render(job)
+    first.save(tmp_path)
+    stats = read_stats(tmp_path / "stats.json")
+    assert stats["compile_seconds"] >= 0 and stats["render_seconds"] >= 0
+    assert stats["compile_seconds"] + stats["render_seconds"] == pytest.approx(stats["seconds"])
+    assert second.stats["compile_seconds"] < first.stats["compile_seconds"]

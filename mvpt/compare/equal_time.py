@@ -67,16 +67,33 @@ def warm_up(
     """Untimed: one pass of each job, in turn; with ``fill_spp``, then a render of
     that many spp each (a whole wavefront, its memory touched once before the
     timed renders reach that size).  Returns each job's warm-up seconds."""
+    return [w["warm_up_seconds"] for w in _warm_up(scene, observers, jobs, animation, fill_spp)]
+
+
+def _warm_up(scene, observers, jobs, animation=None, fill_spp=None) -> list[dict]:
+    """:func:`warm_up`; per job its seconds and its kernel compile seconds."""
     from ..integrators import render_interleaved
 
     first = [replace(s, time=WARM_UP_SECONDS, quiet=True).validate() for s in jobs]
-    done = render_interleaved(scene, observers, first, animation)
-    seconds = [stats["seconds"] for _, stats in done]
+    rounds = [render_interleaved(scene, observers, first, animation)]
     if fill_spp:
         fill = [replace(s, time=None, spp=fill_spp).validate() for s in first]
-        done = render_interleaved(scene, observers, fill, animation)
-        seconds = [t + stats["seconds"] for t, (_, stats) in zip(seconds, done, strict=True)]
-    return seconds
+        rounds.append(render_interleaved(scene, observers, fill, animation))
+    return [
+        {
+            "warm_up_seconds": sum(stats["seconds"] for _, stats in done),
+            "compile_seconds": sum(stats["compile_seconds"] for _, stats in done),
+        }
+        for done in zip(*rounds, strict=True)
+    ]
+
+
+def with_warm_up(run: Run, warm: dict) -> Run:
+    """``run`` with its warm-up in its stats: ``warm_up_seconds``, and the warm-up's
+    compile time added to ``compile_seconds``."""
+    run.stats["warm_up_seconds"] = warm["warm_up_seconds"]
+    run.stats["compile_seconds"] = run.stats.get("compile_seconds", 0.0) + warm["compile_seconds"]
+    return run
 
 
 def in_turn(
@@ -101,8 +118,9 @@ def race(
     progress: bool = False, names: list[str] | None = None,
 ) -> list[Run]:  # fmt: skip
     """:func:`warm_up`, then :func:`in_turn`: the jobs compared at equal time."""
-    warm_up(scene, observers, jobs, animation)
-    return in_turn(scene, observers, jobs, animation, progress, names)
+    warm = _warm_up(scene, observers, jobs, animation)
+    runs = in_turn(scene, observers, jobs, animation, progress, names)
+    return [with_warm_up(r, w) for r, w in zip(runs, warm, strict=True)]
 
 
 def halves(
@@ -110,13 +128,15 @@ def halves(
     animation=None, progress: bool = False,
 ) -> list[tuple[Run, Run]]:  # fmt: skip
     """Each job for ``seconds`` as two halves (seconds / 2 each, seeds s and s + 1),
-    all halves in turn after one warm-up pass of each job."""
+    all halves in turn after one warm-up pass of each job (in the first half's
+    stats: :func:`with_warm_up`)."""
     split = [
         replace(s, time=seconds / 2, seed=s.seed + i).validate() for s in jobs for i in range(2)
     ]
-    warm_up(scene, observers, split[::2], animation)
+    warm = _warm_up(scene, observers, split[::2], animation)
     runs = in_turn(scene, observers, split, animation, progress)
-    return list(zip(runs[::2], runs[1::2], strict=True))
+    firsts = [with_warm_up(r, w) for r, w in zip(runs[::2], warm, strict=True)]
+    return list(zip(firsts, runs[1::2], strict=True))
 
 
 def tone(x: np.ndarray) -> np.ndarray:

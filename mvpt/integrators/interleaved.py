@@ -12,6 +12,7 @@ import time
 import mitsuba as mi
 
 from ..job import RenderSettings
+from ..kernels import kernel_log
 from ..observers import Observer
 from ..progress import progress_bar
 from .renderer import Renderer, bound_animation
@@ -28,23 +29,29 @@ def render_interleaved(
     one has finished; returns (images, stats) per job.
 
     ``stats["seconds"]`` is the job's own time, the finishing (image
-    formation) included.  ``progress``: one bar for all the jobs (of their
-    summed budgets where all are timed).
+    formation) included; ``stats["render_seconds"]``, that less the kernel
+    compile time inside it; ``stats["compile_seconds"]``, all the job's compile
+    time, its set-up's included (:mod:`mvpt.kernels`).  ``progress``: one bar
+    for all the jobs (of their summed budgets where all are timed).
     """
     # One binding for all: each pass poses the geometry at its own step times
     # (a second live binding of the same scene would change the second's images).
     with bound_animation(animation, scene) as bound:
-        renderers = []
+        renderers, setup_compile = [], []
         for s in settings:
-            renderer = Renderer(scene, observers, s, None, False, False)
-            renderer.set_motion(bound)
+            with kernel_log() as log:
+                renderer = Renderer(scene, observers, s, None, False, False)
+                renderer.set_motion(bound)
             renderers.append(renderer)
+            setup_compile.append(log.compile_seconds)
         geometry_seconds = _in_turn(renderers, bound, progress)
         results = []
-        for r, geometry in zip(renderers, geometry_seconds, strict=True):
+        for r, geometry, setup in zip(renderers, geometry_seconds, setup_compile, strict=True):
             t0 = time.perf_counter()
             images, stats = r.finish()
             stats["seconds"] = r.seconds + time.perf_counter() - t0
+            stats["render_seconds"] = max(stats["seconds"] - r.compile_seconds, 0.0)
+            stats["compile_seconds"] = r.compile_seconds + setup
             if bound is not None:
                 stats["seconds_setting_geometry"] = geometry
             results.append((images, stats))

@@ -23,6 +23,7 @@ from ..camera import CameraArray
 from ..errors import MvptError
 from ..film import Film, combine_halves
 from ..job import RenderSettings
+from ..kernels import kernel_log
 from ..observers import Observer
 from ..progress import progress_bar
 from .context import Chunk
@@ -56,11 +57,14 @@ def render_job(
     estimators for tests (uniform densities in the weights whatever the map;
     sharing with observers whose shutter is closed).
     """
-    renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
-    with bound_animation(animation, scene) as bound:
-        renderer.set_motion(bound)
-        renderer.run(progress)
-    return renderer.finish()
+    with kernel_log() as log:
+        renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
+        with bound_animation(animation, scene) as bound:
+            renderer.set_motion(bound)
+            renderer.run(progress)
+        images, stats = renderer.finish()
+    stats["compile_seconds"] = log.compile_seconds  # the set-up's included
+    return images, stats
 
 
 @contextmanager
@@ -97,6 +101,8 @@ class Renderer:
         self.stats: dict = {"passes": 0}
         #: Seconds spent rendering passes so far (what a time budget counts).
         self.seconds = 0.0
+        #: Seconds of it, and of finish, spent compiling kernels (mvpt.kernels).
+        self.compile_seconds = 0.0
         self.timed = settings.time is not None
         self.adaptive = settings.adaptive
         self.schedule = Schedule(settings, observers, broken_time)
@@ -219,7 +225,9 @@ class Renderer:
             pass_seconds = []
             while spp > 0:
                 t_pass = time.perf_counter()
-                self.render_pass(pass_index, spp)
+                with kernel_log() as log:
+                    self.render_pass(pass_index, spp)
+                self.compile_seconds += log.compile_seconds
                 pass_spps.append(spp)
                 pass_seconds.append(time.perf_counter() - t_pass)
                 pass_index += 1
@@ -350,7 +358,15 @@ class Renderer:
         return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
 
     def finish(self) -> tuple[dict, dict]:
-        """The images (the half films combined, the side estimators folded in) and the stats."""
+        """The images (the half films combined, the side estimators folded in) and the
+        stats; ``stats["compile_seconds"]``: :attr:`compile_seconds`, finish included."""
+        with kernel_log() as log:
+            images, stats = self.finish_images()
+        self.compile_seconds += log.compile_seconds
+        stats["compile_seconds"] = self.compile_seconds
+        return images, stats
+
+    def finish_images(self) -> tuple[dict, dict]:
         stats = self.stats
         images, stats["control_variate"], stats["_weight_sums"] = combine_halves(
             *self.halves, self.control_variate, self.fixed_beta()
