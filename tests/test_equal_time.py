@@ -16,7 +16,7 @@ from mvpt.job import RenderSettings
 def stereo():
     from mvpt.backend import set_backend
 
-    set_backend("llvm")
+    set_backend()  # the one conftest chose ($MVPT_BACKEND)
     import mitsuba as mi
 
     from mvpt.observers import parse_rig
