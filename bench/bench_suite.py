@@ -125,6 +125,7 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
     out = {"scene": scene, "rig": rig, "size": size, "seconds": summary["time"]}
     out["mv_over_independent"] = mv_over_independent(m)
     out["mitsuba_sampler"] = summary["mitsuba_sampler"]
+    out["reference_noise_limited"] = any(v.get("reference_noise_limited") for v in m.values())
     out["pixel_share"] = summary.get("pixel_share")
     out["path"] = {"error_share": m["path"].get("error_share")}
     for name in METHODS:
@@ -145,7 +146,8 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
 
 
 COLUMNS = (
-    "scene", "rig", "size", "S [s]", "independent MSE / relMSE", "multi-view MSE / relMSE",
+    "scene", "rig", "size", "S [s]", "ref. noise-limited", "independent MSE / relMSE",
+    "multi-view MSE / relMSE",
     "mv over ind MSE [range] / relMSE [range]",
     "adaptive MSE / relMSE", "block MSE ind / mv / ad", "spp ind / mv", "contrib./path",
     "mv cost/path", "mv cost/traced path", "mv kernel cost/path", "pixels emit/edge/sharp %",
@@ -176,9 +178,10 @@ def _cells(r: dict) -> list[str]:
     mv, ind = r["multiview"], r["independent"]
     blocks = [optional_text((r.get(k) or {}).get("speedup_block")) for k in METHODS]
     return [
-        r["scene"], r["rig"], str(r["size"]), f"{r['seconds']:g}", pair("independent"),
-        pair("multiview"), _over(r.get("mv_over_independent")), pair("multiview-adaptive"),
-        " / ".join(blocks),
+        r["scene"], r["rig"], str(r["size"]), f"{r['seconds']:g}",
+        {True: "yes", False: "no"}.get(r.get("reference_noise_limited"), "n/a"),
+        pair("independent"), pair("multiview"), _over(r.get("mv_over_independent")),
+        pair("multiview-adaptive"), " / ".join(blocks),
         f"{ind['spp']:.0f} / {mv['spp']:.0f}", f"{mv['contributions_per_path'] or 0:.2f}",
         optional_text(mv["cost_per_path"]), optional_text(mv.get("cost_per_traced_path")),
         optional_text(mv.get("kernel_cost_per_path")),
@@ -203,7 +206,9 @@ def markdown(rows: list[dict], info: dict) -> str:
         "share or a sharp gloss (the classes overlap); pixels: their fractions of the pixels. "
         "Errors and seconds are the means of R renders of each method, in turn (R in the "
         "JSON); mv over ind: the multi-view method's speed-up over the independent one, with "
-        "the range of the R renders' own ratios.",
+        "the range of the R renders' own ratios. Ref. noise-limited: the reference's own noise "
+        "(from its halves) is most of some view's squared error, so that view's MSE is only "
+        "bounded (metrics.NOISE_FLOOR): read its speed-ups as noise.",
         "",
         "| " + " | ".join(COLUMNS) + " |",
         "|" + "---|" * len(COLUMNS),

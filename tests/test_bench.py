@@ -87,6 +87,7 @@ def test_suite_row_and_markdown():
     assert head.count("|") == rule.count("|") == line.count("|")
     assert "block MSE ind / mv / ad" in head and "mv kernel cost/path" in head
     assert "| 0.75 / 2.00 / n/a |" in line and "| 10.00 | 5.00 | 6.67 |" in line
+    assert "| 2 | no | 3.00 / 1.50 |" in line  # S, reference noise, independent
     assert "| 1 / 50 / 0 | 50 / 25 / 12 | 50 / 25 / 12 |" in line
     assert "| 2.67 [2.67-2.67] / 2.67 [2.67-2.67] |" in line  # mv over independent
     # With repeats: the ratio of the mean errors, and the range of each repeat's ratio.
