@@ -11,13 +11,16 @@ what its centre ray hits, so that they scale with the scene.
     .venv/bin/python bench/bench_suite.py --scenes tire --rigs grid --sizes 64 --seconds 2
 
 Writes ``suite-llvm.json`` and ``suite-llvm.md`` (one row per scene, rig and
-size) into ``--out-dir``; each comparison's own report goes to ``bench/cache/suite/``.
+size) into ``--out-dir``; each comparison runs in a process of its own (``--in-process``:
+all in this one) and writes its report to ``bench/cache/suite/``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 from common import machine_info, machine_line, select_backend
@@ -218,6 +221,14 @@ def markdown(rows: list[dict], info: dict) -> str:
     return "\n".join(lines)
 
 
+def _passed_on(args) -> list[str]:
+    """The options a comparison's own process takes from this one."""
+    out = ["--seconds", str(args.seconds), "--repeats", str(args.repeats)]
+    out += ["--backend", args.backend, "--scenes", *suite_scenes(args.scenes)]
+    out += ["--rigs", *args.rigs, "--sizes", *map(str, args.sizes)]
+    return out + (["--threads", str(args.threads)] if args.threads else [])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenes", nargs="*", help="scene names (default: all)")
@@ -235,6 +246,13 @@ def main() -> None:
         help="take the comparisons already in bench/cache/suite (same rig and size) as they are",
     )
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run every comparison in this process (default: each in a process of its own; "
+        "a long process once rendered one scene several times slower)",
+    )
+    p.add_argument("--one", nargs=3, metavar=("SCENE", "RIG", "SIZE"), help=argparse.SUPPRESS)
     args = p.parse_args()
     variant = select_backend(args.backend)
     if args.threads:
@@ -247,6 +265,8 @@ def main() -> None:
 
     rows = []
     for name, spec in suite_scenes(args.scenes).items():
+        if args.one and name != args.one[0]:
+            continue
         distance = centre_distance(spec)
         for rig_name in args.rigs:
             rig = RIGS[rig_name](distance)
@@ -262,10 +282,19 @@ def main() -> None:
                     repeats=args.repeats,
                 )
                 cached = out / "summary.json"
+                if args.one and args.one != [name, rig_name, str(size)]:
+                    continue
                 if args.resume and cached.exists():
                     summary = json.loads(cached.read_text())
-                else:
+                elif args.in_process or args.one:
                     summary = compare(job, options, log=lambda m: None)
+                    if args.one:
+                        return
+                else:
+                    cached.unlink(missing_ok=True)
+                    one = [sys.executable, __file__, "--one", name, rig_name, str(size)]
+                    subprocess.run([*one, *_passed_on(args)], check=True)
+                    summary = json.loads(cached.read_text())
                 rows.append(row(summary, name, rig, size))
                 r = rows[-1]
                 print(
