@@ -216,27 +216,21 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     runs: dict[str, list[Run]] = {n: [] for n in ["path", *ours]}
     evals: dict[str, list[dict]] = {n: [] for n in runs}
     trial, best = _sampler_trial(paths, budgets[0], settings.seed, ref, observers, classes, log)
-    for j, b in enumerate(budgets):
+    # Every budget, then the repeats at S: one round of every method each.
+    rounds = [(b, settings.seed + j) for j, b in enumerate(budgets)]
+    rounds += [(seconds, settings.seed + 1000 * i) for i in range(1, options.repeats)]
+    for j, (b, seed) in enumerate(rounds):
         if j == 0:
             r, e = trial[best]
         else:
-            r = paths[best].render(seconds=b, seed=settings.seed + j)
+            r = paths[best].render(seconds=b, seed=seed)
             e = _evaluate(r, ref, observers, classes)
         runs["path"].append(r)
         evals["path"].append(e)
-        for r in equal_time.in_turn(scene, observers, ours_for(b, settings.seed + j), names=ours):
+        for r in equal_time.in_turn(scene, observers, ours_for(b, seed), names=ours):
             runs[r.method].append(r)
             evals[r.method].append(_evaluate(r, ref, observers, classes))
-        log(f"compare: budget {b:.3g} s done")
-    for i in range(1, options.repeats):
-        seed = settings.seed + 1000 * i
-        r = paths[best].render(seconds=seconds, seed=seed)
-        runs["path"].append(r)
-        evals["path"].append(_evaluate(r, ref, observers, classes))
-        for r in equal_time.in_turn(scene, observers, ours_for(seconds, seed), names=ours):
-            runs[r.method].append(r)
-            evals[r.method].append(_evaluate(r, ref, observers, classes))
-        log(f"compare: repeat {i + 1} of {options.repeats} at {seconds:.3g} s done")
+        log(f"compare: round {j + 1} of {len(rounds)} ({b:.3g} s) done")
     if options.repeats > 1:
         for n in runs:
             _merge_repeats(runs[n], evals[n], options.repeats)
