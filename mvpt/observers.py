@@ -59,6 +59,11 @@ class Observer:
     t1: float = 1.0
     pixel_filter: str = "box"
     near_clip: float = 1e-2
+    #: Film position (pixels, x right, y down from the top-left corner) of the
+    #: optical axis; None: the film centre (W/2, H/2).  Off-centre is an
+    #: off-axis (shifted) projection, as light-field displays and calibrated
+    #: cameras (NeRF's cx, cy; COLMAP's PINHOLE) use.
+    principal_point: tuple[float, float] | None = None
 
     @property
     def is_thin_lens(self) -> bool:
