@@ -37,6 +37,9 @@ class RenderResult:
     stats: dict
     #: Adaptive renders: {"samples": {name: (H, W)}, "error": {name: (H, W)}}.
     maps: dict | None = None
+    #: What :meth:`save` writes besides the views (the job's ``export``, ``export_split``).
+    export: tuple[str, ...] = ()
+    export_split: float | None = None
 
     def save_movie(self, path: Path) -> Path | None:
         """An MP4 of the frames, in order, for frame sequences; None otherwise."""
@@ -49,7 +52,8 @@ class RenderResult:
 
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
-        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/."""
+        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/; the exports
+        (:meth:`save_exports`)."""
         from .io import contact_sheet, write_adaptive_maps, write_exr, write_png, write_stats
 
         out = Path(out_dir)
@@ -70,6 +74,25 @@ class RenderResult:
             written.append(movie)
         if self.maps:
             written += write_adaptive_maps(out / "adaptive", self.maps)
+        return written + self.save_exports(out)
+
+    def save_exports(self, out_dir: str | Path) -> list[Path]:
+        """The exports of :attr:`export` for the views under OUT/views: nerf
+        (OUT/views/transforms.json, split files with export_split), colmap
+        (OUT/sparse/0/{cameras,images,points3D}.txt, images in OUT/views) and quilt
+        (OUT/SCENE_qs{cols}x{rows}a{aspect}.png, views in order, view 0 bottom left)."""
+        from .io import write_colmap, write_nerf, write_quilt
+
+        out, written = Path(out_dir), []
+        images = [f"{o.name}.png" for o in self.observers]  # as save writes them
+        if "nerf" in self.export:
+            written += write_nerf(out / "views", self.observers, images, self.export_split)
+        if "colmap" in self.export:
+            written += write_colmap(out / "sparse" / "0", self.observers, images)
+        if "quilt" in self.export:
+            scene = str(self.stats.get("scene", "quilt")).removeprefix("builtin:")
+            views = [self.images[o.name] for o in self.observers]
+            written.append(write_quilt(out, Path(scene).stem, views))
         return written
 
 
@@ -82,9 +105,12 @@ def _frame_rate(observers: list[Observer]) -> float | None:
 
 
 def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list[Observer]:
-    """Explicit observers, else the rig around the scene camera, else the scene cameras."""
+    """Explicit observers, else the camera file's, else the rig around the scene
+    camera, else the scene cameras."""
     if job.observers:
         observers = list(job.observers)
+    elif job.cameras is not None:
+        observers = job.camera_observers()
     else:
         if not cameras:
             raise MvptError(
@@ -102,7 +128,7 @@ def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list
         observers = rig.build(cameras[0], path) if rig else list(cameras)
     if job.resolution is not None:
         w, h = job.resolution
-        observers = [replace(o, width=w, height=h) for o in observers]
+        observers = [o.resized(w, h) for o in observers]
     if job.pixel_filter is not None:
         observers = [replace(o, pixel_filter=job.pixel_filter) for o in observers]
     return validate_observers(observers)
@@ -173,7 +199,9 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
         loaded.scene, observers, settings, progress=show, animation=animation
     )
     seconds = time.perf_counter() - t_start
-    return _result(settings, variant, loaded, observers, images, stats, seconds)
+    result = _result(settings, variant, loaded, observers, images, stats, seconds)
+    result.export, result.export_split = job.export or (), job.export_split
+    return result
 
 
 def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:

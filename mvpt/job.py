@@ -10,6 +10,8 @@ A job file looks like this (every key but ``scene`` is optional)::
     rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
     resolution = [256, 256]        # or "256x256"
     out = "out/grid"               # output folder
+    # cameras = "transforms.json"  # or observers from a NeRF / COLMAP camera file
+    # export = ["nerf", "quilt"]   # also write transforms.json, sparse/0, a quilt
 
     [params]                       # XML $name substitutions
     spp = "64"
@@ -47,6 +49,7 @@ folder.  Every mistake raises :class:`~mvpt.errors.MvptError` naming the key
 
 from __future__ import annotations
 
+import difflib
 import os
 import re
 import tomllib
@@ -74,6 +77,8 @@ from .settings import (  # noqa: F401  (re-exported: settings were defined here)
 from .values import as_float, as_int, as_str, as_table, as_vec3, bad_type, check_keys, rekey
 
 _RENDER_FIELDS = field_names(RenderSettings)
+#: What ``export`` can write after a render (mvpt.api.RenderResult.save).
+EXPORTS = ("nerf", "colmap", "quilt")
 _MULTIVIEW_FIELDS = field_names(MultiviewSettings)
 
 
@@ -83,9 +88,11 @@ class Job:
 
     ``scene`` is a built-in scene name or a path to a Mitsuba XML file;
     ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``).
-    Observers come from ``observers`` if given, else from ``rig`` applied to the
-    scene's camera (or to each of the XML file's sensors' first one), else from
-    the scene's own sensors.  ``resolution`` overrides every observer's film.
+    Observers come from ``observers`` if given, else from the ``cameras`` file
+    (:mod:`mvpt.io.cameras`), else from ``rig`` applied to the scene's camera (or
+    to each of the XML file's sensors' first one), else from the scene's own
+    sensors.  ``resolution`` overrides every observer's film.  ``export`` names
+    what :meth:`mvpt.api.RenderResult.save` writes besides the views.
     """
 
     scene: str = option(
@@ -101,6 +108,13 @@ class Job:
         default_text="the scene's own camera(s)",
     )
     observers: list[Observer] | None = None
+    cameras: str | None = option(
+        None,
+        "Observers from a camera file instead of a rig: a NeRF transforms.json (NeRF synthetic, "
+        "nerfstudio, instant-ngp) or a COLMAP text model (cameras.txt and images.txt, or their "
+        "folder).",
+        metavar="FILE|DIR",
+    )
     resolution: tuple[int, int] | None = option(
         None,
         "Film size of every view in pixels, e.g. 256x256.",
@@ -116,11 +130,28 @@ class Job:
     )
     settings: RenderSettings = field(default_factory=RenderSettings)
     out: str | None = option(None, "Output folder.", metavar="DIR", default_text="out/SCENE")
+    export: tuple[str, ...] | None = option(
+        None,
+        "Also write, comma-separated: nerf (views/transforms.json), colmap (sparse/0/*.txt), "
+        "quilt (a Looking Glass quilt PNG).",
+        choices=EXPORTS,
+        metavar="LIST",
+        default_text="none",
+    )
+    export_split: float | None = option(
+        None,
+        "With export nerf: hold out this share (between 0 and 1) of the views for testing "
+        "(nerfstudio's train/val/test filename lists, transforms_{train,val,test}.json), e.g. 0.1.",
+        above=0,
+        metavar="SHARE",
+    )
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
     animation: Animation | None = None
     #: ``rig`` parsed, by :meth:`parsed_rig`.
     _rig: Rig | None = field(default=None, init=False, repr=False, compare=False)
+    #: ``cameras`` read, by :meth:`camera_observers`: (path, observers).
+    _cameras: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def with_overrides(self, **overrides: Any) -> Job:
         """A copy with every given non-None value replaced.
@@ -156,10 +187,18 @@ class Job:
             job_changes["params"].update({str(k): str(v) for k, v in given.pop("params").items()})
         if "resolution" in given:
             given["resolution"] = parse_resolution(given["resolution"])
-        if "rig" in given and "observers" not in given:
+        if "export" in given:
+            given["export"] = parse_export(given["export"])
+        # One source of observers: a rig, a camera file or explicit observers given
+        # here replaces the job's own.
+        if ("rig" in given or "cameras" in given) and "observers" not in given:
             job_changes["observers"] = None
         elif self.observers is not None:
             job_changes["observers"] = list(self.observers)
+        if "cameras" in given and "rig" not in given:
+            job_changes["rig"] = None
+        if "rig" in given and "cameras" not in given:
+            job_changes["cameras"] = None
         job_changes.update(given)
         return replace(self, **job_changes)
 
@@ -173,6 +212,18 @@ class Job:
             self._rig = Rig.parse(self.rig)
         return self._rig
 
+    def camera_observers(self) -> list[Observer] | None:
+        """The observers of the ``cameras`` file (read once; again only if it has changed)."""
+        if self.cameras is None:
+            return None
+        if not isinstance(self.cameras, str) or not self.cameras.strip():
+            raise MvptError(f"must be a file or folder path, got {self.cameras!r}", key="cameras")
+        if self._cameras is None or self._cameras[0] != self.cameras:
+            from .io.cameras import read_cameras
+
+            self._cameras = (self.cameras, read_cameras(self.cameras))
+        return list(self._cameras[1])
+
     def validate(self) -> Job:
         """Raise MvptError naming the first bad key; return self when all is well."""
         _check_scene(self.scene)
@@ -185,18 +236,33 @@ class Job:
             parse_resolution(self.resolution)
         if self.rig is not None and self.observers is not None:
             raise MvptError("give either a rig or explicit [[observers]], not both", key="rig")
+        if self.cameras is not None and (self.rig is not None or self.observers is not None):
+            other = "a rig" if self.rig is not None else "explicit [[observers]]"
+            raise MvptError(
+                f"give either a camera file or {other}, not both (drop one of them)",
+                key="cameras",
+            )
         self.parsed_rig()
-        if self.observers is not None:
-            if not self.observers:
-                raise MvptError(
-                    "is empty: give at least one [[observers]] table, or a rig instead",
-                    key="observers",
-                )
-            observers = self.observers
+        if self.observers is not None and not self.observers:
+            raise MvptError(
+                "is empty: give at least one [[observers]] table, or a rig instead",
+                key="observers",
+            )
+        observers = self.observers if self.observers is not None else self.camera_observers()
+        if observers is not None:
             if self.resolution is not None:
                 w, h = parse_resolution(self.resolution)
-                observers = [replace(o, width=w, height=h) for o in observers]
+                observers = [o.resized(w, h) for o in observers]
             validate_observers(observers)
+        if self.export is not None:
+            self.export = parse_export(self.export)
+        if self.export_split is not None and "nerf" not in (self.export or ()):
+            raise MvptError("needs export nerf (--export nerf)", key="export_split")
+        if self.export_split is not None and not 0 < self.export_split < 1:
+            raise MvptError(
+                f"must lie in (0, 1) (the test share), got {self.export_split!r}",
+                key="export_split",
+            )
         if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
             raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
         check(self)
@@ -228,6 +294,25 @@ def _check_scene(scene: Any) -> None:
             raise MvptError(f"scene file {scene} does not exist", key="scene")
         return
     get_builtin(scene)  # raises the "unknown scene ... built-in scenes are ..." error
+
+
+def parse_export(value: Any, key: str = "export") -> tuple[str, ...]:
+    """``"nerf,quilt"`` or ``["nerf", "quilt"]`` -> ``("nerf", "quilt")``, each one of EXPORTS."""
+    if isinstance(value, str):
+        names = [v.strip() for v in value.split(",") if v.strip()]
+    elif isinstance(value, list | tuple) and all(isinstance(v, str) for v in value):
+        names = [v.strip() for v in value]
+    else:
+        raise MvptError(
+            f'expected names from {", ".join(EXPORTS)} (e.g. "nerf,quilt"), got {value!r}',
+            key=key,
+        )
+    for name in names:
+        if name not in EXPORTS:
+            close = difflib.get_close_matches(name, EXPORTS, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise MvptError(f"unknown export {name!r}; {hint}use {', '.join(EXPORTS)}", key=key)
+    return tuple(dict.fromkeys(names))
 
 
 def parse_resolution(value: Any, key: str = "resolution") -> tuple[int, int]:
@@ -336,14 +421,18 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
     for name in _JOB_OPTIONS:
         if name not in data:
             continue
-        if name == "resolution":
+        if name in ("resolution", "export"):
+            parse = parse_resolution if name == "resolution" else parse_export
             try:
-                values[name] = parse_resolution(data[name])
+                values[name] = parse(data[name])
             except MvptError as e:
                 raise rekey(e, "", source) from None
             continue
+        if name == "export_split":
+            values[name] = as_float(data[name], name, source)
+            continue
         value = as_str(data[name], name, source)
-        if name == "out" or (
+        if name in ("out", "cameras") or (
             name == "scene" and (value.lower().endswith(".xml") or "/" in value or "\\" in value)
         ):
             value = _resolve_path(value, folder)
@@ -397,6 +486,8 @@ def load_job(path: str | Path) -> Job:
     try:
         job.validate()
     except MvptError as e:
+        if e.source is not None and e.source != source:
+            raise  # about another file (the cameras file): its own name and line
         prefix = "render." if e.key in _RENDER_FIELDS else ""
         raise rekey(e, prefix, source) from None
     return job

@@ -125,6 +125,14 @@ class Observer:
         t = np.asarray(self.target) + offset
         return replace(self, name=name, origin=_vec(o), target=_vec(t))
 
+    def resized(self, width: int, height: int) -> Observer:
+        """The same camera on a film of another size: the horizontal fov kept, the
+        principal point at the same place relative to the film."""
+        pp = self.principal_point
+        if pp is not None:
+            pp = (pp[0] * width / self.width, pp[1] * height / self.height)
+        return replace(self, width=width, height=height, principal_point=pp)
+
 
 def _vec(a) -> Vec3:
     return (float(a[0]), float(a[1]), float(a[2]))

@@ -48,7 +48,8 @@ def _values(spec: Spec) -> str:
 
 def _row(spec: Spec, prefix: str) -> str:
     key = f"`{prefix}{spec.name}`" if spec.option.toml else "(flag only)"
-    kind = _TYPES.get(spec.kind, "WxH or [W, H]" if spec.name == "resolution" else "table")
+    own = {"resolution": "WxH or [W, H]", "export": "array of names, or comma-separated"}
+    kind = _TYPES.get(spec.kind, own.get(spec.name, "table"))
     default = spec.default_text or ""
     cells = (key, _flag(spec), kind, default, _values(spec), spec.option.help)
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
