@@ -21,6 +21,7 @@ import re
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from . import backend
 from .errors import MvptError
 from .job import Job
 from .observers import Observer, validate_observers
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .scene.target import Target
 
 
 @dataclass
@@ -81,8 +85,18 @@ def _frame_rate(observers: list[Observer]) -> float | None:
     return 1.0 / step if step > 0 else None
 
 
-def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list[Observer]:
-    """Explicit observers, else the rig around the scene camera, else the scene cameras."""
+def resolve_observers(
+    job: Job, cameras: list[Observer], animation=None, target: Target | None = None
+) -> list[Observer]:
+    """Explicit observers, else the rig around the scene camera, else the scene cameras.
+
+    ``target`` (:func:`rig_target`) is the point a rig turns about; None: the
+    scene camera's own target.  The resolution is set before the rig is built,
+    so that off-axis rigs shift their films at the final size.
+    """
+    if job.resolution is not None:
+        w, h = job.resolution
+        cameras = [o.resized(w, h) for o in cameras]
     if job.observers:
         observers = list(job.observers)
     else:
@@ -99,18 +113,34 @@ def resolve_observers(job: Job, cameras: list[Observer], animation=None) -> list
                 return animation.camera.at(base, t)
 
         rig = job.parsed_rig()
-        observers = rig.build(cameras[0], path) if rig else list(cameras)
+        point = None if target is None else target.point
+        observers = rig.build(cameras[0], path, point) if rig else list(cameras)
     if job.resolution is not None:
         w, h = job.resolution
-        observers = [replace(o, width=w, height=h) for o in observers]
+        observers = [o.resized(w, h) for o in observers]
     if job.pixel_filter is not None:
         observers = [replace(o, pixel_filter=job.pixel_filter) for o in observers]
     return validate_observers(observers)
 
 
+def rig_target(job: Job, loaded) -> Target | None:
+    """The point the job's rig turns about (None for rigs without one):
+    ``job.target``, else what the scene's first camera looks at (mvpt.scene.target)."""
+    rig = job.parsed_rig()
+    if job.observers or rig is None or not rig.uses_target or not loaded.cameras:
+        return None
+    from .scene.target import look_at_point
+
+    base = loaded.cameras[0]
+    if job.resolution is not None:
+        base = base.resized(*job.resolution)
+    return look_at_point(loaded.scene, base, job.target, loaded.aimed)
+
+
 def _load(job: Job):
     """(settings, Mitsuba variant, loaded scene, animation, observers) of a job;
-    the settings' method is "independent" or "multiview" ("auto" resolved)."""
+    the settings' method is "independent" or "multiview" ("auto" resolved).
+    ``loaded.rig_target`` is the rig's target (:func:`rig_target`), for stats.json."""
     settings = job.validate().settings
     variant = backend.set_backend(settings.backend)
     if settings.threads is not None:
@@ -122,7 +152,8 @@ def _load(job: Job):
     loaded = load_scene(job.scene, job.params)
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
-    observers = resolve_observers(job, loaded.cameras, animation)
+    loaded.rig_target = rig_target(job, loaded)
+    observers = resolve_observers(job, loaded.cameras, animation, loaded.rig_target)
     return settings.for_observers(observers), variant, loaded, animation, observers
 
 
@@ -146,6 +177,7 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         "adaptive": settings.adaptive,
         **(_multiview_options(settings) if settings.method == "multiview" else {}),
         "observers": len(observers),
+        **({"target": loaded.rig_target.as_dict()} if loaded.rig_target else {}),
         "resolution": {o.name: [o.width, o.height] for o in observers},
         **stats,
         "native_samples": native,

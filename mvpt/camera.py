@@ -5,7 +5,10 @@ observer of a job is evaluated in one kernel (the observer index is a per-lane
 value; its parameters are gathered from arrays).  Camera frame as Mitsuba's
 ``look_at``: x = left, y = up, z = forward.  Film point ``(fx, fy)`` in pixels
 maps to ``(a, b, 1)`` on the plane z = 1, with ``a = (1 - 2 fx / W) tan(fov_x / 2)``
-and ``b = (1 - 2 fy / H) tan(fov_x / 2) / aspect``; a thin lens of radius R and
+and ``b = (1 - 2 fy / H) tan(fov_x / 2) / aspect``, plus ``(s_x, s_y)`` for an
+off-axis observer (principal point off the film centre,
+:meth:`~mvpt.observers.Observer.axis_shift`: a translation of the film, which
+leaves the film Jacobian as it is); a thin lens of radius R and
 focus distance F starts the ray at ``L = R * disk(u)`` (Shirley's concentric
 map of the canonical aperture sample u) through ``F * (a, b, 1)``.  Rays weigh
 1, so a pixel is the plain average of its samples.
@@ -26,6 +29,7 @@ import mitsuba as mi
 import numpy as np
 
 from .arrays import jit_array
+from .errors import MvptError
 from .observers import Observer
 
 
@@ -57,9 +61,13 @@ class CameraParams:
     width: mi.Float
     height: mi.Float
     radius: mi.Float
+    #: Off-axis observers: where the film centre's ray crosses z = 1 (x left, y up);
+    #: None when no observer of the array is shifted.
+    shift: mi.Point2f | None = None
 
 
-#: 4-float packets per observer in CameraArray's packed record.
+#: 4-float packets per observer in CameraArray's packed record; one more,
+#: (s_x, s_y, 0, 0), where some observer is off-axis (CameraArray.shifted).
 RECORD_PACKETS = 5
 
 
@@ -98,7 +106,12 @@ class CameraArray:
         self.tent = mi.Bool([o.pixel_filter == "tent" for o in observers])
         self.any_tent = any(o.pixel_filter == "tent" for o in observers)
         #: The lens and film parameters per observer, packed (:meth:`params`).
-        record = np.zeros((K, RECORD_PACKETS, 4), dtype=np.float32)
+        shifts = np.array([o.axis_shift() for o in observers], dtype=np.float64).reshape(K, 2)
+        #: Whether some observer is off-axis; centred rigs keep the five-packet
+        #: record and the code without the shift (the same kernels and numbers).
+        self.shifted = bool(np.any(shifts != 0.0))
+        self.record_packets = RECORD_PACKETS + int(self.shifted)
+        record = np.zeros((K, self.record_packets, 4), dtype=np.float32)
         record[:, 0, :3], record[:, 0, 3] = left, tan_x
         record[:, 1, :3], record[:, 1, 3] = up, width / height
         record[:, 2, :3] = fwd
@@ -106,6 +119,8 @@ class CameraArray:
         record[:, 3, :3], record[:, 3, 3] = org, [o.near_clip for o in observers]
         record[:, 4, 0], record[:, 4, 1] = width, height
         record[:, 4, 2] = [o.aperture_radius for o in observers]
+        if self.shifted:
+            record[:, 5, :2] = shifts
         self.record = jit_array(mi.Float, record.ravel())
         #: (width, height, first global pixel, tent) per observer, packed likewise.
         film = np.stack([width, height, offsets, np.array(self.tent, dtype=np.uint32)], axis=1)
@@ -121,9 +136,13 @@ class CameraArray:
 
     # -- helpers -----------------------------------------------------------
     def params(self, k: mi.UInt32) -> CameraParams:
-        """Observer k's parameters per lane, in five packet gathers."""
-        base = k * RECORD_PACKETS
+        """Observer k's parameters per lane, in five packet gathers (six off-axis)."""
+        base = k * self.record_packets
         a, b, c, d, e = (dr.gather(mi.Vector4f, self.record, base + i) for i in range(5))
+        shift = None
+        if self.shifted:
+            f = dr.gather(mi.Vector4f, self.record, base + 5)
+            shift = mi.Point2f(f.x, f.y)
         return CameraParams(
             left=mi.Vector3f(a.x, a.y, a.z),
             up=mi.Vector3f(b.x, b.y, b.z),
@@ -136,6 +155,7 @@ class CameraArray:
             width=e.x,
             height=e.y,
             radius=e.z,
+            shift=shift,
         )
 
     def film_params(self, k: mi.UInt32) -> mi.Vector4u:
@@ -179,6 +199,8 @@ class CameraArray:
         tan_x, aspect, w, h, focus = c.tan_x, c.aspect, c.width, c.height, c.focus
         a = (1.0 - 2.0 * film.x / w) * tan_x
         b = (1.0 - 2.0 * film.y / h) * tan_x / aspect
+        if self.shifted:  # off-axis: the film translated by (s_x, s_y) on z = 1
+            a, b = a + c.shift.x, b + c.shift.y
         lens = self.lens_offset(k, lens_u)
         # Local direction from the lens point to the focus point F (a, b, 1).
         d_local = dr.normalize(mi.Vector3f(a * focus - lens.x, b * focus - lens.y, focus))
@@ -202,6 +224,8 @@ class CameraArray:
         # Point on the focus plane, divided by F: (L + q F / q_z).xy / F
         a = lens.x / focus + q.x * inv_qz
         b = lens.y / focus + q.y * inv_qz
+        if self.shifted:  # off-axis: film centre at (s_x, s_y) on z = 1
+            a, b = a - c.shift.x, b - c.shift.y
         fx = 0.5 * w * (1.0 - a / tan_x)
         fy = 0.5 * h * (1.0 - b * aspect / tan_x)
         dist = dr.norm(q)
@@ -231,7 +255,14 @@ class CameraArray:
 
 
 def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> dict:
-    """A Mitsuba sensor dict for ``obs`` (same camera), for comparisons with Mitsuba's ``path``."""
+    """A Mitsuba sensor dict for ``obs`` (same camera), for comparisons with Mitsuba's ``path``.
+
+    An off-axis perspective camera gets Mitsuba's ``principal_point_offset_x/y``:
+    fractions of the film's width and height added to the film sample before it
+    is mapped to a ray, so the optical axis meets the film at ``(1/2 - offset)``
+    of its size: ``offset = 1/2 - p / size``.  Mitsuba's ``thinlens`` has no
+    such offset (MvptError).
+    """
     d = {
         "type": "thinlens" if obs.is_thin_lens else "perspective",
         "fov": obs.fov,
@@ -253,4 +284,14 @@ def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> d
     if obs.is_thin_lens:
         d["aperture_radius"] = obs.aperture_radius
         d["focus_distance"] = obs.focus_distance
+    if obs.principal_point is not None:
+        if obs.is_thin_lens:
+            raise MvptError(
+                f"observer {obs.name!r}: Mitsuba's thinlens sensor has no principal point "
+                "offset; compare off-axis views with a pinhole (aperture_radius = 0)",
+                key="principal_point",
+            )
+        px, py = obs.principal_point
+        d["principal_point_offset_x"] = 0.5 - px / obs.width
+        d["principal_point_offset_y"] = 0.5 - py / obs.height
     return d

@@ -31,8 +31,12 @@ from .settings import MultiviewSettings, RenderSettings, Spec, specs
 RIG_DESCRIPTIONS = {
     "single": "the scene's camera alone",
     "stereo": "two eyes IOD apart; parallel, or toed in to meet at CONVERGENCE",
-    "grid": "N columns x M rows, SPACING apart in the image plane",
+    "grid": "N columns x M rows, SPACING apart in the image plane; offaxis: all frame the"
+    " focal plane",
     "orbit": "N cameras on an arc of DEGREES around the target",
+    "sphere": "N cameras on a sphere about the target, looking at it",
+    "hemisphere": "the same on the half above the target",
+    "quilt": "N views left to right over a view cone (35), off-axis (light-field displays)",
     "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS]",
 }
 
@@ -380,7 +384,7 @@ self-contained page), OUT/summary.json, OUT/summary.md, plots and the images.
 @app.command(
     help=COMPARE_HELP, short_help="Equal-time comparison with an HTML report.", cls=_PanelCommand
 )
-@_with_options("scene", "rig", "resolution", "max_depth", "seed", "quiet")
+@_with_options("scene", "rig", "target", "resolution", "max_depth", "seed", "quiet")
 def compare(
     ctx: typer.Context,
     job_file: Annotated[

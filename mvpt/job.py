@@ -8,6 +8,7 @@ A job file looks like this (every key but ``scene`` is optional)::
 
     scene = "cornell-box"          # a built-in scene, or "scenes/room.xml"
     rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
+    target = [0, 0.5, 0]           # what orbit, sphere, quilt ... turn about (optional)
     resolution = [256, 256]        # or "256x256"
     out = "out/grid"               # output folder
 
@@ -47,6 +48,7 @@ folder.  Every mistake raises :class:`~mvpt.errors.MvptError` naming the key
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import tomllib
@@ -99,6 +101,14 @@ class Job:
         f"Camera rig around the scene's camera, one of: {', '.join(RIG_SYNTAX.values())}.",
         metavar="SPEC",
         default_text="the scene's own camera(s)",
+    )
+    target: tuple[float, float, float] | None = option(
+        None,
+        "The point the orbit, sphere and hemisphere rigs turn about and the quilt and "
+        "off-axis grid frame (their focal plane passes through it), e.g. 0,0.5,0.",
+        metavar="X,Y,Z",
+        default_text="the point the camera looks at: a built-in's target, a thin lens's focus, "
+        "the first hit of the centre ray, the scene's centre",
     )
     observers: list[Observer] | None = None
     resolution: tuple[int, int] | None = option(
@@ -156,6 +166,8 @@ class Job:
             job_changes["params"].update({str(k): str(v) for k, v in given.pop("params").items()})
         if "resolution" in given:
             given["resolution"] = parse_resolution(given["resolution"])
+        if "target" in given:
+            given["target"] = parse_target(given["target"])
         if "rig" in given and "observers" not in given:
             job_changes["observers"] = None
         elif self.observers is not None:
@@ -185,7 +197,15 @@ class Job:
             parse_resolution(self.resolution)
         if self.rig is not None and self.observers is not None:
             raise MvptError("give either a rig or explicit [[observers]], not both", key="rig")
-        self.parsed_rig()
+        rig = self.parsed_rig()
+        if self.target is not None:
+            parse_target(self.target)
+            if rig is None or not rig.uses_target:
+                raise MvptError(
+                    "only the orbit, sphere, hemisphere, quilt and off-axis grid rigs take a "
+                    f"target; {'rig ' + repr(self.rig) if rig else 'without a rig'} has none",
+                    key="target",
+                )
         if self.observers is not None:
             if not self.observers:
                 raise MvptError(
@@ -195,7 +215,7 @@ class Job:
             observers = self.observers
             if self.resolution is not None:
                 w, h = parse_resolution(self.resolution)
-                observers = [replace(o, width=w, height=h) for o in observers]
+                observers = [o.resized(w, h) for o in observers]
             validate_observers(observers)
         if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
             raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
@@ -247,6 +267,20 @@ def parse_resolution(value: Any, key: str = "resolution") -> tuple[int, int]:
     return (int(w), int(h))
 
 
+def parse_target(value: Any, key: str = "target") -> tuple[float, float, float]:
+    """``"X,Y,Z"`` or ``[x, y, z]`` -> ``(x, y, z)``, finite numbers."""
+    parts = value.split(",") if isinstance(value, str) else value
+    if isinstance(parts, list | tuple) and len(parts) == 3:
+        try:
+            point = tuple(float(p) for p in parts)
+        except (TypeError, ValueError):
+            point = None
+        if point is not None and all(math.isfinite(c) for c in point):
+            if not any(isinstance(p, bool) for p in parts):
+                return point  # type: ignore[return-value]
+    raise MvptError(f"expected X,Y,Z (three finite numbers, e.g. 0,0.5,0), got {value!r}", key=key)
+
+
 # ---------------------------------------------------------------------------
 # Job files
 # ---------------------------------------------------------------------------
@@ -256,6 +290,12 @@ _JOB_OPTIONS = field_names(Job)
 ANIMATION_KEYS = ("animation", "deform", "camera_path")
 TOP_KEYS = (*_JOB_OPTIONS, "params", "render", "observers", *ANIMATION_KEYS)
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
+
+
+def _as_point2(value: Any, key: str, source: str | None) -> tuple[float, float]:
+    if isinstance(value, list) and len(value) == 2:
+        return (as_float(value[0], f"{key}[0]", source), as_float(value[1], f"{key}[1]", source))
+    raise bad_type(value, "two numbers [x, y] (pixels from the top-left corner)", key, source)
 
 
 _OBSERVER_TYPES = {
@@ -272,6 +312,7 @@ _OBSERVER_TYPES = {
     "t1": as_float,
     "pixel_filter": as_str,
     "near_clip": as_float,
+    "principal_point": _as_point2,
 }
 
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
@@ -336,9 +377,10 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
     for name in _JOB_OPTIONS:
         if name not in data:
             continue
-        if name == "resolution":
+        if name in ("resolution", "target"):
+            parse = parse_resolution if name == "resolution" else parse_target
             try:
-                values[name] = parse_resolution(data[name])
+                values[name] = parse(data[name])
             except MvptError as e:
                 raise rekey(e, "", source) from None
             continue

@@ -19,12 +19,34 @@ Rigs build observer lists around one base observer (the scene's camera):
                            camera's image plane, parallel optical axes (a
                            thin-lens base keeps its focus distance, so all
                            share one focus plane)
+``grid:NxM:SPACING:offaxis``  the same array, each view's principal point
+                           shifted so that all frame the base view's rectangle
+                           on the focal plane (below)
 ``orbit:N:DEGREES``        N cameras on an arc of DEGREES around the target,
                            about the up axis, centred on the base camera
+``sphere:N[:RADIUS]``      N cameras on a sphere about the target (Fibonacci
+                           points), each looking at it; RADIUS: the base
+                           camera's distance to the target
+``hemisphere:N[:RADIUS]``  the same on the half above the target (along up)
+``quilt:N[:CONE]``         N views on a line along the camera's right axis,
+                           spread over a view cone of CONE degrees (35) seen
+                           from the target, left to right, parallel axes and
+                           off-axis films framing the focal plane's rectangle
+                           (a light-field display's quilt)
 ``frames:F[:FPS[:SHUT]]``  F frames of the base camera (or of a keyframed
                            camera path), frame i exposed over
                            [i/FPS, (i + SHUT)/FPS]; SHUT > 1 overlaps frames
 =========================  ====================================================
+
+The *target* of the rigs that turn about a point or frame a plane (orbit,
+sphere, hemisphere, quilt, off-axis grid) is given to :meth:`Rig.build`
+(:func:`mvpt.scene.target.rig_target` finds it in the scene: the thin lens's
+focus point, the first hit of the optical axis, the scene's centre); without
+one it is the base camera's own ``target``.  The *focal plane* is the plane
+through the target perpendicular to the base camera's axis: an off-axis view
+at offset (dx, dy) in the image plane (right, up) from the base, the plane at
+depth D, keeps the rectangle the base frames there with the axis shift
+(s_x, s_y) = base's + (dx / D, -dy / D) (camera frame: x left, y up).
 """
 
 from __future__ import annotations
@@ -73,6 +95,39 @@ class Observer:
     def pixel_count(self) -> int:
         return self.width * self.height
 
+    @property
+    def tan_half_fov(self) -> float:
+        """tan(fov_x / 2): half the film's width on the plane z = 1 of the camera frame."""
+        return math.tan(math.radians(self.fov) / 2)
+
+    def axis_shift(self) -> tuple[float, float]:
+        """Where the film centre's ray crosses the plane z = 1 of the camera frame
+        (x left, y up): (0, 0) for a centred principal point (p_x, p_y), else
+        ``s_x = (2 p_x / W - 1) tan(fov_x / 2)``, ``s_y = (2 p_y / H - 1) tan(fov_y / 2)``."""
+        if self.principal_point is None:
+            return (0.0, 0.0)
+        tan_x = self.tan_half_fov
+        tan_y = tan_x * self.height / self.width
+        px, py = self.principal_point
+        return ((2.0 * px / self.width - 1.0) * tan_x, (2.0 * py / self.height - 1.0) * tan_y)
+
+    def with_axis_shift(self, shift_x: float, shift_y: float, name: str | None = None) -> Observer:
+        """The same camera with the principal point that gives :meth:`axis_shift` = (s_x, s_y)."""
+        tan_x = self.tan_half_fov
+        tan_y = tan_x * self.height / self.width
+        px = 0.5 * self.width * (1.0 + shift_x / tan_x)
+        py = 0.5 * self.height * (1.0 + shift_y / tan_y)
+        centred = shift_x == 0.0 and shift_y == 0.0
+        return replace(self, name=name or self.name, principal_point=None if centred else (px, py))
+
+    def resized(self, width: int, height: int) -> Observer:
+        """The same camera with a film of width x height; a principal point keeps its
+        place relative to the film (scaled by the ratios of the sizes)."""
+        pp = self.principal_point
+        if pp is not None:
+            pp = (pp[0] * width / self.width, pp[1] * height / self.height)
+        return replace(self, width=width, height=height, principal_point=pp)
+
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(right, up, forward) unit vectors in world space (Mitsuba's look_at)."""
         o, t, u = (np.asarray(v, dtype=np.float64) for v in (self.origin, self.target, self.up))
@@ -111,6 +166,9 @@ class Observer:
             raise bad(
                 "pixel_filter", f"unknown filter {self.pixel_filter!r}; use one of {PIXEL_FILTERS}"
             )
+        pp = self.principal_point
+        if pp is not None and (len(pp) != 2 or not all(math.isfinite(float(c)) for c in pp)):
+            raise bad("principal_point", f"needs two finite numbers (pixels), got {pp!r}")
         o, t = np.asarray(self.origin), np.asarray(self.target)
         if np.linalg.norm(t - o) == 0.0:
             raise bad("target", "coincides with the origin; the camera has no viewing direction")
@@ -146,7 +204,7 @@ def _check_stereo(iod: float, convergence: float | None = None) -> None:
         raise MvptError(f"convergence distance must be > 0, got {convergence}", key="rig")
 
 
-def _check_grid(columns: int, rows: int, spacing: float) -> None:
+def _check_grid(columns: int, rows: int, spacing: float, offaxis: bool = False) -> None:
     if columns < 1 or rows < 1:
         raise MvptError(f"grid needs at least 1x1 cameras, got {columns}x{rows}", key="rig")
     if columns * rows > 1 and not spacing > 0:
@@ -158,6 +216,20 @@ def _check_orbit(count: int, degrees: float) -> None:
         raise MvptError(f"orbit needs at least 1 camera, got {count}", key="rig")
     if not (0 <= degrees <= 360):
         raise MvptError(f"orbit arc must lie in [0, 360] degrees, got {degrees}", key="rig")
+
+
+def _check_sphere(count: int, radius: float | None = None) -> None:
+    if count < 1:
+        raise MvptError(f"sphere needs at least 1 camera, got {count}", key="rig")
+    if radius is not None and not radius > 0:
+        raise MvptError(f"sphere radius must be > 0, got {radius}", key="rig")
+
+
+def _check_quilt(count: int, cone: float = 35.0) -> None:
+    if count < 1:
+        raise MvptError(f"quilt needs at least 1 view, got {count}", key="rig")
+    if not (0 < cone < 180):
+        raise MvptError(f"quilt view cone must lie in (0, 180) degrees, got {cone}", key="rig")
 
 
 def _check_frames(frames: int, fps: float = 24.0, shutter: float = 0.5) -> None:
@@ -187,24 +259,156 @@ def rig_stereo(base: Observer, iod: float, convergence: float | None = None) -> 
     return out
 
 
-def rig_grid(base: Observer, columns: int, rows: int, spacing: float) -> list[Observer]:
-    """An N x M camera array in the base camera's image plane, row-major from the top left."""
-    _check_grid(columns, rows, spacing)
+def _target(base: Observer, target: Vec3 | None) -> np.ndarray:
+    return np.asarray(base.target if target is None else target, dtype=float)
+
+
+def focal_distance(base: Observer, target: Vec3 | None = None) -> float:
+    """Depth D of the target along the base camera's axis: where its focal plane lies."""
+    forward = base.basis()[2]
+    depth = float((_target(base, target) - np.asarray(base.origin, dtype=float)) @ forward)
+    if not depth > 0:
+        raise MvptError(
+            f"the target {tuple(_target(base, target))} is not in front of the camera "
+            "(an off-axis rig frames the plane through it); give --target X,Y,Z in front",
+            key="target",
+        )
+    return depth
+
+
+def _offaxis(base: Observer, dx: float, dy: float, depth: float, name: str) -> Observer:
+    """``base`` moved by (dx, dy) along its (right, up) axes, parallel axis, with the
+    principal point that frames the base's rectangle on the plane at ``depth``."""
     right, up, _ = base.basis()
+    sx, sy = base.axis_shift()
+    return base.moved(dx * right + dy * up, name).with_axis_shift(sx + dx / depth, sy - dy / depth)
+
+
+def rig_grid(
+    base: Observer,
+    columns: int,
+    rows: int,
+    spacing: float,
+    offaxis: bool = False,
+    target: Vec3 | None = None,
+) -> list[Observer]:
+    """An N x M camera array in the base camera's image plane, row-major from the top left;
+    ``offaxis``: every view frames the base's rectangle on the focal plane through ``target``."""
+    _check_grid(columns, rows, spacing, offaxis)
+    right, up, _ = base.basis()
+    depth = focal_distance(base, target) if offaxis else None
     out = []
     for r in range(rows):
         for c in range(columns):
             dx = (c - 0.5 * (columns - 1)) * spacing
             dy = (0.5 * (rows - 1) - r) * spacing
-            out.append(base.moved(dx * right + dy * up, f"{base.name}-r{r}c{c}"))
+            name = f"{base.name}-r{r}c{c}"
+            if offaxis:
+                out.append(_offaxis(base, dx, dy, depth, name))
+            else:
+                out.append(base.moved(dx * right + dy * up, name))
     return out
 
 
-def rig_orbit(base: Observer, count: int, degrees: float) -> list[Observer]:
-    """``count`` cameras on an arc of ``degrees`` around the target, centred on the base."""
+def rig_quilt(
+    base: Observer, count: int, cone: float = 35.0, target: Vec3 | None = None
+) -> list[Observer]:
+    """``count`` views on the line through the base camera along its right axis, left to
+    right, at angles spread evenly over ``cone`` degrees as seen from the focal plane's
+    centre (view i at x_i = D tan((i / (N - 1) - 1/2) cone), as Looking Glass places
+    them); parallel axes, off-axis films that all frame the base's focal-plane rectangle."""
+    _check_quilt(count, cone)
+    depth = focal_distance(base, target)
+    out = []
+    for i in range(count):
+        angle = 0.0 if count == 1 else math.radians((i / (count - 1) - 0.5) * cone)
+        out.append(_offaxis(base, depth * math.tan(angle), 0.0, depth, _name(base, "quilt", i)))
+    return out
+
+
+def _name(base: Observer, rig: str, i: int) -> str:
+    return f"{base.name}-{rig}{i:03d}"
+
+
+#: Cameras closer than this angle (degrees) to the up axis take the fallback up vector.
+POLE_DEGREES = 8.0
+
+
+def _fibonacci(
+    base: Observer, count: int, radius: float | None, target: Vec3 | None, hemisphere: bool
+) -> list[Observer]:
+    """Cameras at Fibonacci points of the sphere (or of its upper half) about the target.
+
+    Point i at height z_i = 1 - (2i + 1) / N (upper half: 1 - (i + 1/2) / N) along the
+    base's up axis, azimuth i times the golden angle pi (3 - sqrt 5) from the direction
+    of the base camera: equal areas per point.  Each camera looks at the target with
+    the base's up; within POLE_DEGREES of the axis, with the horizontal direction from
+    the base camera to the target as up (so that up is never along the view).
+    """
+    _check_sphere(count, radius)
+    t = _target(base, target)
+    rel = np.asarray(base.origin, dtype=float) - t
+    if radius is None:
+        radius = float(np.linalg.norm(rel))
+        if not radius > 0:
+            raise MvptError(
+                "the camera sits on the target, so there is no default radius; give "
+                "sphere:N:RADIUS",
+                key="rig",
+            )
+    axis = np.asarray(base.up, dtype=float)
+    axis /= np.linalg.norm(axis)
+    x = rel - (rel @ axis) * axis
+    if np.linalg.norm(x) < 1e-9 * max(np.linalg.norm(rel), 1e-30):
+        x = base.basis()[0]  # the base camera on the up axis: its right axis is horizontal
+    x /= np.linalg.norm(x)
+    y = np.cross(axis, x)
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    pole = math.cos(math.radians(POLE_DEGREES))
+    rig = "hemisphere" if hemisphere else "sphere"
+    out = []
+    for i in range(count):
+        z = 1.0 - (i + 0.5) / count if hemisphere else 1.0 - (2 * i + 1) / count
+        r, phi = math.sqrt(max(1.0 - z * z, 0.0)), golden * i
+        d = r * math.cos(phi) * x + r * math.sin(phi) * y + z * axis
+        up = axis if abs(z) < pole else -x
+        cam = replace(
+            base,
+            name=_name(base, rig, i),
+            origin=_vec(t + radius * d),
+            target=_vec(t),
+            up=_vec(up),
+            principal_point=None,
+            focus_distance=radius if base.is_thin_lens else base.focus_distance,
+        )
+        out.append(cam)
+    return out
+
+
+def rig_sphere(
+    base: Observer, count: int, radius: float | None = None, target: Vec3 | None = None
+) -> list[Observer]:
+    """``count`` cameras on a sphere of ``radius`` about the target (thin lens: focused there)."""
+    return _fibonacci(base, count, radius, target, hemisphere=False)
+
+
+def rig_hemisphere(
+    base: Observer, count: int, radius: float | None = None, target: Vec3 | None = None
+) -> list[Observer]:
+    """:func:`rig_sphere` on the half above the target along the base camera's up."""
+    return _fibonacci(base, count, radius, target, hemisphere=True)
+
+
+def rig_orbit(
+    base: Observer, count: int, degrees: float, target: Vec3 | None = None
+) -> list[Observer]:
+    """``count`` cameras on an arc of ``degrees`` around the target (default: the
+    base's own), centred on the base, each looking at the target."""
     _check_orbit(count, degrees)
     axis = np.asarray(base.up, dtype=float)
     axis /= np.linalg.norm(axis)
+    if target is not None:
+        base = replace(base, target=_vec(target))
     t = np.asarray(base.target, dtype=float)
     rel = np.asarray(base.origin, dtype=float) - t
     out = []
@@ -245,10 +449,16 @@ def rig_frames(
 RIG_SYNTAX = {
     "single": "single",
     "stereo": "stereo:IOD[:CONVERGENCE]",
-    "grid": "grid:NxM:SPACING",
+    "grid": "grid:NxM:SPACING[:offaxis]",
     "orbit": "orbit:N:DEGREES",
+    "sphere": "sphere:N[:RADIUS]",
+    "hemisphere": "hemisphere:N[:RADIUS]",
+    "quilt": "quilt:N[:VIEW_CONE_DEGREES]",
     "frames": "frames:F[:FPS[:SHUTTER]]",
 }
+
+#: Rigs that turn about the target or frame the focal plane through it.
+TARGET_RIGS = ("orbit", "sphere", "hemisphere", "quilt")
 
 
 @dataclass(frozen=True)
@@ -287,13 +497,21 @@ class Rig:
             args = ()
         elif kind == "stereo" and 1 <= len(fields) <= 2:
             args = (num(fields[0]), num(fields[1]) if len(fields) > 1 else None)
-        elif kind == "grid" and len(fields) == 2:
+        elif kind == "grid" and 2 <= len(fields) <= 3:
             m = re.fullmatch(r"(\d+)x(\d+)", fields[0])
             if not m:
                 raise fail(f"{fields[0]!r} is not NxM")
             args = (int(m.group(1)), int(m.group(2)), num(fields[1]))
+            if len(fields) == 3:
+                if fields[2].strip().lower() != "offaxis":
+                    raise fail(f"{fields[2]!r} is not 'offaxis'")
+                args += (True,)
         elif kind == "orbit" and len(fields) == 2:
             args = (num(fields[0], int), num(fields[1]))
+        elif kind in ("sphere", "hemisphere") and 1 <= len(fields) <= 2:
+            args = (num(fields[0], int), num(fields[1]) if len(fields) > 1 else None)
+        elif kind == "quilt" and 1 <= len(fields) <= 2:
+            args = (num(fields[0], int), num(fields[1]) if len(fields) > 1 else 35.0)
         elif kind == "frames" and 1 <= len(fields) <= 3:
             fps = num(fields[1]) if len(fields) > 1 else 24.0
             shutter = num(fields[2]) if len(fields) > 2 else 0.5
@@ -305,12 +523,21 @@ class Rig:
         _RIGS[kind][0](*args)
         return Rig(spec, kind, args)
 
-    def build(self, base: Observer, camera_path=None) -> list[Observer]:
+    @property
+    def uses_target(self) -> bool:
+        """Whether the rig turns about the target or frames the focal plane through it."""
+        return self.kind in TARGET_RIGS or (self.kind == "grid" and len(self.args) > 3)
+
+    def build(self, base: Observer, camera_path=None, target: Vec3 | None = None) -> list[Observer]:
         """The observers around ``base``; ``camera_path`` (a function of time
-        returning an Observer pose) moves the camera of a ``frames`` rig."""
+        returning an Observer pose) moves the camera of a ``frames`` rig;
+        ``target`` is the point the rigs of :attr:`uses_target` turn about (None:
+        ``base.target``)."""
         make = _RIGS[self.kind][1]
         if self.kind == "frames":
             return make(base, *self.args, camera_path=camera_path)
+        if self.uses_target:
+            return make(base, *self.args, target=target)
         return make(base, *self.args)
 
 
@@ -320,13 +547,18 @@ _RIGS = {
     "stereo": (_check_stereo, rig_stereo),
     "grid": (_check_grid, rig_grid),
     "orbit": (_check_orbit, rig_orbit),
+    "sphere": (_check_sphere, rig_sphere),
+    "hemisphere": (_check_sphere, rig_hemisphere),
+    "quilt": (_check_quilt, rig_quilt),
     "frames": (_check_frames, rig_frames),
 }
 
 
-def parse_rig(spec: str, base: Observer, camera_path=None) -> list[Observer]:
+def parse_rig(
+    spec: str, base: Observer, camera_path=None, target: Vec3 | None = None
+) -> list[Observer]:
     """Build the observers of a rig spec such as ``grid:3x3:0.05`` around ``base``."""
-    return Rig.parse(spec).build(base, camera_path)
+    return Rig.parse(spec).build(base, camera_path, target)
 
 
 def open_together(observers: list[Observer]) -> bool:

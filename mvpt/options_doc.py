@@ -21,6 +21,8 @@ _SECTIONS = (
     ("`[render.multiview]`", "render.multiview.", MultiviewSettings),
 )
 _TYPES = {bool: "boolean", int: "integer", float: "number", str: "string"}
+#: The Job options read by their own parsers (mvpt.job.parse_resolution, parse_target).
+_PARSED = {"resolution": "WxH or [W, H]", "target": "X,Y,Z or [x, y, z]"}
 
 
 def _flag(spec: Spec) -> str:
@@ -48,7 +50,7 @@ def _values(spec: Spec) -> str:
 
 def _row(spec: Spec, prefix: str) -> str:
     key = f"`{prefix}{spec.name}`" if spec.option.toml else "(flag only)"
-    kind = _TYPES.get(spec.kind, "WxH or [W, H]" if spec.name == "resolution" else "table")
+    kind = _TYPES.get(spec.kind, _PARSED.get(spec.name, "table"))
     default = spec.default_text or ""
     cells = (key, _flag(spec), kind, default, _values(spec), spec.option.help)
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
@@ -60,7 +62,7 @@ def options_table() -> str:
         "# Options",
         "",
         "Every option of a job file and its `mvpt render` flag (`mvpt compare` takes the",
-        "scene, rig, resolution, max-depth, seed and quiet ones too).  Generated from the",
+        "scene, rig, target, resolution, max-depth, seed and quiet ones too).  Generated from the",
         "declarations in `mvpt/settings.py` and `mvpt/job.py` by `python -m mvpt.options_doc`;",
         "do not edit by hand.",
     ]

@@ -1,11 +1,15 @@
 """The camera model matches Mitsuba's sensors; the film Jacobian matches finite differences."""
 
+import math
+from dataclasses import replace
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
 
 from mvpt.camera import CameraArray, sensor_dict
+from mvpt.errors import MvptError
 from mvpt.observers import Observer
 
 OBSERVERS = [
@@ -24,11 +28,16 @@ OBSERVERS = [
 ]
 
 
-@pytest.mark.parametrize("k", [0, 1])
-def test_primary_rays_match_mitsuba_sensor(k):
-    cams = CameraArray(OBSERVERS)
-    obs = OBSERVERS[k]
-    sensor = mi.load_dict(sensor_dict(obs))
+#: Off-axis: the principal points off the film centre (the pinhole's by fractions
+#: of a pixel; the thin lens's by whole pixels, which a crop window reproduces).
+SHIFTED = [
+    replace(OBSERVERS[0], name="pin-shifted", principal_point=(40.3, 17.8)),
+    replace(OBSERVERS[1], name="lens-shifted", principal_point=(9.0, 31.0)),
+]
+
+
+def _check_rays(cams, k, obs, sensor):
+    """Our rays of observer k against a Mitsuba sensor's through the same film and lens samples."""
     rng = np.random.default_rng(1)
     uv, lu = rng.random((500, 2)), rng.random((500, 2))
     film = mi.Point2f(uv[:, 0] * obs.width, uv[:, 1] * obs.height)
@@ -43,8 +52,58 @@ def test_primary_rays_match_mitsuba_sensor(k):
     assert np.abs(np.array(proj.film) - np.array(film)).max() < 1e-3
 
 
-def _random_pair(rng):
-    """Two observers looking at the origin from random places, pinhole or thin lens."""
+@pytest.mark.parametrize("k", [0, 1])
+def test_primary_rays_match_mitsuba_sensor(k):
+    _check_rays(CameraArray(OBSERVERS), k, OBSERVERS[k], mi.load_dict(sensor_dict(OBSERVERS[k])))
+
+
+def test_shifted_rays_match_mitsuba_principal_point_offset():
+    """sensor_dict's principal_point_offset_x/y: Mitsuba's shifted perspective
+    camera gives our off-axis rays (an array mixing shifted and centred observers)."""
+    cams = CameraArray([OBSERVERS[0], SHIFTED[0]])
+    assert cams.shifted
+    d = sensor_dict(SHIFTED[0])
+    assert d["principal_point_offset_x"] != 0 and d["principal_point_offset_y"] != 0
+    _check_rays(cams, 1, SHIFTED[0], mi.load_dict(d))
+    _check_rays(cams, 0, OBSERVERS[0], mi.load_dict(sensor_dict(OBSERVERS[0])))
+
+
+def _cropped_sensor(obs: Observer):
+    """A Mitsuba sensor of a centred film, larger than ``obs``'s, whose crop window is
+    ``obs``'s film with the optical axis at obs.principal_point (whole pixels): the
+    off-axis camera without Mitsuba's principal point offset (which its thinlens lacks)."""
+    px, py = (int(round(c)) for c in obs.principal_point)
+    assert (px, py) == obs.principal_point
+    full_w, full_h = 2 * max(px, obs.width - px), 2 * max(py, obs.height - py)
+    d = sensor_dict(replace(obs, principal_point=None))
+    d["fov"] = 2 * math.degrees(math.atan(obs.tan_half_fov * full_w / obs.width))
+    d["film"].update(
+        width=full_w,
+        height=full_h,
+        crop_offset_x=full_w // 2 - px,
+        crop_offset_y=full_h // 2 - py,
+        crop_width=obs.width,
+        crop_height=obs.height,
+    )
+    return mi.load_dict(d)
+
+
+@pytest.mark.parametrize("k", [0, 1])
+def test_shifted_rays_match_a_mitsuba_crop_window(k):
+    """Off-axis pinhole and thin lens against Mitsuba's perspective and thinlens
+    sensors, as crop windows of a larger centred film."""
+    obs = replace(SHIFTED[k], principal_point=(9.0, 31.0))
+    _check_rays(CameraArray([obs]), 0, obs, _cropped_sensor(obs))
+
+
+def test_shifted_thin_lens_has_no_mitsuba_sensor():
+    with pytest.raises(MvptError, match="no principal point offset"):
+        sensor_dict(SHIFTED[1])
+
+
+def _random_pair(rng, shifted=False):
+    """Two observers looking at the origin from random places, pinhole or thin lens;
+    ``shifted``: off-axis, principal points in the film's middle 40 % (the views overlap)."""
     obs = []
     for i in range(2):
         d = rng.normal(size=3)
@@ -65,11 +124,16 @@ def _random_pair(rng):
                 focus_distance=float(rng.uniform(2.0, 5.0)),
             )
         )
+        if shifted:
+            o = obs[-1]
+            pp = tuple(float(rng.uniform(0.3, 0.7) * n) for n in (o.width, o.height))
+            obs[-1] = replace(o, principal_point=pp)
     return obs
 
 
+@pytest.mark.parametrize("shifted", [False, True], ids=["centred", "off-axis"])
 @pytest.mark.parametrize("seed", range(6))
-def test_shift_jacobian_matches_finite_differences(seed):
+def test_shift_jacobian_matches_finite_differences(seed, shifted):
     """|d x_k / d x_l| of the implemented shift equals g_k / g_l (camera.film_density).
 
     The shift: from observer l's film point x_l and lens sample u, trace to a
@@ -77,8 +141,9 @@ def test_shift_jacobian_matches_finite_differences(seed):
     The determinant of the 2x2 Jacobian is measured by central differences.
     """
     rng = np.random.default_rng(seed)
-    obs = _random_pair(rng)
+    obs = _random_pair(rng, shifted)
     cams = CameraArray(obs)
+    assert cams.shifted == shifted
     n = rng.normal(size=3)
     n /= np.linalg.norm(n)
     n = n if n[2] > 0 else -n  # plane faces the cameras (which sit at z > 0)

@@ -1,4 +1,5 @@
-"""Rig geometry: stereo, grid, orbit and frames around one base camera."""
+"""Rig geometry: stereo, grid, orbit, sphere, hemisphere, quilt and frames around one
+base camera; off-axis views frame the focal plane's rectangle."""
 
 import math
 
@@ -7,12 +8,17 @@ import pytest
 
 from mvpt.errors import MvptError
 from mvpt.observers import (
+    POLE_DEGREES,
     Observer,
     Rig,
+    focal_distance,
     parse_rig,
     rig_frames,
     rig_grid,
+    rig_hemisphere,
     rig_orbit,
+    rig_quilt,
+    rig_sphere,
     rig_stereo,
     validate_observers,
 )
@@ -172,6 +178,15 @@ def test_parse_rig_builds_the_same_rigs():
         ("frames:0", ["at least 1"]),
         ("frames:3:0", ["fps"]),
         ("frames:3:24:0", ["shutter"]),
+        ("grid:3x3:0.1:toein", ["'toein' is not 'offaxis'", "grid:NxM:SPACING[:offaxis]"]),
+        ("sphere", ["wrong number of fields", "sphere:N[:RADIUS]"]),
+        ("sphere:0", ["at least 1"]),
+        ("sphere:2.5", ["'2.5' is not a whole number"]),
+        ("hemisphere:8:0", ["radius must be > 0"]),
+        ("hemisphere:8:1:2", ["wrong number of fields", "hemisphere:N[:RADIUS]"]),
+        ("quilt:0", ["at least 1 view"]),
+        ("quilt:45:180", ["(0, 180)"]),
+        ("quilt:45:x", ["'x' is not a number", "quilt:N[:VIEW_CONE_DEGREES]"]),
     ],
 )
 def test_parse_rig_errors(spec, words):
@@ -204,3 +219,195 @@ def test_parsed_rig_builds_what_parse_rig_builds():
     rig = Rig.parse("grid:3x2:0.05")
     assert (rig.kind, rig.args) == ("grid", (3, 2, 0.05))
     assert rig.build(base) == parse_rig("grid:3x2:0.05", base)
+
+
+# ---------------------------------------------------------------------------
+# Sphere, hemisphere
+# ---------------------------------------------------------------------------
+
+TARGET = (0.3, -0.2, 0.5)
+
+
+@pytest.mark.parametrize("count", [1, 7, 32, 200])
+@pytest.mark.parametrize("half", [False, True], ids=["sphere", "hemisphere"])
+def test_sphere_points_look_at_the_target(count, half):
+    make = rig_hemisphere if half else rig_sphere
+    cams = make(BASE, count, target=TARGET)
+    validate_observers(cams)  # distinct names, no up along a view direction
+    t = np.asarray(TARGET)
+    radius = np.linalg.norm(origin(BASE) - t)  # default: the base camera's distance
+    axis = np.asarray(BASE.up) / np.linalg.norm(BASE.up)
+    offsets = np.array([origin(c) - t for c in cams])
+    assert len(cams) == count and len({tuple(o) for o in offsets.round(9)}) == count
+    assert np.allclose(np.linalg.norm(offsets, axis=1), radius)
+    for c, off in zip(cams, offsets, strict=True):
+        assert c.target == TARGET
+        assert np.allclose(forward(c), -off / radius)
+        assert c.principal_point is None
+        # up: the base's, or near the poles the fallback, never close to the view
+        sin_up = np.linalg.norm(np.cross(np.asarray(c.up), axis))
+        assert sin_up < 1e-9 or abs(off @ axis) / radius > math.cos(math.radians(POLE_DEGREES))
+        assert np.linalg.norm(np.cross(np.asarray(c.up), forward(c))) > 0.1
+    heights = offsets @ axis / radius
+    if half:
+        assert (heights > 0).all()
+    if count >= 32:
+        # Equal areas per point: the mean height is 0 on the sphere, 1/2 on the half.
+        assert abs(heights.mean() - (0.5 if half else 0.0)) < 1.0 / count
+        assert np.linalg.norm(offsets.mean(axis=0) / radius - (0.5 * axis if half else 0)) < 0.05
+
+
+def test_sphere_radius_and_thin_lens_focus():
+    lens = Observer("cam", (0, 1, 4), (0, 0, 0), aperture_radius=0.05, focus_distance=2.0, fov=30)
+    cams = parse_rig("sphere:12:2.5", lens, target=(0, 0.5, 0))
+    assert parse_rig("sphere:12:2.5", lens, target=(0, 0.5, 0)) == rig_sphere(
+        lens, 12, 2.5, (0, 0.5, 0)
+    )
+    for c in cams:
+        assert np.isclose(np.linalg.norm(origin(c) - np.array([0, 0.5, 0])), 2.5)
+        assert c.focus_distance == 2.5 and c.aperture_radius == 0.05 and c.fov == 30
+    assert [c.name for c in cams[:2]] == ["cam-sphere000", "cam-sphere001"]
+    assert parse_rig("hemisphere:3", lens)[2].name == "cam-hemisphere002"
+
+
+def test_sphere_about_the_camera_needs_a_radius():
+    with pytest.raises(MvptError, match="sphere:N:RADIUS"):
+        rig_sphere(BASE, 4, target=BASE.origin)
+
+
+# ---------------------------------------------------------------------------
+# Quilt and off-axis grid: the focal plane's rectangle fills every film
+# ---------------------------------------------------------------------------
+
+
+def _focal_rectangle(base: Observer, depth: float) -> np.ndarray:
+    """World corners of the rectangle the base camera frames on the plane at ``depth``,
+    in the order of the film corners (0, 0), (W, 0), (0, H), (W, H)."""
+    right, up, fwd = base.basis()
+    sx, sy = base.axis_shift()
+    tx = base.tan_half_fov
+    ty = tx * base.height / base.width
+    corners = []
+    for fy in (0, 1):
+        for fx in (0, 1):
+            a = sx + (1 - 2 * fx) * tx  # camera frame x is left
+            b = sy + (1 - 2 * fy) * ty
+            corners.append(np.asarray(base.origin) + depth * (fwd - a * right + b * up))
+    return np.array(corners)
+
+
+def _assert_frame_the_rectangle(base, cams, depth):
+    """The focal rectangle's corners project onto every view's film corners,
+    through the lens centre and (thin lenses focused there) any lens point."""
+    import mitsuba as mi
+
+    from mvpt.camera import CameraArray
+
+    corners = np.tile(_focal_rectangle(base, depth), (len(cams), 1))  # 4 lanes per view
+    k = np.repeat(np.arange(len(cams)), 4)
+    size = np.array([[c.width, c.height] for c in cams], dtype=float)[k]
+    expected = np.tile([[0, 0], [1, 0], [0, 1], [1, 1]], (len(cams), 1)) * size
+    array = CameraArray(cams)
+    rng = np.random.default_rng(0)
+    for u in (np.full((len(k), 2), 0.5), rng.random((len(k), 2))):
+        proj = array.project(mi.UInt32(k), mi.Point3f(*corners.T), mi.Point2f(*u.T))
+        assert np.abs(np.array(proj.film).T - expected).max() < 2e-3 * size.max()
+
+
+OFFAXIS_BASES = {
+    "pinhole": Observer(
+        "cam", (1.0, 2.0, 4.0), (0.2, 0.1, -0.3), (0.0, 1.0, 0.0), fov=40, width=48, height=32
+    ),
+    "thin-lens": Observer(
+        "cam",
+        (1.0, 2.0, 4.0),
+        (0.2, 0.1, -0.3),
+        fov=50,
+        width=40,
+        height=40,
+        aperture_radius=0.1,
+        focus_distance=4.5,
+    ),
+    "shifted": Observer(
+        "cam",
+        (1.0, 2.0, 4.0),
+        (0.2, 0.1, -0.3),
+        fov=40,
+        width=48,
+        height=32,
+        principal_point=(20.5, 19.0),
+    ),
+}
+
+
+def _focus_target(base: Observer) -> tuple:
+    """The point at the base's focus distance on its axis (4.5 units for all three)."""
+    return tuple(np.asarray(base.origin) + 4.5 * base.basis()[2])
+
+
+@pytest.mark.parametrize("kind", list(OFFAXIS_BASES))
+@pytest.mark.parametrize("count, cone", [(8, 35.0), (45, 40.0), (2, 10.0)])
+def test_quilt_frames_the_focal_plane(kind, count, cone):
+    base = OFFAXIS_BASES[kind]
+    target = _focus_target(base)
+    cams = rig_quilt(base, count, cone, target)
+    validate_observers(cams)
+    depth = focal_distance(base, target)
+    assert np.isclose(depth, 4.5)
+    right, up, fwd = base.basis()
+    offsets = np.array([(origin(c) - origin(base)) @ right for c in cams])
+    for c in cams:  # on the line along the right axis, parallel axes
+        assert np.allclose(origin(c) - origin(base), ((origin(c) - origin(base)) @ right) * right)
+        assert np.allclose(c.basis()[2], fwd) and np.allclose(c.basis()[1], up)
+        assert c.focus_distance == base.focus_distance
+    assert (np.diff(offsets) > 0).all()  # left to right
+    # Evenly spread angles over the view cone, seen from the focal plane's centre.
+    angles = np.degrees(np.arctan(offsets / depth))
+    assert np.allclose(angles, np.linspace(-cone / 2, cone / 2, count))
+    _assert_frame_the_rectangle(base, cams, depth)
+    assert [c.name for c in cams[:2]] == ["cam-quilt000", "cam-quilt001"]
+
+
+def test_quilt_of_one_is_the_base():
+    (cam,) = rig_quilt(OFFAXIS_BASES["shifted"], 1, target=(0.2, 0.1, -0.3))
+    assert cam.origin == OFFAXIS_BASES["shifted"].origin
+    assert np.allclose(cam.principal_point, OFFAXIS_BASES["shifted"].principal_point)
+
+
+@pytest.mark.parametrize("kind", list(OFFAXIS_BASES))
+def test_offaxis_grid_frames_the_focal_plane(kind):
+    base = OFFAXIS_BASES[kind]
+    target = _focus_target(base)
+    cams = parse_rig("grid:4x3:0.3:offaxis", base, target=target)
+    plain = rig_grid(base, 4, 3, 0.3)
+    assert [c.origin for c in cams] == [c.origin for c in plain]  # the same places
+    assert [c.name for c in cams] == [c.name for c in plain]
+    assert all(c.principal_point is not None for c in cams)
+    _assert_frame_the_rectangle(base, cams, focal_distance(base, target))
+
+
+def test_offaxis_needs_the_target_in_front():
+    behind = tuple(np.asarray(BASE.origin) - BASE.basis()[2])
+    for spec in ("quilt:8", "grid:2x2:0.1:offaxis"):
+        with pytest.raises(MvptError) as info:
+            parse_rig(spec, BASE, target=behind)
+        assert info.value.key == "target" and "in front" in str(info.value)
+
+
+def test_rigs_that_use_a_target():
+    uses = {
+        s: Rig.parse(s).uses_target
+        for s in ("orbit:3:90", "sphere:4", "hemisphere:4", "quilt:8", "grid:2x2:0.1:offaxis")
+    }
+    assert all(uses.values())
+    assert not any(
+        Rig.parse(s).uses_target for s in ("single", "stereo:0.1", "grid:2x2:0.1", "frames:3")
+    )
+
+
+def test_orbit_about_a_given_target():
+    cams = rig_orbit(BASE, 6, 360, target=TARGET)
+    for c in cams:
+        assert c.target == TARGET
+        assert np.isclose(np.linalg.norm(origin(c) - TARGET), np.linalg.norm(origin(BASE) - TARGET))
+    assert np.allclose(origin(cams[0]), origin(BASE))

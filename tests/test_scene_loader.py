@@ -137,6 +137,28 @@ def test_observer_reproduces_sensor(tmp_path, body):
     assert math.atan(tan_half_y) == pytest.approx(math.acos(np.dot(top_edge, forward)), abs=1e-5)
 
 
+def test_principal_point_offsets_are_read(tmp_path):
+    """An XML sensor's principal_point_offset_x/y: our rays through the film are its rays."""
+    from mvpt.camera import CameraArray
+
+    extra = (
+        '<float name="principal_point_offset_x" value="0.12"/>'
+        '<float name="principal_point_offset_y" value="-0.2"/>'
+    )
+    loaded = load_scene(str(write_xml(tmp_path, perspective(extra=extra) + EMITTER)))
+    sensor, cam = loaded.scene.sensors()[0], loaded.cameras[0]
+    assert cam.principal_point == pytest.approx(((0.5 - 0.12) * 64, (0.5 + 0.2) * 48))
+    uv = np.random.default_rng(3).random((100, 2))
+    film = mi.Point2f(uv[:, 0] * cam.width, uv[:, 1] * cam.height)
+    ours = CameraArray([cam]).sample_ray(mi.UInt32(0), film, mi.Point2f(0.5))
+    ref, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(uv[:, 0], uv[:, 1]), mi.Point2f(0.5))
+    assert np.abs(np.array(ours.d) - np.array(ref.d)).max() < 1e-5
+    # Zero offsets (as exporters write them): a centred camera.
+    zero = '<float name="principal_point_offset_x" value="0"/>'
+    (cam,) = load_scene(str(write_xml(tmp_path, perspective(extra=zero) + EMITTER))).cameras
+    assert cam.principal_point is None
+
+
 def test_params_substitution(tmp_path):
     body = '<default name="res" value="32"/>' + perspective(w="$res", h="$res") + EMITTER
     path = write_xml(tmp_path, body)

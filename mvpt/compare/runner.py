@@ -187,11 +187,11 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     settings = job.settings.validate()
     seconds = _seconds(options, settings)
     variant = backend.set_backend(settings.backend)
-    from ..api import resolve_observers
+    from ..api import resolve_observers, rig_target
     from ..scene.loader import load_scene
 
     loaded = load_scene(job.scene, job.params)
-    observers = resolve_observers(job, loaded.cameras)
+    observers = resolve_observers(job, loaded.cameras, target=rig_target(job, loaded))
     key = reference.job_key(loaded.source, job.params, observers, settings.max_depth)
     given = _given_reference(options, key, observers)
     notes, adaptive = _notes(options, job, loaded, log)

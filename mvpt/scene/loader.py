@@ -29,6 +29,8 @@ from .builtin import BUILTIN_SCENES, get_builtin
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
 
+    from .target import Target
+
 #: Mitsuba class names of the sensors mvpt can turn into observers.
 SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thinlens"}
 
@@ -46,6 +48,12 @@ class LoadedScene:
     cameras: list[Observer]  # the built-in's camera, or one per XML <sensor>
     scene_dict: dict | None = None  # built-ins: the dict the scene was built from
     animation: Animation | None = None  # built-ins: their animation (XML scenes: None)
+    #: Whether the cameras' targets are points they look at (built-ins); an XML
+    #: sensor's to_world gives a direction only (target: one unit ahead), and rigs
+    #: find the point in the scene (mvpt.scene.target).
+    aimed: bool = False
+    #: The point the job's rig turns about, where it has one (mvpt.api.rig_target).
+    rig_target: Target | None = None
 
 
 def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
@@ -69,6 +77,7 @@ def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
             [builtin.camera],
             scene_dict,
             animation,
+            aimed=True,
         )
 
     path = Path(spec).expanduser()
@@ -122,10 +131,6 @@ def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None
     def scalar(key: str, default: float = 0.0) -> float:
         return _f32(dr.ravel(p[key])[0]) if key in p else default
 
-    if scalar("principal_point_offset_x") or scalar("principal_point_offset_y"):
-        raise MvptError(
-            f"sensor {name!r}: principal point offsets are not supported", source=source
-        )
     film = sensor.film()
     size, crop = tuple(film.size()), tuple(film.crop_size())
     if size != crop:
@@ -144,6 +149,12 @@ def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None
     forward = m[:3, 2] / np.linalg.norm(m[:3, 2])
     up = m[:3, 1] / np.linalg.norm(m[:3, 1])
     t0 = _f32(sensor.shutter_open())
+    # Mitsuba's offsets are fractions of the film added to the film sample: the
+    # optical axis meets the film at (1/2 - offset) of its size.
+    offset = (scalar("principal_point_offset_x"), scalar("principal_point_offset_y"))
+    principal_point = None
+    if offset != (0.0, 0.0):
+        principal_point = ((0.5 - offset[0]) * size[0], (0.5 - offset[1]) * size[1])
     return Observer(
         name=name,
         origin=_vec(origin),
@@ -157,6 +168,7 @@ def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None
         t0=t0,
         t1=_f32(t0 + sensor.shutter_open_time()),
         near_clip=_f32(sensor.near_clip()),
+        principal_point=principal_point,
     )
 
 
