@@ -157,6 +157,10 @@ OBS = '[[observers]]\nname = "a"\norigin = [0, 0, 1]\ntarget = [0, 0, 0]\n'
         (OBS + "up = [0, 1]\n", "observers[0].up", ["three numbers"]),
         (OBS + "up = [0, 0, 1]\n", "observers[0].up", ["parallel"]),
         (OBS + "t0 = 1\nt1 = 0\n", "observers[0].shutter", ["before"]),
+        (OBS + "principal_point = [3]\n", "observers[0].principal_point", ["two numbers"]),
+        (OBS + "principal_point = [3, 'a']\n", "observers[0].principal_point[1]", ["number"]),
+        ('rig = "stereo:0.1"\ntarget = [0, 0, 0]\n', "target", ["has none"]),
+        ('rig = "orbit:3:90"\ntarget = "0,0"\n', "target", ["X,Y,Z"]),
         ('[[observers]]\nname = "a"\ntarget = [0, 0, 0]\n', "observers[0].origin", ["missing"]),
         (OBS + OBS, "observers[1].name", ["twice"]),
         ("observers = []\n", "observers", ["empty"]),
@@ -181,6 +185,19 @@ def test_toml_syntax_error_has_a_line_number(tmp_path):
 def test_missing_job_file(tmp_path):
     with pytest.raises(MvptError, match="not found"):
         load_job(tmp_path / "nope.toml")
+
+
+def test_observer_principal_point(tmp_path):
+    job = load_job(write(tmp_path, OBS + "principal_point = [100, 120.5]\n"))
+    assert job.observers[0].principal_point == (100.0, 120.5)
+    # A resolution override keeps it at the same place relative to the film.
+    job = load_job(
+        write(tmp_path, 'resolution = "128x64"\n' + OBS + "principal_point = [64, 32]\n")
+    )
+    from mvpt.api import resolve_observers
+
+    (obs,) = resolve_observers(job, [])
+    assert (obs.width, obs.height, obs.principal_point) == (128, 64, (32.0, 8.0))
 
 
 def test_resolution_override_fixes_observer_film(tmp_path):

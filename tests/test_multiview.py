@@ -37,6 +37,7 @@ from mvpt.job import RenderSettings
 from mvpt.observers import Observer, parse_rig
 from mvpt.scene.builtin import get_builtin
 from mvpt.scene.loader import load_scene
+from mvpt.scene.target import look_at_point
 
 RUNS = 8
 SPP_MULTIVIEW = 16
@@ -67,7 +68,11 @@ def _scene(name: str) -> mi.Scene:
 
 
 def _rig(name: str, rig: str, res: int = RES) -> tuple[Observer, ...]:
-    return tuple(replace(o, width=res, height=res) for o in parse_rig(rig, _loaded(name)[1]))
+    """The rig around the scene's camera at res x res; rigs that turn about a point
+    turn about the one it looks at (mvpt.scene.target), as mvpt.api's do."""
+    scene, base = _loaded(name)
+    target = look_at_point(scene, base, aimed=not name.endswith(".xml")).point
+    return tuple(parse_rig(rig, base.resized(res, res), target=target))
 
 
 def _runs(
@@ -162,6 +167,23 @@ def test_unbiased_in_stages(name, rig, res):
     """The staged layout (mvpt.integrators.multiview), which rigs of more than
     ``fused_max_members`` observers take; the cases above run fused."""
     _assert_unbiased(name, _rig(name, rig, res), fused_max_members=0)
+
+
+#: Many views about the target, and off-axis views (principal points shifted).
+TARGET_CASES = [
+    pytest.param(TIRE, "sphere:32", 8, id="tire-small-sphere:32"),
+    pytest.param("cornell-box", "quilt:8", RES, id="cornell-box-quilt:8"),
+]
+
+
+@pytest.mark.parametrize("name, rig, res", TARGET_CASES)
+def test_unbiased_about_the_target(name, rig, res):
+    """A sphere of views about the tire (the first hit of its camera's centre ray;
+    staged: more than fused_max_members views) and a light-field display's quilt
+    of off-axis views (fused)."""
+    observers = _rig(name, rig, res)
+    assert any(o.principal_point for o in observers) == rig.startswith("quilt")
+    _assert_unbiased(name, observers)
 
 
 @pytest.mark.parametrize("fused_max_members", [25, 0])
