@@ -19,7 +19,8 @@ Rigs build observer lists around one base observer (the scene's camera):
                            camera's image plane, parallel optical axes (a
                            thin-lens base keeps its focus distance, so all
                            share one focus plane)
-``grid:NxM:SPACING:offaxis``  the same array, each view's principal point
+``grid:NxM:SPACING:offaxis``
+                           the same array, each view's principal point
                            shifted so that all frame the base view's rectangle
                            on the focal plane (below)
 ``orbit:N:DEGREES``        N cameras on an arc of DEGREES around the target,
@@ -40,9 +41,9 @@ Rigs build observer lists around one base observer (the scene's camera):
 
 The *target* of the rigs that turn about a point or frame a plane (orbit,
 sphere, hemisphere, quilt, off-axis grid) is given to :meth:`Rig.build`
-(:func:`mvpt.scene.target.rig_target` finds it in the scene: the thin lens's
-focus point, the first hit of the optical axis, the scene's centre); without
-one it is the base camera's own ``target``.  The *focal plane* is the plane
+(:func:`mvpt.scene.target.look_at_point` finds it in the scene: the thin
+lens's focus point, the first hit of the centre ray, the scene's centre);
+without one it is the base camera's own ``target``.  The *focal plane* is the plane
 through the target perpendicular to the base camera's axis: an off-axis view
 at offset (dx, dy) in the image plane (right, up) from the base, the plane at
 depth D, keeps the rectangle the base frames there with the axis shift
