@@ -97,9 +97,11 @@ def test_nerf_round_trip_gives_the_same_rays(tmp_path):
 
 
 def test_renderer_rays_follow_the_documented_convention(variant):
-    """CameraArray.sample_ray (the renderer) against the convention the files use."""
-    cams = CameraArray(CENTRED)
-    for k, obs in enumerate(CENTRED):
+    """CameraArray.sample_ray (the renderer) against the convention the files use,
+    centred and shifted principal points."""
+    assert len(CENTRED) < len(OBSERVERS)
+    cams = CameraArray(OBSERVERS)
+    for k, obs in enumerate(OBSERVERS):
         pts = _film_points(obs, 64, seed=k)
         ray = cams.sample_ray(mi.UInt32(k), mi.Point2f(pts[:, 0], pts[:, 1]), mi.Point2f(0.5, 0.5))
         d, o = np.array(ray.d).T, np.array(ray.o).T
