@@ -37,37 +37,45 @@ class RenderResult:
     stats: dict
     #: Adaptive renders: {"samples": {name: (H, W)}, "error": {name: (H, W)}}.
     maps: dict | None = None
+    #: ``denoise`` jobs: every view denoised (mvpt.denoise), by name.
+    denoised: dict[str, np.ndarray] | None = None
 
-    def save_movie(self, path: Path) -> Path | None:
-        """An MP4 of the frames, in order, for frame sequences; None otherwise."""
+    def save_movie(self, path: Path, images: dict | None = None) -> Path | None:
+        """An MP4 of the frames (``images``, default the noisy ones), in order, for
+        frame sequences; None otherwise."""
         fps = _frame_rate(self.observers)
         if fps is None:
             return None
         from .io import write_mp4
 
-        return write_mp4(path, [self.images[o.name] for o in self.observers], fps)
+        images = self.images if images is None else images
+        return write_mp4(path, [images[o.name] for o in self.observers], fps)
 
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
-        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/."""
+        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/; denoised
+        renders also views/NAME.denoised.{exr,png}, contact-sheet.denoised.png and
+        movie.denoised.mp4."""
         from .io import contact_sheet, write_adaptive_maps, write_exr, write_png, write_stats
 
         out = Path(out_dir)
         written = []
-        for obs in self.observers:
-            img = self.images[obs.name]
-            for ext, writer in ((".exr", write_exr), (".png", write_png)):
-                path = out / "views" / f"{obs.name}{ext}"
-                writer(path, img)
-                written.append(path)
-        sheet = out / "contact-sheet.png"
-        contact_sheet([(o.name, self.images[o.name]) for o in self.observers], sheet)
+        kinds = [("", self.images)] + ([(".denoised", self.denoised)] if self.denoised else [])
+        for suffix, images in kinds:
+            for obs in self.observers:
+                for ext, writer in ((".exr", write_exr), (".png", write_png)):
+                    path = out / "views" / f"{obs.name}{suffix}{ext}"
+                    writer(path, images[obs.name])
+                    written.append(path)
+            sheet = out / f"contact-sheet{suffix}.png"
+            contact_sheet([(o.name, images[o.name]) for o in self.observers], sheet)
+            written.append(sheet)
+            movie = self.save_movie(out / f"movie{suffix}.mp4", images)
+            if movie is not None:
+                written.append(movie)
         stats_path = out / "stats.json"
         write_stats(stats_path, self.stats)
-        written += [sheet, stats_path]
-        movie = self.save_movie(out / "movie.mp4")
-        if movie is not None:
-            written.append(movie)
+        written.append(stats_path)
         if self.maps:
             written += write_adaptive_maps(out / "adaptive", self.maps)
         return written
@@ -173,7 +181,33 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
         loaded.scene, observers, settings, progress=show, animation=animation
     )
     seconds = time.perf_counter() - t_start
-    return _result(settings, variant, loaded, observers, images, stats, seconds)
+    result = _result(settings, variant, loaded, observers, images, stats, seconds)
+    if job.denoise:
+        _denoise(result, loaded.scene)
+    return result
+
+
+def _denoise(result: RenderResult, scene) -> None:
+    """Every view denoised into ``result.denoised`` (stats["denoise"] says how);
+    without a working denoiser, one line on stderr and the noisy views only."""
+    import sys
+
+    from .aovs import denoiser_features
+    from .denoise import denoise_views, unavailable
+
+    why = unavailable()
+    if why is not None:
+        print(f"mvpt: warning: not denoised: {why}", file=sys.stderr)
+        result.stats["denoise"] = {"denoised": False, "reason": why}
+        return
+    t0 = time.perf_counter()
+    features = denoiser_features(scene, result.observers)
+    result.denoised = denoise_views(result.images, features)
+    result.stats["denoise"] = {
+        "denoised": True,
+        "denoiser": "Open Image Denoise (pyoidn), RT filter, HDR, clean albedo + normal",
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:

@@ -452,6 +452,14 @@ def compare(
             f" {_COMPARE['repeats']}).",
         ),
     ] = None,
+    denoise: Annotated[
+        bool | None,
+        typer.Option(
+            "--denoise/--no-denoise",
+            help="Also measure every method after denoising with Open Image Denoise, and"
+            f" HDR-FLIP (default {_on(_COMPARE['denoise'])}).",
+        ),
+    ] = None,
     out: Annotated[
         str | None,
         typer.Option("--out", metavar="DIR", help="Output folder (default out/compare-SCENE)."),
@@ -474,6 +482,7 @@ def compare(
             "adaptive": adaptive,
             "use_cache": cache,
             "repeats": repeats,
+            "denoise": denoise,
         }
         compare_options = CompareOptions(**{k: v for k, v in given.items() if v is not None})
         log = {"log": _silent} if job.settings.quiet else {}

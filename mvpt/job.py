@@ -116,6 +116,11 @@ class Job:
     )
     settings: RenderSettings = field(default_factory=RenderSettings)
     out: str | None = option(None, "Output folder.", metavar="DIR", default_text="out/SCENE")
+    denoise: bool = option(
+        False,
+        "Also write each view denoised with Open Image Denoise (albedo and normal of the"
+        " first hit): views/NAME.denoised.exr and .png, a denoised contact sheet and movie.",
+    )
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
     animation: Animation | None = None

@@ -22,6 +22,12 @@ so it shows the low-frequency error that per-pixel MSE hides
 Error shares by pixel class (:func:`pixel_classes`, :func:`error_sums`): which
 pixels hold a method's squared error; lights seen directly, geometric edges,
 surfaces the multi-view method does not share, or the rest.
+
+After denoising (:func:`denoised_errors`), the same MSE and relative MSE of each
+method's denoised views against the (not denoised) reference, and a structural
+metric, HDR-FLIP (NVIDIA's perceptual error, :func:`flip`; 0 is identical),
+of the noisy and of the denoised views.  A denoiser's output is no longer
+~ 1 / time, so its MSE ratios are equal-time ratios, not times to equal quality.
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ CLASS_SIDE = 2
 #: the shapes of one BSDF into one mesh, so a crease need not change the shape).
 EDGE_COS = 0.866
 LUMA = np.array([0.2126, 0.7152, 0.0722])
+#: Black pixels between the views FLIP sees side by side (wider than its filters' support).
+FLIP_GAP = 16
 
 
 def _corrected(raw: float, var: float) -> tuple[float, bool]:
@@ -76,6 +84,35 @@ def view_errors(x: np.ndarray, ref: np.ndarray, halves: tuple | None = None) -> 
         "mean_rel_diff": float(x.mean() / ref.mean() - 1.0) if ref.mean() else float("nan"),
         **block_errors(x, ref, halves),
     }
+
+
+def flip(images: list[np.ndarray], refs: list[np.ndarray]) -> float:
+    """Mean HDR-FLIP error over every pixel of the views (lists of (H, W, 3)).
+
+    One FLIP evaluation of all views side by side (a call has a fixed cost of a
+    tenth of a second; its exposure range is the whole scene's), gaps not
+    counted."""
+    import flip_evaluator
+
+    def row(views: list[np.ndarray]) -> np.ndarray:
+        h = max(v.shape[0] for v in views)
+        gap = np.zeros((h, FLIP_GAP, 3), np.float32)
+        parts = []
+        for v in views:
+            v = np.nan_to_num(np.maximum(v.astype(np.float32), 0.0), posinf=0.0)
+            parts += [np.pad(v, ((0, h - v.shape[0]), (0, 0), (0, 0))), gap]
+        return np.ascontiguousarray(np.concatenate(parts[:-1], axis=1))
+
+    error_map, _, _ = flip_evaluator.evaluate(row(refs), row(images), "HDR", applyMagma=False)
+    mask = row([np.ones_like(v) for v in refs])[..., 0] > 0
+    return float(error_map[..., 0][mask].mean())
+
+
+def denoised_errors(x: np.ndarray, ref: np.ndarray, halves: tuple | None = None) -> dict:
+    """MSE, RMSE, relative MSE and block MSE of one denoised view (as :func:`view_errors`)."""
+    e = view_errors(x, ref, halves)
+    keys = ("mse", "rmse", "relmse", "reference_noise_limited", "block_mse", "blocks")
+    return {k: e[k] for k in keys}
 
 
 def block_means(img: np.ndarray, block: int = BLOCK) -> np.ndarray:
@@ -111,12 +148,16 @@ def block_errors(x: np.ndarray, ref: np.ndarray, halves: tuple | None = None) ->
     }
 
 
-def overall(per_view: dict[str, dict], pixels: dict[str, int]) -> dict:
-    """Pixel-weighted mean of the per-view errors (RMSE is the root of the mean MSE);
-    block MSE is the mean over every view's blocks."""
+def overall(
+    per_view: dict[str, dict],
+    pixels: dict[str, int],
+    keys: tuple[str, ...] = ("mse", "relmse", "mse_raw", "mse_ref_var"),
+) -> dict:
+    """Pixel-weighted mean of the per-view errors ``keys`` (RMSE is the root of the
+    mean MSE); block MSE is the mean over every view's blocks."""
     total = sum(pixels.values())
     out = {}
-    for k in ("mse", "relmse", "mse_raw", "mse_ref_var"):
+    for k in keys:
         out[k] = sum(per_view[n][k] * pixels[n] for n in per_view) / total
     out["rmse"] = float(np.sqrt(out["mse"]))
     out["reference_noise_limited"] = any(v["reference_noise_limited"] for v in per_view.values())

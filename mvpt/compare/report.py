@@ -6,10 +6,13 @@ method and all reference), a 4x nearest-neighbour crop of each method and the
 reference around the region with the largest error, and the view's error
 table.  Then the overall table, the plots and the multi-view statistics.
 
-The URL hash sets the controls on load (``report.html#slider=25&method=path``);
-after each update every comparison writes ``data-slider``, ``data-method`` and
-``data-clip-px`` (the rendered width of the method's part, in CSS pixels), and
-``<body>`` gets ``data-ready="1"``: a headless browser's ``--dump-dom`` shows
+Where the methods were also denoised, a "denoised" checkbox shows every
+method's denoised views instead (the reference stays as it is).
+
+The URL hash sets the controls on load (``report.html#slider=25&method=path&denoised=1``);
+after each update every comparison writes ``data-slider``, ``data-method``,
+``data-clip-px`` (the rendered width of the method's part, in CSS pixels) and
+``data-denoised``, and ``<body>`` gets ``data-ready="1"``: a headless browser's ``--dump-dom`` shows
 what the slider did.
 """
 
@@ -51,16 +54,21 @@ JS = """
   var cmps = Array.prototype.slice.call(document.querySelectorAll('.cmp'));
   function update(c){
     var r = c.querySelector('input.slider'), over = c.querySelector('.over');
-    var sel = c.querySelector('select');
+    var sel = c.querySelector('select'), dn = c.querySelector('input.denoised');
+    var kind = dn && dn.checked ? 'denoised' : 'noisy';
     over.style.width = r.value + '%';
     c.querySelector('.val').textContent = r.value + '%';
     over.querySelectorAll('img').forEach(function(i){
-      i.style.display = i.getAttribute('data-method') === sel.value ? 'block' : 'none';
+      var shown = i.getAttribute('data-method') === sel.value
+        && i.getAttribute('data-kind') === kind;
+      i.style.display = shown ? 'block' : 'none';
     });
-    c.querySelector('.tag.left').textContent = sel.options[sel.selectedIndex].text;
+    c.querySelector('.tag.left').textContent =
+      sel.options[sel.selectedIndex].text + (kind === 'denoised' ? ', denoised' : '');
     c.setAttribute('data-slider', r.value);
     c.setAttribute('data-method', sel.value);
     c.setAttribute('data-clip-px', String(Math.round(over.getBoundingClientRect().width)));
+    c.setAttribute('data-denoised', kind === 'denoised' ? '1' : '0');
   }
   function fromHash(){
     var p = new URLSearchParams(location.hash.replace(/^#/, ''));
@@ -69,6 +77,8 @@ JS = """
       var sel = c.querySelector('select');
       if (p.has('method') && sel.querySelector('option[value="' + p.get('method') + '"]'))
         sel.value = p.get('method');
+      var dn = c.querySelector('input.denoised');
+      if (dn && p.has('denoised')) dn.checked = p.get('denoised') === '1';
       update(c);
     });
     document.body.setAttribute('data-ready', '1');
@@ -77,6 +87,8 @@ JS = """
     var r = c.querySelector('input.slider');
     r.addEventListener('input', function(){ update(c); });
     c.querySelector('select').addEventListener('change', function(){ update(c); });
+    var dn = c.querySelector('input.denoised');
+    if (dn) dn.addEventListener('change', function(){ update(c); });
     c.querySelector('button.flip').addEventListener('click', function(){
       r.value = Number(r.value) > 50 ? 0 : 100; update(c);
     });
@@ -103,7 +115,7 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def _view(s: dict, o, images: dict, ref: np.ndarray) -> str:
+def _view(s: dict, o, images: dict, ref: np.ndarray, denoised: dict | None = None) -> str:
     methods = s["methods"]
     scale = max(1, DISPLAY_WIDTH // o.width) if o.width < DISPLAY_WIDTH else 1
     dw, dh = o.width * scale, o.height * scale
@@ -112,16 +124,20 @@ def _view(s: dict, o, images: dict, ref: np.ndarray) -> str:
     options = "".join(
         f'<option value="{k}">{escape(v["label"])}</option>' for k, v in methods.items()
     )
+    kinds = {"noisy": images, **({"denoised": denoised} if denoised else {})}
     layers = "".join(
-        f'<img data-method="{k}" width="{dw}" height="{dh}"'
-        f' src="{png_uri(to_srgb8(images[k][o.name]))}" alt="{escape(v["label"])}">'
+        f'<img data-method="{k}" data-kind="{kind}" width="{dw}" height="{dh}"'
+        f' src="{png_uri(to_srgb8(imgs[k][o.name]))}" alt="{escape(v["label"])}">'
+        for kind, imgs in kinds.items()
         for k, v in methods.items()
     )
+    toggle = ' <label><input class="denoised" type="checkbox"> denoised</label>' if denoised else ""
     box = f"left:{x * scale}px;top:{y * scale}px;width:{size * scale}px;height:{size * scale}px"
     zoom = max(ZOOM, 96 // size)
     crops = []
     for label, img in [
         *((v["label"], images[k][o.name]) for k, v in methods.items()),
+        *((f"{v['label']}, denoised", denoised[k][o.name]) for k, v in methods.items() if denoised),
         ("reference", ref),
     ]:
         c = to_srgb8(img[y : y + size, x : x + size])
@@ -146,7 +162,7 @@ def _view(s: dict, o, images: dict, ref: np.ndarray) -> str:
 <div class="cmp" data-view="{escape(o.name)}"><div class="controls"><label>method
 <select>{options}</select></label> <input class="slider" type="range" min="0" max="100" value="50"
 aria-label="split"> <span class="val">50%</span> <button class="flip" type="button">flip</button>
-<span>| method left of the line, reference right</span></div>
+{toggle}<span>| method left of the line, reference right</span></div>
 <div class="stage" style="width:{dw}px;height:{dh}px"><img class="ref" width="{dw}" height="{dh}"
 src="{png_uri(to_srgb8(ref))}" alt="reference"><div class="over" style="width:50%">{layers}</div>
 <div class="box" style="{box}"></div><span class="tag left"></span>
@@ -182,8 +198,29 @@ def _stats(s: dict) -> str:
     return out
 
 
-def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
-    """The whole report as one HTML string."""
+def _denoised_table(s: dict) -> str:
+    rows = [
+        [v["label"], f"{d['rmse']:.4g}", f"{d['relmse']:.4g}", f"{d['mse_ratio']:.2f}",
+         metrics.optional_text(v.get("flip"), ".4f"), metrics.optional_text(d.get("flip"), ".4f"),
+         metrics.optional_text(d.get("flip_ratio"))]
+        for v in s["methods"].values()
+        if (d := v.get("denoised")) is not None
+    ]  # fmt: skip
+    if not rows:
+        return ""
+    header = ["method", "RMSE", "relMSE", "MSE ratio", "FLIP noisy", "FLIP denoised", "FLIP ratio"]
+    return (
+        "<h2>After denoising</h2><p>Every method's views denoised with Open Image Denoise"
+        " (albedo and normal of the first hit); the reference is not denoised. FLIP: mean"
+        " HDR-FLIP error, 0 = identical; ratio = path's over the method's.</p>"
+        + _table(header, rows)
+    )
+
+
+def html(
+    s: dict, images: dict, ref_images: dict, observers, out: Path, denoised: dict | None = None
+) -> str:
+    """The whole report as one HTML string (``denoised``: each method's denoised views)."""
     rows = [
         [v["label"], f"{v['seconds']:.2f}", f"{v['spp_mean']:.0f}", f"{v['rmse']:.4g}",
          f"{v['relmse']:.4g}", f"{v['mse_ratio']:.2f}", f"{v['speedup']:.2f}",
@@ -209,7 +246,7 @@ def html(s: dict, images: dict, ref_images: dict, observers, out: Path) -> str:
     plots = "".join(f'<img src="{file_uri(out / p)}" alt="{p}"> ' for p in s.get("plots", []))
     ref = s["reference"]
     notes = "".join(f"<p><b>Note:</b> {escape(n)}</p>" for n in s["notes"])
-    views = "".join(_view(s, o, images, ref_images[o.name]) for o in observers)
+    views = "".join(_view(s, o, images, ref_images[o.name], denoised) for o in observers)
     return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
 <title>mvpt compare: {escape(s["scene"])}</title><style>{CSS}</style></head><body>
 <h1>Does it help on my scene? {escape(s["scene"])}</h1>
@@ -222,6 +259,6 @@ edges of directly seen lights do not dominate; the block column uses the MSE of 
 means, which shows low-frequency error). Error share: the part of a method's squared error (not
 corrected for the reference's noise) in pixels that see a light, a geometric edge, a surface the
 multi-view method does not share or a sharp gloss, or none of these (they overlap).</p>{notes}
-<h2>Overall</h2>{overall}<h2>Plots</h2>{plots}{_stats(s)}<h2>Views</h2>{views}
+<h2>Overall</h2>{overall}{_denoised_table(s)}<h2>Plots</h2>{plots}{_stats(s)}<h2>Views</h2>{views}
 <script>{JS}</script></body></html>
 """

@@ -24,6 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import backend
+from ..aovs import denoiser_features
+from ..denoise import denoise_views
+from ..denoise import unavailable as denoise_unavailable
 from ..errors import MvptError
 from ..job import Job
 from . import equal_time, metrics, reference
@@ -71,15 +74,23 @@ class CompareOptions:
     use_cache: bool = True
     #: Renders of every method at S (seeds apart); the errors at S are their means.
     repeats: int = 1
+    #: Also measure every method after denoising (Open Image Denoise, when installed).
+    denoise: bool = True
 
 
 def _budgets(seconds: float, curves: bool) -> list[float]:
     return [seconds / 4, seconds / 2, seconds] if curves else [seconds]
 
 
-def _evaluate(run: Run, ref: reference.Reference, observers, classes: dict) -> dict:
-    """Errors per view and overall, with the error shares of the pixel ``classes``."""
+def _evaluate(
+    run: Run, ref: reference.Reference, observers, classes: dict, features=None, flip=False
+) -> dict:
+    """Errors per view and overall, with the error shares of the pixel ``classes``;
+    with ``features`` (the denoiser's, per view) the errors after denoising too;
+    ``flip``: the HDR-FLIP error (of the denoised views too), measured at S only
+    (it costs a tenth of a second a call)."""
     per_view, sums = {}, []
+    denoised = denoise_views(run.images, features) if features is not None else None
     for o in observers:
         halves = (ref.halves[0][o.name], ref.halves[1][o.name]) if ref.halves else None
         x, r = run.images[o.name], ref.images[o.name]
@@ -87,8 +98,18 @@ def _evaluate(run: Run, ref: reference.Reference, observers, classes: dict) -> d
         per_view[o.name]["spp"] = run.spp[o.name]
         sums.append(metrics.error_sums(x, r, classes[o.name]))
         per_view[o.name]["error_share"] = metrics.error_share(sums[-1:])
+        if denoised is not None:
+            per_view[o.name]["denoised"] = metrics.denoised_errors(denoised[o.name], r, halves)
     pixels = {o.name: o.pixel_count for o in observers}
     overall = metrics.overall(per_view, pixels) | {"error_share": metrics.error_share(sums)}
+    refs = [ref.images[o.name] for o in observers]
+    if flip:
+        overall["flip"] = metrics.flip([run.images[o.name] for o in observers], refs)
+    if denoised is not None:
+        dn = {n: v["denoised"] for n, v in per_view.items()}
+        overall["denoised"] = metrics.overall(dn, pixels, keys=("mse", "relmse"))
+        if flip:
+            overall["denoised"]["flip"] = metrics.flip([denoised[o.name] for o in observers], refs)
     return {"per_view": per_view, "overall": overall}
 
 
@@ -170,6 +191,19 @@ def _notes(options: CompareOptions, job: Job, loaded, log) -> tuple[list[str], b
     return notes, adaptive
 
 
+def _denoiser_features(options: CompareOptions, scene, observers, notes: list, log):
+    """The first-hit features every method's views are denoised with (computed
+    once: the same for all), or None without ``denoise`` or a denoiser."""
+    if not options.denoise:
+        return None
+    why = denoise_unavailable()
+    if why is not None:
+        notes.append(f"no errors after denoising: {why}")
+        log("mvpt: note: " + notes[-1])
+        return None
+    return denoiser_features(scene, observers)
+
+
 def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classes, log):
     """Mitsuba's samplers for the first budget: ({sampler: (run, errors)}, the better one)."""
     trial = {}
@@ -206,6 +240,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         for s in MITSUBA_SAMPLERS
     }
     classes = metrics.pixel_classes(scene, observers)
+    features = _denoiser_features(options, scene, observers, notes, log)
     log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
     equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000))
     for p in paths.values():
@@ -220,16 +255,13 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     rounds = [(b, settings.seed + j) for j, b in enumerate(budgets)]
     rounds += [(seconds, settings.seed + 1000 * i) for i in range(1, options.repeats)]
     for j, (b, seed) in enumerate(rounds):
-        if j == 0:
-            r, e = trial[best]
-        else:
-            r = paths[best].render(seconds=b, seed=seed)
-            e = _evaluate(r, ref, observers, classes)
+        at_s = b == seconds
+        r = trial[best][0] if j == 0 else paths[best].render(seconds=b, seed=seed)
         runs["path"].append(r)
-        evals["path"].append(e)
+        evals["path"].append(_evaluate(r, ref, observers, classes, features, at_s))
         for r in equal_time.in_turn(scene, observers, ours_for(b, seed), names=ours):
             runs[r.method].append(r)
-            evals[r.method].append(_evaluate(r, ref, observers, classes))
+            evals[r.method].append(_evaluate(r, ref, observers, classes, features, at_s))
         log(f"compare: round {j + 1} of {len(rounds)} ({b:.3g} s) done")
     if options.repeats > 1:
         for n in runs:
@@ -245,6 +277,9 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         pixel_share=metrics.pixel_share(classes),
     )  # fmt: skip
     out = Path(options.out or Path("out") / f"compare-{loaded.name}")
-    write(out, summary, runs, ref, observers)
+    denoised = None
+    if features is not None:
+        denoised = {n: denoise_views(r[-1].images, features) for n, r in runs.items()}
+    write(out, summary, runs, ref, observers, denoised)
     log(f"compare: wrote {out}/report.html, summary.json, summary.md")
     return summary

@@ -26,6 +26,17 @@ def _curve(budgets, runs, evals) -> list[dict]:
     ]
 
 
+def _denoised(base: dict, base_run, ev: dict, run) -> dict:
+    """A method's errors after denoising, its MSE ratios over the path run's
+    (denoised too; a denoised error is not ~ 1 / time, so these are equal-time
+    ratios) and its FLIP ratio."""
+    b, e = base["overall"]["denoised"], ev["overall"]["denoised"]
+    out = {**e, **metrics.speedup(b, base_run.seconds, e, run.seconds)}
+    if e.get("flip") and b.get("flip"):
+        out["flip_ratio"] = b["flip"] / e["flip"]
+    return out
+
+
 def build(
     *, job, loaded, observers, variant, seconds, budgets, runs, evals, ref, key, sampler_trial,
     best_sampler, labels, stat_keys, notes, pixel_share=None,
@@ -54,6 +65,10 @@ def build(
             "curve": _curve(budgets, method_runs, evals[name]),
             "stats": {k: run.stats[k] for k in stat_keys if k in run.stats},
         }
+        if "denoised" in ev["overall"]:
+            methods[name]["denoised"] = _denoised(base, base_run, ev, run)
+        if "flip" in ev["overall"] and base["overall"].get("flip"):
+            methods[name]["flip_ratio"] = base["overall"]["flip"] / ev["overall"]["flip"]
         if "repeats" in ev["overall"]:  # each repeat against the path run of its round
             methods[name]["repeat_speedups"] = [
                 metrics.speedup(b, b["seconds"], e, e["seconds"])
@@ -153,6 +168,28 @@ def markdown(s: dict) -> str:
             f" {v['speedup_relmse']:.2f} | {optional_text(v.get('speedup_block'), '.2f')} |"
             f" {metrics.share_text(v.get('error_share'))} |"
         )
+    if any("denoised" in v for v in m.values()):
+        lines += [
+            "",
+            "After denoising (Open Image Denoise, albedo and normal of the first hit; the"
+            " reference is not denoised).  FLIP: mean HDR-FLIP error (0 = identical), and"
+            " path's over the method's (FLIP ratio, > 1: the method is closer).",
+            "",
+            "| method | RMSE | relMSE | MSE ratio | relMSE ratio | FLIP noisy | FLIP denoised"
+            " | FLIP ratio noisy | FLIP ratio denoised |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for v in m.values():
+            d = v.get("denoised")
+            if d is None:
+                continue
+            relmse_ratio = m["path"]["denoised"]["relmse"] / d["relmse"] if d["relmse"] else None
+            lines.append(
+                f"| {v['label']} | {d['rmse']:.4g} | {d['relmse']:.4g} | {d['mse_ratio']:.2f} |"
+                f" {optional_text(relmse_ratio)} | {optional_text(v.get('flip'), '.4f')} |"
+                f" {optional_text(d.get('flip'), '.4f')} |"
+                f" {optional_text(v.get('flip_ratio'))} | {optional_text(d.get('flip_ratio'))} |"
+            )
     if s.get("pixel_share"):
         pixels = metrics.share_text(s["pixel_share"])
         lines += ["", f"Pixels emit / edge / sharp / other: {pixels}."]
@@ -183,14 +220,18 @@ def markdown(s: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(out: Path, s: dict, runs: dict, ref, observers) -> None:
-    """Write the method images, the reference, the plots, the summaries and the report."""
+def write(out: Path, s: dict, runs: dict, ref, observers, denoised: dict | None = None) -> None:
+    """Write the method images (``denoised``: each method's denoised views too), the
+    reference, the plots, the summaries and the report."""
     from .report import html
 
     out.mkdir(parents=True, exist_ok=True)
     for name, method_runs in runs.items():
         for o in observers:
             write_exr(out / "images" / name / f"{o.name}.exr", method_runs[-1].images[o.name])
+            if denoised:
+                path = out / "images" / name / f"{o.name}.denoised.exr"
+                write_exr(path, denoised[name][o.name])
     reference.save(out / "reference", ref)
     curves = {k: v["curve"] for k, v in s["methods"].items()}
     labels = {k: v["label"] for k, v in s["methods"].items()}
@@ -201,4 +242,4 @@ def write(out: Path, s: dict, runs: dict, ref, observers) -> None:
     write_stats(out / "summary.json", s)
     (out / "summary.md").write_text(markdown(s))
     images = {k: r[-1].images for k, r in runs.items()}
-    (out / "report.html").write_text(html(s, images, ref.images, observers, out))
+    (out / "report.html").write_text(html(s, images, ref.images, observers, out, denoised))
