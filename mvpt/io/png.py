@@ -1,4 +1,4 @@
-"""sRGB 8-bit previews of linear images."""
+"""sRGB 8-bit previews of linear images (RGBA: straight alpha, as PNG stores it)."""
 
 from __future__ import annotations
 
@@ -19,9 +19,22 @@ def to_srgb8(rgb: np.ndarray, exposure: float = 0.0) -> np.ndarray:
     return np.clip(np.round(srgb * 255.0), 0, 255).astype(np.uint8)
 
 
+def to_srgba8(rgba: np.ndarray, exposure: float = 0.0) -> np.ndarray:
+    """Premultiplied linear RGBA -> straight-alpha sRGB uint8 HxWx4 (colour / alpha
+    where alpha > 0, 0 where it is 0)."""
+    a = np.asarray(rgba, dtype=np.float32)
+    alpha = np.clip(np.nan_to_num(a[..., 3]), 0.0, 1.0)
+    inv = np.divide(1.0, alpha, out=np.zeros_like(alpha), where=alpha > 0)
+    colour = to_srgb8(a[..., :3] * inv[..., None], exposure)
+    return np.dstack([colour, np.round(alpha * 255.0).astype(np.uint8)])
+
+
 def write_png(path: str | Path, rgb: np.ndarray, exposure: float = 0.0) -> Path:
-    """Write a linear HxWx3 image as an sRGB 8-bit PNG; returns the path."""
+    """Write a linear HxWx3 image as an sRGB 8-bit PNG (HxWx4: premultiplied RGBA,
+    written with straight alpha); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(to_srgb8(rgb, exposure)).save(path)
+    rgb = np.asarray(rgb)
+    rgba = rgb.ndim == 3 and rgb.shape[2] == 4
+    Image.fromarray(to_srgba8(rgb, exposure) if rgba else to_srgb8(rgb, exposure)).save(path)
     return path
