@@ -37,6 +37,21 @@ class RenderResult:
     stats: dict
     #: Adaptive renders: {"samples": {name: (H, W)}, "error": {name: (H, W)}}.
     maps: dict | None = None
+    #: Renders with AOVs (settings.aov, rgba): {name: {channel: array}}, channels
+    #: "alpha" (H, W), "depth" and "distance" (H, W), "normal" and "albedo" (H, W, 3),
+    #: with rgba "background" (H, W, 3) (mvpt.integrators.aovs).
+    aovs: dict[str, dict[str, np.ndarray]] | None = None
+    #: Views written as RGBA (settings.rgba): :meth:`rgba_image`.
+    rgba: bool = False
+
+    def rgba_image(self, name: str) -> np.ndarray:
+        """View ``name`` as (H, W, 4) premultiplied RGBA, background transparent
+        (mvpt.io.aovs.rgba_image); needs a render with rgba."""
+        from .io import rgba_image
+
+        if not self.aovs or "background" not in self.aovs[name]:
+            raise MvptError("the render has no alpha: render it with rgba", key="rgba")
+        return rgba_image(self.images[name], self.aovs[name])
 
     def save_movie(self, path: Path) -> Path | None:
         """An MP4 of the frames, in order, for frame sequences; None otherwise."""
@@ -49,17 +64,26 @@ class RenderResult:
 
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
-        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/."""
-        from .io import contact_sheet, write_adaptive_maps, write_exr, write_png, write_stats
+        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/.  The AOVs
+        are extra channels of each view's EXR (mvpt.io.aovs); with rgba both files
+        are RGBA."""
+        from .io import (
+            contact_sheet,
+            exr_channels,
+            write_adaptive_maps,
+            write_exr,
+            write_png,
+            write_stats,
+        )
 
         out = Path(out_dir)
         written = []
         for obs in self.observers:
-            img = self.images[obs.name]
-            for ext, writer in ((".exr", write_exr), (".png", write_png)):
-                path = out / "views" / f"{obs.name}{ext}"
-                writer(path, img)
-                written.append(path)
+            img = self.rgba_image(obs.name) if self.rgba else self.images[obs.name]
+            aovs = (self.aovs or {}).get(obs.name)
+            path = out / "views" / f"{obs.name}.exr"
+            written.append(write_exr(path, img, exr_channels(aovs, self.rgba)))
+            written.append(write_png(out / "views" / f"{obs.name}.png", img))
         sheet = out / "contact-sheet.png"
         contact_sheet([(o.name, self.images[o.name]) for o in self.observers], sheet)
         stats_path = out / "stats.json"
@@ -129,6 +153,7 @@ def _load(job: Job):
 def _result(settings, variant, loaded, observers, images, stats, seconds) -> RenderResult:
     """The RenderResult of one finished render: images and the stats of stats.json."""
     maps = stats.pop("_maps", None)
+    aovs = stats.pop("_aovs", None)
     stats.pop("_weight_sums", None)  # per-pixel arrays, for tests
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     # Kernel compile time (mvpt.kernels): all of this job's, warm-up included;
@@ -154,7 +179,9 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         "render_seconds": render_seconds,
         "msamples_per_s": native / seconds / 1e6 if seconds > 0 else 0.0,
     }
-    return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
+    return RenderResult(
+        observers=observers, images=images, stats=stats, maps=maps, aovs=aovs, rgba=settings.rgba
+    )
 
 
 def _multiview_options(settings) -> dict:

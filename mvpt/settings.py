@@ -11,6 +11,7 @@ Adding a setting is one field here plus its use.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import types
 import typing
@@ -27,6 +28,8 @@ WEIGHT_MODES = ("unbiased", "paper", "selected")
 SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 FILM_STRATA = ("shared", "per-pixel", "off")
 BACKENDS = ("llvm", "cuda")
+#: Extra channels per view from the first hit of the camera rays (mvpt.integrators.aovs).
+AOVS = ("depth", "normal", "albedo", "alpha")
 
 #: Help panels of ``mvpt render --help`` (None: the everyday options).
 TUNING = "Tuning and study options"
@@ -344,6 +347,26 @@ class RenderSettings:
         metavar="SHARE",
         panel=TUNING,
     )
+    aov: str | None = option(
+        None,
+        "Extra channels of every view's EXR from the first hit of its camera rays, comma-separated "
+        "(depth: along the axis and along the ray, normal: camera space, albedo, alpha): a "
+        "separate pass of aov_spp rays per pixel, noise-free but for antialiasing.",
+        metavar="LIST",
+        default_text="none",
+    )
+    rgba: bool = option(
+        False,
+        "RGBA views: alpha from the first hit, the environment seen directly made transparent "
+        "(EXR premultiplied, PNG straight), as NeRF synthetic data has.",
+    )
+    aov_spp: int = option(
+        16,
+        "Camera rays per pixel of the AOV pass (aov, rgba): one Sobol sequence per pixel.",
+        min=1,
+        metavar="N",
+        panel=TUNING,
+    )
     multiview: MultiviewSettings = field(
         default_factory=MultiviewSettings,
         metadata={"option": Option("Switches of the multi-view method.", cli=False)},
@@ -369,7 +392,27 @@ class RenderSettings:
         check(self)
         if self.target_error is not None and not self.adaptive:
             raise MvptError("needs adaptive sampling (--adaptive)", key="target_error")
+        self.aov_names()
         return self
+
+    def aov_names(self) -> tuple[str, ...]:
+        """The channels of the AOV pass, in AOVS order: ``aov`` parsed, and alpha
+        for ``rgba``; () for none.  Raises MvptError for an unknown name."""
+        names = set()
+        for part in (self.aov or "").split(","):
+            name = part.strip().lower()
+            if not name:
+                continue
+            if name not in AOVS:
+                close = difflib.get_close_matches(name, AOVS, n=1)
+                hint = f"did you mean {close[0]!r}? " if close else ""
+                raise MvptError(
+                    f"unknown AOV {name!r}; {hint}use any of {', '.join(AOVS)}", key="aov"
+                )
+            names.add(name)
+        if self.rgba:
+            names.add("alpha")
+        return tuple(n for n in AOVS if n in names)
 
 
 def field_names(cls: type) -> tuple[str, ...]:

@@ -27,14 +27,17 @@ def _toml(value) -> str:
     return repr(value)
 
 
+#: Valid values of the string options that have no choices but a syntax.
+_STRINGS = {"aov": "depth,alpha"}
+
+
 def _given(spec):
     """A value of the declared type for a job file: the default, else a valid one."""
     if spec.default is not None:
         return spec.default
     lowest = spec.option.min if spec.option.min is not None else 1
-    return {bool: True, int: int(lowest), float: 0.5, str: (spec.option.choices or ("x",))[-1]}[
-        spec.kind
-    ]
+    text = _STRINGS.get(spec.name) or (spec.option.choices or ("x",))[-1]
+    return {bool: True, int: int(lowest), float: 0.5, str: text}[spec.kind]
 
 
 def test_every_declared_key_is_read_from_a_job_file(tmp_path):

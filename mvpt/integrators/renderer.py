@@ -26,6 +26,8 @@ from ..job import RenderSettings
 from ..kernels import kernel_log
 from ..observers import Observer
 from ..progress import progress_bar
+from ..settings import AOVS
+from .aovs import render_aovs
 from .context import Chunk
 from .emitter_cv import emitter_bins
 from .methods import METHODS
@@ -45,8 +47,15 @@ def render_job(
     broken_density: bool = False,
     animation=None,
     broken_time: bool = False,
+    aovs: tuple[str, ...] = (),
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
+
+    AOVs (mvpt.integrators.aovs): the channels of ``settings.aov_names()`` and
+    ``aovs`` (callers that need features, e.g. a denoiser; "background" there
+    adds the environment seen, as rgba does), from one pass after the render's,
+    in ``stats["_aovs"]`` ({view: {channel: array}}); their counters in
+    ``stats["aov"]``.  The images are the same with or without them.
 
     Passes: see mvpt.integrators.schedule (spp mode, time mode, adaptive).
     Motion (``animation`` moves geometry, or the shutters differ): every pass
@@ -59,10 +68,20 @@ def render_job(
     """
     with kernel_log() as log:
         renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
+        channels = tuple(n for n in AOVS if n in set(settings.aov_names()) | set(aovs))
+        background = settings.rgba or "background" in aovs
+        channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
             renderer.set_motion(bound)
             renderer.run(progress)
+            if channels:
+                aov_images, aov_stats = render_aovs(
+                    scene, renderer.cameras, channels, settings.aov_spp, settings.seed,
+                    settings.wavefront_size, bound, background,
+                )  # fmt: skip
         images, stats = renderer.finish()
+        if channels:
+            stats["_aovs"], stats["aov"] = aov_images, aov_stats
     stats["compile_seconds"] = log.compile_seconds  # the set-up's included
     return images, stats
 
