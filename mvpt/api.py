@@ -39,6 +39,21 @@ class RenderResult:
     maps: dict | None = None
     #: ``denoise`` jobs: every view denoised (mvpt.denoise), by name.
     denoised: dict[str, np.ndarray] | None = None
+    #: Renders with AOVs (settings.aov, rgba): {name: {channel: array}}, channels
+    #: "alpha" (H, W), "depth" and "distance" (H, W), "normal" and "albedo" (H, W, 3),
+    #: with rgba "background" (H, W, 3) (mvpt.integrators.aovs).
+    aovs: dict[str, dict[str, np.ndarray]] | None = None
+    #: Views written as RGBA (settings.rgba): :meth:`rgba_image`.
+    rgba: bool = False
+
+    def rgba_image(self, name: str) -> np.ndarray:
+        """View ``name`` as (H, W, 4) premultiplied RGBA, background transparent
+        (mvpt.io.aovs.rgba_image); needs a render with rgba."""
+        from .io import rgba_image
+
+        if not self.aovs or "background" not in self.aovs[name]:
+            raise MvptError("the render has no alpha: render it with rgba", key="rgba")
+        return rgba_image(self.images[name], self.aovs[name])
 
     def save_movie(self, path: Path, images: dict | None = None) -> Path | None:
         """An MP4 of the frames (``images``, default the noisy ones), in order, for
@@ -53,20 +68,33 @@ class RenderResult:
 
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
-        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/; denoised
-        renders also views/NAME.denoised.{exr,png}, contact-sheet.denoised.png and
-        movie.denoised.mp4."""
-        from .io import contact_sheet, write_adaptive_maps, write_exr, write_png, write_stats
+        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/.  The AOVs
+        are extra channels of each view's EXR (mvpt.io.aovs); with rgba both files
+        are RGBA.  Denoised renders also write views/NAME.denoised.{exr,png} (RGB),
+        contact-sheet.denoised.png and movie.denoised.mp4."""
+        from .io import (
+            contact_sheet,
+            exr_channels,
+            write_adaptive_maps,
+            write_exr,
+            write_png,
+            write_stats,
+        )
 
         out = Path(out_dir)
         written = []
+        for obs in self.observers:
+            img = self.rgba_image(obs.name) if self.rgba else self.images[obs.name]
+            aovs = (self.aovs or {}).get(obs.name)
+            path = out / "views" / f"{obs.name}.exr"
+            written.append(write_exr(path, img, exr_channels(aovs, self.rgba)))
+            written.append(write_png(out / "views" / f"{obs.name}.png", img))
+            if self.denoised:
+                for ext, writer in ((".exr", write_exr), (".png", write_png)):
+                    path = out / "views" / f"{obs.name}.denoised{ext}"
+                    written.append(writer(path, self.denoised[obs.name]))
         kinds = [("", self.images)] + ([(".denoised", self.denoised)] if self.denoised else [])
         for suffix, images in kinds:
-            for obs in self.observers:
-                for ext, writer in ((".exr", write_exr), (".png", write_png)):
-                    path = out / "views" / f"{obs.name}{suffix}{ext}"
-                    writer(path, images[obs.name])
-                    written.append(path)
             sheet = out / f"contact-sheet{suffix}.png"
             contact_sheet([(o.name, images[o.name]) for o in self.observers], sheet)
             written.append(sheet)
@@ -137,6 +165,7 @@ def _load(job: Job):
 def _result(settings, variant, loaded, observers, images, stats, seconds) -> RenderResult:
     """The RenderResult of one finished render: images and the stats of stats.json."""
     maps = stats.pop("_maps", None)
+    aovs = stats.pop("_aovs", None)
     stats.pop("_weight_sums", None)  # per-pixel arrays, for tests
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     # Kernel compile time (mvpt.kernels): all of this job's, warm-up included;
@@ -162,7 +191,9 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         "render_seconds": render_seconds,
         "msamples_per_s": native / seconds / 1e6 if seconds > 0 else 0.0,
     }
-    return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
+    return RenderResult(
+        observers=observers, images=images, stats=stats, maps=maps, aovs=aovs, rgba=settings.rgba
+    )
 
 
 def _multiview_options(settings) -> dict:
@@ -172,40 +203,48 @@ def _multiview_options(settings) -> dict:
 
 def render(job: Job, progress: bool | None = None) -> RenderResult:
     """Render ``job`` with its method; returns images (linear RGB) and stats."""
-    from .integrators import render_job
+    from .denoise import unavailable
+    from .integrators import DENOISER_CHANNELS, render_job
 
     settings, variant, loaded, animation, observers = _load(job)
     show = (not settings.quiet) if progress is None else progress
+    why = unavailable() if job.denoise else None
+    features = DENOISER_CHANNELS if job.denoise and why is None else ()
     t_start = time.perf_counter()
     images, stats = render_job(
-        loaded.scene, observers, settings, progress=show, animation=animation
+        loaded.scene, observers, settings, progress=show, animation=animation, aovs=features
     )
     seconds = time.perf_counter() - t_start
     result = _result(settings, variant, loaded, observers, images, stats, seconds)
     if job.denoise:
-        _denoise(result, loaded.scene)
+        _denoise(result, why, settings)
     return result
 
 
-def _denoise(result: RenderResult, scene) -> None:
-    """Every view denoised into ``result.denoised`` (stats["denoise"] says how);
-    without a working denoiser, one line on stderr and the noisy views only."""
+def _denoise(result: RenderResult, why: str | None, settings) -> None:
+    """Every view denoised into ``result.denoised`` (stats["denoise"] says how),
+    the features then dropped from the AOVs unless asked for; without a working
+    denoiser (``why``), one line on stderr and the noisy views only."""
     import sys
 
-    from .aovs import denoiser_features
-    from .denoise import denoise_views, unavailable
+    from .denoise import denoise_views
+    from .integrators import DENOISER_CHANNELS
 
-    why = unavailable()
     if why is not None:
         print(f"mvpt: warning: not denoised: {why}", file=sys.stderr)
         result.stats["denoise"] = {"denoised": False, "reason": why}
         return
     t0 = time.perf_counter()
-    features = denoiser_features(scene, result.observers)
-    result.denoised = denoise_views(result.images, features)
+    result.denoised = denoise_views(result.images, result.aovs)
+    asked = set(settings.aov_names())
+    for channels in result.aovs.values():
+        for name in DENOISER_CHANNELS:
+            if name not in asked:
+                channels.pop(name, None)
     result.stats["denoise"] = {
         "denoised": True,
-        "denoiser": "Open Image Denoise (pyoidn), RT filter, HDR, clean albedo + normal",
+        "denoiser": "Open Image Denoise (pyoidn), RT filter, HDR, clean albedo and normal;"
+        " directly seen emission kept",
         "seconds": time.perf_counter() - t0,
     }
 

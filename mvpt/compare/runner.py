@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from .. import backend
-from ..aovs import denoiser_features
 from ..denoise import denoise_views
 from ..denoise import unavailable as denoise_unavailable
 from ..errors import MvptError
@@ -191,7 +190,7 @@ def _notes(options: CompareOptions, job: Job, loaded, log) -> tuple[list[str], b
     return notes, adaptive
 
 
-def _denoiser_features(options: CompareOptions, scene, observers, notes: list, log):
+def _denoiser_features(options: CompareOptions, settings, scene, observers, notes: list, log):
     """The first-hit features every method's views are denoised with (computed
     once: the same for all), or None without ``denoise`` or a denoiser."""
     if not options.denoise:
@@ -201,7 +200,11 @@ def _denoiser_features(options: CompareOptions, scene, observers, notes: list, l
         notes.append(f"no errors after denoising: {why}")
         log("mvpt: note: " + notes[-1])
         return None
-    return denoiser_features(scene, observers)
+    from ..integrators import denoiser_features
+
+    return denoiser_features(
+        scene, observers, settings.aov_spp, settings.seed, settings.wavefront_size
+    )
 
 
 def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classes, log):
@@ -240,7 +243,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         for s in MITSUBA_SAMPLERS
     }
     classes = metrics.pixel_classes(scene, observers)
-    features = _denoiser_features(options, scene, observers, notes, log)
+    features = _denoiser_features(options, settings, scene, observers, notes, log)
     log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
     equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000))
     for p in paths.values():
