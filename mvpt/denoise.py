@@ -48,12 +48,13 @@ def denoise(
     or non-finite colour values (none in an unbiased render of positive
     emitters) are clamped to 0, which OIDN's HDR mode requires.
 
-    ``emitter`` (H, W): the fraction of each pixel's first hits that are an
-    emitter (a light's surface, the environment).  What a pixel sees of a light
+    ``emitter`` (H, W): the share of each pixel's first hits that see emission
+    (a light's surface, the environment).  What a pixel sees of a light
     directly has no path noise, and OIDN alters such very bright pixels by
-    10-20 % (on the Cornell box's light they held 95 % of the denoised
-    image's squared error), so the pixel keeps that share of its noisy value:
-    ``out = (1 - e) denoised + e color``."""
+    10-20 % (on the Cornell box's light they held 95 % of the denoised image's
+    squared error), so every pixel that sees some keeps its noisy value (at
+    the light's edges that beats the blend by the share, whose denoised part
+    is the one OIDN gets wrong: MSE 1.3e-4 against 1.6e-4 on the box at 128x128)."""
     import pyoidn
 
     color = np.nan_to_num(np.asarray(color, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
@@ -65,8 +66,7 @@ def denoise(
             features["normal"] = np.ascontiguousarray(np.clip(normal, -1.0, 1.0), dtype=np.float32)
     out = pyoidn.denoise(color, hdr=True, clean_aux=bool(features), quality=QUALITY, **features)
     if emitter is not None:
-        e = np.clip(np.asarray(emitter, dtype=np.float32), 0.0, 1.0)[..., None]
-        out = (1.0 - e) * out + e * color
+        out = np.where(np.asarray(emitter)[..., None] > 0.0, color, out)
     return out
 
 

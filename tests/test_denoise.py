@@ -1,6 +1,6 @@
 """Denoising (Open Image Denoise): it lowers the error, its outputs, its absence.
 
-The error test renders the built-in Cornell box at 32x32: a long independent
+The error test renders the built-in Cornell box at 64x64: a long independent
 reference, then noisy renders of a few seeds; the denoised MSE is below the
 noisy one by more than a few standard errors of the seeds' spread.
 """
@@ -16,7 +16,7 @@ import mvpt
 from mvpt import denoise
 from mvpt.cli import app
 
-SIZE = (32, 32)
+SIZE = (64, 64)
 
 
 def _job(spp: int, seed: int, **kw) -> mvpt.Job:
@@ -33,15 +33,19 @@ def reference():
 
 @pytest.mark.slow
 def test_denoising_lowers_the_error(reference):
+    # Pixels that see the light keep their noisy value; the others are denoised.
+    lit = reference.max(axis=-1) > 2.0
     noisy, denoised = [], []
     for seed in range(4):
         r = mvpt.render(_job(8, seed, denoise=True))
-        noisy.append(((r.images["cam"] - reference) ** 2).mean())
-        denoised.append(((r.denoised["cam"] - reference) ** 2).mean())
-    noisy, denoised = np.array(noisy), np.array(denoised)
-    gap = noisy - denoised  # per seed: the same noisy image, before and after
-    assert gap.mean() > 4 * gap.std(ddof=1) / np.sqrt(len(gap)), (noisy, denoised)
-    assert denoised.mean() < 0.5 * noisy.mean(), (noisy, denoised)
+        noisy.append((r.images["cam"] - reference) ** 2)
+        denoised.append((r.denoised["cam"] - reference) ** 2)
+    gap = np.array([(n - d).mean() for n, d in zip(noisy, denoised, strict=True)])
+    # Per seed the same noisy image, before and after: the gap is positive.
+    assert gap.mean() > 4 * gap.std(ddof=1) / np.sqrt(len(gap)), gap
+    for n, d in zip(noisy, denoised, strict=True):
+        assert np.array_equal(n[lit], d[lit])
+        assert d[~lit].mean() < 0.5 * n[~lit].mean(), (d[~lit].mean(), n[~lit].mean())
 
 
 def test_outputs_and_names(tmp_path):

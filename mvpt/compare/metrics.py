@@ -23,10 +23,10 @@ Error shares by pixel class (:func:`pixel_classes`, :func:`error_sums`): which
 pixels hold a method's squared error; lights seen directly, geometric edges,
 surfaces the multi-view method does not share, or the rest.
 
-After denoising (:func:`denoised_errors`), the same MSE and relative MSE of each
-method's denoised views against the (not denoised) reference, and a structural
-metric, HDR-FLIP (NVIDIA's perceptual error, :func:`flip`; 0 is identical),
-of the noisy and of the denoised views.  A denoiser's output is no longer
+After denoising, the same errors of each method's denoised views against the
+(not denoised) reference, and a structural metric, HDR-FLIP (NVIDIA's
+perceptual error, :func:`flip`; 0 is identical), of the noisy and of the
+denoised views.  A denoiser's output is no longer
 ~ 1 / time, so its MSE ratios are equal-time ratios, not times to equal quality.
 """
 
@@ -108,13 +108,6 @@ def flip(images: list[np.ndarray], refs: list[np.ndarray]) -> float:
     return float(error_map[..., 0][mask].mean())
 
 
-def denoised_errors(x: np.ndarray, ref: np.ndarray, halves: tuple | None = None) -> dict:
-    """MSE, RMSE, relative MSE and block MSE of one denoised view (as :func:`view_errors`)."""
-    e = view_errors(x, ref, halves)
-    keys = ("mse", "rmse", "relmse", "reference_noise_limited", "block_mse", "blocks")
-    return {k: e[k] for k in keys}
-
-
 def block_means(img: np.ndarray, block: int = BLOCK) -> np.ndarray:
     """Means (h, w, C) of the complete block x block tiles of an (H, W, C) image.
 
@@ -148,16 +141,12 @@ def block_errors(x: np.ndarray, ref: np.ndarray, halves: tuple | None = None) ->
     }
 
 
-def overall(
-    per_view: dict[str, dict],
-    pixels: dict[str, int],
-    keys: tuple[str, ...] = ("mse", "relmse", "mse_raw", "mse_ref_var"),
-) -> dict:
-    """Pixel-weighted mean of the per-view errors ``keys`` (RMSE is the root of the
-    mean MSE); block MSE is the mean over every view's blocks."""
+def overall(per_view: dict[str, dict], pixels: dict[str, int]) -> dict:
+    """Pixel-weighted mean of the per-view errors (RMSE is the root of the mean MSE);
+    block MSE is the mean over every view's blocks."""
     total = sum(pixels.values())
     out = {}
-    for k in keys:
+    for k in ("mse", "relmse", "mse_raw", "mse_ref_var"):
         out[k] = sum(per_view[n][k] * pixels[n] for n in per_view) / total
     out["rmse"] = float(np.sqrt(out["mse"]))
     out["reference_noise_limited"] = any(v["reference_noise_limited"] for v in per_view.values())

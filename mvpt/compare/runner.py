@@ -98,7 +98,7 @@ def _evaluate(
         sums.append(metrics.error_sums(x, r, classes[o.name]))
         per_view[o.name]["error_share"] = metrics.error_share(sums[-1:])
         if denoised is not None:
-            per_view[o.name]["denoised"] = metrics.denoised_errors(denoised[o.name], r, halves)
+            per_view[o.name]["denoised"] = metrics.view_errors(denoised[o.name], r, halves)
     pixels = {o.name: o.pixel_count for o in observers}
     overall = metrics.overall(per_view, pixels) | {"error_share": metrics.error_share(sums)}
     refs = [ref.images[o.name] for o in observers]
@@ -106,7 +106,7 @@ def _evaluate(
         overall["flip"] = metrics.flip([run.images[o.name] for o in observers], refs)
     if denoised is not None:
         dn = {n: v["denoised"] for n, v in per_view.items()}
-        overall["denoised"] = metrics.overall(dn, pixels, keys=("mse", "relmse"))
+        overall["denoised"] = metrics.overall(dn, pixels)
         if flip:
             overall["denoised"]["flip"] = metrics.flip([denoised[o.name] for o in observers], refs)
     return {"per_view": per_view, "overall": overall}
