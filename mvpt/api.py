@@ -44,38 +44,74 @@ class RenderResult:
     #: What :meth:`save` writes besides the views (the job's ``export``, ``export_split``).
     export: tuple[str, ...] = ()
     export_split: float | None = None
+    #: ``denoise`` jobs: every view denoised (mvpt.denoise), by name.
+    denoised: dict[str, np.ndarray] | None = None
+    #: Renders with AOVs (settings.aov, rgba): {name: {channel: array}}, channels
+    #: "alpha" (H, W), "depth" and "distance" (H, W), "normal" and "albedo" (H, W, 3),
+    #: with rgba "background" (H, W, 3) (mvpt.integrators.aovs).
+    aovs: dict[str, dict[str, np.ndarray]] | None = None
+    #: Views written as RGBA (settings.rgba): :meth:`rgba_image`.
+    rgba: bool = False
 
-    def save_movie(self, path: Path) -> Path | None:
-        """An MP4 of the frames, in order, for frame sequences; None otherwise."""
+    def rgba_image(self, name: str) -> np.ndarray:
+        """View ``name`` as (H, W, 4) premultiplied RGBA, background transparent
+        (mvpt.io.aovs.rgba_image); needs a render with rgba."""
+        from .io import rgba_image
+
+        if not self.aovs or "background" not in self.aovs[name]:
+            raise MvptError("the render has no alpha: render it with rgba", key="rgba")
+        return rgba_image(self.images[name], self.aovs[name])
+
+    def save_movie(self, path: Path, images: dict | None = None) -> Path | None:
+        """An MP4 of the frames (``images``, default the noisy ones), in order, for
+        frame sequences; None otherwise."""
         fps = _frame_rate(self.observers)
         if fps is None:
             return None
         from .io import write_mp4
 
-        return write_mp4(path, [self.images[o.name] for o in self.observers], fps)
+        images = self.images if images is None else images
+        return write_mp4(path, [images[o.name] for o in self.observers], fps)
 
     def save(self, out_dir: str | Path) -> list[Path]:
         """Write OUT/views/NAME.{exr,png}, OUT/contact-sheet.png, OUT/stats.json, and for
-        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/; the exports
+        frame sequences OUT/movie.mp4, for adaptive renders OUT/adaptive/.  The AOVs
+        are extra channels of each view's EXR (mvpt.io.aovs); with rgba both files
+        are RGBA.  Denoised renders also write views/NAME.denoised.{exr,png} (RGB),
+        contact-sheet.denoised.png and movie.denoised.mp4; then the exports
         (:meth:`save_exports`)."""
-        from .io import contact_sheet, write_adaptive_maps, write_exr, write_png, write_stats
+        from .io import (
+            contact_sheet,
+            exr_channels,
+            write_adaptive_maps,
+            write_exr,
+            write_png,
+            write_stats,
+        )
 
         out = Path(out_dir)
         written = []
         for obs in self.observers:
-            img = self.images[obs.name]
-            for ext, writer in ((".exr", write_exr), (".png", write_png)):
-                path = out / "views" / f"{obs.name}{ext}"
-                writer(path, img)
-                written.append(path)
-        sheet = out / "contact-sheet.png"
-        contact_sheet([(o.name, self.images[o.name]) for o in self.observers], sheet)
+            img = self.rgba_image(obs.name) if self.rgba else self.images[obs.name]
+            aovs = (self.aovs or {}).get(obs.name)
+            path = out / "views" / f"{obs.name}.exr"
+            written.append(write_exr(path, img, exr_channels(aovs, self.rgba)))
+            written.append(write_png(out / "views" / f"{obs.name}.png", img))
+            if self.denoised:
+                for ext, writer in ((".exr", write_exr), (".png", write_png)):
+                    path = out / "views" / f"{obs.name}.denoised{ext}"
+                    written.append(writer(path, self.denoised[obs.name]))
+        kinds = [("", self.images)] + ([(".denoised", self.denoised)] if self.denoised else [])
+        for suffix, images in kinds:
+            sheet = out / f"contact-sheet{suffix}.png"
+            contact_sheet([(o.name, images[o.name]) for o in self.observers], sheet)
+            written.append(sheet)
+            movie = self.save_movie(out / f"movie{suffix}.mp4", images)
+            if movie is not None:
+                written.append(movie)
         stats_path = out / "stats.json"
         write_stats(stats_path, self.stats)
-        written += [sheet, stats_path]
-        movie = self.save_movie(out / "movie.mp4")
-        if movie is not None:
-            written.append(movie)
+        written.append(stats_path)
         if self.maps:
             written += write_adaptive_maps(out / "adaptive", self.maps)
         return written + self.save_exports(out)
@@ -186,6 +222,7 @@ def _load(job: Job):
 def _result(settings, variant, loaded, observers, images, stats, seconds) -> RenderResult:
     """The RenderResult of one finished render: images and the stats of stats.json."""
     maps = stats.pop("_maps", None)
+    aovs = stats.pop("_aovs", None)
     stats.pop("_weight_sums", None)  # per-pixel arrays, for tests
     native = sum(o.pixel_count * stats["spp"][o.name] for o in observers)
     # Kernel compile time (mvpt.kernels): all of this job's, warm-up included;
@@ -212,7 +249,9 @@ def _result(settings, variant, loaded, observers, images, stats, seconds) -> Ren
         "render_seconds": render_seconds,
         "msamples_per_s": native / seconds / 1e6 if seconds > 0 else 0.0,
     }
-    return RenderResult(observers=observers, images=images, stats=stats, maps=maps)
+    return RenderResult(
+        observers=observers, images=images, stats=stats, maps=maps, aovs=aovs, rgba=settings.rgba
+    )
 
 
 def _multiview_options(settings) -> dict:
@@ -222,18 +261,51 @@ def _multiview_options(settings) -> dict:
 
 def render(job: Job, progress: bool | None = None) -> RenderResult:
     """Render ``job`` with its method; returns images (linear RGB) and stats."""
-    from .integrators import render_job
+    from .denoise import unavailable
+    from .integrators import DENOISER_CHANNELS, render_job
 
     settings, variant, loaded, animation, observers = _load(job)
     show = (not settings.quiet) if progress is None else progress
+    why = unavailable() if job.denoise else None
+    features = DENOISER_CHANNELS if job.denoise and why is None else ()
     t_start = time.perf_counter()
     images, stats = render_job(
-        loaded.scene, observers, settings, progress=show, animation=animation
+        loaded.scene, observers, settings, progress=show, animation=animation, aovs=features
     )
     seconds = time.perf_counter() - t_start
     result = _result(settings, variant, loaded, observers, images, stats, seconds)
     result.export, result.export_split = job.export or (), job.export_split
+    if job.denoise:
+        _denoise(result, why, settings)
     return result
+
+
+def _denoise(result: RenderResult, why: str | None, settings) -> None:
+    """Every view denoised into ``result.denoised`` (stats["denoise"] says how),
+    the features then dropped from the AOVs unless asked for; without a working
+    denoiser (``why``), one line on stderr and the noisy views only."""
+    import sys
+
+    from .denoise import denoise_views
+    from .integrators import DENOISER_CHANNELS
+
+    if why is not None:
+        print(f"mvpt: warning: not denoised: {why}", file=sys.stderr)
+        result.stats["denoise"] = {"denoised": False, "reason": why}
+        return
+    t0 = time.perf_counter()
+    result.denoised = denoise_views(result.images, result.aovs)
+    asked = set(settings.aov_names())
+    for channels in result.aovs.values():
+        for name in DENOISER_CHANNELS:
+            if name not in asked:
+                channels.pop(name, None)
+    result.stats["denoise"] = {
+        "denoised": True,
+        "denoiser": "Open Image Denoise (pyoidn), RT filter, HDR, clean albedo and normal;"
+        " directly seen emission kept",
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def render_halves(job: Job, seconds: float, progress: bool = False) -> RenderResult:

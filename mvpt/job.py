@@ -155,6 +155,11 @@ class Job:
         above=0,
         metavar="SHARE",
     )
+    denoise: bool = option(
+        False,
+        "Also write each view denoised with Open Image Denoise (albedo and normal of the"
+        " first hit): views/NAME.denoised.exr and .png, a denoised contact sheet and movie.",
+    )
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
     animation: Animation | None = None

@@ -22,6 +22,12 @@ so it shows the low-frequency error that per-pixel MSE hides
 Error shares by pixel class (:func:`pixel_classes`, :func:`error_sums`): which
 pixels hold a method's squared error; lights seen directly, geometric edges,
 surfaces the multi-view method does not share, or the rest.
+
+After denoising, the same errors of each method's denoised views against the
+(not denoised) reference, and a structural metric, HDR-FLIP (NVIDIA's
+perceptual error, :func:`flip`; 0 is identical), of the noisy and of the
+denoised views.  A denoiser's output is no longer
+~ 1 / time, so its MSE ratios are equal-time ratios, not times to equal quality.
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ CLASS_SIDE = 2
 #: the shapes of one BSDF into one mesh, so a crease need not change the shape).
 EDGE_COS = 0.866
 LUMA = np.array([0.2126, 0.7152, 0.0722])
+#: Black pixels between the views FLIP sees side by side (wider than its filters' support).
+FLIP_GAP = 16
 
 
 def _corrected(raw: float, var: float) -> tuple[float, bool]:
@@ -76,6 +84,28 @@ def view_errors(x: np.ndarray, ref: np.ndarray, halves: tuple | None = None) -> 
         "mean_rel_diff": float(x.mean() / ref.mean() - 1.0) if ref.mean() else float("nan"),
         **block_errors(x, ref, halves),
     }
+
+
+def flip(images: list[np.ndarray], refs: list[np.ndarray]) -> float:
+    """Mean HDR-FLIP error over every pixel of the views (lists of (H, W, 3)).
+
+    One FLIP evaluation of all views side by side (a call has a fixed cost of a
+    tenth of a second; its exposure range is the whole scene's), gaps not
+    counted."""
+    import flip_evaluator
+
+    def row(views: list[np.ndarray]) -> np.ndarray:
+        h = max(v.shape[0] for v in views)
+        gap = np.zeros((h, FLIP_GAP, 3), np.float32)
+        parts = []
+        for v in views:
+            v = np.nan_to_num(np.maximum(v.astype(np.float32), 0.0), posinf=0.0)
+            parts += [np.pad(v, ((0, h - v.shape[0]), (0, 0), (0, 0))), gap]
+        return np.ascontiguousarray(np.concatenate(parts[:-1], axis=1))
+
+    error_map, _, _ = flip_evaluator.evaluate(row(refs), row(images), "HDR", applyMagma=False)
+    mask = row([np.ones_like(v) for v in refs])[..., 0] > 0
+    return float(error_map[..., 0][mask].mean())
 
 
 def block_means(img: np.ndarray, block: int = BLOCK) -> np.ndarray:

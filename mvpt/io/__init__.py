@@ -1,10 +1,11 @@
 """Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json, MP4,
-adaptive sample maps, Looking Glass quilts; camera files (NeRF transforms.json,
-COLMAP text models) read and written."""
+adaptive sample maps, AOV channels and RGBA views, Looking Glass quilts; camera
+files (NeRF transforms.json, COLMAP text models) read and written."""
 
+from mvpt.io.aovs import exr_channels, rgba_image
 from mvpt.io.cameras import read_cameras, write_colmap, write_nerf
 from mvpt.io.contact import contact_sheet
-from mvpt.io.exr import read_exr, write_exr
+from mvpt.io.exr import read_exr, read_exr_channels, write_exr
 from mvpt.io.maps import write_adaptive_maps
 from mvpt.io.png import to_srgb8, write_png
 from mvpt.io.quilt import write_quilt
@@ -13,9 +14,12 @@ from mvpt.io.video import write_mp4
 
 __all__ = [
     "contact_sheet",
+    "exr_channels",
     "read_cameras",
     "read_exr",
+    "read_exr_channels",
     "read_stats",
+    "rgba_image",
     "to_srgb8",
     "write_adaptive_maps",
     "write_colmap",
