@@ -40,6 +40,9 @@ RIGS = {
     "stereo": lambda d: f"stereo:{STEREO_FRACTION * d:.4g}",
     "grid": lambda d: f"grid:4x4:{GRID_FRACTION * d:.4g}",
     "orbit": lambda d: "orbit:8:30",
+    # The capture workloads (issue 22): a NeRF/3DGS hemisphere, a Looking Glass quilt.
+    "hemisphere": lambda d: "hemisphere:100",
+    "quilt": lambda d: "quilt:45",
 }
 METHODS = ("independent", "multiview", "multiview-adaptive")
 
@@ -109,6 +112,34 @@ def mv_over_independent(m: dict) -> dict:
     return out
 
 
+def denoised_ratios(m: dict) -> dict | None:
+    """Multi-view over Mitsuba path and over independent, before and after denoising:
+    equal-time MSE ratios (linear, relative) and HDR-FLIP ratios (None: not measured)."""
+    mv = m["multiview"]
+    if "denoised" not in mv:
+        return None
+
+    def ratios(base: dict) -> dict:
+        bd, md = base["denoised"], mv["denoised"]
+        return {
+            "mse": base["mse"] / mv["mse"],
+            "relmse": base["relmse"] / mv["relmse"],
+            "mse_denoised": bd["mse"] / md["mse"],
+            "relmse_denoised": bd["relmse"] / md["relmse"],
+            "flip": base["flip"] / mv["flip"] if mv.get("flip") else None,
+            "flip_denoised": bd["flip"] / md["flip"] if md.get("flip") else None,
+        }
+
+    return {
+        "over_path": ratios(m["path"]),
+        "over_independent": ratios(m["independent"]),
+        "flip": {k: m[k].get("flip") for k in ("path", "independent", "multiview")},
+        "flip_denoised": {
+            k: m[k]["denoised"].get("flip") for k in ("path", "independent", "multiview")
+        },
+    }
+
+
 def row(summary: dict, scene: str, rig: str, size: int) -> dict:
     """What the suite's table keeps of one comparison."""
     m = summary["methods"]
@@ -131,6 +162,7 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
     out["reference_noise_limited"] = any(v.get("reference_noise_limited") for v in m.values())
     out["pixel_share"] = summary.get("pixel_share")
     out["path"] = {"error_share": m["path"].get("error_share")}
+    out["denoised"] = denoised_ratios(m)
     for name in METHODS:
         if name not in m:
             continue
@@ -217,8 +249,55 @@ def markdown(rows: list[dict], info: dict) -> str:
         "|" + "---|" * len(COLUMNS),
     ]
     lines += ["| " + " | ".join(_cells(r)) + " |" for r in rows]
+    lines += _denoised_table(rows)
     lines.append(machine_line(info))
     return "\n".join(lines)
+
+
+DENOISED_COLUMNS = (
+    "scene", "rig", "size", "mv over path MSE noisy / denoised",
+    "mv over path relMSE noisy / denoised", "mv over path FLIP noisy / denoised",
+    "mv over ind MSE noisy / denoised", "mv over ind relMSE noisy / denoised",
+    "mv over ind FLIP noisy / denoised", "FLIP path / ind / mv noisy",
+    "FLIP path / ind / mv denoised",
+)  # fmt: skip
+
+
+def _denoised_table(rows: list[dict]) -> list[str]:
+    """The rows after denoising (Open Image Denoise on every method's views; the
+    reference not denoised): equal-time ratios, > 1 where the multi-view method is
+    closer to the reference."""
+    with_dn = [r for r in rows if r.get("denoised")]
+    if not with_dn:
+        return []
+
+    def pair(d: dict, k: str) -> str:
+        return f"{optional_text(d[k])} / {optional_text(d[k + '_denoised'])}"
+
+    def flips(d: dict) -> str:
+        return " / ".join(optional_text(d[k], ".4f") for k in ("path", "independent", "multiview"))
+
+    lines = [
+        "",
+        "### After denoising (Open Image Denoise, albedo + normal; the reference not denoised)",
+        "",
+        "Equal-time ratios of the errors, the other method's over the multi-view method's "
+        "(> 1: multi-view closer to the reference), of the noisy views and of the same views "
+        "denoised; FLIP: mean HDR-FLIP error (0 = identical). A denoised error does not fall as "
+        "1 / time, so these are ratios at equal time, not times to equal quality.",
+        "",
+        "| " + " | ".join(DENOISED_COLUMNS) + " |",
+        "|" + "---|" * len(DENOISED_COLUMNS),
+    ]
+    for r in with_dn:
+        d = r["denoised"]
+        p, i = d["over_path"], d["over_independent"]
+        cells = [r["scene"], r["rig"], str(r["size"])]
+        cells += [pair(p, "mse"), pair(p, "relmse"), pair(p, "flip")]
+        cells += [pair(i, "mse"), pair(i, "relmse"), pair(i, "flip")]
+        cells += [flips(d["flip"]), flips(d["flip_denoised"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def _passed_on(args) -> list[str]:
@@ -226,6 +305,7 @@ def _passed_on(args) -> list[str]:
     out = ["--seconds", str(args.seconds), "--repeats", str(args.repeats)]
     out += ["--backend", args.backend, "--scenes", *suite_scenes(args.scenes)]
     out += ["--rigs", *args.rigs, "--sizes", *map(str, args.sizes)]
+    out += ["--reference-factor", str(args.reference_factor)]
     return out + (["--threads", str(args.threads)] if args.threads else [])
 
 
@@ -246,6 +326,10 @@ def main() -> None:
         help="take the comparisons already in bench/cache/suite (same rig and size) as they are",
     )
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p.add_argument("--stem", default="suite", help="results file name: STEM-BACKEND.{json,md}")
+    p.add_argument(
+        "--reference-factor", type=float, default=8.0, help="reference time = F x --seconds"
+    )
     p.add_argument(
         "--in-process",
         action="store_true",
@@ -280,6 +364,7 @@ def main() -> None:
                     curves=False,
                     adaptive=True,
                     repeats=args.repeats,
+                    reference_factor=args.reference_factor,
                 )
                 cached = out / "summary.json"
                 if args.one and args.one != [name, rig_name, str(size)]:
@@ -303,7 +388,7 @@ def main() -> None:
                     flush=True,
                 )
     info = machine_info(variant)
-    stem = f"suite-{args.backend}"
+    stem = f"{args.stem}-{args.backend}"
     args.out_dir.mkdir(parents=True, exist_ok=True)
     data = {"machine": info, "seconds": args.seconds, "repeats": args.repeats, "rows": rows}
     (args.out_dir / f"{stem}.json").write_text(json.dumps(data, indent=2) + "\n")
