@@ -234,6 +234,14 @@ class MultiviewSettings:
         panel=STUDY,
     )
 
+    #: Exact: the table drops only observers that fail the cheap tests.
+    view_cull: bool = option(
+        True,
+        "Staged layout: give each shared hit pair lanes only for the views that may see it "
+        "(a table by position and normal); off: every view is tested.",
+        panel=STUDY,
+    )
+
     def __post_init__(self):
         check(self, "render.multiview.")
 

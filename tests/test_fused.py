@@ -17,7 +17,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from test_motion import _moving_cubes_frames
-from test_multiview import RES, TIRE_CASE, _rig, _scene
+from test_multiview import CLOSED, RES, TIRE_CASE, _rig, _scene, closed_sphere
 
 from mvpt.errors import MvptError
 from mvpt.integrators import fused, render_job
@@ -59,6 +59,29 @@ def test_fused_equals_staged(name, rig, res):
     and textured twosided principled ones (the tire)."""
     observers = _rig(name, rig, res)
     _assert_same(observers, *_both(_scene(name), observers, spp=8))
+
+
+def test_the_view_table_changes_no_image():
+    """On a sphere rig, where the staged layout's view table (mvpt.sharing.cull)
+    leaves out most pairs before the cheap tests: the same counts and images
+    fused, staged with the table and staged testing every view."""
+    observers = closed_sphere(14, 16)
+    fused_run, staged_run = _both(_scene(CLOSED), observers, spp=4)
+    _assert_same(observers, fused_run, staged_run)
+    assert staged_run[1]["culled_shifts"] > 0.3 * staged_run[1]["candidate_shifts"]
+    s = RenderSettings(
+        method="multiview",
+        seed=3,
+        sampler="multijitter",
+        spp=4,
+        multiview={"fused_max_members": 0, "view_cull": False},
+    )
+    untabled = render_job(_scene(CLOSED), list(observers), s)
+    assert untabled[1]["culled_shifts"] == 0
+    for key in COUNTS:
+        assert untabled[1][key] == staged_run[1][key], key
+    for o in observers:
+        np.testing.assert_allclose(untabled[0][o.name], staged_run[0][o.name], rtol=2e-4, atol=2e-6)
 
 
 def test_fused_equals_staged_with_lenses_tents_and_resolutions():

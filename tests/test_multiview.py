@@ -31,6 +31,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from scenes import fibonacci_views
 
 from mvpt.integrators import render_job
 from mvpt.job import RenderSettings
@@ -50,6 +51,14 @@ TIRE_RES = 16
 TIRE_RIG = "grid:3x3:1.0"
 #: The tire's (name, rig, res) for the cases parametrised on scenes.
 TIRE_CASE = pytest.param(TIRE, TIRE_RIG, TIRE_RES, id=f"tire-small-{TIRE_RIG}")
+
+#: A closed object of built-in shapes (tests/scenes/closed-object), for sphere rigs.
+CLOSED = str(Path(__file__).parent / "scenes" / "closed-object" / "scene.xml")
+
+
+def closed_sphere(n: int = 14, res: int = 16) -> tuple[Observer, ...]:
+    """n views on a Fibonacci sphere around CLOSED: each sees a fraction of the others' points."""
+    return tuple(fibonacci_views(n, 3.2, (0.1, 0.2, 0.05), res, fov=40.0))
 
 
 @lru_cache(maxsize=4)
@@ -285,6 +294,42 @@ def test_material_selection_on(fused_max_members):
         material_selection=True,
         fused_max_members=fused_max_members,
     )
+
+
+def test_unbiased_on_a_sphere_rig_with_the_view_table():
+    """The staged layout with its view table (mvpt.sharing.cull) on a sphere of
+    views around a closed object, where the table leaves out a third or more
+    of the pairs before the cheap tests."""
+    observers = closed_sphere()
+    settings = RenderSettings(method="multiview", spp=2, multiview={"fused_max_members": 0})
+    _, stats = render_job(_scene(CLOSED), observers, settings)
+    pairs = stats["candidate_shifts"] + stats["shareable_paths"]
+    assert stats["culled_shifts"] > 0.3 * pairs
+    assert stats["passed_cheap_tests"] < stats["candidate_shifts"] - stats["culled_shifts"]
+    # Without the weight-sum control variate (the default of static renders):
+    # it would undo much of a weight's error (test_broken_weights_are_detected).
+    _assert_unbiased(CLOSED, observers, control_variate=False, fused_max_members=0)
+
+
+def test_a_broken_view_table_is_detected(monkeypatch):
+    """A table that leaves out views that see y (every third observer, from
+    every list): their terms are missing from the other views' denominators,
+    and they get no shared samples.  The unbiasedness check must see it."""
+    from mvpt.sharing import cull
+
+    table = cull.visible_table
+
+    def without_some_views(*args):
+        keep = table(*args)
+        keep[:, ::3] = False
+        return keep
+
+    monkeypatch.setattr(cull, "visible_table", without_some_views)
+    z_view, chi2, limit = _compare(
+        CLOSED, closed_sphere(), control_variate=False, fused_max_members=0
+    )
+    print(f"broken view table: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 
 def test_thin_lenses_with_different_radii():

@@ -28,6 +28,9 @@ class RenderContext:
     #: Multi-view only: its settings and the scene's material table.
     options: object | None = None
     materials: object | None = None
+    #: Multi-view, staged layout: the observers each hit may see (mvpt.sharing.cull;
+    #: None: every member is tested).
+    cull: object | None = None
 
 
 @dataclass

@@ -51,6 +51,7 @@ STAT_KEYS = (
     "paths",
     "shareable_paths",
     "candidate_shifts",
+    "culled_shifts",
     "passed_cheap_tests",
     "visible",
     "kept_by_roulette",
@@ -58,8 +59,9 @@ STAT_KEYS = (
     "camera_rays",
     "visibility_rays",
 )
-#: Seconds per stage; "fused": the chunks of mvpt.integrators.fused, one kernel each.
-TIME_KEYS = ("prefix", "visibility", "selection", "suffix", "splat", "fused")
+#: Seconds per stage; "cull": the staged layout's pair lanes (mvpt.sharing.cull, the
+#: cheap tests); "fused": the chunks of mvpt.integrators.fused, one kernel each.
+TIME_KEYS = ("prefix", "cull", "visibility", "selection", "suffix", "splat", "fused")
 
 
 class Timer:
@@ -388,12 +390,15 @@ def splat_native(film, step, samples: NativeSamples, L, active=True) -> None:
 # Statistics ------------------------------------------------------------------
 
 
-def count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, shared, outside):
+def count_stats(
+    stats, step, samples, P, M, Q, shareable, passed, seen, kept, shared, outside, culled=0
+):
     """Paths, rays, shareable paths and contributions of a chunk: ``passed``,
     ``seen``, ``kept``: the shifts to other observers that passed the cheap
     tests, were visible, were kept by the roulette; ``shared``: the film
     splats of its shared contributions; ``outside``: how many of them went to
-    closed shutters (motion passes)."""
+    closed shutters (motion passes); ``culled``: the shifts the staged
+    layout's view table left out (they fail the cheap tests)."""
 
     def add(key, value):
         stats[key] = stats.get(key, 0) + value
@@ -402,6 +407,7 @@ def count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, sh
     add("camera_rays", P)
     add("shareable_paths", Q)
     add("candidate_shifts", Q * (M - 1))
+    add("culled_shifts", culled)
     add("passed_cheap_tests", passed)
     add("visibility_rays", passed)
     add("visible", seen)

@@ -23,6 +23,7 @@ import numpy as np
 from ..camera import CameraArray
 from ..job import RenderSettings
 from ..observers import Observer
+from ..sharing.cull import ViewCull
 from ..sharing.materials import MaterialTable
 from ..sharing.shift import Members
 from . import fused, independent, multiview
@@ -111,9 +112,16 @@ class Multiview:
         self.observer_count = len(observers)
         #: The unshared pixels' extra paths, built once (their pixels trace rays).
         self.unshared: list | None = None
+        #: The staged layout's view table, built once (None: off, or every chunk fused).
+        self.cull: ViewCull | None = None
 
     def context(self, scene, cameras, path, stats) -> RenderContext:
-        return RenderContext(scene, cameras, path, stats, self.options, self.materials)
+        staged = not fused.fits(self.options, self.materials, self.observer_count)
+        if self.options.view_cull and self.options.share and staged and self.cull is None:
+            self.cull = ViewCull(cameras, scene.bbox())
+        if self.cull is not None:
+            stats["view_cull"] = self.cull.stats()
+        return RenderContext(scene, cameras, path, stats, self.options, self.materials, self.cull)
 
     def patterns(self, seed: int, spp: int) -> ViewPatterns | None:
         if not self.options.view_patterns:

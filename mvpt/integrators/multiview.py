@@ -39,7 +39,7 @@ import mitsuba as mi
 
 from ..sharing.materials import GLOSSY
 from ..sharing.pairs import PairLanes
-from ..sharing.shift import PairShift, shift_to_observers
+from ..sharing.shift import PairShift, shift_pairs
 from ..sharing.weights import denominators, technique_density
 from . import estimator as est
 from .context import Chunk, RenderContext
@@ -117,7 +117,9 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     passed, seen, kept = (_count(c) for c in pl.counts)
     outside = 0 if step is None else outside_shutter(step, k, selected)
     splats = contributions(step, k, selected)
-    est.count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside)
+    est.count_stats(
+        stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside, pl.culled
+    )
 
 
 @dataclass
@@ -132,16 +134,56 @@ class _PairStage:
     weight: mi.Float  # w_k
     wi: mi.Vector3f  # the local direction towards k at y
     counts: tuple  # the statistics' masks: passed the cheap tests, visible, kept
+    culled: int  # (prefix, member) pairs given no lane (mvpt.sharing.cull)
+
+
+def candidate_pairs(
+    ctx: RenderContext, chunk: Chunk, si, si_q, q_index, timer
+) -> tuple[PairLanes, int]:
+    """The pair lanes of the Q shareable prefixes that pass the cheap tests, and
+    how many (prefix, member) pairs were never given a lane.
+
+    Each prefix is given lanes for the observers of its hit's bin in the view
+    table (``ctx.cull``, :class:`~mvpt.sharing.cull.ViewCull`; without one,
+    every member), its own observer l among them; the exact cheap tests
+    (:func:`~mvpt.sharing.shift.shift_to`) then run on those lanes only, and
+    the lanes that fail them are dropped.  The table lists a superset of the
+    observers that pass the cheap tests, so the lanes left are the same as
+    with every member tested: the estimator's values do not change.
+    """
+    samples, members = chunk.samples, chunk.members
+    Q, M = dr.width(q_index), members.count
+    l = dr.gather(mi.UInt32, samples.observer, q_index)
+    cull = ctx.cull
+    if cull is None:
+        entries = mi.UInt32(members.ids)
+        start, length = dr.zeros(mi.UInt32, Q), dr.full(mi.UInt32, M, Q)
+    else:
+        # The geometric normal on the side the native observer sees.
+        n = si_q.n
+        n_side = dr.select(dr.dot(n, si_q.to_world(si_q.wi)) < 0, -n, n)
+        b = cull.bin_of(si_q.p, n_side)
+        entries = cull.entries
+        start, length = dr.gather(mi.UInt32, cull.start, b), dr.gather(mi.UInt32, cull.count, b)
+    listed = PairLanes.from_lists(Q, M, entries, start, length, l)
+    sh = shift_pairs(ctx.cameras, si, samples.observer, samples.film, samples.lens, listed, q_index)
+    member = dr.gather(mi.UInt32, members.slot, listed.k) < M
+    keep = sh.candidate & member
+    dr.eval(keep, member)
+    culled = Q * M - _count(member)
+    pairs = listed.compress(keep)
+    timer.lap("cull", pairs.p, pairs.k, pairs.offset, pairs.count, pairs.native)
+    return pairs, culled
 
 
 def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index, timer):
-    """Stages 2-4 on the Q * M pair lanes: shift, cheap tests, visibility, D_k,
-    the roulette and the MIS weights."""
+    """Stages 2-4 on the pair lanes: shift, cheap tests, visibility, D_k, the
+    roulette and the MIS weights."""
     options, materials, samples = ctx.options, ctx.materials, chunk.samples
     use_material = options.material_selection and materials.has_glossy
-    pairs, k, sh = shift_to_observers(
-        ctx.cameras, si, samples.observer, samples.film, samples.lens, chunk.members, q_index
-    )
+    pairs, culled = candidate_pairs(ctx, chunk, si, si_q, q_index, timer)
+    k = pairs.k
+    sh = shift_pairs(ctx.cameras, si, samples.observer, samples.film, samples.lens, pairs, q_index)
     # A pair lane reads its prefix's values from the chunk's arrays (sh.lane),
     # not from ``_q`` copies: a gather from a gathered array takes a kernel.
     lanes = est.Lanes(chunk=sh.lane, vertex=pairs.p)
@@ -159,15 +201,14 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     timer.lap("visibility", vis, sh.g, wi, rho_kk, sh.film, sh.candidate, density)
 
     # 3. Selection: one roulette on p_sel(l -> k), l's values at its pair lane l_e.
-    l_slot = dr.gather(mi.UInt32, chunk.members.slot, lanes.of_chunk(mi.UInt32, samples.observer))
-    l_e = pairs.index(pairs.p, l_slot)
+    l_e = dr.gather(mi.UInt32, pairs.native, pairs.p)
     g_l = dr.gather(mi.Float, sh.g, l_e) if options.jacobian_selection else None
     wi_l = dr.gather(mi.Vector3f, wi, l_e) if use_material else None
-    Q, M = pairs.P, pairs.M
+    E = pairs.lanes
     rng = mi.PCG32(
-        size=Q * M,
+        size=E,
         initstate=dr.opaque(mi.UInt64, chunk.seed),
-        initseq=mi.UInt64(dr.arange(mi.UInt32, Q * M)),
+        initseq=mi.UInt64(dr.arange(mi.UInt32, E)),
     )
     u = rng.next_float32()
     selected = est.roulette(sh, sh.native, vis, u, g_l, wi_l, glossy, rho_kk, mode_k, alpha_k)
@@ -183,7 +224,7 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     weight = est.mis_weight(selected, sh.g, denom)
     timer.lap("selection", weight, selected)
     counts = (shared_pair, vis & ~sh.native, selected & ~sh.native)
-    return _PairStage(pairs, lanes, k, sh, selected, weight, wi, counts)
+    return _PairStage(pairs, lanes, k, sh, selected, weight, wi, counts, culled)
 
 
 def _shared_vertex(ctx: RenderContext, chunk: Chunk, pl: _PairStage, si_q, q_index):
@@ -194,7 +235,7 @@ def _shared_vertex(ctx: RenderContext, chunk: Chunk, pl: _PairStage, si_q, q_ind
         chunk.sampler, chunk.samples, q_index, chunk.patterns
     )
     n_sel, member = pairs.choose(pl.selected, u_member)
-    wi_m = dr.gather(mi.Vector3f, pl.wi, pairs.index(dr.arange(mi.UInt32, pairs.P), member))
+    wi_m = dr.gather(mi.Vector3f, pl.wi, member)
     v = est.sample_shared_vertex(
         ctx.scene, ctx.path, ctx.materials, si_q, wi_m, mi.Bool(True), u_lobe, u_bounce, u_light
     )
@@ -236,12 +277,12 @@ def unshared_vertex(samples: NativeSamples, shareable: mi.Bool) -> VertexSamples
 def mixture_sums(pairs, si, wi, on, v):
     """Per prefix, sum over its members k that receive it (``on``) of pdf_k(w_o)
     and pdf_k(w_L) (:func:`~mvpt.integrators.estimator.member_pdfs`): n_S times
-    the mixture pdfs, one symbolic loop over the member slots on the Q lanes."""
-    p = dr.arange(mi.UInt32, pairs.P)
+    the mixture pdfs, one symbolic loop over each prefix's lanes, on the Q lanes."""
+    first, n = pairs.offset, pairs.count
     sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
     i = mi.UInt32(0)
-    while dr.hint(i < pairs.M, label="mvpt mixture pdfs"):
-        e = pairs.index(p, i)
+    while dr.hint(i < n, label="mvpt mixture pdfs"):
+        e = first + i
         on_e = dr.gather(mi.Bool, on, e)
         wi_e = dr.gather(mi.Vector3f, wi, e, on_e)
         pdf, pdf_light = est.member_pdfs(v, si, wi_e, on_e)

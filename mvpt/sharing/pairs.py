@@ -1,15 +1,22 @@
-"""Pair lanes: one lane per (prefix p, member slot i) of a chunk.
+"""Pair lanes: one lane per (prefix q, member observer k) that may share it.
 
-A chunk of P prefixes shared among its M member observers has ``P * M`` pair
-lanes, laid out slot-major: lane ``e = i * P + p``.  Consecutive lanes are
-then consecutive prefixes (neighbouring film samples) seen by the same
-observer, so the shadow rays of a SIMD packet run from nearby points to one
-camera (coherent packets, which Embree traces faster than packets of one
-point seen by several cameras), and the splats of a packet land in nearby
-pixels of one film.
+The staged layout (:mod:`mvpt.integrators.multiview`) hands each of a chunk's
+Q shareable prefixes to some of its M member observers; a *pair lane* holds
+one (prefix, member).  Each prefix owns a segment of consecutive lanes,
 
-Sums over the members of each prefix (MIS denominators, mixture pdfs) and the
-choice of one member are symbolic loops over the M slots, on P lanes.
+    lanes [offset[q], offset[q] + count[q]),  its members in ascending slot order,
+
+``native[q]`` being the lane of its own observer l.  Segments are built from
+lists of observers per prefix (:meth:`PairLanes.from_lists`: the
+:class:`~mvpt.sharing.cull.ViewCull` bin of its hit, or every member) and
+shrunk to the lanes that pass the cheap tests (:meth:`PairLanes.compress`),
+so the per-pair work of a prefix is proportional to the observers that may
+see it, not to M.
+
+Sums over the members of each prefix (MIS denominators, mixture pdfs) and
+the choice of one member are symbolic loops over each prefix's own segment,
+on Q lanes; they add the members in slot order, so skipping lanes whose
+terms are 0 changes no sum by a bit.
 """
 
 from __future__ import annotations
@@ -22,71 +29,126 @@ import mitsuba as mi
 
 @dataclass
 class PairLanes:
-    P: int  # prefixes
-    M: int  # member observers
-    p: mi.UInt32  # prefix of each pair lane
-    slot: mi.UInt32  # member slot of each pair lane
+    P: int  # prefixes (Q of the chunk)
+    M: int  # member observers of the chunk (most lanes a prefix can have)
+    p: mi.UInt32  # prefix of each lane
+    k: mi.UInt32  # observer of each lane
+    offset: mi.UInt32  # first lane of each prefix
+    count: mi.UInt32  # lanes of each prefix (>= 1: its native lane)
+    native: mi.UInt32  # the lane of each prefix's own observer
+
+    @property
+    def lanes(self) -> int:
+        return dr.width(self.p)
 
     @staticmethod
-    def make(P: int, M: int) -> PairLanes:
-        e = dr.arange(mi.UInt32, P * M)
-        # i = e // P without integer division (scalarised on CPUs; P varies per
-        # chunk, so it cannot be a compile-time constant): a float estimate,
-        # within one of the truth, then one correction step either way.
-        P_ = dr.opaque(mi.UInt32, P)
-        i = mi.UInt32(mi.Float(e) * dr.opaque(mi.Float, 1.0 / P))
-        p = mi.Int32(e) - mi.Int32(i * P_)
-        i = dr.select(p < 0, i - 1, i)
-        p = dr.select(p < 0, p + mi.Int32(P_), p)
-        i = dr.select(p >= mi.Int32(P_), i + 1, i)
-        p = dr.select(p >= mi.Int32(P_), p - mi.Int32(P_), p)
-        return PairLanes(P=P, M=M, p=mi.UInt32(p), slot=i)
+    def from_lists(
+        P: int,
+        M: int,
+        entries: mi.UInt32,
+        start: mi.UInt32,
+        length: mi.UInt32,
+        native_k: mi.UInt32,
+    ) -> PairLanes:
+        """Segments from one sorted observer list per prefix (``entries[start[q] :
+        start[q] + length[q]]``) with the prefix's native observer ``native_k[q]``
+        inserted in its place where the list lacks it."""
+        # pos: where l is or would go in its list (a binary search per prefix).
+        lo, hi = mi.UInt32(start), start + length
+        for _ in range(max(1, int(M).bit_length() + 1)):
+            active = lo < hi
+            mid = (lo + hi) >> 1
+            go_right = active & (dr.gather(mi.UInt32, entries, mid, active) < native_k)
+            lo = dr.select(go_right, mid + 1, lo)
+            hi = dr.select(active & ~go_right, mid, hi)
+        end = start + length
+        present = (lo < end) & (dr.gather(mi.UInt32, entries, lo, lo < end) == native_k)
+        pos = lo - start
+        count = length + dr.select(present, 0, 1)
+        dr.eval(count, pos, present)
+        offset = dr.prefix_sum(count)
+        total = _last(offset) + _last(count)
+        # The prefix of lane e: count the segment starts at or before e.
+        marks = dr.zeros(mi.UInt32, total)
+        dr.scatter_add(marks, 1, offset)
+        p = dr.cumsum(marks) - 1
+        r = dr.arange(mi.UInt32, total) - dr.gather(mi.UInt32, offset, p)
+        pos_e = dr.gather(mi.UInt32, pos, p)
+        missing = ~dr.gather(mi.Bool, present, p)
+        start_e = dr.gather(mi.UInt32, start, p)
+        # Lists lacking l: l at pos, the entries after it one lane later.
+        at = start_e + dr.select(missing & (r > pos_e), r - 1, r)
+        is_native_slot = missing & (r == pos_e)
+        k = dr.select(
+            is_native_slot,
+            dr.gather(mi.UInt32, native_k, p),
+            dr.gather(mi.UInt32, entries, at, ~is_native_slot),
+        )
+        dr.eval(p, k)
+        return PairLanes(P=P, M=M, p=p, k=k, offset=offset, count=count, native=offset + pos)
 
-    def index(self, p: mi.UInt32, slot: mi.UInt32) -> mi.UInt32:
-        """Pair lane of prefix p and member slot ``slot``."""
-        return slot * dr.opaque(mi.UInt32, self.P) + p
+    def compress(self, keep: mi.Bool) -> PairLanes:
+        """The lanes ``keep`` only (every native lane must be kept), segments and
+        their order as they were."""
+        keep = mi.Bool(keep)
+        dr.eval(keep)
+        before = dr.prefix_sum(mi.UInt32(keep))  # kept lanes before each lane
+        last = self.offset + self.count - 1
+        offset = dr.gather(mi.UInt32, before, self.offset)
+        count = dr.gather(mi.UInt32, before, last) + mi.UInt32(dr.gather(mi.Bool, keep, last))
+        count -= offset
+        native = dr.gather(mi.UInt32, before, self.native)
+        idx = dr.compress(keep)
+        p = dr.gather(mi.UInt32, self.p, idx)
+        k = dr.gather(mi.UInt32, self.k, idx)
+        dr.eval(offset, count, native, p, k)
+        return PairLanes(P=self.P, M=self.M, p=p, k=k, offset=offset, count=count, native=native)
+
+    def index(self, q: mi.UInt32, i: mi.UInt32) -> mi.UInt32:
+        """Lane of prefix q's i-th member."""
+        return dr.gather(mi.UInt32, self.offset, q) + i
 
     def member_sums(self, *values: mi.Float) -> tuple[mi.Float, ...]:
-        """Per prefix, sum over its M pair lanes of each array in ``values``."""
-        p = dr.arange(mi.UInt32, self.P)
-        stride = dr.opaque(mi.UInt32, self.P)
-        M = self.M
+        """Per prefix, sum over its lanes of each array in ``values``."""
+        first, n = self.offset, self.count
 
         def body(i, *acc):
-            e = i * stride + p
-            return (
-                i + 1,
-                *(a + dr.gather(mi.Float, v, e) for a, v in zip(acc, values, strict=True)),
-            )
+            e = first + i
+            sums = (a + dr.gather(mi.Float, v, e) for a, v in zip(acc, values, strict=True))
+            return (i + 1, *sums)
 
         state = (mi.UInt32(0), *(mi.Float(0.0) for _ in values))
-        out = dr.while_loop(state, lambda i, *acc: i < M, body, label="mvpt member sums")
+        out = dr.while_loop(state, lambda i, *acc: i < n, body, label="mvpt member sums")
         return tuple(out[1:])
 
     def choose(self, selected: mi.Bool, u: mi.Float) -> tuple[mi.UInt32, mi.UInt32]:
-        """Per prefix: the number n of selected members, and the slot of the
-        floor(u n)-th selected one (uniform over them for u uniform in [0, 1))."""
-        p = dr.arange(mi.UInt32, self.P)
-        stride = dr.opaque(mi.UInt32, self.P)
-        M = self.M
+        """Per prefix: the number n of selected members, and the lane of the
+        floor(u n)-th selected one in slot order (uniform over them for u
+        uniform in [0, 1))."""
+        first, length = self.offset, self.count
 
         def count(i, n):
-            return i + 1, n + mi.UInt32(dr.gather(mi.Bool, selected, i * stride + p))
+            return i + 1, n + mi.UInt32(dr.gather(mi.Bool, selected, first + i))
 
         _, n = dr.while_loop(
-            (mi.UInt32(0), mi.UInt32(0)), lambda i, n: i < M, count, label="mvpt count"
+            (mi.UInt32(0), mi.UInt32(0)), lambda i, n: i < length, count, label="mvpt count"
         )
         pick = dr.minimum(mi.UInt32(u * mi.Float(n)), dr.maximum(n, 1) - 1)
 
-        def find(i, seen, member):
-            s = dr.gather(mi.Bool, selected, i * stride + p)
-            member = dr.select(s & (seen == pick), i, member)
-            return i + 1, seen + mi.UInt32(s), member
+        def find(i, seen, lane):
+            e = first + i
+            s = dr.gather(mi.Bool, selected, e)
+            lane = dr.select(s & (seen == pick), e, lane)
+            return i + 1, seen + mi.UInt32(s), lane
 
-        _, _, member = dr.while_loop(
-            (mi.UInt32(0), mi.UInt32(0), mi.UInt32(0)),
-            lambda i, seen, member: i < M,
+        _, _, lane = dr.while_loop(
+            (mi.UInt32(0), mi.UInt32(0), mi.UInt32(first)),
+            lambda i, seen, lane: i < length,
             find,
             label="mvpt choose member",
         )
-        return n, member
+        return n, lane
+
+
+def _last(x: mi.UInt32) -> int:
+    return int(dr.gather(mi.UInt32, x, dr.width(x) - 1)[0]) if dr.width(x) else 0

@@ -2,9 +2,8 @@
 
 The observers that take part in a chunk are its *members* (all observers for
 a static scene; those whose shutter is open at the chunk's time in motion
-passes), M of them.  Pair lane ``e = i * P + p`` (:mod:`mvpt.sharing.pairs`)
-holds prefix p (native observer l, hit y, lens sample u) seen by member i,
-observer ``k = ids[i]``.
+passes), M of them.  A pair lane (:mod:`mvpt.sharing.pairs`) holds one
+prefix (native observer l, hit y, lens sample u) seen by one member k.
 The shift keeps y, the time and the canonical
 lens sample u, and moves the film point to where the ray from k's lens point
 through y lands on k's film (:meth:`CameraArray.project`).  Cheap tests: y in
@@ -57,35 +56,31 @@ class PairShift:
     near_point: mi.Point3f  # where the segment y -> lens point crosses k's near plane
 
 
-def shift_to_observers(
+def shift_pairs(
     cameras: CameraArray,
     si: mi.SurfaceInteraction3f,
     native: mi.UInt32,
     native_film: mi.Point2f,
     lens: mi.Point2f,
-    members: Members,
+    pairs: PairLanes,
     lanes: mi.UInt32,
-) -> tuple[PairLanes, mi.UInt32, PairShift]:
-    """Expand Q prefixes to Q * M pair lanes; returns (pair lanes, observer k, shift).
+) -> PairShift:
+    """The shift of every pair lane's prefix to its observer.
 
     Prefix q is entry ``lanes[q]`` of the arrays given (the chunk's shareable
     prefixes), gathered straight from the chunk's arrays (a gathered copy
-    would take a kernel per field).  Every native
-    observer must be a member.
+    would take a kernel per field).
     """
-    pairs = PairLanes.make(dr.width(lanes), members.count)
-    k = dr.gather(mi.UInt32, mi.UInt32(members.ids), pairs.slot)
     lane = dr.gather(mi.UInt32, lanes, pairs.p)
-    shift = shift_to(
+    return shift_to(
         cameras,
         dr.gather(mi.SurfaceInteraction3f, si, lane),
         dr.gather(mi.UInt32, native, lane),
         dr.gather(mi.Point2f, native_film, lane),
         dr.gather(mi.Point2f, lens, lane),
-        k,
+        pairs.k,
         lane,
     )
-    return pairs, k, shift
 
 
 def shift_to(
@@ -99,7 +94,7 @@ def shift_to(
 ) -> PairShift:
     """The shift of each lane's prefix (hit ``si``, native observer and film
     point, lens sample) to observer ``k``, and its cheap tests: per pair lane
-    (:func:`shift_to_observers`) or per prefix lane, one member at a time
+    (:func:`shift_pairs`) or per prefix lane, one member at a time
     (:mod:`mvpt.integrators.fused`).  ``si`` is copied, not changed."""
     si_k = mi.SurfaceInteraction3f(si)
     wi_native = mi.Vector3f(si_k.wi)

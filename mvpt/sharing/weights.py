@@ -58,11 +58,12 @@ def denominators(
 
     ``si`` is the prefixes' hit (P lanes); ``a`` (:func:`technique_density`),
     ``g`` and ``wi`` (the local direction towards j at y) are pair-lane
-    arrays over the M members j of the chunk (:mod:`mvpt.sharing.pairs`).
+    arrays over the members j of each prefix (:mod:`mvpt.sharing.pairs`; the
+    members without a lane fail the cheap tests: their terms are 0).
 
     Where every p_sel(j -> k) is 1 (no Jacobian selection, and a diffuse y or
     no material selection) the sum is the same for every k of a prefix: one
-    sum over its M pair lanes, O(M).  Otherwise it is a symbolic loop
+    sum over its pair lanes, O(M).  Otherwise it is a symbolic loop
     over j, O(M^2), run on the lanes that need it only (compacted).
     """
     if use_jacobian:
@@ -88,7 +89,7 @@ def denominators(
     loop_total = _pairwise_sums(
         pairs,
         p,
-        dr.gather(mi.UInt32, pairs.slot, lanes),
+        lanes,
         si_k,
         g,
         a,
@@ -106,21 +107,25 @@ def denominators(
 
 @dr.syntax
 def _pairwise_sums(
-    pairs, p, slot, si_k, g, a, wi, g_k, rho_peak_k, mode, alpha, use_jacobian, use_material
+    pairs, p, own, si_k, g, a, wi, g_k, rho_peak_k, mode, alpha, use_jacobian, use_material
 ):
-    """sum_j a_j p_sel(j -> k), a_j = D_j g_j [j eligible], by a symbolic loop over j:
-    one compiled kernel, no Python loop per observer."""
+    """sum_j a_j p_sel(j -> k), a_j = D_j g_j [j eligible], by a symbolic loop over
+    the members j of prefix p (``own``: k's lane): one compiled kernel, no
+    Python loop per observer."""
     bsdf = si_k.bsdf() if use_material else None
     total = mi.Float(0.0)
+    first = dr.gather(mi.UInt32, pairs.offset, p)
+    n = dr.gather(mi.UInt32, pairs.count, p)
     j = mi.UInt32(0)
-    while dr.hint(j < pairs.M, label="mvpt denominator"):
-        e_j = pairs.index(p, j)
+    while dr.hint(j < n, label="mvpt denominator"):
+        e_j = first + j
+        same = e_j == own
         a_j = dr.gather(mi.Float, a, e_j)
         needed = a_j > 0
-        glossy = needed & (mode >= GLOSSY) & (j != slot) if use_material else None
+        glossy = needed & (mode >= GLOSSY) & ~same if use_material else None
         g_j = dr.gather(mi.Float, g, e_j, needed) if use_jacobian else None
         wi_j = dr.gather(mi.Vector3f, wi, e_j, glossy) if use_material else None
-        total += term(a_j, j == slot, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha)
+        total += term(a_j, same, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha)
         j += 1
     return total
 
