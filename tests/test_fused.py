@@ -20,7 +20,7 @@ from test_motion import _moving_cubes_frames
 from test_multiview import CLOSED, RES, TIRE_CASE, _rig, _scene, closed_sphere
 
 from mvpt.errors import MvptError
-from mvpt.integrators import fused, render_job
+from mvpt.integrators import fused, multiview, render_job
 from mvpt.job import MultiviewSettings, RenderSettings
 from mvpt.scene.builtin import get_builtin
 from mvpt.sharing.materials import MaterialTable
@@ -61,10 +61,18 @@ def test_fused_equals_staged(name, rig, res):
     _assert_same(observers, *_both(_scene(name), observers, spp=8))
 
 
-def test_the_view_table_changes_no_image():
+#: The staged layout compacts its pair lanes to those that pass the cheap
+#: tests where the chunk before had many failing: always, or never.
+COMPACTION = pytest.mark.parametrize("compact_above", [-1.0, 2.0], ids=["compacted", "masked"])
+
+
+@COMPACTION
+def test_the_view_table_changes_no_image(monkeypatch, compact_above):
     """On a sphere rig, where the staged layout's view table (mvpt.sharing.cull)
     leaves out most pairs before the cheap tests: the same counts and images
-    fused, staged with the table and staged testing every view."""
+    fused, staged with the table and staged testing every view; the lanes
+    that fail the cheap tests compacted away or masked."""
+    monkeypatch.setattr(multiview, "COMPACT_ABOVE_FAILING", compact_above)
     observers = closed_sphere(14, 16)
     fused_run, staged_run = _both(_scene(CLOSED), observers, spp=4)
     _assert_same(observers, fused_run, staged_run)
@@ -109,8 +117,11 @@ def test_fused_equals_staged_with_an_adaptive_map():
     _assert_same(observers, *runs)
 
 
-def test_fused_equals_staged_in_motion_passes():
-    """Time steps, shutters and merged coincident frames (two eyes x three frames)."""
+@COMPACTION
+def test_fused_equals_staged_in_motion_passes(monkeypatch, compact_above):
+    """Time steps, shutters and merged coincident frames (two eyes x three
+    frames; the view table lists observers whose shutter is closed at t)."""
+    monkeypatch.setattr(multiview, "COMPACT_ABOVE_FAILING", compact_above)
     builtin, observers = _moving_cubes_frames(shutter=2, eyes=True)
     scene = mi.load_dict(builtin.build())
     runs = _both(scene, observers, builtin.animation(), spp=4, sampler="independent")

@@ -31,6 +31,9 @@ class RenderContext:
     #: Multi-view, staged layout: the observers each hit may see (mvpt.sharing.cull;
     #: None: every member is tested).
     cull: object | None = None
+    #: Staged layout: the share of the last chunk's pair lanes that failed the
+    #: cheap tests (mvpt.integrators.multiview.candidate_pairs; 1 at first).
+    failing_pairs: float = 1.0
 
 
 @dataclass

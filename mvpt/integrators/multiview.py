@@ -137,19 +137,29 @@ class _PairStage:
     culled: int  # (prefix, member) pairs given no lane (mvpt.sharing.cull)
 
 
+#: The lanes that fail the cheap tests are compacted away (a kernel of the
+#: cheap tests alone, and a compaction) where the chunk before left more than
+#: this share of its listed lanes failing; where nearly all pass (a grid of
+#: cameras that all see the same points) that pass costs more than it saves,
+#: and the stages mask the few lanes that fail instead.  Either way the same
+#: lanes take part: no value depends on it.
+COMPACT_ABOVE_FAILING = 0.25
+
+
 def candidate_pairs(
     ctx: RenderContext, chunk: Chunk, si, si_q, q_index, timer
 ) -> tuple[PairLanes, int]:
-    """The pair lanes of the Q shareable prefixes that pass the cheap tests, and
-    how many (prefix, member) pairs were never given a lane.
+    """The pair lanes of the Q shareable prefixes, and how many (prefix,
+    member) pairs were given no lane.
 
     Each prefix is given lanes for the observers of its hit's bin in the view
     table (``ctx.cull``, :class:`~mvpt.sharing.cull.ViewCull`; without one,
-    every member), its own observer l among them; the exact cheap tests
-    (:func:`~mvpt.sharing.shift.shift_to`) then run on those lanes only, and
-    the lanes that fail them are dropped.  The table lists a superset of the
-    observers that pass the cheap tests, so the lanes left are the same as
-    with every member tested: the estimator's values do not change.
+    every member), its own observer l among them.  Where many of them fail the
+    cheap tests (:func:`~mvpt.sharing.shift.shift_to`; see
+    COMPACT_ABOVE_FAILING) those tests run first, on these lanes only, and
+    the lanes that fail are dropped.  The table lists a superset of the
+    observers that pass the cheap tests, so the lanes that pass are the same
+    as with every member tested: the estimator's values do not change.
     """
     samples, members = chunk.samples, chunk.members
     Q, M = dr.width(q_index), members.count
@@ -165,13 +175,18 @@ def candidate_pairs(
         b = cull.bin_of(si_q.p, n_side)
         entries = cull.entries
         start, length = dr.gather(mi.UInt32, cull.start, b), dr.gather(mi.UInt32, cull.count, b)
-    listed = PairLanes.from_lists(Q, M, entries, start, length, l)
-    sh = shift_pairs(ctx.cameras, si, samples.observer, samples.film, samples.lens, listed, q_index)
-    member = dr.gather(mi.UInt32, members.slot, listed.k) < M
-    keep = sh.candidate & member
-    dr.eval(keep, member)
-    culled = Q * M - _count(member)
-    pairs = listed.compress(keep)
+    pairs = PairLanes.from_lists(Q, M, entries, start, length, l)
+    member = dr.gather(mi.UInt32, members.slot, pairs.k) < M
+    if ctx.failing_pairs > COMPACT_ABOVE_FAILING:
+        sh = shift_pairs(
+            ctx.cameras, si, samples.observer, samples.film, samples.lens, pairs, q_index
+        )
+        keep = sh.candidate & member
+        dr.eval(keep, member)
+        culled = Q * M - _count(member)
+        pairs = pairs.compress(keep)
+    else:
+        culled = Q * M - (_count(member) if cull is not None else pairs.lanes)
     timer.lap("cull", pairs.p, pairs.k, pairs.offset, pairs.count, pairs.native)
     return pairs, culled
 
@@ -184,6 +199,9 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     pairs, culled = candidate_pairs(ctx, chunk, si, si_q, q_index, timer)
     k = pairs.k
     sh = shift_pairs(ctx.cameras, si, samples.observer, samples.film, samples.lens, pairs, q_index)
+    # (The table lists observers whose shutter may be closed at t: motion passes.)
+    if ctx.cull is not None and chunk.step is not None:
+        sh.candidate &= dr.gather(mi.UInt32, chunk.members.slot, k) < chunk.members.count
     # A pair lane reads its prefix's values from the chunk's arrays (sh.lane),
     # not from ``_q`` copies: a gather from a gathered array takes a kernel.
     lanes = est.Lanes(chunk=sh.lane, vertex=pairs.p)
@@ -224,6 +242,8 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     weight = est.mis_weight(selected, sh.g, denom)
     timer.lap("selection", weight, selected)
     counts = (shared_pair, vis & ~sh.native, selected & ~sh.native)
+    # The share of the lanes that fail the cheap tests (the next chunk's choice).
+    ctx.failing_pairs = 1.0 - (pairs.P + _count(shared_pair)) / max(E, 1)
     return _PairStage(pairs, lanes, k, sh, selected, weight, wi, counts, culled)
 
 

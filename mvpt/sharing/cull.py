@@ -44,8 +44,6 @@ bin, which lists every observer.
 
 from __future__ import annotations
 
-import math
-
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -109,7 +107,7 @@ def _normal_cones(side: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(axes), np.array(angles)
 
 
-def film_windows(cameras: CameraArray) -> np.ndarray:
+def film_windows(cameras: CameraArray, frames=None) -> np.ndarray:
     """(K, 4): a_lo, a_hi, b_lo, b_hi, the film of each observer (its margin for
     the tent filter included) on the plane Z = 1 of its camera frame, from the
     camera rays through the film's corners at the lens centre."""
@@ -123,7 +121,7 @@ def film_windows(cameras: CameraArray) -> np.ndarray:
     fy = np.stack([-margin, h + margin], axis=1).ravel()
     ray = cameras.sample_ray(mi.UInt32(k), mi.Point2f(fx, fy), mi.Point2f(0.5, 0.5))
     d = np.array(ray.d, dtype=np.float64).T.reshape(K, 2, 3)
-    left, up, fwd = _frames(obs)
+    left, up, fwd = frames if frames is not None else _frames(obs)
     z = np.einsum("kcj,kj->kc", d, fwd)
     a = np.einsum("kcj,kj->kc", d, left) / z
     b = np.einsum("kcj,kj->kc", d, up) / z
@@ -166,7 +164,7 @@ def visible_table(cameras: CameraArray, centres: np.ndarray, rho: float, side: i
     near = np.array([o.near_clip for o in obs])
     radius = np.array([o.aperture_radius for o in obs])
     focus = np.array([o.focus_distance if o.is_thin_lens else 1.0 for o in obs])
-    win = film_windows(cameras)
+    win = film_windows(cameras, (left, up, fwd))
     rel = centres[:, None, :] - origin[None, :, :]  # (C, K, 3)
     cX = np.einsum("ckj,kj->ck", rel, left)
     cY = np.einsum("ckj,kj->ck", rel, up)
@@ -180,18 +178,24 @@ def visible_table(cameras: CameraArray, centres: np.ndarray, rho: float, side: i
 
     frustum = (cZ + rho > near) & within(cX, win[:, 0], win[:, 1])
     frustum &= within(cY, win[:, 2], win[:, 3])
-    # Side test: the cone of directions from the cell to k's aperture.
+    # Side test: the cone of directions from the cell to k's aperture (half-angle
+    # beta about v), against each bin's cone (theta about its axis m):
+    # m . v_hat > -sin(theta + beta) = -(sin theta cos beta + cos theta sin beta).
     v = -rel
     dist = np.linalg.norm(v, axis=-1)
-    inside = dist <= rho + radius
-    v_hat = v / np.where(inside, 1.0, dist)[..., None]
-    beta = np.arcsin(np.clip((rho + radius) / np.maximum(dist, 1e-30), 0.0, 1.0))
-    keep = np.empty((len(centres), len(axes), K), dtype=bool)
-    for m in range(len(axes)):
-        spread = theta[m] + beta
-        facing = (v_hat @ axes[m]) > -np.sin(np.minimum(spread, 0.5 * math.pi))
-        keep[:, m, :] = frustum & (inside | (spread >= 0.5 * math.pi) | facing)
-    return keep.reshape(-1, K)
+    sin_b = np.clip((rho + radius) / np.maximum(dist, 1e-30), 0.0, 1.0).astype(np.float32)
+    cos_b = np.sqrt(1.0 - sin_b * sin_b)
+    v_hat = (v / np.maximum(dist, 1e-30)[..., None]).astype(np.float32)
+    facing = (v_hat.reshape(-1, 3) @ axes.T.astype(np.float32)).reshape(*dist.shape, -1)
+    sin_t = np.sin(theta).astype(np.float32)
+    cos_t = np.cos(theta).astype(np.float32)
+    facing += sin_t * cos_b[..., None]
+    facing += cos_t * sin_b[..., None]
+    # (theta + beta >= pi / 2, a camera within the cell's sphere included: any
+    # direction of n' has a pair on its side.)
+    facing = (facing > 0) | (sin_b[..., None] >= cos_t)
+    keep = frustum[..., None] & facing  # (C, K, NB)
+    return np.ascontiguousarray(keep.transpose(0, 2, 1)).reshape(-1, K)
 
 
 class ViewCull:
