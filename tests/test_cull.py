@@ -73,7 +73,7 @@ def test_the_table_lists_every_observer_that_passes_the_cheap_tests(n, radius):
     views = _mixed_sphere(n, radius, tuple(target))
     cameras = CameraArray(views)
     lo, hi = target - 1.0, target + 1.0
-    cull = ViewCull(cameras, mi.ScalarBoundingBox3f(lo, hi))
+    cull = ViewCull(cameras, lo, hi)
     N = 6000
     # Points all over the grid (a few just outside it), any normal, any lens sample.
     y = rng.uniform(lo - 0.02, hi + 0.02, (N, 3))

@@ -118,7 +118,7 @@ class Multiview:
     def context(self, scene, cameras, path, stats) -> RenderContext:
         staged = not fused.fits(self.options, self.materials, self.observer_count)
         if self.options.view_cull and self.options.share and staged and self.cull is None:
-            self.cull = ViewCull(cameras, scene.bbox())
+            self.cull = ViewCull.for_scene(cameras, scene)
         if self.cull is not None:
             stats["view_cull"] = self.cull.stats()
         return RenderContext(scene, cameras, path, stats, self.options, self.materials, self.cull)

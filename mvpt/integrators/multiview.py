@@ -39,7 +39,7 @@ import mitsuba as mi
 
 from ..sharing.materials import GLOSSY
 from ..sharing.pairs import PairLanes
-from ..sharing.shift import PairShift, shift_pairs
+from ..sharing.shift import PairShift, PrefixRecord, shift_pairs
 from ..sharing.weights import denominators, technique_density
 from . import estimator as est
 from .context import Chunk, RenderContext
@@ -148,9 +148,9 @@ COMPACT_ABOVE_FAILING = 0.25
 
 def candidate_pairs(
     ctx: RenderContext, chunk: Chunk, si, si_q, q_index, timer
-) -> tuple[PairLanes, int]:
-    """The pair lanes of the Q shareable prefixes, and how many (prefix,
-    member) pairs were given no lane.
+) -> tuple[PairLanes, int, PrefixRecord]:
+    """The pair lanes of the Q shareable prefixes, how many (prefix, member)
+    pairs were given no lane, and what the cheap tests read of the prefixes.
 
     Each prefix is given lanes for the observers of its hit's bin in the view
     table (``ctx.cull``, :class:`~mvpt.sharing.cull.ViewCull`; without one,
@@ -164,31 +164,29 @@ def candidate_pairs(
     samples, members = chunk.samples, chunk.members
     Q, M = dr.width(q_index), members.count
     l = dr.gather(mi.UInt32, samples.observer, q_index)
+    record = PrefixRecord.of(si_q, dr.gather(mi.Point2f, samples.lens, q_index), l)
     cull = ctx.cull
     if cull is None:
         entries = mi.UInt32(members.ids)
         start, length = dr.zeros(mi.UInt32, Q), dr.full(mi.UInt32, M, Q)
     else:
-        # The geometric normal on the side the native observer sees.
-        n = si_q.n
-        n_side = dr.select(dr.dot(n, si_q.to_world(si_q.wi)) < 0, -n, n)
-        b = cull.bin_of(si_q.p, n_side)
+        b = cull.bin_of(si_q.p, record.n_side)
         entries = cull.entries
         start, length = dr.gather(mi.UInt32, cull.start, b), dr.gather(mi.UInt32, cull.count, b)
     pairs = PairLanes.from_lists(Q, M, entries, start, length, l)
     member = dr.gather(mi.UInt32, members.slot, pairs.k) < M
     if ctx.failing_pairs > COMPACT_ABOVE_FAILING:
-        sh = shift_pairs(
-            ctx.cameras, si, samples.observer, samples.film, samples.lens, pairs, q_index
-        )
-        keep = sh.candidate & member
+        keep = record.pair_tests(ctx.cameras, pairs.p, pairs.k) & member
         dr.eval(keep, member)
         culled = Q * M - _count(member)
+        listed = pairs.lanes
         pairs = pairs.compress(keep)
+        # The share of the listed lanes that failed (the next chunk's choice).
+        ctx.failing_pairs = 1.0 - pairs.lanes / max(listed, 1)
     else:
         culled = Q * M - (_count(member) if cull is not None else pairs.lanes)
     timer.lap("cull", pairs.p, pairs.k, pairs.offset, pairs.count, pairs.native)
-    return pairs, culled
+    return pairs, culled, record
 
 
 def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index, timer):
@@ -196,9 +194,11 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     roulette and the MIS weights."""
     options, materials, samples = ctx.options, ctx.materials, chunk.samples
     use_material = options.material_selection and materials.has_glossy
-    pairs, culled = candidate_pairs(ctx, chunk, si, si_q, q_index, timer)
+    pairs, culled, record = candidate_pairs(ctx, chunk, si, si_q, q_index, timer)
     k = pairs.k
-    sh = shift_pairs(ctx.cameras, si, samples.observer, samples.film, samples.lens, pairs, q_index)
+    sh = shift_pairs(
+        ctx.cameras, si, samples.observer, samples.film, samples.lens, pairs, q_index, record
+    )
     # (The table lists observers whose shutter may be closed at t: motion passes.)
     if ctx.cull is not None and chunk.step is not None:
         sh.candidate &= dr.gather(mi.UInt32, chunk.members.slot, k) < chunk.members.count
@@ -242,8 +242,8 @@ def _pair_lanes(ctx: RenderContext, chunk: Chunk, si, si_q, mode, alpha, q_index
     weight = est.mis_weight(selected, sh.g, denom)
     timer.lap("selection", weight, selected)
     counts = (shared_pair, vis & ~sh.native, selected & ~sh.native)
-    # The share of the lanes that fail the cheap tests (the next chunk's choice).
-    ctx.failing_pairs = 1.0 - (pairs.P + _count(shared_pair)) / max(E, 1)
+    if not pairs.compacted:  # the share of the lanes that failed (the next chunk's choice)
+        ctx.failing_pairs = 1.0 - (pairs.P + _count(shared_pair)) / max(E, 1)
     return _PairStage(pairs, lanes, k, sh, selected, weight, wi, counts, culled)
 
 

@@ -23,6 +23,7 @@ from ..camera import CameraArray
 from ..errors import MvptError
 from ..film import Film, combine_halves
 from ..job import RenderSettings
+from ..kernels import flush as flush_kernel_log
 from ..kernels import kernel_log
 from ..observers import Observer
 from ..progress import progress_bar
@@ -344,6 +345,10 @@ class Renderer:
         # progress bar measure finished work (queued scatters included).
         dr.eval()
         dr.sync_thread()
+        # Dr.Jit's kernel history keeps every launch's IR until it is read: read
+        # it every chunk, or a pass of many chunks holds gigabytes of it (sphere:200
+        # at 256x256, 655 chunks a pass: 6.3 GiB peak before; see docs/tuning.md).
+        flush_kernel_log()
 
     # -- results ----------------------------------------------------------------
     def fixed_beta(self):

@@ -37,9 +37,11 @@ half-angle theta), so some pair has n' . (L_k - y) > 0 only if
 
     angle(m, v) < pi / 2 + theta + beta, i.e. m . v / |v| > -sin(theta + beta).
 
-Every bound carries a small margin for float32 rounding in the kernels.  A y
-outside the grid (it cannot happen for a hit, but rounding) takes the last
-bin, which lists every observer.
+Every bound carries a small margin for float32 rounding in the kernels.  The
+grid spans the hits of a few camera rays per view (a scene's bounding box is
+often mostly floor or sky no view frames), and a y outside it takes the last
+bin, which lists every observer: the grid's extent decides how much the
+table culls, never what it keeps.
 """
 
 from __future__ import annotations
@@ -57,6 +59,10 @@ NORMAL_SIDE = 4
 MAX_ENTRIES = 1 << 24
 #: At most this many cells.
 MAX_CELLS = 4096
+#: The grid spans the hits of camera rays through SAMPLE_SIDE x SAMPLE_SIDE film
+#: points of every view (grown by GRID_MARGIN of its size), not the whole scene.
+SAMPLE_SIDE = 17
+GRID_MARGIN = 0.05
 #: Relative margins for float32 rounding in the kernels (angles in radians).
 ANGLE_MARGIN = 1e-3
 WINDOW_MARGIN = 1e-4
@@ -198,6 +204,30 @@ def visible_table(cameras: CameraArray, centres: np.ndarray, rho: float, side: i
     return np.ascontiguousarray(keep.transpose(0, 2, 1)).reshape(-1, K)
 
 
+def sampled_hits_box(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): the bounding box of the hits of camera rays through a
+    SAMPLE_SIDE x SAMPLE_SIDE grid of film points of every view (lens centre,
+    time 0), grown by GRID_MARGIN; the scene's box where no ray hits."""
+    obs = cameras.observers
+    t = (np.arange(SAMPLE_SIDE, dtype=np.float64) + 0.5) / SAMPLE_SIDE
+    gx, gy = np.meshgrid(t, t, indexing="ij")
+    w = np.array([o.width for o in obs], dtype=np.float64)[:, None]
+    h = np.array([o.height for o in obs], dtype=np.float64)[:, None]
+    k = np.repeat(np.arange(len(obs), dtype=np.uint32), gx.size)
+    fx, fy = (gx.ravel()[None, :] * w).ravel(), (gy.ravel()[None, :] * h).ravel()
+    ray = cameras.sample_ray(mi.UInt32(k), mi.Point2f(fx, fy), mi.Point2f(0.5, 0.5))
+    si = scene.ray_intersect(ray)
+    valid = np.array(si.is_valid(), dtype=bool)
+    p = np.array(si.p, dtype=np.float64).T[valid]
+    box = scene.bbox()
+    lo, hi = np.array(box.min, dtype=np.float64), np.array(box.max, dtype=np.float64)
+    if len(p):
+        pad = GRID_MARGIN * (p.max(axis=0) - p.min(axis=0)) + 1e-6
+        lo = np.maximum(lo, p.min(axis=0) - pad)
+        hi = np.minimum(hi, p.max(axis=0) + pad)
+    return lo, hi
+
+
 class ViewCull:
     """The observers each bin (grid cell x normal bin) may see, as sorted lists.
 
@@ -205,12 +235,17 @@ class ViewCull:
     ascending); the last bin lists every observer (points outside the grid).
     """
 
-    def __init__(self, cameras: CameraArray, bbox: mi.ScalarBoundingBox3f):
+    @staticmethod
+    def for_scene(cameras: CameraArray, scene: mi.Scene) -> ViewCull:
+        """The table over the part of ``scene`` the views see (sampled_hits_box)."""
+        return ViewCull(cameras, *sampled_hits_box(scene, cameras))
+
+    def __init__(self, cameras: CameraArray, lo: np.ndarray, hi: np.ndarray):
+        """The table over a grid spanning the box [lo, hi]."""
         K = cameras.count
         self.side = NORMAL_SIDE
         NB = 6 * self.side * self.side
-        lo = np.array(bbox.min, dtype=np.float64)
-        hi = np.array(bbox.max, dtype=np.float64)
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         pad = 1e-4 * max(float(np.abs(hi - lo).max()), 1e-3) + 1e-5 * float(np.abs(lo).max())
         lo, hi = lo - pad, hi + pad
         cells = max(1, min(MAX_CELLS, MAX_ENTRIES // (NB * K)))
@@ -235,6 +270,7 @@ class ViewCull:
         self._lo = mi.Vector3f(*[float(x) for x in lo])
         self._inv = mi.Vector3f(*[float(1.0 / s) for s in size])
         self._dims = [int(n) for n in dims]
+        self._box = [[float(x) for x in lo], [float(x) for x in hi]]
 
     def bin_of(self, p: mi.Point3f, n_side: mi.Vector3f) -> mi.UInt32:
         """The bin of hits at ``p`` whose normal on the native observer's side is ``n_side``."""
@@ -252,6 +288,7 @@ class ViewCull:
         """The table's size (stats.json); how much it culls is the renders'
         ``culled_shifts`` against ``candidate_shifts``."""
         return {
+            "box": self._box,
             "grid": self._dims,
             "normal_bins": 6 * self.side * self.side,
             "entries": int(len(self.entries_host)),

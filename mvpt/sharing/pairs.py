@@ -36,6 +36,8 @@ class PairLanes:
     offset: mi.UInt32  # first lane of each prefix
     count: mi.UInt32  # lanes of each prefix (>= 1: its native lane)
     native: mi.UInt32  # the lane of each prefix's own observer
+    #: Whether only lanes that pass the cheap tests are left (:meth:`compress`).
+    compacted: bool = False
 
     @property
     def lanes(self) -> int:
@@ -102,7 +104,7 @@ class PairLanes:
         p = dr.gather(mi.UInt32, self.p, idx)
         k = dr.gather(mi.UInt32, self.k, idx)
         dr.eval(offset, count, native, p, k)
-        return PairLanes(P=self.P, M=self.M, p=p, k=k, offset=offset, count=count, native=native)
+        return PairLanes(self.P, self.M, p, k, offset, count, native, compacted=True)
 
     def index(self, q: mi.UInt32, i: mi.UInt32) -> mi.UInt32:
         """Lane of prefix q's i-th member."""

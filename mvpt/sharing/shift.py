@@ -20,7 +20,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..arrays import jit_array
-from ..camera import CameraArray
+from ..camera import CameraArray, Projection
 from .pairs import PairLanes
 
 
@@ -56,6 +56,50 @@ class PairShift:
     near_point: mi.Point3f  # where the segment y -> lens point crosses k's near plane
 
 
+def native_side(si: mi.SurfaceInteraction3f) -> mi.Vector3f:
+    """n': y's geometric normal on the side its native observer sees (``si.wi``),
+    0 where that observer sees y edge-on (no other observer passes then)."""
+    c = dr.dot(si.n, si.to_world(si.wi))
+    return dr.select(c > 0, si.n, dr.select(c < 0, -si.n, 0.0))
+
+
+def cheap_tests(proj: Projection, n_side: mi.Vector3f, is_native: mi.Bool) -> mi.Bool:
+    """The native pair, or y in front of k's near plane, on k's film and k's
+    lens point on the native observer's side: n' . (L_k - y) > 0."""
+    return is_native | (proj.valid & (dr.dot(n_side, proj.direction) > 0))
+
+
+@dataclass
+class PrefixRecord:
+    """What the cheap tests read of each of a chunk's shareable prefixes (Q
+    lanes), packed: y and lens u.x, n' and u.y (two 4-float packets, read
+    with packet gathers by every pair lane), and the native observer."""
+
+    packed: mi.Float
+    native: mi.UInt32
+    n_side: mi.Vector3f
+
+    @staticmethod
+    def of(si_q: mi.SurfaceInteraction3f, lens_q: mi.Point2f, native_q: mi.UInt32):
+        n_side = native_side(si_q)
+        Q = dr.width(native_q)
+        packed = dr.zeros(mi.Float, 8 * Q)
+        base = dr.arange(mi.UInt32, Q) * 8
+        for i, v in enumerate((*si_q.p, lens_q.x, *n_side, lens_q.y)):
+            dr.scatter(packed, v, base + i)
+        dr.eval(packed, native_q, n_side)
+        return PrefixRecord(packed, mi.UInt32(native_q), n_side)
+
+    def pair_tests(self, cameras: CameraArray, p: mi.UInt32, k: mi.UInt32) -> mi.Bool:
+        """:func:`cheap_tests` of prefix p to observer k, per pair lane: the
+        values :func:`shift_to` computes them from, read with three gathers."""
+        a = dr.gather(mi.Vector4f, self.packed, 2 * p)
+        b = dr.gather(mi.Vector4f, self.packed, 2 * p + 1)
+        proj = cameras.project(k, mi.Point3f(a.x, a.y, a.z), mi.Point2f(a.w, b.w))
+        is_native = k == dr.gather(mi.UInt32, self.native, p)
+        return cheap_tests(proj, mi.Vector3f(b.x, b.y, b.z), is_native)
+
+
 def shift_pairs(
     cameras: CameraArray,
     si: mi.SurfaceInteraction3f,
@@ -64,12 +108,14 @@ def shift_pairs(
     lens: mi.Point2f,
     pairs: PairLanes,
     lanes: mi.UInt32,
+    record: PrefixRecord,
 ) -> PairShift:
     """The shift of every pair lane's prefix to its observer.
 
     Prefix q is entry ``lanes[q]`` of the arrays given (the chunk's shareable
     prefixes), gathered straight from the chunk's arrays (a gathered copy
-    would take a kernel per field).
+    would take a kernel per field); n' from ``record`` (the values the
+    compaction's cheap tests used).
     """
     lane = dr.gather(mi.UInt32, lanes, pairs.p)
     return shift_to(
@@ -80,6 +126,7 @@ def shift_pairs(
         dr.gather(mi.Point2f, lens, lane),
         pairs.k,
         lane,
+        dr.gather(type(record.n_side), record.n_side, pairs.p),
     )
 
 
@@ -91,17 +138,20 @@ def shift_to(
     lens: mi.Point2f,
     k: mi.UInt32,
     lane: mi.UInt32 | None,
+    n_side: mi.Vector3f | None = None,
 ) -> PairShift:
     """The shift of each lane's prefix (hit ``si``, native observer and film
     point, lens sample) to observer ``k``, and its cheap tests: per pair lane
     (:func:`shift_pairs`) or per prefix lane, one member at a time
-    (:mod:`mvpt.integrators.fused`).  ``si`` is copied, not changed."""
+    (:mod:`mvpt.integrators.fused`).  ``n_side``: :func:`native_side` of
+    ``si``, where it is at hand.  ``si`` is copied, not changed."""
     si_k = mi.SurfaceInteraction3f(si)
     wi_native = mi.Vector3f(si_k.wi)
     is_native = k == native
     proj = cameras.project(k, si_k.p, lens)
-    same_side = dr.dot(si_k.n, proj.direction) * dr.dot(si_k.n, si_k.to_world(wi_native)) > 0
-    candidate = is_native | (proj.valid & same_side)
+    if n_side is None:
+        n_side = native_side(si_k)
+    candidate = cheap_tests(proj, n_side, is_native)
     g = CameraArray.film_density(proj, si_k.n)
     si_k.wi = dr.select(is_native, wi_native, si_k.to_local(proj.direction))
     film = dr.select(is_native, native_film, proj.film)
