@@ -3,15 +3,18 @@
 The steps of :mod:`mvpt.integrators.estimator`, scheduled as stages over
 arrays.  Per chunk of P native samples (prefixes) and its M member observers
 (all K observers of a static scene; those open at the chunk's time in motion
-passes), ``Q * M`` pair lanes (:mod:`mvpt.sharing.pairs`) for the Q prefixes
-whose hit is shareable:
+passes), pair lanes (:mod:`mvpt.sharing.pairs`) for the Q prefixes whose hit
+is shareable, each prefix's for the members that may see its hit only:
 
 1. prefix (P lanes): native observer l, film point, lens sample u; primary
    ray; hit y; is y shareable (:mod:`mvpt.sharing.materials`)?  The Q
    shareable ones are gathered (compacted): camera rays that miss and
    unshared surfaces get no pair lanes;
-2. shift + cheap tests (pair lanes, :mod:`mvpt.sharing.shift`), film
-   densities g_k, native densities D_k, one shadow ray per candidate (V_k);
+2. pair lanes (:func:`candidate_pairs`): the observers of y's bin in the view
+   table (:mod:`mvpt.sharing.cull`, a superset of those that pass the cheap
+   tests), then, where many fail, only those that pass them; shift + cheap
+   tests (:mod:`mvpt.sharing.shift`), film densities g_k, native densities
+   D_k, one shadow ray per candidate (V_k);
 3. selection (pair lanes): one Russian roulette on p_sel(l -> k) decides the
    set S of observers that receive the path (l always);
 4. MIS denominators and weights (pair lanes, :mod:`mvpt.sharing.weights`);
@@ -25,9 +28,11 @@ whose hit is shareable:
 Sharing off (``share = False``) makes every y unshareable: the estimator is
 then the independent method exactly.
 
-Each stage's kernels do not grow with M, so this layout serves large rigs;
-rigs of up to ``MultiviewSettings.fused_max_members`` observers run the same
-steps in one kernel per chunk (:mod:`mvpt.integrators.fused`).
+Each stage's kernels do not grow with M, and a prefix's work grows with the
+observers that may see its hit rather than with M, so this layout serves
+large rigs; rigs of up to ``MultiviewSettings.fused_max_members`` observers
+run the same steps in one kernel per chunk (:mod:`mvpt.integrators.fused`),
+every prefix testing every member.
 """
 
 from __future__ import annotations
