@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -82,8 +83,8 @@ def object_centre(scene) -> list[float]:
     return [float(x) for x in box.center()]
 
 
-def spp_for(views: int, res: int) -> int:
-    return max(1, round(SAMPLES / (views * res * res)))
+def spp_for(views: int, res: int, samples: int = SAMPLES) -> int:
+    return max(1, round(samples / (views * res * res)))
 
 
 def child(cfg: dict) -> dict:
@@ -184,36 +185,56 @@ def report(rows: list[dict], title: str) -> str:
         "shared contribution: the multi-view chunk seconds less the independent method's "
         "seconds for as many paths (its run of the same configuration, without the "
         "seen-emission estimator), over the shared contributions (contributions less "
-        "paths).  Layout: fused (one kernel per chunk, K <= `fused_max_members`) or staged "
-        "(`multiview.py`)."
+        "paths).  In ind. paths: ns / contribution over the independent method's ns / path "
+        "of the same configuration, rendered just before it (the machine's speed drifts by "
+        "2x over minutes; this ratio cancels most of it), and its ratio to K = 8.  Layout: "
+        "fused (one kernel per chunk, K <= `fused_max_members`) or staged (`multiview.py`)."
     )
     lines.append("")
     headers = [
-        "rig", "res", "K", "spp", "layout", "render s", "chunk s", "contrib./path",
+        "rig", "res", "K", "round", "spp", "layout", "render s", "chunk s", "contrib./path",
         "visible/candidate", "ns/path (ind.)", "ns/path", "ns/contrib.", "ratio to K=8",
-        "ns/shared contrib.", "peak RSS MiB", "split (s)",
+        "in ind. paths", "ratio to K=8", "ns/shared contrib.", "peak RSS MiB", "split (s)",
     ]  # fmt: skip
-    ind = {(r["rig"], r["res"], r["views"]): r for r in rows if r["method"] == "independent"}
+
+    def key(r, views=None):
+        return (r["rig"], r["res"], r.get("round", 0), r["views"] if views is None else views)
+
+    ind = {key(r): r for r in rows if r["method"] == "independent"}
     mv = [r for r in rows if r["method"] == "multiview"]
-    base = {(r["rig"], r["res"]): r["ns_per_contribution"] for r in mv if r["views"] == 8}
+    by_key = {key(r): r for r in mv}
+
+    def in_paths(r):
+        i = ind.get(key(r))
+        return r["ns_per_contribution"] / i["ns_per_path"] if i else None
+
+    def ratios(r):
+        """(ns / contribution, in independent paths), each over K = 8's of the same round."""
+        b = by_key.get(key(r, 8))
+        if b is None:
+            return None, None
+        a, c = in_paths(r), in_paths(b)
+        return r["ns_per_contribution"] / b["ns_per_contribution"], (a / c if a and c else None)
+
     table = []
     for r in mv:
         f = r["funnel"]
         vis = f["visible"] / f["candidate_shifts"] if f.get("candidate_shifts") else None
         split = r["seconds_split"] or {}
         split_text = ", ".join(f"{k} {v:.1f}" for k, v in split.items() if v > 0.05)
-        b = base.get((r["rig"], r["res"]))
-        i = ind.get((r["rig"], r["res"], r["views"]))
+        i = ind.get(key(r))
         shared = r["contributions"] - r["paths"]
         per_shared = None
         if i is not None and shared > 0:
             extra = r["chunk_seconds"] - i["ns_per_path"] * 1e-9 * r["paths"]
             per_shared = 1e9 * extra / shared
+        ratio, ratio_paths = ratios(r)
         table.append(
             [
                 r["rig"],
                 f"{r['res']}",
                 f"{r['views']}",
+                f"{r.get('round', 0)}",
                 f"{r['spp']}",
                 r["layout"],
                 f"{r['render_seconds']:.1f}",
@@ -223,11 +244,33 @@ def report(rows: list[dict], title: str) -> str:
                 "n/a" if i is None else f"{i['ns_per_path']:.0f}",
                 f"{r['ns_per_path']:.0f}",
                 f"{r['ns_per_contribution']:.0f}",
-                "n/a" if not b else f"{r['ns_per_contribution'] / b:.2f}",
+                "n/a" if ratio is None else f"{ratio:.2f}",
+                "n/a" if in_paths(r) is None else f"{in_paths(r):.3f}",
+                "n/a" if ratio_paths is None else f"{ratio_paths:.2f}",
                 "n/a" if per_shared is None else f"{per_shared:.0f}",
                 f"{r['peak_rss_mib']:.0f}",
                 split_text,
             ]
+        )
+    rounds = max((r.get("round", 0) for r in rows), default=0) + 1
+    if rounds > 1:
+        lines.append(f"Medians over the {rounds} rounds (each round renders every K in turn):")
+        lines.append("")
+        groups: dict = {}
+        for r in mv:
+            groups.setdefault((r["rig"], r["res"], r["views"]), []).append(ratios(r))
+        summary = []
+        for (rig, res, views), rs in groups.items():
+            a = [x for x, _ in rs if x is not None]
+            b = [y for _, y in rs if y is not None]
+            med = [f"{statistics.median(v):.2f} [{min(v):.2f}-{max(v):.2f}]" if v else "n/a"
+                   for v in (a, b)]  # fmt: skip
+            summary.append([rig, str(res), str(views), *med])
+        lines.append(
+            markdown_table(
+                ["rig", "res", "K", "ns/contrib. over K=8 [range]", "in ind. paths over K=8"],
+                summary,
+            )
         )
     lines.append(markdown_table(headers, table))
     m = rows[0]["machine"] if rows else None
@@ -259,6 +302,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     ap.add_argument("--name", default=None, help="results file stem (default views-BACKEND)")
     ap.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="render the configurations this many times in turn (ratios per round)",
+    )
+    ap.add_argument("--samples", type=int, default=SAMPLES, help="native samples per configuration")
+    ap.add_argument(
         "--multiview", default="{}", help="JSON of MultiviewSettings overrides, e.g. a study switch"
     )
     args = ap.parse_args(argv)
@@ -273,29 +323,31 @@ def main(argv: list[str] | None = None) -> None:
         return
     rows = []
     methods = (["independent"] if args.independent else []) + ["multiview"]
+    data = {"samples_per_config": args.samples, "rounds": args.rounds, "rows": rows}
     for res in (int(x) for x in args.resolutions.split(",")):
         for rig in args.rigs.split(","):
-            for views in (int(x) for x in args.views.split(",")):
-                for method in methods:
-                    cfg = {
-                        "backend": args.backend, "scene": args.scene, "rig": rig,
-                        "views": views, "res": res, "spp": spp_for(views, res),
-                        "method": method, "seed": args.seed, "fov": args.fov,
-                        "multiview": json.loads(args.multiview),
-                    }  # fmt: skip
-                    row = run_child(cfg)
-                    rows.append(row)
-                    write_json(
-                        RESULTS_DIR / f"{name}.json", {"samples_per_config": SAMPLES, "rows": rows}
-                    )
-                    print(
-                        f"{rig} {res} K={views} {method}: {row['render_seconds']:.1f} s, "
-                        f"{row['contributions_per_path']:.2f} contrib/path, "
-                        f"{row['ns_per_contribution']:.0f} ns/contrib, "
-                        f"{row['peak_rss_mib']:.0f} MiB, {row['seconds_split']}",
-                        flush=True,
-                    )
-    write_json(RESULTS_DIR / f"{name}.json", {"samples_per_config": SAMPLES, "rows": rows})
+            for round_ in range(args.rounds):
+                for views in (int(x) for x in args.views.split(",")):
+                    for method in methods:
+                        cfg = {
+                            "backend": args.backend, "scene": args.scene, "rig": rig,
+                            "views": views, "res": res, "method": method,
+                            "spp": spp_for(views, res, args.samples),
+                            "seed": args.seed, "fov": args.fov,
+                            "multiview": json.loads(args.multiview),
+                        }  # fmt: skip
+                        row = {**run_child(cfg), "round": round_}
+                        rows.append(row)
+                        write_json(RESULTS_DIR / f"{name}.json", data)
+                        print(
+                            f"{rig} {res} K={views} {method} round {round_}: "
+                            f"{row['render_seconds']:.1f} s, "
+                            f"{row['contributions_per_path']:.2f} contrib/path, "
+                            f"{row['ns_per_contribution']:.0f} ns/contrib, "
+                            f"{row['peak_rss_mib']:.0f} MiB, {row['seconds_split']}",
+                            flush=True,
+                        )
+    write_json(RESULTS_DIR / f"{name}.json", data)
     text = report(rows, title)
     write_text(RESULTS_DIR / f"{name}.md", text)
     print(text)
