@@ -36,7 +36,7 @@ def test_multiview_render_writes_views_and_funnel(tmp_path):
     assert 1.0 < stats["contributions_per_path"] <= 4.0
     assert stats["spp"]["cam-r0c0"] == 4
     # A 2x2 rig runs fused: one kernel per chunk, its seconds under "fused".
-    stages = {"prefix", "visibility", "selection", "suffix", "splat"}
+    stages = {"prefix", "cull", "visibility", "selection", "suffix", "splat"}
     assert set(stats["seconds_split"]) == stages | {"fused"}
     assert (
         stats["seconds_split"]["fused"] > 0 and sum(stats["seconds_split"][k] for k in stages) == 0
