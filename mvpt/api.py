@@ -18,6 +18,7 @@ this module.
 from __future__ import annotations
 
 import re
+import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -212,6 +213,8 @@ def _load(job: Job):
     from .scene.loader import load_scene
 
     loaded = load_scene(job.scene, job.params)
+    for line in loaded.fallbacks:  # what the file asks that mvpt maps otherwise, once each
+        print(f"mvpt: warning: {line}", file=sys.stderr)
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
@@ -284,7 +287,6 @@ def _denoise(result: RenderResult, why: str | None, settings) -> None:
     """Every view denoised into ``result.denoised`` (stats["denoise"] says how),
     the features then dropped from the AOVs unless asked for; without a working
     denoiser (``why``), one line on stderr and the noisy views only."""
-    import sys
 
     from .denoise import denoise_views
     from .integrators import DENOISER_CHANNELS

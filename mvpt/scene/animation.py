@@ -11,6 +11,10 @@ Pure host-side data plus the code that writes it into a loaded Mitsuba scene.
   positions (the scene mesh should be loaded from the first file without a
   ``to_world``).  A track on the same id is applied after the deformation.
 * :class:`CameraPath` moves the camera: origin, target, up (and fov) lerp.
+* Imported animations (glTF, USD) come as functions of time, evaluated by their
+  importer: :class:`MatrixTrack` (a shape's world matrix), :class:`VertexTrack`
+  (a mesh's world-space vertex positions: skinning, morph targets, sampled
+  points) and :class:`CameraTrack` (a camera's pose).
 
 Every track is constant outside its keys (the first/last key holds).
 :meth:`Animation.bind` checks an animation against a scene and returns a
@@ -44,6 +48,7 @@ import bisect
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -280,6 +285,74 @@ class CameraPath:
         )
 
 
+# ---------------------------------------------------------------------------
+# Imported animations: functions of time evaluated by their importer
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MatrixTrack:
+    """A mesh moved by its world matrix M(t) (glTF node channels, USD xform samples).
+
+    The loaded vertices are world-space points transformed once by ``rest``;
+    at time t they become p' = M(t) rest^-1 p.  ``times``: the key times (the
+    animation's time range), increasing.
+    """
+
+    id: str
+    matrix: Callable[[float], np.ndarray]  # t -> 4x4 object-to-world
+    rest: np.ndarray  # 4x4: the matrix the loaded vertices were transformed with
+    times: tuple[float, ...]
+
+    def __post_init__(self):
+        _check_times(self.times)
+
+    def transform(self, t: float) -> np.ndarray:
+        """The 4x4 world-space motion at ``t``: M(t) rest^-1."""
+        return np.asarray(self.matrix(t), dtype=np.float64) @ np.linalg.inv(self.rest)
+
+
+@dataclass(frozen=True)
+class VertexTrack:
+    """A deforming mesh: its world-space vertex positions (N x 3) as a function of time
+    (glTF skinning and morph targets, USD time-sampled points); the loaded mesh's
+    topology.  A :class:`MatrixTrack` or :class:`Track` on the same id applies after."""
+
+    id: str
+    positions: Callable[[float], np.ndarray]  # t -> (N, 3) world space
+    times: tuple[float, ...]
+
+    def __post_init__(self):
+        _check_times(self.times)
+
+
+@dataclass(frozen=True)
+class CameraTrack:
+    """An imported camera's pose as a function of time: t -> (origin, target, up, fov
+    in degrees or None to keep the base camera's); film, lens, shutter stay the base's."""
+
+    pose: Callable[[float], tuple]
+    times: tuple[float, ...]
+
+    def __post_init__(self):
+        _check_times(self.times)
+
+    @property
+    def keys(self) -> tuple:  # key times, as CameraPath's keys give them (time_range)
+        return tuple(CameraKey(t, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) for t in self.times)
+
+    def at(self, base: Observer, t: float) -> Observer:
+        origin, target, up, fov = self.pose(t)
+        fov = base.fov if fov is None else float(fov)
+        return replace(base, origin=_vec(origin), target=_vec(target), up=_vec(up), fov=fov)
+
+
+def _check_times(times: tuple[float, ...]) -> None:
+    if not times:
+        raise MvptError("an imported animation track needs at least one key time", key="times")
+    _check_increasing(list(times), "times[{i}]")
+
+
 def _vec(a) -> Vec3:
     return (float(a[0]), float(a[1]), float(a[2]))
 
@@ -295,17 +368,20 @@ class Animation:
 
     tracks: tuple[Track, ...] = ()
     meshes: tuple[MeshSequence, ...] = ()
-    camera: CameraPath | None = None
+    camera: CameraPath | CameraTrack | None = None
+    #: Imported animations (glTF, USD): matrix and vertex tracks.
+    imported: tuple[MatrixTrack | VertexTrack, ...] = ()
 
     @property
     def is_static(self) -> bool:
         """True when no geometry moves (a camera path alone does not move geometry)."""
-        return not self.tracks and not self.meshes
+        return not self.tracks and not self.meshes and not self.imported
 
     def time_range(self) -> tuple[float, float] | None:
         """(first, last) key time over all tracks, meshes and the camera; None if none."""
         times = [k.t for tr in self.tracks for k in tr.keys]
         times += [t for m in self.meshes for t in m.times]
+        times += [t for tr in self.imported for t in tr.times]
         times += [k.t for k in self.camera.keys] if self.camera else []
         return (min(times), max(times)) if times else None
 
@@ -393,6 +469,22 @@ class BoundAnimation:
                 frames.append(v)
             self._frames[seq.id] = (seq, frames)
 
+        #: Imported tracks by mesh id: the vertex function, the matrix function.
+        self._vertex_tracks: dict[str, VertexTrack] = {}
+        self._matrix_tracks: dict[str, MatrixTrack] = {}
+        for i, tr in enumerate(animation.imported):
+            key = f"imported[{i}].id"
+            shape(tr.id, key)
+            if not self._remember_positions(tr.id):
+                raise MvptError(f"shape {tr.id!r} is not a mesh; it cannot be moved", key=key)
+            vertices = isinstance(tr, VertexTrack)
+            kind = self._vertex_tracks if vertices else self._matrix_tracks
+            other = self._frames if vertices else self._tracks  # the same kind, from TOML
+            if tr.id in kind or tr.id in other:
+                what = "deformations" if vertices else "rigid tracks"
+                raise MvptError(f"shape {tr.id!r} has two {what}", key=key)
+            kind[tr.id] = tr
+
     def _remember_positions(self, sid: str) -> bool:
         key = f"{sid}.vertex_positions"
         if key not in self.params:
@@ -415,11 +507,21 @@ class BoundAnimation:
                 seq, frames = self._frames[sid]
                 i, j, u = _segment(list(seq.times), t)
                 v = _lerp(frames[i], frames[j], u)  # per-vertex (1-u) P_i + u P_j
+            elif sid in self._vertex_tracks:
+                v = np.asarray(self._vertex_tracks[sid].positions(t), dtype=np.float64)
+                if v.shape != original.shape:
+                    raise MvptError(
+                        f"the vertex track of mesh {sid!r} gives {v.shape} positions at t={t}, "
+                        f"the mesh has {original.shape}"
+                    )
             else:
                 v = original.astype(np.float64)
             if sid in self._tracks:
                 m = self._tracks[sid].transform(t, self._pivots[sid])
                 v = v @ m[:3, :3].T + m[:3, 3]  # p' = M p for every vertex
+            elif sid in self._matrix_tracks:
+                m = self._matrix_tracks[sid].transform(t)  # M(t) rest^-1
+                v = v @ m[:3, :3].T + m[:3, 3]
             self.params[f"{sid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
         for sid, original in self._to_world.items():
             m = self._tracks[sid].transform(t, self._pivots[sid])

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,6 +38,14 @@ SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thin
 _RESERVED_PARAMS = ("path", "parallel", "optimize")
 
 
+@dataclass(frozen=True)
+class ImportOptions:
+    """What a scene importer (glTF, USD) takes beyond the file."""
+
+    animation: str | None = None  # a named animation of the file (None: the first)
+    envmap: str | None = None  # an environment map (EXR/HDR) for files without one
+
+
 @dataclass
 class LoadedScene:
     """A loaded scene and the cameras it defines."""
@@ -54,6 +62,10 @@ class LoadedScene:
     aimed: bool = False
     #: The point the job's rig turns about, where it has one (mvpt.api.rig_target).
     rig_target: Target | None = None
+    #: What could not be mapped and the fallback used, one line each (said once on load).
+    fallbacks: list[str] = field(default_factory=list)
+    #: The file's named animations (glTF); the one used is ``ImportOptions.animation``.
+    animations: tuple[str, ...] = ()
 
 
 def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
