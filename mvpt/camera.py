@@ -30,7 +30,9 @@ import numpy as np
 
 from .arrays import jit_array
 from .errors import MvptError
-from .observers import Observer
+from .filters import GAUSSIAN, FilterKinds, LaneFilter
+from .filters import code as filter_code
+from .observers import GAUSSIAN_STDDEV, Observer
 
 
 @dataclass
@@ -102,9 +104,14 @@ class CameraArray:
         self.t0 = mi.Float([o.t0 for o in observers])
         self.t1 = mi.Float([o.t1 for o in observers])
         self.has_lens = any(o.is_thin_lens for o in observers)
-        #: Tent pixel filter per observer (radius 1 pixel); box otherwise.
-        self.tent = mi.Bool([o.pixel_filter == "tent" for o in observers])
-        self.any_tent = any(o.pixel_filter == "tent" for o in observers)
+        #: The pixel filters the kernels need (mvpt.filters); per observer,
+        #: whether its filter reaches beyond its pixel (any but box).
+        self.filters = FilterKinds.of(observers)
+        self.wide = mi.Bool([o.pixel_filter != "box" for o in observers])
+        #: The gaussian observers' stddev, where they do not share one.
+        self.filter_stddev = None
+        if GAUSSIAN in self.filters.wide and self.filters.stddev is None:
+            self.filter_stddev = mi.Float([o.filter_stddev for o in observers])
         #: The lens and film parameters per observer, packed (:meth:`params`).
         shifts = np.array([o.axis_shift() for o in observers], dtype=np.float64).reshape(K, 2)
         #: Whether some observer is off-axis; centred rigs keep the five-packet
@@ -122,8 +129,9 @@ class CameraArray:
         if self.shifted:
             record[:, 5, :2] = shifts
         self.record = jit_array(mi.Float, record.ravel())
-        #: (width, height, first global pixel, tent) per observer, packed likewise.
-        film = np.stack([width, height, offsets, np.array(self.tent, dtype=np.uint32)], axis=1)
+        #: (width, height, first global pixel, filter code) per observer, packed likewise.
+        codes = np.array([filter_code(o) for o in observers], dtype=np.uint32)
+        film = np.stack([width, height, offsets, codes], axis=1)
         self.film_record = jit_array(mi.UInt32, film.astype(np.uint32).ravel())
 
     def split_pixels(self, data: np.ndarray) -> dict[str, np.ndarray]:
@@ -159,16 +167,26 @@ class CameraArray:
         )
 
     def film_params(self, k: mi.UInt32) -> mi.Vector4u:
-        """(width, height, first global pixel, tent) of observer k, one packet gather."""
+        """(width, height, first global pixel, filter code) of observer k, one packet
+        gather (the code: :func:`mvpt.filters.code`, 0 for box)."""
         return dr.gather(mi.Vector4u, self.film_record, k)
 
+    def lane_filter(self, k: mi.UInt32, code: mi.UInt32) -> LaneFilter:
+        """The pixel filter of observer k per lane (``code``: its film_params()[3])."""
+        if self.filter_stddev is not None:
+            stddev = dr.gather(mi.Float, self.filter_stddev, k)
+        else:  # one stddev (or no gaussian): a literal
+            stddev = self.filters.stddev or GAUSSIAN_STDDEV
+        return LaneFilter(self.filters, code, stddev)
+
     def film_offset(self, k: mi.UInt32, u: mi.Point2f) -> mi.Point2f:
-        """Film sample inside a pixel from a canonical 2D sample: uniform (box) or,
-        for tent observers, the pixel centre plus a tent-distributed offset in [-1, 1]^2."""
-        if not self.any_tent:
+        """Film sample relative to its pixel's corner from a canonical 2D sample:
+        uniform in the pixel (box) or the pixel centre plus an offset drawn from the
+        observer's filter (:meth:`mvpt.filters.LaneFilter.offset`)."""
+        if not self.filters.any:
             return mi.Point2f(u)
-        tent = self.film_params(k)[3] != 0  # (width, height, first pixel, tent)
-        return dr.select(tent, 0.5 + mi.warp.square_to_tent(u), u)
+        code = self.film_params(k)[3]  # (width, height, first pixel, filter code)
+        return dr.select(code != 0, self.lane_filter(k, code).offset(u), u)
 
     def lens_offset(self, k: mi.UInt32, lens_u: mi.Point2f) -> mi.Point2f:
         """Lens point in the camera frame (x, y; z = 0): R_k * concentric_disk(u)."""
@@ -231,8 +249,12 @@ class CameraArray:
         dist = dr.norm(q)
         # Primary rays start on the plane z = near_clip of the camera frame.
         in_front = q.z > c.near
-        # Native film samples cover [0, W) (box) or [-1/2, W + 1/2) (tent).
-        m = dr.select(self.film_params(k)[3] != 0, 0.5, 0.0) if self.any_tent else 0.0
+        # Native film samples cover [-m, W + m): m = 0 (box), the filter's margin
+        # beyond the edge otherwise (1/2 for the tent; Observer.film_margin).
+        m = 0.0
+        if self.filters.any:
+            code = self.film_params(k)[3]
+            m = dr.select(code != 0, self.lane_filter(k, code).margin(), 0.0)
         inside = (fx >= -m) & (fx < w + m) & (fy >= -m) & (fy < h + m)
         lens_world = org + left * lens.x + up * lens.y
         direction = (lens_world - y) / dist

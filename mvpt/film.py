@@ -11,23 +11,23 @@ sum of weights (a ratio estimator would be biased at edges; docs/derivations.md)
 
 Each splat also adds its weight W (the value per unit radiance, f / D with f
 = 1, times the filter weight) to a weight sum C, kept per 2 x 2 sub-pixel bin
-(box filter; per pixel for the tent and for films too large for the bins).
-For any unbiased estimator E[C_bin] = n x the bin's area (the MIS weights of
-all techniques sum to one; the filter integrates to one).
+(box filter; per pixel for the other filters and for films too large for the
+bins).  For any unbiased estimator E[C_bin] = n x the bin's area (the MIS
+weights of all techniques sum to one; the filter integrates to one).
 :func:`combine_halves` uses it as a control variate: half A's image is
 ``S_A - sum_bins beta_B (C_A - E[C_A])`` with beta_B the mean radiance S / C of
 the independent half B in that bin, and vice versa.  That removes the noise
 in how many shared samples a pixel receives (docs/derivations.md, "The
 weight-sum control variate") and stays exactly unbiased.
 
-Pixel filters: box (each film point belongs to exactly one pixel) and tent
-(radius one pixel): a contribution at film point x adds tent(x - c_q) * value
-to each of the (up to) four pixels q around it.  Native film points of a tent
-observer are drawn as c_p + tent offset, so their density at x is
-n * cover(x) with cover(x) = sum_p tent(x - c_p) = cx(x) cy(y),
-cx = clip(min(x + 1/2, W + 1/2 - x), 0, 1) (1 away from the border); every
-estimator divides by it (:meth:`Film.coverage`).  This keeps the tent-filtered
-pixel integrals unbiased up to the image border.
+Pixel filters (:mod:`mvpt.filters`): box (each film point belongs to exactly
+one pixel), tent (radius one pixel) and Mitsuba's gaussian (radius 4
+stddev): a contribution at film point x adds f(x - c_q) * value to each pixel
+q whose centre c_q lies within the radius.  Native film points of such an
+observer are drawn as c_p + an offset from the filter's own density, so
+their density at x is n * cover(x) (1 for the box); every estimator divides
+by it (:meth:`Film.coverage`).  This keeps the filtered pixel integrals
+unbiased up to the image border.
 """
 
 from __future__ import annotations
@@ -119,12 +119,12 @@ class Film:
     def coverage(self, k: mi.UInt32, film: mi.Point2f) -> mi.Float | float:
         """Native film-sample density at ``film`` per sample per pixel: 1 (box) or cover(x)."""
         cams = self.cameras
-        if not cams.any_tent:
+        if not cams.filters.any:
             return 1.0
-        w, h, _, tent = cams.film_params(k)
-        cx = dr.clip(dr.minimum(film.x + 0.5, mi.Float(w) + 0.5 - film.x), 0.0, 1.0)
-        cy = dr.clip(dr.minimum(film.y + 0.5, mi.Float(h) + 0.5 - film.y), 0.0, 1.0)
-        return dr.select(tent != 0, cx * cy, 1.0)
+        w, h, _, code = cams.film_params(k)
+        f = cams.lane_filter(k, code)
+        cover = f.cover1(film.x, mi.Float(w)) * f.cover1(film.y, mi.Float(h))
+        return dr.select(code != 0, cover, 1.0)
 
     def sub_bin(self, film: mi.Point2f) -> mi.UInt32 | int:
         """Which 2 x 2 sub-pixel bin of its pixel the film point lies in (0 with one bin)."""
@@ -163,21 +163,20 @@ class Film:
         dr.scatter_add(self.nonfinite, mi.UInt32(1), mi.UInt32(0), active & ~finite)
         active &= finite
         cams = self.cameras
-        w, h, offset, tent = cams.film_params(k)
-        tent = (tent != 0) if cams.any_tent else mi.Bool(False)
+        w, h, offset, code = cams.film_params(k)
+        wide = (code != 0) if cams.filters.any else mi.Bool(False)
         index, inside = self.pixel_index(k, film)
-        self._add(index, value, weight, active & inside & ~tent, self.sub_bin(film))
-        if not cams.any_tent:
+        self._add(index, value, weight, active & inside & ~wide, self.sub_bin(film))
+        if not cams.filters.any:
             return
-        # Tent: the four pixels whose centres are within one pixel of x.
-        x0 = mi.Int32(dr.floor(film.x - 0.5))
-        y0 = mi.Int32(dr.floor(film.y - 0.5))
-        for dx in (0, 1):
-            for dy in (0, 1):
-                qx, qy = x0 + dx, y0 + dy
-                wx = dr.maximum(1.0 - dr.abs(film.x - (mi.Float(qx) + 0.5)), 0.0)
-                wy = dr.maximum(1.0 - dr.abs(film.y - (mi.Float(qy) + 0.5)), 0.0)
-                ok = active & tent & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
+        # Wider filters: the pixels whose centres lie within the radius of x.
+        f = cams.lane_filter(k, code)
+        if cams.filters.cut:  # without sample_border, film points off the film count for nothing
+            active &= ~f.cut | inside
+        ys = f.footprint(film.y, h)
+        for qx, wx in f.footprint(film.x, w):
+            for qy, wy in ys:
+                ok = active & wide & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
                 q = offset + mi.UInt32(dr.maximum(qy, 0)) * w + mi.UInt32(dr.maximum(qx, 0))
                 self._add(q, value * (wx * wy), weight * (wx * wy), ok)
 
@@ -219,11 +218,11 @@ class Film:
 
     def bin_shares(self) -> np.ndarray:
         """E[C] / n per bin, (pixels, bins): the bin's share of the pixel's
-        filter integral: 1 / bins for box observers; tent splats all go to
-        bin 0 of their pixels, so (1, 0, ..., 0) there."""
+        filter integral: 1 / bins for box observers; the other filters' splats
+        all go to bin 0 of their pixels, so (1, 0, ..., 0) there."""
         shares = np.full((self.pixel_total, self.bins), 1.0 / self.bins, dtype=np.float32)
         for obs, off in zip(self.cameras.observers, self.cameras.pixel_offsets_host, strict=True):
-            if obs.pixel_filter == "tent" and self.bins > 1:
+            if obs.pixel_filter != "box" and self.bins > 1:
                 rows = slice(int(off), int(off) + obs.width * obs.height)
                 shares[rows] = 0.0
                 shares[rows, 0] = 1.0

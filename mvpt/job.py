@@ -76,7 +76,17 @@ from .settings import (  # noqa: F401  (re-exported: settings were defined here)
     from_table,
     option,
 )
-from .values import as_float, as_int, as_str, as_table, as_vec3, bad_type, check_keys, rekey
+from .values import (
+    as_bool,
+    as_float,
+    as_int,
+    as_str,
+    as_table,
+    as_vec3,
+    bad_type,
+    check_keys,
+    rekey,
+)
 
 _RENDER_FIELDS = field_names(RenderSettings)
 #: What ``export`` can write after a render (mvpt.api.RenderResult.save).
@@ -133,9 +143,10 @@ class Job:
     )
     pixel_filter: str | None = option(
         None,
-        "Pixel filter of every view: box, or tent (radius 1 pixel, for motion blur).",
+        "Pixel filter of every view: box, tent (radius 1 pixel, for motion blur) or gaussian "
+        "(Mitsuba's: stddev 0.5 pixels, or the XML film's).",
         choices=PIXEL_FILTERS,
-        default_text="the observers' (box)",
+        default_text="the observers' (box; an XML film's own)",
         panel=TUNING,
     )
     settings: RenderSettings = field(default_factory=RenderSettings)
@@ -403,6 +414,8 @@ _OBSERVER_TYPES = {
     "pixel_filter": as_str,
     "near_clip": as_float,
     "principal_point": _as_point2,
+    "filter_stddev": as_float,
+    "sample_border": as_bool,
 }
 
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")

@@ -62,7 +62,18 @@ from .errors import MvptError
 
 Vec3 = tuple[float, float, float]
 
-PIXEL_FILTERS = ("box", "tent")
+#: Pixel filters (:mod:`mvpt.filters`): box (the pixel's square), tent
+#: (radius 1 pixel) and Mitsuba 3's windowed gaussian (radius 4 stddev).
+PIXEL_FILTERS = ("box", "tent", "gaussian")
+#: Mitsuba's default stddev of the gaussian (pixels); the largest mvpt takes
+#: (a splat visits ceil(8 stddev)^2 pixels).
+GAUSSIAN_STDDEV = 0.5
+MAX_GAUSSIAN_STDDEV = 1.0
+
+
+def filter_radius(name: str, stddev: float = GAUSSIAN_STDDEV) -> float:
+    """Half the width of a pixel filter's support, in pixels."""
+    return {"box": 0.5, "tent": 1.0}.get(name, 4.0 * stddev)
 
 
 @dataclass(frozen=True)
@@ -87,10 +98,28 @@ class Observer:
     #: off-axis (shifted) projection, as light-field displays and calibrated
     #: cameras (NeRF's cx, cy; COLMAP's PINHOLE) use.
     principal_point: tuple[float, float] | None = None
+    #: The gaussian pixel filter's standard deviation (pixels).
+    filter_stddev: float = GAUSSIAN_STDDEV
+    #: Whether border pixels take their whole filter, with film points beyond
+    #: the film's edge (Mitsuba's ``sample_border = true``); False: the filter
+    #: is cut at the edge and renormalised (Mitsuba's default).  Box: no matter.
+    sample_border: bool = True
 
     @property
     def is_thin_lens(self) -> bool:
         return self.aperture_radius > 0.0
+
+    @property
+    def filter_radius(self) -> float:
+        """Half the width of the pixel filter's support (pixels)."""
+        return filter_radius(self.pixel_filter, self.filter_stddev)
+
+    @property
+    def film_margin(self) -> float:
+        """How far beyond the film's edge its native film points and splats reach (pixels)."""
+        if self.pixel_filter == "box" or not self.sample_border:
+            return 0.0
+        return self.filter_radius - 0.5
 
     @property
     def pixel_count(self) -> int:
@@ -166,6 +195,11 @@ class Observer:
         if self.pixel_filter not in PIXEL_FILTERS:
             raise bad(
                 "pixel_filter", f"unknown filter {self.pixel_filter!r}; use one of {PIXEL_FILTERS}"
+            )
+        if not (0.0 < self.filter_stddev <= MAX_GAUSSIAN_STDDEV):
+            raise bad(
+                "filter_stddev",
+                f"must lie in (0, {MAX_GAUSSIAN_STDDEV}] pixels, got {self.filter_stddev}",
             )
         pp = self.principal_point
         if pp is not None and (len(pp) != 2 or not all(math.isfinite(float(c)) for c in pp)):

@@ -25,7 +25,8 @@ surface or the environment), where the render has no path noise.
 
 ``--aov depth`` gives both depth channels.  Each pixel is the weighted mean of
 its ``n`` samples, the weights those of the render's film (1 for the box filter;
-tent observers splat into up to four pixels with weight 1 / cover(x),
+tent and gaussian observers splat into the pixels within the filter's radius
+with weight 1 / cover(x),
 :meth:`~mvpt.film.Film.splat`), divided by the pixel's weight sum C:
 
     alpha = sum_i w_i h_i / C,      normal = sum_i w_i h_i n_i / C,

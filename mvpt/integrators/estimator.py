@@ -132,7 +132,7 @@ def visibility(scene: mi.Scene, sh: PairShift, native, candidate) -> tuple[mi.Bo
 
 def member_density(film, density_map, step, k, sh: PairShift, lanes: Lanes, native_d, active):
     """D_k: the native density of the pixel of k that y lands in, times the
-    filter's cover of x_k (tent observers).  Uniform passes: a literal (motion:
+    filter's cover of x_k (tent, gaussian).  Uniform passes: a literal (motion:
     the step's spp); adaptive passes: read from ``density_map`` where
     ``active``, the prefix's own density ``native_d`` (P lanes) for k = l."""
     if density_map is None:

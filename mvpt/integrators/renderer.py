@@ -107,7 +107,8 @@ class Renderer:
     def __init__(self, scene, observers, settings, path, broken_density, broken_time):
         if settings.adaptive and any(o.pixel_filter != "box" for o in observers):
             raise MvptError(
-                "adaptive sampling with the tent filter is not available yet; use the box filter",
+                "adaptive sampling with the tent or gaussian filter is not available yet; "
+                "use the box filter (--pixel-filter box)",
                 key="pixel_filter",
             )
         settings = settings.for_observers(observers)  # method "auto" resolved for the rig
@@ -162,9 +163,9 @@ class Renderer:
         cv = s.control_variate
         self.control_variate = cv if cv is not None else self.adaptive or self.motion
         #: Whether pixels' weight sums vary (the control variates have work):
-        #: shifted samples, or the tent filter's splats in a static scene.
+        #: shifted samples, or a wide filter's splats in a static scene.
         self.weights_vary = self.method.shifts_samples or (
-            self.cameras.any_tent and not self.motion
+            self.cameras.filters.any and not self.motion
         )
         self.make_films()
         traced = None

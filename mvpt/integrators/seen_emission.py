@@ -34,8 +34,8 @@ pixels, where the emission seen is constant as far as the corners tell (0
 almost everywhere), get as many as the paths had (one camera ray each: a
 light or a sun that slips between the corners is no worse off than with the
 paths; with one a pass, a sunlit gap in an interior made the error 5x the
-paths' own).  Tent-filter observers get the edge
-rate everywhere (a tent sample's density must be N cover(x), the same N in
+paths' own).  Tent and gaussian observers get the edge
+rate everywhere (a wide filter's sample density must be N cover(x), the same N in
 every pixel).  Each pixel's film points follow its own Sobol (0, 2)-sequence
 over all the passes (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """

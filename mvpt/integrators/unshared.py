@@ -35,7 +35,7 @@ pass's multi-view paths; this estimator's earlier passes but the first, of
 MIN_TIMED_LANES paths or more); until then and in spp mode (reproducible)
 c_mv / c_ind = DEFAULT_COST_RATIO.  The
 counts depend on timings, never on the estimator's random numbers.
-Box-filter observers only (a tent sample's density must be the same N
+Box-filter observers only (a tent or gaussian sample's density must be the same N
 cover(x) in every pixel).
 """
 

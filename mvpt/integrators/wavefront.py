@@ -296,7 +296,9 @@ def _samples_in(
     far = corner + 1.0
     inside = dr.minimum(film, far - far * 2.0**-23)
     film = (
-        dr.select(dr.gather(mi.Bool, cameras.tent, k), film, inside) if cameras.any_tent else inside
+        dr.select(dr.gather(mi.Bool, cameras.wide, k), film, inside)
+        if cameras.filters.any
+        else inside
     )
     lens = sampler.next_2d() if cameras.has_lens else mi.Point2f(0.5)
     return NativeSamples(

@@ -115,11 +115,11 @@ def _normal_cones(side: int) -> tuple[np.ndarray, np.ndarray]:
 
 def film_windows(cameras: CameraArray, frames=None) -> np.ndarray:
     """(K, 4): a_lo, a_hi, b_lo, b_hi, the film of each observer (its margin for
-    the tent filter included) on the plane Z = 1 of its camera frame, from the
+    a wide pixel filter included) on the plane Z = 1 of its camera frame, from the
     camera rays through the film's corners at the lens centre."""
     obs = cameras.observers
     K = len(obs)
-    margin = np.array([0.5 if o.pixel_filter == "tent" else 0.0 for o in obs])
+    margin = np.array([o.film_margin for o in obs])
     w = np.array([o.width for o in obs], dtype=np.float64)
     h = np.array([o.height for o in obs], dtype=np.float64)
     k = np.repeat(np.arange(K, dtype=np.uint32), 2)
