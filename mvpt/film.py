@@ -50,6 +50,9 @@ EXPAND_BUDGET_BYTES = 256 << 20
 SUB_SIDE = 2
 SUB_BINS = SUB_SIDE * SUB_SIDE
 SUB_BIN_BUDGET_BYTES = 128 << 20
+#: Filters reaching at most this many pixels per axis splat in unrolled code
+#: (the tent: 2 x 2), wider ones in a loop over their pixels.
+UNROLLED_TAPS = 2
 
 
 #: Expanded splats pay for zeroing and adding up whole film copies in every
@@ -173,12 +176,30 @@ class Film:
         f = cams.lane_filter(k, code)
         if cams.filters.cut:  # without sample_border, film points off the film count for nothing
             active &= ~f.cut | inside
-        ys = f.footprint(film.y, h)
-        for qx, wx in f.footprint(film.x, w):
-            for qy, wy in ys:
-                ok = active & wide & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
-                q = offset + mi.UInt32(dr.maximum(qy, 0)) * w + mi.UInt32(dr.maximum(qx, 0))
-                self._add(q, value * (wx * wy), weight * (wx * wy), ok)
+        active &= wide
+
+        def add(qx, wx, qy, wy):
+            ok = active & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
+            q = offset + mi.UInt32(dr.maximum(qy, 0)) * w + mi.UInt32(dr.maximum(qx, 0))
+            self._add(q, value * (wx * wy), weight * (wx * wy), ok)
+
+        taps = cams.filters.taps
+        if taps <= UNROLLED_TAPS:
+            ys = f.footprint(film.y, h)
+            for qx, wx in f.footprint(film.x, w):
+                for qy, wy in ys:
+                    add(qx, wx, qy, wy)
+            return
+        # A symbolic loop over the taps x taps pixels: the kernels keep one copy
+        # of its body (unrolled, a gaussian's 16 per splat made compiling slow).
+        x0, y0 = f.first_tap(film.x), f.first_tap(film.y)
+
+        def body(t):
+            qx, qy = x0 + mi.Int32(t % taps), y0 + mi.Int32(t // taps)
+            add(qx, f.tap_weight(film.x, qx, w), qy, f.tap_weight(film.y, qy, h))
+            return (t + 1,)
+
+        dr.while_loop(state=(mi.UInt32(0),), cond=lambda t: t < taps * taps, body=body)
 
     def add_samples(self, spp: float) -> None:
         self.spp += spp

@@ -128,10 +128,11 @@ class LaneFilter:
         )
 
     def margin(self) -> mi.Float | float:
-        """How far beyond the film's edge native film points count (pixels)."""
+        """How far beyond the film's edge native film points reach (pixels).  Without
+        sample_border too: they are traced and shared, though their own pixels
+        take nothing from beyond the edge (the multi-view weights count them)."""
         s = self.stddev
-        m = self._pick({TENT: lambda: 0.5, GAUSSIAN: lambda: 4.0 * s - 0.5})
-        return dr.select(self.cut, 0.0, m) if self.kinds.cut else m
+        return self._pick({TENT: lambda: 0.5, GAUSSIAN: lambda: 4.0 * s - 0.5})
 
     # -- densities and weights -------------------------------------------------
     def _density(self, d: mi.Float) -> mi.Float:
@@ -173,9 +174,13 @@ class LaneFilter:
 
         return self._pick({TENT: tent, GAUSSIAN: gaussian})
 
+    def first_tap(self, x: mi.Float) -> mi.Int32:
+        """The first of the :attr:`FilterKinds.taps` pixels (along one axis) whose
+        centres may lie within the radius of x."""
+        return mi.Int32(dr.floor(x - (0.5 + self.kinds.reach))) + 1
+
     def _taps(self, x: mi.Float) -> list[mi.Int32]:
-        """The pixels (along one axis) whose centres may lie within the radius of x."""
-        first = mi.Int32(dr.floor(x - (0.5 + self.kinds.reach))) + 1
+        first = self.first_tap(x)
         return [first + i for i in range(self.kinds.taps)]
 
     def cover1(self, x: mi.Float, size: mi.Float) -> mi.Float:
@@ -193,16 +198,16 @@ class LaneFilter:
 
         return self._pick({TENT: tent, GAUSSIAN: summed})
 
+    def tap_weight(self, x: mi.Float, q: mi.Int32, size: mi.UInt32) -> mi.Float:
+        """f1(x - c_q) along one axis (q may lie off the film: the caller masks
+        it); without sample_border, f1 / N1(q), renormalised over the film."""
+        c = mi.Float(q) + 0.5
+        w = self._weight(x - c)
+        if self.kinds.cut:
+            share = self._cdf(mi.Float(size) - c) - self._cdf(-c)
+            w = dr.select(self.cut, w / dr.maximum(share, 1e-30), w)
+        return w
+
     def footprint(self, x: mi.Float, size: mi.UInt32) -> list[tuple[mi.Int32, mi.Float]]:
-        """(q, f1(x - c_q)) along one axis for the pixels q a splat at x may reach
-        (q may lie off the film: the caller masks it); without sample_border,
-        f1 / N1(q) for the pixels near the edge."""
-        out = []
-        for q in self._taps(x):
-            c = mi.Float(q) + 0.5
-            w = self._weight(x - c)
-            if self.kinds.cut:
-                share = self._cdf(mi.Float(size) - c) - self._cdf(-c)
-                w = dr.select(self.cut, w / dr.maximum(share, 1e-30), w)
-            out.append((q, w))
-        return out
+        """(q, :meth:`tap_weight`) for the pixels q along one axis a splat at x may reach."""
+        return [(q, self.tap_weight(x, q, size)) for q in self._taps(x)]

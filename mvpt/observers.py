@@ -116,10 +116,8 @@ class Observer:
 
     @property
     def film_margin(self) -> float:
-        """How far beyond the film's edge its native film points and splats reach (pixels)."""
-        if self.pixel_filter == "box" or not self.sample_border:
-            return 0.0
-        return self.filter_radius - 0.5
+        """How far beyond the film's edge its native film points reach (pixels)."""
+        return 0.0 if self.pixel_filter == "box" else self.filter_radius - 0.5
 
     @property
     def pixel_count(self) -> int:

@@ -39,9 +39,12 @@ def _scene(name: str = "cornell-box"):
 
 
 def _rig(rig: str, res: int, pixel_filter: str = "box"):
+    """The rig at res x res; ``pixel_filter`` "NAME-cut": without sample_border."""
     camera = get_builtin("cornell-box").camera
+    name, _, cut = pixel_filter.partition("-")
     return [
-        replace(o, width=res, height=res, pixel_filter=pixel_filter) for o in parse_rig(rig, camera)
+        replace(o, width=res, height=res, pixel_filter=name, sample_border=not cut)
+        for o in parse_rig(rig, camera)
     ]
 
 
@@ -93,6 +96,20 @@ def test_weight_sums_are_one_in_expectation(method, pixel_filter, scene):
         film_strata="per-pixel",
         multiview={"jacobian_selection": True},
     )
+    assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
+    z_view, chi2, limit = weight_sum_check(sums)
+    assert z_view < 4.5, f"a view's mean weight sum is off by {z_view:.1f} sigma"
+    assert chi2 < limit, f"4x4 blocks: chi2/dof {chi2:.2f} >= {limit:.2f}"
+
+
+@pytest.mark.slow
+def test_weight_sums_with_the_gaussian_filter():
+    """Mitsuba's gaussian without sample_border (an XML film's default): shifted
+    film points reach 1.5 pixels beyond the film's edge, where the native
+    film points of the border pixels do too; their pixels' filters are cut at
+    the edge and renormalised.  (Leaving the views whose projection lands
+    there out of the multi-view weights fails it: z 8.3, chi2/dof 5.4.)"""
+    _, sums = _renders(_rig("grid:3x3:0.05", 24, "gaussian-cut"), "multiview", 16)
     assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
     z_view, chi2, limit = weight_sum_check(sums)
     assert z_view < 4.5, f"a view's mean weight sum is off by {z_view:.1f} sigma"

@@ -1,11 +1,14 @@
-"""The tent pixel filter: tent-filtered pixel integrals, unbiased to the image border.
+"""Pixel filters: filtered pixel integrals, unbiased to the image border.
 
 A static emitting quad over a black background: along a row, pixel q's
-value is RADIANCE * integral of tent(x - c_q) over the film x where the quad
-is seen, computed here by quadrature.  Both methods must match it within the
-standard error of independent runs, the border pixels included; the box
-filter on the same scene gives a visibly different (sharper) row, so the test
-sees the filter.
+value is RADIANCE * the integral of f(x - c_q) over the film x where the quad
+is seen (over the film only, renormalised, without sample_border), computed
+here by quadrature from the filters' definitions (Mitsuba 3's for the
+gaussian).  Both methods must match it within the standard error of
+independent runs, the border pixels included: the quad's left edge lies
+inside pixel 0, so the border pixels depend on how the filter meets the
+film's edge.  The same rows judged against the box filter's values, or
+against the other border rule, fail: the test sees the filter.
 """
 
 from dataclasses import replace
@@ -20,7 +23,7 @@ from mvpt.observers import Observer
 
 RUNS = 8
 RADIANCE = 2.0
-LEFT, RIGHT = -0.75, -0.25  # world x extent of the quad (z = 0)
+LEFT, RIGHT = -0.415, -0.25  # world x extent of the quad (z = 0): film x 0.6 to 5.1
 
 
 def _scene():
@@ -30,7 +33,9 @@ def _scene():
             "type": "scene",
             "quad": {
                 "type": "cube",
-                "to_world": T().translate([0.5 * (LEFT + RIGHT), 0, 0]).scale([0.25, 1.0, 1e-4]),
+                "to_world": T()
+                .translate([0.5 * (LEFT + RIGHT), 0, 0])
+                .scale([0.5 * (RIGHT - LEFT), 1.0, 1e-4]),
                 "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0, 0, 0]}},
                 "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [RADIANCE] * 3}},
             },
@@ -38,38 +43,66 @@ def _scene():
     )
 
 
-def _expected(cam: Observer, tent: bool) -> np.ndarray:
-    """Row values by quadrature (1024 points per pixel over the filter's support)."""
+def _filter(name: str, d: np.ndarray, stddev: float = 0.5) -> np.ndarray:
+    """The filter's profile (not normalised), as Mitsuba defines it."""
+    if name == "box":
+        return (np.abs(d) < 0.5).astype(float)
+    if name == "tent":
+        return np.maximum(1 - np.abs(d), 0)
+    return np.maximum(np.exp(-(d**2) / (2 * stddev**2)) - np.exp(-8.0), 0)
+
+
+def _expected(cam: Observer, name: str, sample_border: bool = True) -> np.ndarray:
+    """Row values by quadrature (4096 points per pixel over the filter's support)."""
     tan = np.tan(np.radians(cam.fov) / 2)
+    r = {"box": 0.5, "tent": 1.0}.get(name, 4 * cam.filter_stddev)
     out = []
     for q in range(cam.width):
-        lo, hi = (q - 0.5, q + 1.5) if tent else (q, q + 1)
-        x = lo + (np.arange(1024) + 0.5) / 1024 * (hi - lo)
+        x = q + 0.5 + r * (2 * (np.arange(4096) + 0.5) / 4096 - 1)
         world = -(1 - 2 * x / cam.width) * tan * cam.origin[2]
         seen = (world > LEFT) & (world < RIGHT)
-        weight = np.maximum(1 - np.abs(x - (q + 0.5)), 0) if tent else np.ones_like(x)
+        weight = _filter(name, x - (q + 0.5), cam.filter_stddev)
+        if not sample_border:
+            weight = weight * ((x >= 0) & (x < cam.width))
         out.append(RADIANCE * np.sum(weight * seen) / np.sum(weight))
     return np.array(out)
 
 
-@pytest.mark.parametrize("method", ["independent", "multiview"])
-def test_tent_filter_matches_quadrature(method):
-    # The quad's left edge sits near the image's left border (pixel 0 sees it).
-    cam = Observer("cam", (0, 0, 1.2), (0, 0, 0), fov=40, width=24, height=6, pixel_filter="tent")
+CASES = [
+    ("tent", True, "independent"),
+    ("tent", True, "multiview"),
+    ("gaussian", True, "independent"),
+    ("gaussian", True, "multiview"),
+    ("gaussian", False, "independent"),
+    ("gaussian", False, "multiview"),
+    ("tent", False, "multiview"),
+]
+
+
+@pytest.mark.parametrize(("name", "sample_border", "method"), CASES)
+def test_filter_matches_quadrature(name, sample_border, method):
+    cam = Observer(
+        "cam", (0, 0, 1.2), (0, 0, 0), fov=40, width=24, height=6, pixel_filter=name,
+        sample_border=sample_border,
+    )  # fmt: skip
     observers = [cam, replace(cam, name="cam2", origin=(0.02, 0, 1.2), target=(0.02, 0, 0))]
     scene = _scene()
     rows = []
     for r in range(RUNS):
-        settings = RenderSettings(method=method, spp=16, seed=r, sampler="independent", max_depth=1)
+        settings = RenderSettings(method=method, spp=256, seed=r, sampler="independent", max_depth=1)
         images, stats = render_job(scene, observers, settings)
         rows.append(images["cam"][1:5].mean(axis=(0, 2)))
     rows = np.array(rows)
-    expected = _expected(cam, tent=True)
     se = rows.std(axis=0, ddof=1) / np.sqrt(RUNS)
-    z = (rows.mean(axis=0) - expected) / np.sqrt(se**2 + (1e-3 * RADIANCE) ** 2)
-    assert np.abs(z).max() < 4.5, f"max |z| {np.abs(z).max():.1f} at {np.abs(z).argmax()}"
-    # The same rows judged against the box-filtered values fail: the test sees the filter.
-    z_box = (rows.mean(axis=0) - _expected(cam, tent=False)) / np.sqrt(se**2 + 1e-6)
-    assert np.abs(z_box).max() > 4.5
+
+    def z(expected):
+        return (rows.mean(axis=0) - expected) / np.sqrt(se**2 + (1e-3 * RADIANCE) ** 2)
+
+    z_own = z(_expected(cam, name, sample_border))
+    assert np.abs(z_own).max() < 4.5, f"max |z| {np.abs(z_own).max():.1f} at {np.abs(z_own).argmax()}"
+    # The same rows judged against the box filter's values, and against the
+    # other border rule (pixel 0 sees the quad's edge), fail.
+    assert np.abs(z(_expected(cam, "box"))).max() > 4.5
+    assert np.abs(z(_expected(cam, name, not sample_border))).max() > 4.5
     if method == "multiview":
         assert stats["kept_by_roulette"] > 0
