@@ -218,7 +218,17 @@ def _load(job: Job):
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
-    observers = resolve_observers(job, loaded.cameras, animation, loaded.rig_target)
+    cameras = loaded.cameras
+    wide = sorted({c.pixel_filter for c in cameras if c.pixel_filter != "box"})
+    if settings.adaptive and job.pixel_filter is None and wide:
+        # (A filter asked for, with --pixel-filter or in [[observers]], stays an error.)
+        print(
+            f"mvpt: warning: adaptive sampling takes the box filter only: the scene's "
+            f"{' and '.join(wide)} filter replaced by box",
+            file=sys.stderr,
+        )
+        cameras = [replace(c, pixel_filter="box") for c in cameras]
+    observers = resolve_observers(job, cameras, animation, loaded.rig_target)
     return settings.for_observers(observers), variant, loaded, animation, observers
 
 

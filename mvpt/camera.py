@@ -277,7 +277,8 @@ class CameraArray:
 
 
 def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> dict:
-    """A Mitsuba sensor dict for ``obs`` (same camera), for comparisons with Mitsuba's ``path``.
+    """A Mitsuba sensor dict for ``obs`` (same camera and pixel filter), for comparisons
+    with Mitsuba's ``path``.
 
     An off-axis perspective camera gets Mitsuba's ``principal_point_offset_x/y``:
     fractions of the film's width and height added to the film sample before it
@@ -303,6 +304,11 @@ def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> d
         },
         "sampler": {"type": sampler, "sample_count": spp},
     }
+    if obs.pixel_filter != "box":  # the same filter and border rule (mvpt.filters)
+        d["film"]["rfilter"] = {"type": obs.pixel_filter}
+        if obs.pixel_filter == "gaussian":
+            d["film"]["rfilter"]["stddev"] = obs.filter_stddev
+        d["film"]["sample_border"] = obs.sample_border
     if obs.is_thin_lens:
         d["aperture_radius"] = obs.aperture_radius
         d["focus_distance"] = obs.focus_distance

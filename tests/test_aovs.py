@@ -166,10 +166,12 @@ def test_depth_of_a_plane_over_the_pixels(lens):
         assert (aov["distance"] > DISTANCE).all()
 
 
-def test_tent_filter_keeps_constant_channels_exact():
-    """Tent observers splat into four pixels with weights 1 / cover(x); the means
-    divide by the pixels' weight sums, so a full view stays exactly covered."""
-    obs = _plane_observer(pixel_filter="tent")
+@pytest.mark.parametrize(("pixel_filter", "sample_border"), [("tent", True), ("gaussian", False)])
+def test_wide_filters_keep_constant_channels_exact(pixel_filter, sample_border):
+    """Tent and gaussian observers splat into the pixels within their radius with
+    weights 1 / cover(x); the means divide by the pixels' weight sums, so a full
+    view stays exactly covered (without sample_border too)."""
+    obs = _plane_observer(pixel_filter=pixel_filter, sample_border=sample_border)
     aov = _aovs(_plane_scene(), [obs])["cam"]
     np.testing.assert_allclose(aov["alpha"], 1.0, rtol=1e-6)
     np.testing.assert_allclose(aov["depth"], DISTANCE, rtol=2e-6)

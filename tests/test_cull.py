@@ -24,8 +24,8 @@ from mvpt.sharing.shift import shift_to
 
 
 def _mixed_sphere(n: int, radius: float, target) -> list:
-    """A Fibonacci sphere of pinholes, thin lenses and tent filters of
-    several film sizes, fields of view and near planes."""
+    """A Fibonacci sphere of pinholes, thin lenses, tent and gaussian filters
+    of several film sizes, fields of view and near planes."""
     views = fibonacci_views(n, radius, target, 16, fov=40.0)
     out = []
     for i, v in enumerate(views):
@@ -33,6 +33,8 @@ def _mixed_sphere(n: int, radius: float, target) -> list:
             v = replace(v, aperture_radius=0.15 * radius, focus_distance=0.8 * radius)
         if i % 4 == 2:
             v = replace(v, pixel_filter="tent", width=24, height=12, fov=55.0)
+        if i % 7 == 5:
+            v = replace(v, pixel_filter="gaussian", filter_stddev=0.6, sample_border=False)
         if i % 5 == 3:
             v = replace(v, near_clip=0.3 * radius, fov=25.0, width=9, height=20)
         out.append(v)

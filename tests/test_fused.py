@@ -92,10 +92,14 @@ def test_the_view_table_changes_no_image(monkeypatch, compact_above):
         np.testing.assert_allclose(untabled[0][o.name], staged_run[0][o.name], rtol=2e-4, atol=2e-6)
 
 
-def test_fused_equals_staged_with_lenses_tents_and_resolutions():
+def test_fused_equals_staged_with_lenses_filters_and_resolutions():
     base = replace(get_builtin("cornell-glossy").camera, width=32, height=32)
     observers = (
         replace(base, name="pinhole", pixel_filter="tent"),
+        replace(
+            base, name="gaussian", origin=(-0.05, 0, 3.9), target=(-0.05, 0, 0), width=20,
+            pixel_filter="gaussian", filter_stddev=0.4, sample_border=False,
+        ),  # fmt: skip
         replace(
             base,
             name="lens",

@@ -13,6 +13,7 @@ messages of the form ``FILE:LINE: reason``.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -66,6 +67,14 @@ class LoadedScene:
     fallbacks: list[str] = field(default_factory=list)
     #: The file's named animations (glTF); the one used is ``ImportOptions.animation``.
     animations: tuple[str, ...] = ()
+    #: Imported files: the time range of the animation used (a frames rig without
+    #: FPS spans it, mvpt.observers.rig_frames); None: no animation.
+    time_range: tuple[float, float] | None = None
+    #: Imported files: the lights that are not surfaces, one line each
+    #: ("point 'Lamp' at (x, y, z), 1.2 W/sr"), for summaries (mvpt inspect).
+    lights: list[str] = field(default_factory=list)
+    #: Imported files: each material and what it became ("Wood: principled, normal map").
+    materials: list[str] = field(default_factory=list)
 
 
 def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
@@ -118,12 +127,20 @@ def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
         raise _xml_error(path, exc) from None
 
     cameras: list[Observer] = []
+    fallbacks: list[str] = []
+    some = any(s.class_name() in SUPPORTED_SENSORS for s in scene.sensors())
     for i, sensor in enumerate(scene.sensors()):
         name = _sensor_name(sensor.id(), i)
         while any(c.name == name for c in cameras):
             name += f"-{i}"
+        if sensor.class_name() not in SUPPORTED_SENSORS and some:  # (none: an error)
+            fallbacks.append(f"sensor {name!r} (Mitsuba {sensor.class_name()}) is not used: "
+                             "mvpt renders perspective and thinlens sensors")  # fmt: skip
+            continue
         cameras.append(observer_from_sensor(sensor, name, source=str(path)))
-    return LoadedScene(path.stem, str(path), scene, cameras, None)
+        fallbacks += sensor_fallbacks(sensor, name)
+    fallbacks += scene_fallbacks(scene)
+    return LoadedScene(path.stem, str(path), scene, cameras, None, fallbacks=fallbacks)
 
 
 def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None) -> Observer:
@@ -144,12 +161,8 @@ def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None
         return _f32(dr.ravel(p[key])[0]) if key in p else default
 
     film = sensor.film()
-    size, crop = tuple(film.size()), tuple(film.crop_size())
-    if size != crop:
-        raise MvptError(
-            f"sensor {name!r}: film crop windows are not supported (crop {crop} of {size})",
-            source=source,
-        )
+    size, crop = tuple(film.size()), tuple(int(c) for c in film.crop_size())
+    corner = tuple(int(c) for c in film.crop_offset())
 
     m = np.array(sensor.world_transform().matrix, dtype=np.float64).reshape(4, 4)
     if np.linalg.det(m[:3, :3]) < 0:
@@ -167,21 +180,149 @@ def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None
     principal_point = None
     if offset != (0.0, 0.0):
         principal_point = ((0.5 - offset[0]) * size[0], (0.5 - offset[1]) * size[1])
+    fov = scalar("x_fov")
+    if crop != size:
+        # A crop window: the film's pixels inside it, an off-axis view of the
+        # window's size (the same pixel pitch) whose axis keeps its place.
+        axis = principal_point or (0.5 * size[0], 0.5 * size[1])
+        principal_point = (axis[0] - corner[0], axis[1] - corner[1])
+        if principal_point == (0.5 * crop[0], 0.5 * crop[1]):
+            principal_point = None
+        tan_x = math.tan(math.radians(fov) / 2) * crop[0] / size[0]
+        fov = _f32(math.degrees(2 * math.atan(tan_x)))
+    pixel_filter, stddev = film_filter(film)
     return Observer(
         name=name,
         origin=_vec(origin),
         target=_vec(origin + forward),
         up=_vec(up),
-        fov=scalar("x_fov"),
-        width=int(size[0]),
-        height=int(size[1]),
+        fov=fov,
+        width=int(crop[0]),
+        height=int(crop[1]),
         aperture_radius=scalar("aperture_radius") if kind == "thinlens" else 0.0,
         focus_distance=scalar("focus_distance", 1.0) if kind == "thinlens" else 1.0,
         t0=t0,
         t1=_f32(t0 + sensor.shutter_open_time()),
         near_clip=_f32(sensor.near_clip()),
         principal_point=principal_point,
+        pixel_filter=pixel_filter,
+        filter_stddev=stddev,
+        sample_border=bool(film.sample_border()),
     )
+
+
+#: Mitsuba's reconstruction filters that mvpt has (mvpt.filters).
+FILTERS = {"BoxFilter": "box", "TentFilter": "tent", "GaussianFilter": "gaussian"}
+#: What the others become: the tent, nearest to each in L2 of the normalised
+#: profiles (Mitchell-Netravali 0.06, Catmull-Rom 0.12, Lanczos 0.20; the
+#: gaussian's distances 0.10, 0.20, 0.26).
+NEAREST_FILTER = "tent"
+#: Film settings mvpt writes its own way, with their Mitsuba defaults (and
+#: the values that change nothing): pixel formats, component formats, files.
+FILM_SETTINGS = {
+    "pixel_format": ("rgb",),
+    "component_format": ("float16", "float32"),
+    "file_format": ("OpenEXR",),
+}
+
+
+def film_filter(film: mi.Film) -> tuple[str, float]:
+    """(pixel filter, gaussian stddev) of a Mitsuba film's reconstruction filter;
+    one mvpt does not have gives :data:`NEAREST_FILTER` (:func:`sensor_fallbacks` says so)."""
+    from ..observers import GAUSSIAN_STDDEV, MAX_GAUSSIAN_STDDEV
+
+    rfilter = film.rfilter()
+    name = FILTERS.get(rfilter.class_name(), NEAREST_FILTER)
+    if name != "gaussian":
+        return name, GAUSSIAN_STDDEV
+    return name, min(_f32(rfilter.radius() / 4.0), MAX_GAUSSIAN_STDDEV)  # radius: 4 stddev
+
+
+def _film_fields(film: mi.Film) -> dict[str, str]:
+    """The ``name = value`` lines of a film's description (what Mitsuba exposes of
+    its formats: traverse() has the sizes only)."""
+    return dict(re.findall(r"^\s*(\w+) = ([^,\n]+),?$", str(film), re.MULTILINE))
+
+
+def sensor_fallbacks(sensor: mi.Sensor, name: str) -> list[str]:
+    """What mvpt does not take from a sensor it renders, and what it does instead,
+    one line each: a filter it lacks, film formats, far clip, the sampler."""
+    from ..observers import MAX_GAUSSIAN_STDDEV
+
+    film = sensor.film()
+    out = []
+    rfilter = film.rfilter()
+    kind = rfilter.class_name()
+    if kind not in FILTERS:
+        out.append(
+            f"sensor {name!r}: film filter {kind.removesuffix('Filter')} is not available; "
+            f"using {NEAREST_FILTER} (the nearest of box, tent, gaussian)"
+        )
+    elif kind == "GaussianFilter" and rfilter.radius() / 4.0 > MAX_GAUSSIAN_STDDEV * (1 + 1e-6):
+        out.append(
+            f"sensor {name!r}: gaussian filter stddev {rfilter.radius() / 4.0:g} is wider than "
+            f"mvpt takes; using stddev {MAX_GAUSSIAN_STDDEV:g}"
+        )
+    fields = _film_fields(film)
+    unused = [
+        f"{key} {fields[key]}"
+        for key, ok in FILM_SETTINGS.items()
+        if key in fields and fields[key] not in ok
+    ]
+    if film.class_name() != "HDRFilm":
+        unused.insert(0, f"film type {film.class_name()}")
+    if unused:
+        out.append(
+            f"sensor {name!r}: {', '.join(unused)} not used: mvpt writes linear RGB "
+            "(float32 OpenEXR, PNG previews; --rgba for alpha)"
+        )
+    if abs(sensor.far_clip() - 1e4) > 1e-3:
+        out.append(f"sensor {name!r}: far_clip {sensor.far_clip():g} not used (no far clip)")
+    sampler = sensor.sampler()
+    if sampler.class_name() != "IndependentSampler" or sampler.sample_count() != 4:
+        kind = sampler.class_name().removesuffix("Sampler").lower()
+        out.append(
+            f"sensor {name!r}: sampler {kind} ({sampler.sample_count()} spp) not used: "
+            "--spp or --time set the samples, --sampler the sampler"
+        )
+    if sensor.get_medium() is not None:
+        out.append(
+            f"sensor {name!r}: medium {_object_name(sensor.get_medium())} not rendered "
+            "(mvpt has no participating media): as in vacuum"
+        )
+    return out
+
+
+def scene_fallbacks(scene: mi.Scene) -> list[str]:
+    """What mvpt does not take from a Mitsuba scene, one line each: its integrator
+    (mvpt traces its own paths) and participating media (none)."""
+    out = []
+    integrator = scene.integrator()
+    if integrator is not None:
+        depth = re.search(r"max_depth = (-?\d+)", str(integrator))
+        depth = f", max_depth {depth[1]}" if depth else ""
+        out.append(
+            f"integrator {integrator.class_name()}{depth} not used: mvpt traces its own paths "
+            "(--max-depth)"
+        )
+    media = {}
+    for i, shape in enumerate(scene.shapes()):
+        for medium in (shape.interior_medium(), shape.exterior_medium()):
+            if medium is not None:
+                media.setdefault(_object_name(medium), []).append(shape.id() or f"shape {i}")
+    for medium, shapes in media.items():
+        shown = ", ".join(repr(s) for s in shapes[:6]) + (" ..." if len(shapes) > 6 else "")
+        out.append(
+            f"medium {medium} of {shown} not rendered (mvpt has no participating media): "
+            "surfaces only"
+        )
+    return out
+
+
+def _object_name(obj) -> str:
+    """A Mitsuba object as 'id' (Type), or (Type) where it has no id."""
+    kind = obj.class_name()
+    return f"{obj.id()!r} ({kind})" if obj.id() else f"({kind})"
 
 
 def _f32(x) -> float:

@@ -16,6 +16,9 @@
 		<film type="hdrfilm">
 			<integer name="width" value="32"/>
 			<integer name="height" value="32"/>
+			<!-- box, not Mitsuba's default gaussian: the tests on this scene use the box
+			     filter's side estimators (unshared paths, the emitter control variate) -->
+			<rfilter type="box"/>
 		</film>
 	</sensor>
 

@@ -38,6 +38,9 @@
 		<film type="hdrfilm">
 			<integer name="width" value="$resx"/>
 			<integer name="height" value="$resy"/>
+			<!-- box, not Mitsuba's default gaussian: the tests on this scene use the box
+			     filter's side estimators (unshared paths, the emitter control variate) -->
+			<rfilter type="box"/>
 		</film>
 	</sensor>
 
