@@ -233,3 +233,136 @@ def test_unsupported_sensor(tmp_path):
         MvptError, match=r"sensor 'ortho' \(Mitsuba OrthographicCamera\) is not supported"
     ):
         load_scene(str(path))
+
+
+# -- films: filters, crop windows, what is not used ------------------------------
+
+
+def _film(inner: str, w: int = 32, h: int = 24) -> str:
+    return f"""
+    <sensor type="perspective" id="cam">
+      <transform name="to_world"><lookat origin="1, 2, 3" target="0, 0, 0" up="0, 1, 0"/></transform>
+      <film type="hdrfilm">
+        <integer name="width" value="{w}"/><integer name="height" value="{h}"/>
+        {inner}
+      </film>
+    </sensor>"""
+
+
+@pytest.mark.parametrize(
+    ("rfilter", "expected"),
+    [
+        ("", ("gaussian", 0.5, False)),  # Mitsuba's default
+        ('<rfilter type="box"/>', ("box", 0.5, False)),
+        ('<rfilter type="tent"/>', ("tent", 0.5, False)),
+        ('<rfilter type="gaussian"><float name="stddev" value="0.3"/></rfilter>'
+         '<boolean name="sample_border" value="true"/>', ("gaussian", 0.3, True)),
+    ],
+    ids=["default", "box", "tent", "gaussian-0.3"],
+)  # fmt: skip
+def test_film_filters_are_read(tmp_path, rfilter, expected):
+    loaded = load_scene(str(write_xml(tmp_path, _film(rfilter) + EMITTER)))
+    (cam,) = loaded.cameras
+    assert (cam.pixel_filter, cam.filter_stddev, cam.sample_border) == expected
+    assert loaded.fallbacks == []
+
+
+def test_filters_mvpt_lacks_become_the_tent_said_once(tmp_path):
+    loaded = load_scene(str(write_xml(tmp_path, _film('<rfilter type="mitchell"/>') + EMITTER)))
+    assert loaded.cameras[0].pixel_filter == "tent"
+    assert loaded.fallbacks == [
+        "sensor 'cam': film filter MitchellNetravali is not available; "
+        "using tent (the nearest of box, tent, gaussian)"
+    ]
+
+
+def test_crop_window_is_an_off_axis_view(tmp_path):
+    """A crop window's pixels are those of the full film: our rays through the
+    window's film points are Mitsuba's (with a principal point offset too)."""
+    from mvpt.camera import CameraArray
+
+    crop = (
+        '<integer name="crop_offset_x" value="5"/><integer name="crop_offset_y" value="3"/>'
+        '<integer name="crop_width" value="12"/><integer name="crop_height" value="16"/>'
+    )
+    extra = '<float name="principal_point_offset_x" value="0.1"/>'
+    body = perspective(w=40, h=30, extra=extra).replace("</film>", crop + "</film>")
+    loaded = load_scene(str(write_xml(tmp_path, body + EMITTER)))
+    sensor, cam = loaded.scene.sensors()[0], loaded.cameras[0]
+    assert (cam.width, cam.height) == (12, 16) and cam.principal_point is not None
+    uv = np.random.default_rng(5).random((200, 2))
+    film = mi.Point2f(uv[:, 0] * cam.width, uv[:, 1] * cam.height)
+    ours = CameraArray([cam]).sample_ray(mi.UInt32(0), film, mi.Point2f(0.5))
+    ref, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(uv[:, 0], uv[:, 1]), mi.Point2f(0.5))
+    assert np.abs(np.array(ours.d) - np.array(ref.d)).max() < 1e-5
+
+
+def test_what_is_not_used_is_listed_once(tmp_path):
+    body = f"""
+    <integrator type="volpath"><integer name="max_depth" value="7"/></integrator>
+    <medium type="homogeneous" id="fog"/>
+    <sensor type="orthographic" id="ortho"/>
+    {_film('<string name="pixel_format" value="rgba"/>')}
+    <shape type="sphere" id="ball"><ref name="interior" id="fog"/><bsdf type="null"/></shape>
+    {EMITTER}"""
+    body = body.replace(
+        '<film type="hdrfilm">',
+        '<float name="far_clip" value="50"/><sampler type="multijitter">'
+        '<integer name="sample_count" value="64"/></sampler><film type="hdrfilm">',
+    )
+    loaded = load_scene(str(write_xml(tmp_path, body)))
+    assert [c.name for c in loaded.cameras] == ["cam"]  # the orthographic one left out
+    lines = loaded.fallbacks
+    assert len(lines) == len(set(lines)) == 6, lines
+    for words in (
+        ("'cam'", "pixel_format rgba", "not used", "--rgba"),
+        ("'cam'", "far_clip 50"),
+        ("'cam'", "sampler multijitter (64 spp)", "--spp"),
+        ("'ortho'", "OrthographicCamera", "not used"),
+        ("integrator VolumetricPathIntegrator, max_depth 7", "--max-depth"),
+        ("medium 'fog'", "'ball'", "surfaces only"),
+    ):
+        assert sum(all(w in line for w in words) for line in lines) == 1, (words, lines)
+
+
+# -- malformed and truncated files: one line, naming the file ---------------------
+
+
+@pytest.mark.parametrize(
+    ("cut", "words"),
+    [
+        (90, ("ends there (truncated?)",)),  # inside an attribute: a byte offset
+        (-10, ("ends there (truncated?)",)),  # before the closing tag
+        (0, ("the file is empty",)),
+    ],
+    ids=["in-attribute", "before-closing-tag", "empty"],
+)
+def test_truncated_xml_is_one_line(tmp_path, cut, words):
+    text = write_xml(tmp_path, perspective() + EMITTER).read_text()
+    path = tmp_path / "cut.xml"
+    path.write_text(text[:cut] if cut >= 0 else text[: text.rindex("</scene>") + cut])
+    with pytest.raises(MvptError) as e:
+        load_scene(str(path))
+    msg = str(e.value)
+    assert msg.startswith(f"{path.resolve()}:") and "\n" not in msg and "[parser" not in msg
+    assert "XML parse error" in msg and all(w in msg for w in words), msg
+
+
+def test_truncated_mesh_is_one_line(tmp_path):
+    """A PLY file cut short: one line naming the XML line and the mesh, not 'missing'
+    (Mitsuba's reader reports a stale 'No such file or directory')."""
+    (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    ply = tmp_path / "tri.ply"
+    mi.load_dict({"type": "obj", "filename": str(tmp_path / "tri.obj")}).write_ply(str(ply))
+    data = ply.read_bytes()
+    for size, name in ((len(data) - 8, "body"), (40, "header")):
+        (tmp_path / f"cut-{name}.ply").write_bytes(data[:size])
+        path = write_xml(
+            tmp_path, f'<shape type="ply"><string name="filename" value="cut-{name}.ply"/></shape>'
+        )
+        with pytest.raises(MvptError) as e:
+            load_scene(str(path))
+        msg = str(e.value)
+        assert e.value.source == f"{path.resolve()}:2" and "\n" not in msg, msg
+        assert "could not read its file (truncated or malformed?)" in msg, msg
+        assert "does not exist" not in msg

@@ -351,8 +351,10 @@ _AT = re.compile(
 )
 _PARSE = re.compile(
     r'Parsing of XML file "(?P<file>[^"]+)" failed: '
-    r"(?P<why>.*?)\s*\(line (?P<line>\d+), col (?P<col>\d+)\)"
+    r"(?P<why>.*?)\s*\((?:line (?P<line>\d+), col (?P<col>\d+)|byte offset (?P<offset>\d+))\)"
 )
+#: Plugins that read a file of their own (a truncated one fails inside them).
+_FILE_PLUGINS = ("obj", "ply", "serialized", "bitmap", "envmap")
 _UNSET = re.compile(r"undefined parameter: \$(?P<name>\w+)")
 _PLUGIN = re.compile(r'failed to instantiate (?P<kind>\w+) plugin of type "(?P<type>[^"]+)"')
 _MISSING = re.compile(
@@ -364,10 +366,12 @@ def _xml_error(path: Path, exc: Exception) -> MvptError:
     """One-line MvptError ``FILE:LINE: reason`` for an exception from ``mi.load_file``."""
     text = " ".join(str(exc).split())
     if m := _PARSE.search(text):
-        src = f"{m['file']}:{m['line']}"
-        return MvptError(
-            f"XML parse error: {_NOISE.sub('', m['why'])} (column {m['col']})", source=src
-        )
+        line, col, ends = _position(Path(m["file"]), m["line"], m["col"], m["offset"])
+        why = f"{_NOISE.sub('', m['why'])} (column {col})"
+        if ends:
+            why = "the file is empty" if line == col == 1 else f"{why}; the file ends there"
+            why += " (truncated?)"
+        return MvptError(f"XML parse error: {why}", source=f"{m['file']}:{line}")
     m = _AT.search(text)
     src = f"{m['file']}:{m['line']}" if m else str(path)
     why = _NOISE.sub("", m["why"] if m else text)
@@ -378,17 +382,41 @@ def _xml_error(path: Path, exc: Exception) -> MvptError:
             f'(or add <default name="{n}" value="..."/>)',
             source=src,
         )
+    plugin = _PLUGIN.search(why)
+    what = f"{plugin['kind']} {plugin['type']!r}" if plugin else "the scene"
     if missing := _MISSING.search(why):
         folder = Path(m["file"]).parent if m else path.parent
         wanted = _filename_in_xml(Path(m["file"]) if m else path, missing["file"])
-        plugin = _PLUGIN.search(why)
-        what = f"{plugin['kind']} {plugin['type']!r}" if plugin else "the scene"
+        if not (folder / wanted).is_file():
+            return MvptError(
+                f"{what} needs file {wanted!r}, which does not exist (looked for "
+                f"{folder / wanted}; relative paths resolve from the XML file's folder)",
+                source=src,
+            )
+    if plugin and plugin["type"] in _FILE_PLUGINS:  # (Mitsuba's readers may blame errno)
+        reason = why[plugin.end() :].lstrip(": ")
         return MvptError(
-            f"{what} needs file {wanted!r}, which does not exist (looked for {folder / wanted}; "
-            "relative paths resolve from the XML file's folder)",
-            source=src,
+            f"{what} could not read its file (truncated or malformed?): {reason}", source=src
         )
     return MvptError(why, source=src)
+
+
+def _position(xml: Path, line, col, offset) -> tuple[int, int, bool]:
+    """(line, column, whether only white space follows) of a parse error's place,
+    given as line and column or as a byte offset."""
+    try:
+        data = xml.read_bytes()
+    except OSError:
+        return int(line or 0), int(col or 0), False
+    if offset is not None:
+        at = min(int(offset), len(data))
+        line = data.count(b"\n", 0, at) + 1
+        col = at - (data.rfind(b"\n", 0, at) + 1) + 1
+    else:
+        line, col = int(line), int(col)
+        starts = [0] + [i + 1 for i, c in enumerate(data) if c == 0x0A]
+        at = starts[line - 1] + col if line <= len(starts) else len(data)
+    return line, col, not data[at:].strip()
 
 
 def _filename_in_xml(xml: Path, reported: str) -> str:
