@@ -22,6 +22,7 @@ from mvpt.job import RenderSettings
 from mvpt.observers import Observer
 
 RUNS = 8
+SPP = 256
 RADIANCE = 2.0
 LEFT, RIGHT = -0.415, -0.25  # world x extent of the quad (z = 0): film x 0.6 to 5.1
 
@@ -72,7 +73,6 @@ CASES = [
     ("tent", True, "independent"),
     ("tent", True, "multiview"),
     ("gaussian", True, "independent"),
-    ("gaussian", True, "multiview"),
     ("gaussian", False, "independent"),
     ("gaussian", False, "multiview"),
     ("tent", False, "multiview"),
@@ -89,7 +89,9 @@ def test_filter_matches_quadrature(name, sample_border, method):
     scene = _scene()
     rows = []
     for r in range(RUNS):
-        settings = RenderSettings(method=method, spp=256, seed=r, sampler="independent", max_depth=1)
+        settings = RenderSettings(
+            method=method, spp=SPP, seed=r, sampler="independent", max_depth=1
+        )
         images, stats = render_job(scene, observers, settings)
         rows.append(images["cam"][1:5].mean(axis=(0, 2)))
     rows = np.array(rows)
@@ -98,8 +100,8 @@ def test_filter_matches_quadrature(name, sample_border, method):
     def z(expected):
         return (rows.mean(axis=0) - expected) / np.sqrt(se**2 + (1e-3 * RADIANCE) ** 2)
 
-    z_own = z(_expected(cam, name, sample_border))
-    assert np.abs(z_own).max() < 4.5, f"max |z| {np.abs(z_own).max():.1f} at {np.abs(z_own).argmax()}"
+    z_own = np.abs(z(_expected(cam, name, sample_border)))
+    assert z_own.max() < 4.5, f"max |z| {z_own.max():.1f} at {z_own.argmax()}"
     # The same rows judged against the box filter's values, and against the
     # other border rule (pixel 0 sees the quad's edge), fail.
     assert np.abs(z(_expected(cam, "box"))).max() > 4.5

@@ -97,8 +97,14 @@ def test_fused_equals_staged_with_lenses_filters_and_resolutions():
     observers = (
         replace(base, name="pinhole", pixel_filter="tent"),
         replace(
-            base, name="gaussian", origin=(-0.05, 0, 3.9), target=(-0.05, 0, 0), width=20,
-            pixel_filter="gaussian", filter_stddev=0.4, sample_border=False,
+            base,
+            name="gaussian",
+            origin=(-0.05, 0, 3.9),
+            target=(-0.05, 0, 0),
+            width=20,
+            pixel_filter="gaussian",
+            filter_stddev=0.4,
+            sample_border=False,
         ),  # fmt: skip
         replace(
             base,

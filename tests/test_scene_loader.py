@@ -241,7 +241,9 @@ def test_unsupported_sensor(tmp_path):
 def _film(inner: str, w: int = 32, h: int = 24) -> str:
     return f"""
     <sensor type="perspective" id="cam">
-      <transform name="to_world"><lookat origin="1, 2, 3" target="0, 0, 0" up="0, 1, 0"/></transform>
+      <transform name="to_world">
+        <lookat origin="1, 2, 3" target="0, 0, 0" up="0, 1, 0"/>
+      </transform>
       <film type="hdrfilm">
         <integer name="width" value="{w}"/><integer name="height" value="{h}"/>
         {inner}
