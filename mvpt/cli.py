@@ -10,6 +10,7 @@ on one line of stderr with exit status 2; Ctrl-C exits with status 130.
 
 import dataclasses
 import inspect
+import json
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -63,6 +64,7 @@ Examples:
   mvpt render --scene room.xml -D spp=64 -D light=2.5 --rig stereo:0.065
   mvpt render jobs/grid.toml --method independent --out out/grid
   mvpt compare jobs/grid.toml --time 10
+  mvpt inspect room.xml
 """
 
 APP_EPILOG = (
@@ -327,6 +329,37 @@ def render(
         result = api.render(job, progress=not job.settings.quiet)
         result.save(job.out)
         typer.echo(_summary(len(result.images), job.out, dict(result.stats or {})))
+
+
+INSPECT_HELP = """\
+Print what a scene would render, without rendering it: its cameras (film,
+field of view, lens, shutter, pixel filter), lights, materials (BSDF types
+per shape, triangles), animation and time range, and what mvpt does not
+take from the file and does instead (the fallbacks a render warns about).
+"""
+
+
+@app.command("inspect", help=INSPECT_HELP, short_help="Print what a scene would render.")
+def inspect_scene(
+    ctx: typer.Context,
+    scene: Annotated[
+        str,
+        typer.Argument(
+            metavar="SCENE", help="A scene file (Mitsuba .xml) or a built-in scene name."
+        ),
+    ],
+    define: Defines = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print the summary as JSON (the same fields).")
+    ] = False,
+) -> None:
+    with _user_errors():
+        _set_backend((ctx.obj or {}).get("backend"))
+        from .scene.inspect import format_summary, summary
+        from .scene.loader import load_scene
+
+        data = summary(load_scene(scene, _parse_defines(define) or None))
+        typer.echo(json.dumps(data, indent=2) if as_json else format_summary(data))
 
 
 @app.command(

@@ -402,8 +402,8 @@ def _xml_error(path: Path, exc: Exception) -> MvptError:
 
 
 def _position(xml: Path, line, col, offset) -> tuple[int, int, bool]:
-    """(line, column, whether only white space follows) of a parse error's place,
-    given as line and column or as a byte offset."""
+    """(line, column, whether the file ends there) of a parse error's place, given
+    as line and column or as a byte offset."""
     try:
         data = xml.read_bytes()
     except OSError:
@@ -416,7 +416,10 @@ def _position(xml: Path, line, col, offset) -> tuple[int, int, bool]:
         line, col = int(line), int(col)
         starts = [0] + [i + 1 for i, c in enumerate(data) if c == 0x0A]
         at = starts[line - 1] + col if line <= len(starts) else len(data)
-    return line, col, not data[at:].strip()
+    rest = data[at:].strip()
+    # Truncated: nothing follows, or only the rest of a last line the file ends in
+    # without closing it (a complete file ends with '>').
+    return line, col, not rest or (b"\n" not in rest and not data.rstrip().endswith(b">"))
 
 
 def _filename_in_xml(xml: Path, reported: str) -> str:
