@@ -186,6 +186,22 @@ def resolve_observers(
     return validate_observers(observers)
 
 
+def box_for_adaptive(
+    job: Job, cameras: list[Observer], adaptive: bool
+) -> tuple[list[Observer], str | None]:
+    """(cameras, the warning or None): adaptive sampling takes the box filter only,
+    so the scene cameras' own filter (an XML film's) falls back to it; a filter
+    the job asks for (--pixel-filter, [[observers]]) stays, and is an error."""
+    wide = sorted({c.pixel_filter for c in cameras if c.pixel_filter != "box"})
+    if not adaptive or job.pixel_filter is not None or not wide:
+        return cameras, None
+    note = (
+        f"adaptive sampling takes the box filter only: the scene's {' and '.join(wide)} "
+        "filter replaced by box"
+    )
+    return [replace(c, pixel_filter="box") for c in cameras], note
+
+
 def rig_target(job: Job, loaded) -> Target | None:
     """The point the job's rig turns about (None for rigs without one):
     ``job.target``, else what the scene's first camera looks at (mvpt.scene.target)."""
@@ -218,16 +234,9 @@ def _load(job: Job):
     # The job file's animation replaces the built-in scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
-    cameras = loaded.cameras
-    wide = sorted({c.pixel_filter for c in cameras if c.pixel_filter != "box"})
-    if settings.adaptive and job.pixel_filter is None and wide:
-        # (A filter asked for, with --pixel-filter or in [[observers]], stays an error.)
-        print(
-            f"mvpt: warning: adaptive sampling takes the box filter only: the scene's "
-            f"{' and '.join(wide)} filter replaced by box",
-            file=sys.stderr,
-        )
-        cameras = [replace(c, pixel_filter="box") for c in cameras]
+    cameras, note = box_for_adaptive(job, loaded.cameras, settings.adaptive)
+    if note:
+        print(f"mvpt: warning: {note}", file=sys.stderr)
     observers = resolve_observers(job, cameras, animation, loaded.rig_target)
     return settings.for_observers(observers), variant, loaded, animation, observers
 

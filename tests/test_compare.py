@@ -42,7 +42,8 @@ SCENE_XML = """<scene version="3.0.0">
     <transform name="to_world">
       <lookat origin="0, 0, 3.5" target="0, 0, 0" up="0, 1, 0"/></transform>
     <film type="hdrfilm">
-      <integer name="width" value="16"/><integer name="height" value="16"/></film>
+      <integer name="width" value="16"/><integer name="height" value="16"/>
+      <rfilter type="box"/></film>
   </sensor>
 </scene>
 """

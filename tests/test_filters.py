@@ -108,3 +108,16 @@ def test_filter_matches_quadrature(name, sample_border, method):
     assert np.abs(z(_expected(cam, name, not sample_border))).max() > 4.5
     if method == "multiview":
         assert stats["kept_by_roulette"] > 0
+
+
+def test_adaptive_takes_the_box_filter_of_a_scene_camera():
+    """A scene camera's own filter (an XML film's) falls back to box for adaptive
+    sampling, with a warning; one the job asks for stays (the renderer refuses it)."""
+    from mvpt.api import box_for_adaptive
+    from mvpt.job import Job
+
+    cam = Observer("cam", (0, 0, 1), (0, 0, 0), pixel_filter="gaussian")
+    cameras, note = box_for_adaptive(Job(), [cam], adaptive=True)
+    assert cameras[0].pixel_filter == "box" and "gaussian filter replaced by box" in note
+    assert box_for_adaptive(Job(), [cam], adaptive=False) == ([cam], None)
+    assert box_for_adaptive(Job(pixel_filter="gaussian"), [cam], adaptive=True) == ([cam], None)

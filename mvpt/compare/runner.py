@@ -224,14 +224,18 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     settings = job.settings.validate()
     seconds = _seconds(options, settings)
     variant = backend.set_backend(settings.backend)
-    from ..api import resolve_observers, rig_target
+    from ..api import box_for_adaptive, resolve_observers, rig_target
     from ..scene.loader import load_scene
 
     loaded = load_scene(job.scene, job.params)
-    observers = resolve_observers(job, loaded.cameras, target=rig_target(job, loaded))
+    notes, adaptive = _notes(options, job, loaded, log)
+    cameras, note = box_for_adaptive(job, loaded.cameras, adaptive)  # every method: one filter
+    if note:
+        notes.append(note)
+        log("mvpt: note: " + note)
+    observers = resolve_observers(job, cameras, target=rig_target(job, loaded))
     key = reference.job_key(loaded.source, job.params, observers, settings.max_depth)
     given = _given_reference(options, key, observers)
-    notes, adaptive = _notes(options, job, loaded, log)
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 
