@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 import subprocess
 import sys
@@ -39,41 +38,17 @@ OBJECTS = {"tire": ("tire/scene.xml", 100.0)}
 SAMPLES = 4 << 20
 
 
-def fibonacci(n: int, hemisphere: bool):
-    """n unit vectors, y up: equal-area Fibonacci points on the sphere, or on
-    the upper hemisphere (y > 0)."""
-    golden = math.pi * (3.0 - math.sqrt(5.0))
-    out = []
-    for i in range(n):
-        y = 1.0 - (i + 0.5) / n if hemisphere else 1.0 - 2.0 * (i + 0.5) / n
-        r = math.sqrt(max(0.0, 1.0 - y * y))
-        phi = i * golden
-        out.append((r * math.cos(phi), y, r * math.sin(phi)))
-    return out
-
-
 def rig_observers(kind: str, n: int, target, radius: float, res: int, fov: float):
-    """K observers on a Fibonacci ``kind`` ("sphere" or "hemisphere") around
-    ``target``, each looking at it; up is +y (+z where the view is near vertical)."""
-    from mvpt.observers import Observer
+    """K observers of mvpt's ``kind`` rig ("sphere" or "hemisphere") around
+    ``target``, each looking at it, y up."""
+    from mvpt.observers import Observer, rig_hemisphere, rig_sphere
 
-    obs = []
-    for i, d in enumerate(fibonacci(n, kind == "hemisphere")):
-        origin = tuple(t + radius * c for t, c in zip(target, d, strict=True))
-        up = (0.0, 0.0, 1.0) if abs(d[1]) > 0.999 else (0.0, 1.0, 0.0)
-        obs.append(
-            Observer(
-                name=f"v{i:03d}",
-                origin=origin,
-                target=tuple(target),
-                up=up,
-                fov=fov,
-                width=res,
-                height=res,
-                near_clip=0.1,
-            )
-        )
-    return obs
+    t = tuple(float(c) for c in target)
+    base = Observer(
+        name="v", origin=(t[0], t[1], t[2] + radius), target=t, fov=fov, width=res, height=res,
+        near_clip=0.1,
+    )  # fmt: skip
+    return (rig_hemisphere if kind == "hemisphere" else rig_sphere)(base, n, radius, t)
 
 
 def object_centre(scene) -> list[float]:

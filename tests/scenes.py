@@ -1,6 +1,5 @@
 """A built-in scene and a rig's observers at a test resolution."""
 
-import math
 from dataclasses import replace
 
 import mitsuba as mi
@@ -19,25 +18,12 @@ def builtin_views(name: str, rig: str, res: int) -> tuple[mi.Scene, list[Observe
 def fibonacci_views(
     n: int, radius: float, target=(0.0, 0.0, 0.0), res: int = 16, hemisphere: bool = False, **fields
 ) -> list[Observer]:
-    """n observers on a Fibonacci sphere (or upper hemisphere) of ``radius``
-    around ``target``, every one looking at it (``fields``: more Observer fields)."""
-    golden = math.pi * (3.0 - math.sqrt(5.0))
-    views = []
-    for i in range(n):
-        y = 1.0 - (i + 0.5) / n if hemisphere else 1.0 - 2.0 * (i + 0.5) / n
-        r = math.sqrt(max(0.0, 1.0 - y * y))
-        d = (r * math.cos(i * golden), y, r * math.sin(i * golden))
-        origin = tuple(t + radius * c for t, c in zip(target, d, strict=True))
-        up = (0.0, 0.0, 1.0) if abs(y) > 0.999 else (0.0, 1.0, 0.0)
-        views.append(
-            Observer(
-                name=f"v{i:03d}",
-                origin=origin,
-                target=tuple(target),
-                up=up,
-                width=res,
-                height=res,
-                **fields,
-            )  # fmt: skip
-        )
-    return views
+    """n observers of mvpt's sphere (or hemisphere) rig of ``radius`` around
+    ``target``, y up, every one looking at it (``fields``: more Observer fields)."""
+    from mvpt.observers import rig_hemisphere, rig_sphere
+
+    t = tuple(float(c) for c in target)
+    base = Observer(
+        name="v", origin=(t[0], t[1], t[2] + radius), target=t, width=res, height=res, **fields
+    )
+    return (rig_hemisphere if hemisphere else rig_sphere)(base, n, radius, t)

@@ -83,11 +83,11 @@ def _budgets(seconds: float, curves: bool) -> list[float]:
 
 def _evaluate(
     run: Run, ref: reference.Reference, observers, classes: dict, features=None, flip=False
-) -> dict:
+) -> tuple[dict, dict | None]:
     """Errors per view and overall, with the error shares of the pixel ``classes``;
     with ``features`` (the denoiser's, per view) the errors after denoising too;
     ``flip``: the HDR-FLIP error (of the denoised views too), measured at S only
-    (it costs a tenth of a second a call)."""
+    (it costs a tenth of a second a call).  Returns (errors, the denoised views or None)."""
     per_view, sums = {}, []
     denoised = denoise_views(run.images, features) if features is not None else None
     for o in observers:
@@ -109,7 +109,7 @@ def _evaluate(
         overall["denoised"] = metrics.overall(dn, pixels)
         if flip:
             overall["denoised"]["flip"] = metrics.flip([denoised[o.name] for o in observers], refs)
-    return {"per_view": per_view, "overall": overall}
+    return {"per_view": per_view, "overall": overall}, denoised
 
 
 def _merge_repeats(runs: list[Run], evals: list[dict], repeats: int) -> None:
@@ -212,7 +212,7 @@ def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classe
     trial = {}
     for s, p in paths.items():
         r = p.render(seconds=budget, seed=seed)
-        trial[s] = (r, _evaluate(r, ref, observers, classes))
+        trial[s] = (r, _evaluate(r, ref, observers, classes)[0])
     best = min(trial, key=lambda s: trial[s][1]["overall"]["mse"])
     rmse = ", ".join(f"{s} RMSE {trial[s][1]['overall']['rmse']:.4g}" for s in trial)
     log(f"compare: Mitsuba samplers at {budget:.3g} s: {rmse}; keeping {best}")
@@ -257,14 +257,22 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     # Every budget, then the repeats at S: one round of every method each.
     rounds = [(b, settings.seed + j) for j, b in enumerate(budgets)]
     rounds += [(seconds, settings.seed + 1000 * i) for i in range(1, options.repeats)]
+    # The denoised views of the run the report shows: the first at S (_merge_repeats keeps it).
+    denoised: dict[str, dict] | None = {} if features is not None else None
+
+    def evaluate(name: str, r: Run, j: int, at_s: bool) -> None:
+        errors, views = _evaluate(r, ref, observers, classes, features, at_s)
+        runs[name].append(r)
+        evals[name].append(errors)
+        if denoised is not None and j == len(budgets) - 1:
+            denoised[name] = views
+
     for j, (b, seed) in enumerate(rounds):
         at_s = b == seconds
         r = trial[best][0] if j == 0 else paths[best].render(seconds=b, seed=seed)
-        runs["path"].append(r)
-        evals["path"].append(_evaluate(r, ref, observers, classes, features, at_s))
+        evaluate("path", r, j, at_s)
         for r in equal_time.in_turn(scene, observers, ours_for(b, seed), names=ours):
-            runs[r.method].append(r)
-            evals[r.method].append(_evaluate(r, ref, observers, classes, features, at_s))
+            evaluate(r.method, r, j, at_s)
         log(f"compare: round {j + 1} of {len(rounds)} ({b:.3g} s) done")
     if options.repeats > 1:
         for n in runs:
@@ -280,9 +288,6 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         pixel_share=metrics.pixel_share(classes),
     )  # fmt: skip
     out = Path(options.out or Path("out") / f"compare-{loaded.name}")
-    denoised = None
-    if features is not None:
-        denoised = {n: denoise_views(r[-1].images, features) for n, r in runs.items()}
     write(out, summary, runs, ref, observers, denoised)
     log(f"compare: wrote {out}/report.html, summary.json, summary.md")
     return summary
