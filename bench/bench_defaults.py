@@ -27,7 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from bench_suite import RIGS, suite_scenes
-from common import machine_info, machine_line, select_backend
+from common import machine_info, machine_line, markdown_table, select_backend
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 #: name -> the settings that differ from the defaults.
@@ -107,22 +107,22 @@ def summarise(results: list[dict]) -> dict:
 
 
 def markdown(rows: list[dict], info: dict, seconds: float) -> str:
-    head = "| scene | rig | size | " + " | ".join(VARIANTS) + " |"
     lines = [
         "### Default switches at equal time: MSE with the switch off / MSE with the defaults",
         "",
         f"Multi-view method, {seconds:g} s per render as two halves; > 1: the default wins. "
         "Each cell: linear / relative MSE ratio (geometric mean over the repeats).",
         "",
-        head,
-        "|" + "---|" * (3 + len(VARIANTS)),
     ]
-    for r in rows:
-        cells = [
+    table = [
+        [r["scene"], r["rig"], str(r["size"])]
+        + [
             f"{r['ratios'][n]['mse_ratio']:.2f} / {r['ratios'][n]['relmse_ratio']:.2f}"
             for n in VARIANTS
         ]
-        lines.append(f"| {r['scene']} | {r['rig']} | {r['size']} | " + " | ".join(cells) + " |")
+        for r in rows
+    ]
+    lines.append(markdown_table(["scene", "rig", "size", *VARIANTS], table).rstrip("\n"))
     lines.append(machine_line(info))
     return "\n".join(lines) + "\n"
 

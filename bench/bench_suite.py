@@ -23,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from common import machine_info, machine_line, select_backend
+from common import machine_info, machine_line, markdown_table, select_backend
 
 from mvpt.compare.metrics import CLASSES, optional_text, share_text
 
@@ -245,10 +245,8 @@ def markdown(rows: list[dict], info: dict) -> str:
         "(from its halves) is most of some view's squared error, so that view's MSE is only "
         "bounded (metrics.NOISE_FLOOR): read its speed-ups as noise.",
         "",
-        "| " + " | ".join(COLUMNS) + " |",
-        "|" + "---|" * len(COLUMNS),
+        markdown_table(list(COLUMNS), [_cells(r) for r in rows]).rstrip("\n"),
     ]
-    lines += ["| " + " | ".join(_cells(r)) + " |" for r in rows]
     lines += _denoised_table(rows)
     lines.append(machine_line(info))
     return "\n".join(lines)
@@ -286,9 +284,8 @@ def _denoised_table(rows: list[dict]) -> list[str]:
         "denoised; FLIP: mean HDR-FLIP error (0 = identical). A denoised error does not fall as "
         "1 / time, so these are ratios at equal time, not times to equal quality.",
         "",
-        "| " + " | ".join(DENOISED_COLUMNS) + " |",
-        "|" + "---|" * len(DENOISED_COLUMNS),
     ]
+    table = []
     for r in with_dn:
         d = r["denoised"]
         p, i = d["over_path"], d["over_independent"]
@@ -296,8 +293,8 @@ def _denoised_table(rows: list[dict]) -> list[str]:
         cells += [pair(p, "mse"), pair(p, "relmse"), pair(p, "flip")]
         cells += [pair(i, "mse"), pair(i, "relmse"), pair(i, "flip")]
         cells += [flips(d["flip"]), flips(d["flip_denoised"])]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+        table.append(cells)
+    return lines + [markdown_table(list(DENOISED_COLUMNS), table).rstrip("\n")]
 
 
 def _passed_on(args) -> list[str]:
