@@ -98,7 +98,9 @@ aperture_radius = 0.01
 focus_distance = 3.9
 t0 = 0
 t1 = 0.5
-pixel_filter = "tent"
+pixel_filter = "gaussian"
+filter_stddev = 0.4
+sample_border = false
 
 [[observers]]
 origin = [0.1, 0, 3.9]
@@ -117,7 +119,9 @@ target = [0, 0, 0]
         focus_distance=3.9,
         t0=0.0,
         t1=0.5,
-        pixel_filter="tent",
+        pixel_filter="gaussian",
+        filter_stddev=0.4,
+        sample_border=False,
     )
     assert second.name == "view1"
 
@@ -158,6 +162,9 @@ OBS = '[[observers]]\nname = "a"\norigin = [0, 0, 1]\ntarget = [0, 0, 0]\n'
         (OBS + "up = [0, 0, 1]\n", "observers[0].up", ["parallel"]),
         (OBS + "t0 = 1\nt1 = 0\n", "observers[0].shutter", ["before"]),
         (OBS + "principal_point = [3]\n", "observers[0].principal_point", ["two numbers"]),
+        (OBS + "pixel_filter = 'mitchell'\n", "observers[0].pixel_filter", ["gaussian"]),
+        (OBS + "filter_stddev = 3\n", "observers[0].filter_stddev", ["(0, 1.0]"]),
+        (OBS + "sample_border = 1\n", "observers[0].sample_border", ["true or false"]),
         (OBS + "principal_point = [3, 'a']\n", "observers[0].principal_point[1]", ["number"]),
         ('rig = "stereo:0.1"\ntarget = [0, 0, 0]\n', "target", ["has none"]),
         ('rig = "orbit:3:90"\ntarget = "0,0"\n', "target", ["X,Y,Z"]),
