@@ -109,7 +109,10 @@ def test_weight_sums_with_the_gaussian_filter():
     film points of the border pixels do too; their pixels' filters are cut at
     the edge and renormalised.  (Leaving the views whose projection lands
     there out of the multi-view weights fails it: z 8.3, chi2/dof 5.4.)"""
-    _, sums = _renders(_rig("grid:3x3:0.05", 24, "gaussian-cut"), "multiview", 16)
+    rig = _rig("grid:3x3:0.05", 24, "gaussian-cut")
+    # Two stddevs (read per lane): the weights take each view's own cover.
+    rig = [replace(o, filter_stddev=0.4) if i % 2 else o for i, o in enumerate(rig)]
+    _, sums = _renders(rig, "multiview", 16)
     assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
     z_view, chi2, limit = weight_sum_check(sums)
     assert z_view < 4.5, f"a view's mean weight sum is off by {z_view:.1f} sigma"

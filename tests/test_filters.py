@@ -85,7 +85,9 @@ def test_filter_matches_quadrature(name, sample_border, method):
         "cam", (0, 0, 1.2), (0, 0, 0), fov=40, width=24, height=6, pixel_filter=name,
         sample_border=sample_border,
     )  # fmt: skip
-    observers = [cam, replace(cam, name="cam2", origin=(0.02, 0, 1.2), target=(0.02, 0, 0))]
+    # The second view's gaussian is another (its stddev read per lane in the kernels).
+    cam2 = replace(cam, name="cam2", origin=(0.02, 0, 1.2), target=(0.02, 0, 0), filter_stddev=0.35)
+    observers = [cam, cam2]
     scene = _scene()
     rows = []
     for r in range(RUNS):
