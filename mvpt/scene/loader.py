@@ -4,7 +4,11 @@
 cameras it defines (as :class:`~mvpt.observers.Observer`), and where it came
 from.  XML parameters are passed like ``mitsuba -D name=value``; relative paths
 inside the file (meshes, textures) resolve from the file's folder (Mitsuba's
-``load_file`` puts that folder on its file resolver while it loads).
+``load_file`` puts that folder on its file resolver while it loads).  An XML
+sensor's film gives its observer's pixel filter (:func:`film_filter`),
+``sample_border`` and crop window; what mvpt does not take from the file is
+listed once in ``LoadedScene.fallbacks`` (:func:`sensor_fallbacks`,
+:func:`scene_fallbacks`).
 
 Mitsuba reports problems as ``RuntimeError("[parser.cpp:1718] At FILE (line L,
 col C): ...")``; :func:`_xml_error` turns them into one-line :class:`MvptError`
