@@ -36,6 +36,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from .arrays import jit_array
 from .camera import CameraArray
 
 #: Largest film copy set (bytes, all threads together) for expanded splats
@@ -183,6 +184,31 @@ class Film:
 
     def add_samples(self, spp: float) -> None:
         self.spp += spp
+
+    # -- pass sums (mvpt.integrators.sums) ----------------------------------------
+    def sums(self) -> tuple[dict, dict]:
+        """Host copies of the running sums: (arrays S, C, non-finite count; counters n)."""
+        arrays = {
+            "data": np.array(self.data, dtype=np.float32),
+            "weights": np.array(self.weight_sum, dtype=np.float32),
+            "nonfinite": np.array(self.nonfinite, dtype=np.uint32),
+        }
+        return arrays, {"spp": self.spp}
+
+    def add_sums(self, arrays: dict, counters: dict) -> None:
+        """Add sums of :meth:`sums`'s layout into the accumulators (0 + x is x: exact)."""
+        self.data = self.data + jit_array(mi.Float, arrays["data"])
+        self.weight_sum = self.weight_sum + jit_array(mi.Float, arrays["weights"])
+        self.nonfinite = self.nonfinite + jit_array(mi.UInt32, arrays["nonfinite"])
+        dr.eval(self.data, self.weight_sum, self.nonfinite)
+        self.spp += counters["spp"]
+
+    def zero(self) -> None:
+        """Every sum back to 0 (a film of the same layout)."""
+        self.data = dr.zeros(mi.Float, dr.width(self.data))
+        self.weight_sum = dr.zeros(mi.Float, dr.width(self.weight_sum))
+        self.nonfinite = dr.zeros(mi.UInt32, 1)
+        self.spp = 0.0
 
     def nonfinite_count(self) -> int:
         return int(self.nonfinite[0])

@@ -317,6 +317,16 @@ class RenderSettings:
     wavefront_size: int = option(
         1 << 22, "Largest number of samples in one wavefront.", min=1024, metavar="N", panel=TUNING
     )
+    #: Passes are the unit of checkpoints and of workers (mvpt.integrators.sums).
+    pass_spp: int | None = option(
+        None,
+        "spp mode: passes of at most N samples per pixel (a checkpoint can be written after each"
+        " pass); the film points follow their sequences across passes.",
+        min=1,
+        metavar="N",
+        default_text="one pass (two halves with the control variate)",
+        panel=TUNING,
+    )
     #: None: on for adaptive and motion renders, whose halves are independent
     #: anyway; off for static ones, whose film points then follow one sequence.
     control_variate: bool | None = option(

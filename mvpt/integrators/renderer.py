@@ -35,6 +35,15 @@ from .methods import METHODS
 from .pathcore import PathSettings
 from .schedule import Schedule, pass_cost
 from .seen_emission import SeenEmission
+from .sums import (
+    PassRecord,
+    PassSums,
+    add_stats,
+    check_layout,
+    prefixed,
+    section,
+    stats_counters,
+)
 from .timing import film_streams, needs_time, traced_pixels_per_step
 from .wavefront import chunks, make_sampler, mapped_samples, native_samples
 
@@ -126,6 +135,11 @@ class Renderer:
         #: Seconds of it, and of finish, spent compiling kernels (mvpt.kernels).
         self.compile_seconds = 0.0
         self.timed = settings.time is not None
+        #: Time mode: the side estimators size their share from measured speeds
+        #: (off in render_pass_sums: counts a function of the pass's spp).
+        self.timed_sides = self.timed
+        #: The passes merged in so far, in order (mvpt.integrators.sums).
+        self.records: list[PassRecord] = []
         self.adaptive = settings.adaptive
         self.schedule = Schedule(settings, observers, broken_time)
         self.method = METHODS[settings.method](
@@ -241,34 +255,48 @@ class Renderer:
                 total = budget if self.timed else self.schedule.passes_wanted
                 name = f"{self.settings.method} [{len(self.observers)} views]"
                 task = bar.add_task(name, total=total)
-            pass_index = 0
-            spp = self.schedule.pass_spp(0)
-            pass_spps = self.stats["pass_spp"] = []
-            pass_seconds = []
+            # (Resumed: the passes merged in by add_sums are done.)
+            pass_index = len(self.records)
+            resuming = pass_index > 0
+            spp = self.next_spp(budget - elapsed()) if resuming else self.schedule.pass_spp(0)
             while spp > 0:
                 t_pass = time.perf_counter()
                 with kernel_log() as log:
                     self.render_pass(pass_index, spp)
                 self.compile_seconds += log.compile_seconds
-                pass_spps.append(spp)
-                pass_seconds.append(time.perf_counter() - t_pass)
+                self.records.append(PassRecord(pass_index, spp, time.perf_counter() - t_pass))
                 pass_index += 1
-                self.stats["passes"] = pass_index
-                cost = pass_cost(pass_spps, pass_seconds)
-                self.schedule.grow(pass_index, cost)
+                self.count_passes()
+                self.schedule.grow(pass_index, self.pass_cost())
                 error = None
                 if self.adaptive and pass_index >= PILOT_PASSES:
                     error = self.adaptive_sampler.measure(self.halves)
+                    self.records[-1] = replace(self.records[-1], error=error)
                 if bar is not None:
                     done = min(elapsed(), budget) if self.timed else pass_index
                     bar.update(task, completed=done, description=self.progress_text(error))
                 self.seconds += time.perf_counter() - resumed
                 yield pass_index
                 resumed = time.perf_counter()
-                left = budget - elapsed()
-                last = (pass_spps[-1], pass_seconds[-1])
-                spp = self.schedule.next_spp(pass_index, left, last, cost, error)
+                spp = self.next_spp(budget - elapsed())
         self.seconds += time.perf_counter() - resumed
+
+    def pass_cost(self) -> tuple[float, float]:
+        return pass_cost([r.spp for r in self.records], [r.seconds for r in self.records])
+
+    def next_spp(self, seconds_left: float) -> int:
+        """The spp of the pass after those merged in (0: done), schedule.next_spp."""
+        last = self.records[-1]
+        error = last.error if self.adaptive and len(self.records) >= PILOT_PASSES else None
+        cost = self.pass_cost()
+        return self.schedule.next_spp(
+            len(self.records), seconds_left, (last.spp, last.seconds), cost, error
+        )
+
+    def count_passes(self) -> None:
+        """The stats' pass count and spp per pass, from the records."""
+        self.stats["passes"] = len(self.records)
+        self.stats["pass_spp"] = [r.spp for r in self.records]
 
     def progress_text(self, error: float | None) -> str:
         spp = self.sample_map.total.sum() / self.cameras.pixel_total
@@ -287,7 +315,7 @@ class Renderer:
             self.sample_map.record()
             t_paths = time.perf_counter()
             self.render_uniform(film, pass_index, spp)
-            path_seconds = time.perf_counter() - t_paths if self.timed else None
+            path_seconds = time.perf_counter() - t_paths if self.timed_sides else None
             for side in self.sides:
                 side.render_pass(spp, path_seconds)
             if self.adaptive:  # the pilots: each pixel's sequences go on
@@ -370,6 +398,131 @@ class Renderer:
         # it every chunk, or a pass of many chunks holds gigabytes of it (sphere:200
         # at 256x256, 655 chunks a pass: 6.3 GiB peak before; see docs/tuning.md).
         flush_kernel_log()
+
+    # -- pass sums (mvpt.integrators.sums) ------------------------------------------
+    def sums(self) -> PassSums:
+        """Host copies of every running sum and the passes merged in."""
+        arrays, counters, state = {}, {}, {}
+        for h, film in enumerate(self.halves):
+            a, c = film.sums()
+            arrays |= prefixed(f"half{h}", a)
+            counters |= prefixed(f"half{h}", c)
+        for side in self.sides:
+            a, c, st = side.sums()
+            arrays |= prefixed(side.key, a)
+            counters |= prefixed(side.key, c)
+            state |= prefixed(side.key, st)
+        arrays["sample_map/total"] = self.sample_map.total.copy()
+        if self.adaptive:
+            for h, c in enumerate(self.adaptive_sampler.pixel_counters):
+                arrays[f"adaptive/counters{h}"] = c.copy()
+        counters |= prefixed("stats", stats_counters(self.stats))
+        counters |= {"seconds": self.seconds, "compile_seconds": self.compile_seconds}
+        state["time_pass_spp"] = getattr(self.schedule, "time_pass_spp", None)
+        state["failing_pairs"] = self.ctx.failing_pairs
+        return PassSums(arrays, counters, tuple(self.records), state)
+
+    def zero_sums(self) -> None:
+        """Every running sum back to 0, no passes merged (the state is kept)."""
+        for film in self.halves:
+            film.zero()
+        for side in self.sides:
+            side.zero_sums()
+        self.sample_map.total[:] = 0
+        if self.adaptive:
+            for c in self.adaptive_sampler.pixel_counters:
+                c[:] = 0
+            self.adaptive_sampler.errors = []
+        add_stats(self.stats, stats_counters(self.stats), scale=0)
+        self.seconds = self.compile_seconds = 0.0
+        self.records = []
+        self.count_passes()
+
+    def add_sums(self, s: PassSums) -> None:
+        """Add ``s`` (of this render's layout: MvptError otherwise, or where one of
+        its passes is merged in already) into the live accumulators; its state
+        replaces the renderer's where its passes are the later ones."""
+        check_layout(self.sums_layout(), s.layout, "sums")
+        mine = {r.index for r in self.records}
+        twice = sorted(mine & set(s.passes))
+        if twice:
+            raise MvptError(f"pass {twice[0]} is merged in already: add each pass once")
+        later = max(s.passes, default=-1) > max(mine, default=-1)
+        for h, film in enumerate(self.halves):
+            a, c, _ = section(s, f"half{h}")
+            film.add_sums(a, c)
+        for side in self.sides:
+            a, c, st = section(s, side.key)
+            side.add_sums(a, c, st if later else None)
+        self.sample_map.total += s.arrays["sample_map/total"]
+        if self.adaptive:
+            for h, c in enumerate(self.adaptive_sampler.pixel_counters):
+                c += s.arrays[f"adaptive/counters{h}"]
+        _, stats, _ = section(s, "stats")
+        add_stats(self.stats, stats)
+        self.seconds += s.counters.get("seconds", 0.0)
+        self.compile_seconds += s.counters.get("compile_seconds", 0.0)
+        self.records = sorted([*self.records, *s.records], key=lambda r: r.index)
+        if self.adaptive:
+            self.adaptive_sampler.errors = [r.error for r in self.records if r.error is not None]
+        self.count_passes()
+        if later and s.state.get("time_pass_spp") is not None:
+            self.schedule.time_pass_spp = s.state["time_pass_spp"]
+        if later and s.state.get("failing_pairs") is not None:
+            self.ctx.failing_pairs = s.state["failing_pairs"]
+
+    def sums_layout(self) -> dict:
+        """The array names, dtypes and shapes of :meth:`sums` (PassSums.layout)."""
+        if getattr(self, "_layout", None) is None:
+            self._layout = self.sums().layout
+        return self._layout
+
+    def skip_pass(self, pass_index: int, spp: int) -> None:
+        """Advance the cursor counts (mvpt.integrators.sums) as pass ``pass_index``
+        of ``spp`` would, rendering nothing and recording no pass."""
+        self.halves[pass_index % 2].add_samples(spp)
+        for side in self.sides:  # (none in motion and adaptive renders)
+            side.skip_pass(spp)
+
+    def render_pass_sums(self, pass_index: int, spp: int, before=None) -> PassSums:
+        """Pass ``pass_index`` of ``spp`` rendered alone, from zeroed sums: its own
+        sums (what a worker returns), the renderer's merged state left as it was.
+
+        Its film points start where the passes before it ended: where this
+        renderer's merged passes end (``before`` None), or after passes 0 ..
+        pass_index - 1 of the spp in ``before`` (a worker that has not merged
+        them).  The side estimators use spp-mode counts (a function of spp).
+        Adaptive passes after the pilots need the merged halves: refused."""
+        if self.adaptive and pass_index >= PILOT_PASSES:
+            raise MvptError(
+                "adaptive passes after the two pilots need the merged half films of every pass"
+                " before: render adaptive jobs in one process",
+                key="adaptive",
+            )
+        live = self.sums()
+        self.zero_sums()
+        if before is None:
+            self.add_sums(live.cursor())
+        else:
+            if len(before) != pass_index:
+                raise MvptError(f"pass {pass_index} needs the spp of the {pass_index} before it")
+            for j, n in enumerate(before):
+                self.skip_pass(j, int(n))
+        cursor = self.sums()
+        self.timed_sides = False
+        t0 = time.perf_counter()
+        try:
+            with kernel_log() as log:
+                self.render_pass(pass_index, spp)
+            self.compile_seconds += log.compile_seconds
+            seconds = time.perf_counter() - t0
+            self.seconds += seconds
+            out = self.sums().less(cursor, [PassRecord(pass_index, spp, seconds)])
+        finally:
+            self.timed_sides = self.timed
+            self.zero_sums()
+            self.add_sums(live)
+        return out
 
     # -- results ----------------------------------------------------------------
     def fixed_beta(self):

@@ -130,7 +130,8 @@ class Schedule:
         control variate has work and needs two half films), two equal passes
         as large as the sampler stratifies exactly (<= spp / 2) and the
         remainder in the fewest exact passes: the total is exactly ``spp``
-        (multijitter: 64 -> 30 + 30 + 4).  Independent motion renders keep one
+        (multijitter: 64 -> 30 + 30 + 4).  ``pass_spp``: no pass larger than it
+        (pairs of equal passes, then the remainder).  Independent motion renders keep one
         pass: their time strata span it.  ``groups``: coincident observers
         (timing.coincidence_groups); ``traced_pixels``: pixels traced per
         time step on average (motion only).
@@ -143,13 +144,20 @@ class Schedule:
         self.pass_samplers: dict[int, mi.Sampler] = {self.spp_pass: self.sampler}
         #: Time mode: the spp of the coming passes (grows after two, see grow).
         self.time_pass_spp = self.spp_pass
-        if self.timed or self.adaptive or not independent_halves or s.spp < 2:
+        capped = s.pass_spp is not None and s.pass_spp < s.spp
+        if self.timed or self.adaptive or not (independent_halves or capped) or s.spp < 2:
             self.plan = None
             return
-        half = largest_exact_count(s.sampler, s.spp // 2)
-        plan = [half, half]
+        # pass_spp: every pass at most that (exact: passes and total as said above).
+        cap = s.pass_spp or s.spp
+        plan = []
+        if independent_halves:
+            half = largest_exact_count(s.sampler, min(cap, s.spp // 2))
+            plan = [half, half]
+            while sum(plan) + 2 * half <= s.spp:
+                plan += [half, half]
         while sum(plan) < s.spp:
-            plan.append(largest_exact_count(s.sampler, s.spp - sum(plan)))
+            plan.append(largest_exact_count(s.sampler, min(cap, s.spp - sum(plan))))
         self.plan = plan
         self.passes_wanted = len(plan)
 

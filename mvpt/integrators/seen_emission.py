@@ -53,6 +53,7 @@ from ..arrays import jit_array
 from ..camera import CameraArray
 from ..film import Film
 from .emitter_cv import SAME_RADIANCE, corner_radiance, pixel_corners
+from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
@@ -156,6 +157,41 @@ class SeenEmission:
         #: Seconds per ray: the fastest pass after the first (which compiles).
         self.ray_seconds: float | None = None
 
+    # -- pass sums (mvpt.integrators.side) -------------------------------------------
+    def sums(self) -> tuple[dict, dict, dict]:
+        arrays, counters = self.film.sums()
+        arrays = {**prefixed("film", arrays), "total": self.total.copy()}
+        counters = {**prefixed("film", counters), "passes": self.passes, "rays": self.rays}
+        counters["seconds"] = self.seconds
+        return arrays, counters, {"ray_seconds": self.ray_seconds}
+
+    def add_sums(self, arrays: dict, counters: dict, state: dict | None) -> None:
+        film = {k[5:]: v for k, v in arrays.items() if k.startswith("film/")}
+        self.film.add_sums(film, {"spp": counters["film/spp"]})
+        self.total += arrays["total"]
+        self.passes += counters["passes"]
+        self.rays += counters["rays"]
+        self.seconds += counters["seconds"]
+        if state is not None:
+            self.ray_seconds = state["ray_seconds"]
+
+    def zero_sums(self) -> None:
+        self.film.zero()
+        self.total[:] = 0
+        self.passes = self.rays = 0
+        self.seconds = 0.0
+
+    def skip_pass(self, spp: int) -> None:
+        self.total += self.pass_counts(spp, None)
+        self.film.add_samples(1)
+        self.passes += 1
+
+    def pass_counts(self, spp: int, path_seconds: float | None) -> np.ndarray:
+        """Film points per global pixel of a pass (see :meth:`render_pass`)."""
+        n_edge = self.edge_count(spp, path_seconds)
+        other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
+        return np.where(self.edge, np.uint32(n_edge), np.uint32(other))
+
     def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
         """Film points per edge pixel for a pass of ``spp`` path samples per
         pixel, never fewer than the paths had (``spp``).  Time mode (the
@@ -176,9 +212,7 @@ class SeenEmission:
         there (a light the corner rays do not see, a sun through a gap, is
         then no worse off than with the paths)."""
         t0 = time.perf_counter()
-        n_edge = self.edge_count(spp, path_seconds)
-        other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
-        counts = np.where(self.edge, np.uint32(n_edge), np.uint32(other))
+        counts = self.pass_counts(spp, path_seconds)
         lanes = int(counts.sum(dtype=np.int64))
         for s in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,

@@ -33,3 +33,16 @@ class SideEstimator(Protocol):
     def summary(self) -> dict: ...
 
     def nonfinite_count(self) -> int: ...
+
+    # Pass sums (mvpt.integrators.sums): its film, per-pixel counts, counters.
+    def sums(self) -> tuple[dict, dict, dict]:
+        """Host copies: (arrays, counters, state)."""
+
+    def add_sums(self, arrays: dict, counters: dict, state: dict | None) -> None:
+        """Add sums of :meth:`sums`'s layout; ``state`` (None: keep its own) replaces its state."""
+
+    def zero_sums(self) -> None: ...
+
+    def skip_pass(self, spp: int) -> None:
+        """Advance its counts as a pass of ``spp`` would in spp mode, rendering nothing
+        (where a worker's pass starts: mvpt.integrators.sums)."""

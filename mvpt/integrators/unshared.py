@@ -55,6 +55,7 @@ from . import independent
 from .context import Chunk, RenderContext
 from .emitter_cv import corner_values, pixel_corners
 from .pathcore import PathSettings
+from .sums import add_stats, prefixed, stats_counters
 from .wavefront import chunk_seed, counted_samples, make_sampler
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
@@ -151,6 +152,38 @@ class UnsharedPaths:
         self.path_seconds: float | None = None
         #: Time mode: extra paths per unshared pixel owed to the next launch.
         self.owed = 0
+
+    # -- pass sums (mvpt.integrators.side) -------------------------------------------
+    def sums(self) -> tuple[dict, dict, dict]:
+        arrays, counters = self.film.sums()
+        arrays = {**prefixed("film", arrays), "total": self.total.copy()}
+        counters = {**prefixed("film", counters), "passes": self.passes}
+        counters.update(seconds=self.seconds, **prefixed("stats", stats_counters(self.stats)))
+        return arrays, counters, {"path_seconds": self.path_seconds, "owed": self.owed}
+
+    def add_sums(self, arrays: dict, counters: dict, state: dict | None) -> None:
+        film = {k[5:]: v for k, v in arrays.items() if k.startswith("film/")}
+        self.film.add_sums(film, {"spp": counters["film/spp"]})
+        self.total += arrays["total"]
+        self.passes += counters["passes"]
+        self.seconds += counters["seconds"]
+        stats = {k[6:]: v for k, v in counters.items() if k.startswith("stats/")}
+        add_stats(self.stats, stats)
+        if state is not None:
+            self.path_seconds, self.owed = state["path_seconds"], state["owed"]
+
+    def zero_sums(self) -> None:
+        self.film.zero()
+        self.total[:] = 0
+        self.passes = 0
+        self.seconds = 0.0
+        add_stats(self.stats, stats_counters(self.stats), scale=0)
+
+    def skip_pass(self, spp: int) -> None:
+        n_extra = self.extra_count(spp, None)
+        if n_extra > 0:
+            self.total += np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
+            self.passes += 1
 
     def extra_count(self, spp: int, mv_seconds: float | None) -> int:
         """Extra paths per unshared pixel for a pass of ``spp`` multi-view
