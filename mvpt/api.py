@@ -53,6 +53,8 @@ class RenderResult:
     aovs: dict[str, dict[str, np.ndarray]] | None = None
     #: Views written as RGBA (settings.rgba): :meth:`rgba_image`.
     rgba: bool = False
+    #: Stopped by Ctrl-C after a pass (checkpointed renders): the images so far.
+    interrupted: bool = False
 
     def rgba_image(self, name: str) -> np.ndarray:
         """View ``name`` as (H, W, 4) premultiplied RGBA, background transparent
@@ -262,8 +264,18 @@ def _multiview_options(settings) -> dict:
     return {"multiview": asdict(settings.multiview)}
 
 
-def render(job: Job, progress: bool | None = None) -> RenderResult:
-    """Render ``job`` with its method; returns images (linear RGB) and stats."""
+def render(
+    job: Job,
+    progress: bool | None = None,
+    checkpoints: bool | None = None,
+    recipe: dict | None = None,
+) -> RenderResult:
+    """Render ``job`` with its method; returns images (linear RGB) and stats.
+
+    ``checkpoints`` (default: where the job has ``checkpoint_every`` or
+    ``resume``): write OUT/checkpoint/ and the previews after passes, resume
+    from ``job.resume``, stop after the pass on Ctrl-C (mvpt.checkpoint);
+    ``recipe``: how the CLI gave the job, kept in the manifest."""
     from .denoise import unavailable
     from .integrators import DENOISER_CHANNELS, render_job
 
@@ -271,16 +283,51 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     show = (not settings.quiet) if progress is None else progress
     why = unavailable() if job.denoise else None
     features = DENOISER_CHANNELS if job.denoise and why is None else ()
-    t_start = time.perf_counter()
-    images, stats = render_job(
-        loaded.scene, observers, settings, progress=show, animation=animation, aovs=features
+    if checkpoints is None:
+        checkpoints = job.checkpoint_every is not None or job.resume is not None
+    driver = (
+        _checkpoints(job, loaded, observers, settings, animation, recipe) if checkpoints else None
     )
+    t_start = time.perf_counter()
+    try:
+        images, stats = render_job(
+            loaded.scene, observers, settings, progress=show, animation=animation, aovs=features,
+            driver=driver,
+        )  # fmt: skip
+    finally:
+        if driver is not None:
+            driver.close()
     seconds = time.perf_counter() - t_start
+    if driver is not None:
+        stats["checkpoints"] = {
+            "written": len(driver.written),
+            "seconds": sum(t for t, _ in driver.written),
+            "bytes": driver.written[-1][1] if driver.written else 0,
+            "resumed_passes": len(driver.resume.records) if driver.resume is not None else 0,
+        }
     result = _result(settings, variant, loaded, observers, images, stats, seconds)
     result.export, result.export_split = job.export or (), job.export_split
+    result.interrupted = driver is not None and driver.interrupted
     if job.denoise:
         _denoise(result, why, settings)
     return result
+
+
+def _checkpoints(job: Job, loaded, observers, settings, animation, recipe):
+    """The render's checkpoints (mvpt.checkpoint): OUT checked for writing first;
+    resuming, the checkpoint checked against the job."""
+    from .checkpoint import Checkpoints, job_key, open_resume
+    from .io import prepare_out, write_png
+
+    out = prepare_out(job.out_dir)
+    key = job_key(job, loaded.source, observers, settings, animation)
+    resume = open_resume(job.resume, key)[0] if job.resume is not None else None
+
+    def preview(images: dict) -> None:
+        for o in observers:
+            write_png(out / "views" / f"{o.name}.png", images[o.name])
+
+    return Checkpoints(out, key, job.checkpoint_every, resume, preview, recipe)
 
 
 def _denoise(result: RenderResult, why: str | None, settings) -> None:

@@ -319,14 +319,58 @@ def render(
     ctx: typer.Context, job_file: JobFile = None, define: Defines = None, **options: Any
 ) -> None:
     with _user_errors():
-        job = _job(ctx, job_file, define, options)
+        job, recipe = _render_job(ctx, job_file, define, options)
         job.out = job.out_dir
+        from .io.outdir import prepare_out
+
+        prepare_out(job.out)  # before anything is rendered (or Mitsuba loaded)
         _set_backend(job.settings.backend)
         from . import api
 
-        result = api.render(job, progress=not job.settings.quiet)
-        result.save(job.out)
+        result = api.render(job, progress=not job.settings.quiet, checkpoints=True, recipe=recipe)
+        try:
+            result.save(job.out)
+        except OSError as e:
+            raise MvptError(
+                f"--out {job.out}: cannot write the images: {e.strerror or e}"
+            ) from None
         typer.echo(_summary(len(result.images), job.out, dict(result.stats or {})))
+        if result.interrupted:
+            passes = result.stats.get("passes")
+            typer.echo(
+                f"mvpt: interrupted after {passes} passes; continue with: mvpt render --resume"
+                f" {job.out}",
+                err=True,
+            )
+            raise typer.Exit(130)
+
+
+#: Flags that may be given with ``--resume OUT`` alone (they do not change the job).
+RESUME_FLAGS = ("resume", "out", "quiet", "threads", "backend", "checkpoint_every")
+
+
+def _render_job(
+    ctx: typer.Context, job_file: Path | None, define: list[str] | None, options: dict
+) -> tuple[Job, dict]:
+    """The job of ``mvpt render`` and how it was given (the checkpoints keep it):
+    ``--resume OUT`` alone takes the checkpoint's (the flags of RESUME_FLAGS on top)."""
+    given = {k: v for k, v in options.items() if v is not None}
+    if given.get("resume") and job_file is None and not define and set(given) <= set(RESUME_FLAGS):
+        from .checkpoint import read_recipe
+
+        recipe = read_recipe(given["resume"])
+        stored = recipe.get("job_file")
+        job_file = Path(stored) if stored else None
+        define = recipe.get("defines") or []
+        options = {**{k: None for k in options}, **recipe.get("options", {}), **given}
+    else:
+        stored = {k: v for k, v in given.items() if k not in ("resume", "out")}
+        recipe = {
+            "job_file": str(job_file.resolve()) if job_file is not None else None,
+            "defines": list(define or []),
+            "options": stored,
+        }
+    return _job(ctx, job_file, define, options), recipe
 
 
 @app.command(

@@ -75,6 +75,7 @@ from .settings import (  # noqa: F401  (re-exported: settings were defined here)
     field_names,
     from_table,
     option,
+    specs,
 )
 from .values import as_float, as_int, as_str, as_table, as_vec3, bad_type, check_keys, rekey
 
@@ -159,6 +160,23 @@ class Job:
         False,
         "Also write each view denoised with Open Image Denoise (albedo and normal of the"
         " first hit): views/NAME.denoised.exr and .png, a denoised contact sheet and movie.",
+    )
+    #: Checkpoints: mvpt.checkpoint (docs/checkpoints.md).
+    checkpoint_every: float | None = option(
+        None,
+        "Write OUT/checkpoint/ (the sums of the passes so far, to resume from) after a pass at"
+        " most every SECONDS; 0: after every pass.",
+        min=0,
+        metavar="SECONDS",
+        default_text="after every pass",
+    )
+    resume: str | None = option(
+        None,
+        "Continue the render whose checkpoint is in OUT/checkpoint/ (killed or interrupted) to"
+        " its spp or time budget; the job is the checkpoint's, or as given (then it must be"
+        " the same job).",
+        metavar="OUT",
+        toml=False,
     )
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
@@ -290,6 +308,14 @@ class Job:
             )
         if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
             raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
+        if self.resume is not None:
+            if not (isinstance(self.resume, str) and self.resume.strip()):
+                raise MvptError(f"must be a folder path, got {self.resume!r}", key="resume")
+            if self.out is not None and Path(self.out).resolve() != Path(self.resume).resolve():
+                raise MvptError(
+                    f"resumes into {self.resume}, not --out {self.out}: give one of them",
+                    key="resume",
+                )
         check(self)
         self.settings.validate()
         return self
@@ -301,8 +327,8 @@ class Job:
 
     @property
     def out_dir(self) -> str:
-        """Where the images go: ``out``, else ``out/SCENE``."""
-        return self.out or os.path.join("out", self.scene_stem)
+        """Where the images go: ``out``, else the folder resumed, else ``out/SCENE``."""
+        return self.out or self.resume or os.path.join("out", self.scene_stem)
 
 
 def _check_scene(scene: Any) -> None:
@@ -375,8 +401,8 @@ def parse_target(value: Any, key: str = "target") -> tuple[float, float, float]:
 # Job files
 # ---------------------------------------------------------------------------
 
-#: Top-level keys declared as Job options (scene, rig, resolution, pixel_filter, out).
-_JOB_OPTIONS = field_names(Job)
+#: Top-level keys declared as Job options (scene, rig, resolution, pixel_filter, out, ...).
+_JOB_OPTIONS = tuple(s.name for s in specs(Job) if s.option.toml)
 ANIMATION_KEYS = ("animation", "deform", "camera_path")
 TOP_KEYS = (*_JOB_OPTIONS, "params", "render", "observers", *ANIMATION_KEYS)
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
@@ -474,7 +500,7 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
             except MvptError as e:
                 raise rekey(e, "", source) from None
             continue
-        if name == "export_split":
+        if name in ("export_split", "checkpoint_every"):
             values[name] = as_float(data[name], name, source)
             continue
         value = as_str(data[name], name, source)

@@ -23,19 +23,22 @@ class FakeResult:
         self.images = {f"view{i}": np.zeros((2, 2, 3), np.float32) for i in range(n)}
         self.stats = stats
         self.saved_to = None
+        self.interrupted = False
 
     def save(self, out_dir) -> None:
         self.saved_to = str(out_dir)
 
 
 @pytest.fixture
-def fake_api(monkeypatch):
-    """A fake mvpt.api that records its calls; set_backend is recorded too."""
+def fake_api(monkeypatch, tmp_path):
+    """A fake mvpt.api that records its calls; set_backend is recorded too.  (In
+    tmp_path: the render command creates its output folder before rendering.)"""
+    monkeypatch.chdir(tmp_path)
     calls: dict = {"backend": []}
     api = types.ModuleType("mvpt.api")
     api.raises = None
 
-    def render(job, progress=True):
+    def render(job, progress=True, checkpoints=None, recipe=None):
         assert calls["backend"], "set_backend must be called before api.render"
         if api.raises is not None:
             raise api.raises

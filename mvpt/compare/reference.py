@@ -8,24 +8,24 @@ DIR`` also accepts the output of ``mvpt render`` (``views/*.exr`` and
 ``stats.json``; no halves, so no noise correction).
 
 Cache: ``$MVPT_CACHE/references/HASH/`` (default ``~/.cache/mvpt``); the hash
-covers the scene source (for an XML file its path, its content's SHA-256 and the
-``-D`` parameters), the observers and ``max_depth``.  A cached reference is
-reused when it was rendered for at least the budget now asked for.
+covers the scene source (for a file its path, its content's SHA-256 and that of
+the files an XML names; the ``-D`` parameters: mvpt.jobkey), the observers and
+``max_depth``.  A cached reference is reused when it was rendered for at least
+the budget now asked for.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import MvptError
 from ..io import read_exr, read_stats, write_exr, write_stats
+from ..jobkey import key_hash, observers_key, plain, scene_key
 from ..observers import Observer
 
 REFERENCE_SEEDS = (1_000_001, 1_000_002)
@@ -50,16 +50,14 @@ def cache_root() -> Path:
 
 
 def job_key(source: str, params: dict, observers: list[Observer], max_depth: int) -> dict:
-    """What a reference depends on (the sampler and seed do not change its expectation)."""
-    key = {"scene": source, "params": dict(sorted(params.items())), "max_depth": max_depth}
-    if not source.startswith("builtin:"):
-        key["scene_sha256"] = hashlib.sha256(Path(source).read_bytes()).hexdigest()
-    key["observers"] = [asdict(o) for o in observers]
-    return json.loads(json.dumps(key))  # tuples -> lists, as read back from JSON
+    """What a reference depends on (the sampler and seed do not change its
+    expectation): the scene and its content (mvpt.jobkey), observers, max_depth."""
+    key = {**scene_key(source, params), "max_depth": max_depth}
+    key["observers"] = observers_key(observers)
+    return plain(key)
 
 
-def job_hash(key: dict) -> str:
-    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+job_hash = key_hash
 
 
 def save(folder: Path, ref: Reference) -> Path:

@@ -8,6 +8,7 @@ finish (the half films combined, the side estimators folded in, the stats).
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -58,6 +59,7 @@ def render_job(
     animation=None,
     broken_time: bool = False,
     aovs: tuple[str, ...] = (),
+    driver=None,
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
 
@@ -73,6 +75,10 @@ def render_job(
     is a sequence of time steps (mvpt.integrators.timing); the geometry is set
     to each step's time and put back as loaded when rendering ends.
 
+    ``driver`` (mvpt.checkpoint.Checkpoints): ``driver.start(renderer)`` before
+    the first pass (a resumed render adds its sums), ``driver.after_pass(renderer)``
+    after each (True: stop there, the render interrupted).
+
     ``path``, ``broken_density`` and ``broken_time`` build deliberately broken
     estimators for tests (uniform densities in the weights whatever the map;
     sharing with observers whose shutter is closed).
@@ -85,7 +91,13 @@ def render_job(
         channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
             renderer.set_motion(bound)
-            renderer.run(progress)
+            if driver is None:
+                renderer.run(progress)
+            else:
+                driver.start(renderer)
+                for _ in renderer.passes(progress):
+                    if driver.after_pass(renderer):
+                        break
             if channels:
                 aov_images, aov_stats = render_aovs(
                     scene, renderer.cameras, channels, settings.aov_spp, settings.seed,
@@ -535,6 +547,16 @@ class Renderer:
         if off or self.motion or not self.weights_vary or self.seen is not None:
             return None
         return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
+
+    def preview(self) -> dict:
+        """The images of the passes so far (as :meth:`finish` forms them), the
+        render's stats left as they were (a checkpoint's previews)."""
+        stats, self.stats = self.stats, copy.deepcopy(self.stats)
+        try:
+            images, _ = self.finish_images()
+        finally:
+            self.stats = stats
+        return images
 
     def finish(self) -> tuple[dict, dict]:
         """The images (the half films combined, the side estimators folded in) and the

@@ -167,7 +167,7 @@ class PassSums:
             _write_atomic(folder / MANIFEST, lambda f: f.write(text))
         except OSError as e:
             _remove(data)
-            raise MvptError(f"cannot write {folder}: {e.strerror or e}", key="checkpoint") from None
+            raise MvptError(f"cannot write {folder}: {e.strerror or e}") from None
         for old in folder.glob("sums-*.npz"):
             if old.name != name:
                 _remove(old)

@@ -1,5 +1,6 @@
 """Output writers: linear EXR, sRGB PNG previews, contact sheets, stats.json, MP4,
-adaptive sample maps, AOV channels and RGBA views, Looking Glass quilts; camera
+adaptive sample maps, AOV channels and RGBA views, Looking Glass quilts; the output
+folder checked before rendering (``prepare_out``); camera
 files (NeRF transforms.json, COLMAP text models) read and written."""
 
 from mvpt.io.aovs import exr_channels, rgba_image
@@ -7,6 +8,7 @@ from mvpt.io.cameras import read_cameras, write_colmap, write_nerf
 from mvpt.io.contact import contact_sheet
 from mvpt.io.exr import read_exr, read_exr_channels, write_exr
 from mvpt.io.maps import write_adaptive_maps
+from mvpt.io.outdir import prepare_out
 from mvpt.io.png import to_srgb8, write_png
 from mvpt.io.quilt import write_quilt
 from mvpt.io.stats import read_stats, write_stats
@@ -18,6 +20,7 @@ __all__ = [
     "read_cameras",
     "read_exr",
     "read_exr_channels",
+    "prepare_out",
     "read_stats",
     "rgba_image",
     "to_srgb8",
