@@ -27,6 +27,7 @@ def bench_on_path():
         ("equal_time_report", "equal-time-llvm"),
         ("bench_motion", "motion-llvm"),
         ("bench_speed", "speed-cornell-box-llvm"),
+        ("bench_checkpoint", "checkpoint-llvm"),
     ],
 )
 def test_markdown_from_the_results_json(module, stem):
