@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS_DIR  # noqa: E402
+from common import RESULTS_DIR, markdown_table  # noqa: E402
 
 
 def timed(fn, repeats: int) -> float:
@@ -94,25 +94,27 @@ def measure(resolution: int, control_variate: bool, repeats: int, threads: int |
 
 
 def render_markdown(data: dict) -> str:
-    lines = [
-        "# Checkpoint cost (bench/bench_checkpoint.py)",
-        "",
-        f"cornell-box, grid:3x3:0.05 (9 views), multi-view, {data['backend']}, threads"
-        f" {data['threads'] or 'default'}; medians of {data['repeats']}; seconds.",
-        "",
-        "| resolution | control variate | sums MB | file MB | sums() | save | load | add_sums"
-        " | previews | whole checkpoint | first pass |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+    headers = ["resolution", "control variate", "sums MB", "file MB", "sums()", "save", "load"]
+    headers += ["add_sums", "previews", "whole checkpoint", "first pass"]
+    rows = [
+        [
+            str(r["resolution"]),
+            "on" if r["control_variate"] else "off",
+            f"{r['sums_bytes'] / 1e6:.2f}",
+            f"{r['file_bytes'] / 1e6:.2f}",
+            *(f"{r[k + '_seconds']:.4f}" for k in ("sums", "save", "load", "add_sums")),
+            f"{r['preview_seconds']:.4f}",
+            f"{r['checkpoint_seconds']:.4f}",
+            f"{r['first_pass_seconds']:.2f}",
+        ]
+        for r in data["rows"]
     ]
-    for r in data["rows"]:
-        lines.append(
-            f"| {r['resolution']} | {'on' if r['control_variate'] else 'off'} "
-            f"| {r['sums_bytes'] / 1e6:.2f} | {r['file_bytes'] / 1e6:.2f} "
-            f"| {r['sums_seconds']:.4f} | {r['save_seconds']:.4f} | {r['load_seconds']:.4f} "
-            f"| {r['add_sums_seconds']:.4f} | {r['preview_seconds']:.4f} "
-            f"| {r['checkpoint_seconds']:.4f} | {r['first_pass_seconds']:.2f} |"
-        )
-    return "\n".join(lines) + "\n"
+    head = (
+        "# Checkpoint cost (bench/bench_checkpoint.py)\n\n"
+        f"cornell-box, grid:3x3:0.05 (9 views), multi-view, {data['backend']}, threads"
+        f" {data['threads'] or 'default'}; medians of {data['repeats']}; seconds.\n\n"
+    )
+    return head + markdown_table(headers, rows)
 
 
 def main(argv: list[str] | None = None) -> dict:
