@@ -269,6 +269,9 @@ class Renderer:
                 task = bar.add_task(name, total=total)
             # (Resumed: the passes merged in by add_sums are done.)
             pass_index = len(self.records)
+            if [r.index for r in self.records] != list(range(pass_index)):
+                missing = sorted(set(range(pass_index)) - {r.index for r in self.records})
+                raise MvptError(f"pass {missing[0]} is missing from the sums merged in")
             resuming = pass_index > 0
             spp = self.next_spp(budget - elapsed()) if resuming else self.schedule.pass_spp(0)
             while spp > 0:
