@@ -146,14 +146,19 @@ def _frame_rate(observers: list[Observer]) -> float | None:
 
 
 def resolve_observers(
-    job: Job, cameras: list[Observer], animation=None, target: Target | None = None
+    job: Job,
+    cameras: list[Observer],
+    animation=None,
+    target: Target | None = None,
+    time_range: tuple[float, float] | None = None,
 ) -> list[Observer]:
     """Explicit observers, else the camera file's, else the rig around the scene
     camera, else the scene cameras.
 
     ``target`` (:func:`rig_target`) is the point a rig turns about; None: the
-    scene camera's own target.  The resolution is set before the rig is built,
-    so that off-axis rigs shift their films at the final size.
+    scene camera's own target.  ``time_range``: an imported animation's, which a
+    frames rig spans (mvpt.observers.rig_frames).  The resolution is set before
+    the rig is built, so that off-axis rigs shift their films at the final size.
     """
     if job.resolution is not None:
         w, h = job.resolution
@@ -177,7 +182,7 @@ def resolve_observers(
 
         rig = job.parsed_rig()
         point = None if target is None else target.point
-        observers = rig.build(cameras[0], path, point) if rig else list(cameras)
+        observers = rig.build(cameras[0], path, point, time_range) if rig else list(cameras)
     if job.resolution is not None:
         w, h = job.resolution
         observers = [o.resized(w, h) for o in observers]
@@ -210,15 +215,16 @@ def _load(job: Job):
         import drjit
 
         drjit.set_thread_count(settings.threads)
-    from .scene.loader import load_scene
+    from .scene.loader import ImportOptions, load_scene
 
-    loaded = load_scene(job.scene, job.params)
+    loaded = load_scene(job.scene, job.params, ImportOptions(job.animation_name, job.envmap))
     for line in loaded.fallbacks:  # what the file asks that mvpt maps otherwise, once each
         print(f"mvpt: warning: {line}", file=sys.stderr)
-    # The job file's animation replaces the built-in scene's own.
+    # The job file's animation replaces the scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
-    observers = resolve_observers(job, loaded.cameras, animation, loaded.rig_target)
+    time_range = loaded.time_range if animation is loaded.animation else None
+    observers = resolve_observers(job, loaded.cameras, animation, loaded.rig_target, time_range)
     return settings.for_observers(observers), variant, loaded, animation, observers
 
 

@@ -37,7 +37,8 @@ RIG_DESCRIPTIONS = {
     "sphere": "N cameras on a sphere about the target, looking at it",
     "hemisphere": "the same on the half above the target",
     "quilt": "N views left to right over a view cone (35), off-axis (light-field displays)",
-    "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS]",
+    "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS] (glTF: over its"
+    " animation, FPS to span it)",
 }
 
 

@@ -6,7 +6,7 @@ their keys are declared in :mod:`mvpt.settings`.
 
 A job file looks like this (every key but ``scene`` is optional)::
 
-    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml"
+    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml", "shot.glb"
     rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
     target = [0, 0.5, 0]           # what orbit, sphere, quilt ... turn about (optional)
     resolution = [256, 256]        # or "256x256"
@@ -89,7 +89,8 @@ class Job:
     """Everything needed to render: scene, observers (rig or explicit), settings.
 
     ``scene`` is a built-in scene name or a path to a Mitsuba XML file;
-    ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``).
+    ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``);
+    ``envmap`` and ``animation_name`` go to the glTF importer (:mod:`mvpt.scene.gltf`).
     Observers come from ``observers`` if given, else from the ``cameras`` file
     (:mod:`mvpt.io.cameras`), else from ``rig`` applied to the scene's camera (or
     to each of the XML file's sensors' first one), else from the scene's own
@@ -99,10 +100,24 @@ class Job:
 
     scene: str = option(
         "cornell-box",
-        "Built-in scene name (see 'mvpt scenes') or a Mitsuba XML file.",
-        metavar="NAME|FILE.xml",
+        "Built-in scene name (see 'mvpt scenes'), a Mitsuba XML file or a glTF 2.0 file"
+        " (.gltf, .glb).",
+        metavar="NAME|FILE",
     )
     params: dict[str, str] = field(default_factory=dict)
+    envmap: str | None = option(
+        None,
+        "Environment map lighting a glTF scene: a lat-long EXR or HDR image, +Y up.",
+        metavar="FILE.exr",
+        default_text="none (the file's lights only)",
+    )
+    animation_name: str | None = option(
+        None,
+        "The glTF file's animation to play, by name.",
+        flag="--animation",
+        metavar="NAME",
+        default_text="the file's first",
+    )
     rig: str | None = option(
         None,
         f"Camera rig around the scene's camera, one of: {', '.join(RIG_SYNTAX.values())}.",
@@ -296,8 +311,8 @@ class Job:
 
     @property
     def scene_stem(self) -> str:
-        """The scene's short name: the built-in name or the XML file's stem."""
-        return Path(self.scene).stem if self.scene.endswith(".xml") else self.scene
+        """The scene's short name: the built-in name or the scene file's stem."""
+        return Path(self.scene).stem if _is_scene_file(self.scene) else self.scene
 
     @property
     def out_dir(self) -> str:
@@ -305,16 +320,23 @@ class Job:
         return self.out or os.path.join("out", self.scene_stem)
 
 
+def _is_scene_file(scene: str) -> bool:
+    """Whether ``scene`` names a scene file by its suffix (.xml, .gltf, .glb)."""
+    from .scene.loader import SCENE_FORMATS
+
+    return Path(scene).suffix.lower() in SCENE_FORMATS
+
+
 def _check_scene(scene: Any) -> None:
     from .scene.builtin import BUILTIN_SCENES, get_builtin
 
     if not isinstance(scene, str) or not scene.strip():
         raise MvptError(
-            f"must be a built-in scene name or an .xml file, got {scene!r}", key="scene"
+            f"must be a built-in scene name or a scene file, got {scene!r}", key="scene"
         )
     if scene in BUILTIN_SCENES:
         return
-    if scene.lower().endswith(".xml"):
+    if _is_scene_file(scene):
         if not Path(scene).is_file():
             raise MvptError(f"scene file {scene} does not exist", key="scene")
         return
@@ -478,8 +500,8 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
             values[name] = as_float(data[name], name, source)
             continue
         value = as_str(data[name], name, source)
-        if name in ("out", "cameras") or (
-            name == "scene" and (value.lower().endswith(".xml") or "/" in value or "\\" in value)
+        if name in ("out", "cameras", "envmap") or (
+            name == "scene" and (_is_scene_file(value) or "/" in value or "\\" in value)
         ):
             value = _resolve_path(value, folder)
         values[name] = value

@@ -36,7 +36,11 @@ Rigs build observer lists around one base observer (the scene's camera):
                            (a light-field display's quilt)
 ``frames:F[:FPS[:SHUT]]``  F frames of the base camera (or of a keyframed
                            camera path), frame i exposed over
-                           [i/FPS, (i + SHUT)/FPS]; SHUT > 1 overlaps frames
+                           [t_0 + i/FPS, t_0 + (i + SHUT)/FPS]; SHUT > 1
+                           overlaps frames; t_0 = 0 and FPS 24 by default,
+                           for an imported animation (glTF) t_0 its start and
+                           FPS (F - 1) / its duration: the frames span it
+                           (``frames:F::SHUT`` keeps that FPS)
 =========================  ====================================================
 
 The *target* of the rigs that turn about a point or frame a plane (orbit,
@@ -233,10 +237,14 @@ def _check_quilt(count: int, cone: float = 35.0) -> None:
         raise MvptError(f"quilt view cone must lie in (0, 180) degrees, got {cone}", key="rig")
 
 
-def _check_frames(frames: int, fps: float = 24.0, shutter: float = 0.5) -> None:
+#: Frames per second of a frames rig without one and without an animation's time range.
+DEFAULT_FPS = 24.0
+
+
+def _check_frames(frames: int, fps: float | None = None, shutter: float = 0.5) -> None:
     if frames < 1:
         raise MvptError(f"frames needs at least 1 frame, got {frames}", key="rig")
-    if not fps > 0:
+    if fps is not None and not fps > 0:
         raise MvptError(f"fps must be > 0, got {fps}", key="rig")
     if not shutter > 0:
         raise MvptError(f"shutter fraction must be > 0, got {shutter}", key="rig")
@@ -431,17 +439,30 @@ def rig_orbit(
 
 
 def rig_frames(
-    base: Observer, frames: int, fps: float = 24.0, shutter: float = 0.5, camera_path=None
+    base: Observer,
+    frames: int,
+    fps: float | None = None,
+    shutter: float = 0.5,
+    camera_path=None,
+    time_range: tuple[float, float] | None = None,
 ) -> list[Observer]:
-    """``frames`` observers of one camera, frame i open over [i/fps, (i + shutter)/fps].
+    """``frames`` observers of one camera, frame i open over
+    [start + i/fps, start + (i + shutter)/fps].
 
     ``camera_path`` (optional) maps a time to an Observer pose (used by animated
-    jobs); the pose at the frame's mid-exposure is taken.
+    jobs); the pose at the frame's mid-exposure is taken.  ``time_range`` (an
+    imported animation's (start, end)): the frames start at its start, and
+    without ``fps`` span it, fps = (frames - 1) / (end - start); else they start
+    at 0, at DEFAULT_FPS.
     """
     _check_frames(frames, fps, shutter)
+    start = time_range[0] if time_range else 0.0
+    if fps is None:
+        span = time_range[1] - time_range[0] if time_range else 0.0
+        fps = (frames - 1) / span if frames > 1 and span > 0 else DEFAULT_FPS
     out = []
     for i in range(frames):
-        t0, t1 = i / fps, (i + shutter) / fps
+        t0, t1 = start + i / fps, start + (i + shutter) / fps
         cam = base if camera_path is None else camera_path(0.5 * (t0 + t1))
         out.append(replace(cam, name=f"{base.name}-frame{i:04d}", t0=t0, t1=t1))
     return out
@@ -514,7 +535,7 @@ class Rig:
         elif kind == "quilt" and 1 <= len(fields) <= 2:
             args = (num(fields[0], int), num(fields[1]) if len(fields) > 1 else 35.0)
         elif kind == "frames" and 1 <= len(fields) <= 3:
-            fps = num(fields[1]) if len(fields) > 1 else 24.0
+            fps = num(fields[1]) if len(fields) > 1 and fields[1].strip() else None
             shutter = num(fields[2]) if len(fields) > 2 else 0.5
             args = (num(fields[0], int), fps, shutter)
         elif kind in RIG_SYNTAX:
@@ -529,14 +550,21 @@ class Rig:
         """Whether the rig turns about the target or frames the focal plane through it."""
         return self.kind in TARGET_RIGS or (self.kind == "grid" and len(self.args) > 3)
 
-    def build(self, base: Observer, camera_path=None, target: Vec3 | None = None) -> list[Observer]:
+    def build(
+        self,
+        base: Observer,
+        camera_path=None,
+        target: Vec3 | None = None,
+        time_range: tuple[float, float] | None = None,
+    ) -> list[Observer]:
         """The observers around ``base``; ``camera_path`` (a function of time
-        returning an Observer pose) moves the camera of a ``frames`` rig;
+        returning an Observer pose) moves the camera of a ``frames`` rig, and
+        ``time_range`` (an imported animation's) sets when its frames are;
         ``target`` is the point the rigs of :attr:`uses_target` turn about (None:
         ``base.target``)."""
         make = _RIGS[self.kind][1]
         if self.kind == "frames":
-            return make(base, *self.args, camera_path=camera_path)
+            return make(base, *self.args, camera_path=camera_path, time_range=time_range)
         if self.uses_target:
             return make(base, *self.args, target=target)
         return make(base, *self.args)

@@ -219,6 +219,6 @@ def get_builtin(name: str) -> BuiltinScene:
     except KeyError:
         raise MvptError(
             f"unknown scene {name!r}; built-in scenes are {', '.join(BUILTIN_SCENES)} "
-            "(or give a Mitsuba .xml file)",
+            "(or give a scene file: Mitsuba .xml, glTF .gltf or .glb)",
             key="scene",
         ) from None

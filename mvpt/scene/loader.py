@@ -1,10 +1,12 @@
-"""Loading a scene: a built-in name or a Mitsuba 3 XML file.
+"""Loading a scene: a built-in name, a Mitsuba 3 XML file or a glTF 2.0 file.
 
-:func:`load_scene` returns a :class:`LoadedScene`: the Mitsuba scene, the
-cameras it defines (as :class:`~mvpt.observers.Observer`), and where it came
-from.  XML parameters are passed like ``mitsuba -D name=value``; relative paths
-inside the file (meshes, textures) resolve from the file's folder (Mitsuba's
-``load_file`` puts that folder on its file resolver while it loads).
+:func:`load_scene` returns a :class:`~mvpt.scene.imported.LoadedScene`: the
+Mitsuba scene, the cameras it defines (as :class:`~mvpt.observers.Observer`),
+and where it came from; scene files go by their suffix (:data:`SCENE_FORMATS`),
+glTF to :mod:`mvpt.scene.gltf`.  XML parameters are passed like ``mitsuba -D
+name=value``; relative paths inside the file (meshes, textures) resolve from
+the file's folder (Mitsuba's ``load_file`` puts that folder on its file
+resolver while it loads).
 
 Mitsuba reports problems as ``RuntimeError("[parser.cpp:1718] At FILE (line L,
 col C): ...")``; :func:`_xml_error` turns them into one-line :class:`MvptError`
@@ -15,7 +17,6 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,13 +24,13 @@ import numpy as np
 
 from ..errors import MvptError
 from ..observers import Observer
-from .animation import Animation
 from .builtin import BUILTIN_SCENES, get_builtin
+from .imported import ImportOptions, LoadedScene
+
+__all__ = ["SCENE_FORMATS", "ImportOptions", "LoadedScene", "load_scene", "observer_from_sensor"]
 
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
-
-    from .target import Target
 
 #: Mitsuba class names of the sensors mvpt can turn into observers.
 SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thinlens"}
@@ -38,47 +39,27 @@ SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thin
 _RESERVED_PARAMS = ("path", "parallel", "optimize")
 
 
-@dataclass(frozen=True)
-class ImportOptions:
-    """What a scene importer (glTF, USD) takes beyond the file."""
-
-    animation: str | None = None  # a named animation of the file (None: the first)
-    envmap: str | None = None  # an environment map (EXR/HDR) for files without one
+#: Scene files by suffix: what reads them.
+SCENE_FORMATS = {".xml": "Mitsuba XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
 
 
-@dataclass
-class LoadedScene:
-    """A loaded scene and the cameras it defines."""
-
-    name: str  # built-in name or file stem
-    source: str  # "builtin:NAME" or the absolute XML path
-    scene: mi.Scene
-    cameras: list[Observer]  # the built-in's camera, or one per XML <sensor>
-    scene_dict: dict | None = None  # built-ins: the dict the scene was built from
-    animation: Animation | None = None  # built-ins: their animation (XML scenes: None)
-    #: Whether the cameras' targets are points they look at (built-ins); an XML
-    #: sensor's to_world gives a direction only (target: one unit ahead), and rigs
-    #: find the point in the scene (mvpt.scene.target).
-    aimed: bool = False
-    #: The point the job's rig turns about, where it has one (mvpt.api.rig_target).
-    rig_target: Target | None = None
-    #: What could not be mapped and the fallback used, one line each (said once on load).
-    fallbacks: list[str] = field(default_factory=list)
-    #: The file's named animations (glTF); the one used is ``ImportOptions.animation``.
-    animations: tuple[str, ...] = ()
-
-
-def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
-    """Load a built-in scene by name, or a Mitsuba ``.xml`` file by path.
+def load_scene(
+    spec: str, params: dict[str, str] | None = None, options: ImportOptions | None = None
+) -> LoadedScene:
+    """Load a built-in scene by name, or a scene file by path (:data:`SCENE_FORMATS`).
 
     ``params`` replace ``<default>`` values / ``$name`` references in an XML file
     (values are strings, as with ``mitsuba -D name=value``); built-ins take none.
+    ``options`` (an environment map, a named animation) go to the importers of
+    glTF files; built-ins and XML files take none.
     """
     import mitsuba as mi
 
+    options = options or ImportOptions()
     if spec in BUILTIN_SCENES:
         if params:
             raise MvptError(f"built-in scene {spec!r} takes no parameters", key="params")
+        _no_import_options(options, f"built-in scene {spec!r}")
         builtin = get_builtin(spec)
         scene_dict = builtin.build()
         animation = builtin.animation() if builtin.animation else None
@@ -93,16 +74,47 @@ def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
         )
 
     path = Path(spec).expanduser()
-    if path.suffix.lower() != ".xml" and not path.exists() and os.sep not in spec:
-        get_builtin(spec)  # raises: unknown built-in, mentioning .xml files
+    suffix = path.suffix.lower()
+    if suffix not in SCENE_FORMATS and not path.exists() and os.sep not in spec:
+        get_builtin(spec)  # raises: unknown built-in, mentioning scene files
     path = path.resolve()
     if not path.is_file():
         raise MvptError(f"no such file: {path}", key="scene")
-    if path.suffix.lower() != ".xml":
+    if suffix not in SCENE_FORMATS:
         raise MvptError(
-            f"{path} is not an .xml file (give a Mitsuba scene .xml or a built-in name)",
+            f"{path} is not a scene file mvpt reads (give {', '.join(SCENE_FORMATS)} "
+            "or a built-in name)",
             key="scene",
         )
+    if suffix in (".gltf", ".glb"):
+        if params:
+            raise MvptError("glTF files take no -D parameters", key="params", source=str(path))
+        from .gltf import load_gltf
+
+        return load_gltf(path, options)
+    _no_import_options(options, "a Mitsuba XML file")
+    return _load_xml(path, params)
+
+
+def _no_import_options(options: ImportOptions, what: str) -> None:
+    """Import options are for glTF files: say so where they would be ignored."""
+    if options.envmap is not None:
+        raise MvptError(
+            f"{what} takes no environment map (--envmap is for glTF files; add an "
+            "envmap emitter to the XML scene instead)",
+            key="envmap",
+        )
+    if options.animation is not None:
+        raise MvptError(
+            f"{what} has no named animations (--animation is for glTF files)",
+            key="animation_name",
+        )
+
+
+def _load_xml(path: Path, params: dict[str, str] | None) -> LoadedScene:
+    """A Mitsuba XML file, its sensors as cameras."""
+    import mitsuba as mi
+
     params = {str(k): str(v) for k, v in (params or {}).items()}
     for k in params:
         if k in _RESERVED_PARAMS:

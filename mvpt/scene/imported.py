@@ -1,0 +1,122 @@
+"""What a loaded scene is, and what the scene-file importers (glTF, USD) share.
+
+:class:`LoadedScene` is what :func:`mvpt.scene.loader.load_scene` returns for
+every kind of scene; :class:`ImportOptions` is what an importer takes beyond
+the file.  The importers also share the environment map given by ``--envmap``
+(:func:`envmap_emitter`), the list of what could not be mapped
+(:class:`Fallbacks`) and how node and prim names become Mitsuba ids and
+observer names (:class:`Names`).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import MvptError
+from ..observers import Observer
+from .animation import Animation
+
+if TYPE_CHECKING:  # pragma: no cover
+    import mitsuba as mi
+
+    from .target import Target
+
+#: Environment map formats Mitsuba's ``envmap`` reads.
+ENVMAP_FORMATS = (".exr", ".hdr", ".rgbe", ".pfm", ".png", ".jpg", ".jpeg")
+
+
+@dataclass(frozen=True)
+class ImportOptions:
+    """What a scene importer (glTF, USD) takes beyond the file."""
+
+    animation: str | None = None  # a named animation of the file (None: the first)
+    envmap: str | None = None  # an environment map (EXR/HDR) for files without one
+
+
+@dataclass
+class LoadedScene:
+    """A loaded scene and the cameras it defines."""
+
+    name: str  # built-in name or file stem
+    source: str  # "builtin:NAME" or the absolute path of the scene file
+    scene: mi.Scene
+    cameras: list[Observer]  # the built-in's camera, or one per sensor / camera of the file
+    scene_dict: dict | None = None  # built-ins: the dict the scene was built from
+    animation: Animation | None = None  # built-ins and imported files: their animation
+    #: Whether the cameras' targets are points they look at (built-ins); an XML
+    #: sensor's to_world gives a direction only (target: one unit ahead), and rigs
+    #: find the point in the scene (mvpt.scene.target).
+    aimed: bool = False
+    #: The point the job's rig turns about, where it has one (mvpt.api.rig_target).
+    rig_target: Target | None = None
+    #: What could not be mapped and the fallback used, one line each (said once on load).
+    fallbacks: list[str] = field(default_factory=list)
+    #: The file's named animations (glTF); the one used is ``ImportOptions.animation``.
+    animations: tuple[str, ...] = ()
+    #: Imported files: the time range of the animation used (a frames rig without
+    #: FPS spans it, mvpt.observers.rig_frames); None: no animation.
+    time_range: tuple[float, float] | None = None
+    #: Imported files: the lights that are not surfaces, one line each
+    #: ("point 'Lamp' at (x, y, z), 1.2 W/sr"), for summaries (mvpt inspect).
+    lights: list[str] = field(default_factory=list)
+    #: Imported files: each material and what it became ("Wood: principled, normal map").
+    materials: list[str] = field(default_factory=list)
+
+
+def envmap_emitter(path: str | None, key: str = "envmap") -> dict | None:
+    """The Mitsuba ``envmap`` emitter of an environment map file (lat-long, +Y up,
+    Mitsuba's convention, which glTF's +Y up and USD's Y-up stages share); None
+    without one.  A missing or unreadable file is one error line."""
+    if path is None:
+        return None
+    p = Path(path).expanduser().resolve()
+    if not p.is_file():
+        raise MvptError(f"environment map {p} does not exist", key=key)
+    if p.suffix.lower() not in ENVMAP_FORMATS:
+        raise MvptError(
+            f"{p} is not an environment map Mitsuba reads ({', '.join(ENVMAP_FORMATS)})", key=key
+        )
+    return {"type": "envmap", "filename": str(p)}
+
+
+class Fallbacks:
+    """What could not be mapped and what was done instead: one line per kind of
+    fallback, naming where it happened (node paths, materials), said once."""
+
+    def __init__(self) -> None:
+        self._where: dict[str, list[str]] = {}
+
+    def add(self, what: str, where: str) -> None:
+        places = self._where.setdefault(what, [])
+        if where not in places:
+            places.append(where)
+
+    def lines(self, limit: int = 6) -> list[str]:
+        out = []
+        for what, places in self._where.items():
+            shown = ", ".join(places[:limit])
+            more = f" and {len(places) - limit} more" if len(places) > limit else ""
+            out.append(f"{shown}{more}: {what}")
+        return out
+
+
+class Names:
+    """Unique, sanitised names (letters, digits, ``_ -``): Mitsuba ids of shapes
+    (animation tracks refer to them) and observer names, from node or prim names."""
+
+    def __init__(self) -> None:
+        self._used: set[str] = set()
+
+    def take(self, name: str | None, fallback: str) -> str:
+        """``name`` sanitised (``fallback`` if that leaves nothing), made unique with
+        a ``-2``, ``-3`` ... suffix."""
+        base = re.sub(r"[^A-Za-z0-9_-]+", "_", name or "").strip("_") or fallback
+        out, n = base, 1
+        while out in self._used:
+            n += 1
+            out = f"{base}-{n}"
+        self._used.add(out)
+        return out
