@@ -32,6 +32,12 @@ reference's noise as in ``bench_equal_time.py``:
 ``mean((x - ref)^2) - mean((h1 - h2)^2) / 4``; the relative MSE likewise
 (approximately).
 
+``--scene FILE.glb`` runs the same comparison on a glTF shot (its own camera
+and animation, mvpt.scene.gltf) through the rig ``frames:F::SHUTTER``, F
+frames spanning the animation's time range (``--frames``, default 8; ``--fps``
+to fix the rate instead); ``bench/gltf_shot.py`` writes the scripted shot the
+results ``gltf-motion-<backend>`` come from (``--stem``).
+
 Reported per fraction: the spp each method reached, the corrected MSE and
 relMSE ratios independent / multi-view (the time-to-equal-quality speed-up;
 target >= 1.5 at SHUTTER = 2), the multi-view contributions per path,
@@ -42,14 +48,19 @@ setting the geometry to the time steps.  Results:
 
     .venv/bin/python bench/bench_motion.py
     .venv/bin/python bench/bench_motion.py --seconds 6 --resolution 48 --shutters 2
+    .venv/bin/python bench/gltf_shot.py bench/cache/shot.glb
+    .venv/bin/python bench/bench_motion.py --scene bench/cache/shot.glb --stem gltf-motion \
+        --shutters 2 --resolution 48 --seconds 15 --repeats 2
 """
 
 from __future__ import annotations
 
 import argparse
 import faulthandler
+import hashlib
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -96,6 +107,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
+    p.add_argument("--scene", default=SCENE, help="a built-in scene or a glTF file (.glb, .gltf)")
+    p.add_argument("--frames", type=int, default=FRAMES)
+    p.add_argument(
+        "--fps", type=float, default=None,
+        help=f"frame rate (default: {FPS:g} for built-ins, the animation's span for glTF files)",
+    )  # fmt: skip
+    p.add_argument("--stem", default="motion", help="results file name: STEM-BACKEND.{json,md}")
     p.add_argument("--shutters", nargs="+", type=float, default=list(DEFAULT_SHUTTERS))
     p.add_argument("--resolution", type=int, default=128, help="width = height of each frame")
     p.add_argument("--seconds", type=float, default=12.0, help="time budget per method")
@@ -120,8 +138,55 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def load(shutter: float, resolution: int):
-    return load_builtin(SCENE, f"frames:{FRAMES}:{FPS}:{shutter:g}", resolution)
+@dataclass
+class Shot:
+    """A scene, its frames and its animation, as the comparison renders them."""
+
+    scene: object  # mi.Scene
+    observers: list
+    animation: object  # mvpt.scene.animation.Animation
+    rig: str
+
+
+def frame_rate(args) -> float | None:
+    """The rig's FPS: given, else FPS for built-ins, else None (the frames span the file's
+    animation)."""
+    return args.fps if args.fps is not None else (None if _is_file(args.scene) else FPS)
+
+
+def rig_spec(args, shutter: float) -> str:
+    fps = frame_rate(args)
+    return f"frames:{args.frames}:{'' if fps is None else f'{fps:g}'}:{shutter:g}"
+
+
+def _is_file(scene: str) -> bool:
+    return Path(scene).suffix.lower() in (".glb", ".gltf", ".xml")
+
+
+def load(args, shutter: float) -> Shot:
+    """The built-in's or the file's scene seen through ``frames:F:FPS:SHUTTER``."""
+    rig = rig_spec(args, shutter)
+    if not _is_file(args.scene):
+        builtin, scene, observers = load_builtin(args.scene, rig, args.resolution)
+        return Shot(scene, observers, builtin.animation(), rig)
+    from mvpt.api import resolve_observers
+    from mvpt.job import Job
+    from mvpt.scene.loader import load_scene
+
+    loaded = load_scene(args.scene)
+    job = Job(scene=args.scene, rig=rig, resolution=(args.resolution, args.resolution))
+    observers = resolve_observers(
+        job, loaded.cameras, loaded.animation, time_range=loaded.time_range
+    )
+    return Shot(loaded.scene, observers, loaded.animation, rig)
+
+
+def _scene_key(scene: str) -> str:
+    """A built-in's name, or a file's name and content hash (for the reference cache)."""
+    if not _is_file(scene):
+        return scene
+    digest = hashlib.sha256(Path(scene).read_bytes()).hexdigest()[:16]
+    return f"{Path(scene).name}:{digest}"
 
 
 def _settings(**settings):
@@ -131,29 +196,29 @@ def _settings(**settings):
     return RenderSettings(**settings).validate()
 
 
-def render(builtin, scene, observers, **settings) -> dict:
+def render(shot: Shot, **settings) -> dict:
     """One render on its own (the reference halves), as ``common.run_entry`` keeps it."""
-    run = equal_time.render_one(scene, observers, _settings(**settings), builtin.animation())
-    return run_entry(run, observers, spp="mean")
+    run = equal_time.render_one(shot.scene, shot.observers, _settings(**settings), shot.animation)
+    return run_entry(run, shot.observers, spp="mean")
 
 
-def reference_key(shutter: float, resolution: int, spp: int, max_depth: int) -> dict:
+def reference_key(args, shot: Shot, spp: int) -> dict:
     import mvpt
 
     return {
         "benchmark": "motion",
-        "scene": SCENE,
-        "rig": f"frames:{FRAMES}:{FPS}:{shutter:g}",
-        "resolution": resolution,
+        "scene": _scene_key(args.scene),
+        "rig": shot.rig,
+        "resolution": args.resolution,
         "spp": spp,
-        "max_depth": max_depth,
+        "max_depth": args.max_depth,
         "sampler": SAMPLER,
         "seeds": list(REFERENCE_SEEDS),
         "mvpt": mvpt.__version__,
     }
 
 
-def get_reference(builtin, scene, observers, key: dict, no_cache: bool, log) -> dict:
+def get_reference(shot: Shot, key: dict, no_cache: bool, log) -> dict:
     ref = None if no_cache else load_reference(key, "motion")
     if ref is not None:
         log(f"  reference: cached ({Path(ref['path']).name})")
@@ -161,14 +226,14 @@ def get_reference(builtin, scene, observers, key: dict, no_cache: bool, log) -> 
 
     def render_half(seed):
         return render(
-            builtin, scene, observers, method="independent", spp=key["spp"] // 2,
-            max_depth=key["max_depth"], seed=seed,
+            shot, method="independent", spp=key["spp"] // 2, max_depth=key["max_depth"],
+            seed=seed,
         )  # fmt: skip
 
     return render_reference(key, "motion", render_half, REFERENCE_SEEDS, log, no_cache)
 
 
-def timed_runs(index: int, names: list[str], builtin, scene, observers, args, log):
+def timed_runs(index: int, names: list[str], shot: Shot, args, log):
     """(warm-up seconds, timed runs) per method: the warm-up, then the repetitions,
     the methods of each in turn (the order flips)."""
 
@@ -177,14 +242,15 @@ def timed_runs(index: int, names: list[str], builtin, scene, observers, args, lo
         return _settings(method=method, multiview=options, max_depth=args.max_depth, **kw)
 
     jobs = [settings(name, seed=WARMUP_SEED) for name in names]
-    warmup = equal_time.warm_up(scene, observers, jobs, builtin.animation())
+    scene, observers = shot.scene, shot.observers
+    warmup = equal_time.warm_up(scene, observers, jobs, shot.animation)
     warmup = dict(zip(names, warmup, strict=True))
     log("  warm-up " + ", ".join(f"{n} {s:.2f} s" for n, s in warmup.items()))
     reps: dict[str, list[dict]] = {m: [] for m in names}
     for rep in range(args.repeats):
         order = names if (index + rep) % 2 == 0 else names[::-1]
         jobs = [settings(name, time=args.seconds, seed=index + 1000 * rep) for name in order]
-        done = equal_time.in_turn(scene, observers, jobs, builtin.animation(), names=order)
+        done = equal_time.in_turn(scene, observers, jobs, shot.animation, names=order)
         for name, run in zip(order, done, strict=True):
             reps[name].append(r := run_entry(run, observers, spp="mean"))
             log(f"  rep {rep} {name:17s} {r['seconds']:6.2f} s, {r['spp']:.1f} spp")
@@ -219,18 +285,16 @@ def method_figures(reps: list[dict], warmup_s: float, ref: dict) -> dict:
 
 def run_shutter(index: int, shutter: float, args, log) -> dict:
     """One shutter fraction's entry of the results file."""
-    builtin, scene, observers = load(shutter, args.resolution)
+    shot = load(args, shutter)
+    observers = shot.observers
     log(f"shutter {shutter:g}: {len(observers)} frames at {args.resolution}^2, {args.seconds:g} s")
     names = list(METHODS) + (["multiview-shifted"] if shutter in args.shifted_at else [])
-    warmup, reps = timed_runs(index, names, builtin, scene, observers, args, log)
+    warmup, reps = timed_runs(index, names, shot, args, log)
 
     spp_ind = float(np.mean([r["spp"] for r in reps["independent"]]))
     want = args.reference_spp or args.reference_factor * spp_ind
     ref_spp = max(8, 8 * math.ceil(want / 8))
-    ref = get_reference(
-        builtin, scene, observers,
-        reference_key(shutter, args.resolution, ref_spp, args.max_depth), args.no_cache, log,
-    )  # fmt: skip
+    ref = get_reference(shot, reference_key(args, shot, ref_spp), args.no_cache, log)
 
     methods = {m: method_figures(reps[m], warmup[m], ref) for m in names}
     ind, mv = methods["independent"], methods["multiview"]
@@ -241,8 +305,9 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
         ratios["relmse_shifted"] = ratio(ind["relmse"], shifted["relmse"])
     entry = {
         "shutter": shutter,
-        "rig": f"frames:{FRAMES}:{FPS}:{shutter:g}",
+        "rig": shot.rig,
         "observers": len(observers),
+        "frame_times": [[o.t0, o.t1] for o in observers],
         **methods,
         "ratios": ratios,
         "target": TARGET_RATIO if shutter == TARGET_SHUTTER else None,
@@ -271,9 +336,10 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
 
 def render_markdown(data: dict) -> str:
     m = data["machine"]
+    rig = data.get("rig", f"frames:{FRAMES}:{FPS}:SHUTTER")
     out = [
         f"### Motion: independent vs multi-view, {data['backend']} ({m['variant']})\n\n",
-        f"{SCENE}, rig `frames:{FRAMES}:{FPS}:SHUTTER`, {data['resolution']}x"
+        f"{data.get('scene_label', SCENE)}, rig `{rig}`, {data['resolution']}x"
         f"{data['resolution']} per frame, {data['seconds']:g} s per method, "
         f"{data.get('repeats', 1)} repetition(s) (metrics averaged; after an untimed "
         f"warm-up), sampler `{SAMPLER}`, max depth {data['max_depth']}. Reference: independent, "
@@ -360,9 +426,9 @@ def main(argv: list[str] | None = None) -> dict:
         "benchmark": "motion",
         "backend": args.backend,
         "variant": variant,
-        "scene": SCENE,
-        "frames": FRAMES,
-        "fps": FPS,
+        "scene": args.scene if not _is_file(args.scene) else _scene_key(args.scene),
+        "frames": args.frames,
+        "fps": frame_rate(args),
         "sampler": SAMPLER,
         "resolution": args.resolution,
         "seconds": args.seconds,
@@ -372,7 +438,10 @@ def main(argv: list[str] | None = None) -> dict:
         "machine": machine_info(variant),
         "shutters": [],
     }
-    stem = f"motion-{args.backend}"
+    if _is_file(args.scene):
+        data["scene_label"] = f"glTF shot `{Path(args.scene).name}` (bench/gltf_shot.py)"
+        data["rig"] = rig_spec(args, 1.0).rsplit(":", 1)[0] + ":SHUTTER"
+    stem = f"{args.stem}-{args.backend}"
     for i, shutter in enumerate(args.shutters):
         data["shutters"].append(run_shutter(i, shutter, args, log))
         data["wall_seconds"] = time.perf_counter() - t_start
