@@ -310,7 +310,8 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
         "frame_times": [[o.t0, o.t1] for o in observers],
         **methods,
         "ratios": ratios,
-        "target": TARGET_RATIO if shutter == TARGET_SHUTTER else None,
+        # The target is the built-in scene's (the motion benchmark's); other scenes have none.
+        "target": TARGET_RATIO if shutter == TARGET_SHUTTER and args.scene == SCENE else None,
         "reference": {
             "spp": ref["spp_actual"],
             "spp_over_independent": ref["spp_actual"] / spp_ind if spp_ind else None,
@@ -337,6 +338,9 @@ def run_shutter(index: int, shutter: float, args, log) -> dict:
 def render_markdown(data: dict) -> str:
     m = data["machine"]
     rig = data.get("rig", f"frames:{FRAMES}:{FPS}:SHUTTER")
+    target = ""
+    if any(e["target"] is not None for e in data["shutters"]):
+        target = f"Target: MSE ratio >= {TARGET_RATIO:g} at SHUTTER = {TARGET_SHUTTER:g}. "
     out = [
         f"### Motion: independent vs multi-view, {data['backend']} ({m['variant']})\n\n",
         f"{data.get('scene_label', SCENE)}, rig `{rig}`, {data['resolution']}x"
@@ -346,7 +350,7 @@ def render_markdown(data: dict) -> str:
         f"two halves with different seeds, about {data['reference_factor']:g} x the "
         "independent spp. MSE corrected: `mean((x-ref)^2) - mean((h1-h2)^2)/4`, mean over "
         "the frames. Ratio = independent / multi-view (> 1: multi-view better). "
-        f"Target: MSE ratio >= {TARGET_RATIO:g} at SHUTTER = {TARGET_SHUTTER:g}. "
+        f"{target}"
         "spp = native samples per pixel per frame (merged frames: each also receives "
         "those of the frames open with it, see contrib. / path). s / step = native "
         "samples per pixel in one time step. Shifted = multi-view with the frames not "

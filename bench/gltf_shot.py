@@ -8,6 +8,7 @@ slerped), a box bouncing (CUBICSPLINE), the camera moving in x and z.
 Written with tests/gltf_build.py (pygltflib)::
 
     .venv/bin/python bench/gltf_shot.py bench/cache/shot.glb
+    .venv/bin/python bench/gltf_shot.py bench/cache/locked.glb --locked   # a still camera
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def principled(b: GltfBuilder, name: str, rgb, roughness: float, **fields) -> in
     return b.material(name=name, pbrMetallicRoughness=pbr, **fields)
 
 
-def shot(path: Path) -> Path:
+def shot(path: Path, locked: bool = False) -> Path:
+    """Write the shot to ``path``; ``locked``: the camera stands still (a locked-off shot)."""
     b = GltfBuilder()
     white = principled(b, "white", (0.8, 0.8, 0.8), 1.0)
     red = principled(b, "red", (0.6, 0.06, 0.05), 1.0)
@@ -80,20 +82,21 @@ def shot(path: Path) -> Path:
          [0, 0, 0], [0.0, 0.0, -0.5], [0, 0, 0],
          [0, -4, 0], [0.0, -0.88, -0.5], [0, 0, 0]]
     )  # fmt: skip
-    b.animation(
-        [
-            (nodes[6], "translation", [0, 1], [[-0.5, -0.8, 0.2], [0.2, -0.8, 0.5]], "LINEAR"),
-            (nodes[7], "rotation", [0, 1], [[0, 0, 0, 1], half_turn], "LINEAR"),
-            (nodes[8], "translation", bounce_times, bounce, "CUBICSPLINE"),
-            (nodes[9], "translation", [0, 1], [[-0.15, 0, 3.6], [0.15, 0.05, 3.3]], "LINEAR"),
-        ],
-        "shot",
-    )
+    channels = [
+        (nodes[6], "translation", [0, 1], [[-0.5, -0.8, 0.2], [0.2, -0.8, 0.5]], "LINEAR"),
+        (nodes[7], "rotation", [0, 1], [[0, 0, 0, 1], half_turn], "LINEAR"),
+        (nodes[8], "translation", bounce_times, bounce, "CUBICSPLINE"),
+    ]
+    if not locked:  # a dolly: the camera moves right, up and in
+        dolly = [[-0.15, 0, 3.6], [0.15, 0.05, 3.3]]
+        channels.append((nodes[9], "translation", [0, 1], dolly, "LINEAR"))
+    b.animation(channels, "shot")
     b.scene(nodes)
     return b.save(path)
 
 
 if __name__ == "__main__":
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else "bench/cache/shot.glb")
+    args = [a for a in sys.argv[1:] if a != "--locked"]
+    out = Path(args[0] if args else "bench/cache/shot.glb")
     out.parent.mkdir(parents=True, exist_ok=True)
-    print(shot(out))
+    print(shot(out, locked="--locked" in sys.argv))

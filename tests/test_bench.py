@@ -26,6 +26,8 @@ def bench_on_path():
     [
         ("equal_time_report", "equal-time-llvm"),
         ("bench_motion", "motion-llvm"),
+        ("bench_motion", "gltf-motion-llvm"),
+        ("bench_motion", "gltf-motion-locked-llvm"),
         ("bench_speed", "speed-cornell-box-llvm"),
     ],
 )

@@ -141,7 +141,6 @@ def room_dict(width: int, height: int) -> dict:
     }
 
 
-@pytest.mark.slow
 def test_room_matches_the_mitsuba_dict_within_noise(tmp_path):
     import mitsuba as mi
 
@@ -582,6 +581,19 @@ def test_truncated_glb_is_one_error_line(tmp_path, keep):
     msg = str(e.value)
     assert msg.startswith(str(cut)) and "\n" not in msg
     assert "truncated" in msg or "not valid glTF JSON" in msg
+
+
+def test_malformed_json_is_one_error_line(tmp_path):
+    path = tmp_path / "bad.gltf"
+    for text, words in [
+        ('{"asset": {"version": "2.0"}, "nodes": [{"children": 5}]}', "cannot read this glTF"),
+        ('{"asset": {"version": "1.0"}}', "mvpt reads glTF 2.0"),
+        ('{"asset": {"version": "2.0"}, "nodes": [', "not valid glTF JSON"),
+    ]:
+        path.write_text(text)
+        with pytest.raises(MvptError, match=words) as e:
+            load_scene(str(path))
+        assert str(e.value).startswith(str(path)) and "\n" not in str(e.value)
 
 
 def test_missing_buffer_file(tmp_path):

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..arrays import jit_array
+from ..errors import MvptError
 from ..observers import Observer
 from .animation import Animation, CameraTrack, MatrixTrack, VertexTrack
 from .gltf_animation import (
@@ -66,7 +67,18 @@ TRIANGLES, STRIP, FAN = 4, 5, 6
 
 
 def load_gltf(path: Path, options: ImportOptions) -> LoadedScene:
-    """Load a glTF file as a :class:`LoadedScene` (see the module's docstring)."""
+    """Load a glTF file as a :class:`LoadedScene` (see the module's docstring).
+
+    What the checks of :mod:`mvpt.scene.gltf_data` do not name (a JSON value of
+    the wrong type, Mitsuba refusing a mesh) is still one line naming the file."""
+    try:
+        return _load(path, options)
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError, RuntimeError) as e:
+        why = " ".join(str(e).split()) or type(e).__name__
+        raise MvptError(f"cannot read this glTF file: {why}", source=str(path)) from e
+
+
+def _load(path: Path, options: ImportOptions) -> LoadedScene:
     import mitsuba as mi
 
     gltf = read_gltf(path)
@@ -85,7 +97,7 @@ def load_gltf(path: Path, options: ImportOptions) -> LoadedScene:
     scene_dict: dict[str, Any] = {"type": "scene", **builder.shapes, **builder.lights}
     env = envmap_emitter(options.envmap)
     if env is not None:
-        scene_dict["envmap"] = env
+        scene_dict[builder.ids.take("envmap", "envmap")] = env
     if not builder.emissive and not builder.lights and env is None:
         fallbacks.add(
             "no light (no KHR_lights_punctual, emissive material or --envmap)", "the file"
