@@ -4,7 +4,7 @@
 
 * one Mitsuba mesh per (node, primitive): vertices in world space (the node's
   world matrix M; normals by M^-T; winding reversed where det M < 0, spec
-  3.7.4), id from the node's name (:class:`~mvpt.scene.imported.Names`),
+  3.7.4), id from the node's name (:class:`~mvpt.scene.importing.Names`),
   its material from :mod:`mvpt.scene.gltf_materials`;
 * one observer per perspective camera: glTF cameras look down their local -Z
   with +Y up; mvpt's ``fov`` is horizontal, fov_x = 2 atan(tan(yfov / 2) W / H)
@@ -14,7 +14,7 @@
   light of I cd is Mitsuba's ``point``/``spot`` of I / 683 W/sr, a directional
   light of E lux a ``directional`` of E / 683 W/m^2; spots shine down local -Z
   with Mitsuba's linear falloff from ``innerConeAngle`` to ``outerConeAngle``;
-* the animation chosen (``ImportOptions.animation``, else the first) as
+* the animation chosen (``--animation NAME``, else the first) as
   imported tracks (:mod:`mvpt.scene.animation`): a ``MatrixTrack`` per rigid
   mesh under a moving node, a ``VertexTrack`` per skinned or morphing mesh
   (:mod:`mvpt.scene.gltf_animation`), a ``CameraTrack`` for the first camera
@@ -46,7 +46,7 @@ from .gltf_animation import (
 )
 from .gltf_data import GltfFile, read_gltf
 from .gltf_materials import Materials, emitter
-from .imported import Fallbacks, ImportOptions, LoadedScene, Names, envmap_emitter
+from .importing import Fallbacks, ImportedScene, Names, envmap_emitter
 
 #: Lumens per watt between glTF's photometric lights and Mitsuba's radiometric
 #: ones (Blender's glTF importer's PBR_WATTS_TO_LUMENS, which makes a Blender
@@ -66,19 +66,20 @@ FILM_HEIGHT = 256
 TRIANGLES, STRIP, FAN = 4, 5, 6
 
 
-def load_gltf(path: Path, options: ImportOptions) -> LoadedScene:
-    """Load a glTF file as a :class:`LoadedScene` (see the module's docstring).
+def load_gltf(path: Path, animation: str | None = None, envmap: str | None = None) -> ImportedScene:
+    """Load a glTF file (see the module's docstring): the animation called
+    ``animation`` (None: the first), lit also by the ``envmap`` file.
 
     What the checks of :mod:`mvpt.scene.gltf_data` do not name (a JSON value of
     the wrong type, Mitsuba refusing a mesh) is still one line naming the file."""
     try:
-        return _load(path, options)
+        return _load(path, animation, envmap)
     except (TypeError, ValueError, KeyError, IndexError, AttributeError, RuntimeError) as e:
         why = " ".join(str(e).split()) or type(e).__name__
         raise MvptError(f"cannot read this glTF file: {why}", source=str(path)) from e
 
 
-def _load(path: Path, options: ImportOptions) -> LoadedScene:
+def _load(path: Path, animation_name: str | None, envmap: str | None) -> ImportedScene:
     import mitsuba as mi
 
     gltf = read_gltf(path)
@@ -88,14 +89,14 @@ def _load(path: Path, options: ImportOptions) -> LoadedScene:
         if ext not in EXTENSIONS:
             needed = " (the file requires it)" if ext in required else ""
             fallbacks.add(f"extension {ext} not supported{needed}: ignored", "the file")
-    clip = read_clip(gltf, options.animation, fallbacks)
+    clip = read_clip(gltf, animation_name, fallbacks)
     poses = NodePoses(gltf, clip, fallbacks)
     builder = _Builder(gltf, poses, clip, fallbacks)
     for node, node_path in _walk(gltf):
         builder.node(node, node_path)
 
     scene_dict: dict[str, Any] = {"type": "scene", **builder.shapes, **builder.lights}
-    env = envmap_emitter(options.envmap)
+    env = envmap_emitter(envmap)
     if env is not None:
         scene_dict[builder.ids.take("envmap", "envmap")] = env
     if not builder.emissive and not builder.lights and env is None:
@@ -107,9 +108,7 @@ def _load(path: Path, options: ImportOptions) -> LoadedScene:
     animation = None
     if builder.tracks or builder.camera_track is not None:
         animation = Animation(imported=tuple(builder.tracks), camera=builder.camera_track)
-    return LoadedScene(
-        path.stem,
-        str(path),
+    return ImportedScene(
         scene,
         cameras,
         animation=animation,

@@ -29,7 +29,7 @@ import numpy as np
 
 from .animation import slerp
 from .gltf_data import GltfFile
-from .imported import Fallbacks
+from .importing import Fallbacks
 
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 TRS_PATHS = ("translation", "rotation", "scale")

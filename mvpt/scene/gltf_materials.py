@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .gltf_data import GltfFile
-from .imported import Fallbacks
+from .importing import Fallbacks
 
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi

@@ -1,6 +1,6 @@
 """Loading a scene: a built-in name, a Mitsuba 3 XML file or a glTF 2.0 file.
 
-:func:`load_scene` returns a :class:`~mvpt.scene.imported.LoadedScene`: the
+:func:`load_scene` returns a :class:`LoadedScene`: the
 Mitsuba scene, the cameras it defines (as :class:`~mvpt.observers.Observer`),
 and where it came from; scene files go by their suffix (:data:`SCENE_FORMATS`),
 glTF to :mod:`mvpt.scene.gltf`.  XML parameters are passed like ``mitsuba -D
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -24,23 +25,60 @@ import numpy as np
 
 from ..errors import MvptError
 from ..observers import Observer
+from .animation import Animation
 from .builtin import BUILTIN_SCENES, get_builtin
-from .imported import ImportOptions, LoadedScene
-
-__all__ = ["SCENE_FORMATS", "ImportOptions", "LoadedScene", "load_scene", "observer_from_sensor"]
 
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
 
+    from .target import Target
+
 #: Mitsuba class names of the sensors mvpt can turn into observers.
 SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thinlens"}
+
+#: Scene files by suffix: what reads them.
+SCENE_FORMATS = {".xml": "Mitsuba XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
 
 #: Keyword arguments of ``mi.load_file`` itself; they cannot be XML parameters.
 _RESERVED_PARAMS = ("path", "parallel", "optimize")
 
 
-#: Scene files by suffix: what reads them.
-SCENE_FORMATS = {".xml": "Mitsuba XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
+@dataclass(frozen=True)
+class ImportOptions:
+    """What a scene importer (glTF, USD) takes beyond the file."""
+
+    animation: str | None = None  # a named animation of the file (None: the first)
+    envmap: str | None = None  # an environment map (EXR/HDR) for files without one
+
+
+@dataclass
+class LoadedScene:
+    """A loaded scene and the cameras it defines."""
+
+    name: str  # built-in name or file stem
+    source: str  # "builtin:NAME" or the absolute XML path
+    scene: mi.Scene
+    cameras: list[Observer]  # the built-in's camera, or one per XML <sensor>
+    scene_dict: dict | None = None  # built-ins: the dict the scene was built from
+    animation: Animation | None = None  # built-ins: their animation (XML scenes: None)
+    #: Whether the cameras' targets are points they look at (built-ins); an XML
+    #: sensor's to_world gives a direction only (target: one unit ahead), and rigs
+    #: find the point in the scene (mvpt.scene.target).
+    aimed: bool = False
+    #: The point the job's rig turns about, where it has one (mvpt.api.rig_target).
+    rig_target: Target | None = None
+    #: What could not be mapped and the fallback used, one line each (said once on load).
+    fallbacks: list[str] = field(default_factory=list)
+    #: The file's named animations (glTF); the one used is ``ImportOptions.animation``.
+    animations: tuple[str, ...] = ()
+    #: Imported files: the time range of the animation used (a frames rig without
+    #: FPS spans it, mvpt.observers.rig_frames); None: no animation.
+    time_range: tuple[float, float] | None = None
+    #: Imported files: the lights that are not surfaces, one line each
+    #: ("point 'Lamp' at (x, y, z), 1.2 W/sr"), for summaries (mvpt inspect).
+    lights: list[str] = field(default_factory=list)
+    #: Imported files: each material and what it became ("Wood: principled, normal map").
+    materials: list[str] = field(default_factory=list)
 
 
 def load_scene(
@@ -87,13 +125,30 @@ def load_scene(
             key="scene",
         )
     if suffix in (".gltf", ".glb"):
-        if params:
-            raise MvptError("glTF files take no -D parameters", key="params", source=str(path))
-        from .gltf import load_gltf
-
-        return load_gltf(path, options)
+        return _load_gltf(path, params, options)
     _no_import_options(options, "a Mitsuba XML file")
     return _load_xml(path, params)
+
+
+def _load_gltf(path: Path, params, options: ImportOptions) -> LoadedScene:
+    """A glTF 2.0 file (mvpt.scene.gltf) as a LoadedScene."""
+    from .gltf import load_gltf
+
+    if params:
+        raise MvptError("glTF files take no -D parameters", key="params", source=str(path))
+    s = load_gltf(path, animation=options.animation, envmap=options.envmap)
+    return LoadedScene(
+        path.stem,
+        str(path),
+        s.scene,
+        s.cameras,
+        animation=s.animation,
+        fallbacks=s.fallbacks,
+        animations=s.animations,
+        time_range=s.time_range,
+        lights=s.lights,
+        materials=s.materials,
+    )
 
 
 def _no_import_options(options: ImportOptions, what: str) -> None:

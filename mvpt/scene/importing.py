@@ -1,11 +1,10 @@
-"""What a loaded scene is, and what the scene-file importers (glTF, USD) share.
+"""What the scene-file importers (glTF, USD) share.
 
-:class:`LoadedScene` is what :func:`mvpt.scene.loader.load_scene` returns for
-every kind of scene; :class:`ImportOptions` is what an importer takes beyond
-the file.  The importers also share the environment map given by ``--envmap``
-(:func:`envmap_emitter`), the list of what could not be mapped
-(:class:`Fallbacks`) and how node and prim names become Mitsuba ids and
-observer names (:class:`Names`).
+An importer returns an :class:`ImportedScene`, which
+:func:`mvpt.scene.loader.load_scene` makes a ``LoadedScene``.  Importers also
+share the environment map given by ``--envmap`` (:func:`envmap_emitter`), the
+list of what could not be mapped (:class:`Fallbacks`) and how node and prim
+names become Mitsuba ids and observer names (:class:`Names`).
 """
 
 from __future__ import annotations
@@ -22,47 +21,21 @@ from .animation import Animation
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
 
-    from .target import Target
-
 #: Environment map formats Mitsuba's ``envmap`` reads.
 ENVMAP_FORMATS = (".exr", ".hdr", ".rgbe", ".pfm", ".png", ".jpg", ".jpeg")
 
 
-@dataclass(frozen=True)
-class ImportOptions:
-    """What a scene importer (glTF, USD) takes beyond the file."""
-
-    animation: str | None = None  # a named animation of the file (None: the first)
-    envmap: str | None = None  # an environment map (EXR/HDR) for files without one
-
-
 @dataclass
-class LoadedScene:
-    """A loaded scene and the cameras it defines."""
+class ImportedScene:
+    """What an importer made of a file (the fields of ``LoadedScene`` it fills)."""
 
-    name: str  # built-in name or file stem
-    source: str  # "builtin:NAME" or the absolute path of the scene file
     scene: mi.Scene
-    cameras: list[Observer]  # the built-in's camera, or one per sensor / camera of the file
-    scene_dict: dict | None = None  # built-ins: the dict the scene was built from
-    animation: Animation | None = None  # built-ins and imported files: their animation
-    #: Whether the cameras' targets are points they look at (built-ins); an XML
-    #: sensor's to_world gives a direction only (target: one unit ahead), and rigs
-    #: find the point in the scene (mvpt.scene.target).
-    aimed: bool = False
-    #: The point the job's rig turns about, where it has one (mvpt.api.rig_target).
-    rig_target: Target | None = None
-    #: What could not be mapped and the fallback used, one line each (said once on load).
+    cameras: list[Observer]
+    animation: Animation | None = None
     fallbacks: list[str] = field(default_factory=list)
-    #: The file's named animations (glTF); the one used is ``ImportOptions.animation``.
     animations: tuple[str, ...] = ()
-    #: Imported files: the time range of the animation used (a frames rig without
-    #: FPS spans it, mvpt.observers.rig_frames); None: no animation.
     time_range: tuple[float, float] | None = None
-    #: Imported files: the lights that are not surfaces, one line each
-    #: ("point 'Lamp' at (x, y, z), 1.2 W/sr"), for summaries (mvpt inspect).
     lights: list[str] = field(default_factory=list)
-    #: Imported files: each material and what it became ("Wood: principled, normal map").
     materials: list[str] = field(default_factory=list)
 
 
