@@ -88,7 +88,7 @@ _MULTIVIEW_FIELDS = field_names(MultiviewSettings)
 class Job:
     """Everything needed to render: scene, observers (rig or explicit), settings.
 
-    ``scene`` is a built-in scene name or a path to a Mitsuba XML file;
+    ``scene`` is a built-in scene name or a path to a scene file (Mitsuba XML, glTF);
     ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``);
     ``envmap`` and ``animation_name`` go to the glTF importer (:mod:`mvpt.scene.gltf`).
     Observers come from ``observers`` if given, else from the ``cameras`` file
