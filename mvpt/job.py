@@ -297,7 +297,7 @@ class Job:
     @property
     def scene_stem(self) -> str:
         """The scene's short name: the built-in name or the XML file's stem."""
-        return Path(self.scene).stem if self.scene.endswith(".xml") else self.scene
+        return Path(self.scene).stem if _is_file_scene(self.scene) else self.scene
 
     @property
     def out_dir(self) -> str:
@@ -305,16 +305,23 @@ class Job:
         return self.out or os.path.join("out", self.scene_stem)
 
 
+def _is_file_scene(scene: str) -> bool:
+    """Whether ``scene`` names a scene file (Mitsuba XML, USD) by its suffix."""
+    from .scene.usd.stage import USD_SUFFIXES
+
+    return Path(scene).suffix.lower() in (".xml", *USD_SUFFIXES)
+
+
 def _check_scene(scene: Any) -> None:
     from .scene.builtin import BUILTIN_SCENES, get_builtin
 
     if not isinstance(scene, str) or not scene.strip():
         raise MvptError(
-            f"must be a built-in scene name or an .xml file, got {scene!r}", key="scene"
+            f"must be a built-in scene name or an .xml or USD file, got {scene!r}", key="scene"
         )
     if scene in BUILTIN_SCENES:
         return
-    if scene.lower().endswith(".xml"):
+    if _is_file_scene(scene):
         if not Path(scene).is_file():
             raise MvptError(f"scene file {scene} does not exist", key="scene")
         return

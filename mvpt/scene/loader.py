@@ -1,4 +1,4 @@
-"""Loading a scene: a built-in name or a Mitsuba 3 XML file.
+"""Loading a scene: a built-in name, a Mitsuba 3 XML file or a USD stage.
 
 :func:`load_scene` returns a :class:`LoadedScene`: the Mitsuba scene, the
 cameras it defines (as :class:`~mvpt.observers.Observer`), and where it came
@@ -68,13 +68,18 @@ class LoadedScene:
     animations: tuple[str, ...] = ()
 
 
-def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
-    """Load a built-in scene by name, or a Mitsuba ``.xml`` file by path.
+def load_scene(
+    spec: str, params: dict[str, str] | None = None, options: ImportOptions | None = None
+) -> LoadedScene:
+    """Load a built-in scene by name, a Mitsuba ``.xml`` file or a USD stage by path.
 
     ``params`` replace ``<default>`` values / ``$name`` references in an XML file
-    (values are strings, as with ``mitsuba -D name=value``); built-ins take none.
+    (values are strings, as with ``mitsuba -D name=value``); built-ins and USD
+    stages take none.  ``options``: what an importer (USD) takes beyond the file.
     """
     import mitsuba as mi
+
+    from .usd import USD_SUFFIXES
 
     if spec in BUILTIN_SCENES:
         if params:
@@ -93,14 +98,18 @@ def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
         )
 
     path = Path(spec).expanduser()
-    if path.suffix.lower() != ".xml" and not path.exists() and os.sep not in spec:
+    suffix = path.suffix.lower()
+    if suffix not in (".xml", *USD_SUFFIXES) and not path.exists() and os.sep not in spec:
         get_builtin(spec)  # raises: unknown built-in, mentioning .xml files
     path = path.resolve()
     if not path.is_file():
         raise MvptError(f"no such file: {path}", key="scene")
-    if path.suffix.lower() != ".xml":
+    if suffix in USD_SUFFIXES:
+        return _load_usd(path, params, options or ImportOptions())
+    if suffix != ".xml":
         raise MvptError(
-            f"{path} is not an .xml file (give a Mitsuba scene .xml or a built-in name)",
+            f"{path} is not an .xml or USD file (give a Mitsuba scene .xml, a "
+            ".usd/.usda/.usdc/.usdz stage or a built-in name)",
             key="scene",
         )
     params = {str(k): str(v) for k, v in (params or {}).items()}
@@ -124,6 +133,23 @@ def load_scene(spec: str, params: dict[str, str] | None = None) -> LoadedScene:
             name += f"-{i}"
         cameras.append(observer_from_sensor(sensor, name, source=str(path)))
     return LoadedScene(path.stem, str(path), scene, cameras, None)
+
+
+def _load_usd(path: Path, params, options: ImportOptions) -> LoadedScene:
+    """A USD stage (mvpt.scene.usd) as a LoadedScene."""
+    from .usd import load_usd
+
+    if params:
+        raise MvptError("a USD stage takes no parameters (-D)", key="params", source=str(path))
+    usd = load_usd(path, envmap=options.envmap)
+    return LoadedScene(
+        path.stem,
+        str(path),
+        usd.scene,
+        usd.cameras,
+        animation=usd.animation,
+        fallbacks=usd.fallbacks,
+    )
 
 
 def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None) -> Observer:

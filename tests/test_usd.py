@@ -1,0 +1,319 @@
+"""USD stages (mvpt.scene.usd): meshes, preview surfaces, lights, cameras, animation.
+
+Stages are made here with pxr.  The renders compare a stage with the Mitsuba
+scene dict written by hand from the same numbers (means within the standard
+error of independent runs), and a time-sampled motion with the job file's
+track of the same motion (equal images for one seed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+import usd_stages as us
+from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from pxr import Gf, Sdf, UsdGeom, UsdShade
+
+import mvpt
+from mvpt.integrators import render_job
+from mvpt.job import RenderSettings
+from mvpt.observers import Observer
+from mvpt.scene.animation import Animation, Keyframe, Track
+from mvpt.scene.loader import ImportOptions, load_scene
+
+T = mi.ScalarTransform4f
+RUNS = 8
+
+
+def _box_scene(tmp_path, normalize=True):
+    """A box under a transformed group on a floor, a rect light, an emissive panel
+    and a camera; returns the stage's path."""
+    path = tmp_path / "box.usda"
+    stage = us.new_stage(path)
+    group = UsdGeom.Xform.Define(stage, "/World/Group")
+    us.place(group, translate=(0.1, 0.0, -0.2), rotate=(0.0, 30.0, 0.0), scale=(1.2, 1.2, 1.2))
+    box = us.cube(stage, "/World/Group/Box")
+    us.place(box, translate=(0.0, 0.5, 0.0))
+    red, _ = us.preview_material(stage, "/World/Looks/Box", diffuseColor=(0.7, 0.5, 0.3), roughness=0.6)
+    us.bind(box, red)
+    floor = us.mesh(
+        stage, "/World/Floor", [(-2, 0, 2), (2, 0, 2), (2, 0, -2), (-2, 0, -2)], [[0, 1, 2, 3]]
+    )
+    floor.CreateDisplayColorAttr([(0.4, 0.6, 0.4)])
+    panel = us.mesh(
+        stage,
+        "/World/Panel",
+        [(-1.5, 0.2, 0.3), (-1.5, 0.2, -0.3), (-1.5, 0.8, -0.3), (-1.5, 0.8, 0.3)],
+        [[0, 1, 2, 3]],
+    )
+    glow, _ = us.preview_material(
+        stage, "/World/Looks/Glow", diffuseColor=(0.0, 0.0, 0.0), emissiveColor=(2.0, 1.0, 0.5)
+    )
+    us.bind(panel, glow)
+    light = us.rect_light(stage, "/World/Light", 1.0, 0.5, intensity=4.0, exposure=1.0, normalize=normalize)
+    us.place(light, translate=(0.0, 2.0, 0.0), rotate=(-90.0, 0.0, 0.0))
+    us.camera(stage, "/World/Cam", translate=(0.0, 1.5, 4.0), rotate=(-20.0, 0.0, 0.0), focalLength=30.0, horizontalAperture=36.0, verticalAperture=24.0)
+    stage.GetRootLayer().Save()
+    return path
+
+
+def _box_dict() -> tuple[dict, Observer]:
+    """The same scene written for Mitsuba by hand, and its camera."""
+    group = T().translate([0.1, 0.0, -0.2]).rotate([0, 1, 0], 30.0).scale(1.2)
+    black = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0, 0, 0]}}
+    scene = {
+        "type": "scene",
+        "box": {
+            "type": "cube",
+            "to_world": group @ T().translate([0, 0.5, 0]).scale(0.5),
+            "bsdf": {
+                "type": "principled",
+                "base_color": {"type": "rgb", "value": [0.7, 0.5, 0.3]},
+                "roughness": 0.6,
+                "eta": 1.5,
+            },
+        },
+        "floor": {
+            "type": "rectangle",
+            "to_world": T().rotate([1, 0, 0], -90.0).scale(2.0),
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.4, 0.6, 0.4]}},
+        },
+        "panel": {
+            "type": "rectangle",
+            "to_world": T().translate([-1.5, 0.5, 0.0]).rotate([0, 1, 0], 90.0).scale(0.3),
+            "bsdf": {"type": "principled", "base_color": {"type": "rgb", "value": [0, 0, 0]}},
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [2.0, 1.0, 0.5]}},
+        },
+        # 4 * 2^1 / (1 x 0.5): normalize divides by the area.
+        "light": {
+            "type": "rectangle",
+            "to_world": T().translate([0, 2, 0]).rotate([1, 0, 0], 90.0).scale([0.5, 0.25, 1.0]),
+            "bsdf": black,
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [16.0] * 3}},
+        },
+    }
+    a = math.radians(-20.0)
+    forward = (0.0, -math.sin(-a), -math.cos(a))  # R_x(-20) (0, 0, -1)
+    up = (0.0, math.cos(a), math.sin(a))
+    fov = math.degrees(2 * math.atan(36.0 / (2 * 30.0)))
+    cam = Observer(
+        name="Cam",
+        origin=(0.0, 1.5, 4.0),
+        target=tuple(np.add((0.0, 1.5, 4.0), forward)),
+        up=up,
+        fov=fov,
+        width=24,
+        height=16,
+        t0=0.0,
+        t1=0.0,
+    )
+    return scene, cam
+
+
+def _runs(scene, obs, seeds) -> np.ndarray:
+    out = []
+    for seed in seeds:
+        settings = RenderSettings(method="independent", spp=16, seed=seed, max_depth=4)
+        images, _ = render_job(scene, [obs], settings)
+        out.append(images[obs.name])
+    return np.stack(out)
+
+
+def _agree(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """(max |z| of the view means per channel, chi2/dof of 4x4 blocks, its limit)."""
+    zv = zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2)))
+    blocks_a = np.stack([block_means(r, 4) for r in a])
+    blocks_b = np.stack([block_means(r, 4) for r in b])
+    zb = zscores(blocks_a, blocks_b)
+    return float(np.abs(zv).max()), chi2_per_dof(zb), chi2_limit(zb.size, len(a))
+
+
+@pytest.mark.slow
+def test_box_light_and_emissive_quad_match_the_mitsuba_dict(tmp_path):
+    loaded = load_scene(str(_box_scene(tmp_path)))
+    ref_dict, ref_cam = _box_dict()
+    assert len(loaded.cameras) == 1 and not loaded.fallbacks
+    cam = loaded.cameras[0].resized(ref_cam.width, ref_cam.height)
+    np.testing.assert_allclose(cam.origin, ref_cam.origin, atol=1e-6)
+    np.testing.assert_allclose(np.subtract(cam.target, cam.origin), np.subtract(ref_cam.target, ref_cam.origin), atol=1e-6)
+    np.testing.assert_allclose(cam.up, ref_cam.up, atol=1e-6)
+    assert cam.fov == pytest.approx(ref_cam.fov, rel=1e-6)
+    ours = _runs(loaded.scene, cam, range(RUNS))
+    ref = _runs(mi.load_dict(ref_dict), ref_cam, range(100, 100 + RUNS))
+    assert ours.mean() > 0.05  # lit
+    z, chi2, limit = _agree(ours, ref)
+    assert z < 4.0 and chi2 < limit, (z, chi2, limit)
+
+
+def test_mesh_subsets_primvars_and_hierarchy(tmp_path):
+    path = tmp_path / "subsets.usda"
+    stage = us.new_stage(path, up="Z")
+    group = UsdGeom.Xform.Define(stage, "/World/Group")
+    us.place(group, translate=(1.0, 2.0, 3.0), scale=(2.0, 2.0, 2.0))
+    box = us.cube(stage, "/World/Group/Box")
+    # faceVarying normals (flat) and uvs, indexed: corners split into 24 vertices.
+    normals = [(-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)]
+    box.CreateNormalsAttr([normals[f] for f in range(6) for _ in range(4)])
+    box.SetNormalsInterpolation(UsdGeom.Tokens.faceVarying)
+    st = UsdGeom.PrimvarsAPI(box).CreatePrimvar(
+        "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying
+    )
+    st.Set([(0, 0), (1, 0), (1, 1), (0, 1)])
+    st.SetIndices([0, 1, 2, 3] * 6)
+    blue, _ = us.preview_material(stage, "/World/Looks/Blue", diffuseColor=(0.1, 0.2, 0.9))
+    red, _ = us.preview_material(stage, "/World/Looks/Red", diffuseColor=(0.9, 0.1, 0.1))
+    us.bind(box, blue)
+    top = UsdGeom.Subset.CreateGeomSubset(box, "top", UsdGeom.Tokens.face, [3, 5], "materialBind")
+    us.bind(top, red)
+    us.light(stage, "SphereLight", "/World/Bulb", intensity=3.0)
+    stage.GetRootLayer().Save()
+
+    loaded = load_scene(str(path))
+    shapes = {s.id(): s for s in loaded.scene.shapes()}
+    assert set(shapes) == {"World-Group-Box", "World-Group-Box-top", "World-Bulb"}
+    params = mi.traverse(loaded.scene)
+    for sid, faces, colour in (("World-Group-Box", 4, 0.1), ("World-Group-Box-top", 2, 0.9)):
+        v = np.array(params[f"{sid}.vertex_positions"]).reshape(-1, 3)
+        n = np.array(params[f"{sid}.vertex_normals"]).reshape(-1, 3)
+        assert len(params[f"{sid}.faces"]) == faces * 2 * 3 and len(v) == faces * 4
+        # World space: 2 x the unit cube about (1, 2, 3) (Z-up kept as authored).
+        assert v.min() >= -1e-6 and np.allclose(v.min(0), [0, 1, 2]) or faces == 2
+        np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-6)
+        assert params[f"{sid}.bsdf.base_color.value"][0][0] == pytest.approx(colour)
+        assert len(params[f"{sid}.vertex_texcoords"]) == len(v) * 2
+    # The +Y and +Z faces went to the subset, their normals with them.
+    top_n = np.array(params["World-Group-Box-top.vertex_normals"]).reshape(-1, 3)
+    assert {tuple(np.round(x).astype(int)) for x in top_n} == {(0, 1, 0), (0, 0, 1)}
+    # Winding: every triangle's geometric normal is the authored normal.
+    for sid in ("World-Group-Box", "World-Group-Box-top"):
+        v = np.array(params[f"{sid}.vertex_positions"]).reshape(-1, 3)
+        f = np.array(params[f"{sid}.faces"]).reshape(-1, 3)
+        n = np.array(params[f"{sid}.vertex_normals"]).reshape(-1, 3)
+        g = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        assert (np.einsum("ij,ij->i", g, n[f[:, 0]]) > 0).all()
+
+
+def test_preview_surface_textures(tmp_path):
+    """Texture orientation (st's t up), sRGB decoding, channels, scale and bias, and
+    the inputs that map to principled's parameters."""
+    img = np.zeros((2, 2, 4), np.uint8)
+    img[0, :] = (255, 0, 0, 255)  # top row: red, opaque
+    img[1, :] = (0, 128, 255, 0)  # bottom row, transparent
+    mi.Bitmap(img, mi.Bitmap.PixelFormat.RGBA).write(str(tmp_path / "tex.png"))
+    path = tmp_path / "tex.usda"
+    stage = us.new_stage(path)
+    quad = us.mesh(stage, "/World/Quad", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [[0, 1, 2, 3]])
+    uv = UsdGeom.PrimvarsAPI(quad).CreatePrimvar("uv", Sdf.ValueTypeNames.TexCoord2fArray, "vertex")
+    uv.Set([(0, 0), (1, 0), (1, 1), (0, 1)])
+    material, shader = us.preview_material(
+        stage, "/World/Looks/M", metallic=0.25, ior=1.33, clearcoat=0.5, clearcoatRoughness=0.2
+    )
+    colour = us.texture(stage, "/World/Looks/M/Colour", "tex.png", varname="uv")
+    rough = us.texture(
+        stage, "/World/Looks/M/Rough", "tex.png", varname="uv", sourceColorSpace="raw", scale=(0.5, 0.5, 0.5, 0.5), bias=(0.1, 0.1, 0.1, 0.1)
+    )
+    us.connect(shader, "diffuseColor", colour, "rgb")
+    us.connect(shader, "roughness", rough, "g")
+    us.connect(shader, "opacity", colour, "a")
+    shader.CreateInput("opacityThreshold", Sdf.ValueTypeNames.Float).Set(0.5)
+    us.bind(quad, material)
+    us.light(stage, "DomeLight", "/World/Sky")
+    stage.GetRootLayer().Save()
+
+    loaded = load_scene(str(path))
+    assert loaded.fallbacks == ["tex.usda has no camera: one framing the stage's bounds is used"]
+    shape = loaded.scene.shapes()[0]
+    mask = shape.bsdf()
+    assert mask.class_name() == "MaskBSDF"
+    params = mi.traverse(loaded.scene)
+    inner = "World-Quad.bsdf.nested_bsdf"
+    principled = {k.split(f"{inner}.")[-1]: params[k] for k in params.keys() if inner in k}
+    assert principled["metallic.value"][0] == pytest.approx(0.25)
+    assert principled["clearcoat.value"][0] == pytest.approx(0.5)
+    # principled's clearcoat alpha lerp(0.1, 0.001, gloss) equals USD's 0.2^2.
+    gloss = principled["clearcoat_gloss.value"][0]
+    assert 0.1 + (0.001 - 0.1) * gloss == pytest.approx(0.04, rel=1e-5)
+    assert principled["eta"][0] == pytest.approx(1.33)
+
+    top, bottom = (0.5, 0.75), (0.5, 0.25)  # USD st: t = 0.75 is the image's top row
+    red, linear_128 = (1.0, 0.0, 0.0), (0.0, 0.2158605, 1.0)  # 128/255 decoded from sRGB
+    surface = _child(mask, "nested_bsdf")
+    for st, rgb, g, alpha in ((top, red, 0.0, 1.0), (bottom, linear_128, 128 / 255, 0.0)):
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.uv = mi.Point2f(*st)
+        np.testing.assert_allclose(np.ravel(surface.eval_attribute("base_color", si)), rgb, atol=1e-5)
+        assert dr.ravel(surface.eval_attribute_1("roughness", si))[0] == pytest.approx(0.5 * g + 0.1)
+        assert dr.ravel(mask.eval_attribute_1("opacity", si))[0] == pytest.approx(alpha)
+    np.testing.assert_allclose(np.array(params["World-Quad.vertex_texcoords"]).reshape(-1, 2), [[0, 0], [1, 0], [1, 1], [0, 1]])
+
+
+def _child(obj, name: str):
+    """The Mitsuba object ``obj`` holds as ``name`` (a nested BSDF, a texture)."""
+    found = {}
+
+    class Callback(mi.TraversalCallback):
+        def put(self, key, value, flags):
+            found[key] = value
+
+    obj.traverse(Callback())
+    return found[name]
+
+
+def _moving_box(tmp_path, how: str):
+    """A lit box moving by (1.2, 0, 0) over one second: ``how`` = "xform" (a
+    time-sampled translate on its parent), "points" (time-sampled points) or
+    "static" (not moving).  48 time codes per second, samples at 0 and 48."""
+    path = tmp_path / f"{how}.usda"
+    stage = us.new_stage(path, per_second=48.0)
+    stage.SetStartTimeCode(0)
+    stage.SetEndTimeCode(48)
+    group = UsdGeom.Xform.Define(stage, "/World/Group")
+    op = group.AddTranslateOp()
+    op.Set(Gf.Vec3d(-0.6, 0.0, 0.0))
+    points = np.array(us.CUBE_POINTS) * 0.5
+    box = us.mesh(stage, "/World/Group/Box", points.tolist(), us.CUBE_QUADS)
+    if how == "xform":
+        op.Set(Gf.Vec3d(-0.6, 0.0, 0.0), 0.0)
+        op.Set(Gf.Vec3d(0.6, 0.0, 0.0), 48.0)
+    elif how == "points":
+        box.GetPointsAttr().Set(points.tolist(), 0.0)
+        box.GetPointsAttr().Set((points + [1.2, 0.0, 0.0]).tolist(), 48.0)
+    floor = us.mesh(
+        stage, "/World/Floor", [(-2, -0.25, 2), (2, -0.25, 2), (2, -0.25, -2), (-2, -0.25, -2)], [[0, 1, 2, 3]]
+    )
+    us.bind(floor, us.preview_material(stage, "/World/Looks/Floor", diffuseColor=(0.5, 0.5, 0.5))[0])
+    us.light(stage, "SphereLight", "/World/Bulb", intensity=20.0, radius=0.3)
+    us.place(stage.GetPrimAtPath("/World/Bulb"), translate=(0.0, 1.5, 1.0))
+    us.camera(stage, "/World/Cam", translate=(0.0, 0.3, 3.0), focalLength=25.0)
+    stage.GetRootLayer().Save()
+    return path
+
+
+@pytest.mark.parametrize("how", ["xform", "points"])
+def test_time_samples_match_the_job_files_track(tmp_path, how):
+    """The stage's own motion and the [[animation]] track of the same motion on
+    the static stage give the same frames (one seed)."""
+    moving = load_scene(str(_moving_box(tmp_path, how)))
+    assert moving.animation.time_range() == (0.0, 1.0)  # 48 codes at 48 per second
+    track = Track("World-Group-Box", (Keyframe(0.0), Keyframe(1.0, translate=(1.2, 0.0, 0.0))))
+
+    def frames(path, animation):
+        job = mvpt.Job(scene=str(path), rig="frames:3:2", resolution=(16, 12), animation=animation)
+        job.settings.spp = 4
+        job.settings.seed = 7
+        result = mvpt.render(job, progress=False)
+        return [result.images[o.name] for o in result.observers]
+
+    ours = frames(tmp_path / f"{how}.usda", None)
+    theirs = frames(_moving_box(tmp_path, "static"), Animation(tracks=(track,)))
+    assert not np.array_equal(ours[0], ours[2])  # it moves
+    for a, b in zip(ours, theirs, strict=True):
+        if how == "xform":
+            np.testing.assert_array_equal(a, b)
+        else:  # USD interpolates the points in float32: last-bit differences
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
