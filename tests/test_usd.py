@@ -317,3 +317,176 @@ def test_time_samples_match_the_job_files_track(tmp_path, how):
             np.testing.assert_array_equal(a, b)
         else:  # USD interpolates the points in float32: last-bit differences
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def _ray(obs: Observer, u: float, v: float) -> np.ndarray:
+    """The direction of ``obs``'s ray through film point (u, v) (right, down), via
+    the Mitsuba sensor mvpt's cameras follow (mvpt.camera.sensor_dict)."""
+    from mvpt.camera import sensor_dict
+
+    sensor = mi.load_dict(sensor_dict(obs))
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(u, v), mi.Point2f(0.5, 0.5))
+    return np.array([dr.ravel(c)[0] for c in (ray.d.x, ray.d.y, ray.d.z)])
+
+
+def test_cameras_are_the_observers(tmp_path):
+    """Focal length and apertures (tenths of a unit) to fov, offsets to the principal
+    point, fStop and focusDistance to the thin lens r = (focalLength / 10) / (2 fStop);
+    every camera an observer."""
+    path = tmp_path / "cams.usda"
+    stage = us.new_stage(path)
+    us.cube(stage, "/World/Box")
+    us.light(stage, "DistantLight", "/World/Sun", angle=0.0)
+    shifted = us.camera(
+        stage,
+        "/World/Shifted",
+        translate=(1.0, 2.0, 5.0),
+        rotate=(-15.0, 20.0, 5.0),
+        focalLength=35.0,
+        horizontalAperture=32.0,
+        verticalAperture=24.0,
+        horizontalApertureOffset=3.0,
+        verticalApertureOffset=-2.0,
+        clippingRange=Gf.Vec2f(0.5, 100.0),
+    )
+    us.camera(
+        stage, "/World/Lens", translate=(0.0, 0.0, 6.0), focalLength=50.0, fStop=2.8, focusDistance=6.0
+    )
+    stage.GetRootLayer().Save()
+
+    loaded = load_scene(str(path))
+    assert [c.name for c in loaded.cameras] == ["Shifted", "Lens"]
+    cam, lens = loaded.cameras
+    assert (cam.width, cam.height) == (256, 192) and cam.near_clip == pytest.approx(0.5)
+    assert cam.fov == pytest.approx(math.degrees(2 * math.atan(32.0 / 70.0)))
+    frustum = UsdGeom.Camera(stage.GetPrimAtPath("/World/Shifted")).GetCamera().frustum
+    big = cam.resized(320, 240)
+    for u, v in ((0.5, 0.5), (0.0, 0.0), (1.0, 0.25), (0.3, 1.0)):
+        want = frustum.ComputePickRay(Gf.Vec2d(2 * u - 1, 1 - 2 * v)).direction
+        got = _ray(big, u, v)
+        np.testing.assert_allclose(got, np.array(want) / np.linalg.norm(want), atol=1e-5)
+    assert lens.aperture_radius == pytest.approx((50.0 / 10.0) / (2 * 2.8))
+    assert lens.focus_distance == pytest.approx(6.0) and lens.target == pytest.approx((0, 0, 0))
+    assert not shifted.GetFStopAttr().Get()  # pinhole
+    assert cam.aperture_radius == 0.0
+
+    job = mvpt.Job(scene=str(path), resolution=(8, 6))
+    job.settings.spp = 1
+    result = mvpt.render(job, progress=False)
+    assert [o.name for o in result.observers] == ["Shifted", "Lens"]
+
+
+def test_animated_camera_is_a_camera_track(tmp_path):
+    path = tmp_path / "dolly.usda"
+    stage = us.new_stage(path, per_second=24.0)
+    us.cube(stage, "/World/Box")
+    us.light(stage, "DomeLight", "/World/Sky")
+    cam = UsdGeom.Camera.Define(stage, "/World/Cam")
+    op = cam.AddTranslateOp()
+    op.Set(Gf.Vec3d(0, 0, 5), 0.0)
+    op.Set(Gf.Vec3d(2, 0, 5), 12.0)
+    cam.CreateFocalLengthAttr().Set(50.0, 0.0)
+    cam.GetFocalLengthAttr().Set(25.0, 12.0)
+    stage.GetRootLayer().Save()
+
+    loaded = load_scene(str(path))
+    track = loaded.animation.camera
+    assert track.times == (0.0, 0.5) and loaded.animation.is_static
+    posed = track.at(loaded.cameras[0], 0.25)  # half way: 6 codes of 12
+    assert posed.origin == pytest.approx((1.0, 0.0, 5.0))
+    assert posed.fov == pytest.approx(math.degrees(2 * math.atan(20.955 / (2 * 37.5))))
+    job = mvpt.Job(scene=str(path), rig="frames:2:4", resolution=(8, 8))
+    job.settings.spp = 1
+    result = mvpt.render(job, progress=False)
+    # Frame i (4 fps, shutter 1/2) is posed at its mid-exposure t = (i + 1/4) / 4,
+    # where the camera is at x = 2 t / 0.5.
+    mids = [(i + 0.25) / 4 for i in range(2)]
+    assert [o.origin[0] for o in result.observers] == pytest.approx([4.0 * t for t in mids])
+
+
+def _toward(emitter, p=(0.0, 0.0, 0.0)):
+    """(direction from p toward the emitter, value / pdf) of one emitter sample."""
+    it = dr.zeros(mi.Interaction3f)
+    it.p = mi.Point3f(*p)
+    ds, weight = emitter.sample_direction(it, mi.Point2f(0.5, 0.5))
+    return np.ravel(np.array(ds.d)), np.ravel(np.array(weight))
+
+
+def test_lights(tmp_path):
+    """Emission L = intensity 2^exposure color, normalize (area, the distant light's
+    sizeFactor), directions (UsdLux emits along -Z)."""
+    path = tmp_path / "lights.usda"
+    stage = us.new_stage(path)
+    sun = us.light(stage, "DistantLight", "/World/Sun", intensity=3.0, exposure=1.0, angle=0.0)
+    us.place(sun, rotate=(-90.0, 0.0, 0.0))  # -Z turned to -Y: light going down
+    haze = us.light(stage, "DistantLight", "/World/Haze", intensity=1.0, angle=10.0)
+    us.place(haze, rotate=(0.0, 90.0, 0.0))  # -Z turned to -X
+    bulb = us.light(stage, "SphereLight", "/World/Bulb", intensity=10.0, radius=0.5, normalize=True)
+    us.place(bulb, translate=(0.0, 3.0, 0.0), scale=(2.0, 2.0, 2.0))
+    disk = us.light(stage, "DiskLight", "/World/Disk", intensity=2.0, radius=0.25, color=Gf.Vec3f(1, 0.5, 0.25))
+    us.place(disk, translate=(0.0, 0.0, 4.0))
+    stage.GetRootLayer().Save()
+
+    loaded = load_scene(str(path))
+    assert "/World/Haze: angle 10 deg is not mapped: a directional light (hard shadows)" in loaded.fallbacks
+    params = mi.traverse(loaded.scene)
+    emitters = {e.id(): e for e in loaded.scene.emitters()}
+    d, value = _toward(emitters["World-Sun"])
+    np.testing.assert_allclose(d, [0, 1, 0], atol=1e-6)
+    np.testing.assert_allclose(value, 6.0, rtol=1e-6)  # 3 x 2^1, angle 0: E = L
+    d, value = _toward(emitters["World-Haze"])
+    np.testing.assert_allclose(d, [1, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(value, math.pi * math.sin(math.radians(5.0)) ** 2, rtol=1e-5)
+    # normalize: 10 / (4 pi (0.5 x 2)^2)
+    bulb = np.ravel(params["World-Bulb.emitter.radiance.value"])
+    np.testing.assert_allclose(bulb, 10 / (4 * math.pi), rtol=1e-6)
+    assert loaded.scene.shapes()[0].bbox().max.y == pytest.approx(4.0, rel=1e-5)
+    disk_radiance = np.ravel(params["World-Disk.emitter.radiance.value"])
+    np.testing.assert_allclose(disk_radiance, [2.0, 1.0, 0.5], rtol=1e-6)
+    # The disk at z = 4 shines back toward the origin (along its -Z).
+    disk_shape = [s for s in loaded.scene.shapes() if s.id() == "World-Disk"][0]
+    si = disk_shape.eval_parameterization(mi.Point2f(0.5, 0.5))
+    assert np.ravel(np.array(si.n))[2] == pytest.approx(-1.0)
+
+
+@pytest.mark.parametrize("kind,pole", [("DomeLight", "Y"), ("DomeLight_1", "Z")])
+def test_dome_light_orientation(tmp_path, kind, pole):
+    """The dome's latlong map follows OpenEXR's convention (u = 1/2 along +Z, u = 1/4
+    along +X, +Y the pole), turned by the dome's rotation; DomeLight_1 on a Z-up stage
+    has its pole on +Z (R_x(90 deg))."""
+    quarters = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0]], np.float32)
+    image = np.repeat(np.repeat(quarters[None], 8, axis=0), 4, axis=1)  # 16 x 8
+    mi.Bitmap(image).write(str(tmp_path / "sky.exr"))
+    path = tmp_path / "dome.usda"
+    stage = us.new_stage(path, up=pole)
+    dome = us.light(stage, kind, "/World/Sky", intensity=2.0, color=Gf.Vec3f(1.0, 0.5, 0.25))
+    dome.CreateTextureFileAttr("sky.exr")
+    us.place(dome, rotate=(0.0, 0.0, 90.0) if pole == "Z" else (0.0, 90.0, 0.0))
+    stage.GetRootLayer().Save()
+    env = load_scene(str(path)).scene.environment()
+    turn = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]) if pole == "Z" else np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0.0]])
+    to_z = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]]) if pole == "Z" else np.eye(3)
+    for q in range(4):
+        u = (q + 0.5) / 4
+        lon = (0.5 - u) * 2 * math.pi  # OpenEXR: u = 1/2 - longitude / 2 pi
+        d = turn @ to_z @ np.array([math.sin(lon), 0.0, math.cos(lon)])
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.wi = mi.Vector3f(*(-d).tolist())
+        np.testing.assert_allclose(np.ravel(np.array(env.eval(si))), 2.0 * quarters[q] * [1, 0.5, 0.25], atol=1e-5)
+
+
+def test_envmap_option_lights_a_stage_without_a_dome(tmp_path):
+    mi.Bitmap(np.ones((4, 8, 3), np.float32)).write(str(tmp_path / "sky.exr"))
+    path = tmp_path / "bare.usda"
+    stage = us.new_stage(path, up="Z")
+    us.cube(stage, "/World/Box")
+    stage.GetRootLayer().Save()
+    bare = load_scene(str(path))
+    assert bare.scene.environment() is None
+    assert any("has no lights" in line for line in bare.fallbacks)
+    lit = load_scene(str(path), options=ImportOptions(envmap=str(tmp_path / "sky.exr")))
+    assert lit.scene.environment() is not None
+    assert not any("has no lights" in line for line in lit.fallbacks)
+    # No camera: one framing the box from -Y, Z up.
+    cam = lit.cameras[0]
+    assert cam.up == (0.0, 0.0, 1.0) and cam.origin[1] < -1.0 and cam.target == pytest.approx((0, 0, 0))

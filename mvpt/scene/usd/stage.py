@@ -78,6 +78,11 @@ def open_stage(path: Path) -> tuple[Usd.Stage, list[str]]:
     return stage, warnings
 
 
+_NAMESPACE = r"\b\w+(?:::\w+)*::(\w+)"
+#: The text parser's rules in its messages, as what was expected.
+_EXPECTED = {"ListValueClose": "']'", "TupleValueClose": "')'", "DictionaryClose": "'}'"}
+
+
 def open_error(path: Path, text: str) -> MvptError:
     """One line for the exception text of ``Usd.Stage.Open`` (Tf's nested errors)."""
     text = " ".join(text.split())
@@ -85,14 +90,16 @@ def open_error(path: Path, text: str) -> MvptError:
     messages = re.findall(r"in file \S+ : '(.*?)'(?= Error in |$)", text) or [text]
     first = messages[0]
     if m := re.match(r"(?P<file>/[^:]+):(?P<line>\d+):(?P<col>\d+): (?P<why>.*)", first):
-        why = re.sub(r"\b[\w]+(?:::[\w]+)*::(\w+)", r"\1", m["why"])  # pxr's C++ namespaces
+        why = re.sub(_NAMESPACE, r"\1", m["why"]).strip()  # pxr's C++ namespaces dropped
+        for rule, wanted in _EXPECTED.items():
+            why = why.replace(f"parse error matching {rule}", f"expected {wanted}")
         why = why.replace("at ''", "at the end of the file")
         return MvptError(f"USD parse error: {why} (column {m['col']})", source=f"{m['file']}:{m['line']}")
     if not path.stat().st_size:
         return MvptError("the file is empty; it is no USD layer", source=str(path))
     if any("Failed to open layer" in msg for msg in messages):
         detail = [msg for msg in messages if "Failed to open layer" not in msg]
-        why = re.sub(r"\b[\w]+(?:::[\w]+)*::(\w+)", r"\1", detail[0]) if detail else ""
+        why = re.sub(_NAMESPACE, r"\1", detail[0]).strip() if detail else ""
         return MvptError(
             "cannot read the file as a USD layer (truncated, or not "
             f"{path.suffix.lstrip('.') or 'USD'}){': ' + why if why else ''}",
