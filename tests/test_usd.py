@@ -9,7 +9,6 @@ track of the same motion (equal images for one seed).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import drjit as dr
 import mitsuba as mi
@@ -17,7 +16,7 @@ import numpy as np
 import pytest
 import usd_stages as us
 from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
-from pxr import Gf, Sdf, UsdGeom, UsdShade
+from pxr import Gf, Sdf, UsdGeom
 
 import mvpt
 from mvpt.integrators import render_job
@@ -39,7 +38,9 @@ def _box_scene(tmp_path, normalize=True):
     us.place(group, translate=(0.1, 0.0, -0.2), rotate=(0.0, 30.0, 0.0), scale=(1.2, 1.2, 1.2))
     box = us.cube(stage, "/World/Group/Box")
     us.place(box, translate=(0.0, 0.5, 0.0))
-    red, _ = us.preview_material(stage, "/World/Looks/Box", diffuseColor=(0.7, 0.5, 0.3), roughness=0.6)
+    red, _ = us.preview_material(
+        stage, "/World/Looks/Box", diffuseColor=(0.7, 0.5, 0.3), roughness=0.6
+    )
     us.bind(box, red)
     floor = us.mesh(
         stage, "/World/Floor", [(-2, 0, 2), (2, 0, 2), (2, 0, -2), (-2, 0, -2)], [[0, 1, 2, 3]]
@@ -55,9 +56,19 @@ def _box_scene(tmp_path, normalize=True):
         stage, "/World/Looks/Glow", diffuseColor=(0.0, 0.0, 0.0), emissiveColor=(2.0, 1.0, 0.5)
     )
     us.bind(panel, glow)
-    light = us.rect_light(stage, "/World/Light", 1.0, 0.5, intensity=4.0, exposure=1.0, normalize=normalize)
+    light = us.rect_light(
+        stage, "/World/Light", 1.0, 0.5, intensity=4.0, exposure=1.0, normalize=normalize
+    )
     us.place(light, translate=(0.0, 2.0, 0.0), rotate=(-90.0, 0.0, 0.0))
-    us.camera(stage, "/World/Cam", translate=(0.0, 1.5, 4.0), rotate=(-20.0, 0.0, 0.0), focalLength=30.0, horizontalAperture=36.0, verticalAperture=24.0)
+    us.camera(
+        stage,
+        "/World/Cam",
+        translate=(0.0, 1.5, 4.0),
+        rotate=(-20.0, 0.0, 0.0),
+        focalLength=30.0,
+        horizontalAperture=36.0,
+        verticalAperture=24.0,
+    )
     stage.GetRootLayer().Save()
     return path
 
@@ -140,7 +151,9 @@ def test_box_light_and_emissive_quad_match_the_mitsuba_dict(tmp_path):
     assert len(loaded.cameras) == 1 and not loaded.fallbacks
     cam = loaded.cameras[0].resized(ref_cam.width, ref_cam.height)
     np.testing.assert_allclose(cam.origin, ref_cam.origin, atol=1e-6)
-    np.testing.assert_allclose(np.subtract(cam.target, cam.origin), np.subtract(ref_cam.target, ref_cam.origin), atol=1e-6)
+    np.testing.assert_allclose(
+        np.subtract(cam.target, cam.origin), np.subtract(ref_cam.target, ref_cam.origin), atol=1e-6
+    )
     np.testing.assert_allclose(cam.up, ref_cam.up, atol=1e-6)
     assert cam.fov == pytest.approx(ref_cam.fov, rel=1e-6)
     ours = _runs(loaded.scene, cam, range(RUNS))
@@ -207,7 +220,9 @@ def test_preview_surface_textures(tmp_path):
     mi.Bitmap(img, mi.Bitmap.PixelFormat.RGBA).write(str(tmp_path / "tex.png"))
     path = tmp_path / "tex.usda"
     stage = us.new_stage(path)
-    quad = us.mesh(stage, "/World/Quad", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [[0, 1, 2, 3]])
+    quad = us.mesh(
+        stage, "/World/Quad", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [[0, 1, 2, 3]]
+    )
     uv = UsdGeom.PrimvarsAPI(quad).CreatePrimvar("uv", Sdf.ValueTypeNames.TexCoord2fArray, "vertex")
     uv.Set([(0, 0), (1, 0), (1, 1), (0, 1)])
     material, shader = us.preview_material(
@@ -215,7 +230,13 @@ def test_preview_surface_textures(tmp_path):
     )
     colour = us.texture(stage, "/World/Looks/M/Colour", "tex.png", varname="uv")
     rough = us.texture(
-        stage, "/World/Looks/M/Rough", "tex.png", varname="uv", sourceColorSpace="raw", scale=(0.5, 0.5, 0.5, 0.5), bias=(0.1, 0.1, 0.1, 0.1)
+        stage,
+        "/World/Looks/M/Rough",
+        "tex.png",
+        varname="uv",
+        sourceColorSpace="raw",
+        scale=(0.5, 0.5, 0.5, 0.5),
+        bias=(0.1, 0.1, 0.1, 0.1),
     )
     us.connect(shader, "diffuseColor", colour, "rgb")
     us.connect(shader, "roughness", rough, "g")
@@ -246,10 +267,17 @@ def test_preview_surface_textures(tmp_path):
     for st, rgb, g, alpha in ((top, red, 0.0, 1.0), (bottom, linear_128, 128 / 255, 0.0)):
         si = dr.zeros(mi.SurfaceInteraction3f)
         si.uv = mi.Point2f(*st)
-        np.testing.assert_allclose(np.ravel(surface.eval_attribute("base_color", si)), rgb, atol=1e-5)
-        assert dr.ravel(surface.eval_attribute_1("roughness", si))[0] == pytest.approx(0.5 * g + 0.1)
+        np.testing.assert_allclose(
+            np.ravel(surface.eval_attribute("base_color", si)), rgb, atol=1e-5
+        )
+        assert dr.ravel(surface.eval_attribute_1("roughness", si))[0] == pytest.approx(
+            0.5 * g + 0.1
+        )
         assert dr.ravel(mask.eval_attribute_1("opacity", si))[0] == pytest.approx(alpha)
-    np.testing.assert_allclose(np.array(params["World-Quad.vertex_texcoords"]).reshape(-1, 2), [[0, 0], [1, 0], [1, 1], [0, 1]])
+    np.testing.assert_allclose(
+        np.array(params["World-Quad.vertex_texcoords"]).reshape(-1, 2),
+        [[0, 0], [1, 0], [1, 1], [0, 1]],
+    )
 
 
 def _child(obj, name: str):
@@ -284,9 +312,14 @@ def _moving_box(tmp_path, how: str):
         box.GetPointsAttr().Set(points.tolist(), 0.0)
         box.GetPointsAttr().Set((points + [1.2, 0.0, 0.0]).tolist(), 48.0)
     floor = us.mesh(
-        stage, "/World/Floor", [(-2, -0.25, 2), (2, -0.25, 2), (2, -0.25, -2), (-2, -0.25, -2)], [[0, 1, 2, 3]]
+        stage,
+        "/World/Floor",
+        [(-2, -0.25, 2), (2, -0.25, 2), (2, -0.25, -2), (-2, -0.25, -2)],
+        [[0, 1, 2, 3]],
     )
-    us.bind(floor, us.preview_material(stage, "/World/Looks/Floor", diffuseColor=(0.5, 0.5, 0.5))[0])
+    us.bind(
+        floor, us.preview_material(stage, "/World/Looks/Floor", diffuseColor=(0.5, 0.5, 0.5))[0]
+    )
     us.light(stage, "SphereLight", "/World/Bulb", intensity=20.0, radius=0.3)
     us.place(stage.GetPrimAtPath("/World/Bulb"), translate=(0.0, 1.5, 1.0))
     us.camera(stage, "/World/Cam", translate=(0.0, 0.3, 3.0), focalLength=25.0)
@@ -350,7 +383,12 @@ def test_cameras_are_the_observers(tmp_path):
         clippingRange=Gf.Vec2f(0.5, 100.0),
     )
     us.camera(
-        stage, "/World/Lens", translate=(0.0, 0.0, 6.0), focalLength=50.0, fStop=2.8, focusDistance=6.0
+        stage,
+        "/World/Lens",
+        translate=(0.0, 0.0, 6.0),
+        focalLength=50.0,
+        fStop=2.8,
+        focusDistance=6.0,
     )
     stage.GetRootLayer().Save()
 
@@ -423,12 +461,17 @@ def test_lights(tmp_path):
     us.place(haze, rotate=(0.0, 90.0, 0.0))  # -Z turned to -X
     bulb = us.light(stage, "SphereLight", "/World/Bulb", intensity=10.0, radius=0.5, normalize=True)
     us.place(bulb, translate=(0.0, 3.0, 0.0), scale=(2.0, 2.0, 2.0))
-    disk = us.light(stage, "DiskLight", "/World/Disk", intensity=2.0, radius=0.25, color=Gf.Vec3f(1, 0.5, 0.25))
+    disk = us.light(
+        stage, "DiskLight", "/World/Disk", intensity=2.0, radius=0.25, color=Gf.Vec3f(1, 0.5, 0.25)
+    )
     us.place(disk, translate=(0.0, 0.0, 4.0))
     stage.GetRootLayer().Save()
 
     loaded = load_scene(str(path))
-    assert "/World/Haze: angle 10 deg is not mapped: a directional light (hard shadows)" in loaded.fallbacks
+    assert (
+        "/World/Haze: angle 10 deg is not mapped: a directional light (hard shadows)"
+        in loaded.fallbacks
+    )
     params = mi.traverse(loaded.scene)
     emitters = {e.id(): e for e in loaded.scene.emitters()}
     d, value = _toward(emitters["World-Sun"])
@@ -464,7 +507,11 @@ def test_dome_light_orientation(tmp_path, kind, pole):
     us.place(dome, rotate=(0.0, 0.0, 90.0) if pole == "Z" else (0.0, 90.0, 0.0))
     stage.GetRootLayer().Save()
     env = load_scene(str(path)).scene.environment()
-    turn = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]) if pole == "Z" else np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0.0]])
+    turn = (
+        np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+        if pole == "Z"
+        else np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0.0]])
+    )
     to_z = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]]) if pole == "Z" else np.eye(3)
     for q in range(4):
         u = (q + 0.5) / 4
@@ -472,7 +519,9 @@ def test_dome_light_orientation(tmp_path, kind, pole):
         d = turn @ to_z @ np.array([math.sin(lon), 0.0, math.cos(lon)])
         si = dr.zeros(mi.SurfaceInteraction3f)
         si.wi = mi.Vector3f(*(-d).tolist())
-        np.testing.assert_allclose(np.ravel(np.array(env.eval(si))), 2.0 * quarters[q] * [1, 0.5, 0.25], atol=1e-5)
+        np.testing.assert_allclose(
+            np.ravel(np.array(env.eval(si))), 2.0 * quarters[q] * [1, 0.5, 0.25], atol=1e-5
+        )
 
 
 def test_envmap_option_lights_a_stage_without_a_dome(tmp_path):
@@ -489,4 +538,8 @@ def test_envmap_option_lights_a_stage_without_a_dome(tmp_path):
     assert not any("has no lights" in line for line in lit.fallbacks)
     # No camera: one framing the box from -Y, Z up.
     cam = lit.cameras[0]
-    assert cam.up == (0.0, 0.0, 1.0) and cam.origin[1] < -1.0 and cam.target == pytest.approx((0, 0, 0))
+    assert (
+        cam.up == (0.0, 0.0, 1.0)
+        and cam.origin[1] < -1.0
+        and cam.target == pytest.approx((0, 0, 0))
+    )

@@ -64,13 +64,15 @@ def test_missing_files(tmp_path):
         "not exist (relative paths resolve from the folder of shot.usda)"
     )
     sub = tmp_path / "sub.usda"
-    sub.write_text('#usda 1.0\n(\n    subLayers = [@layout.usda@]\n)\n')
+    sub.write_text("#usda 1.0\n(\n    subLayers = [@layout.usda@]\n)\n")
     assert "sublayer @layout.usda@ does not exist" in _error(sub)
     tex = tmp_path / "tex.usda"
     stage = us.new_stage(tex)
     box = us.cube(stage, "/World/Box")
     material, shader = us.preview_material(stage, "/World/Looks/M")
-    us.connect(shader, "diffuseColor", us.texture(stage, "/World/Looks/M/Tex", "maps/wood.png"), "rgb")
+    us.connect(
+        shader, "diffuseColor", us.texture(stage, "/World/Looks/M/Tex", "maps/wood.png"), "rgb"
+    )
     us.bind(box, material)
     stage.GetRootLayer().Save()
     assert _error(tex) == (

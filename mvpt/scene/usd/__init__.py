@@ -92,7 +92,10 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
         if prim.IsA(UsdGeom.Imageable):
             image = UsdGeom.Imageable(prim)
             hidden = image.GetVisibilityAttr().Get(clock.rest_code) == UsdGeom.Tokens.invisible
-            if hidden or image.GetPurposeAttr().Get() in (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy):
+            if hidden or image.GetPurposeAttr().Get() in (
+                UsdGeom.Tokens.guide,
+                UsdGeom.Tokens.proxy,
+            ):
                 walk.PruneChildren()
                 continue
         if kind in _MESHES:
@@ -147,7 +150,9 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
     try:
         scene = mi.load_dict({"type": "scene", **entries})
     except RuntimeError as exc:  # pragma: no cover - the dicts are ours
-        raise MvptError(f"cannot build the scene: {' '.join(str(exc).split())}", source=source) from None
+        raise MvptError(
+            f"cannot build the scene: {' '.join(str(exc).split())}", source=source
+        ) from None
 
     settings = cameras.render_settings(stage)
     camera_prims = cameras.camera_prims(stage, camera_prims, settings)
@@ -202,7 +207,9 @@ def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
             material = UsdShade.MaterialBindingAPI(subset.GetPrim()).ComputeBoundMaterial()[0]
             parts.append((mitsuba_id(subset.GetPath()), str(subset.GetPath()), mask, material))
     rest = None if not assigned.any() else ~assigned
-    parts.append((mitsuba_id(prim.GetPath()), str(prim.GetPath()), rest, binding.ComputeBoundMaterial()[0]))
+    parts.append(
+        (mitsuba_id(prim.GetPath()), str(prim.GetPath()), rest, binding.ComputeBoundMaterial()[0])
+    )
 
     out = []
     for mesh_id, part_path, mask, material in parts:
@@ -213,13 +220,19 @@ def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
             uvs = geometry.primvar(topo, primvars.GetPrimvar(name), fallbacks, 2)
             if uvs is None and surface.primvar:
                 fallbacks.add(part_path, f"no primvar {name!r} for its textures: uv (0, 0)")
-                uvs = geometry.Primvar(np.zeros((1, 2)), np.zeros(len(topo.corner_point), np.int64), "constant")
+                uvs = geometry.Primvar(
+                    np.zeros((1, 2)), np.zeros(len(topo.corner_point), np.int64), "constant"
+                )
         colors = None
         if surface.color_primvar:
-            colors = geometry.primvar(topo, primvars.GetPrimvar(surface.color_primvar), fallbacks, 3)
+            colors = geometry.primvar(
+                topo, primvars.GetPrimvar(surface.color_primvar), fallbacks, 3
+            )
             if colors is None:
                 fallbacks.add(part_path, f"no primvar {surface.color_primvar!r}: grey")
-                colors = geometry.Primvar(np.full((1, 3), 0.18), np.zeros(len(topo.corner_point), np.int64), "constant")
+                colors = geometry.Primvar(
+                    np.full((1, 3), 0.18), np.zeros(len(topo.corner_point), np.int64), "constant"
+                )
         piece = geometry.build_piece(topo, mesh_id, part_path, mask, uvs, colors)
         if piece is None:
             continue

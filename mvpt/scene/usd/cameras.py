@@ -158,7 +158,9 @@ def framing_camera(stage, clock, up_axis: str) -> Observer:
     """A camera that frames the stage's bounds from the front (+Z; -Y on Z-up stages)."""
     from pxr import Usd, UsdGeom
 
-    cache = UsdGeom.BBoxCache(Usd.TimeCode(clock.rest_code), [UsdGeom.Tokens.default_, UsdGeom.Tokens.render])
+    cache = UsdGeom.BBoxCache(
+        Usd.TimeCode(clock.rest_code), [UsdGeom.Tokens.default_, UsdGeom.Tokens.render]
+    )
     box = cache.ComputeWorldBound(stage.GetPseudoRoot()).ComputeAlignedRange()
     lo, hi = np.array(box.GetMin()), np.array(box.GetMax())
     if box.IsEmpty() or not np.isfinite(lo).all():
@@ -166,12 +168,21 @@ def framing_camera(stage, clock, up_axis: str) -> Observer:
     centre, radius = 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
     base = Observer(name="camera", origin=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0))
     distance = radius / math.sin(math.radians(base.fov) / 2.0)
-    back, up = (np.array([0.0, -1.0, 0.0]), (0.0, 0.0, 1.0)) if up_axis == "Z" else (
-        np.array([0.0, 0.0, 1.0]),
-        (0.0, 1.0, 0.0),
+    back, up = (
+        (np.array([0.0, -1.0, 0.0]), (0.0, 0.0, 1.0))
+        if up_axis == "Z"
+        else (
+            np.array([0.0, 0.0, 1.0]),
+            (0.0, 1.0, 0.0),
+        )
     )
     return replace(
-        base, origin=_vec(centre + distance * back), target=_vec(centre), up=up, t0=clock.rest_seconds, t1=clock.rest_seconds
+        base,
+        origin=_vec(centre + distance * back),
+        target=_vec(centre),
+        up=up,
+        t0=clock.rest_seconds,
+        t1=clock.rest_seconds,
     )
 
 

@@ -92,7 +92,8 @@ def read_topology(prim, world: np.ndarray, code: float, source: str, fallbacks) 
         subdivided = scheme != UsdGeom.Tokens.none
         if subdivided:
             fallbacks.add(
-                path, f"subdivisionScheme {scheme!r} is not subdivided: its control cage is rendered"
+                path,
+                f"subdivisionScheme {scheme!r} is not subdivided: its control cage is rendered",
             )
         left = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
         normals = _normals(prim, mesh, time)
@@ -137,7 +138,6 @@ def read_topology(prim, world: np.ndarray, code: float, source: str, fallbacks) 
 
 def primvar(topo: Topology, pv, fallbacks, components: int) -> Primvar | None:
     """A UsdGeomPrimvar of ``topo`` per face corner (None: absent or not usable)."""
-    from pxr import UsdGeom
 
     if not pv or not pv.HasValue():
         return None
@@ -343,7 +343,12 @@ def _cube(size: float):
     quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
     normals = np.array([[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, -1], [0, 0, 1.0]])
     counts = np.full(6, 4, dtype=np.int64)
-    return points, counts, np.array(quads, dtype=np.int64).ravel(), _Pending(normals, "uniform", None, "")
+    return (
+        points,
+        counts,
+        np.array(quads, dtype=np.int64).ravel(),
+        _Pending(normals, "uniform", None, ""),
+    )
 
 
 def _sphere(radius: float):

@@ -103,7 +103,11 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
         if sphere.GetTreatAsPointAttr().Get(t):
             # A sphere of radiance L has intensity L pi r^2 in every direction.
             value = radiance / 4.0 if normalize else radiance * math.pi * (r * s) ** 2
-            return mitsuba_id(path), {"type": "point", "position": _vec(centre), "intensity": _rgb(value)}
+            return mitsuba_id(path), {
+                "type": "point",
+                "position": _vec(centre),
+                "intensity": _rgb(value),
+            }
         shape = {"type": "sphere", "center": _vec(centre), "radius": r * s}
         return area_light(shape, 4.0 * math.pi * (r * s) ** 2)
     if kind == "CylinderLight":
@@ -125,7 +129,9 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
         angle = float(UsdLux.DistantLight(prim).GetAngleAttr().Get(t))
         theta = min(max(math.radians(angle) / 2.0, 0.0), math.pi)
         if theta > 0.0:
-            fallbacks.add(path, f"angle {angle:g} deg is not mapped: a directional light (hard shadows)")
+            fallbacks.add(
+                path, f"angle {angle:g} deg is not mapped: a directional light (hard shadows)"
+            )
         size = 1.0
         if theta > 0.0 and not normalize:  # UsdLux's sizeFactor: E = L pi sin^2(theta)
             s2 = math.sin(theta) ** 2
@@ -155,7 +161,9 @@ def dome(prim, world, code, up_axis: str, radiance, fallbacks) -> dict:
         pole = str(UsdLux.DomeLight_1(prim).GetPoleAxisAttr().Get())
         if pole == "Z" or (pole == "scene" and up_axis == "Z"):
             rotation = rotation @ POLE_Z
-    api = UsdLux.DomeLight_1(prim) if prim.GetTypeName() == "DomeLight_1" else UsdLux.DomeLight(prim)
+    api = (
+        UsdLux.DomeLight_1(prim) if prim.GetTypeName() == "DomeLight_1" else UsdLux.DomeLight(prim)
+    )
     asset = api.GetTextureFileAttr().Get(t)
     if not asset or not asset.path:
         return {"type": "constant", "radiance": _rgb(radiance)}
@@ -186,13 +194,15 @@ def _environment_image(resolved: str, path) -> np.ndarray:
     import mitsuba as mi
 
     from ...errors import MvptError
-    from .textures import _local_file
+    from .textures import local_file
 
-    local = _local_file(resolved)
+    local = local_file(resolved)
     try:
         raw = np.array(mi.Bitmap(local))
     except RuntimeError as exc:
-        raise MvptError(f"cannot read {resolved} of <{path}>: {' '.join(str(exc).split())}") from None
+        raise MvptError(
+            f"cannot read {resolved} of <{path}>: {' '.join(str(exc).split())}"
+        ) from None
     raw = raw.reshape(raw.shape[0], raw.shape[1], -1)
     eight_bit = raw.dtype == np.uint8
     if np.issubdtype(raw.dtype, np.integer):

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .textures import Texture, Textures, _input, _source
+from .textures import Texture, Textures, connected_source, shader_input
 
 #: The grey of USD's fallback surface (UsdPreviewSurface's diffuseColor default).
 GREY = 0.18
@@ -89,9 +89,9 @@ class Materials:
 
         bsdf: dict = {"type": "principled", "base_color": self._param("diffuseColor", GREY, 3)}
         bsdf["roughness"] = self._param("roughness", 0.5, 1)
-        if int(_input(shader, "useSpecularWorkflow", 0)):
-            spec = _input(shader, "specularColor", (0.0, 0.0, 0.0))
-            if _source(shader, "specularColor"):
+        if int(shader_input(shader, "useSpecularWorkflow", 0)):
+            spec = shader_input(shader, "specularColor", (0.0, 0.0, 0.0))
+            if connected_source(shader, "specularColor"):
                 self.fallbacks.add(path, "a textured specularColor is not mapped: specular 0.5")
                 bsdf["specular"] = 0.5
             else:
@@ -101,7 +101,7 @@ class Materials:
             bsdf["metallic"] = 0.0
         else:
             bsdf["metallic"] = self._param("metallic", 0.0, 1)
-            ior = float(_input(shader, "ior", 1.5))
+            ior = float(shader_input(shader, "ior", 1.5))
             if ior <= 1.0:
                 self.fallbacks.add(path, f"ior {ior} <= 1 is rendered as 1.01")
                 ior = 1.01
@@ -113,8 +113,8 @@ class Materials:
                 "clearcoatRoughness", 0.01, 1, f=_clearcoat_gloss, tag="gloss"
             )
 
-        threshold = float(_input(shader, "opacityThreshold", 0.0))
-        mode = str(_input(shader, "opacityMode", "transparent"))
+        threshold = float(shader_input(shader, "opacityThreshold", 0.0))
+        mode = str(shader_input(shader, "opacityMode", "transparent"))
         opacity = self._param("opacity", 1.0, 1)
         mask = None
         transmissive = False
@@ -129,9 +129,11 @@ class Materials:
                 bsdf["spec_trans"] = self._param("opacity", 1.0, 1, f=lambda v: 1.0 - v, tag="1-")
                 transmissive = True
 
-        normal = _source(shader, "normal")
+        normal = connected_source(shader, "normal")
         if normal is not None and normal[0].GetShaderId() == "UsdUVTexture":
-            tex = self.textures.texture(normal[0], normal[1], 3, f=lambda v: 0.5 * (v + 1.0), tag="n")
+            tex = self.textures.texture(
+                normal[0], normal[1], 3, f=lambda v: 0.5 * (v + 1.0), tag="n"
+            )
             if isinstance(tex, Texture):
                 self._st.append(tex.primvar)
                 bsdf = {"type": "normalmap", "normalmap": tex.texture, "bsdf": bsdf}
@@ -165,7 +167,7 @@ class Materials:
         """An input of the current UsdPreviewSurface as a Mitsuba value: a float, an
         rgb dict, a texture object or a vertex-colour attribute."""
         node = self._node
-        src = _source(node, name)
+        src = connected_source(node, name)
         if src is not None:
             source, output = src
             sid = source.GetShaderId()
@@ -176,12 +178,12 @@ class Materials:
                     return tex.texture
                 return _value(tex, components)
             if sid.startswith("UsdPrimvarReader") and components == 3 and f is None:
-                self._color = str(_input(source, "varname", "displayColor"))
+                self._color = str(shader_input(source, "varname", "displayColor"))
                 return {"type": "mesh_attribute", "name": "vertex_color"}
             self.fallbacks.add(
                 source.GetPath(), f"{sid!r} feeding {name} is not mapped: its value used"
             )
-        value = np.asarray(_input(node, name, default), dtype=np.float64)
+        value = np.asarray(shader_input(node, name, default), dtype=np.float64)
         return _value(f(value) if f else value, components)
 
     def _fallback(self, double_sided: bool, display) -> Surface:

@@ -61,7 +61,9 @@ def open_stage(path: Path) -> tuple[Usd.Stage, list[str]]:
         raise MvptError("cannot open the file as a USD stage", source=str(path))
     for err in stage.GetCompositionErrors():
         text = str(err)
-        if m := re.search(r"Could not open asset @([^@]+)@ for (\w+) introduced by @([^@]+)@<([^>]*)>", text):
+        if m := re.search(
+            r"Could not open asset @([^@]+)@ for (\w+) introduced by @([^@]+)@<([^>]*)>", text
+        ):
             asset, arc, layer, prim = m.groups()
             raise MvptError(
                 f"the {arc} of prim <{prim}> names @{asset}@, which does not exist "
@@ -94,7 +96,9 @@ def open_error(path: Path, text: str) -> MvptError:
         for rule, wanted in _EXPECTED.items():
             why = why.replace(f"parse error matching {rule}", f"expected {wanted}")
         why = why.replace("at ''", "at the end of the file")
-        return MvptError(f"USD parse error: {why} (column {m['col']})", source=f"{m['file']}:{m['line']}")
+        return MvptError(
+            f"USD parse error: {why} (column {m['col']})", source=f"{m['file']}:{m['line']}"
+        )
     if not path.stat().st_size:
         return MvptError("the file is empty; it is no USD layer", source=str(path))
     if any("Failed to open layer" in msg for msg in messages):

@@ -64,12 +64,14 @@ class Textures:
         ``components`` channels (1 or 3), mapped by ``f`` (``tag`` names ``f`` in
         the cache); a constant (np.ndarray) where the node has no file."""
         path = str(node.GetPath())
-        scale = np.asarray(_input(node, "scale", (1.0, 1.0, 1.0, 1.0)), dtype=np.float64)
-        bias = np.asarray(_input(node, "bias", (0.0, 0.0, 0.0, 0.0)), dtype=np.float64)
-        asset = _input(node, "file", None)
+        scale = np.asarray(shader_input(node, "scale", (1.0, 1.0, 1.0, 1.0)), dtype=np.float64)
+        bias = np.asarray(shader_input(node, "bias", (0.0, 0.0, 0.0, 0.0)), dtype=np.float64)
+        asset = shader_input(node, "file", None)
         channels = _channels(output, components)
         if asset is None or not asset.path:
-            fallback = np.asarray(_input(node, "fallback", (0.0, 0.0, 0.0, 1.0)), dtype=np.float64)
+            fallback = np.asarray(
+                shader_input(node, "fallback", (0.0, 0.0, 0.0, 1.0)), dtype=np.float64
+            )
             value = (fallback * scale + bias)[channels]
             return f(value) if f else value
         resolved = asset.resolvedPath
@@ -79,8 +81,8 @@ class Textures:
                 "from the folder of the layer that names it)",
                 source=self.source,
             )
-        space = str(_input(node, "sourceColorSpace", "auto"))
-        wrap_s, wrap_t = (str(_input(node, k, "useMetadata")) for k in ("wrapS", "wrapT"))
+        space = str(shader_input(node, "sourceColorSpace", "auto"))
+        wrap_s, wrap_t = (str(shader_input(node, k, "useMetadata")) for k in ("wrapS", "wrapT"))
         st_name, to_uv = self._coordinates(node)
         key = (resolved, space, output, components, tuple(scale), tuple(bias), tag, wrap_s)
         key += (st_name, None if to_uv is None else tuple(np.asarray(to_uv).ravel()))
@@ -111,19 +113,19 @@ class Textures:
 
     def _coordinates(self, node) -> tuple[str, np.ndarray | None]:
         """The st primvar name of the node (through a UsdTransform2d: its 3x3 matrix)."""
-        src = _source(node, "st")
+        src = connected_source(node, "st")
         to_uv = None
         if src is not None and src[0].GetShaderId() == "UsdTransform2d":
             t2d = src[0]
-            s = np.asarray(_input(t2d, "scale", (1.0, 1.0)), dtype=np.float64)
-            r = math.radians(float(_input(t2d, "rotation", 0.0)))
-            t = np.asarray(_input(t2d, "translation", (0.0, 0.0)), dtype=np.float64)
+            s = np.asarray(shader_input(t2d, "scale", (1.0, 1.0)), dtype=np.float64)
+            r = math.radians(float(shader_input(t2d, "rotation", 0.0)))
+            t = np.asarray(shader_input(t2d, "translation", (0.0, 0.0)), dtype=np.float64)
             # st' = R(r) S st + t (UsdTransform2d: scale, then rotate, then translate).
             c, si = math.cos(r), math.sin(r)
             to_uv = np.array(
                 [[c * s[0], -si * s[1], t[0]], [si * s[0], c * s[1], t[1]], [0.0, 0.0, 1.0]]
             )
-            src = _source(t2d, "in")
+            src = connected_source(t2d, "in")
         if src is None:
             self.fallbacks.add(node.GetPath(), "st is not connected: primvar 'st' used")
             return "st", to_uv
@@ -133,7 +135,7 @@ class Textures:
                 reader.GetPath(), f"{reader.GetShaderId()!r} as st is not mapped: primvar 'st'"
             )
             return "st", to_uv
-        return str(_input(reader, "varname", "st")), to_uv
+        return str(shader_input(reader, "varname", "st")), to_uv
 
     def _image(self, resolved: str, space: str, node_path: str) -> np.ndarray:
         """(H, W, 4) float64, linear where asked, alpha 1 where absent, rows bottom-up."""
@@ -142,7 +144,7 @@ class Textures:
             return self._images[key]
         import mitsuba as mi
 
-        local = _local_file(resolved)
+        local = local_file(resolved)
         try:
             bitmap = mi.Bitmap(local)
         except RuntimeError as exc:
@@ -162,7 +164,9 @@ class Textures:
         n = raw.shape[2]
         # One channel: r = g = b = it, a = 1; two: r = g = b = the first, a = the second.
         rgb = raw[..., :3] if n >= 3 else np.repeat(raw[..., :1], 3, axis=2)
-        alpha = raw[..., 3:4] if n >= 4 else (raw[..., 1:2] if n == 2 else np.ones_like(raw[..., :1]))
+        alpha = (
+            raw[..., 3:4] if n >= 4 else (raw[..., 1:2] if n == 2 else np.ones_like(raw[..., :1]))
+        )
         if space == "sRGB" or (space == "auto" and eight_bit):
             rgb = srgb_to_linear(rgb)
         image = np.concatenate([rgb, alpha], axis=2)[::-1]
@@ -177,7 +181,7 @@ def _channels(output: str, components: int) -> list[int]:
     return [0, 1, 2] if components == 3 else [0]
 
 
-def _local_file(resolved: str) -> str:
+def local_file(resolved: str) -> str:
     """A file Mitsuba can open: the resolved path, or a copy of a packaged (usdz) asset."""
     if "[" not in resolved and Path(resolved).is_file():
         return resolved
@@ -192,7 +196,7 @@ def _local_file(resolved: str) -> str:
     return tmp.name
 
 
-def _input(shader, name: str, default):
+def shader_input(shader, name: str, default):
     """The value of a shader input (following connections to interface inputs)."""
     inp = shader.GetInput(name)
     if not inp:
@@ -204,7 +208,7 @@ def _input(shader, name: str, default):
     return default
 
 
-def _source(shader, name: str):
+def connected_source(shader, name: str):
     """(source shader, output name) connected to input ``name``, or None."""
     from pxr import UsdShade
 
