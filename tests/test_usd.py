@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import usd_stages as us
 from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
-from pxr import Gf, Sdf, UsdGeom
+from pxr import Gf, Sdf, UsdGeom, UsdLux
 
 import mvpt
 from mvpt.integrators import render_job
@@ -465,6 +465,12 @@ def test_lights(tmp_path):
         stage, "DiskLight", "/World/Disk", intensity=2.0, radius=0.25, color=Gf.Vec3f(1, 0.5, 0.25)
     )
     us.place(disk, translate=(0.0, 0.0, 4.0))
+    panel = us.mesh(
+        stage, "/World/Panel", [(0, 0, -3), (2, 0, -3), (2, 2, -3), (0, 2, -3)], [[0, 1, 2, 3]]
+    )
+    UsdLux.MeshLightAPI.Apply(panel.GetPrim())
+    UsdLux.LightAPI(panel).CreateIntensityAttr(8.0)
+    UsdLux.LightAPI(panel).CreateNormalizeAttr(True)
     stage.GetRootLayer().Save()
 
     loaded = load_scene(str(path))
@@ -483,12 +489,14 @@ def test_lights(tmp_path):
     # normalize: 10 / (4 pi (0.5 x 2)^2)
     bulb = np.ravel(params["World-Bulb.emitter.radiance.value"])
     np.testing.assert_allclose(bulb, 10 / (4 * math.pi), rtol=1e-6)
-    assert loaded.scene.shapes()[0].bbox().max.y == pytest.approx(4.0, rel=1e-5)
+    shapes = {s.id(): s for s in loaded.scene.shapes()}
+    assert shapes["World-Bulb"].bbox().max.y == pytest.approx(4.0, rel=1e-5)  # 3 + 0.5 x 2
     disk_radiance = np.ravel(params["World-Disk.emitter.radiance.value"])
     np.testing.assert_allclose(disk_radiance, [2.0, 1.0, 0.5], rtol=1e-6)
     # The disk at z = 4 shines back toward the origin (along its -Z).
-    disk_shape = [s for s in loaded.scene.shapes() if s.id() == "World-Disk"][0]
-    si = disk_shape.eval_parameterization(mi.Point2f(0.5, 0.5))
+    # A mesh light: L / its area (2 x 2).
+    np.testing.assert_allclose(np.ravel(params["World-Panel.emitter.radiance.value"]), 2.0)
+    si = shapes["World-Disk"].eval_parameterization(mi.Point2f(0.5, 0.5))
     assert np.ravel(np.array(si.n))[2] == pytest.approx(-1.0)
 
 
@@ -543,3 +551,28 @@ def test_envmap_option_lights_a_stage_without_a_dome(tmp_path):
         and cam.origin[1] < -1.0
         and cam.target == pytest.approx((0, 0, 0))
     )
+
+
+def test_instances_and_gprims(tmp_path):
+    """Instanceable prims are expanded (an id per instance proxy); Cube and Sphere
+    gprims are meshes."""
+    path = tmp_path / "inst.usda"
+    stage = us.new_stage(path)
+    proto = UsdGeom.Xform.Define(stage, "/Proto")
+    proto.GetPrim().SetSpecifier(Sdf.SpecifierClass)
+    ball = UsdGeom.Sphere.Define(stage, "/Proto/Ball")
+    ball.CreateRadiusAttr(0.5)
+    for i, x in enumerate((-1.0, 1.0)):
+        inst = UsdGeom.Xform.Define(stage, f"/World/Inst{i}")
+        inst.GetPrim().GetReferences().AddInternalReference("/Proto")
+        inst.GetPrim().SetInstanceable(True)
+        us.place(inst, translate=(x, 0.0, 0.0))
+    box = UsdGeom.Cube.Define(stage, "/World/Crate")
+    box.CreateSizeAttr(0.5)
+    stage.GetRootLayer().Save()
+    loaded = load_scene(str(path))
+    boxes = {s.id(): s.bbox() for s in loaded.scene.shapes()}
+    assert set(boxes) == {"World-Inst0-Ball", "World-Inst1-Ball", "World-Crate"}
+    assert boxes["World-Inst1-Ball"].center().x == pytest.approx(1.0, abs=1e-6)
+    assert boxes["World-Inst1-Ball"].extents().y == pytest.approx(1.0, rel=1e-3)
+    np.testing.assert_allclose(np.array(boxes["World-Crate"].extents()), 0.5, rtol=1e-6)

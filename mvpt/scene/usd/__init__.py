@@ -179,69 +179,83 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
 def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
     """(piece, mi.Mesh, 1 if emissive) per material part of a mesh prim."""
     import mitsuba as mi
-    from pxr import UsdGeom, UsdShade
+    from pxr import UsdGeom, UsdLux
 
-    world = clock.world(prim)
-    topo = geometry.read_topology(prim, world, clock.rest_code, source, fallbacks)
+    topo = geometry.read_topology(prim, clock.world(prim), clock.rest_code, source, fallbacks)
     if topo is None:
         return []
     primvars = UsdGeom.PrimvarsAPI(prim)
     double_sided = bool(UsdGeom.Gprim(prim).GetDoubleSidedAttr().Get())
-    display = None
-    color = primvars.GetPrimvar("displayColor")
-    if color and color.HasValue():
-        values = np.asarray(color.Get(clock.rest_code), dtype=np.float64).reshape(-1, 3)
-        if color.GetInterpolation() == "constant" or len(values) == 1:
-            display = tuple(float(c) for c in values[0]) if len(values) else None
-        else:
-            display = "varying"
-
-    parts = []  # (id, path, triangle mask, material)
-    binding = UsdShade.MaterialBindingAPI(prim)
-    assigned = np.zeros(len(topo.triangles), dtype=bool)
-    if prim.IsA(UsdGeom.Mesh):
-        for subset in binding.GetMaterialBindSubsets():
-            faces = np.asarray(subset.GetIndicesAttr().Get(clock.rest_code) or [], dtype=np.int64)
-            mask = np.isin(topo.triangle_face, faces) & ~assigned
-            assigned |= mask
-            material = UsdShade.MaterialBindingAPI(subset.GetPrim()).ComputeBoundMaterial()[0]
-            parts.append((mitsuba_id(subset.GetPath()), str(subset.GetPath()), mask, material))
-    rest = None if not assigned.any() else ~assigned
-    parts.append(
-        (mitsuba_id(prim.GetPath()), str(prim.GetPath()), rest, binding.ComputeBoundMaterial()[0])
-    )
-
+    display = _display(primvars, clock.rest_code)
+    light = None
+    if prim.HasAPI(UsdLux.MeshLightAPI):  # the mesh is a light: L (normalize: / its area)
+        light = lights.emission(prim, clock.rest_code)
+        if UsdLux.LightAPI(prim).GetNormalizeAttr().Get():
+            light = light / max(geometry.area(topo), 1e-30)
+        fallbacks.add(prim.GetPath(), "MeshLightAPI: emits L, its material's emission ignored")
     out = []
-    for mesh_id, part_path, mask, material in parts:
+    for mesh_id, part_path, mask, material in _parts(prim, topo, clock.rest_code):
         surface = materials.surface(material if material else None, double_sided, display)
-        uvs = None
+        uvs = colors = None
         if surface.primvar or primvars.HasPrimvar("st"):
             name = surface.primvar or "st"
             uvs = geometry.primvar(topo, primvars.GetPrimvar(name), fallbacks, 2)
             if uvs is None and surface.primvar:
                 fallbacks.add(part_path, f"no primvar {name!r} for its textures: uv (0, 0)")
-                uvs = geometry.Primvar(
-                    np.zeros((1, 2)), np.zeros(len(topo.corner_point), np.int64), "constant"
-                )
-        colors = None
+                uvs = geometry.constant(topo, (0.0, 0.0))
         if surface.color_primvar:
-            colors = geometry.primvar(
-                topo, primvars.GetPrimvar(surface.color_primvar), fallbacks, 3
-            )
+            name = surface.color_primvar
+            colors = geometry.primvar(topo, primvars.GetPrimvar(name), fallbacks, 3)
             if colors is None:
-                fallbacks.add(part_path, f"no primvar {surface.color_primvar!r}: grey")
-                colors = geometry.Primvar(
-                    np.full((1, 3), 0.18), np.zeros(len(topo.corner_point), np.int64), "constant"
-                )
+                fallbacks.add(part_path, f"no primvar {name!r}: grey")
+                colors = geometry.constant(topo, (0.18, 0.18, 0.18))
         piece = geometry.build_piece(topo, mesh_id, part_path, mask, uvs, colors)
         if piece is None:
             continue
         props = mi.Properties()
         props["bsdf"] = surface.bsdf
-        if surface.emission is not None:
-            props["emitter"] = mi.load_dict({"type": "area", "radiance": surface.emission})
-        out.append((piece, geometry.mitsuba_mesh(piece, props), int(surface.emission is not None)))
+        radiance = surface.emission
+        if light is not None:
+            radiance = {"type": "rgb", "value": [float(c) for c in light]}
+        if radiance is not None:
+            props["emitter"] = mi.load_dict({"type": "area", "radiance": radiance})
+        out.append((piece, geometry.mitsuba_mesh(piece, props), int(radiance is not None)))
     return out
+
+
+def _display(primvars, code: float):
+    """A mesh's displayColor: a constant RGB, "varying" (per face or vertex) or None."""
+    color = primvars.GetPrimvar("displayColor")
+    if not color or not color.HasValue():
+        return None
+    values = np.asarray(color.Get(code), dtype=np.float64).reshape(-1, 3)
+    if len(values) == 0:
+        return None
+    if color.GetInterpolation() == "constant" or len(values) == 1:
+        return tuple(float(c) for c in values[0])
+    return "varying"
+
+
+def _parts(prim, topo, code: float) -> list:
+    """(Mitsuba id, path, triangle mask, bound material) of a mesh's material
+    GeomSubsets (a face in two subsets goes to the first) and of the faces in
+    none (mask None: all of them)."""
+    from pxr import UsdGeom, UsdShade
+
+    binding = UsdShade.MaterialBindingAPI(prim)
+    parts = []
+    assigned = np.zeros(len(topo.triangles), dtype=bool)
+    if prim.IsA(UsdGeom.Mesh):
+        for subset in binding.GetMaterialBindSubsets():
+            faces = np.asarray(subset.GetIndicesAttr().Get(code) or [], dtype=np.int64)
+            mask = np.isin(topo.triangle_face, faces) & ~assigned
+            assigned |= mask
+            material = UsdShade.MaterialBindingAPI(subset.GetPrim()).ComputeBoundMaterial()[0]
+            parts.append((mitsuba_id(subset.GetPath()), str(subset.GetPath()), mask, material))
+    rest = None if not assigned.any() else ~assigned
+    material = binding.ComputeBoundMaterial()[0]
+    parts.append((mitsuba_id(prim.GetPath()), str(prim.GetPath()), rest, material))
+    return parts
 
 
 def _track(prim, piece, clock: Clock, fallbacks: Fallbacks):

@@ -95,6 +95,9 @@ def observer(prim, clock, settings, fallbacks, name: str) -> Observer:
     if off_x or off_y:
         px = width / h_ap
         principal = (0.5 * width - off_x * px, 0.5 * height + off_y * px)
+    ratio = _exposure(usd)
+    if abs(ratio - 1.0) > 1e-6:
+        fallbacks.add(path, f"exposure (an image scale of {ratio:g}) is not mapped: 1")
     shutter_open = float(usd.GetShutterOpenAttr().Get())
     shutter_close = float(usd.GetShutterCloseAttr().Get())
     near = {}
@@ -184,6 +187,19 @@ def framing_camera(stage, clock, up_axis: str) -> Observer:
         t0=clock.rest_seconds,
         t1=clock.rest_seconds,
     )
+
+
+def _exposure(usd) -> float:
+    """UsdGeomCamera's imaging ratio: responsivity 2^exposure time (iso / 100) / fStop^2."""
+    get = [
+        usd.GetExposureResponsivityAttr().Get(),
+        usd.GetExposureAttr().Get(),
+        usd.GetExposureTimeAttr().Get(),
+        usd.GetExposureIsoAttr().Get(),
+        usd.GetExposureFStopAttr().Get(),
+    ]
+    resp, ev, time, iso, stop = (1.0, 0.0, 1.0, 100.0, 1.0) if None in get else map(float, get)
+    return resp * 2.0**ev * time * (iso / 100.0) / (stop * stop)
 
 
 def _film(cam, settings) -> tuple[int, int, str | None]:

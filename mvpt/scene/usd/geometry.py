@@ -149,6 +149,19 @@ def primvar(topo: Topology, pv, fallbacks, components: int) -> Primvar | None:
     return _per_corner(topo, values, interp, indices, str(pv.GetAttr().GetPath()), fallbacks)
 
 
+def constant(topo: Topology, value) -> Primvar:
+    """One value at every face corner."""
+    values = np.asarray(value, dtype=np.float64).reshape(1, -1)
+    return Primvar(values, np.zeros(len(topo.corner_point), dtype=np.int64), "constant")
+
+
+def area(topo: Topology) -> float:
+    """The mesh's world-space surface area (its triangles at rest)."""
+    m = topo.world
+    p = topo.points[topo.corner_point[topo.triangles]] @ m[:3, :3].T  # (T, 3, 3)
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
 def build_piece(
     topo: Topology,
     mesh_id: str,
