@@ -144,7 +144,6 @@ def _agree(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     return float(np.abs(zv).max()), chi2_per_dof(zb), chi2_limit(zb.size, len(a))
 
 
-@pytest.mark.slow
 def test_box_light_and_emissive_quad_match_the_mitsuba_dict(tmp_path):
     loaded = load_scene(str(_box_scene(tmp_path)))
     ref_dict, ref_cam = _box_dict()
@@ -576,3 +575,23 @@ def test_instances_and_gprims(tmp_path):
     assert boxes["World-Inst1-Ball"].center().x == pytest.approx(1.0, abs=1e-6)
     assert boxes["World-Inst1-Ball"].extents().y == pytest.approx(1.0, rel=1e-3)
     np.testing.assert_allclose(np.array(boxes["World-Crate"].extents()), 0.5, rtol=1e-6)
+
+
+def test_render_settings_pick_the_camera_and_film(tmp_path):
+    from pxr import UsdRender
+
+    path = tmp_path / "settings.usda"
+    stage = us.new_stage(path)
+    us.cube(stage, "/World/Box")
+    us.camera(stage, "/World/Wide", focalLength=20.0)
+    us.camera(stage, "/World/Hero", horizontalAperture=36.0, verticalAperture=24.0)
+    settings = UsdRender.Settings.Define(stage, "/Render/Settings")
+    settings.CreateResolutionAttr(Gf.Vec2i(64, 32))
+    settings.CreateCameraRel().SetTargets(["/World/Hero"])
+    stage.SetMetadata("renderSettingsPrimPath", "/Render/Settings")
+    stage.GetRootLayer().Save()
+    hero, wide = load_scene(str(path)).cameras
+    assert (hero.name, wide.name) == ("Hero", "Wide")
+    assert (hero.width, hero.height) == (64, 32)
+    # expandAperture: the 2:1 image is wider than the 3:2 aperture, 24 x 2 wide.
+    assert hero.fov == pytest.approx(math.degrees(2 * math.atan(48.0 / (2 * 50.0))))

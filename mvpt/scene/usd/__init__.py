@@ -31,7 +31,7 @@ from ...observers import Observer
 from ..animation import Animation, MatrixTrack, VertexTrack
 from . import cameras, geometry, lights
 from .materials import Materials
-from .stage import USD_SUFFIXES, Clock, Fallbacks, mitsuba_id, open_stage
+from .stage import USD_SUFFIXES, Clock, Diagnostics, Fallbacks, mitsuba_id, open_stage
 from .textures import Textures
 
 __all__ = ["USD_SUFFIXES", "UsdScene", "load_usd"]
@@ -75,7 +75,8 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
 
     path = Path(path)
     source = str(path)
-    stage, warnings = open_stage(path)
+    diagnostics = Diagnostics()  # USD's warnings: fallback lines, not stderr
+    stage = open_stage(path)
     fallbacks = Fallbacks()
     clock = Clock(stage)
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
@@ -168,8 +169,8 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
     else:
         observers = [cameras.framing_camera(stage, clock, up_axis)]
         fallbacks.add("", f"{path.name} has no camera: one framing the stage's bounds is used")
-    for line in warnings:
-        fallbacks.add("", f"USD: {' '.join(line.split())}")
+    for line in diagnostics.lines():
+        fallbacks.add("", f"USD: {line}")
     animation = None
     if tracks or camera_track is not None:
         animation = Animation(imported=tuple(tracks), camera=camera_track)

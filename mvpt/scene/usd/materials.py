@@ -62,33 +62,37 @@ class Materials:
     def surface(self, material, double_sided: bool, display) -> Surface:
         """The Surface of a UsdShade.Material (or None: unbound); ``display``: the
         mesh's constant displayColor, "varying" (a per-vertex primvar) or None."""
-        key = (str(material.GetPath()) if material else None, double_sided, display)
+        shader = _preview_surface(material) if material else None
+        if shader is None:
+            if material:
+                self._say_unmapped(material)
+            key = (None, double_sided, display)
+        else:
+            key = (str(material.GetPath()), double_sided)
         if key not in self._cache:
-            self._cache[key] = self._build(material, double_sided, display)
+            if shader is None:
+                self._cache[key] = self._fallback(double_sided, display)
+            else:
+                self._cache[key] = self._preview(material, shader, double_sided)
         return self._cache[key]
 
-    def _build(self, material, double_sided: bool, display) -> Surface:
+    def _say_unmapped(self, material) -> None:
+        outputs = [o.GetFullName() for o in material.GetSurfaceOutputs()]
+        ids = sorted({_terminal_id(o) for o in material.GetSurfaceOutputs()} - {""})
+        what = ", ".join(ids) or ", ".join(outputs) or "no surface output"
+        self.fallbacks.add(
+            material.GetPath(),
+            f"shader network not mapped ({what}): diffuse displayColor or {GREY} grey",
+        )
+
+    def _preview(self, material, shader, double_sided: bool) -> Surface:
+        """A UsdPreviewSurface as principled (the module's table)."""
         import mitsuba as mi
 
-        if material is None:
-            return self._fallback(double_sided, display)
-        shader = _preview_surface(material)
-        if shader is None:
-            outputs = [o.GetFullName() for o in material.GetSurfaceOutputs()]
-            ids = sorted({_terminal_id(material, o) for o in material.GetSurfaceOutputs()} - {""})
-            what = ", ".join(ids) or ", ".join(outputs) or "no surface output"
-            self.fallbacks.add(
-                material.GetPath(),
-                f"shader network not mapped ({what}): diffuse displayColor or {GREY} grey",
-            )
-            return self._fallback(double_sided, display)
-        self._st: list[str] = []
-        self._color: str | None = None
-        self._node = shader
         path = shader.GetPath()
-
-        bsdf: dict = {"type": "principled", "base_color": self._param("diffuseColor", GREY, 3)}
-        bsdf["roughness"] = self._param("roughness", 0.5, 1)
+        param = _Inputs(shader, self.textures, self.fallbacks)
+        bsdf: dict = {"type": "principled", "base_color": param("diffuseColor", GREY, 3)}
+        bsdf["roughness"] = param("roughness", 0.5, 1)
         if int(shader_input(shader, "useSpecularWorkflow", 0)):
             spec = shader_input(shader, "specularColor", (0.0, 0.0, 0.0))
             if connected_source(shader, "specularColor"):
@@ -100,42 +104,39 @@ class Materials:
                     self.fallbacks.add(path, "specularColor's hue dropped (its mean is used)")
             bsdf["metallic"] = 0.0
         else:
-            bsdf["metallic"] = self._param("metallic", 0.0, 1)
+            bsdf["metallic"] = param("metallic", 0.0, 1)
             ior = float(shader_input(shader, "ior", 1.5))
             if ior <= 1.0:
                 self.fallbacks.add(path, f"ior {ior} <= 1 is rendered as 1.01")
                 ior = 1.01
             bsdf["eta"] = ior
-        clearcoat = self._param("clearcoat", 0.0, 1)
+        clearcoat = param("clearcoat", 0.0, 1)
         if not _is_zero(clearcoat):
             bsdf["clearcoat"] = clearcoat
-            bsdf["clearcoat_gloss"] = self._param(
-                "clearcoatRoughness", 0.01, 1, f=_clearcoat_gloss, tag="gloss"
+            bsdf["clearcoat_gloss"] = param(
+                "clearcoatRoughness", 0.01, 1, _clearcoat_gloss, "gloss"
             )
 
         threshold = float(shader_input(shader, "opacityThreshold", 0.0))
         mode = str(shader_input(shader, "opacityMode", "transparent"))
-        opacity = self._param("opacity", 1.0, 1)
+        opacity = param("opacity", 1.0, 1)
         mask = None
         transmissive = False
         if not _is_one(opacity):
             if threshold > 0.0:
-                mask = self._param(
-                    "opacity", 1.0, 1, f=lambda v: (v >= threshold).astype(v.dtype), tag="cut"
-                )
+                mask = param("opacity", 1.0, 1, lambda v: (v >= threshold).astype(v.dtype), "cut")
             elif mode == "presence":
                 mask = opacity
             else:
-                bsdf["spec_trans"] = self._param("opacity", 1.0, 1, f=lambda v: 1.0 - v, tag="1-")
+                bsdf["spec_trans"] = param("opacity", 1.0, 1, lambda v: 1.0 - v, "1-")
                 transmissive = True
 
         normal = connected_source(shader, "normal")
         if normal is not None and normal[0].GetShaderId() == "UsdUVTexture":
-            tex = self.textures.texture(
-                normal[0], normal[1], 3, f=lambda v: 0.5 * (v + 1.0), tag="n"
-            )
+            # Mitsuba's normalmap reads n = 2 v - 1; USD's input is n itself.
+            tex = self.textures.texture(normal[0], normal[1], 3, lambda v: 0.5 * (v + 1.0), "n")
             if isinstance(tex, Texture):
-                self._st.append(tex.primvar)
+                param.st.append(tex.primvar)
                 bsdf = {"type": "normalmap", "normalmap": tex.texture, "bsdf": bsdf}
         elif normal is not None:
             self.fallbacks.add(path, f"normal from {normal[0].GetShaderId()!r} not mapped: ignored")
@@ -148,43 +149,18 @@ class Materials:
             bsdf = {"type": "twosided", "bsdf": bsdf}
         if mask is not None:
             bsdf = {"type": "mask", "opacity": mask, "bsdf": bsdf}
-        emission = self._param("emissiveColor", 0.0, 3)
-        if _is_zero(emission):
-            emission = None
-        if len(set(self._st)) > 1:
+        emission = param("emissiveColor", 0.0, 3)
+        if len(set(param.st)) > 1:
             self.fallbacks.add(
                 material.GetPath(),
-                f"textures read st primvars {sorted(set(self._st))}: {self._st[0]!r} for all",
+                f"textures read st primvars {sorted(set(param.st))}: {param.st[0]!r} for all",
             )
         return Surface(
             bsdf=mi.load_dict(bsdf),
-            emission=emission,
-            primvar=self._st[0] if self._st else None,
-            color_primvar=self._color,
+            emission=None if _is_zero(emission) else emission,
+            primvar=param.st[0] if param.st else None,
+            color_primvar=param.color,
         )
-
-    def _param(self, name: str, default, components: int, f=None, tag: str = ""):
-        """An input of the current UsdPreviewSurface as a Mitsuba value: a float, an
-        rgb dict, a texture object or a vertex-colour attribute."""
-        node = self._node
-        src = connected_source(node, name)
-        if src is not None:
-            source, output = src
-            sid = source.GetShaderId()
-            if sid == "UsdUVTexture":
-                tex = self.textures.texture(source, output, components, f, tag)
-                if isinstance(tex, Texture):
-                    self._st.append(tex.primvar)
-                    return tex.texture
-                return _value(tex, components)
-            if sid.startswith("UsdPrimvarReader") and components == 3 and f is None:
-                self._color = str(shader_input(source, "varname", "displayColor"))
-                return {"type": "mesh_attribute", "name": "vertex_color"}
-            self.fallbacks.add(
-                source.GetPath(), f"{sid!r} feeding {name} is not mapped: its value used"
-            )
-        value = np.asarray(shader_input(node, name, default), dtype=np.float64)
-        return _value(f(value) if f else value, components)
 
     def _fallback(self, double_sided: bool, display) -> Surface:
         import mitsuba as mi
@@ -202,6 +178,39 @@ class Materials:
         return Surface(bsdf=mi.load_dict(bsdf), color_primvar=color_primvar)
 
 
+class _Inputs:
+    """The inputs of one UsdPreviewSurface as Mitsuba values (a float, an rgb dict,
+    a texture object, a vertex-colour attribute); the st primvars its textures read."""
+
+    def __init__(self, shader, textures: Textures, fallbacks):
+        self.shader = shader
+        self.textures = textures
+        self.fallbacks = fallbacks
+        self.st: list[str] = []
+        self.color: str | None = None
+
+    def __call__(self, name: str, default, components: int, f=None, tag: str = ""):
+        """Input ``name`` as ``components`` values, mapped by ``f`` (``tag`` names it)."""
+        src = connected_source(self.shader, name)
+        if src is not None:
+            source, output = src
+            sid = source.GetShaderId()
+            if sid == "UsdUVTexture":
+                tex = self.textures.texture(source, output, components, f, tag)
+                if isinstance(tex, Texture):
+                    self.st.append(tex.primvar)
+                    return tex.texture
+                return _value(tex, components)
+            if sid.startswith("UsdPrimvarReader") and components == 3 and f is None:
+                self.color = str(shader_input(source, "varname", "displayColor"))
+                return {"type": "mesh_attribute", "name": "vertex_color"}
+            self.fallbacks.add(
+                source.GetPath(), f"{sid!r} feeding {name} is not mapped: its value used"
+            )
+        value = np.asarray(shader_input(self.shader, name, default), dtype=np.float64)
+        return _value(f(value) if f else value, components)
+
+
 def _preview_surface(material):
     """The UsdPreviewSurface shader of a material's universal surface, or None."""
     shader, _, _ = material.ComputeSurfaceSource()
@@ -210,11 +219,11 @@ def _preview_surface(material):
     return None
 
 
-def _terminal_id(material, output) -> str:
+def _terminal_id(output) -> str:
     """The shader id behind a material's surface output (``""`` if none)."""
-    for attr in output.GetValueProducingAttributes(shaderOutputsOnly=True):
-        from pxr import UsdShade
+    from pxr import UsdShade
 
+    for attr in output.GetValueProducingAttributes(shaderOutputsOnly=True):
         return str(UsdShade.Shader(attr.GetPrim()).GetShaderId() or "")
     return ""
 

@@ -43,20 +43,35 @@ class Fallbacks:
             self.lines.append(line)
 
 
-def open_stage(path: Path) -> tuple[Usd.Stage, list[str]]:
-    """The stage of ``path`` (everything loaded) and USD's own warnings while opening.
+class Diagnostics:
+    """USD's own warnings while it lives, kept off stderr: :meth:`lines` to say them."""
+
+    def __init__(self):
+        from pxr import UsdUtils
+
+        self._delegate = UsdUtils.CoalescingDiagnosticDelegate()
+
+    def lines(self) -> list[str]:
+        """The warnings so far, one line each (without pxr's stage pointers)."""
+        out = []
+        for d in self._delegate.TakeUncoalescedDiagnostics():
+            text = re.sub(r"\s*\(instantiating stage on stage [^)]*\)", "", d.commentary)
+            out.append(" ".join(text.split()))
+        return out
+
+
+def open_stage(path: Path) -> Usd.Stage:
+    """The stage of ``path``, everything loaded.
 
     Raises one-line MvptErrors: a parse error (``FILE:LINE: parse error ...``), a
     file that is not a USD layer, a referenced layer or sublayer that is missing.
     """
-    from pxr import Tf, Usd, UsdUtils
+    from pxr import Tf, Usd
 
-    delegate = UsdUtils.CoalescingDiagnosticDelegate()  # USD's messages, not on stderr
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
         raise open_error(path, str(exc)) from None
-    warnings = [d.commentary for d in delegate.TakeUncoalescedDiagnostics()]
     if stage is None:  # pragma: no cover - Open raises instead
         raise MvptError("cannot open the file as a USD stage", source=str(path))
     for err in stage.GetCompositionErrors():
@@ -77,7 +92,7 @@ def open_stage(path: Path) -> tuple[Usd.Stage, list[str]]:
                 f"folder of {Path(layer).name})",
                 source=_layer_file(layer, path),
             )
-    return stage, warnings
+    return stage
 
 
 _NAMESPACE = r"\b\w+(?:::\w+)*::(\w+)"
