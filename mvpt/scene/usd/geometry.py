@@ -51,6 +51,7 @@ class Topology:
     subdivided: bool  # subdivisionScheme != "none"
     normals: Primvar | None  # authored normals (local space)
     world: np.ndarray  # 4x4 local-to-world at rest
+    point_normals: np.ndarray | None = None  # smooth normals per point (subdivided meshes)
 
 
 @dataclass
@@ -174,14 +175,17 @@ def build_piece(
     tris = topo.triangles if triangle_mask is None else topo.triangles[triangle_mask]
     if len(tris) == 0:
         return None
-    corners = np.unique(tris)
+    used = np.zeros(len(topo.corner_point), dtype=bool)
+    used[tris.ravel()] = True
+    corners = np.flatnonzero(used)  # the face corners these triangles use, in order
     # A vertex per distinct (point, normal, uv, colour) of the corners used.
     columns = [topo.corner_point[corners]]
     for pv in (topo.normals, uvs, colors):
         if pv is not None and pv.interpolation != "constant":
             columns.append(pv.keys[corners])
     keys = np.stack(columns, axis=1)
-    unique, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    _, first, inverse = np.unique(_row_keys(keys), return_index=True, return_inverse=True)
+    unique = keys[first]
     vertex_of_corner = np.empty(int(corners.max()) + 1, dtype=np.int64)
     vertex_of_corner[corners] = inverse.ravel()
     rep = corners[first]  # a corner of each vertex
@@ -195,7 +199,7 @@ def build_piece(
         n = topo.normals.values[topo.normals.keys[rep]] @ np.linalg.inv(m[:3, :3])  # M^-T n
         normals = _unit(n)
     elif topo.subdivided:
-        normals = _smooth_normals(topo, positions, point_of_vertex, faces)
+        normals = _smooth_normals(topo)[point_of_vertex]
     return Piece(
         id=mesh_id,
         path=path,
@@ -333,19 +337,43 @@ class _Pending:
     name: str
 
 
+def _row_keys(keys: np.ndarray) -> np.ndarray:
+    """One int64 per row of non-negative ints, equal exactly where the rows are
+    (mixed radix; rows themselves where the product of ranges would overflow)."""
+    key = keys[:, 0].copy()
+    total = float(key.max()) + 1.0
+    for col in keys.T[1:]:
+        radix = int(col.max()) + 1
+        total *= radix
+        if total >= 2.0**62:
+            return np.unique(keys, axis=0, return_inverse=True)[1].ravel()
+        key = key * radix + col
+    return key
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     length = np.linalg.norm(v, axis=1, keepdims=True)
     return v / np.where(length > 0, length, 1.0)
 
 
-def _smooth_normals(topo: Topology, positions, point_of_vertex, faces) -> np.ndarray:
-    """Area-weighted face normals summed per prim point (world space, USD winding)."""
-    p = positions[faces]
-    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 area n
-    acc = np.zeros((len(topo.points), 3))
-    for j in range(3):
-        np.add.at(acc, point_of_vertex[faces[:, j]], cross)
-    return _unit(acc[point_of_vertex])
+def _smooth_normals(topo: Topology) -> np.ndarray:
+    """Per prim point: the sum of the normals of the faces around it, each face's
+    area-weighted normal (the sum over its triangles) counted once per corner."""
+    if topo.point_normals is None:
+        m = topo.world
+        p = topo.points[topo.corner_point[topo.triangles]] @ m[:3, :3].T  # (T, 3, 3)
+        cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 area n, front side
+        faces = topo.face_count
+        face_n = np.stack(
+            [np.bincount(topo.triangle_face, cross[:, k], minlength=faces) for k in range(3)], 1
+        )
+        corner_n = face_n[topo.corner_face]
+        n = len(topo.points)
+        acc = np.stack(
+            [np.bincount(topo.corner_point, corner_n[:, k], minlength=n) for k in range(3)], 1
+        )
+        topo.point_normals = _unit(acc)
+    return topo.point_normals
 
 
 def _cube(size: float):
