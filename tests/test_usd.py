@@ -595,3 +595,22 @@ def test_render_settings_pick_the_camera_and_film(tmp_path):
     assert (hero.width, hero.height) == (64, 32)
     # expandAperture: the 2:1 image is wider than the 3:2 aperture, 24 x 2 wide.
     assert hero.fov == pytest.approx(math.degrees(2 * math.atan(48.0 / (2 * 50.0))))
+
+
+def test_subdivision_surfaces_render_their_cage_with_smooth_normals(tmp_path):
+    path = tmp_path / "subdiv.usda"
+    stage = us.new_stage(path)
+    us.cube(stage, "/World/Box").CreateSubdivisionSchemeAttr("catmullClark")
+    us.light(stage, "DomeLight", "/World/Sky")
+    us.camera(stage, "/World/Cam")
+    stage.GetRootLayer().Save()
+    loaded = load_scene(str(path))
+    assert loaded.fallbacks == [
+        "/World/Box: subdivisionScheme 'catmullClark' is not subdivided: its control cage is "
+        "rendered"
+    ]
+    params = mi.traverse(loaded.scene)
+    v = np.array(params["World-Box.vertex_positions"]).reshape(-1, 3)
+    n = np.array(params["World-Box.vertex_normals"]).reshape(-1, 3)
+    assert len(v) == 8  # the corners shared: nothing splits them
+    np.testing.assert_allclose(n, v / np.linalg.norm(v, axis=1, keepdims=True), atol=1e-6)
