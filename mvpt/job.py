@@ -6,7 +6,7 @@ their keys are declared in :mod:`mvpt.settings`.
 
 A job file looks like this (every key but ``scene`` is optional)::
 
-    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml"
+    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml", "shot.usd"
     rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
     target = [0, 0.5, 0]           # what orbit, sphere, quilt ... turn about (optional)
     resolution = [256, 256]        # or "256x256"
@@ -99,8 +99,9 @@ class Job:
 
     scene: str = option(
         "cornell-box",
-        "Built-in scene name (see 'mvpt scenes') or a Mitsuba XML file.",
-        metavar="NAME|FILE.xml",
+        "Built-in scene name (see 'mvpt scenes'), a Mitsuba XML file or a USD stage"
+        " (.usd, .usda, .usdc, .usdz).",
+        metavar="NAME|FILE",
     )
     params: dict[str, str] = field(default_factory=dict)
     rig: str | None = option(
@@ -297,7 +298,7 @@ class Job:
     @property
     def scene_stem(self) -> str:
         """The scene's short name: the built-in name or the XML file's stem."""
-        return Path(self.scene).stem if _is_file_scene(self.scene) else self.scene
+        return Path(self.scene).stem if _is_scene_file(self.scene) else self.scene
 
     @property
     def out_dir(self) -> str:
@@ -305,11 +306,11 @@ class Job:
         return self.out or os.path.join("out", self.scene_stem)
 
 
-def _is_file_scene(scene: str) -> bool:
-    """Whether ``scene`` names a scene file (Mitsuba XML, USD) by its suffix."""
-    from .scene.usd.stage import USD_SUFFIXES
+def _is_scene_file(scene: str) -> bool:
+    """Whether ``scene`` names a scene file by its suffix (.xml, .usd, ...)."""
+    from .scene.loader import SCENE_FORMATS
 
-    return Path(scene).suffix.lower() in (".xml", *USD_SUFFIXES)
+    return Path(scene).suffix.lower() in SCENE_FORMATS
 
 
 def _check_scene(scene: Any) -> None:
@@ -317,11 +318,11 @@ def _check_scene(scene: Any) -> None:
 
     if not isinstance(scene, str) or not scene.strip():
         raise MvptError(
-            f"must be a built-in scene name or an .xml or USD file, got {scene!r}", key="scene"
+            f"must be a built-in scene name or a scene file, got {scene!r}", key="scene"
         )
     if scene in BUILTIN_SCENES:
         return
-    if _is_file_scene(scene):
+    if _is_scene_file(scene):
         if not Path(scene).is_file():
             raise MvptError(f"scene file {scene} does not exist", key="scene")
         return
@@ -486,7 +487,7 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
             continue
         value = as_str(data[name], name, source)
         if name in ("out", "cameras") or (
-            name == "scene" and (value.lower().endswith(".xml") or "/" in value or "\\" in value)
+            name == "scene" and (_is_scene_file(value) or "/" in value or "\\" in value)
         ):
             value = _resolve_path(value, folder)
         values[name] = value

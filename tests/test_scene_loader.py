@@ -183,7 +183,7 @@ def test_missing_file(tmp_path):
 def test_not_xml(tmp_path):
     path = tmp_path / "scene.obj"
     path.write_text("v 0 0 0\n")
-    with pytest.raises(MvptError, match=r"is not an \.xml or USD file"):
+    with pytest.raises(MvptError, match=r"is not a scene file mvpt reads"):
         load_scene(str(path))
 
 

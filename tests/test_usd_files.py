@@ -11,6 +11,7 @@ from pxr import Sdf, UsdGeom, UsdShade
 import mvpt
 from mvpt.errors import MvptError
 from mvpt.scene.loader import load_scene
+from mvpt.scene.usd import load_usd
 
 
 def _error(path) -> str:
@@ -127,6 +128,14 @@ def test_unmappable_prims_are_said_once_and_the_render_goes_on(tmp_path, capsys)
         "/World/Looks/Mx: shader network not mapped (ND_standard_surface_surfaceshader): "
         "diffuse displayColor or 0.18 grey",
     ]
+    summary = load_usd(path)  # what mvpt inspect shows
+    assert summary.materials == [
+        "/World/Looks/Mx: ND_standard_surface_surfaceshader: not mapped, diffuse"
+    ]
+    assert summary.lights == [
+        "RectLight /World/Lamp: rectangle area light, radiance (5, 5, 5)",
+        "DistantLight /World/Sun: directional along (0, 0, -1), irradiance (2, 2, 2)",
+    ]
     ids = sorted(s.id() for s in loaded.scene.shapes())
     assert ids == ["World-Box", "World-Lamp", "World-Other"]  # no guide, nothing hidden
     job = mvpt.Job(scene=str(path), resolution=(8, 8))
@@ -136,3 +145,13 @@ def test_unmappable_prims_are_said_once_and_the_render_goes_on(tmp_path, capsys)
     err = capsys.readouterr().err
     for line in loaded.fallbacks:
         assert err.count(f"mvpt: warning: {line}") == 1
+
+
+def test_job_file_scene_path_is_relative_to_the_job(tmp_path):
+    from mvpt.job import load_job
+
+    _good_stage(tmp_path)
+    (tmp_path / "job.toml").write_text('scene = "good.usda"\n')
+    job = load_job(tmp_path / "job.toml")
+    assert job.scene == str(tmp_path / "good.usda") and job.scene_stem == "good"
+    job.validate()

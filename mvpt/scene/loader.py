@@ -34,6 +34,15 @@ if TYPE_CHECKING:  # pragma: no cover
 #: Mitsuba class names of the sensors mvpt can turn into observers.
 SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thinlens"}
 
+#: Scene files by suffix: what reads them.
+SCENE_FORMATS = {
+    ".xml": "Mitsuba XML",
+    ".usd": "USD",
+    ".usda": "USD (text)",
+    ".usdc": "USD (binary)",
+    ".usdz": "USD (package)",
+}
+
 #: Keyword arguments of ``mi.load_file`` itself; they cannot be XML parameters.
 _RESERVED_PARAMS = ("path", "parallel", "optimize")
 
@@ -99,17 +108,17 @@ def load_scene(
 
     path = Path(spec).expanduser()
     suffix = path.suffix.lower()
-    if suffix not in (".xml", *USD_SUFFIXES) and not path.exists() and os.sep not in spec:
-        get_builtin(spec)  # raises: unknown built-in, mentioning .xml files
+    if suffix not in SCENE_FORMATS and not path.exists() and os.sep not in spec:
+        get_builtin(spec)  # raises: unknown built-in, mentioning scene files
     path = path.resolve()
     if not path.is_file():
         raise MvptError(f"no such file: {path}", key="scene")
     if suffix in USD_SUFFIXES:
         return _load_usd(path, params, options or ImportOptions())
-    if suffix != ".xml":
+    if suffix not in SCENE_FORMATS:
         raise MvptError(
-            f"{path} is not an .xml or USD file (give a Mitsuba scene .xml, a "
-            ".usd/.usda/.usdc/.usdz stage or a built-in name)",
+            f"{path} is not a scene file mvpt reads (give {', '.join(SCENE_FORMATS)} "
+            "or a built-in name)",
             key="scene",
         )
     params = {str(k): str(v) for k, v in (params or {}).items()}

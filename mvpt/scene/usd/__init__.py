@@ -66,6 +66,10 @@ class UsdScene:
     cameras: list[Observer]
     animation: Animation | None
     fallbacks: list[str] = field(default_factory=list)
+    #: The lights, one line each ("RectLight /World/Key: rectangle area light, ...").
+    lights: list[str] = field(default_factory=list)
+    #: Each material and what it became ("/World/Looks/Wood: principled, ...").
+    materials: list[str] = field(default_factory=list)
 
 
 def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
@@ -86,6 +90,7 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
     camera_prims: list = []
     environment = None
     emitters = 0
+    light_lines: list[str] = []
 
     walk = iter(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
     for prim in walk:
@@ -108,32 +113,33 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
                 if track is not None:
                     tracks.append(track)
             if prim.HasAPI(UsdSkel.BindingAPI):
-                fallbacks.add(prim.GetPath(), "UsdSkel skinning is not mapped: the rest pose")
+                fallbacks.add("UsdSkel skinning is not mapped: the rest pose", prim.GetPath())
         elif kind == "Camera":
             camera_prims.append(prim)
         elif kind in lights.LIGHT_TYPES:
             if clock.xform_codes(prim) is not None:
-                fallbacks.add(prim.GetPath(), "an animated light is not mapped: its rest pose")
+                fallbacks.add("an animated light is not mapped: its rest pose", prim.GetPath())
             item = lights.light(prim, clock.world(prim), clock.rest_code, up_axis, fallbacks)
             if item is None:
                 continue
             key, entry = item
             emitters += 1
+            light_lines.append(lights.describe(prim, entry))
             if key == "environment":
                 if environment is not None:
-                    fallbacks.add(prim.GetPath(), "a second dome light is not mapped: left out")
+                    fallbacks.add("a second dome light is not mapped: left out", prim.GetPath())
                     emitters -= 1
                 else:
                     environment = entry
             else:
                 entries[key] = entry
         elif prim.HasAPI(UsdLux.LightAPI) or kind.endswith("Light") or kind == "PointInstancer":
-            fallbacks.add(prim.GetPath(), f"{kind or 'a light'} is not mapped: left out")
+            fallbacks.add(f"{kind or 'a light'} is not mapped: left out", prim.GetPath())
             walk.PruneChildren()
         elif kind == "SkelRoot" or kind == "Skeleton":
             continue
         elif kind not in _SILENT:
-            fallbacks.add(prim.GetPath(), f"prim type {kind!r} is not mapped: left out")
+            fallbacks.add(f"prim type {kind!r} is not mapped: left out", prim.GetPath())
 
     if environment is None and envmap is not None:
         if not Path(envmap).is_file():
@@ -144,8 +150,7 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
         entries[ENVIRONMENT_ID] = environment
     if emitters == 0:
         fallbacks.add(
-            "",
-            f"{path.name} has no lights, emissive materials or --envmap: the image is black",
+            f"{path.name} has no lights, emissive materials or --envmap: the image is black"
         )
 
     try:
@@ -164,17 +169,18 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
         for prim in camera_prims[1:]:
             if cameras.camera_track(prim, clock, observers[0], settings) is not None:
                 fallbacks.add(
-                    prim.GetPath(), "only the first camera's animation is mapped: its rest pose"
+                    "only the first camera's animation is mapped: its rest pose", prim.GetPath()
                 )
     else:
         observers = [cameras.framing_camera(stage, clock, up_axis)]
-        fallbacks.add("", f"{path.name} has no camera: one framing the stage's bounds is used")
+        fallbacks.add(f"{path.name} has no camera: one framing the stage's bounds is used")
     for line in diagnostics.lines():
-        fallbacks.add("", f"USD: {line}")
+        fallbacks.add(f"USD: {line}")
     animation = None
     if tracks or camera_track is not None:
         animation = Animation(imported=tuple(tracks), camera=camera_track)
-    return UsdScene(scene, observers, animation, fallbacks.lines)
+    material_lines = [f"{path}: {what}" for path, what in materials.summary.items()]
+    return UsdScene(scene, observers, animation, fallbacks.lines(), light_lines, material_lines)
 
 
 def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
@@ -193,7 +199,7 @@ def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
         light = lights.emission(prim, clock.rest_code)
         if UsdLux.LightAPI(prim).GetNormalizeAttr().Get():
             light = light / max(geometry.area(topo), 1e-30)
-        fallbacks.add(prim.GetPath(), "MeshLightAPI: emits L, its material's emission ignored")
+        fallbacks.add("MeshLightAPI: emits L, its material's emission ignored", prim.GetPath())
     out = []
     for mesh_id, part_path, mask, material in _parts(prim, topo, clock.rest_code):
         surface = materials.surface(material if material else None, double_sided, display)
@@ -202,13 +208,13 @@ def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
             name = surface.primvar or "st"
             uvs = geometry.primvar(topo, primvars.GetPrimvar(name), fallbacks, 2)
             if uvs is None and surface.primvar:
-                fallbacks.add(part_path, f"no primvar {name!r} for its textures: uv (0, 0)")
+                fallbacks.add(f"no primvar {name!r} for its textures: uv (0, 0)", part_path)
                 uvs = geometry.constant(topo, (0.0, 0.0))
         if surface.color_primvar:
             name = surface.color_primvar
             colors = geometry.primvar(topo, primvars.GetPrimvar(name), fallbacks, 3)
             if colors is None:
-                fallbacks.add(part_path, f"no primvar {name!r}: grey")
+                fallbacks.add(f"no primvar {name!r}: grey", part_path)
                 colors = geometry.constant(topo, (0.18, 0.18, 0.18))
         piece = geometry.build_piece(topo, mesh_id, part_path, mask, uvs, colors)
         if piece is None:
@@ -271,7 +277,7 @@ def _track(prim, piece, clock: Clock, fallbacks: Fallbacks):
         if attr.ValueMightBeTimeVarying() and samples:
             first, last = (len(attr.Get(c)) for c in (samples[0], samples[-1]))
             if first != last:
-                fallbacks.add(prim.GetPath(), "the point count changes over time: static")
+                fallbacks.add("the point count changes over time: static", prim.GetPath())
                 return None
             codes = clock.key_codes(set(samples) | set(xform_codes or ()))
 

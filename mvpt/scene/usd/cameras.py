@@ -76,7 +76,7 @@ def observer(prim, clock, settings, fallbacks, name: str) -> Observer:
     usd = UsdGeom.Camera(prim)
     cam = usd.GetCamera(Usd.TimeCode(clock.rest_code))
     if usd.GetProjectionAttr().Get() == UsdGeom.Tokens.orthographic:
-        fallbacks.add(path, "orthographic projection is not mapped: a perspective camera")
+        fallbacks.add("orthographic projection is not mapped: a perspective camera", path)
     width, height, policy = _film(cam, settings)
     h_ap = _conformed_aperture(cam, width, height, policy, path, fallbacks)
     origin, target, up, fov = pose(prim, clock, clock.rest_code, width, height, policy)
@@ -87,7 +87,7 @@ def observer(prim, clock, settings, fallbacks, name: str) -> Observer:
             aperture_radius = focal / (2.0 * float(cam.fStop))
             focus = float(cam.focusDistance)
         else:
-            fallbacks.add(path, "fStop without a focusDistance: a pinhole camera")
+            fallbacks.add("fStop without a focusDistance: a pinhole camera", path)
     # Aperture offsets (tenths of a unit, x right, y up) move the window: the optical
     # axis crosses the film at the centre minus the offset, in pixels W / h_ap.
     principal = None
@@ -97,7 +97,7 @@ def observer(prim, clock, settings, fallbacks, name: str) -> Observer:
         principal = (0.5 * width - off_x * px, 0.5 * height + off_y * px)
     ratio = _exposure(usd)
     if abs(ratio - 1.0) > 1e-6:
-        fallbacks.add(path, f"exposure (an image scale of {ratio:g}) is not mapped: 1")
+        fallbacks.add(f"exposure (an image scale of {ratio:g}) is not mapped: 1", path)
     shutter_open = float(usd.GetShutterOpenAttr().Get())
     shutter_close = float(usd.GetShutterCloseAttr().Get())
     near = {}
@@ -223,7 +223,7 @@ def _conformed_aperture(cam, width: int, height: int, policy, path, fallbacks) -
     if policy == "adjustApertureWidth":
         return v_ap * image
     if policy == "adjustPixelAspectRatio" and fallbacks is not None:
-        fallbacks.add(path, "adjustPixelAspectRatio is not mapped: square pixels")
+        fallbacks.add("adjustPixelAspectRatio is not mapped: square pixels", path)
     return h_ap
 
 

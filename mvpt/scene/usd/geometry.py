@@ -83,7 +83,7 @@ def read_topology(prim, world: np.ndarray, code: float, source: str, fallbacks) 
         r = float(UsdGeom.Sphere(prim).GetRadiusAttr().Get(time))
         points, counts, indices, normals = _sphere(r)
         subdivided, left = False, False
-        fallbacks.add(path, f"Sphere tessellated ({SPHERE_SEGMENTS} x {SPHERE_RINGS} faces)")
+        fallbacks.add(f"Sphere tessellated ({SPHERE_SEGMENTS} x {SPHERE_RINGS} faces)", path)
     else:
         mesh = UsdGeom.Mesh(prim)
         points = _array(mesh.GetPointsAttr().Get(time), 3)
@@ -93,8 +93,8 @@ def read_topology(prim, world: np.ndarray, code: float, source: str, fallbacks) 
         subdivided = scheme != UsdGeom.Tokens.none
         if subdivided:
             fallbacks.add(
-                path,
                 f"subdivisionScheme {scheme!r} is not subdivided: its control cage is rendered",
+                path,
             )
         left = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
         normals = _normals(prim, mesh, time)
@@ -108,7 +108,7 @@ def read_topology(prim, world: np.ndarray, code: float, source: str, fallbacks) 
     corner_point = indices
     keep = counts >= 3
     if (~keep).any():
-        fallbacks.add(path, f"{int((~keep).sum())} faces of fewer than 3 vertices left out")
+        fallbacks.add(f"{int((~keep).sum())} faces of fewer than 3 vertices left out", path)
     keep[holes[(holes >= 0) & (holes < face_count)]] = False
     # Fan triangulation: face f (corners o .. o + n - 1) -> (o, o + k + 1, o + k + 2).
     ntri = np.where(keep, counts - 2, 0)
@@ -297,15 +297,15 @@ def _per_corner(topo: Topology, values, interp: str, indices, name: str, fallbac
     elif interp == "faceVarying":
         keys = np.arange(corners, dtype=np.int64)
     else:
-        fallbacks.add(name, f"unknown interpolation {interp!r}: primvar ignored")
+        fallbacks.add(f"unknown interpolation {interp!r}: primvar ignored", name)
         return None
     if indices is not None:
         if len(keys) and keys.max() >= len(indices):
-            fallbacks.add(name, f"has {len(indices)} indices, needs more ({interp}): ignored")
+            fallbacks.add(f"has {len(indices)} indices, needs more ({interp}): ignored", name)
             return None
         keys = indices[keys]
     if len(keys) and (keys.max() >= len(values) or keys.min() < 0):
-        fallbacks.add(name, f"has {len(values)} values, too few for {interp}: ignored")
+        fallbacks.add(f"has {len(values)} values, too few for {interp}: ignored", name)
         return None
     return Primvar(values, keys, interp)
 

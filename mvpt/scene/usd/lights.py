@@ -88,7 +88,7 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
         rect = UsdLux.RectLight(prim)
         w, h = float(rect.GetWidthAttr().Get(t)), float(rect.GetHeightAttr().Get(t))
         if rect.GetTextureFileAttr().Get(t) and rect.GetTextureFileAttr().Get(t).path:
-            fallbacks.add(path, "the rect light's texture is not mapped: uniform emission")
+            fallbacks.add("the rect light's texture is not mapped: uniform emission", path)
         m = world @ np.diag([0.5 * w, 0.5 * h, 1.0, 1.0]) @ _flip()
         return area_light({"type": "rectangle", "to_world": _transform(m)}, _area(m) * 4.0)
     if kind == "DiskLight":
@@ -114,7 +114,7 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
         cyl = UsdLux.CylinderLight(prim)
         length, r = float(cyl.GetLengthAttr().Get(t)), float(cyl.GetRadiusAttr().Get(t))
         if cyl.GetTreatAsLineAttr().Get(t):
-            fallbacks.add(path, "treatAsLine is not mapped: rendered as the cylinder")
+            fallbacks.add("treatAsLine is not mapped: rendered as the cylinder", path)
         shape = {
             "type": "cylinder",
             "p0": [-0.5 * length, 0.0, 0.0],
@@ -130,7 +130,7 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
         theta = min(max(math.radians(angle) / 2.0, 0.0), math.pi)
         if theta > 0.0:
             fallbacks.add(
-                path, f"angle {angle:g} deg is not mapped: a directional light (hard shadows)"
+                f"angle {angle:g} deg is not mapped: a directional light (hard shadows)", path
             )
         size = 1.0
         if theta > 0.0 and not normalize:  # UsdLux's sizeFactor: E = L pi sin^2(theta)
@@ -146,6 +146,31 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
     if kind in ("DomeLight", "DomeLight_1"):
         return "environment", dome(prim, world, code, up_axis, radiance, fallbacks)
     return None
+
+
+def describe(prim, entry: dict) -> str:
+    """One line on what a light became (summaries: mvpt inspect)."""
+    kind = entry["type"]
+    if "emitter" in entry:
+        what = f"{kind} area light, radiance {_short(entry['emitter']['radiance']['value'])}"
+    elif kind == "directional":
+        what = (
+            f"directional along {_short(entry['direction'])}, "
+            f"irradiance {_short(entry['irradiance']['value'])}"
+        )
+    elif kind == "point":
+        what = (
+            f"point at {_short(entry['position'])}, intensity {_short(entry['intensity']['value'])}"
+        )
+    elif kind == "envmap":
+        what = "latlong environment map"
+    else:
+        what = f"constant environment, radiance {_short(entry['radiance']['value'])}"
+    return f"{prim.GetTypeName()} {prim.GetPath()}: {what}"
+
+
+def _short(v) -> str:
+    return "(" + ", ".join(f"{float(c):.4g}" for c in v) + ")"
 
 
 def dome(prim, world, code, up_axis: str, radiance, fallbacks) -> dict:
@@ -177,7 +202,7 @@ def dome(prim, world, code, up_axis: str, radiance, fallbacks) -> dict:
     fmt = str(api.GetTextureFormatAttr().Get(t))
     image = _environment_image(asset.resolvedPath, path)
     if fmt not in ("automatic", "latlong"):
-        fallbacks.add(path, f"texture format {fmt!r} is not mapped: a constant of the map's mean")
+        fallbacks.add(f"texture format {fmt!r} is not mapped: a constant of the map's mean", path)
         return {"type": "constant", "radiance": _rgb(radiance * image.reshape(-1, 3).mean(0))}
     bitmap = mi.Bitmap(np.ascontiguousarray(image * radiance, dtype=np.float32))
     return {"type": "envmap", "bitmap": bitmap, "to_world": _transform(rotation)}
@@ -218,16 +243,16 @@ def _said_refinements(prim, api, t, fallbacks) -> None:
     path = prim.GetPath()
     for name, attr in (("diffuse", api.GetDiffuseAttr()), ("specular", api.GetSpecularAttr())):
         if float(attr.Get(t)) != 1.0:
-            fallbacks.add(path, f"the {name} multiplier {float(attr.Get(t)):g} is not mapped: 1")
+            fallbacks.add(f"the {name} multiplier {float(attr.Get(t)):g} is not mapped: 1", path)
     if prim.HasAPI(UsdLux.ShapingAPI):
         shaping = UsdLux.ShapingAPI(prim)
         cone = shaping.GetShapingConeAngleAttr().Get(t)
         focus = shaping.GetShapingFocusAttr().Get(t)
         ies = shaping.GetShapingIesFileAttr().Get(t)
         if (cone is not None and cone < 90) or focus or (ies and ies.path):
-            fallbacks.add(path, "light shaping (cone, focus, IES) is not mapped: unshaped")
+            fallbacks.add("light shaping (cone, focus, IES) is not mapped: unshaped", path)
     if prim.HasAPI(UsdLux.ShadowAPI) and not UsdLux.ShadowAPI(prim).GetShadowEnableAttr().Get(t):
-        fallbacks.add(path, "shadow:enable = false is not mapped: it casts shadows")
+        fallbacks.add("shadow:enable = false is not mapped: it casts shadows", path)
 
 
 def _flip() -> np.ndarray:
@@ -243,7 +268,7 @@ def _area(m: np.ndarray) -> float:
 def _uniform_scale(world, path, fallbacks) -> float:
     s = np.linalg.norm(world[:3, :3], axis=0)
     if s.max() - s.min() > 1e-6 * s.max():
-        fallbacks.add(path, "a sphere light under a non-uniform scale: radius times the mean scale")
+        fallbacks.add("a sphere light under a non-uniform scale: radius times the mean scale", path)
     return float(s.mean())
 
 

@@ -58,6 +58,8 @@ class Materials:
         self.fallbacks = fallbacks
         self.textures = textures
         self._cache: dict[tuple, Surface] = {}
+        #: What each material became, one line each (summaries: mvpt inspect).
+        self.summary: dict[str, str] = {}
 
     def surface(self, material, double_sided: bool, display) -> Surface:
         """The Surface of a UsdShade.Material (or None: unbound); ``display``: the
@@ -80,9 +82,10 @@ class Materials:
         outputs = [o.GetFullName() for o in material.GetSurfaceOutputs()]
         ids = sorted({_terminal_id(o) for o in material.GetSurfaceOutputs()} - {""})
         what = ", ".join(ids) or ", ".join(outputs) or "no surface output"
+        self.summary[str(material.GetPath())] = f"{what}: not mapped, diffuse"
         self.fallbacks.add(
-            material.GetPath(),
             f"shader network not mapped ({what}): diffuse displayColor or {GREY} grey",
+            material.GetPath(),
         )
 
     def _preview(self, material, shader, double_sided: bool) -> Surface:
@@ -96,18 +99,18 @@ class Materials:
         if int(shader_input(shader, "useSpecularWorkflow", 0)):
             spec = shader_input(shader, "specularColor", (0.0, 0.0, 0.0))
             if connected_source(shader, "specularColor"):
-                self.fallbacks.add(path, "a textured specularColor is not mapped: specular 0.5")
+                self.fallbacks.add("a textured specularColor is not mapped: specular 0.5", path)
                 bsdf["specular"] = 0.5
             else:
                 bsdf["specular"] = float(np.clip(np.mean(spec) / 0.08, 0.0, 1.0))
                 if max(spec) - min(spec) > 1e-6:
-                    self.fallbacks.add(path, "specularColor's hue dropped (its mean is used)")
+                    self.fallbacks.add("specularColor's hue dropped (its mean is used)", path)
             bsdf["metallic"] = 0.0
         else:
             bsdf["metallic"] = param("metallic", 0.0, 1)
             ior = float(shader_input(shader, "ior", 1.5))
             if ior <= 1.0:
-                self.fallbacks.add(path, f"ior {ior} <= 1 is rendered as 1.01")
+                self.fallbacks.add(f"ior {ior} <= 1 is rendered as 1.01", path)
                 ior = 1.01
             bsdf["eta"] = ior
         clearcoat = param("clearcoat", 0.0, 1)
@@ -132,28 +135,36 @@ class Materials:
                 transmissive = True
 
         normal = connected_source(shader, "normal")
+        normal_mapped = False
         if normal is not None and normal[0].GetShaderId() == "UsdUVTexture":
             # Mitsuba's normalmap reads n = 2 v - 1; USD's input is n itself.
             tex = self.textures.texture(normal[0], normal[1], 3, lambda v: 0.5 * (v + 1.0), "n")
             if isinstance(tex, Texture):
                 param.st.append(tex.primvar)
                 bsdf = {"type": "normalmap", "normalmap": tex.texture, "bsdf": bsdf}
+                normal_mapped = True
         elif normal is not None:
-            self.fallbacks.add(path, f"normal from {normal[0].GetShaderId()!r} not mapped: ignored")
+            self.fallbacks.add(f"normal from {normal[0].GetShaderId()!r} not mapped: ignored", path)
         for name in ("displacement", "occlusion"):
             inp = shader.GetInput(name)
             if inp and (inp.HasConnectedSource() or inp.GetAttr().HasAuthoredValue()):
-                self.fallbacks.add(path, f"{name} is not mapped: ignored")
+                self.fallbacks.add(f"{name} is not mapped: ignored", path)
 
         if double_sided and not transmissive:
             bsdf = {"type": "twosided", "bsdf": bsdf}
         if mask is not None:
             bsdf = {"type": "mask", "opacity": mask, "bsdf": bsdf}
         emission = param("emissiveColor", 0.0, 3)
+        notes = [f"{name} textured" for name in param.textured]
+        notes += ["normal map"] if normal_mapped else []
+        notes += ["emissive"] if not _is_zero(emission) else []
+        notes += ["cut-out" if threshold > 0 else "presence mask"] if mask is not None else []
+        notes += ["transmissive"] if transmissive else []
+        self.summary[str(material.GetPath())] = ", ".join(["principled", *notes])
         if len(set(param.st)) > 1:
             self.fallbacks.add(
-                material.GetPath(),
                 f"textures read st primvars {sorted(set(param.st))}: {param.st[0]!r} for all",
+                material.GetPath(),
             )
         return Surface(
             bsdf=mi.load_dict(bsdf),
@@ -188,6 +199,7 @@ class _Inputs:
         self.fallbacks = fallbacks
         self.st: list[str] = []
         self.color: str | None = None
+        self.textured: list[str] = []  # the inputs read from textures
 
     def __call__(self, name: str, default, components: int, f=None, tag: str = ""):
         """Input ``name`` as ``components`` values, mapped by ``f`` (``tag`` names it)."""
@@ -199,13 +211,15 @@ class _Inputs:
                 tex = self.textures.texture(source, output, components, f, tag)
                 if isinstance(tex, Texture):
                     self.st.append(tex.primvar)
+                    if name not in self.textured:
+                        self.textured.append(name)
                     return tex.texture
                 return _value(tex, components)
             if sid.startswith("UsdPrimvarReader") and components == 3 and f is None:
                 self.color = str(shader_input(source, "varname", "displayColor"))
                 return {"type": "mesh_attribute", "name": "vertex_color"}
             self.fallbacks.add(
-                source.GetPath(), f"{sid!r} feeding {name} is not mapped: its value used"
+                f"{sid!r} feeding {name} is not mapped: its value used", source.GetPath()
             )
         value = np.asarray(shader_input(self.shader, name, default), dtype=np.float64)
         return _value(f(value) if f else value, components)

@@ -31,16 +31,28 @@ USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 
 
 class Fallbacks:
-    """What the stage asks that mvpt maps otherwise: one line per prim and problem."""
+    """What the stage asks that mvpt maps otherwise: one line per kind of fallback,
+    naming the prims (or shader nodes) where it happened, said once.  (The same
+    interface as the glTF importer's: ``add(what, where)``, ``lines()``.)"""
 
     def __init__(self):
-        self.lines: list[str] = []
+        self._where: dict[str, list[str]] = {}
 
-    def add(self, path, what: str) -> None:
-        """``PATH: what`` (said once: a repeated line is dropped)."""
-        line = f"{path}: {what}" if path else what
-        if line not in self.lines:
-            self.lines.append(line)
+    def add(self, what: str, where="") -> None:
+        """Fallback ``what`` at prim path ``where`` ("": the stage as a whole)."""
+        places = self._where.setdefault(what, [])
+        if str(where) not in places:
+            places.append(str(where))
+
+    def lines(self, limit: int = 6) -> list[str]:
+        """``PATH, PATH: what`` per fallback (``and N more`` past ``limit`` paths)."""
+        out = []
+        for what, places in self._where.items():
+            places = [p for p in places if p]
+            shown = ", ".join(places[:limit])
+            more = f" and {len(places) - limit} more" if len(places) > limit else ""
+            out.append(f"{shown}{more}: {what}" if places else what)
+        return out
 
 
 class Diagnostics:

@@ -89,9 +89,9 @@ class Textures:
         if key in self._textures:
             return self._textures[key]
         if wrap_s == "black" or wrap_t == "black":
-            self.fallbacks.add(path, "wrap mode 'black' is rendered as 'clamp'")
+            self.fallbacks.add("wrap mode 'black' is rendered as 'clamp'", path)
         if wrap_s != wrap_t:
-            self.fallbacks.add(path, f"wrapT {wrap_t!r} differs from wrapS: {wrap_s!r} for both")
+            self.fallbacks.add(f"wrapT {wrap_t!r} differs from wrapS: {wrap_s!r} for both", path)
         image = self._image(resolved, space, path)  # (H, W, 4) linear, rows bottom-up
         data = (image * scale + bias)[..., channels]
         if f is not None:
@@ -127,12 +127,12 @@ class Textures:
             )
             src = connected_source(t2d, "in")
         if src is None:
-            self.fallbacks.add(node.GetPath(), "st is not connected: primvar 'st' used")
+            self.fallbacks.add("st is not connected: primvar 'st' used", node.GetPath())
             return "st", to_uv
         reader = src[0]
         if not reader.GetShaderId().startswith("UsdPrimvarReader"):
             self.fallbacks.add(
-                reader.GetPath(), f"{reader.GetShaderId()!r} as st is not mapped: primvar 'st'"
+                f"{reader.GetShaderId()!r} as st is not mapped: primvar 'st'", reader.GetPath()
             )
             return "st", to_uv
         return str(shader_input(reader, "varname", "st")), to_uv
