@@ -68,6 +68,8 @@ def _box_scene(tmp_path, normalize=True):
         focalLength=30.0,
         horizontalAperture=36.0,
         verticalAperture=24.0,
+        fStop=8.0,
+        focusDistance=3.5,
     )
     stage.GetRootLayer().Save()
     return path
@@ -112,6 +114,7 @@ def _box_dict() -> tuple[dict, Observer]:
     forward = (0.0, -math.sin(-a), -math.cos(a))  # R_x(-20) (0, 0, -1)
     up = (0.0, math.cos(a), math.sin(a))
     fov = math.degrees(2 * math.atan(36.0 / (2 * 30.0)))
+    # A thin lens: focal length 30 tenths of a unit = 3 units, f/8.
     cam = Observer(
         name="Cam",
         origin=(0.0, 1.5, 4.0),
@@ -120,6 +123,8 @@ def _box_dict() -> tuple[dict, Observer]:
         fov=fov,
         width=24,
         height=16,
+        aperture_radius=3.0 / (2 * 8.0),
+        focus_distance=3.5,
         t0=0.0,
         t1=0.0,
     )
@@ -145,14 +150,21 @@ def _agree(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
 
 
 def test_box_light_and_emissive_quad_match_the_mitsuba_dict(tmp_path):
+    """Meshes under a transformed group, preview surfaces, displayColor, a normalized
+    rect light, an emissive quad and a thin-lens camera against the same scene
+    written for Mitsuba by hand: view means and 4x4 block means within noise."""
     loaded = load_scene(str(_box_scene(tmp_path)))
     ref_dict, ref_cam = _box_dict()
     assert len(loaded.cameras) == 1 and not loaded.fallbacks
     cam = loaded.cameras[0].resized(ref_cam.width, ref_cam.height)
     np.testing.assert_allclose(cam.origin, ref_cam.origin, atol=1e-6)
     np.testing.assert_allclose(
-        np.subtract(cam.target, cam.origin), np.subtract(ref_cam.target, ref_cam.origin), atol=1e-6
+        np.subtract(cam.target, cam.origin) / cam.focus_distance,
+        np.subtract(ref_cam.target, ref_cam.origin),
+        atol=1e-6,
     )
+    assert cam.aperture_radius == pytest.approx(ref_cam.aperture_radius)
+    assert cam.focus_distance == pytest.approx(ref_cam.focus_distance)
     np.testing.assert_allclose(cam.up, ref_cam.up, atol=1e-6)
     assert cam.fov == pytest.approx(ref_cam.fov, rel=1e-6)
     ours = _runs(loaded.scene, cam, range(RUNS))

@@ -88,6 +88,7 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
     entries: dict[str, object] = {}
     tracks: list = []
     camera_prims: list = []
+    settings_prims: list = []
     environment = None
     emitters = 0
     light_lines: list[str] = []
@@ -116,6 +117,8 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
                 fallbacks.add("UsdSkel skinning is not mapped: the rest pose", prim.GetPath())
         elif kind == "Camera":
             camera_prims.append(prim)
+        elif kind == "RenderSettings":
+            settings_prims.append(prim)
         elif kind in lights.LIGHT_TYPES:
             if clock.xform_codes(prim) is not None:
                 fallbacks.add("an animated light is not mapped: its rest pose", prim.GetPath())
@@ -154,14 +157,15 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
         )
 
     try:
-        scene = mi.load_dict({"type": "scene", **entries})
+        # optimize=False: shapes that share a BSDF keep their own ids (animation tracks).
+        scene = mi.load_dict({"type": "scene", **entries}, optimize=False)
     except RuntimeError as exc:  # pragma: no cover - the dicts are ours
         raise MvptError(
             f"cannot build the scene: {' '.join(str(exc).split())}", source=source
         ) from None
 
-    settings = cameras.render_settings(stage)
-    camera_prims = cameras.camera_prims(stage, camera_prims, settings)
+    settings = cameras.render_settings(stage, settings_prims)
+    camera_prims = cameras.camera_prims(camera_prims, settings)
     observers = cameras.observers(camera_prims, clock, settings, fallbacks)
     camera_track = None
     if camera_prims:

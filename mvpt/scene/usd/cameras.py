@@ -34,20 +34,18 @@ from .stage import mitsuba_id
 DEFAULT_WIDTH = 256
 
 
-def render_settings(stage):
-    """The stage's UsdRenderSettings prim (its metadata's, else the first), or None."""
+def render_settings(stage, found: list):
+    """The stage's UsdRenderSettings (its metadata's, else the first of ``found``,
+    the RenderSettings prims of the walk), or None."""
     from pxr import UsdRender
 
     settings = UsdRender.Settings.GetStageRenderSettings(stage)
     if settings:
         return settings
-    for prim in stage.Traverse():
-        if prim.IsA(UsdRender.Settings):
-            return UsdRender.Settings(prim)
-    return None
+    return UsdRender.Settings(found[0]) if found else None
 
 
-def camera_prims(stage, prims: list, settings) -> list:
+def camera_prims(prims: list, settings) -> list:
     """The cameras in order: the render settings' camera first, then stage order."""
     if settings:
         targets = settings.GetCameraRel().GetForwardedTargets()
@@ -161,29 +159,22 @@ def framing_camera(stage, clock, up_axis: str) -> Observer:
     """A camera that frames the stage's bounds from the front (+Z; -Y on Z-up stages)."""
     from pxr import Usd, UsdGeom
 
-    cache = UsdGeom.BBoxCache(
-        Usd.TimeCode(clock.rest_code), [UsdGeom.Tokens.default_, UsdGeom.Tokens.render]
-    )
+    purposes = [UsdGeom.Tokens.default_, UsdGeom.Tokens.render]
+    cache = UsdGeom.BBoxCache(Usd.TimeCode(clock.rest_code), purposes)
     box = cache.ComputeWorldBound(stage.GetPseudoRoot()).ComputeAlignedRange()
     lo, hi = np.array(box.GetMin()), np.array(box.GetMax())
     if box.IsEmpty() or not np.isfinite(lo).all():
         lo, hi = -np.ones(3), np.ones(3)
     centre, radius = 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
     base = Observer(name="camera", origin=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0))
-    distance = radius / math.sin(math.radians(base.fov) / 2.0)
-    back, up = (
-        (np.array([0.0, -1.0, 0.0]), (0.0, 0.0, 1.0))
-        if up_axis == "Z"
-        else (
-            np.array([0.0, 0.0, 1.0]),
-            (0.0, 1.0, 0.0),
-        )
-    )
+    distance = radius / math.sin(math.radians(base.fov) / 2.0)  # the bounding sphere fits
+    z_up = up_axis == "Z"
+    back = np.array([0.0, -1.0, 0.0]) if z_up else np.array([0.0, 0.0, 1.0])
     return replace(
         base,
         origin=_vec(centre + distance * back),
         target=_vec(centre),
-        up=up,
+        up=(0.0, 0.0, 1.0) if z_up else (0.0, 1.0, 0.0),
         t0=clock.rest_seconds,
         t1=clock.rest_seconds,
     )
