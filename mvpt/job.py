@@ -6,7 +6,7 @@ their keys are declared in :mod:`mvpt.settings`.
 
 A job file looks like this (every key but ``scene`` is optional)::
 
-    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml", "shot.glb"
+    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml", "shot.glb", "shot.usd"
     rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
     target = [0, 0.5, 0]           # what orbit, sphere, quilt ... turn about (optional)
     resolution = [256, 256]        # or "256x256"
@@ -101,8 +101,8 @@ class Job:
 
     scene: str = option(
         "cornell-box",
-        "Built-in scene name (see 'mvpt scenes'), a Mitsuba XML file or a glTF 2.0 file"
-        " (.gltf, .glb).",
+        "Built-in scene name (see 'mvpt scenes'), a Mitsuba XML file, a glTF 2.0 file"
+        " (.gltf, .glb) or a USD stage (.usd, .usda, .usdc, .usdz).",
         metavar="NAME|FILE",
     )
     params: dict[str, str] = field(default_factory=dict)
@@ -347,7 +347,7 @@ class Job:
 
 
 def _is_scene_file(scene: str) -> bool:
-    """Whether ``scene`` names a scene file by its suffix (.xml, .gltf, .glb)."""
+    """Whether ``scene`` names a scene file by its suffix (.xml, .gltf, .glb, .usd, ...)."""
     from .scene.loader import SCENE_FORMATS
 
     return Path(scene).suffix.lower() in SCENE_FORMATS

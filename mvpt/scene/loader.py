@@ -1,4 +1,4 @@
-"""Loading a scene: a built-in name, a Mitsuba 3 XML file or a glTF 2.0 file.
+"""Loading a scene: a built-in name, a Mitsuba 3 XML file, a glTF 2.0 file or a USD stage.
 
 :func:`load_scene` returns a :class:`LoadedScene`: the
 Mitsuba scene, the cameras it defines (as :class:`~mvpt.observers.Observer`),
@@ -37,7 +37,15 @@ if TYPE_CHECKING:  # pragma: no cover
 SUPPORTED_SENSORS = {"PerspectiveCamera": "perspective", "ThinLensCamera": "thinlens"}
 
 #: Scene files by suffix: what reads them.
-SCENE_FORMATS = {".xml": "Mitsuba XML", ".gltf": "glTF 2.0", ".glb": "glTF 2.0 (binary)"}
+SCENE_FORMATS = {
+    ".xml": "Mitsuba XML",
+    ".gltf": "glTF 2.0",
+    ".glb": "glTF 2.0 (binary)",
+    ".usd": "USD",
+    ".usda": "USD (text)",
+    ".usdc": "USD (binary)",
+    ".usdz": "USD (package)",
+}
 
 #: Keyword arguments of ``mi.load_file`` itself; they cannot be XML parameters.
 _RESERVED_PARAMS = ("path", "parallel", "optimize")
@@ -89,7 +97,7 @@ def load_scene(
     ``params`` replace ``<default>`` values / ``$name`` references in an XML file
     (values are strings, as with ``mitsuba -D name=value``); built-ins take none.
     ``options`` (an environment map, a named animation) go to the importers of
-    glTF files; built-ins and XML files take none.
+    glTF files and USD stages (the environment map); built-ins and XML files take none.
     """
     import mitsuba as mi
 
@@ -124,8 +132,10 @@ def load_scene(
             "or a built-in name)",
             key="scene",
         )
-    if suffix in (".gltf", ".glb"):
+    if SCENE_FORMATS[suffix].startswith("glTF"):
         return _load_gltf(path, params, options)
+    if SCENE_FORMATS[suffix].startswith("USD"):
+        return _load_usd(path, params, options)
     _no_import_options(options, "a Mitsuba XML file")
     return _load_xml(path, params)
 
@@ -191,6 +201,31 @@ def _load_xml(path: Path, params: dict[str, str] | None) -> LoadedScene:
             name += f"-{i}"
         cameras.append(observer_from_sensor(sensor, name, source=str(path)))
     return LoadedScene(path.stem, str(path), scene, cameras, None)
+
+
+def _load_usd(path: Path, params, options: ImportOptions) -> LoadedScene:
+    """A USD stage (mvpt.scene.usd) as a LoadedScene."""
+    from .usd import load_usd
+
+    if params:
+        raise MvptError("a USD stage takes no parameters (-D)", key="params", source=str(path))
+    if options.animation is not None:
+        raise MvptError(
+            "a USD stage has no named animations (--animation is for glTF files)",
+            key="animation_name",
+        )
+    usd = load_usd(path, envmap=options.envmap)
+    return LoadedScene(
+        path.stem,
+        str(path),
+        usd.scene,
+        usd.cameras,
+        animation=usd.animation,
+        fallbacks=usd.fallbacks,
+        time_range=usd.animation.time_range() if usd.animation else None,
+        lights=usd.lights,
+        materials=usd.materials,
+    )
 
 
 def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None) -> Observer:
