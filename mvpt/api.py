@@ -53,6 +53,8 @@ class RenderResult:
     aovs: dict[str, dict[str, np.ndarray]] | None = None
     #: Views written as RGBA (settings.rgba): :meth:`rgba_image`.
     rgba: bool = False
+    #: Stopped by Ctrl-C after a pass (checkpointed renders): the images so far.
+    interrupted: bool = False
 
     def rgba_image(self, name: str) -> np.ndarray:
         """View ``name`` as (H, W, 4) premultiplied RGBA, background transparent
@@ -146,14 +148,19 @@ def _frame_rate(observers: list[Observer]) -> float | None:
 
 
 def resolve_observers(
-    job: Job, cameras: list[Observer], animation=None, target: Target | None = None
+    job: Job,
+    cameras: list[Observer],
+    animation=None,
+    target: Target | None = None,
+    time_range: tuple[float, float] | None = None,
 ) -> list[Observer]:
     """Explicit observers, else the camera file's, else the rig around the scene
     camera, else the scene cameras.
 
     ``target`` (:func:`rig_target`) is the point a rig turns about; None: the
-    scene camera's own target.  The resolution is set before the rig is built,
-    so that off-axis rigs shift their films at the final size.
+    scene camera's own target.  ``time_range``: an imported animation's, which a
+    frames rig spans (mvpt.observers.rig_frames).  The resolution is set before
+    the rig is built, so that off-axis rigs shift their films at the final size.
     """
     if job.resolution is not None:
         w, h = job.resolution
@@ -177,7 +184,7 @@ def resolve_observers(
 
         rig = job.parsed_rig()
         point = None if target is None else target.point
-        observers = rig.build(cameras[0], path, point) if rig else list(cameras)
+        observers = rig.build(cameras[0], path, point, time_range) if rig else list(cameras)
     if job.resolution is not None:
         w, h = job.resolution
         observers = [o.resized(w, h) for o in observers]
@@ -226,18 +233,19 @@ def _load(job: Job):
         import drjit
 
         drjit.set_thread_count(settings.threads)
-    from .scene.loader import load_scene
+    from .scene.loader import ImportOptions, load_scene
 
-    loaded = load_scene(job.scene, job.params)
+    loaded = load_scene(job.scene, job.params, ImportOptions(job.animation_name, job.envmap))
     for line in loaded.fallbacks:  # what the file asks that mvpt maps otherwise, once each
         print(f"mvpt: warning: {line}", file=sys.stderr)
-    # The job file's animation replaces the built-in scene's own.
+    # The job file's animation replaces the scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
     cameras, note = box_for_adaptive(job, loaded.cameras, settings.adaptive)
     if note:
         print(f"mvpt: warning: {note}", file=sys.stderr)
-    observers = resolve_observers(job, cameras, animation, loaded.rig_target)
+    time_range = loaded.time_range if animation is loaded.animation else None
+    observers = resolve_observers(job, cameras, animation, loaded.rig_target, time_range)
     return settings.for_observers(observers), variant, loaded, animation, observers
 
 
@@ -281,8 +289,18 @@ def _multiview_options(settings) -> dict:
     return {"multiview": asdict(settings.multiview)}
 
 
-def render(job: Job, progress: bool | None = None) -> RenderResult:
-    """Render ``job`` with its method; returns images (linear RGB) and stats."""
+def render(
+    job: Job,
+    progress: bool | None = None,
+    checkpoints: bool | None = None,
+    recipe: dict | None = None,
+) -> RenderResult:
+    """Render ``job`` with its method; returns images (linear RGB) and stats.
+
+    ``checkpoints`` (default: where the job has ``checkpoint_every`` or
+    ``resume``): write OUT/checkpoint/ and the previews after passes, resume
+    from ``job.resume``, stop after the pass on Ctrl-C (mvpt.checkpoint);
+    ``recipe``: how the CLI gave the job, kept in the manifest."""
     from .denoise import unavailable
     from .integrators import DENOISER_CHANNELS, render_job
 
@@ -290,16 +308,51 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     show = (not settings.quiet) if progress is None else progress
     why = unavailable() if job.denoise else None
     features = DENOISER_CHANNELS if job.denoise and why is None else ()
-    t_start = time.perf_counter()
-    images, stats = render_job(
-        loaded.scene, observers, settings, progress=show, animation=animation, aovs=features
+    if checkpoints is None:
+        checkpoints = job.checkpoint_every is not None or job.resume is not None
+    driver = (
+        _checkpoints(job, loaded, observers, settings, animation, recipe) if checkpoints else None
     )
+    t_start = time.perf_counter()
+    try:
+        images, stats = render_job(
+            loaded.scene, observers, settings, progress=show, animation=animation, aovs=features,
+            driver=driver,
+        )  # fmt: skip
+    finally:
+        if driver is not None:
+            driver.close()
     seconds = time.perf_counter() - t_start
+    if driver is not None:
+        stats["checkpoints"] = {
+            "written": len(driver.written),
+            "seconds": sum(t for t, _ in driver.written),
+            "bytes": driver.written[-1][1] if driver.written else 0,
+            "resumed_passes": len(driver.resume.records) if driver.resume is not None else 0,
+        }
     result = _result(settings, variant, loaded, observers, images, stats, seconds)
     result.export, result.export_split = job.export or (), job.export_split
+    result.interrupted = driver is not None and driver.interrupted
     if job.denoise:
         _denoise(result, why, settings)
     return result
+
+
+def _checkpoints(job: Job, loaded, observers, settings, animation, recipe):
+    """The render's checkpoints (mvpt.checkpoint): OUT checked for writing first;
+    resuming, the checkpoint checked against the job."""
+    from .checkpoint import Checkpoints, job_key, open_resume
+    from .io import prepare_out, write_png
+
+    out = prepare_out(job.out_dir)
+    key = job_key(job, loaded.source, observers, settings, animation)
+    resume = open_resume(job.resume, key)[0] if job.resume is not None else None
+
+    def preview(images: dict) -> None:
+        for o in observers:
+            write_png(out / "views" / f"{o.name}.png", images[o.name])
+
+    return Checkpoints(out, key, job.checkpoint_every, resume, preview, recipe)
 
 
 def _denoise(result: RenderResult, why: str | None, settings) -> None:

@@ -38,7 +38,8 @@ RIG_DESCRIPTIONS = {
     "sphere": "N cameras on a sphere about the target, looking at it",
     "hemisphere": "the same on the half above the target",
     "quilt": "N views left to right over a view cone (35), off-axis (light-field displays)",
-    "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS]",
+    "frames": "F frames, frame i open over [i/FPS, (i+SHUTTER)/FPS] (glTF: over its"
+    " animation, FPS to span it)",
 }
 
 
@@ -321,14 +322,58 @@ def render(
     ctx: typer.Context, job_file: JobFile = None, define: Defines = None, **options: Any
 ) -> None:
     with _user_errors():
-        job = _job(ctx, job_file, define, options)
+        job, recipe = _render_job(ctx, job_file, define, options)
         job.out = job.out_dir
+        from .io.outdir import prepare_out
+
+        prepare_out(job.out)  # before anything is rendered (or Mitsuba loaded)
         _set_backend(job.settings.backend)
         from . import api
 
-        result = api.render(job, progress=not job.settings.quiet)
-        result.save(job.out)
+        result = api.render(job, progress=not job.settings.quiet, checkpoints=True, recipe=recipe)
+        try:
+            result.save(job.out)
+        except OSError as e:
+            raise MvptError(
+                f"--out {job.out}: cannot write the images: {e.strerror or e}"
+            ) from None
         typer.echo(_summary(len(result.images), job.out, dict(result.stats or {})))
+        if result.interrupted:
+            passes = result.stats.get("passes")
+            typer.echo(
+                f"mvpt: interrupted after {passes} passes; continue with: mvpt render --resume"
+                f" {job.out}",
+                err=True,
+            )
+            raise typer.Exit(130)
+
+
+#: Flags that may be given with ``--resume OUT`` alone (they do not change the job).
+RESUME_FLAGS = ("resume", "out", "quiet", "threads", "backend", "checkpoint_every")
+
+
+def _render_job(
+    ctx: typer.Context, job_file: Path | None, define: list[str] | None, options: dict
+) -> tuple[Job, dict]:
+    """The job of ``mvpt render`` and how it was given (the checkpoints keep it):
+    ``--resume OUT`` alone takes the checkpoint's (the flags of RESUME_FLAGS on top)."""
+    given = {k: v for k, v in options.items() if v is not None}
+    if given.get("resume") and job_file is None and not define and set(given) <= set(RESUME_FLAGS):
+        from .checkpoint import read_recipe
+
+        recipe = read_recipe(given["resume"])
+        stored = recipe.get("job_file")
+        job_file = Path(stored) if stored else None
+        define = recipe.get("defines") or []
+        options = {**{k: None for k in options}, **recipe.get("options", {}), **given}
+    else:
+        stored = {k: v for k, v in given.items() if k not in ("resume", "out")}
+        recipe = {
+            "job_file": str(job_file.resolve()) if job_file is not None else None,
+            "defines": list(define or []),
+            "options": stored,
+        }
+    return _job(ctx, job_file, define, options), recipe
 
 
 INSPECT_HELP = """\
@@ -340,25 +385,29 @@ take from the file and does instead (the fallbacks a render warns about).
 
 
 @app.command("inspect", help=INSPECT_HELP, short_help="Print what a scene would render.")
+@_with_options("envmap", "animation_name")
 def inspect_scene(
     ctx: typer.Context,
     scene: Annotated[
         str,
         typer.Argument(
-            metavar="SCENE", help="A scene file (Mitsuba .xml) or a built-in scene name."
+            metavar="SCENE",
+            help="A scene file (Mitsuba .xml, glTF, USD) or a built-in scene name.",
         ),
     ],
-    define: Defines = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the summary as JSON (the same fields).")
     ] = False,
+    define: Defines = None,
+    **options: Any,
 ) -> None:
     with _user_errors():
         _set_backend((ctx.obj or {}).get("backend"))
         from .scene.inspect import format_summary, summary
-        from .scene.loader import load_scene
+        from .scene.loader import ImportOptions, load_scene
 
-        data = summary(load_scene(scene, _parse_defines(define) or None))
+        imports = ImportOptions(options["animation_name"], options["envmap"])
+        data = summary(load_scene(scene, _parse_defines(define) or None, imports))
         typer.echo(json.dumps(data, indent=2) if as_json else format_summary(data))
 
 

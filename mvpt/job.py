@@ -6,7 +6,7 @@ their keys are declared in :mod:`mvpt.settings`.
 
 A job file looks like this (every key but ``scene`` is optional)::
 
-    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml"
+    scene = "cornell-box"          # a built-in scene, or "scenes/room.xml", "shot.glb", "shot.usd"
     rig = "grid:3x3:0.05"          # see mvpt.observers.RIG_SYNTAX
     target = [0, 0.5, 0]           # what orbit, sphere, quilt ... turn about (optional)
     resolution = [256, 256]        # or "256x256"
@@ -75,6 +75,7 @@ from .settings import (  # noqa: F401  (re-exported: settings were defined here)
     field_names,
     from_table,
     option,
+    specs,
 )
 from .values import (
     as_bool,
@@ -98,8 +99,9 @@ _MULTIVIEW_FIELDS = field_names(MultiviewSettings)
 class Job:
     """Everything needed to render: scene, observers (rig or explicit), settings.
 
-    ``scene`` is a built-in scene name or a path to a Mitsuba XML file;
-    ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``).
+    ``scene`` is a built-in scene name or a path to a scene file (Mitsuba XML, glTF);
+    ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``);
+    ``envmap`` and ``animation_name`` go to the glTF importer (:mod:`mvpt.scene.gltf`).
     Observers come from ``observers`` if given, else from the ``cameras`` file
     (:mod:`mvpt.io.cameras`), else from ``rig`` applied to the scene's camera (or
     to each of the XML file's sensors' first one), else from the scene's own
@@ -109,10 +111,24 @@ class Job:
 
     scene: str = option(
         "cornell-box",
-        "Built-in scene name (see 'mvpt scenes') or a Mitsuba XML file.",
-        metavar="NAME|FILE.xml",
+        "Built-in scene name (see 'mvpt scenes'), a Mitsuba XML file, a glTF 2.0 file"
+        " (.gltf, .glb) or a USD stage (.usd, .usda, .usdc, .usdz).",
+        metavar="NAME|FILE",
     )
     params: dict[str, str] = field(default_factory=dict)
+    envmap: str | None = option(
+        None,
+        "Environment map lighting a glTF scene: a lat-long EXR or HDR image, +Y up.",
+        metavar="FILE.exr",
+        default_text="none (the file's lights only)",
+    )
+    animation_name: str | None = option(
+        None,
+        "The glTF file's animation to play, by name.",
+        flag="--animation",
+        metavar="NAME",
+        default_text="the file's first",
+    )
     rig: str | None = option(
         None,
         f"Camera rig around the scene's camera, one of: {', '.join(RIG_SYNTAX.values())}.",
@@ -170,6 +186,23 @@ class Job:
         False,
         "Also write each view denoised with Open Image Denoise (albedo and normal of the"
         " first hit): views/NAME.denoised.exr and .png, a denoised contact sheet and movie.",
+    )
+    #: Checkpoints: mvpt.checkpoint (docs/checkpoints.md).
+    checkpoint_every: float | None = option(
+        None,
+        "Write OUT/checkpoint/ (the sums of the passes so far, to resume from) after a pass at"
+        " most every SECONDS; 0: after every pass.",
+        min=0,
+        metavar="SECONDS",
+        default_text="after every pass",
+    )
+    resume: str | None = option(
+        None,
+        "Continue the render whose checkpoint is in OUT/checkpoint/ (killed or interrupted) to"
+        " its spp or time budget; the job is the checkpoint's, or as given (then it must be"
+        " the same job).",
+        metavar="OUT",
+        toml=False,
     )
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
@@ -301,19 +334,34 @@ class Job:
             )
         if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
             raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
+        if self.resume is not None:
+            if not (isinstance(self.resume, str) and self.resume.strip()):
+                raise MvptError(f"must be a folder path, got {self.resume!r}", key="resume")
+            if self.out is not None and Path(self.out).resolve() != Path(self.resume).resolve():
+                raise MvptError(
+                    f"resumes into {self.resume}, not --out {self.out}: give one of them",
+                    key="resume",
+                )
         check(self)
         self.settings.validate()
         return self
 
     @property
     def scene_stem(self) -> str:
-        """The scene's short name: the built-in name or the XML file's stem."""
-        return Path(self.scene).stem if self.scene.endswith(".xml") else self.scene
+        """The scene's short name: the built-in name or the scene file's stem."""
+        return Path(self.scene).stem if _is_scene_file(self.scene) else self.scene
 
     @property
     def out_dir(self) -> str:
-        """Where the images go: ``out``, else ``out/SCENE``."""
-        return self.out or os.path.join("out", self.scene_stem)
+        """Where the images go: ``out``, else the folder resumed, else ``out/SCENE``."""
+        return self.out or self.resume or os.path.join("out", self.scene_stem)
+
+
+def _is_scene_file(scene: str) -> bool:
+    """Whether ``scene`` names a scene file by its suffix (.xml, .gltf, .glb, .usd, ...)."""
+    from .scene.loader import SCENE_FORMATS
+
+    return Path(scene).suffix.lower() in SCENE_FORMATS
 
 
 def _check_scene(scene: Any) -> None:
@@ -321,11 +369,11 @@ def _check_scene(scene: Any) -> None:
 
     if not isinstance(scene, str) or not scene.strip():
         raise MvptError(
-            f"must be a built-in scene name or an .xml file, got {scene!r}", key="scene"
+            f"must be a built-in scene name or a scene file, got {scene!r}", key="scene"
         )
     if scene in BUILTIN_SCENES:
         return
-    if scene.lower().endswith(".xml"):
+    if _is_scene_file(scene):
         if not Path(scene).is_file():
             raise MvptError(f"scene file {scene} does not exist", key="scene")
         return
@@ -386,8 +434,8 @@ def parse_target(value: Any, key: str = "target") -> tuple[float, float, float]:
 # Job files
 # ---------------------------------------------------------------------------
 
-#: Top-level keys declared as Job options (scene, rig, resolution, pixel_filter, out).
-_JOB_OPTIONS = field_names(Job)
+#: Top-level keys declared as Job options (scene, rig, resolution, pixel_filter, out, ...).
+_JOB_OPTIONS = tuple(s.name for s in specs(Job) if s.option.toml)
 ANIMATION_KEYS = ("animation", "deform", "camera_path")
 TOP_KEYS = (*_JOB_OPTIONS, "params", "render", "observers", *ANIMATION_KEYS)
 OBSERVER_KEYS = tuple(f.name for f in fields(Observer))
@@ -487,12 +535,12 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
             except MvptError as e:
                 raise rekey(e, "", source) from None
             continue
-        if name == "export_split":
+        if name in ("export_split", "checkpoint_every"):
             values[name] = as_float(data[name], name, source)
             continue
         value = as_str(data[name], name, source)
-        if name in ("out", "cameras") or (
-            name == "scene" and (value.lower().endswith(".xml") or "/" in value or "\\" in value)
+        if name in ("out", "cameras", "envmap") or (
+            name == "scene" and (_is_scene_file(value) or "/" in value or "\\" in value)
         ):
             value = _resolve_path(value, folder)
         values[name] = value

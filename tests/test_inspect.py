@@ -122,3 +122,33 @@ def test_cli_inspect(tmp_path):
     assert result.exit_code == 2 and "Traceback" not in result.output
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith(f"mvpt: error: {cut.resolve()}:") and "truncated?" in line, line
+
+
+def test_inspect_a_gltf_file(tmp_path):
+    """The same summary for a glTF file (mvpt.scene.gltf): its camera, the punctual
+    light the importer describes, the animation by name and its time range."""
+    from gltf_build import GltfBuilder, box
+
+    b = GltfBuilder()
+    p, n, i = box((0.6, 0.6, 0.6))
+    white = b.material(name="white", pbrMetallicRoughness={"baseColorFactor": [0.8] * 3 + [1]})
+    nodes = [
+        b.node(name="box", mesh=b.mesh(p, i, n, material=white)),
+        b.node(name="cam", camera=b.camera(0.8), translation=[0, 0.3, 3]),
+        b.node(
+            name="bulb", translation=[0, 2, 0], extensions={"KHR_lights_punctual": {"light": 0}}
+        ),
+    ]
+    b.light(type="point", intensity=10.0)
+    b.animation([(0, "translation", [0, 2], [[0, 0, 0], [0.5, 0, 0]], "LINEAR")], "slide")
+    b.scene(nodes)
+    path = b.save(tmp_path / "shot.glb")
+    result = CliRunner().invoke(app, ["inspect", str(path), "--json"], prog_name="mvpt")
+    assert result.exit_code == 0, result.output
+    s = json.loads(result.stdout)
+    assert [c["name"] for c in s["cameras"]] == ["cam"]
+    assert s["cameras"][0]["pixel_filter"] == {"type": "box"}
+    assert any(light["type"] == "point" for light in s["lights"]) and s["light_notes"]
+    assert s["animation"]["names"] == ["slide"] and s["animation"]["time_range"] == [0.0, 2.0]
+    assert s["animation"]["tracks"] and s["materials"]
+    assert "animations: slide" in format_summary(s)

@@ -205,6 +205,15 @@ def _camera_text(c: dict) -> str:
     )
 
 
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}{'' if n == 1 else 's'}"
+
+
+def _notes(notes: list[str]) -> list[str]:
+    """What the importer said the objects came from."""
+    return ["  as imported:", *(f"    {n}" for n in notes)] if notes else []
+
+
 def _shapes_text(shapes: list[str], limit: int = 4) -> str:
     shown = ", ".join(shapes[:limit])
     return shown + (f" and {len(shapes) - limit} more" if len(shapes) > limit else "")
@@ -220,29 +229,29 @@ def format_summary(s: dict) -> str:
         named = f" {light['id']!r}" if light["id"] else ""
         on = f" on shape {_name(light['shape'])}" if "shape" in light else ""
         lines.append(f"  {light['type']}{named}{on}")
-    lines += [f"  {note}" for note in s["light_notes"]]
+    lines += _notes(s["light_notes"])
     if not s["lights"] and not s["light_notes"]:
         lines.append("  none")
     t = s["shapes"]
     lines.append(
-        f"materials ({len(s['materials'])}; {t['shapes']} shapes, {t['triangles']} triangles"
+        f"materials ({len(s['materials'])}; {_count(t['shapes'], 'shape')}, "
+        f"{_count(t['triangles'], 'triangle')}"
         + (f", {t['analytic']} analytic" if t["analytic"] else "")
         + "):"
     )
     for m in s["materials"]:
-        tris = f", {m['triangles']} triangles" if m["triangles"] else ""
-        n = len(m["shapes"])
+        tris = f", {_count(m['triangles'], 'triangle')}" if m["triangles"] else ""
         named = f" {m['id']!r}" if m["id"] else ""
         lines.append(
-            f"  {m['type']}{named}: {n} shape{'s' if n != 1 else ''}{tris} "
+            f"  {m['type']}{named}: {_count(len(m['shapes']), 'shape')}{tris} "
             f"({_shapes_text(m['shapes'])})"
         )
-    lines += [f"  {note}" for note in s["material_notes"]]
+    lines += _notes(s["material_notes"])
     a = s["animation"]
     if a["names"]:
         lines.append("animations: " + ", ".join(a["names"]))
     if a["tracks"] or a["camera"]:
-        lines.append(f"animation ({len(a['tracks'])} tracks):")
+        lines.append(f"animation ({_count(len(a['tracks']), 'track')}):")
         lines += [f"  {tr['kind']} {_name(tr['id'])}: {tr['keys']} keys" for tr in a["tracks"]]
         if a["camera"]:
             lines.append(f"  camera: {a['camera']['keys']} keys")
