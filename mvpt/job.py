@@ -69,6 +69,7 @@ from .settings import (  # noqa: F401  (re-exported: settings were defined here)
     SAMPLERS,
     TUNING,
     WEIGHT_MODES,
+    WORKERS,
     MultiviewSettings,
     RenderSettings,
     check,
@@ -159,6 +160,23 @@ class Job:
         False,
         "Also write each view denoised with Open Image Denoise (albedo and normal of the"
         " first hit): views/NAME.denoised.exr and .png, a denoised contact sheet and movie.",
+    )
+    workers: int | None = option(
+        None,
+        "Render the passes in N worker processes of a local Ray instance (each with --threads"
+        " Dr.Jit threads); with --ray-address, N workers on the cluster.",
+        min=1,
+        metavar="N",
+        default_text="one process; on a cluster, one worker per --threads of its CPUs",
+        panel=WORKERS,
+    )
+    ray_address: str | None = option(
+        None,
+        "Run the workers on an existing Ray cluster: the address 'ray start --head' prints"
+        " (HOST:6379), or 'auto' for the cluster this machine is part of.",
+        metavar="ADDRESS",
+        default_text="a local Ray instance (with --workers)",
+        panel=WORKERS,
     )
     #: Keyframed motion from the job file (``[[animation]]``, ``[[deform]]``,
     #: ``[[camera_path]]``); None: the scene's own (built-ins) or static.
@@ -287,6 +305,13 @@ class Job:
             raise MvptError(
                 f"must lie in (0, 1) (the test share), got {self.export_split!r}",
                 key="export_split",
+            )
+        if self.ray_address is not None and not (
+            isinstance(self.ray_address, str) and self.ray_address.strip()
+        ):
+            raise MvptError(
+                f"must be a Ray address (HOST:PORT or auto), got {self.ray_address!r}",
+                key="ray_address",
             )
         if self.out is not None and not (isinstance(self.out, str) and self.out.strip()):
             raise MvptError(f"must be a folder path, got {self.out!r}", key="out")
@@ -476,6 +501,9 @@ def _top_level(data: dict, folder: Path, source: str) -> dict[str, Any]:
             continue
         if name == "export_split":
             values[name] = as_float(data[name], name, source)
+            continue
+        if name == "workers":
+            values[name] = as_int(data[name], name, source)
             continue
         value = as_str(data[name], name, source)
         if name in ("out", "cameras") or (

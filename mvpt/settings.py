@@ -34,6 +34,7 @@ AOVS = ("depth", "normal", "albedo", "alpha")
 #: Help panels of ``mvpt render --help`` (None: the everyday options).
 TUNING = "Tuning and study options"
 STUDY = "Multi-view study switches"
+WORKERS = "Workers and clusters"
 
 
 @dataclass(frozen=True)

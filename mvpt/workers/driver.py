@@ -1,0 +1,278 @@
+"""The driver of a render on Ray workers (``--workers N``, ``--ray-address``).
+
+The driver holds the render's own Renderer: its schedule says which passes
+to run (spp mode: the plan, known up front; time mode: passes sized to the
+time left until the budget is spent), the workers render them
+(mvpt.workers.worker), and their sums are merged into the driver's renderer
+in pass-id order (mvpt.workers.scheduler): the same images as one process
+with the same passes, to float tolerance.  The driver writes the
+checkpoints (``on_merged``), shows the one progress bar and finishes the
+images (mvpt.integrators.renderer: AOVs, side estimators, stats).
+
+Adaptive renders are refused: a pass after the pilots needs the merged half
+films of every pass before it (Renderer.render_pass_sums).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import MvptError
+from ..progress import progress_bar
+from . import cluster as ray_cluster
+from .scene_files import pack
+from .scheduler import Done, PassTask, Scheduler
+from .worker import PassWorker, WorkerJob
+
+#: spp mode without pass_spp: passes per worker (the last round's idle share
+#: is at most 1 / PASSES_PER_WORKER of the render).
+PASSES_PER_WORKER = 4
+
+
+@dataclass(frozen=True)
+class Workers:
+    """Where a job's passes run: ``workers`` processes (None: one per node on a
+    cluster), a cluster's ``address`` (None: a local Ray instance), and what
+    the workers need besides the renderer's observers and settings."""
+
+    workers: int | None
+    address: str | None
+    scene: str
+    params: dict
+    animation: Any = None
+    #: Folders left out of the scene's folder shipped to a cluster (the output).
+    leave_out: tuple[str, ...] = ()
+
+    @staticmethod
+    def of_job(job, animation=None) -> Workers | None:
+        """The job's workers (None: render in this process)."""
+        if job.workers is None and job.ray_address is None:
+            return None
+        return Workers(
+            job.workers, job.ray_address, job.scene, dict(job.params), animation, (job.out_dir,)
+        )
+
+
+def check_settings(settings) -> None:
+    """What workers cannot render, in one line."""
+    if settings.adaptive:
+        raise MvptError(
+            "adaptive passes need the merged half films of every pass before them: render"
+            " adaptive jobs in one process (drop --workers and --ray-address)",
+            key="workers",
+        )
+
+
+def default_pass_spp(settings, workers: int):
+    """Settings whose spp-mode passes give every worker PASSES_PER_WORKER of
+    them (settings.pass_spp where given; time mode sizes its own passes)."""
+    if settings.time is not None or settings.pass_spp is not None or workers < 2:
+        return settings
+    return replace(settings, pass_spp=max(1, -(-settings.spp // (PASSES_PER_WORKER * workers))))
+
+
+class Planned:
+    """spp mode: the schedule's passes, known up front; each given the spp of
+    the ones before it (where its film points start)."""
+
+    def __init__(self, renderer, bar):
+        self.renderer, self.bar = renderer, bar
+        schedule = renderer.schedule
+        self.plan = [schedule.pass_spp(i) for i in range(schedule.passes_wanted)]
+        self.started = len(renderer.records)  # resumed: those are merged in
+
+    def next_task(self) -> PassTask | None:
+        if self.started >= len(self.plan):
+            return None
+        k = self.started
+        self.started += 1
+        return PassTask(k, self.plan[k], self.plan[:k])
+
+    def done(self) -> bool:
+        return self.started >= len(self.plan)
+
+    def remaining(self) -> int:
+        return len(self.plan) - self.started
+
+    def progress(self) -> tuple[float, float]:
+        return len(self.renderer.records), len(self.plan)
+
+
+class Timed:
+    """Time mode: passes as the schedule sizes them (two small ones, then
+    growing, mvpt.integrators.schedule) until the budget is spent, each cut
+    to the time left at its dispatch."""
+
+    def __init__(self, renderer, bar):
+        self.renderer, self.bar = renderer, bar
+        self.budget = renderer.settings.time
+        self.sizes = [r.spp for r in renderer.records]
+        self.start = time.perf_counter() - renderer.seconds
+        self.stopped = False
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def next_task(self) -> PassTask | None:
+        if self.stopped:
+            return None
+        r = self.renderer
+        left = self.budget - self.elapsed()
+        spp = r.next_spp(left) if r.records else (r.schedule.pass_spp(0) if left > 0 else 0)
+        if spp <= 0:
+            self.stopped = True
+            return None
+        k = len(self.sizes)
+        self.sizes.append(spp)
+        return PassTask(k, spp, self.sizes[:k])
+
+    def done(self) -> bool:
+        return self.stopped
+
+    def remaining(self) -> None:
+        return None
+
+    def progress(self) -> tuple[float, float]:
+        return min(self.elapsed(), self.budget), self.budget
+
+
+class Merging:
+    """A planner's passes merged into the driver's renderer, the progress bar
+    and ``on_merged`` (checkpoints) after each."""
+
+    def __init__(self, planner, renderer, bar, task, on_merged):
+        self.planner, self.renderer = planner, renderer
+        self.bar, self.task, self.on_merged = bar, task, on_merged
+        self.merged_bytes = 0
+
+    def next_task(self):
+        return self.planner.next_task()
+
+    def done(self) -> bool:
+        return self.planner.done()
+
+    def remaining(self):
+        return self.planner.remaining()
+
+    def merge(self, task: PassTask, done: Done) -> None:
+        r = self.renderer
+        r.add_sums(done.result)
+        self.merged_bytes += done.result.nbytes
+        schedule = r.schedule
+        schedule.grow(len(r.records), r.pass_cost())
+        if self.bar is not None:
+            completed, total = self.planner.progress()
+            self.bar.update(self.task, completed=completed, total=total,
+                            description=r.progress_text(None))  # fmt: skip
+        if self.on_merged is not None:
+            self.on_merged()
+
+
+def start_workers(c: ray_cluster.Cluster, job: WorkerJob, packed_ref) -> tuple[list, Callable]:
+    """One PassWorker actor per placement (restarted by Ray where its process
+    dies), and a function that builds slot i's anew."""
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    remote = ray.remote(max_restarts=-1, max_task_retries=0)(PassWorker)
+
+    def make(i: int):
+        p = c.placements[i]
+        strategy = "SPREAD"
+        if p.node is not None:
+            strategy = NodeAffinitySchedulingStrategy(p.node, soft=True)
+        return remote.options(num_cpus=p.threads, scheduling_strategy=strategy).remote(
+            job, p.threads, packed_ref
+        )
+
+    return [make(i) for i in range(c.workers)], make
+
+
+def wait_ready(actors: list) -> list[dict]:
+    """Each worker's :meth:`PassWorker.ready` once its scene is loaded; a
+    worker that fails to start raises its error (a scene it cannot load:
+    the MvptError of one line)."""
+    import ray
+    from ray.exceptions import RayActorError, RayTaskError
+
+    try:
+        return ray.get([a.ready.remote() for a in actors])
+    except RayTaskError as e:
+        raise (e.cause if isinstance(e.cause, Exception) else e) from None
+    except RayActorError as e:
+        first = str(e).strip().splitlines()[0]
+        raise MvptError(f"a worker failed to start: {first}", key="workers") from None
+
+
+def run_on_workers(
+    renderer,
+    workers: Workers,
+    progress: bool,
+    on_merged: Callable[[], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+) -> dict:
+    """Render ``renderer``'s passes on Ray workers, merged into it (then call
+    ``renderer.finish()`` as after ``renderer.run``); returns the workers'
+    stats (stats.json "workers").  ``notify``: one line per fault (stderr)."""
+    check_settings(renderer.settings)
+    notify = notify or (lambda line: print(f"mvpt: {line}", file=sys.stderr))
+    settings = renderer.settings
+    packed = None
+    if workers.address is not None:
+        packed = pack(workers.scene, workers.leave_out)
+    pass_bytes = sum(
+        np.dtype(dtype).itemsize * math.prod(shape)
+        for dtype, shape in renderer.sums_layout().values()
+    )
+    c = ray_cluster.start(
+        workers.workers,
+        settings.threads,
+        workers.address,
+        pass_bytes=pass_bytes,
+        scene_bytes=packed.nbytes if packed else 0,
+    )
+    try:
+        import ray
+
+        t0 = time.perf_counter()
+        packed_ref = ray.put(packed) if packed is not None else None
+        job = WorkerJob(
+            workers.scene, workers.params, renderer.observers, settings, workers.animation
+        )
+        actors, make = start_workers(c, job, packed_ref)
+        ready = wait_ready(actors)
+        start_seconds = time.perf_counter() - t0
+        with progress_bar(progress) as bar:
+            planner_cls = Timed if renderer.timed else Planned
+            planner = planner_cls(renderer, bar)
+            task = None
+            if bar is not None:
+                completed, total = planner.progress()
+                name = f"{settings.method} [{len(renderer.observers)} views, {c.workers} workers]"
+                task = bar.add_task(name, total=total, completed=completed)
+            merging = Merging(planner, renderer, bar, task, on_merged)
+            depth = 1 if renderer.timed else 2
+            scheduler = Scheduler(actors, make, depth=depth, notify=notify,
+                                  first=len(renderer.records))  # fmt: skip
+            t_passes = time.perf_counter()
+            stats = scheduler.run(merging)
+            pass_seconds = time.perf_counter() - t_passes
+        return {
+            **c.stats(),
+            "workers_start_seconds": start_seconds,
+            "worker_setup_seconds": [w["setup_seconds"] for w in ready],
+            "passes_seconds": pass_seconds,
+            "merged_bytes": merging.merged_bytes,
+            **stats.as_dict(),
+            "driver_pid": os.getpid(),
+        }
+    finally:
+        c.stop()
