@@ -20,6 +20,7 @@ from __future__ import annotations
 import re
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -272,15 +273,33 @@ def render(job: Job, progress: bool | None = None) -> RenderResult:
     why = unavailable() if job.denoise else None
     features = DENOISER_CHANNELS if job.denoise and why is None else ()
     t_start = time.perf_counter()
-    images, stats = render_job(
-        loaded.scene, observers, settings, progress=show, animation=animation, aovs=features
-    )
+    with _workers(job, settings, observers) as pool:
+        if pool is not None:
+            settings = pool.settings
+        images, stats = render_job(
+            loaded.scene, observers, settings, progress=show, animation=animation, aovs=features,
+            run_passes=pool.run if pool is not None else None,
+        )  # fmt: skip
     seconds = time.perf_counter() - t_start
     result = _result(settings, variant, loaded, observers, images, stats, seconds)
     result.export, result.export_split = job.export or (), job.export_split
     if job.denoise:
         _denoise(result, why, settings)
     return result
+
+
+@contextmanager
+def _workers(job: Job, settings, observers):
+    """The job's Ray workers (mvpt.workers.driver.Pool; its settings: spp
+    mode's passes sized for them), None: this process."""
+    from .workers.driver import Pool, Workers
+
+    spec = Workers.of_job(job)
+    if spec is None:
+        yield None
+        return
+    with Pool(spec, settings, observers) as pool:
+        yield pool
 
 
 def _denoise(result: RenderResult, why: str | None, settings) -> None:

@@ -3,15 +3,28 @@ shared by the module's tests (starting one costs seconds on two cores)."""
 
 from __future__ import annotations
 
+import functools
+import io
 import os
+import shutil
 import signal
 import sys
+import tempfile
 import threading
 import time
+import zipfile
+from dataclasses import replace
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from mvpt.workers import cluster
+from mvpt import api
+from mvpt.errors import MvptError
+from mvpt.integrators import render_job
+from mvpt.job import Job
+from mvpt.workers import cluster, scene_files
+from mvpt.workers.driver import Pool, Workers
 from mvpt.workers.scheduler import Done, InOrder, PassTask, Scheduler
 
 ray = pytest.importorskip("ray")
@@ -38,7 +51,8 @@ def test_in_order_releases_each_id_once_in_order():
 
 
 class StandIn:
-    """A pass that takes ``seconds`` and returns its id squared."""
+    """A pass that takes ``seconds`` and returns its id squared (the
+    scheduler's faults without a render)."""
 
     def __init__(self, seconds: float):
         self.seconds = seconds
@@ -66,23 +80,151 @@ class Planned:
     def done(self) -> bool:
         return self.started == self.n
 
+    def remaining(self) -> int:
+        return self.n - self.started
+
     def merge(self, task, done):
         self.merged.append((task.index, done.result))
 
 
+def _pid_once_restarted(actor, seconds: float = 20.0) -> int:
+    end = time.perf_counter() + seconds
+    while True:
+        try:
+            return ray.get(actor.pid.remote())
+        except ray.exceptions.ActorUnavailableError:
+            if time.perf_counter() > end:
+                raise
+            time.sleep(0.1)
+
+
 def test_killed_worker_loses_only_its_passes(ray_cluster):
     remote = ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=0)(StandIn)
-    actors = [remote.remote(0.2) for _ in range(2)]
+    actors = [remote.remote(0.1) for _ in range(2)]
     victim = ray.get(actors[0].pid.remote())
     ray.get(actors[1].pid.remote())
     lines = []
-    scheduler = Scheduler(actors, lambda i: remote.remote(0.2), depth=2, notify=lines.append)
+    scheduler = Scheduler(actors, lambda i: remote.remote(0.1), depth=2, notify=lines.append)
     planner = Planned(10)
-    # Worker 0 is in its second pass at 0.3 s.
-    threading.Timer(0.3, os.kill, (victim, signal.SIGKILL)).start()
+    # Worker 0 is in its second pass at 0.15 s.
+    threading.Timer(0.15, os.kill, (victim, signal.SIGKILL)).start()
     stats = scheduler.run(planner)
     assert planner.merged == [(i, i * i) for i in range(10)]
     assert stats.passes == 10 and stats.worker_deaths == 1
     assert 1 <= stats.passes_rerun <= 2  # the pass it ran and the one queued there
     assert len(lines) == 1 and f"worker 0 (pid {victim}) died" in lines[0]
-    assert ray.get(actors[0].pid.remote()) != victim  # restarted by Ray
+    assert _pid_once_restarted(actors[0]) != victim  # restarted by Ray
+    for a in actors:
+        ray.kill(a, no_restart=True)
+
+
+# -- renders ------------------------------------------------------------------------
+
+
+def _job(**overrides) -> Job:
+    base = dict(scene="cornell-box", rig="stereo:0.065", resolution="16x16", workers=2)
+    base.update(overrides)
+    names = ("spp", "pass_spp", "seed", "time", "adaptive")
+    settings = {k: base.pop(k) for k in names if k in base}
+    return Job().with_overrides(**base, quiet=True, **settings)
+
+
+def _render(job: Job, shared=None, on_merged=None):
+    """(images, stats) of ``job`` in this process, or on the shared Ray
+    instance's workers; ``on_merged(pool)`` after each pass merged."""
+    settings, _, loaded, animation, observers = api._load(job)
+    if shared is None:
+        return render_job(loaded.scene, observers, settings, animation=animation)
+    with Pool(Workers.of_job(job), settings, observers, cluster=shared) as pool:
+        hook = (lambda: on_merged(pool)) if on_merged else None
+        return render_job(
+            loaded.scene, observers, pool.settings, animation=animation,
+            run_passes=functools.partial(pool.run, on_merged=hook),
+        )  # fmt: skip
+
+
+def _assert_same(images, reference):
+    for name, image in reference.items():
+        np.testing.assert_allclose(images[name], image, rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+def test_two_workers_equal_one_process(ray_cluster):
+    job = _job(spp=8, pass_spp=2)
+    images, stats = _render(job, ray_cluster)
+    reference, ref_stats = _render(job)
+    _assert_same(images, reference)
+    assert stats["pass_spp"] == ref_stats["pass_spp"] == [2, 2, 2, 2]
+    assert stats["paths"] == ref_stats["paths"]
+    w = stats["workers"]
+    assert w["workers"] == 2 and w["threads_per_worker"] == 1 and w["passes"] == 4
+    assert w["worker_deaths"] == 0 and w["merged_bytes"] > 0
+
+
+def test_killed_worker_render_finishes_with_every_pass_once(ray_cluster):
+    """A worker killed by its pid after the first pass is merged (it has passes
+    in flight): those run again, the render has the spp asked and equals one
+    process's (the passes are the same, whoever renders them)."""
+    job = _job(spp=16, pass_spp=2, resolution="32x32")
+    killed = []
+
+    def kill(pool):
+        if not killed:
+            killed.append(pool.ready()[0]["pid"])
+            os.kill(killed[0], signal.SIGKILL)
+
+    images, stats = _render(job, ray_cluster, on_merged=kill)
+    w = stats["workers"]
+    assert w["worker_deaths"] == 1 and w["passes_rerun"] >= 1
+    assert stats["pass_spp"] == [2] * 8 and w["passes"] == 8
+    assert all(spp == 16 for spp in stats["spp"].values())
+    _assert_same(images, _render(job)[0])
+
+
+def test_scene_folder_travels_with_the_job(ray_cluster, tmp_path):
+    """On a cluster the workers load the scene from their node's copy of its
+    folder (the object store's): here the original is gone before they load
+    it, and the render equals one process's; the output folder stays home."""
+    folder = tmp_path / "tire"
+    shutil.copytree(Path(__file__).parent / "scenes" / "tire-small", folder)
+    (folder / "out").mkdir()
+    (folder / "out" / "big.exr").write_bytes(b"x" * 1000)
+    packed = scene_files.pack(str(folder / "scene.xml"), (folder / "out",))
+    with zipfile.ZipFile(io.BytesIO(packed.data)) as zf:
+        names = zf.namelist()
+    assert "scene.xml" in names and not any(n.startswith("out/") for n in names)
+    assert any(n.startswith("meshes/") for n in names)
+
+    job = _job(scene=str(folder / "scene.xml"), rig="stereo:0.1", spp=4, pass_spp=2)
+    job.out = str(folder / "out")
+    reference, _ = _render(job)
+    settings, _, loaded, animation, observers = api._load(job)
+    spec = replace(Workers.of_job(job), address="a cluster")  # ships the folder
+    with Pool(spec, settings, observers, cluster=ray_cluster) as pool:
+        shutil.rmtree(folder)
+        images, stats = render_job(
+            loaded.scene, observers, pool.settings, animation=animation, run_passes=pool.run
+        )
+        homes = {Path(w["scene"]).parent for w in pool.ready()}
+    assert homes == {Path(tempfile.gettempdir()) / "mvpt-scenes" / packed.digest}
+    _assert_same(images, reference)
+
+
+def test_time_budget_on_workers_through_the_api(ray_cluster, monkeypatch):
+    """mvpt.api.render with workers (the shared instance standing in for the
+    one it would start): time mode dispatches passes until the budget."""
+    from mvpt.workers import driver
+
+    monkeypatch.setattr(driver.ray_cluster, "start", lambda *a, **k: ray_cluster)
+    monkeypatch.setattr(ray_cluster, "stop", lambda: None)
+    result = api.render(_job(time=1.5), progress=False)
+    s, w = result.stats, result.stats["workers"]
+    assert w["passes"] == s["passes"] >= 3 and w["worker_deaths"] == 0
+    assert all(spp == sum(s["pass_spp"]) for spp in s["spp"].values())
+    assert w["pass_loop_seconds"] < 1.5 + 1.0
+
+
+def test_adaptive_renders_are_refused_in_one_line():
+    job = _job(adaptive=True, spp=8)
+    settings, _, _, _, observers = api._load(job)
+    with pytest.raises(MvptError, match="render adaptive jobs in one process"):
+        Pool(Workers.of_job(job), settings, observers)

@@ -58,8 +58,13 @@ def render_job(
     animation=None,
     broken_time: bool = False,
     aovs: tuple[str, ...] = (),
+    run_passes=None,
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
+
+    ``run_passes(renderer, progress) -> dict``: where the passes run instead
+    of this process (mvpt.workers.driver.Pool.run: on Ray workers, merged into
+    the renderer), its dict in ``stats["workers"]``.
 
     AOVs (mvpt.integrators.aovs): the channels of ``settings.aov_names()`` and
     ``aovs`` (callers that need features, e.g. a denoiser; "background" there
@@ -85,7 +90,9 @@ def render_job(
         channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
             renderer.set_motion(bound)
-            renderer.run(progress)
+            workers = run_passes(renderer, progress) if run_passes else None
+            if run_passes is None:
+                renderer.run(progress)
             if channels:
                 aov_images, aov_stats = render_aovs(
                     scene, renderer.cameras, channels, settings.aov_spp, settings.seed,
@@ -94,6 +101,8 @@ def render_job(
         images, stats = renderer.finish()
         if channels:
             stats["_aovs"], stats["aov"] = aov_images, aov_stats
+        if workers is not None:
+            stats["workers"] = workers
     stats["compile_seconds"] = log.compile_seconds  # the set-up's included
     return images, stats
 

@@ -120,7 +120,6 @@ def start(
     """Start a local Ray instance for ``workers`` workers, or join the cluster
     at ``address`` (see :func:`cluster_placements`).  Raises MvptError (one
     line) where Ray cannot start or the cluster cannot be reached."""
-    os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "warning")  # the core's INFO lines
     import ray
 
     if ray.is_initialized():  # another render's (tests, notebooks): not ours to reuse

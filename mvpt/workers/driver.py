@@ -15,15 +15,11 @@ films of every pass before it (Renderer.render_pass_sums).
 
 from __future__ import annotations
 
-import math
-import os
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
-
-import numpy as np
 
 from ..errors import MvptError
 from ..progress import progress_bar
@@ -52,13 +48,15 @@ class Workers:
     leave_out: tuple[str, ...] = ()
 
     @staticmethod
-    def of_job(job, animation=None) -> Workers | None:
-        """The job's workers (None: render in this process)."""
+    def of_job(job) -> Workers | None:
+        """The job's workers (None: render in this process); the job file's
+        animation, if any (else the workers' scene's own)."""
         if job.workers is None and job.ray_address is None:
             return None
         return Workers(
-            job.workers, job.ray_address, job.scene, dict(job.params), animation, (job.out_dir,)
-        )
+            job.workers, job.ray_address, job.scene, dict(job.params), job.animation,
+            (job.out_dir,),
+        )  # fmt: skip
 
 
 def check_settings(settings) -> None:
@@ -145,13 +143,17 @@ class Timed:
 
 
 class Merging:
-    """A planner's passes merged into the driver's renderer, the progress bar
-    and ``on_merged`` (checkpoints) after each."""
+    """A planner's passes merged into the driver's renderer, in pass order;
+    after each: time mode's next pass size, the renderer's seconds (the wall
+    time of the pass loop: what a budget counts, and a checkpoint keeps), the
+    progress bar and ``on_merged`` (checkpoints)."""
 
     def __init__(self, planner, renderer, bar, task, on_merged):
         self.planner, self.renderer = planner, renderer
         self.bar, self.task, self.on_merged = bar, task, on_merged
         self.merged_bytes = 0
+        self.worker_compile_seconds = 0.0
+        self.start = time.perf_counter() - renderer.seconds
 
     def next_task(self):
         return self.planner.next_task()
@@ -163,17 +165,125 @@ class Merging:
         return self.planner.remaining()
 
     def merge(self, task: PassTask, done: Done) -> None:
-        r = self.renderer
-        r.add_sums(done.result)
-        self.merged_bytes += done.result.nbytes
-        schedule = r.schedule
-        schedule.grow(len(r.records), r.pass_cost())
+        r, sums = self.renderer, done.result
+        r.add_sums(sums)
+        self.merged_bytes += sums.nbytes
+        self.worker_compile_seconds += sums.counters.get("compile_seconds", 0.0)
+        r.seconds = time.perf_counter() - self.start
+        r.schedule.grow(len(r.records), r.pass_cost())
         if self.bar is not None:
             completed, total = self.planner.progress()
             self.bar.update(self.task, completed=completed, total=total,
                             description=r.progress_text(None))  # fmt: skip
         if self.on_merged is not None:
             self.on_merged()
+
+
+class Pool:
+    """Ray and the workers of one render: started on entering (the workers
+    load the scene while the driver builds its own renderer), stopped on
+    leaving.  ``workers``: how many there are (spp mode sizes its passes by
+    it, :func:`default_pass_spp`).  ``cluster``: a Ray instance to use (and
+    leave running: its workers are ended instead), else one started here."""
+
+    def __init__(self, workers: Workers, settings, observers, cluster=None):
+        check_settings(settings)
+        self.spec = workers
+        packed = pack(workers.scene, workers.leave_out) if workers.address is not None else None
+        self.own_cluster = cluster is None
+        if cluster is None:
+            # Results in flight: two half films of up to 4 bins of RGB + weight, float32.
+            pixels = sum(o.width * o.height for o in observers)
+            cluster = ray_cluster.start(
+                workers.workers,
+                settings.threads,
+                workers.address,
+                pass_bytes=2 * 4 * 4 * 4 * pixels,
+                scene_bytes=packed.nbytes if packed else 0,
+            )
+        self.cluster = cluster
+        #: The settings of the render, driver's and workers': spp mode's passes
+        #: sized for the workers (:func:`default_pass_spp`).
+        self.settings = settings = default_pass_spp(settings, cluster.workers)
+        self.ready_info: list[dict] | None = None
+        try:
+            import ray
+
+            t0 = time.perf_counter()
+            packed_ref = ray.put(packed) if packed is not None else None
+            job = WorkerJob(workers.scene, workers.params, observers, settings, workers.animation)
+            self.actors, self.make = start_workers(cluster, job, packed_ref)
+            self.launch_seconds = time.perf_counter() - t0
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def workers(self) -> int:
+        return self.cluster.workers
+
+    def __enter__(self) -> Pool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the workers, and Ray where this pool started it."""
+        import ray
+
+        if ray.is_initialized():
+            for actor in getattr(self, "actors", []):
+                ray.kill(actor, no_restart=True)
+        if self.own_cluster:
+            self.cluster.stop()
+
+    def ready(self) -> list[dict]:
+        """Every worker's :meth:`PassWorker.ready` (waited for once)."""
+        if self.ready_info is None:
+            t0 = time.perf_counter()
+            self.ready_info = wait_ready(self.actors)
+            self.ready_seconds = time.perf_counter() - t0
+        return self.ready_info
+
+    def run(self, renderer, progress: bool, on_merged: Callable[[], None] | None = None) -> dict:
+        """Render ``renderer``'s passes on the workers, merged into it (then
+        ``renderer.finish()`` as after ``renderer.run``); returns the stats of
+        stats.json's "workers".  A worker's death is one line on stderr."""
+        ready = self.ready()
+        with progress_bar(progress) as bar:
+
+            def notify(line: str) -> None:
+                if bar is not None:
+                    bar.console.print(f"mvpt: {line}")
+                else:
+                    print(f"mvpt: {line}", file=sys.stderr)
+
+            planner = (Timed if renderer.timed else Planned)(renderer, bar)
+            task = None
+            if bar is not None:
+                completed, total = planner.progress()
+                name = f"{self.settings.method} [{len(renderer.observers)} views,"
+                name += f" {self.workers} workers]"
+                task = bar.add_task(name, total=total, completed=completed)
+            merging = Merging(planner, renderer, bar, task, on_merged)
+            depth = 1 if renderer.timed else 2
+            scheduler = Scheduler(self.actors, self.make, depth, notify, len(renderer.records))
+            t_passes = time.perf_counter()
+            stats = scheduler.run(merging)
+            pass_seconds = time.perf_counter() - t_passes
+        return {
+            **self.cluster.stats(),
+            # Beyond ray_start_seconds: the actors launched, then waited for
+            # (their scene loaded) after the driver's own set-up.
+            "launch_seconds": self.launch_seconds,
+            "ready_wait_seconds": self.ready_seconds,
+            "worker_setup_seconds": [w["setup_seconds"] for w in ready],
+            "pass_loop_seconds": pass_seconds,
+            "merged_bytes": merging.merged_bytes,
+            "worker_compile_seconds": merging.worker_compile_seconds,
+            **stats.as_dict(),
+        }
 
 
 def start_workers(c: ray_cluster.Cluster, job: WorkerJob, packed_ref) -> tuple[list, Callable]:
@@ -210,69 +320,3 @@ def wait_ready(actors: list) -> list[dict]:
     except RayActorError as e:
         first = str(e).strip().splitlines()[0]
         raise MvptError(f"a worker failed to start: {first}", key="workers") from None
-
-
-def run_on_workers(
-    renderer,
-    workers: Workers,
-    progress: bool,
-    on_merged: Callable[[], None] | None = None,
-    notify: Callable[[str], None] | None = None,
-) -> dict:
-    """Render ``renderer``'s passes on Ray workers, merged into it (then call
-    ``renderer.finish()`` as after ``renderer.run``); returns the workers'
-    stats (stats.json "workers").  ``notify``: one line per fault (stderr)."""
-    check_settings(renderer.settings)
-    notify = notify or (lambda line: print(f"mvpt: {line}", file=sys.stderr))
-    settings = renderer.settings
-    packed = None
-    if workers.address is not None:
-        packed = pack(workers.scene, workers.leave_out)
-    pass_bytes = sum(
-        np.dtype(dtype).itemsize * math.prod(shape)
-        for dtype, shape in renderer.sums_layout().values()
-    )
-    c = ray_cluster.start(
-        workers.workers,
-        settings.threads,
-        workers.address,
-        pass_bytes=pass_bytes,
-        scene_bytes=packed.nbytes if packed else 0,
-    )
-    try:
-        import ray
-
-        t0 = time.perf_counter()
-        packed_ref = ray.put(packed) if packed is not None else None
-        job = WorkerJob(
-            workers.scene, workers.params, renderer.observers, settings, workers.animation
-        )
-        actors, make = start_workers(c, job, packed_ref)
-        ready = wait_ready(actors)
-        start_seconds = time.perf_counter() - t0
-        with progress_bar(progress) as bar:
-            planner_cls = Timed if renderer.timed else Planned
-            planner = planner_cls(renderer, bar)
-            task = None
-            if bar is not None:
-                completed, total = planner.progress()
-                name = f"{settings.method} [{len(renderer.observers)} views, {c.workers} workers]"
-                task = bar.add_task(name, total=total, completed=completed)
-            merging = Merging(planner, renderer, bar, task, on_merged)
-            depth = 1 if renderer.timed else 2
-            scheduler = Scheduler(actors, make, depth=depth, notify=notify,
-                                  first=len(renderer.records))  # fmt: skip
-            t_passes = time.perf_counter()
-            stats = scheduler.run(merging)
-            pass_seconds = time.perf_counter() - t_passes
-        return {
-            **c.stats(),
-            "workers_start_seconds": start_seconds,
-            "worker_setup_seconds": [w["setup_seconds"] for w in ready],
-            "passes_seconds": pass_seconds,
-            "merged_bytes": merging.merged_bytes,
-            **stats.as_dict(),
-            "driver_pid": os.getpid(),
-        }
-    finally:
-        c.stop()

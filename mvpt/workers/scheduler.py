@@ -93,6 +93,9 @@ class Slot:
     actor: Any
     pid: int | None = None
     in_flight: dict = field(default_factory=dict)  # ObjectRef -> (task, seconds sent)
+    #: After its death: a call that returns once Ray has restarted it (no
+    #: passes go there until then: they would fail while it restarts).
+    probe: Any = None
 
 
 @dataclass
@@ -143,14 +146,18 @@ class Scheduler:
         while True:
             self.fill(planner)
             refs = [ref for slot in self.slots for ref in slot.in_flight]
-            if not refs:
-                if planner.done() and not self.retry:
-                    return self.stats
-                if planner.done() or not self.order.waiting:
-                    raise RuntimeError("the planner started no pass and is not done")
-            ready, _ = ray.wait(refs, num_returns=1, timeout=1.0)
+            probes = [slot.probe for slot in self.slots if slot.probe is not None]
+            if not refs and planner.done() and not self.retry:
+                return self.stats  # (workers still restarting are not waited for)
+            if not refs and not probes:
+                raise RuntimeError("the planner started no pass and is not done")
+            ready, _ = ray.wait(refs + probes, num_returns=1, timeout=1.0)
             for ref in ready:
-                self.collect(ref, planner)
+                slot = next((s for s in self.slots if s.probe == ref), None)
+                if slot is not None:
+                    self.probed(slot)
+                else:
+                    self.collect(ref, planner)
 
     def fill(self, planner: Planner) -> None:
         """Give every worker passes up to ``depth``, one level at a time (so
@@ -159,7 +166,7 @@ class Scheduler:
         busy one has a pass queued)."""
         for level in range(self.depth):
             for slot in self.slots:
-                if len(slot.in_flight) > level:
+                if len(slot.in_flight) > level or slot.probe is not None:
                     continue
                 remaining = planner.remaining()
                 if level > 0 and not self.retry and remaining is not None:
@@ -226,3 +233,20 @@ class Scheduler:
         if died:
             slot.actor = self.replace(slot.index)
         slot.pid = None
+        slot.probe = slot.actor.pid.remote()
+
+    def probed(self, slot: Slot) -> None:
+        """The probe of a dead worker is back: alive again (its pid), still
+        restarting (probe again, a little later), or not coming back (replaced)."""
+        import ray
+        from ray.exceptions import ActorDiedError, RayActorError
+
+        try:
+            slot.pid = ray.get(slot.probe)
+            slot.probe = None
+            return
+        except ActorDiedError:
+            slot.actor = self.replace(slot.index)
+        except RayActorError:
+            time.sleep(0.1)
+        slot.probe = slot.actor.pid.remote()
