@@ -83,6 +83,9 @@ class Planned:
     def remaining(self) -> int:
         return self.n - self.started
 
+    def halted(self) -> bool:
+        return False
+
     def merge(self, task, done):
         self.merged.append((task.index, done.result))
 

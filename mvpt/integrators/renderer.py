@@ -8,6 +8,7 @@ finish (the half films combined, the side estimators folded in, the stats).
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -58,13 +59,15 @@ def render_job(
     animation=None,
     broken_time: bool = False,
     aovs: tuple[str, ...] = (),
+    driver=None,
     run_passes=None,
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
 
-    ``run_passes(renderer, progress) -> dict``: where the passes run instead
-    of this process (mvpt.workers.driver.Pool.run: on Ray workers, merged into
-    the renderer), its dict in ``stats["workers"]``.
+    ``run_passes(renderer, progress, driver) -> dict``: where the passes run
+    instead of this process (mvpt.workers.driver.Pool.run: on Ray workers,
+    merged into the renderer, ``driver.after_pass`` after each merge), its
+    dict in ``stats["workers"]``.
 
     AOVs (mvpt.integrators.aovs): the channels of ``settings.aov_names()`` and
     ``aovs`` (callers that need features, e.g. a denoiser; "background" there
@@ -78,6 +81,10 @@ def render_job(
     is a sequence of time steps (mvpt.integrators.timing); the geometry is set
     to each step's time and put back as loaded when rendering ends.
 
+    ``driver`` (mvpt.checkpoint.Checkpoints): ``driver.start(renderer)`` before
+    the first pass (a resumed render adds its sums), ``driver.after_pass(renderer)``
+    after each (True: stop there, the render interrupted).
+
     ``path``, ``broken_density`` and ``broken_time`` build deliberately broken
     estimators for tests (uniform densities in the weights whatever the map;
     sharing with observers whose shutter is closed).
@@ -90,9 +97,17 @@ def render_job(
         channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
             renderer.set_motion(bound)
-            workers = run_passes(renderer, progress) if run_passes else None
-            if run_passes is None:
+            workers = None
+            if driver is not None:
+                driver.start(renderer)
+            if run_passes is not None:
+                workers = run_passes(renderer, progress, driver)
+            elif driver is None:
                 renderer.run(progress)
+            else:
+                for _ in renderer.passes(progress):
+                    if driver.after_pass(renderer):
+                        break
             if channels:
                 aov_images, aov_stats = render_aovs(
                     scene, renderer.cameras, channels, settings.aov_spp, settings.seed,
@@ -544,6 +559,16 @@ class Renderer:
         if off or self.motion or not self.weights_vary or self.seen is not None:
             return None
         return emitter_bins(self.scene, self.cameras, self.halves[0].bins)
+
+    def preview(self) -> dict:
+        """The images of the passes so far (as :meth:`finish` forms them), the
+        render's stats left as they were (a checkpoint's previews)."""
+        stats, self.stats = self.stats, copy.deepcopy(self.stats)
+        try:
+            images, _ = self.finish_images()
+        finally:
+            self.stats = stats
+        return images
 
     def finish(self) -> tuple[dict, dict]:
         """The images (the half films combined, the side estimators folded in) and the

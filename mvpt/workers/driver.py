@@ -146,20 +146,29 @@ class Merging:
     """A planner's passes merged into the driver's renderer, in pass order;
     after each: time mode's next pass size, the renderer's seconds (the wall
     time of the pass loop: what a budget counts, and a checkpoint keeps), the
-    progress bar and ``on_merged`` (checkpoints)."""
+    progress bar, ``on_merged()`` and the checkpoints' ``driver.after_pass``
+    (mvpt.checkpoint: True stops the render there, Ctrl-C).  Once Ctrl-C is
+    asked, no pass is started."""
 
-    def __init__(self, planner, renderer, bar, task, on_merged):
+    def __init__(self, planner, renderer, bar, task, driver=None, on_merged=None):
         self.planner, self.renderer = planner, renderer
-        self.bar, self.task, self.on_merged = bar, task, on_merged
+        self.bar, self.task, self.driver, self.on_merged = bar, task, driver, on_merged
         self.merged_bytes = 0
         self.worker_compile_seconds = 0.0
         self.start = time.perf_counter() - renderer.seconds
+        self.stopped = False
+
+    def stopping(self) -> bool:
+        return self.stopped or bool(getattr(self.driver, "stop_requested", False))
 
     def next_task(self):
-        return self.planner.next_task()
+        return None if self.stopping() else self.planner.next_task()
 
     def done(self) -> bool:
-        return self.planner.done()
+        return self.stopping() or self.planner.done()
+
+    def halted(self) -> bool:
+        return self.stopped
 
     def remaining(self):
         return self.planner.remaining()
@@ -177,6 +186,8 @@ class Merging:
                             description=r.progress_text(None))  # fmt: skip
         if self.on_merged is not None:
             self.on_merged()
+        if self.driver is not None and self.driver.after_pass(r):
+            self.stopped = True
 
 
 class Pool:
@@ -246,10 +257,14 @@ class Pool:
             self.ready_seconds = time.perf_counter() - t0
         return self.ready_info
 
-    def run(self, renderer, progress: bool, on_merged: Callable[[], None] | None = None) -> dict:
+    def run(
+        self, renderer, progress: bool, driver=None, on_merged: Callable[[], None] | None = None
+    ) -> dict:
         """Render ``renderer``'s passes on the workers, merged into it (then
         ``renderer.finish()`` as after ``renderer.run``); returns the stats of
-        stats.json's "workers".  A worker's death is one line on stderr."""
+        stats.json's "workers".  ``driver``: the checkpoints (mvpt.checkpoint,
+        started by the caller), ``after_pass`` after each merge.  A worker's
+        death is one line on stderr."""
         ready = self.ready()
         with progress_bar(progress) as bar:
 
@@ -266,7 +281,7 @@ class Pool:
                 name = f"{self.settings.method} [{len(renderer.observers)} views,"
                 name += f" {self.workers} workers]"
                 task = bar.add_task(name, total=total, completed=completed)
-            merging = Merging(planner, renderer, bar, task, on_merged)
+            merging = Merging(planner, renderer, bar, task, driver, on_merged)
             depth = 1 if renderer.timed else 2
             scheduler = Scheduler(self.actors, self.make, depth, notify, len(renderer.records))
             t_passes = time.perf_counter()

@@ -54,6 +54,9 @@ class Planner(Protocol):
     def remaining(self) -> int | None:
         """Passes still to start (None: not known, as in time mode)."""
 
+    def halted(self) -> bool:
+        """Stop now, the passes in flight abandoned (Ctrl-C, after a checkpoint)."""
+
 
 class InOrder:
     """Results by pass id, released in id order from ``first`` on, each id once."""
@@ -158,6 +161,8 @@ class Scheduler:
                     self.probed(slot)
                 else:
                     self.collect(ref, planner)
+                if planner.halted():
+                    return self.stats
 
     def fill(self, planner: Planner) -> None:
         """Give every worker passes up to ``depth``, one level at a time (so
