@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import io
+import json
 import os
 import shutil
 import signal
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 
 from mvpt import api
+from mvpt.checkpoint import Checkpoints
 from mvpt.errors import MvptError
 from mvpt.integrators import render_job
 from mvpt.job import Job
@@ -212,13 +214,18 @@ def test_scene_folder_travels_with_the_job(ray_cluster, tmp_path):
     _assert_same(images, reference)
 
 
-def test_time_budget_on_workers_through_the_api(ray_cluster, monkeypatch):
-    """mvpt.api.render with workers (the shared instance standing in for the
-    one it would start): time mode dispatches passes until the budget."""
+def _shared(monkeypatch, ray_cluster) -> None:
+    """mvpt.api.render's workers on the shared instance (standing in for the
+    one it would start)."""
     from mvpt.workers import driver
 
     monkeypatch.setattr(driver.ray_cluster, "start", lambda *a, **k: ray_cluster)
     monkeypatch.setattr(ray_cluster, "stop", lambda: None)
+
+
+def test_time_budget_on_workers_through_the_api(ray_cluster, monkeypatch):
+    """Time mode dispatches passes until the budget."""
+    _shared(monkeypatch, ray_cluster)
     result = api.render(_job(time=1.5), progress=False)
     s, w = result.stats, result.stats["workers"]
     assert w["passes"] == s["passes"] >= 3 and w["worker_deaths"] == 0
@@ -231,3 +238,29 @@ def test_adaptive_renders_are_refused_in_one_line():
     settings, _, _, _, observers = api._load(job)
     with pytest.raises(MvptError, match="render adaptive jobs in one process"):
         Pool(Workers.of_job(job), settings, observers)
+
+
+def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tmp_path):
+    """Ctrl-C (a real SIGINT, after the second pass is merged): no pass is
+    started, a checkpoint of the passes merged and the images, the render
+    stops; resumed on workers (the checkpoint's pass size), it equals one
+    process's uninterrupted render."""
+    _shared(monkeypatch, ray_cluster)
+    job = _job(spp=16, out=str(tmp_path))  # passes of 16 / (4 x 2 workers) = 2
+    after_pass = Checkpoints.after_pass
+
+    def ctrl_c(self, renderer):
+        if len(renderer.records) == 2 and not self.stop_requested:
+            os.kill(os.getpid(), signal.SIGINT)
+        return after_pass(self, renderer)
+
+    monkeypatch.setattr(Checkpoints, "after_pass", ctrl_c)
+    first = api.render(job, progress=False, checkpoints=True)
+    assert first.interrupted and first.stats["passes"] == 2
+    manifest = json.loads((tmp_path / "checkpoint" / "manifest.json").read_text())
+    assert manifest["passes_done"] == 2 and manifest["job"]["settings"]["pass_spp"] == 2
+    monkeypatch.setattr(Checkpoints, "after_pass", after_pass)
+    resumed = api.render(job.with_overrides(resume=str(tmp_path)), progress=False, checkpoints=True)
+    assert resumed.stats["checkpoints"]["resumed_passes"] == 2
+    assert resumed.stats["pass_spp"] == [2] * 8 and resumed.stats["workers"]["passes"] == 6
+    _assert_same(resumed.images, _render(job.with_overrides(pass_spp=2))[0])
