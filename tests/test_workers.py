@@ -3,12 +3,14 @@ shared by the module's tests (starting one costs seconds on two cores)."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import io
 import json
 import os
 import shutil
 import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -19,12 +21,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
 
+import mvpt.integrators.sums
 from mvpt import api
 from mvpt.checkpoint import Checkpoints
 from mvpt.errors import MvptError
 from mvpt.integrators import render_job
-from mvpt.job import Job
+from mvpt.integrators.sums import PassSums
+from mvpt.io import read_exr
+from mvpt.job import Job, RenderSettings
 from mvpt.workers import cluster, scene_files
 from mvpt.workers.driver import Pool, Workers
 from mvpt.workers.scheduler import Done, InOrder, PassTask, Scheduler
@@ -240,6 +246,28 @@ def test_adaptive_renders_are_refused_in_one_line():
         Pool(Workers.of_job(job), settings, observers)
 
 
+def test_full_disk_on_workers_stops_in_one_line_keeping_the_checkpoint(
+    ray_cluster, monkeypatch, tmp_path
+):
+    _shared(monkeypatch, ray_cluster)
+    savez, calls = np.savez, []
+
+    def full_after_one(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > 1:
+            raise OSError(28, "No space left on device")
+        return savez(*args, **kwargs)
+
+    monkeypatch.setattr(mvpt.integrators.sums.np, "savez", full_after_one)
+    with pytest.raises(MvptError) as e:
+        api.render(_job(spp=8, out=str(tmp_path)), progress=False, checkpoints=True)
+    message = str(e.value)
+    assert "\n" not in message and "No space left on device" in message
+    assert "the last good checkpoint is kept" in message
+    monkeypatch.undo()
+    assert PassSums.load(tmp_path / "checkpoint").passes == (0,)
+
+
 def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tmp_path):
     """Ctrl-C (a real SIGINT, after the second pass is merged): no pass is
     started, a checkpoint of the passes merged and the images, the render
@@ -264,3 +292,111 @@ def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tm
     assert resumed.stats["checkpoints"]["resumed_passes"] == 2
     assert resumed.stats["pass_spp"] == [2] * 8 and resumed.stats["workers"]["passes"] == 6
     _assert_same(resumed.images, _render(job.with_overrides(pass_spp=2))[0])
+
+
+RUNS = 6
+
+
+@pytest.mark.slow
+def test_killed_worker_render_is_unbiased(ray_cluster):
+    """R renders on two workers, in each a worker killed after the first pass
+    is merged, against R independent one-process renders at 4x the spp (the
+    independent method, the paths' own estimate of the emission seen
+    directly, the sampler's first-vertex samples): view means within 4.5
+    sigma, 4x4 block means' chi2/dof under its limit."""
+    runs, reference = [], []
+    for r in range(RUNS):
+        killed = []
+
+        def kill(pool, killed=killed):
+            if not killed:
+                killed.append(pool.ready()[0]["pid"])
+                os.kill(killed[0], signal.SIGKILL)
+
+        job = _job(spp=8, pass_spp=1, seed=r, resolution="32x32")
+        images, stats = _render(job, ray_cluster, on_merged=kill)
+        assert stats["workers"]["worker_deaths"] == 1 and stats["workers"]["passes"] == 8
+        assert all(spp == 8 for spp in stats["spp"].values())
+        runs.append(images)
+        settings = RenderSettings(
+            method="independent", spp=32, seed=1000 + r, seen_emission=0.0, vertex_strata=False
+        )
+        settings, _, loaded, _, observers = api._load(job.with_overrides(settings=settings))
+        reference.append(render_job(loaded.scene, observers, settings)[0])
+    z_views, z_blocks = [], []
+    for name in runs[0]:
+        a = np.stack([run[name] for run in runs])
+        b = np.stack([run[name] for run in reference])
+        z_views.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
+        z_blocks.append(
+            zscores(
+                np.stack([block_means(x, 4).mean(axis=-1) for x in a]),
+                np.stack([block_means(x, 4).mean(axis=-1) for x in b]),
+            ).ravel()
+        )
+    zb = np.concatenate(z_blocks)
+    z_view, chi2, limit = (
+        np.abs(np.concatenate(z_views)).max(),
+        chi2_per_dof(zb),
+        chi2_limit(zb.size, RUNS),
+    )
+    print(f"killed workers: z {z_view:.2f}, chi2/dof {chi2:.2f} < {limit:.2f}")
+    assert z_view < 4.5, f"a view mean is off by {z_view:.1f} sigma"
+    assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
+
+
+def _descendants(pid: int) -> list[int]:
+    """The processes under ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+@pytest.mark.slow
+def test_cli_workers_driver_killed_then_resumed(tmp_path):
+    """mvpt render --workers 2 (its own Ray instance): the driver killed
+    (SIGKILL) after a checkpoint loses only the passes since; --resume OUT
+    alone goes on on two workers and equals one process's render; nothing of
+    Ray's on the terminal."""
+    flags = ["--scene", "cornell-box", "--rig", "stereo:0.065", "--resolution", "64x64"]
+    flags += ["--spp", "32", "--workers", "2", "-q", "--out", str(tmp_path)]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    command = [sys.executable, "-m", "mvpt", "render"]
+    p = subprocess.Popen([*command, *flags], env=env, stderr=subprocess.PIPE, text=True)
+    manifest = tmp_path / "checkpoint" / "manifest.json"
+    deadline = time.monotonic() + 120
+    while p.poll() is None and time.monotonic() < deadline:
+        if manifest.is_file() and json.loads(manifest.read_text())["passes_done"] >= 2:
+            break
+        time.sleep(0.005)
+    left = _descendants(p.pid)
+    p.kill()
+    _, err = p.communicate()
+    for pid in left:  # (Ray leaves its agents behind a killed driver)
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    assert err == "", err
+    done = json.loads(manifest.read_text())["passes_done"]
+    assert 2 <= done < 8, "killed after the render had finished: make its passes slower"
+    r = subprocess.run(
+        [*command, "--resume", str(tmp_path), "-q"],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert r.stdout.startswith(f"wrote 2 views to {tmp_path}") and r.stdout.count("\n") == 1
+    stats = json.loads((tmp_path / "stats.json").read_text())
+    assert stats["checkpoints"]["resumed_passes"] == done and stats["pass_spp"] == [4] * 8
+    assert stats["workers"]["workers"] == 2 and stats["workers"]["passes"] == 8 - done
+    reference, _ = _render(_job(resolution="64x64", spp=32, pass_spp=4))
+    images = {n: read_exr(tmp_path / "views" / f"{n}.exr") for n in reference}
+    _assert_same(images, reference)
