@@ -28,12 +28,13 @@ from mvpt import api
 from mvpt.checkpoint import Checkpoints
 from mvpt.errors import MvptError
 from mvpt.integrators import render_job
-from mvpt.integrators.sums import PassSums
+from mvpt.integrators.sums import PassRecord, PassSums
 from mvpt.io import read_exr
 from mvpt.job import Job, RenderSettings
 from mvpt.workers import cluster, scene_files
 from mvpt.workers.driver import Pool, Workers
 from mvpt.workers.scheduler import Done, InOrder, PassTask, Scheduler
+from mvpt.workers.transit import InTransit
 
 ray = pytest.importorskip("ray")
 # The stand-in workers below travel by value (the workers cannot import this file).
@@ -56,6 +57,22 @@ def test_in_order_releases_each_id_once_in_order():
     assert order.add(6, "twice") == []  # waiting already: dropped
     assert order.add(5, "c") == [(5, "c"), (6, "d")]
     assert order.next == 7 and not order.waiting
+
+
+def test_constant_arrays_travel_as_one_value():
+    arrays = {
+        "half0/data": np.arange(6, dtype=np.float32),
+        "half1/data": np.zeros(6, np.float32),
+        "sample_map/total": np.full(3, 4.0),
+        "odd": np.array([np.nan, np.nan], np.float32),
+    }
+    sums = PassSums(arrays, {"half0/spp": 4}, (PassRecord(3, 4, 0.5),), {"a": 1})
+    sent = InTransit.of(sums)
+    assert set(sent.sums.arrays) == {"half0/data", "odd"} and sent.nbytes == 6 * 4 + 2 * 4
+    back = sent.unpacked()
+    assert back.layout == sums.layout and back.passes == (3,) and back.state == {"a": 1}
+    for k, a in arrays.items():
+        np.testing.assert_array_equal(back.arrays[k], a)
 
 
 class StandIn:
@@ -96,6 +113,9 @@ class Planned:
 
     def merge(self, task, done):
         self.merged.append((task.index, done.result))
+
+    def settle(self):
+        pass
 
 
 def _pid_once_restarted(actor, seconds: float = 20.0) -> int:
@@ -168,7 +188,7 @@ def test_two_workers_equal_one_process(ray_cluster):
     assert stats["paths"] == ref_stats["paths"]
     w = stats["workers"]
     assert w["workers"] == 2 and w["threads_per_worker"] == 1 and w["passes"] == 4
-    assert w["worker_deaths"] == 0 and w["merged_bytes"] > 0
+    assert w["worker_deaths"] == 0 and 0 < w["received_bytes"] < w["sums_bytes"]
 
 
 def test_killed_worker_render_finishes_with_every_pass_once(ray_cluster):
@@ -265,7 +285,8 @@ def test_full_disk_on_workers_stops_in_one_line_keeping_the_checkpoint(
     assert "\n" not in message and "No space left on device" in message
     assert "the last good checkpoint is kept" in message
     monkeypatch.undo()
-    assert PassSums.load(tmp_path / "checkpoint").passes == (0,)
+    kept = PassSums.load(tmp_path / "checkpoint").passes  # the first batch merged
+    assert kept == tuple(range(len(kept))) and 1 <= len(kept) < 4
 
 
 def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tmp_path):

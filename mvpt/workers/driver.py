@@ -143,19 +143,24 @@ class Timed:
 
 
 class Merging:
-    """A planner's passes merged into the driver's renderer, in pass order;
-    after each: time mode's next pass size, the renderer's seconds (the wall
-    time of the pass loop: what a budget counts, and a checkpoint keeps), the
+    """A planner's passes merged in pass order, a batch at a time: the passes
+    that arrive together are summed host-side (PassSums.merged) and added to
+    the driver's renderer once (Renderer.add_sums: the slower of the two);
+    then time mode's next pass size, the renderer's seconds (the wall time of
+    the pass loop: what a budget counts, and a checkpoint keeps), the
     progress bar, ``on_merged()`` and the checkpoints' ``driver.after_pass``
-    (mvpt.checkpoint: True stops the render there, Ctrl-C).  Once Ctrl-C is
-    asked, no pass is started."""
+    (mvpt.checkpoint: a checkpoint when due; True stops the render there).
+    Once Ctrl-C is asked, no pass is started."""
 
     def __init__(self, planner, renderer, bar, task, driver=None, on_merged=None):
         self.planner, self.renderer = planner, renderer
         self.bar, self.task, self.driver, self.on_merged = bar, task, driver, on_merged
-        self.merged_bytes = 0
-        self.worker_compile_seconds = 0.0
+        #: Bytes of the passes' results as received, and of their PassSums.
+        self.received_bytes = self.sums_bytes = 0
+        self.worker_compile_seconds = self.add_seconds = self.checkpoint_seconds = 0.0
         self.start = time.perf_counter() - renderer.seconds
+        self.batch = None
+        self.batches = 0
         self.stopped = False
 
     def stopping(self) -> bool:
@@ -174,10 +179,21 @@ class Merging:
         return self.planner.remaining()
 
     def merge(self, task: PassTask, done: Done) -> None:
-        r, sums = self.renderer, done.result
-        r.add_sums(sums)
-        self.merged_bytes += sums.nbytes
+        sums = done.result.unpacked()
+        self.received_bytes += done.result.nbytes
+        self.sums_bytes += sums.nbytes
         self.worker_compile_seconds += sums.counters.get("compile_seconds", 0.0)
+        self.batch = sums if self.batch is None else self.batch.merged(sums)
+
+    def settle(self) -> None:
+        if self.batch is None:
+            return
+        r = self.renderer
+        t0 = time.perf_counter()
+        r.add_sums(self.batch)
+        self.batch = None
+        self.batches += 1
+        self.add_seconds += time.perf_counter() - t0
         r.seconds = time.perf_counter() - self.start
         r.schedule.grow(len(r.records), r.pass_cost())
         if self.bar is not None:
@@ -186,8 +202,10 @@ class Merging:
                             description=r.progress_text(None))  # fmt: skip
         if self.on_merged is not None:
             self.on_merged()
-        if self.driver is not None and self.driver.after_pass(r):
-            self.stopped = True
+        if self.driver is not None:
+            t0 = time.perf_counter()
+            self.stopped = bool(self.driver.after_pass(r))
+            self.checkpoint_seconds += time.perf_counter() - t0
 
 
 class Pool:
@@ -295,7 +313,12 @@ class Pool:
             "ready_wait_seconds": self.ready_seconds,
             "worker_setup_seconds": [w["setup_seconds"] for w in ready],
             "pass_loop_seconds": pass_seconds,
-            "merged_bytes": merging.merged_bytes,
+            "received_bytes": merging.received_bytes,
+            "sums_bytes": merging.sums_bytes,
+            "batches": merging.batches,
+            # Of settle_seconds: adding into the renderer, and the checkpoints.
+            "add_seconds": merging.add_seconds,
+            "checkpoint_seconds": merging.checkpoint_seconds,
             "worker_compile_seconds": merging.worker_compile_seconds,
             **stats.as_dict(),
         }

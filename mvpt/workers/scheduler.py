@@ -5,7 +5,10 @@ The driver's planner (:class:`Planner`) says which pass comes next; the
 hide the round trip between a pass's end and the next one's start), hands
 each result back in pass-id order (:class:`InOrder` keeps results that come
 early until their turn), so that the merged sums, and the image, do not
-depend on which worker finished first.
+depend on which worker finished first.  The results that are there together
+are one batch, settled once (:meth:`Planner.settle`): the more workers, the
+larger the batches, and the driver's fixed costs per batch (a checkpoint)
+do not grow with their number.
 
 Faults: a worker killed during a pass (its process gone: SIGKILL, the OOM
 killer, its node lost) loses that pass and the ones queued behind it; Ray
@@ -50,6 +53,10 @@ class Planner(Protocol):
 
     def merge(self, task: PassTask, result: Any) -> None:
         """A pass's result, in pass-id order."""
+
+    def settle(self) -> None:
+        """After each batch of results (those that arrived together): the
+        merged passes' aftermath, once (the renderer updated, a checkpoint)."""
 
     def remaining(self) -> int | None:
         """Passes still to start (None: not known, as in time mode)."""
@@ -107,9 +114,11 @@ class SchedulerStats:
     #: Passes run again after their worker died, and the workers' deaths.
     passes_rerun: int = 0
     worker_deaths: int = 0
-    #: Driver seconds fetching results (ray.get) and merging them.
+    #: Driver seconds fetching results (ray.get), merging them, and after
+    #: each batch of results (Planner.settle: into the renderer, checkpoints).
     fetch_seconds: float = 0.0
     merge_seconds: float = 0.0
+    settle_seconds: float = 0.0
     #: Seconds the workers spent in passes (as they measured them), summed.
     worker_seconds: float = 0.0
     #: Seconds from a pass's dispatch to its result at the driver, summed.
@@ -154,15 +163,21 @@ class Scheduler:
                 return self.stats  # (workers still restarting are not waited for)
             if not refs and not probes:
                 raise RuntimeError("the planner started no pass and is not done")
-            ready, _ = ray.wait(refs + probes, num_returns=1, timeout=1.0)
+            waiting = refs + probes
+            ready, rest = ray.wait(waiting, num_returns=1, timeout=1.0)
+            if ready and rest:  # and every other result already there: one batch
+                ready += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
             for ref in ready:
-                slot = next((s for s in self.slots if s.probe == ref), None)
-                if slot is not None:
-                    self.probed(slot)
-                else:
+                probed = next((s for s in self.slots if s.probe == ref), None)
+                if probed is not None:
+                    self.probed(probed)
+                elif any(ref in s.in_flight for s in self.slots):  # (not lost with its worker)
                     self.collect(ref, planner)
-                if planner.halted():
-                    return self.stats
+            t0 = time.perf_counter()
+            planner.settle()
+            self.stats.settle_seconds += time.perf_counter() - t0
+            if planner.halted():
+                return self.stats
 
     def fill(self, planner: Planner) -> None:
         """Give every worker passes up to ``depth``, one level at a time (so

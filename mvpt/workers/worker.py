@@ -18,6 +18,7 @@ from typing import Any
 
 from .scene_files import PackedScene, unpack
 from .scheduler import Done, PassTask
+from .transit import InTransit
 
 
 @dataclass
@@ -80,12 +81,14 @@ class PassWorker:
         return os.getpid()
 
     def run(self, task: PassTask) -> Done:
-        """Pass ``task.index`` of ``task.spp`` alone; ``task.payload``: the spp
-        of the passes before it (where its film points start)."""
+        """Pass ``task.index`` of ``task.spp`` alone (``task.payload``: the spp
+        of the passes before it, where its film points start); its sums as
+        they travel (mvpt.workers.transit)."""
         if self.failure is not None:
             raise self.failure
         t0 = time.perf_counter()
         sums = self.renderer.render_pass_sums(task.index, task.spp, before=task.payload)
         # Time mode's pass size is the driver's to grow, not this pass's.
         state = {k: v for k, v in sums.state.items() if k != "time_pass_spp"}
-        return Done(os.getpid(), time.perf_counter() - t0, replace(sums, state=state))
+        sums = InTransit.of(replace(sums, state=state))
+        return Done(os.getpid(), time.perf_counter() - t0, sums)
