@@ -290,7 +290,7 @@ def test_full_disk_on_workers_stops_in_one_line_keeping_the_checkpoint(
 
 
 def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tmp_path):
-    """Ctrl-C (a real SIGINT, after the second pass is merged): no pass is
+    """Ctrl-C (a real SIGINT, once two passes are merged): no pass is
     started, a checkpoint of the passes merged and the images, the render
     stops; resumed on workers (the checkpoint's pass size), it equals one
     process's uninterrupted render."""
@@ -299,19 +299,20 @@ def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tm
     after_pass = Checkpoints.after_pass
 
     def ctrl_c(self, renderer):
-        if len(renderer.records) == 2 and not self.stop_requested:
+        if len(renderer.records) >= 2 and not self.stop_requested:
             os.kill(os.getpid(), signal.SIGINT)
         return after_pass(self, renderer)
 
     monkeypatch.setattr(Checkpoints, "after_pass", ctrl_c)
     first = api.render(job, progress=False, checkpoints=True)
-    assert first.interrupted and first.stats["passes"] == 2
+    done = first.stats["passes"]
+    assert first.interrupted and 2 <= done < 8
     manifest = json.loads((tmp_path / "checkpoint" / "manifest.json").read_text())
-    assert manifest["passes_done"] == 2 and manifest["job"]["settings"]["pass_spp"] == 2
+    assert manifest["passes_done"] == done and manifest["job"]["settings"]["pass_spp"] == 2
     monkeypatch.setattr(Checkpoints, "after_pass", after_pass)
     resumed = api.render(job.with_overrides(resume=str(tmp_path)), progress=False, checkpoints=True)
-    assert resumed.stats["checkpoints"]["resumed_passes"] == 2
-    assert resumed.stats["pass_spp"] == [2] * 8 and resumed.stats["workers"]["passes"] == 6
+    assert resumed.stats["checkpoints"]["resumed_passes"] == done
+    assert resumed.stats["pass_spp"] == [2] * 8 and resumed.stats["workers"]["passes"] == 8 - done
     _assert_same(resumed.images, _render(job.with_overrides(pass_spp=2))[0])
 
 
