@@ -239,9 +239,12 @@ class Pool:
             import ray
 
             t0 = time.perf_counter()
-            packed_ref = ray.put(packed) if packed is not None else None
             job = WorkerJob(workers.scene, workers.params, observers, settings, workers.animation)
-            self.actors, self.make = start_workers(cluster, job, packed_ref)
+            #: The workers' job and scene in the object store, once: every
+            #: worker's set-up (a restarted one's too) reads it from there.
+            self.job_ref = ray.put((job, packed))
+            self.actors, self.make = start_workers(cluster)
+            self.setups = [a.setup.remote(self.job_ref) for a in self.actors]
             self.launch_seconds = time.perf_counter() - t0
         except BaseException:
             self.close()
@@ -268,10 +271,10 @@ class Pool:
             self.cluster.stop()
 
     def ready(self) -> list[dict]:
-        """Every worker's :meth:`PassWorker.ready` (waited for once)."""
+        """Every worker's :meth:`PassWorker.setup` (waited for once)."""
         if self.ready_info is None:
             t0 = time.perf_counter()
-            self.ready_info = wait_ready(self.actors)
+            self.ready_info = wait_ready(self.setups)
             self.ready_seconds = time.perf_counter() - t0
         return self.ready_info
 
@@ -301,7 +304,8 @@ class Pool:
                 task = bar.add_task(name, total=total, completed=completed)
             merging = Merging(planner, renderer, bar, task, driver, on_merged)
             depth = 1 if renderer.timed else 2
-            scheduler = Scheduler(self.actors, self.make, depth, notify, len(renderer.records))
+            scheduler = Scheduler(self.actors, self.make, depth, notify, len(renderer.records),
+                                  lambda actor: actor.setup.remote(self.job_ref))  # fmt: skip
             t_passes = time.perf_counter()
             stats = scheduler.run(merging)
             pass_seconds = time.perf_counter() - t_passes
@@ -324,9 +328,9 @@ class Pool:
         }
 
 
-def start_workers(c: ray_cluster.Cluster, job: WorkerJob, packed_ref) -> tuple[list, Callable]:
+def start_workers(c: ray_cluster.Cluster) -> tuple[list, Callable]:
     """One PassWorker actor per placement (restarted by Ray where its process
-    dies), and a function that builds slot i's anew."""
+    dies; set up by the caller), and a function that builds slot i's anew."""
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -337,22 +341,20 @@ def start_workers(c: ray_cluster.Cluster, job: WorkerJob, packed_ref) -> tuple[l
         strategy = "SPREAD"
         if p.node is not None:
             strategy = NodeAffinitySchedulingStrategy(p.node, soft=True)
-        return remote.options(num_cpus=p.threads, scheduling_strategy=strategy).remote(
-            job, p.threads, packed_ref
-        )
+        return remote.options(num_cpus=p.threads, scheduling_strategy=strategy).remote(p.threads)
 
     return [make(i) for i in range(c.workers)], make
 
 
-def wait_ready(actors: list) -> list[dict]:
-    """Each worker's :meth:`PassWorker.ready` once its scene is loaded; a
+def wait_ready(setups: list) -> list[dict]:
+    """Each worker's :meth:`PassWorker.setup` once its scene is loaded; a
     worker that fails to start raises its error (a scene it cannot load:
     the MvptError of one line)."""
     import ray
     from ray.exceptions import RayActorError, RayTaskError
 
     try:
-        return ray.get([a.ready.remote() for a in actors])
+        return ray.get(setups)
     except RayTaskError as e:
         raise (e.cause if isinstance(e.cause, Exception) else e) from None
     except RayActorError as e:

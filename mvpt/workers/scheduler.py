@@ -131,7 +131,8 @@ class SchedulerStats:
 class Scheduler:
     """Runs a planner's passes on ``actors`` (Ray actor handles with a
     ``run(task)`` method; ``replace(slot_index)`` builds a new actor where
-    Ray will not restart the old one).  ``notify`` gets one line per fault."""
+    Ray will not restart the old one, ``revive(actor)`` readies a restarted
+    or new one before passes go there).  ``notify`` gets one line per fault."""
 
     def __init__(
         self,
@@ -140,8 +141,12 @@ class Scheduler:
         depth: int = 2,
         notify: Callable[[str], None] | None = None,
         first: int = 0,
+        revive: Callable[[Any], Any] | None = None,
     ):
         self.slots = [Slot(i, a) for i, a in enumerate(actors)]
+        #: The call that readies a restarted (or replaced) worker; what it
+        #: returns has the pid (an int, or a dict with "pid").
+        self.revive = revive or (lambda actor: actor.pid.remote())
         self.replace = replace
         self.depth = depth
         self.notify = notify or (lambda line: None)
@@ -253,7 +258,7 @@ class Scheduler:
         if died:
             slot.actor = self.replace(slot.index)
         slot.pid = None
-        slot.probe = slot.actor.pid.remote()
+        slot.probe = self.revive(slot.actor)
 
     def probed(self, slot: Slot) -> None:
         """The probe of a dead worker is back: alive again (its pid), still
@@ -262,11 +267,11 @@ class Scheduler:
         from ray.exceptions import ActorDiedError, RayActorError
 
         try:
-            slot.pid = ray.get(slot.probe)
-            slot.probe = None
+            back = ray.get(slot.probe)
+            slot.pid, slot.probe = back["pid"] if isinstance(back, dict) else back, None
             return
         except ActorDiedError:
             slot.actor = self.replace(slot.index)
         except RayActorError:
             time.sleep(0.1)
-        slot.probe = slot.actor.pid.remote()
+        slot.probe = self.revive(slot.actor)

@@ -35,47 +35,45 @@ class WorkerJob:
 
 
 class PassWorker:
-    """A Ray actor (made remote by mvpt.workers.driver): one render's passes."""
+    """A Ray actor (made remote by mvpt.workers.driver): one render's passes.
 
-    def __init__(self, job: WorkerJob, threads: int, packed: PackedScene | None = None):
+    Built empty; :meth:`setup` loads the scene and builds the renderer (the
+    driver calls it first, and again after Ray has restarted the actor: a
+    constructor's arguments from the object store are Ray's to keep for
+    restarts, and it warns about them on the terminal)."""
+
+    def __init__(self, threads: int):
+        self.threads, self.renderer, self.info = threads, None, None
+
+    def setup(self, spec: tuple[WorkerJob, PackedScene | None]) -> dict:
+        """Load the scene of ``spec`` = (job, packed scene) (from this node's
+        copy of the packed one, where given) and build the renderer; returns
+        the worker's pid, threads, set-up seconds and the scene file loaded."""
         t0 = time.perf_counter()
-        self.threads, self.scene_path, self.failure = threads, job.scene, None
-        try:
-            self.setup(job, threads, packed)
-        except Exception as e:  # raised by ready(): Ray keeps only the text of __init__'s
-            self.failure = e
-        self.setup_seconds = time.perf_counter() - t0
-
-    def setup(self, job: WorkerJob, threads: int, packed: PackedScene | None) -> None:
+        job, packed = spec
         from .. import backend
 
         backend.set_backend(job.settings.backend)
         import drjit as dr
 
-        dr.set_thread_count(threads)
+        dr.set_thread_count(self.threads)
         from ..integrators.renderer import Renderer, bound_animation
         from ..scene.loader import load_scene
 
-        if packed is not None:
-            self.scene_path = unpack(packed)
-        loaded = load_scene(self.scene_path, job.params)
+        scene_path = unpack(packed) if packed is not None else job.scene
+        loaded = load_scene(scene_path, job.params)
         animation = job.animation if job.animation is not None else loaded.animation
         self.renderer = Renderer(loaded.scene, job.observers, job.settings, None, False, False)
         # Bound for the actor's life (its process ends with the render).
         self.bound = bound_animation(animation, loaded.scene)
         self.renderer.set_motion(self.bound.__enter__())
-
-    def ready(self) -> dict:
-        """The worker's pid, threads, set-up seconds and the scene file it
-        loaded; raises what its set-up raised (a scene it cannot load)."""
-        if self.failure is not None:
-            raise self.failure
-        return {
+        self.info = {
             "pid": os.getpid(),
             "threads": self.threads,
-            "setup_seconds": self.setup_seconds,
-            "scene": self.scene_path,
+            "setup_seconds": time.perf_counter() - t0,
+            "scene": scene_path,
         }
+        return self.info
 
     def pid(self) -> int:
         return os.getpid()
@@ -84,8 +82,8 @@ class PassWorker:
         """Pass ``task.index`` of ``task.spp`` alone (``task.payload``: the spp
         of the passes before it, where its film points start); its sums as
         they travel (mvpt.workers.transit)."""
-        if self.failure is not None:
-            raise self.failure
+        if self.renderer is None:
+            raise RuntimeError("a pass sent to a worker not set up")
         t0 = time.perf_counter()
         sums = self.renderer.render_pass_sums(task.index, task.spp, before=task.payload)
         # Time mode's pass size is the driver's to grow, not this pass's.
