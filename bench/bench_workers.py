@@ -49,18 +49,24 @@ def _job(args, **overrides):
 
 
 def warm_up(args) -> None:
-    """Dr.Jit's kernel cache (~/.drjit) filled with both paths' kernels (a
-    pass rendered in turn, and a pass rendered alone as a worker renders it),
-    so that no run below compiles more than it would on a second render."""
+    """Dr.Jit's kernel cache (~/.drjit) filled with the kernels of both runs:
+    a pass with 2 threads, and one alone with 1 (as a worker renders it; the
+    LLVM kernels are compiled, and cached, per thread count), so that no run
+    below compiles more than it would on a second render."""
+    import drjit as dr
+
     from mvpt import api
     from mvpt.integrators.renderer import Renderer
 
     settings, _, loaded, _, observers = api._load(_job(args))
     r = Renderer(loaded.scene, observers, settings, None, False, False)
     r.set_motion(None)
+    dr.set_thread_count(2)
     for _ in r.passes(False):
         break
+    dr.set_thread_count(1)
     r.render_pass_sums(1, args.pass_spp, before=[args.pass_spp])
+    dr.set_thread_count(2)
 
 
 def one_process(args, threads: int) -> tuple[dict, dict]:

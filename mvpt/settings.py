@@ -284,7 +284,11 @@ class RenderSettings:
         default_text="llvm, or $MVPT_BACKEND",
     )
     threads: int | None = option(
-        None, "CPU threads of the LLVM backend.", min=1, metavar="N", default_text="Dr.Jit's"
+        None,
+        "CPU threads of the LLVM backend (with --workers: of each worker).",
+        min=1,
+        metavar="N",
+        default_text="Dr.Jit's (workers: the cores shared out)",
     )
     quiet: bool = option(
         False, "No progress bar; only the summary line.", short="-q", negatable=False, toml=False

@@ -28,6 +28,7 @@ def bench_on_path():
         ("bench_motion", "motion-llvm"),
         ("bench_speed", "speed-cornell-box-llvm"),
         ("bench_checkpoint", "checkpoint-llvm"),
+        ("bench_workers", "workers-llvm"),
     ],
 )
 def test_markdown_from_the_results_json(module, stem):
