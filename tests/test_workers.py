@@ -219,11 +219,16 @@ def test_scene_folder_travels_with_the_job(ray_cluster, tmp_path):
     shutil.copytree(Path(__file__).parent / "scenes" / "tire-small", folder)
     (folder / "out").mkdir()
     (folder / "out" / "big.exr").write_bytes(b"x" * 1000)
-    packed = scene_files.pack(str(folder / "scene.xml"), (folder / "out",))
-    with zipfile.ZipFile(io.BytesIO(packed.data)) as zf:
+    sky = tmp_path / "sky.exr"  # (an environment map from elsewhere travels too)
+    sky.write_bytes(b"sky")
+    with_sky = scene_files.pack(str(folder / "scene.xml"), (folder / "out",), (str(sky),))
+    with zipfile.ZipFile(io.BytesIO(with_sky.data)) as zf:
         names = zf.namelist()
     assert "scene.xml" in names and not any(n.startswith("out/") for n in names)
     assert any(n.startswith("meshes/") for n in names)
+    copy = scene_files.unpack(with_sky, str(tmp_path / "node"))
+    assert Path(scene_files.extra_path(with_sky, copy, str(sky))).read_bytes() == b"sky"
+    packed = scene_files.pack(str(folder / "scene.xml"), (folder / "out",))  # as the pool's
 
     job = _job(scene=str(folder / "scene.xml"), rig="stereo:0.1", spp=4, pass_spp=2)
     job.out = str(folder / "out")

@@ -46,6 +46,9 @@ class Workers:
     animation: Any = None
     #: Folders left out of the scene's folder shipped to a cluster (the output).
     leave_out: tuple[str, ...] = ()
+    #: The scene importer's options (mvpt.scene.loader.ImportOptions; its
+    #: environment map travels with the scene).
+    options: Any = None
 
     @staticmethod
     def of_job(job) -> Workers | None:
@@ -53,9 +56,12 @@ class Workers:
         animation, if any (else the workers' scene's own)."""
         if job.workers is None and job.ray_address is None:
             return None
+        from ..scene.loader import ImportOptions
+
+        options = ImportOptions(job.animation_name, job.envmap)
         return Workers(
             job.workers, job.ray_address, job.scene, dict(job.params), job.animation,
-            (job.out_dir,),
+            (job.out_dir,), options,
         )  # fmt: skip
 
 
@@ -218,7 +224,10 @@ class Pool:
     def __init__(self, workers: Workers, settings, observers, cluster=None):
         check_settings(settings)
         self.spec = workers
-        packed = pack(workers.scene, workers.leave_out) if workers.address is not None else None
+        packed = None
+        if workers.address is not None:
+            envmap = getattr(workers.options, "envmap", None)
+            packed = pack(workers.scene, workers.leave_out, (envmap,) if envmap else ())
         self.own_cluster = cluster is None
         if cluster is None:
             # Results in flight: two half films of up to 4 bins of RGB + weight, float32.
@@ -239,7 +248,10 @@ class Pool:
             import ray
 
             t0 = time.perf_counter()
-            job = WorkerJob(workers.scene, workers.params, observers, settings, workers.animation)
+            job = WorkerJob(
+                workers.scene, workers.params, observers, settings, workers.animation,
+                workers.options,
+            )  # fmt: skip
             #: The workers' job and scene in the object store, once: every
             #: worker's set-up (a restarted one's too) reads it from there.
             self.job_ref = ray.put((job, packed))

@@ -16,7 +16,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import MvptError
@@ -27,13 +27,20 @@ MAX_SCENE_BYTES = 2 << 30
 SKIPPED_FOLDERS = ("__pycache__",)
 
 
+#: Where files the scene needs from outside its folder (an environment map)
+#: go in the zip.
+EXTRA = ".mvpt-extra"
+
+
 @dataclass(frozen=True)
 class PackedScene:
-    """The zipped folder of a scene file, and the file's path inside it."""
+    """The zipped folder of a scene file, the file's path inside it, and
+    where the other files given travel (their path: the path inside)."""
 
     data: bytes
     digest: str
     relative: str
+    extras: dict = field(default_factory=dict)
 
     @property
     def nbytes(self) -> int:
@@ -46,9 +53,12 @@ def scene_folder(scene: str) -> Path | None:
     return path.resolve().parent if path.is_file() else None
 
 
-def pack(scene: str, leave_out: tuple[str | Path, ...] = ()) -> PackedScene | None:
+def pack(
+    scene: str, leave_out: tuple[str | Path, ...] = (), extra: tuple[str, ...] = ()
+) -> PackedScene | None:
     """The scene file's folder zipped (None for a built-in scene), without the
-    folders in ``leave_out`` (the output folder) and hidden ones."""
+    folders in ``leave_out`` (the output folder) and hidden ones; and the
+    files in ``extra`` (an environment map) that are not in it."""
     folder = scene_folder(scene)
     if folder is None:
         return None
@@ -74,17 +84,26 @@ def pack(scene: str, leave_out: tuple[str | Path, ...] = ()) -> PackedScene | No
             )
     buffer = io.BytesIO()
     # Stored, not deflated: meshes and textures are mostly compressed already.
+    extras = {}
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_STORED) as zf:
         for path in files:
             zf.write(path, path.relative_to(folder).as_posix())
+        for i, name in enumerate(extra):
+            path = Path(name).expanduser().resolve()
+            if path.is_relative_to(folder) and path in files:
+                extras[name] = path.relative_to(folder).as_posix()
+            elif path.is_file():
+                extras[name] = f"{EXTRA}/{i}/{path.name}"
+                zf.write(path, extras[name])
     data = buffer.getvalue()
     relative = Path(scene).expanduser().resolve().relative_to(folder).as_posix()
-    return PackedScene(data, hashlib.sha256(data).hexdigest()[:16], relative)
+    return PackedScene(data, hashlib.sha256(data).hexdigest()[:16], relative, extras)
 
 
 def unpack(packed: PackedScene, root: str | None = None) -> str:
     """The path of the scene file in this node's copy of its folder (extracted
-    once per node, under ``root`` or the temporary folder)."""
+    once per node, under ``root`` or the temporary folder); the extra files'
+    copies are beside it (:func:`extra_path`)."""
     base = Path(root or tempfile.gettempdir()) / "mvpt-scenes"
     target = base / packed.digest
     if not target.is_dir():
@@ -97,3 +116,14 @@ def unpack(packed: PackedScene, root: str | None = None) -> str:
         except OSError:  # another worker of this node was first
             shutil.rmtree(staging, ignore_errors=True)
     return str(target / packed.relative)
+
+
+def extra_path(packed: PackedScene, scene_path: str, name: str) -> str:
+    """Where extra file ``name`` is in the copy whose scene file is ``scene_path``."""
+    inside = packed.extras.get(name)
+    if inside is None:
+        return name
+    root = Path(scene_path)
+    for _ in Path(packed.relative).parts:
+        root = root.parent
+    return str(root / inside)

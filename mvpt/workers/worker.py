@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any
 
-from .scene_files import PackedScene, unpack
+from .scene_files import PackedScene, extra_path, unpack
 from .scheduler import Done, PassTask
 from .transit import InTransit
 
@@ -24,14 +24,17 @@ from .transit import InTransit
 @dataclass
 class WorkerJob:
     """What a worker needs to build the driver's renderer: the scene (name or
-    file, its XML parameters), the observers and settings resolved on the
-    driver, and the job file's animation (None: the scene's own)."""
+    file, its XML parameters, its importer's options), the observers and
+    settings resolved on the driver, and the job file's animation (None: the
+    scene's own)."""
 
     scene: str
     params: dict[str, str]
     observers: list
     settings: Any
     animation: Any = None
+    #: What the scene's importer takes (mvpt.scene.loader.ImportOptions).
+    options: Any = None
 
 
 class PassWorker:
@@ -60,8 +63,13 @@ class PassWorker:
         from ..integrators.renderer import Renderer, bound_animation
         from ..scene.loader import load_scene
 
-        scene_path = unpack(packed) if packed is not None else job.scene
-        loaded = load_scene(scene_path, job.params)
+        options = job.options
+        scene_path = job.scene
+        if packed is not None:
+            scene_path = unpack(packed)
+            if options is not None and options.envmap is not None:
+                options = replace(options, envmap=extra_path(packed, scene_path, options.envmap))
+        loaded = load_scene(scene_path, job.params, options)
         animation = job.animation if job.animation is not None else loaded.animation
         self.renderer = Renderer(loaded.scene, job.observers, job.settings, None, False, False)
         # Bound for the actor's life (its process ends with the render).
