@@ -211,6 +211,16 @@ def test_killed_worker_render_finishes_with_every_pass_once(ray_cluster):
     _assert_same(images, _render(job)[0])
 
 
+def test_motion_passes_on_workers_equal_one_process(ray_cluster):
+    """An animation: each pass's time steps stay inside the pass, on a worker."""
+    job = _job(scene="cornell-moving-cubes", rig="frames:2:24", spp=8, pass_spp=2)
+    images, stats = _render(job, ray_cluster)
+    reference, ref_stats = _render(job)
+    assert stats["time_steps_per_pass"] == ref_stats["time_steps_per_pass"] > 1
+    assert stats["pass_spp"] == ref_stats["pass_spp"] and stats["workers"]["passes"] == 4
+    _assert_same(images, reference)
+
+
 def test_scene_folder_travels_with_the_job(ray_cluster, tmp_path):
     """On a cluster the workers load the scene from their node's copy of its
     folder (the object store's): here the original is gone before they load
