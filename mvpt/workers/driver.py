@@ -282,6 +282,14 @@ class Pool:
         if self.own_cluster:
             self.cluster.stop()
 
+    def replace(self, i: int):
+        """Worker i anew (Ray will not restart the old one; ended to be sure)."""
+        import ray
+
+        ray.kill(self.actors[i], no_restart=True)
+        self.actors[i] = self.make(i)
+        return self.actors[i]
+
     def ready(self) -> list[dict]:
         """Every worker's :meth:`PassWorker.setup` (waited for once)."""
         if self.ready_info is None:
@@ -316,7 +324,7 @@ class Pool:
                 task = bar.add_task(name, total=total, completed=completed)
             merging = Merging(planner, renderer, bar, task, driver, on_merged)
             depth = 1 if renderer.timed else 2
-            scheduler = Scheduler(self.actors, self.make, depth, notify, len(renderer.records),
+            scheduler = Scheduler(self.actors, self.replace, depth, notify, len(renderer.records),
                                   lambda actor: actor.setup.remote(self.job_ref))  # fmt: skip
             t_passes = time.perf_counter()
             stats = scheduler.run(merging)
