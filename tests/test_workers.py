@@ -3,8 +3,8 @@ shared by the module's tests (starting one costs seconds on two cores)."""
 
 from __future__ import annotations
 
-import contextlib
 import functools
+import gc
 import io
 import json
 import os
@@ -43,7 +43,10 @@ ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    c = cluster.start(workers=2, threads=1, address=None)
+    """Two workers of one thread, on an instance of twice their CPUs: the
+    next test's workers need not wait for a killed worker's to be released."""
+    c = cluster.start(workers=4, threads=1, address=None)
+    c.placements = c.placements[:2]
     yield c
     c.stop()
 
@@ -163,6 +166,10 @@ def _job(**overrides) -> Job:
 def _render(job: Job, shared=None, on_merged=None):
     """(images, stats) of ``job`` in this process, or on the shared Ray
     instance's workers; ``on_merged(pool)`` after each pass merged."""
+    # The scenes of earlier renders freed first: with those of several left in
+    # cycles, Dr.Jit 1.5 emitted a callable twice into one kernel in 3 of 4 runs
+    # of this module (LLVM: "invalid redefinition of function"; none in 4 since).
+    gc.collect()
     settings, _, loaded, animation, observers = api._load(job)
     if shared is None:
         return render_job(loaded.scene, observers, settings, animation=animation)
@@ -382,31 +389,16 @@ def test_killed_worker_render_is_unbiased(ray_cluster):
     assert chi2 < limit, f"4x4 block means: chi2/dof {chi2:.2f} >= {limit:.2f}"
 
 
-def _descendants(pid: int) -> list[int]:
-    """The processes under ``pid`` (from /proc)."""
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
-    out, todo = [], [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
 @pytest.mark.slow
-def test_cli_workers_driver_killed_then_resumed(tmp_path):
-    """mvpt render --workers 2 (its own Ray instance): the driver killed
-    (SIGKILL) after a checkpoint loses only the passes since; --resume OUT
-    alone goes on on two workers and equals one process's render; nothing of
-    Ray's on the terminal."""
+def test_cli_workers_driver_killed_then_resumed(ray_cluster, tmp_path):
+    """mvpt render on two workers of a cluster (the shared instance, joined by
+    its address): the driver killed (SIGKILL) after a checkpoint loses only
+    the passes since; --resume OUT alone goes on on two workers and equals one
+    process's render; nothing of Ray's on the terminal."""
+    address = ray.get_runtime_context().gcs_address
     flags = ["--scene", "cornell-box", "--rig", "stereo:0.065", "--resolution", "64x64"]
-    flags += ["--spp", "32", "--workers", "2", "-q", "--out", str(tmp_path)]
+    flags += ["--spp", "32", "--workers", "2", "--threads", "1", "--ray-address", address]
+    flags += ["-q", "--out", str(tmp_path)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     command = [sys.executable, "-m", "mvpt", "render"]
     p = subprocess.Popen([*command, *flags], env=env, stderr=subprocess.PIPE, text=True)
@@ -416,12 +408,8 @@ def test_cli_workers_driver_killed_then_resumed(tmp_path):
         if manifest.is_file() and json.loads(manifest.read_text())["passes_done"] >= 2:
             break
         time.sleep(0.005)
-    left = _descendants(p.pid)
     p.kill()
     _, err = p.communicate()
-    for pid in left:  # (Ray leaves its agents behind a killed driver)
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
     assert err == "", err
     done = json.loads(manifest.read_text())["passes_done"]
     assert 2 <= done < 8, "killed after the render had finished: make its passes slower"
