@@ -20,6 +20,7 @@ from __future__ import annotations
 import re
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -310,15 +311,22 @@ def render(
     features = DENOISER_CHANNELS if job.denoise and why is None else ()
     if checkpoints is None:
         checkpoints = job.checkpoint_every is not None or job.resume is not None
-    driver = (
-        _checkpoints(job, loaded, observers, settings, animation, recipe) if checkpoints else None
-    )
+    driver = None
+    if job.resume is not None:  # its passes as the checkpoint's; checked before Ray starts
+        settings = _resumed_passes(job, settings)
+        if checkpoints:
+            driver = _checkpoints(job, loaded, observers, settings, animation, recipe)
     t_start = time.perf_counter()
     try:
-        images, stats = render_job(
-            loaded.scene, observers, settings, progress=show, animation=animation, aovs=features,
-            driver=driver,
-        )  # fmt: skip
+        with _workers(job, settings, observers) as pool:
+            if pool is not None:
+                settings = pool.settings
+            if checkpoints and driver is None:
+                driver = _checkpoints(job, loaded, observers, settings, animation, recipe)
+            images, stats = render_job(
+                loaded.scene, observers, settings, progress=show, animation=animation,
+                aovs=features, driver=driver, run_passes=pool.run if pool is not None else None,
+            )  # fmt: skip
     finally:
         if driver is not None:
             driver.close()
@@ -336,6 +344,36 @@ def render(
     if job.denoise:
         _denoise(result, why, settings)
     return result
+
+
+def _resumed_passes(job: Job, settings):
+    """Resuming: the checkpoint's pass size where none is given (a render on
+    workers sized its passes by their number, mvpt.workers.driver)."""
+    if settings.pass_spp is not None:
+        return settings
+    from .checkpoint import FOLDER
+    from .integrators.sums import PassSums
+
+    try:
+        manifest = PassSums.read_manifest(Path(job.resume) / FOLDER)
+    except MvptError as e:
+        raise MvptError(f"--resume {job.resume}: {e}") from None
+    pass_spp = ((manifest.get("job") or {}).get("settings") or {}).get("pass_spp")
+    return replace(settings, pass_spp=pass_spp) if pass_spp is not None else settings
+
+
+@contextmanager
+def _workers(job: Job, settings, observers):
+    """The job's Ray workers (mvpt.workers.driver.Pool; its settings: spp
+    mode's passes sized for them), None: this process."""
+    from .workers.driver import Pool, Workers
+
+    spec = Workers.of_job(job)
+    if spec is None:
+        yield None
+        return
+    with Pool(spec, settings, observers) as pool:
+        yield pool
 
 
 def _checkpoints(job: Job, loaded, observers, settings, animation, recipe):

@@ -349,7 +349,9 @@ def render(
 
 
 #: Flags that may be given with ``--resume OUT`` alone (they do not change the job).
-RESUME_FLAGS = ("resume", "out", "quiet", "threads", "backend", "checkpoint_every")
+RESUME_FLAGS = (
+    "resume", "out", "quiet", "threads", "backend", "checkpoint_every", "workers", "ray_address",
+)  # fmt: skip
 
 
 def _render_job(

@@ -60,8 +60,14 @@ def render_job(
     broken_time: bool = False,
     aovs: tuple[str, ...] = (),
     driver=None,
+    run_passes=None,
 ) -> tuple[dict, dict]:
     """Render all observers; returns (images by name, stats).
+
+    ``run_passes(renderer, progress, driver) -> dict``: where the passes run
+    instead of this process (mvpt.workers.driver.Pool.run: on Ray workers,
+    merged into the renderer, ``driver.after_pass`` after each merge), its
+    dict in ``stats["workers"]``.
 
     AOVs (mvpt.integrators.aovs): the channels of ``settings.aov_names()`` and
     ``aovs`` (callers that need features, e.g. a denoiser; "background" there
@@ -91,10 +97,14 @@ def render_job(
         channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
             renderer.set_motion(bound)
-            if driver is None:
+            workers = None
+            if driver is not None:
+                driver.start(renderer)
+            if run_passes is not None:
+                workers = run_passes(renderer, progress, driver)
+            elif driver is None:
                 renderer.run(progress)
             else:
-                driver.start(renderer)
                 for _ in renderer.passes(progress):
                     if driver.after_pass(renderer):
                         break
@@ -106,6 +116,8 @@ def render_job(
         images, stats = renderer.finish()
         if channels:
             stats["_aovs"], stats["aov"] = aov_images, aov_stats
+        if workers is not None:
+            stats["workers"] = workers
     stats["compile_seconds"] = log.compile_seconds  # the set-up's included
     return images, stats
 
