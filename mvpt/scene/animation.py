@@ -58,6 +58,7 @@ import numpy as np
 from ..errors import MvptError
 from ..observers import Observer
 from ..values import as_float, as_str, as_table, as_vec3, bad_type, check_keys, rekey
+from .meshes import transform_points
 
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
@@ -517,11 +518,9 @@ class BoundAnimation:
             else:
                 v = original.astype(np.float64)
             if sid in self._tracks:
-                m = self._tracks[sid].transform(t, self._pivots[sid])
-                v = v @ m[:3, :3].T + m[:3, 3]  # p' = M p for every vertex
+                v = transform_points(self._tracks[sid].transform(t, self._pivots[sid]), v)
             elif sid in self._matrix_tracks:
-                m = self._matrix_tracks[sid].transform(t)  # M(t) rest^-1
-                v = v @ m[:3, :3].T + m[:3, 3]
+                v = transform_points(self._matrix_tracks[sid].transform(t), v)  # M(t) rest^-1
             self.params[f"{sid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
         for sid, original in self._to_world.items():
             m = self._tracks[sid].transform(t, self._pivots[sid])

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from ..arrays import jit_array
 from ..errors import MvptError
 from ..observers import Observer
 from .animation import Animation, CameraTrack, MatrixTrack, VertexTrack
@@ -46,7 +45,8 @@ from .gltf_animation import (
 )
 from .gltf_data import GltfFile, read_gltf
 from .gltf_materials import Materials, emitter
-from .importing import Fallbacks, ImportedScene, Names, envmap_emitter
+from .importing import Fallbacks, ImportedScene, Names, envmap_emitter, framing_camera
+from .meshes import front_faces, mitsuba_mesh, transform_normals, transform_points
 
 #: Lumens per watt between glTF's photometric lights and Mitsuba's radiometric
 #: ones (Blender's glTF importer's PBR_WATTS_TO_LUMENS, which makes a Blender
@@ -230,8 +230,7 @@ class _Builder:
             p = morphed(positions, targets, poses.weights(index, mesh, t, len(targets)))
             if skin is not None:
                 return skinned(skin, poses, p, t)
-            m = poses.world(index, t)
-            return p @ m[:3, :3].T + m[:3, 3]
+            return transform_points(poses.world(index, t), p)
 
         world = poses.world(index, rest)
         weight_channel = bool(targets) and poses.has_weight_channel(index)
@@ -244,11 +243,9 @@ class _Builder:
         if deforms or any(poses.weights(index, mesh, rest, len(targets))):
             normals = None  # Mitsuba computes them from the posed vertices
         elif normals is not None:
-            normals = normals @ np.linalg.inv(world[:3, :3])  # n' = M^-T n, as rows
-            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-        mirrored = skin is None and np.linalg.det(world[:3, :3]) < 0
-        if mirrored:
-            faces = faces[:, ::-1]
+            normals = transform_normals(world, normals)
+        if skin is None:  # skinned vertices are posed by their joints, not by ``world``
+            faces = front_faces(faces, world)
 
         material = self.materials.get(prim.get("material"), where)
         props = mi.Properties()
@@ -257,22 +254,8 @@ class _Builder:
         if light is not None:
             props["emitter"] = light
             self.emissive = True
-        shape = mi.Mesh(
-            sid,
-            count,
-            len(faces),
-            props,
-            has_vertex_normals=True,  # given, or computed from the vertices
-            has_vertex_texcoords=uvs is not None,
-        )
-        params = mi.traverse(shape)
-        params["vertex_positions"] = jit_array(mi.Float, v)
-        params["faces"] = jit_array(mi.UInt32, faces)
-        if normals is not None:
-            params["vertex_normals"] = jit_array(mi.Float, normals)
-        if uvs is not None:
-            params["vertex_texcoords"] = jit_array(mi.Float, uvs)
-        params.update()
+        # Normals given, or computed from the (posed) vertices.
+        shape = mitsuba_mesh(sid, v, faces, props, normals, uvs, smooth=True)
         self.shapes[sid] = shape
 
         if moves and self.clip is not None:
@@ -403,12 +386,5 @@ def _framing_camera(scene, fallbacks: Fallbacks) -> Observer:
     """A camera on +Z of the scene's bounding box, looking down -Z at its centre, that
     frames it (for files without a camera)."""
     box = scene.bbox()
-    lo, hi = np.array(box.min, dtype=np.float64), np.array(box.max, dtype=np.float64)
-    if not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)):
-        lo, hi = -np.ones(3), np.ones(3)
-    centre, radius = 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
-    fov = 40.0
-    distance = radius / math.sin(math.radians(fov / 2))
-    origin = centre + np.array([0.0, 0.0, distance])
     fallbacks.add("no perspective camera: one on +Z framing the scene's bounds", "the file")
-    return Observer("camera", _vec(origin), _vec(centre), (0.0, 1.0, 0.0), fov)
+    return framing_camera(np.array(box.min), np.array(box.max), fov=40.0)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .animation import slerp
+from .animation import quaternion_matrix, slerp
 from .gltf_data import GltfFile
 from .importing import Fallbacks
 
@@ -74,22 +74,11 @@ class Sampler:
         return (1.0 - s) * v0 + s * v1
 
 
-def quaternion_xyzw_matrix(q) -> np.ndarray:
-    """3x3 rotation of a glTF quaternion (x, y, z, w)."""
-    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def trs_matrix(translation, rotation, scale) -> np.ndarray:
     """M = T R S (spec 3.5.3)."""
     m = np.eye(4)
-    m[:3, :3] = quaternion_xyzw_matrix(rotation) * np.asarray(scale, dtype=np.float64)[None, :]
+    w_first = np.roll(np.asarray(rotation, dtype=np.float64), 1)  # glTF's (x, y, z, w)
+    m[:3, :3] = quaternion_matrix(w_first) * np.asarray(scale, dtype=np.float64)[None, :]
     m[:3, 3] = translation
     return m
 

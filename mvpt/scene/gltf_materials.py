@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .gltf_data import GltfFile
-from .importing import Fallbacks
+from .importing import Fallbacks, bitmap, srgb_to_linear
 
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
@@ -47,12 +47,6 @@ MATERIAL_EXTENSIONS = (
 #: Sampler wrap modes (spec 5.26) -> Mitsuba bitmap wrap_mode.
 WRAP_MODES = {10497: "repeat", 33648: "mirror", 33071: "clamp"}
 NEAREST_FILTERS = (9728, 9984, 9986)  # NEAREST, NEAREST_MIPMAP_NEAREST, NEAREST_MIPMAP_LINEAR
-
-
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """The sRGB transfer function inverted (IEC 61966-2-1)."""
-    c = np.asarray(c, dtype=np.float32)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
 def uv_transform(offset, rotation: float, scale) -> np.ndarray:
@@ -132,8 +126,6 @@ class Materials:
     ) -> Any | None:
         """A Mitsuba bitmap of ``texels(image)`` (H, W, C linear values) for a glTF
         textureInfo, with its sampler's filter and wrap mode and its transform."""
-        import mitsuba as mi
-
         if not info:
             return None
         tex = self.gltf.item("textures", info.get("index"), where)
@@ -162,17 +154,8 @@ class Materials:
             )
         if uv_set != 0:
             self.fallbacks.add(f"texture on UV set {uv_set}: UV set 0 used instead", where)
-        data = np.ascontiguousarray(texels(self._image(source, where)), dtype=np.float32)
-        return mi.load_dict(
-            {
-                "type": "bitmap",
-                "data": mi.TensorXf(data),
-                "raw": True,
-                "filter_type": "nearest" if nearest else "bilinear",
-                "wrap_mode": WRAP_MODES.get(wrap_s, "repeat"),
-                "to_uv": mi.ScalarTransform3f(matrix.tolist()),
-            }
-        )
+        data = texels(self._image(source, where))
+        return bitmap(data, WRAP_MODES.get(wrap_s, "repeat"), nearest, matrix)
 
     # -- the material -----------------------------------------------------
 

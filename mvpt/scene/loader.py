@@ -3,7 +3,8 @@
 :func:`load_scene` returns a :class:`LoadedScene`: the
 Mitsuba scene, the cameras it defines (as :class:`~mvpt.observers.Observer`),
 and where it came from; scene files go by their suffix (:data:`SCENE_FORMATS`),
-glTF to :mod:`mvpt.scene.gltf`.  XML parameters are passed like ``mitsuba -D
+glTF to :mod:`mvpt.scene.gltf`, USD to :mod:`mvpt.scene.usd` (both return an
+:class:`~mvpt.scene.importing.ImportedScene`).  XML parameters are passed like ``mitsuba -D
 name=value``; relative paths inside the file (meshes, textures) resolve from
 the file's folder (Mitsuba's ``load_file`` puts that folder on its file
 resolver while it loads).
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -31,6 +32,7 @@ from .builtin import BUILTIN_SCENES, get_builtin
 if TYPE_CHECKING:  # pragma: no cover
     import mitsuba as mi
 
+    from .importing import ImportedScene
     from .target import Target
 
 #: Mitsuba class names of the sensors mvpt can turn into observers.
@@ -132,41 +134,43 @@ def load_scene(
             "or a built-in name)",
             key="scene",
         )
-    if SCENE_FORMATS[suffix].startswith("glTF"):
-        return _load_gltf(path, params, options)
-    if SCENE_FORMATS[suffix].startswith("USD"):
-        return _load_usd(path, params, options)
+    kind = SCENE_FORMATS[suffix]
+    if kind.startswith(("glTF", "USD")):
+        what = "a glTF file" if kind.startswith("glTF") else "a USD stage"
+        if params:
+            raise MvptError(
+                f"{what} takes no -D parameters (they are for Mitsuba XML files)",
+                key="params",
+                source=str(path),
+            )
+        if kind.startswith("glTF"):
+            from .gltf import load_gltf
+
+            return _imported(path, load_gltf(path, options.animation, options.envmap))
+        from .usd import load_usd
+
+        if options.animation is not None:
+            raise MvptError(
+                f"{what} has no named animations (--animation is for glTF files)",
+                key="animation_name",
+            )
+        return _imported(path, load_usd(path, envmap=options.envmap))
     _no_import_options(options, "a Mitsuba XML file")
     return _load_xml(path, params)
 
 
-def _load_gltf(path: Path, params, options: ImportOptions) -> LoadedScene:
-    """A glTF 2.0 file (mvpt.scene.gltf) as a LoadedScene."""
-    from .gltf import load_gltf
-
-    if params:
-        raise MvptError("glTF files take no -D parameters", key="params", source=str(path))
-    s = load_gltf(path, animation=options.animation, envmap=options.envmap)
-    return LoadedScene(
-        path.stem,
-        str(path),
-        s.scene,
-        s.cameras,
-        animation=s.animation,
-        fallbacks=s.fallbacks,
-        animations=s.animations,
-        time_range=s.time_range,
-        lights=s.lights,
-        materials=s.materials,
-    )
+def _imported(path: Path, s: ImportedScene) -> LoadedScene:
+    """What an importer (glTF, USD) made of the file at ``path``, as a LoadedScene
+    (ImportedScene's fields are LoadedScene's of the same names)."""
+    return LoadedScene(path.stem, str(path), **{f.name: getattr(s, f.name) for f in fields(s)})
 
 
 def _no_import_options(options: ImportOptions, what: str) -> None:
-    """Import options are for glTF files: say so where they would be ignored."""
+    """Import options are for glTF files and USD stages: say so where they would be ignored."""
     if options.envmap is not None:
         raise MvptError(
-            f"{what} takes no environment map (--envmap is for glTF files; add an "
-            "envmap emitter to the XML scene instead)",
+            f"{what} takes no environment map (--envmap is for glTF files and USD stages; "
+            "add an envmap emitter to the XML scene instead)",
             key="envmap",
         )
     if options.animation is not None:
@@ -201,31 +205,6 @@ def _load_xml(path: Path, params: dict[str, str] | None) -> LoadedScene:
             name += f"-{i}"
         cameras.append(observer_from_sensor(sensor, name, source=str(path)))
     return LoadedScene(path.stem, str(path), scene, cameras, None)
-
-
-def _load_usd(path: Path, params, options: ImportOptions) -> LoadedScene:
-    """A USD stage (mvpt.scene.usd) as a LoadedScene."""
-    from .usd import load_usd
-
-    if params:
-        raise MvptError("a USD stage takes no parameters (-D)", key="params", source=str(path))
-    if options.animation is not None:
-        raise MvptError(
-            "a USD stage has no named animations (--animation is for glTF files)",
-            key="animation_name",
-        )
-    usd = load_usd(path, envmap=options.envmap)
-    return LoadedScene(
-        path.stem,
-        str(path),
-        usd.scene,
-        usd.cameras,
-        animation=usd.animation,
-        fallbacks=usd.fallbacks,
-        time_range=usd.animation.time_range() if usd.animation else None,
-        lights=usd.lights,
-        materials=usd.materials,
-    )
 
 
 def observer_from_sensor(sensor: mi.Sensor, name: str, source: str | None = None) -> Observer:

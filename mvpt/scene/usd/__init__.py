@@ -4,8 +4,9 @@
 proxies expanded; invisible, ``guide`` and ``proxy`` subtrees left out) and
 builds one Mitsuba scene from NumPy: meshes (:mod:`.geometry`, one Mitsuba
 mesh per material GeomSubset, ids from prim paths: ``/World/Box`` ->
-``World-Box``), their materials (:mod:`.materials`), UsdLux lights
-(:mod:`.lights`) and cameras (:mod:`.cameras`).  Time-sampled transforms are
+``World-Box``, :meth:`~mvpt.scene.importing.Names.path`), their materials
+(:mod:`.materials`), UsdLux lights (:mod:`.lights`) and cameras
+(:mod:`.cameras`).  Time-sampled transforms are
 :class:`~mvpt.scene.animation.MatrixTrack` s, time-sampled points
 :class:`~mvpt.scene.animation.VertexTrack` s, an animated first camera a
 :class:`~mvpt.scene.animation.CameraTrack`; times are seconds, timeCode /
@@ -15,26 +16,27 @@ The stage's coordinates are kept as authored: mvpt has no fixed up (cameras
 carry theirs), so a Z-up stage stays Z-up and its positions are the file's;
 only environment maps turn their pole to the up axis.  ``metersPerUnit`` is
 read but not applied: mvpt renders in the stage's units (camera lenses, in
-tenths of a unit, are converted).  What cannot be mapped is one line each in
-:attr:`UsdScene.fallbacks`.
+tenths of a unit, are converted).  The result is an
+:class:`~mvpt.scene.importing.ImportedScene`; what cannot be mapped is one
+line each in its ``fallbacks``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import MvptError
-from ...observers import Observer
 from ..animation import Animation, MatrixTrack, VertexTrack
+from ..importing import Fallbacks, ImportedScene, Names
+from ..meshes import mitsuba_mesh
 from . import cameras, geometry, lights
 from .materials import Materials
-from .stage import USD_SUFFIXES, Clock, Diagnostics, Fallbacks, mitsuba_id, open_stage
+from .stage import USD_SUFFIXES, Clock, Diagnostics, open_stage
 from .textures import Textures
 
-__all__ = ["USD_SUFFIXES", "UsdScene", "load_usd"]
+__all__ = ["USD_SUFFIXES", "load_usd"]
 
 #: Scene-dict key of the environment emitter (no prim id starts with "-").
 ENVIRONMENT_ID = "-environment"
@@ -58,22 +60,10 @@ _SILENT = {
 _MESHES = {"Mesh", "Cube", "Sphere"}
 
 
-@dataclass
-class UsdScene:
-    """A loaded stage: the Mitsuba scene, its cameras, animation and fallbacks."""
-
-    scene: object  # mi.Scene
-    cameras: list[Observer]
-    animation: Animation | None
-    fallbacks: list[str] = field(default_factory=list)
-    #: The lights, one line each ("RectLight /World/Key: rectangle area light, ...").
-    lights: list[str] = field(default_factory=list)
-    #: Each material and what it became ("/World/Looks/Wood: principled, ...").
-    materials: list[str] = field(default_factory=list)
-
-
-def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
-    """Load a USD stage; ``envmap`` (an EXR/HDR file) lights a stage without a dome light."""
+def load_usd(path: str | Path, envmap: str | None = None) -> ImportedScene:
+    """Load a USD stage; ``envmap`` (an EXR/HDR file) lights a stage without a dome
+    light.  Lights are one line each ("RectLight /World/Key: rectangle area light,
+    ..."), materials too ("/World/Looks/Wood: principled, ...")."""
     import mitsuba as mi
     from pxr import Usd, UsdGeom, UsdLux, UsdSkel
 
@@ -82,6 +72,7 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
     diagnostics = Diagnostics()  # USD's warnings: fallback lines, not stderr
     stage = open_stage(path)
     fallbacks = Fallbacks()
+    ids = Names()  # shape and emitter ids from prim paths
     clock = Clock(stage)
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
     materials = Materials(source, fallbacks, Textures(source, fallbacks))
@@ -106,7 +97,7 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
                 walk.PruneChildren()
                 continue
         if kind in _MESHES:
-            pieces = _mesh(prim, clock, materials, source, fallbacks)
+            pieces = _mesh(prim, clock, materials, ids, source, fallbacks)
             for piece, mesh, emissive in pieces:
                 entries[piece.id] = mesh
                 emitters += emissive
@@ -122,20 +113,19 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
         elif kind in lights.LIGHT_TYPES:
             if clock.xform_codes(prim) is not None:
                 fallbacks.add("an animated light is not mapped: its rest pose", prim.GetPath())
-            item = lights.light(prim, clock.world(prim), clock.rest_code, up_axis, fallbacks)
-            if item is None:
+            entry = lights.light(prim, clock.world(prim), clock.rest_code, up_axis, fallbacks)
+            if entry is None:
                 continue
-            key, entry = item
             emitters += 1
             light_lines.append(lights.describe(prim, entry))
-            if key == "environment":
+            if kind in lights.DOME_TYPES:
                 if environment is not None:
                     fallbacks.add("a second dome light is not mapped: left out", prim.GetPath())
                     emitters -= 1
                 else:
                     environment = entry
             else:
-                entries[key] = entry
+                entries[ids.path(prim.GetPath())] = entry
         elif prim.HasAPI(UsdLux.LightAPI) or kind.endswith("Light") or kind == "PointInstancer":
             fallbacks.add(f"{kind or 'a light'} is not mapped: left out", prim.GetPath())
             walk.PruneChildren()
@@ -144,10 +134,11 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
         elif kind not in _SILENT:
             fallbacks.add(f"prim type {kind!r} is not mapped: left out", prim.GetPath())
 
-    if environment is None and envmap is not None:
-        if not Path(envmap).is_file():
-            raise MvptError(f"no such file: {envmap}", key="envmap")
-        environment = lights.envmap_file(envmap, up_axis)
+    given = lights.envmap_file(envmap, up_axis)  # the file checked even where unused
+    if given is not None and environment is not None:
+        fallbacks.add(f"--envmap {Path(envmap).name} is not used: the stage has a dome light")
+    elif given is not None:
+        environment = given
         emitters += 1
     if environment is not None:
         entries[ENVIRONMENT_ID] = environment
@@ -176,18 +167,25 @@ def load_usd(path: str | Path, envmap: str | None = None) -> UsdScene:
                     "only the first camera's animation is mapped: its rest pose", prim.GetPath()
                 )
     else:
-        observers = [cameras.framing_camera(stage, clock, up_axis)]
+        observers = [cameras.stage_framing_camera(stage, clock, up_axis == "Z")]
         fallbacks.add(f"{path.name} has no camera: one framing the stage's bounds is used")
     for line in diagnostics.lines():
         fallbacks.add(f"USD: {line}")
     animation = None
     if tracks or camera_track is not None:
         animation = Animation(imported=tuple(tracks), camera=camera_track)
-    material_lines = [f"{path}: {what}" for path, what in materials.summary.items()]
-    return UsdScene(scene, observers, animation, fallbacks.lines(), light_lines, material_lines)
+    return ImportedScene(
+        scene,
+        observers,
+        animation=animation,
+        fallbacks=fallbacks.lines(),
+        time_range=animation.time_range() if animation else None,
+        lights=light_lines,
+        materials=[f"{path}: {what}" for path, what in materials.summary.items()],
+    )
 
 
-def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
+def _mesh(prim, clock, materials: Materials, ids: Names, source: str, fallbacks) -> list:
     """(piece, mi.Mesh, 1 if emissive) per material part of a mesh prim."""
     import mitsuba as mi
     from pxr import UsdGeom, UsdLux
@@ -205,7 +203,7 @@ def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
             light = light / max(geometry.area(topo), 1e-30)
         fallbacks.add("MeshLightAPI: emits L, its material's emission ignored", prim.GetPath())
     out = []
-    for mesh_id, part_path, mask, material in _parts(prim, topo, clock.rest_code):
+    for mesh_id, part_path, mask, material in _parts(prim, topo, clock.rest_code, ids):
         surface = materials.surface(material if material else None, double_sided, display)
         uvs = colors = None
         if surface.primvar or primvars.HasPrimvar("st"):
@@ -230,7 +228,10 @@ def _mesh(prim, clock, materials: Materials, source: str, fallbacks) -> list:
             radiance = {"type": "rgb", "value": [float(c) for c in light]}
         if radiance is not None:
             props["emitter"] = mi.load_dict({"type": "area", "radiance": radiance})
-        out.append((piece, geometry.mitsuba_mesh(piece, props), int(radiance is not None)))
+        mesh = mitsuba_mesh(
+            piece.id, piece.positions, piece.faces, props, piece.normals, piece.uvs, piece.colors
+        )
+        out.append((piece, mesh, int(radiance is not None)))
     return out
 
 
@@ -247,7 +248,7 @@ def _display(primvars, code: float):
     return "varying"
 
 
-def _parts(prim, topo, code: float) -> list:
+def _parts(prim, topo, code: float, ids: Names) -> list:
     """(Mitsuba id, path, triangle mask, bound material) of a mesh's material
     GeomSubsets (a face in two subsets goes to the first) and of the faces in
     none (mask None: all of them)."""
@@ -262,10 +263,10 @@ def _parts(prim, topo, code: float) -> list:
             mask = np.isin(topo.triangle_face, faces) & ~assigned
             assigned |= mask
             material = UsdShade.MaterialBindingAPI(subset.GetPrim()).ComputeBoundMaterial()[0]
-            parts.append((mitsuba_id(subset.GetPath()), str(subset.GetPath()), mask, material))
+            parts.append((ids.path(subset.GetPath()), str(subset.GetPath()), mask, material))
     rest = None if not assigned.any() else ~assigned
     material = binding.ComputeBoundMaterial()[0]
-    parts.append((mitsuba_id(prim.GetPath()), str(prim.GetPath()), rest, material))
+    parts.append((ids.path(prim.GetPath()), str(prim.GetPath()), rest, material))
     return parts
 
 

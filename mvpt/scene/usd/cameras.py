@@ -22,13 +22,12 @@ a :class:`~mvpt.scene.animation.CameraTrack` of the first camera.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
 from ...observers import Observer
 from ..animation import CameraTrack
-from .stage import mitsuba_id
+from ..importing import Names, framing_camera
 
 #: The width of a camera's film where the stage has no render settings.
 DEFAULT_WIDTH = 256
@@ -58,10 +57,11 @@ def camera_prims(prims: list, settings) -> list:
 def observers(prims: list, clock, settings, fallbacks) -> list[Observer]:
     """One observer per camera prim, named by the prim (its path where names repeat)."""
     names = [p.GetName() for p in prims]
+    paths = Names()
     out = []
     for prim, name in zip(prims, names, strict=True):
         if names.count(name) > 1:
-            name = mitsuba_id(prim.GetPath())
+            name = paths.path(prim.GetPath())
         out.append(observer(prim, clock, settings, fallbacks, name))
     return out
 
@@ -155,29 +155,17 @@ def camera_track(prim, clock, base: Observer, settings) -> CameraTrack | None:
     return CameraTrack(at, tuple(clock.seconds(c) for c in clock.key_codes(codes)))
 
 
-def framing_camera(stage, clock, up_axis: str) -> Observer:
-    """A camera that frames the stage's bounds from the front (+Z; -Y on Z-up stages)."""
+def stage_framing_camera(stage, clock, z_up: bool) -> Observer:
+    """A camera that frames the stage's bounds at rest from the front (+Z; -Y on
+    Z-up stages): :func:`mvpt.scene.importing.framing_camera`."""
     from pxr import Usd, UsdGeom
 
     purposes = [UsdGeom.Tokens.default_, UsdGeom.Tokens.render]
     cache = UsdGeom.BBoxCache(Usd.TimeCode(clock.rest_code), purposes)
     box = cache.ComputeWorldBound(stage.GetPseudoRoot()).ComputeAlignedRange()
-    lo, hi = np.array(box.GetMin()), np.array(box.GetMax())
-    if box.IsEmpty() or not np.isfinite(lo).all():
-        lo, hi = -np.ones(3), np.ones(3)
-    centre, radius = 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
-    base = Observer(name="camera", origin=(0.0, 0.0, 1.0), target=(0.0, 0.0, 0.0))
-    distance = radius / math.sin(math.radians(base.fov) / 2.0)  # the bounding sphere fits
-    z_up = up_axis == "Z"
-    back = np.array([0.0, -1.0, 0.0]) if z_up else np.array([0.0, 0.0, 1.0])
-    return replace(
-        base,
-        origin=_vec(centre + distance * back),
-        target=_vec(centre),
-        up=(0.0, 0.0, 1.0) if z_up else (0.0, 1.0, 0.0),
-        t0=clock.rest_seconds,
-        t1=clock.rest_seconds,
-    )
+    if box.IsEmpty():
+        return framing_camera(None, None, z_up=z_up, t=clock.rest_seconds)
+    return framing_camera(box.GetMin(), box.GetMax(), z_up=z_up, t=clock.rest_seconds)
 
 
 def _exposure(usd) -> float:

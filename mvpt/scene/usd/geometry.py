@@ -9,7 +9,8 @@ triangles (the whole mesh, or one material GeomSubset): primvars are looked
 up by interpolation (constant, uniform, vertex/varying, faceVarying, indexed or
 not) per face corner, and corners that share a point but differ in a
 primvar become separate vertices.  Positions are world space (the rest time's
-local-to-world M), normals transform by M^-T.  Without authored normals a
+local-to-world M), normals transform by M^-T (:mod:`mvpt.scene.meshes`, which
+also makes the ``mi.Mesh``).  Without authored normals a
 ``subdivisionScheme = "none"`` mesh is flat shaded (Mitsuba's face normals); a
 subdivision surface is rendered as its control cage with smooth normals
 (area-weighted face normals per point).
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import MvptError
+from ..meshes import front_faces, transform_normals, transform_points, unit
 
 #: Latitude rings and longitude segments of a tessellated Sphere gprim.
 SPHERE_RINGS, SPHERE_SEGMENTS = 32, 64
@@ -116,9 +118,7 @@ def read_topology(prim, world: np.ndarray, code: float, source: str, fallbacks) 
     triangle_face = np.repeat(np.arange(face_count), ntri)
     k = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri)
     first = offsets[triangle_face]
-    triangles = np.stack([first, first + k + 1, first + k + 2], axis=1)
-    if left != (np.linalg.det(world[:3, :3]) < 0):
-        triangles = triangles[:, [0, 2, 1]]
+    triangles = front_faces(np.stack([first, first + k + 1, first + k + 2], axis=1), world, left)
     topo = Topology(
         path=path,
         points=points,
@@ -193,11 +193,10 @@ def build_piece(
 
     m = topo.world
     point_of_vertex = unique[:, 0]
-    positions = topo.points[point_of_vertex] @ m[:3, :3].T + m[:3, 3]
+    positions = transform_points(m, topo.points[point_of_vertex])
     normals = None
     if topo.normals is not None:
-        n = topo.normals.values[topo.normals.keys[rep]] @ np.linalg.inv(m[:3, :3])  # M^-T n
-        normals = _unit(n)
+        normals = transform_normals(m, topo.normals.values[topo.normals.keys[rep]])
     elif topo.subdivided:
         normals = _smooth_normals(topo)[point_of_vertex]
     return Piece(
@@ -212,35 +211,9 @@ def build_piece(
     )
 
 
-def mitsuba_mesh(piece: Piece, props):
-    """A ``mi.Mesh`` of ``piece`` (``props``: its bsdf and emitter)."""
-    import mitsuba as mi
-
-    mesh = mi.Mesh(
-        piece.id,
-        len(piece.positions),
-        len(piece.faces),
-        props,
-        has_vertex_normals=piece.normals is not None,
-        has_vertex_texcoords=piece.uvs is not None,
-    )
-    if piece.colors is not None:
-        mesh.add_attribute("vertex_color", 3, piece.colors.ravel())
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(piece.positions.ravel())
-    params["faces"] = mi.UInt32(piece.faces.ravel())
-    if piece.normals is not None:
-        params["vertex_normals"] = mi.Float(piece.normals.ravel())
-    if piece.uvs is not None:
-        params["vertex_texcoords"] = mi.Float(piece.uvs.ravel())
-    params.update()
-    return mesh
-
-
 def world_positions(piece: Piece, points: np.ndarray, world: np.ndarray) -> np.ndarray:
     """``piece``'s vertices for the prim's local ``points`` moved by ``world``."""
-    p = np.asarray(points, dtype=np.float64)[piece.point_of_vertex]
-    return p @ world[:3, :3].T + world[:3, 3]
+    return transform_points(world, np.asarray(points, dtype=np.float64)[piece.point_of_vertex])
 
 
 def points_at(prim, code: float) -> np.ndarray:
@@ -351,11 +324,6 @@ def _row_keys(keys: np.ndarray) -> np.ndarray:
     return key
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(v, axis=1, keepdims=True)
-    return v / np.where(length > 0, length, 1.0)
-
-
 def _smooth_normals(topo: Topology) -> np.ndarray:
     """Per prim point: the sum of the normals of the faces around it, each face's
     area-weighted normal (the sum over its triangles) counted once per corner."""
@@ -372,7 +340,7 @@ def _smooth_normals(topo: Topology) -> np.ndarray:
         acc = np.stack(
             [np.bincount(topo.corner_point, corner_n[:, k], minlength=n) for k in range(3)], 1
         )
-        topo.point_normals = _unit(acc)
+        topo.point_normals = unit(acc)
     return topo.point_normals
 
 

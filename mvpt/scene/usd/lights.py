@@ -34,8 +34,8 @@ import math
 
 import numpy as np
 
-from .stage import mitsuba_id
-from .textures import srgb_to_linear
+from ..importing import envmap_emitter
+from .textures import read_image
 
 #: The black BSDF of the shapes that carry area lights.
 _BLACK = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}}
@@ -51,6 +51,8 @@ LIGHT_TYPES = (
     "DomeLight",
     "DomeLight_1",
 )
+#: The light types that are the environment.
+DOME_TYPES = ("DomeLight", "DomeLight_1")
 
 
 def emission(prim, code) -> np.ndarray:
@@ -67,8 +69,9 @@ def emission(prim, code) -> np.ndarray:
     return scalar * rgb
 
 
-def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tuple[str, dict] | None:
-    """(Mitsuba id, scene-dict entry) of a UsdLux light prim; None: not mapped."""
+def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> dict | None:
+    """The scene-dict entry of a UsdLux light prim (of :data:`DOME_TYPES`: the
+    environment emitter); None: not mapped."""
     from pxr import Usd, UsdLux
 
     t = Usd.TimeCode(code)
@@ -79,10 +82,9 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
     normalize = bool(api.GetNormalizeAttr().Get(t))
     _said_refinements(prim, api, t, fallbacks)
 
-    def area_light(shape: dict, area: float) -> tuple[str, dict]:
+    def area_light(shape: dict, area: float) -> dict:
         value = radiance / area if normalize and area > 0 else radiance
-        shape |= {"bsdf": _BLACK, "emitter": {"type": "area", "radiance": _rgb(value)}}
-        return mitsuba_id(path), shape
+        return shape | {"bsdf": _BLACK, "emitter": {"type": "area", "radiance": _rgb(value)}}
 
     if kind == "RectLight":
         rect = UsdLux.RectLight(prim)
@@ -103,7 +105,7 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
         if sphere.GetTreatAsPointAttr().Get(t):
             # A sphere of radiance L has intensity L pi r^2 in every direction.
             value = radiance / 4.0 if normalize else radiance * math.pi * (r * s) ** 2
-            return mitsuba_id(path), {
+            return {
                 "type": "point",
                 "position": _vec(centre),
                 "intensity": _rgb(value),
@@ -138,13 +140,13 @@ def light(prim, world: np.ndarray, code: float, up_axis: str, fallbacks) -> tupl
             size = math.pi * s2 if theta <= math.pi / 2 else math.pi * (2.0 - s2)
         direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
         direction /= np.linalg.norm(direction)
-        return mitsuba_id(path), {
+        return {
             "type": "directional",
             "direction": _vec(direction),
             "irradiance": _rgb(radiance * size),
         }
-    if kind in ("DomeLight", "DomeLight_1"):
-        return "environment", dome(prim, world, code, up_axis, radiance, fallbacks)
+    if kind in DOME_TYPES:
+        return dome(prim, world, code, up_axis, radiance, fallbacks)
     return None
 
 
@@ -208,32 +210,18 @@ def dome(prim, world, code, up_axis: str, radiance, fallbacks) -> dict:
     return {"type": "envmap", "bitmap": bitmap, "to_world": _transform(rotation)}
 
 
-def envmap_file(filename: str, up_axis: str) -> dict:
-    """The environment of ``--envmap FILE`` (pole on the stage's up axis)."""
-    rotation = POLE_Z if up_axis == "Z" else np.eye(4)
-    return {"type": "envmap", "filename": str(filename), "to_world": _transform(rotation)}
+def envmap_file(filename: str | None, up_axis: str) -> dict | None:
+    """The environment of ``--envmap FILE`` (:func:`mvpt.scene.importing.envmap_emitter`)
+    with its pole turned onto the stage's up axis; None without one."""
+    entry = envmap_emitter(filename)
+    if entry is not None:
+        entry["to_world"] = _transform(POLE_Z if up_axis == "Z" else np.eye(4))
+    return entry
 
 
 def _environment_image(resolved: str, path) -> np.ndarray:
     """(H, W, 3) linear RGB of an environment map (8-bit files: sRGB decoded)."""
-    import mitsuba as mi
-
-    from ...errors import MvptError
-    from .textures import local_file
-
-    local = local_file(resolved)
-    try:
-        raw = np.array(mi.Bitmap(local))
-    except RuntimeError as exc:
-        raise MvptError(
-            f"cannot read {resolved} of <{path}>: {' '.join(str(exc).split())}"
-        ) from None
-    raw = raw.reshape(raw.shape[0], raw.shape[1], -1)
-    eight_bit = raw.dtype == np.uint8
-    if np.issubdtype(raw.dtype, np.integer):
-        raw = raw / float(np.iinfo(raw.dtype).max)
-    rgb = raw[..., :3] if raw.shape[2] >= 3 else np.repeat(raw[..., :1], 3, axis=2)
-    return srgb_to_linear(rgb) if eight_bit else rgb.astype(np.float64)
+    return read_image(resolved, f"{resolved} of <{path}>", "auto")[..., :3]
 
 
 def _said_refinements(prim, api, t, fallbacks) -> None:

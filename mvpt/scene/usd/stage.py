@@ -1,16 +1,16 @@
-"""Opening a USD stage: one-line errors, what falls back, time, ids, transforms.
+"""Opening a USD stage: one-line errors, USD's warnings, time, transforms.
 
 * :func:`open_stage` opens a ``.usd/.usda/.usdc/.usdz`` file with ``usd-core``
   (``pxr``); a malformed or truncated file, or a layer it references that does
   not exist, is one :class:`~mvpt.errors.MvptError` line naming the file.
-* :class:`Fallbacks` collects what could not be mapped, one line each with the
-  prim or node path and the fallback used (``LoadedScene.fallbacks``).
+* :class:`Diagnostics` keeps USD's own warnings off stderr, to be said as
+  fallback lines (:class:`mvpt.scene.importing.Fallbacks`).
 * :class:`Clock`: USD time codes and mvpt's seconds (t = timeCode /
   timeCodesPerSecond), the rest time the scene is built at (the stage's start
   time code), and local-to-world matrices at a time (column vectors).
-* :func:`mitsuba_id`: a prim path as a Mitsuba id (``/World/Box`` ->
-  ``World-Box``); prim names cannot hold ``-``, so distinct paths give distinct
-  ids.
+
+Prim paths become Mitsuba ids by :meth:`mvpt.scene.importing.Names.path`
+(``/World/Box`` -> ``World-Box``).
 """
 
 from __future__ import annotations
@@ -28,31 +28,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: File suffixes read as USD stages.
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
-
-
-class Fallbacks:
-    """What the stage asks that mvpt maps otherwise: one line per kind of fallback,
-    naming the prims (or shader nodes) where it happened, said once.  (The same
-    interface as the glTF importer's: ``add(what, where)``, ``lines()``.)"""
-
-    def __init__(self):
-        self._where: dict[str, list[str]] = {}
-
-    def add(self, what: str, where="") -> None:
-        """Fallback ``what`` at prim path ``where`` ("": the stage as a whole)."""
-        places = self._where.setdefault(what, [])
-        if str(where) not in places:
-            places.append(str(where))
-
-    def lines(self, limit: int = 6) -> list[str]:
-        """``PATH, PATH: what`` per fallback (``and N more`` past ``limit`` paths)."""
-        out = []
-        for what, places in self._where.items():
-            places = [p for p in places if p]
-            shown = ", ".join(places[:limit])
-            more = f" and {len(places) - limit} more" if len(places) > limit else ""
-            out.append(f"{shown}{more}: {what}" if places else what)
-        return out
 
 
 class Diagnostics:
@@ -143,11 +118,6 @@ def _layer_file(layer: str, root: Path) -> str:
     """A layer identifier as a file path (the root layer's absolute path)."""
     p = Path(layer)
     return str(root if p.name == root.name and not p.is_absolute() else p)
-
-
-def mitsuba_id(path) -> str:
-    """``/World/Box`` -> ``World-Box`` (instance proxies and subsets alike)."""
-    return str(path).strip("/").replace("/", "-").replace(".", "_") or "root"
 
 
 class Clock:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import MvptError
+from ..importing import bitmap, srgb_to_linear
 
 _WRAP = {"repeat": "repeat", "mirror": "mirror", "clamp": "clamp", "black": "clamp"}
 _CHANNEL = {"r": 0, "g": 1, "b": 2, "a": 3}
@@ -36,11 +37,6 @@ class Texture:
 
     texture: object  # mi.Texture
     primvar: str  # the mesh primvar of its texture coordinates
-
-
-def srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    """The sRGB transfer curve inverted (IEC 61966-2-1)."""
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
 
 
 class Textures:
@@ -96,18 +92,7 @@ class Textures:
         data = (image * scale + bias)[..., channels]
         if f is not None:
             data = f(data)
-        import mitsuba as mi
-
-        spec = {
-            "type": "bitmap",
-            "data": mi.TensorXf(np.ascontiguousarray(data, dtype=np.float32)),
-            "raw": True,
-            "filter_type": "bilinear",
-            "wrap_mode": _WRAP.get(wrap_s, "repeat"),
-        }
-        if to_uv is not None:
-            spec["to_uv"] = mi.ScalarTransform3f(to_uv)
-        texture = Texture(mi.load_dict(spec), st_name)
+        texture = Texture(bitmap(data, _WRAP.get(wrap_s, "repeat"), to_uv=to_uv), st_name)
         self._textures[key] = texture
         return texture
 
@@ -140,38 +125,10 @@ class Textures:
     def _image(self, resolved: str, space: str, node_path: str) -> np.ndarray:
         """(H, W, 4) float64, linear where asked, alpha 1 where absent, rows bottom-up."""
         key = (resolved, space)
-        if key in self._images:
-            return self._images[key]
-        import mitsuba as mi
-
-        local = local_file(resolved)
-        try:
-            bitmap = mi.Bitmap(local)
-        except RuntimeError as exc:
-            raise MvptError(
-                f"cannot read texture {resolved} of <{node_path}>: {' '.join(str(exc).split())}",
-                source=self.source,
-            ) from None
-        finally:
-            if local != resolved:
-                Path(local).unlink(missing_ok=True)
-        raw = np.array(bitmap)
-        raw = raw.reshape(raw.shape[0], raw.shape[1], -1)
-        eight_bit = raw.dtype == np.uint8
-        if np.issubdtype(raw.dtype, np.integer):
-            raw = raw / float(np.iinfo(raw.dtype).max)
-        raw = raw.astype(np.float64)
-        n = raw.shape[2]
-        # One channel: r = g = b = it, a = 1; two: r = g = b = the first, a = the second.
-        rgb = raw[..., :3] if n >= 3 else np.repeat(raw[..., :1], 3, axis=2)
-        alpha = (
-            raw[..., 3:4] if n >= 4 else (raw[..., 1:2] if n == 2 else np.ones_like(raw[..., :1]))
-        )
-        if space == "sRGB" or (space == "auto" and eight_bit):
-            rgb = srgb_to_linear(rgb)
-        image = np.concatenate([rgb, alpha], axis=2)[::-1]
-        self._images[key] = image
-        return image
+        if key not in self._images:
+            what = f"texture {resolved} of <{node_path}>"
+            self._images[key] = read_image(resolved, what, space, self.source)[::-1]
+        return self._images[key]
 
 
 def _channels(output: str, components: int) -> list[int]:
@@ -179,6 +136,36 @@ def _channels(output: str, components: int) -> list[int]:
     if output in _CHANNEL:
         return [_CHANNEL[output]] * components
     return [0, 1, 2] if components == 3 else [0]
+
+
+def read_image(resolved: str, what: str, space: str, source: str | None = None) -> np.ndarray:
+    """(H, W, 4) float64 of an image file (a packaged asset too), rows as stored:
+    8- and 16-bit values to [0, 1]; the sRGB curve undone on r, g, b for ``space``
+    ``sRGB``, and for ``auto`` in 8-bit files; one channel: r = g = b = it, a = 1;
+    two: r = g = b = the first, a = the second.  ``what`` names it in the error
+    line of a file Mitsuba cannot read."""
+    import mitsuba as mi
+
+    local = local_file(resolved)
+    try:
+        raw = np.array(mi.Bitmap(local))
+    except RuntimeError as exc:
+        why = " ".join(str(exc).split())
+        raise MvptError(f"cannot read {what}: {why}", source=source) from None
+    finally:
+        if local != resolved:
+            Path(local).unlink(missing_ok=True)
+    raw = raw.reshape(raw.shape[0], raw.shape[1], -1)
+    eight_bit = raw.dtype == np.uint8
+    if np.issubdtype(raw.dtype, np.integer):
+        raw = raw / float(np.iinfo(raw.dtype).max)
+    raw = raw.astype(np.float64)
+    n = raw.shape[2]
+    rgb = raw[..., :3] if n >= 3 else np.repeat(raw[..., :1], 3, axis=2)
+    alpha = raw[..., 3:4] if n >= 4 else (raw[..., 1:2] if n == 2 else np.ones_like(raw[..., :1]))
+    if space == "sRGB" or (space == "auto" and eight_bit):
+        rgb = srgb_to_linear(rgb)
+    return np.concatenate([rgb, alpha], axis=2)
 
 
 def local_file(resolved: str) -> str:
