@@ -31,7 +31,7 @@ from typing import Any
 from . import __version__
 from .errors import MvptError
 from .integrators.sums import PassSums
-from .jobkey import key_hash, observers_key, plain, scene_key
+from .jobkey import animation_key, key_hash, observers_key, plain, scene_key
 
 #: The checkpoint folder under OUT.
 FOLDER = "checkpoint"
@@ -51,24 +51,16 @@ def versions() -> dict[str, str]:
 def job_key(job, source: str, observers, settings, animation) -> dict:
     """What a render's sums depend on: the scene and its content, the
     observers, the animation, the render settings (but NOT_IN_KEY)."""
-    key: dict[str, Any] = {**scene_key(source, job.params), "observers": observers_key(observers)}
-    key["animation"] = _digest(animation)
+    key: dict[str, Any] = {
+        **scene_key(source, job.params, job.envmap, job.animation_name),
+        "observers": observers_key(observers),
+    }
+    key["animation"] = animation_key(animation)
     values = asdict(settings)
     for name in NOT_IN_KEY:
         values.pop(name, None)
     key["settings"] = values
     return plain(key)
-
-
-def _digest(animation) -> str | None:
-    """A hash of a job's animation (its repr in full), None where nothing moves."""
-    if animation is None:
-        return None
-    import numpy as np
-
-    with np.printoptions(threshold=sys.maxsize, floatmode="unique"):
-        text = repr(animation)
-    return key_hash({"animation": text})
 
 
 def difference(old: dict, new: dict) -> str | None:
@@ -81,6 +73,11 @@ def difference(old: dict, new: dict) -> str | None:
     for name in sorted(set(files_old) | set(files_new)):
         if files_old.get(name) != files_new.get(name):
             return f"the scene's file {name} changed since"
+    for name, flag in (("animation_name", "--animation"), ("envmap", "--envmap")):
+        if old.get(name) != new.get(name):
+            return f"{flag} is {old.get(name)!r} there, {new.get(name)!r} here"
+    if old.get("envmap_sha256") != new.get("envmap_sha256"):
+        return "the environment map changed since"
     params_old, params_new = old.get("params") or {}, new.get("params") or {}
     for name in sorted(set(params_old) | set(params_new)):
         if params_old.get(name) != params_new.get(name):

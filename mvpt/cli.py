@@ -429,7 +429,9 @@ self-contained page), OUT/summary.json, OUT/summary.md, plots and the images.
 @app.command(
     help=COMPARE_HELP, short_help="Equal-time comparison with an HTML report.", cls=_PanelCommand
 )
-@_with_options("scene", "rig", "target", "resolution", "max_depth", "seed", "quiet")
+@_with_options(
+    "scene", "envmap", "animation_name", "rig", "target", "resolution", "max_depth", "seed", "quiet"
+)
 def compare(
     ctx: typer.Context,
     job_file: Annotated[

@@ -91,7 +91,8 @@ class Job:
 
     ``scene`` is a built-in scene name or a path to a scene file (Mitsuba XML, glTF);
     ``params`` are XML ``$name`` substitutions (like ``mitsuba -D name=value``);
-    ``envmap`` and ``animation_name`` go to the glTF importer (:mod:`mvpt.scene.gltf`).
+    ``envmap`` and ``animation_name`` go to the importers of glTF files and USD
+    stages (:class:`mvpt.scene.loader.ImportOptions`).
     Observers come from ``observers`` if given, else from the ``cameras`` file
     (:mod:`mvpt.io.cameras`), else from ``rig`` applied to the scene's camera (or
     to each of the XML file's sensors' first one), else from the scene's own
@@ -108,7 +109,8 @@ class Job:
     params: dict[str, str] = field(default_factory=dict)
     envmap: str | None = option(
         None,
-        "Environment map lighting a glTF scene: a lat-long EXR or HDR image, +Y up.",
+        "Environment map lighting a glTF scene or a USD stage without a dome light: a "
+        "lat-long EXR or HDR image, +Y up (turned onto Z on Z-up stages).",
         metavar="FILE.exr",
         default_text="none (the file's lights only)",
     )

@@ -11,6 +11,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from mcstats import block_means
 from PIL import Image
 from typer.testing import CliRunner
 
@@ -179,6 +180,46 @@ def test_repeats_average_the_errors(tmp_path, cache):
     assert (
         "must be >= 1" in _compare("--scene", "cornell-box", "--time", "1", "--repeats", "0").output
     )
+
+
+def test_animated_job_is_compared_moving(tmp_path, cache):
+    """An animated job (the built-in's own animation, a frames rig) is compared
+    moving: every method's image and the reference match an independent render
+    of the animated job within noise, and the test tells them from the still
+    scene's.  Statistic: the 4x4 block means X of an image against those of
+    independent renders of the job moving (M) and still (S), pooled over both
+    views: c = sum w (X - S) / sum w^2 with w = M - S, 1 for the moving scene, 0
+    for the still one; its standard error from the residuals X - M (independent
+    blocks)."""
+    from mvpt import Job, render
+    from mvpt.io import read_exr
+    from mvpt.scene.animation import Animation
+
+    out = tmp_path / "out"
+    args = ["--scene", "cornell-moving-cubes", "--rig", "frames:2:1", "--resolution", "16x16"]
+    _ok(*args, "--time", "0.3", "--no-curves", "--no-denoise", "--reference-spp", "64",
+        "--out", str(out))  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert any("animated" in n for n in s["notes"])
+    assert json.loads((out / "reference" / "reference.json").read_text())["key"]["animation"]
+
+    def independent(animation, seed):
+        job = Job(scene="cornell-moving-cubes", rig="frames:2:1", resolution=(16, 16))
+        job.animation = animation  # None: the scene's own; Animation(): nothing moves
+        job.settings.method, job.settings.spp, job.settings.seed = "independent", 128, seed
+        return render(job, progress=False).images
+
+    moving, still = independent(None, 1), independent(Animation(), 2)
+    views = sorted(moving)
+    M, S = (np.stack([block_means(images[v], 4) for v in views]) for images in (moving, still))
+    w = M - S
+    for name in ["path", "independent", "multiview", "reference"]:
+        folder = out / ("reference/views" if name == "reference" else f"images/{name}")
+        X = np.stack([block_means(read_exr(folder / f"{v}.exr"), 4) for v in views])
+        c = float((w * (X - S)).sum() / (w * w).sum())
+        se = float(np.sqrt((w * w * (X - M) ** 2).sum()) / (w * w).sum())
+        assert abs(c - 1.0) < 4.0 * se, (name, c, se)  # the moving scene's, within noise
+        assert 4.0 * se < 1.0, (name, c, se)  # and a still image (c = 0) would fail
 
 
 def test_mean_errors_of_nested_evaluations():

@@ -9,9 +9,10 @@ DIR`` also accepts the output of ``mvpt render`` (``views/*.exr`` and
 
 Cache: ``$MVPT_CACHE/references/HASH/`` (default ``~/.cache/mvpt``); the hash
 covers the scene source (for a file its path, its content's SHA-256 and that of
-the files an XML names; the ``-D`` parameters: mvpt.jobkey), the observers and
-``max_depth``.  A cached reference is reused when it was rendered for at least
-the budget now asked for.
+the files an XML names; the ``-D`` parameters; ``--animation`` and
+``--envmap``: mvpt.jobkey), the observers, ``max_depth`` and the animation
+(an animated job's reference is rendered with it).  A cached reference is
+reused when it was rendered for at least the budget now asked for.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..errors import MvptError
 from ..io import read_exr, read_stats, write_exr, write_stats
-from ..jobkey import key_hash, observers_key, plain, scene_key
+from ..jobkey import animation_key, key_hash, observers_key, plain, scene_key
 from ..observers import Observer
 
 REFERENCE_SEEDS = (1_000_001, 1_000_002)
@@ -49,11 +50,17 @@ def cache_root() -> Path:
     return Path(base).expanduser() / "references"
 
 
-def job_key(source: str, params: dict, observers: list[Observer], max_depth: int) -> dict:
+def job_key(
+    source: str, params: dict, observers: list[Observer], max_depth: int, animation=None,
+    envmap: str | None = None, animation_name: str | None = None,
+) -> dict:  # fmt: skip
     """What a reference depends on (the sampler and seed do not change its
-    expectation): the scene and its content (mvpt.jobkey), observers, max_depth."""
-    key = {**scene_key(source, params), "max_depth": max_depth}
+    expectation): the scene and its content and import options (mvpt.jobkey),
+    observers, max_depth, the animation (where there is one)."""
+    key = {**scene_key(source, params, envmap, animation_name), "max_depth": max_depth}
     key["observers"] = observers_key(observers)
+    if animation is not None:
+        key["animation"] = animation_key(animation)
     return plain(key)
 
 
@@ -126,6 +133,14 @@ def check(ref: Reference, key: dict, observers: list[Observer]) -> None:
         )
     if old.get("scene_sha256") and old["scene_sha256"] != key.get("scene_sha256"):
         raise MvptError(f"{where}: the scene file changed since it was rendered", key="--reference")
+    if old and old.get("animation") != key.get("animation"):
+        if key.get("animation") is None:
+            how = "with an animation, but this job's scene is still"
+        elif old.get("animation") is None:
+            how = "of the scene still, but this job animates it"
+        else:
+            how = "with another animation"
+        raise MvptError(f"{where} was rendered {how}", key="--reference")
     for o_old in old.get("observers") or []:
         new = next((x for x in key["observers"] if x["name"] == o_old["name"]), None)
         for f in GEOMETRY:
@@ -159,8 +174,9 @@ def cached(key: dict, budget: dict) -> Reference | None:
     return ref
 
 
-def render(scene, observers, settings, key: dict, budget: dict, log) -> Reference:
-    """Render a two-half independent reference for ``budget`` ({"seconds"} or {"spp"})."""
+def render(scene, observers, settings, key: dict, budget: dict, log, animation=None) -> Reference:
+    """Render a two-half independent reference for ``budget`` ({"seconds"} or {"spp"}),
+    the scene moved by ``animation`` (None: still)."""
     from .equal_time import render_one
     from .methods import settings_for
 
@@ -170,7 +186,7 @@ def render(scene, observers, settings, key: dict, budget: dict, log) -> Referenc
             half = settings_for(settings, "independent", spp=max(1, budget["spp"] // 2), seed=seed)
         else:
             half = settings_for(settings, "independent", seconds=budget["seconds"] / 2, seed=seed)
-        run = render_one(scene, observers, half)
+        run = render_one(scene, observers, half, animation)
         halves.append(run.images)
         seconds += run.seconds
         spp += min(run.spp.values())

@@ -1,7 +1,9 @@
 """``compare(job, options)``: render every method at equal time, measure, write the report.
 
-Steps: load the scene and observers; check a given reference (before any
-render, so a wrong one fails fast); warm up every method (one untimed pass,
+Steps: load the scene, its animation and the observers as ``mvpt render``
+does (:func:`mvpt.api._load`: the import options, the job's or the scene's
+animation; every method and the reference render it); check a given
+reference (before any render, so a wrong one fails fast); warm up every method (one untimed pass,
 which includes JIT compilation: :func:`~mvpt.compare.equal_time.warm_up` for
 ours); get the reference (given, cached, or a long independent render of
 ``reference_factor`` x S, or ``reference_spp``); a short trial of Mitsuba's
@@ -23,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import backend
 from ..denoise import denoise_views
 from ..denoise import unavailable as denoise_unavailable
 from ..errors import MvptError
@@ -127,7 +128,7 @@ def _merge_repeats(runs: list[Run], evals: list[dict], repeats: int) -> None:
     evals[-repeats:] = [merged]
 
 
-def _get_reference(options, scene, observers, settings, key, seconds, log):
+def _get_reference(options, scene, observers, settings, key, seconds, log, animation):
     if options.reference_spp is not None:
         budget = {"spp": int(options.reference_spp)}
     else:
@@ -139,7 +140,7 @@ def _get_reference(options, scene, observers, settings, key, seconds, log):
             return ref
     what = f"{budget['spp']} spp" if "spp" in budget else f"{budget['seconds']:g} s"
     log(f"reference: rendering {what} with the independent method ...")
-    ref = reference.render(scene, observers, settings, key, budget, log)
+    ref = reference.render(scene, observers, settings, key, budget, log, animation)
     if options.use_cache:
         ref.path = reference.save(reference.cache_root() / reference.job_hash(key), ref)
     return ref
@@ -173,24 +174,35 @@ def _given_reference(options: CompareOptions, key: dict, observers):
     return given
 
 
-def _notes(options: CompareOptions, job: Job, loaded, log) -> tuple[list[str], bool]:
+def _notes(options: CompareOptions, animation, observers, log) -> tuple[list[str], bool]:
     """(notes for the summary, whether the adaptive method is compared)."""
+    from ..integrators.timing import needs_time
+
     notes = []
+    moving = animation is not None and not animation.is_static
     adaptive = options.adaptive and has_adaptive()
     if options.adaptive and not adaptive:
         notes.append("--adaptive: the adaptive multi-view method is not available yet")
-    animation = job.animation or loaded.animation
-    if animation is not None and not animation.is_static:
+    if adaptive and needs_time(observers, moving):
+        adaptive = False
         notes.append(
-            "the scene is animated; Mitsuba's path cannot replay mvpt's keyframes, so every"
-            " method is compared on the scene as loaded (no motion)"
+            "--adaptive: adaptive sampling of animations or of differing shutters is not"
+            " available yet"
+        )
+    if moving:
+        notes.append(
+            "the scene is animated: every method renders it moving (Mitsuba's path at the"
+            " time steps of mvpt's motion passes, the scene posed at each); the pixel"
+            " classes of the error shares are the scene's as loaded"
         )
     for n in notes:
         log("mvpt: note: " + n)
     return notes, adaptive
 
 
-def _denoiser_features(options: CompareOptions, settings, scene, observers, notes: list, log):
+def _denoiser_features(
+    options: CompareOptions, settings, scene, observers, animation, notes: list, log
+):
     """The first-hit features every method's views are denoised with (computed
     once: the same for all), or None without ``denoise`` or a denoiser."""
     if not options.denoise:
@@ -201,10 +213,12 @@ def _denoiser_features(options: CompareOptions, settings, scene, observers, note
         log("mvpt: note: " + notes[-1])
         return None
     from ..integrators import denoiser_features
+    from ..integrators.renderer import bound_animation
 
-    return denoiser_features(
-        scene, observers, settings.aov_spp, settings.seed, settings.wavefront_size
-    )
+    with bound_animation(animation, scene) as bound:
+        return denoiser_features(
+            scene, observers, settings.aov_spp, settings.seed, settings.wavefront_size, bound
+        )
 
 
 def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classes, log):
@@ -221,17 +235,17 @@ def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classe
 
 def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     """Run the comparison; writes into ``options.out`` and returns the summary dict."""
-    settings = job.settings.validate()
-    seconds = _seconds(options, settings)
-    variant = backend.set_backend(settings.backend)
-    from ..api import resolve_observers, rig_target
-    from ..scene.loader import load_scene
+    seconds = _seconds(options, job.settings.validate())
+    from ..api import _load
 
-    loaded = load_scene(job.scene, job.params)
-    observers = resolve_observers(job, loaded.cameras, target=rig_target(job, loaded))
-    key = reference.job_key(loaded.source, job.params, observers, settings.max_depth)
+    # As mvpt render loads a job: import options, the job's or the scene's animation.
+    settings, variant, loaded, animation, observers = _load(job)
+    key = reference.job_key(
+        loaded.source, job.params, observers, settings.max_depth, animation, job.envmap,
+        job.animation_name,
+    )  # fmt: skip
     given = _given_reference(options, key, observers)
-    notes, adaptive = _notes(options, job, loaded, log)
+    notes, adaptive = _notes(options, animation, observers, log)
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 
@@ -239,17 +253,19 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         return [settings_for(settings, n, seconds=budget, seed=seed) for n in ours]
 
     paths = {
-        s: MitsubaPath(scene, observers, s, settings.max_depth, settings.rr_depth)
+        s: MitsubaPath(
+            scene, observers, s, settings.max_depth, settings.rr_depth, animation=animation
+        )
         for s in MITSUBA_SAMPLERS
     }
     classes = metrics.pixel_classes(scene, observers)
-    features = _denoiser_features(options, settings, scene, observers, notes, log)
+    features = _denoiser_features(options, settings, scene, observers, animation, notes, log)
     log(f"compare: {loaded.name}, {len(observers)} views, {seconds:g} s per method; warming up")
-    equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000))
+    equal_time.warm_up(scene, observers, ours_for(equal_time.WARM_UP_SECONDS, 10_000), animation)
     for p in paths.values():
         p.render(spp=4, seed=10_000)
 
-    ref = given or _get_reference(options, scene, observers, settings, key, seconds, log)
+    ref = given or _get_reference(options, scene, observers, settings, key, seconds, log, animation)
     budgets = _budgets(seconds, options.curves)
     runs: dict[str, list[Run]] = {n: [] for n in ["path", *ours]}
     evals: dict[str, list[dict]] = {n: [] for n in runs}
@@ -271,7 +287,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         at_s = b == seconds
         r = trial[best][0] if j == 0 else paths[best].render(seconds=b, seed=seed)
         evaluate("path", r, j, at_s)
-        for r in equal_time.in_turn(scene, observers, ours_for(b, seed), names=ours):
+        for r in equal_time.in_turn(scene, observers, ours_for(b, seed), animation, names=ours):
             evaluate(r.method, r, j, at_s)
         log(f"compare: round {j + 1} of {len(rounds)} ({b:.3g} s) done")
     if options.repeats > 1:

@@ -299,9 +299,12 @@ DENOISER_CHANNELS = ("albedo", "normal", "emitter")
 
 
 def denoiser_features(
-    scene: mi.Scene, observers: list[Observer], spp: int, seed: int, max_lanes: int
-) -> dict[str, dict[str, np.ndarray]]:
-    """The denoiser's features of every observer (static scene), from an AOV pass
-    of ``spp`` rays per pixel: for renders that had none (``mvpt compare``)."""
-    images, _ = render_aovs(scene, CameraArray(observers), DENOISER_CHANNELS, spp, seed, max_lanes)
+    scene: mi.Scene, observers: list[Observer], spp: int, seed: int, max_lanes: int,
+    bound=None,
+) -> dict[str, dict[str, np.ndarray]]:  # fmt: skip
+    """The denoiser's features of every observer, from an AOV pass of ``spp`` rays
+    per pixel (``bound``: the animation bound to the scene, as :func:`render_aovs`
+    takes it): for renders that had none (``mvpt compare``)."""
+    cameras = CameraArray(observers)
+    images, _ = render_aovs(scene, cameras, DENOISER_CHANNELS, spp, seed, max_lanes, bound)
     return images
