@@ -234,3 +234,34 @@ def test_job_key_names_what_differs(tmp_path):
     assert difference(old, plain(scene_key(str(scene), {"light": "2"}))) == (
         "the scene file changed since"
     )
+
+
+def test_job_key_of_import_options_and_imported_animations(tmp_path):
+    """--animation and --envmap (its content too) are in the key, and an imported
+    animation's hash is the same in every load: its tracks' functions count
+    without their addresses (before, a glTF shot's checkpoint never resumed)."""
+    from gltf_build import GltfBuilder, box
+
+    from mvpt.checkpoint import difference
+    from mvpt.jobkey import animation_key, plain, scene_key
+    from mvpt.scene.loader import load_scene
+
+    b = GltfBuilder()
+    p, n, i = box()
+    b.scene([b.node(name="box", mesh=b.mesh(p, i, n))])
+    b.animation([(0, "translation", [0, 1], [[0, 0, 0], [0.5, 0, 0]], "LINEAR")], "slide")
+    path = str(b.save(tmp_path / "shot.gltf"))
+    first, second = (load_scene(path).animation for _ in range(2))
+    assert first is not second and "at 0x" in repr(first)
+    assert animation_key(first) == animation_key(second) is not None
+    sky = tmp_path / "sky.exr"
+    sky.write_bytes(b"one")
+    old = plain(scene_key(path, {}, str(sky), "slide"))
+    assert difference(old, plain(scene_key(path, {}, str(sky), "slide"))) is None
+    assert difference(old, plain(scene_key(path, {}, str(sky), None))) == (
+        "--animation is 'slide' there, None here"
+    )
+    sky.write_bytes(b"two")
+    assert difference(old, plain(scene_key(path, {}, str(sky), "slide"))) == (
+        "the environment map changed since"
+    )

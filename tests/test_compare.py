@@ -19,6 +19,7 @@ from mvpt.cli import app
 from mvpt.compare import metrics, reference
 from mvpt.errors import MvptError
 from mvpt.observers import Observer
+from mvpt.scene.animation import Animation, Keyframe, Track
 
 SCENE_XML = """<scene version="3.0.0">
   <bsdf type="diffuse" id="white"><rgb name="reflectance" value="0.8, 0.8, 0.8"/></bsdf>
@@ -186,11 +187,12 @@ def test_animated_job_is_compared_moving(tmp_path, cache):
     """An animated job (the built-in's own animation, a frames rig) is compared
     moving: every method's image and the reference match an independent render
     of the animated job within noise, and the test tells them from the still
-    scene's.  Statistic: the 4x4 block means X of an image against those of
-    independent renders of the job moving (M) and still (S), pooled over both
-    views: c = sum w (X - S) / sum w^2 with w = M - S, 1 for the moving scene, 0
-    for the still one; its standard error from the residuals X - M (independent
-    blocks)."""
+    scene's.  Against independent renders of the job moving (M) and still (S):
+    per view and channel, Student's t of the mean of X - M over the pixels
+    (independent estimates; the lamp seen directly, whose few bright pixels would
+    swamp the spread, left out); of the 4x4 block means, pooled over both views,
+    c = sum w (X - S) / sum w^2 with w = M - S, 1 for the moving scene and 0 for
+    the still one, its standard error from the residuals X - M."""
     from mvpt import Job, render
     from mvpt.io import read_exr
     from mvpt.scene.animation import Animation
@@ -213,9 +215,15 @@ def test_animated_job_is_compared_moving(tmp_path, cache):
     views = sorted(moving)
     M, S = (np.stack([block_means(images[v], 4) for v in views]) for images in (moving, still))
     w = M - S
+    lamp = [moving[v].mean(axis=-1) > 1.0 for v in views]  # 4 pixels of a view
     for name in ["path", "independent", "multiview", "reference"]:
         folder = out / ("reference/views" if name == "reference" else f"images/{name}")
-        X = np.stack([block_means(read_exr(folder / f"{v}.exr"), 4) for v in views])
+        images = [read_exr(folder / f"{v}.exr") for v in views]
+        for k, v in enumerate(views):
+            d = (images[k] - moving[v])[~lamp[k]]  # (pixels, 3)
+            t = d.mean(axis=0) / (d.std(axis=0, ddof=1) / np.sqrt(len(d)))
+            assert np.all(np.abs(t) < 4.0), (name, v, t)  # the view's mean
+        X = np.stack([block_means(image, 4) for image in images])
         c = float((w * (X - S)).sum() / (w * w).sum())
         se = float(np.sqrt((w * w * (X - M) ** 2).sum()) / (w * w).sum())
         assert abs(c - 1.0) < 4.0 * se, (name, c, se)  # the moving scene's, within noise
@@ -423,6 +431,12 @@ def test_reference_key_and_check(tmp_path):
     moved = Observer(
         name="cam", origin=(0.0, 0.5, 3.5), target=(0.0, 0.0, 0.0), width=16, height=16
     )
+    animation = Animation(tracks=(Track("box", (Keyframe(0.0),)),))
+    moving = reference.job_key(str(scene), {}, [cam], 8, animation) | {
+        "scene_sha256": key["scene_sha256"]}  # fmt: skip
+    assert reference.job_hash(moving) != reference.job_hash(key)
+    with pytest.raises(MvptError, match="of the scene still, but this job animates it"):
+        reference.check(ref, moving, [cam])
     with pytest.raises(MvptError, match="has origin"):
         reference.check(ref, reference.job_key(str(scene), {}, [moved], 8) | {
             "scene_sha256": key["scene_sha256"]}, [moved])  # fmt: skip
