@@ -240,8 +240,9 @@ class _Builder:
         else:
             moves = weight_channel or poses.moves(index)
         v = world_positions(rest)
+        given = normals is not None  # without NORMAL: flat normals (spec 3.7.2.1)
         if deforms or any(poses.weights(index, mesh, rest, len(targets))):
-            normals = None  # Mitsuba computes them from the posed vertices
+            normals = None  # Mitsuba computes smooth ones from the posed vertices
         elif normals is not None:
             normals = transform_normals(world, normals)
         if skin is None:  # skinned vertices are posed by their joints, not by ``world``
@@ -254,8 +255,7 @@ class _Builder:
         if light is not None:
             props["emitter"] = light
             self.emissive = True
-        # Normals given, or computed from the (posed) vertices.
-        shape = mitsuba_mesh(sid, v, faces, props, normals, uvs, smooth=True)
+        shape = mitsuba_mesh(sid, v, faces, props, normals, uvs, smooth=given)
         self.shapes[sid] = shape
 
         if moves and self.clip is not None:
