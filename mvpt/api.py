@@ -224,10 +224,13 @@ def rig_target(job: Job, loaded) -> Target | None:
     return look_at_point(loaded.scene, base, job.target, loaded.aimed)
 
 
-def _load(job: Job):
+def _load(job: Job, adaptive: bool | None = None):
     """(settings, Mitsuba variant, loaded scene, animation, observers) of a job;
     the settings' method is "independent" or "multiview" ("auto" resolved).
-    ``loaded.rig_target`` is the rig's target (:func:`rig_target`), for stats.json."""
+    ``loaded.rig_target`` is the rig's target (:func:`rig_target`), for stats.json.
+    ``adaptive``: whether views are rendered adaptively, with the box filter only
+    (:func:`box_for_adaptive`; None: the job's setting; ``mvpt compare``: its
+    ``--adaptive``)."""
     settings = job.validate().settings
     variant = backend.set_backend(settings.backend)
     if settings.threads is not None:
@@ -242,7 +245,8 @@ def _load(job: Job):
     # The job file's animation replaces the scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
-    cameras, note = box_for_adaptive(job, loaded.cameras, settings.adaptive)
+    adaptive = settings.adaptive if adaptive is None else adaptive
+    cameras, note = box_for_adaptive(job, loaded.cameras, adaptive)
     if note:
         print(f"mvpt: warning: {note}", file=sys.stderr)
     time_range = loaded.time_range if animation is loaded.animation else None

@@ -11,6 +11,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from mcstats import block_means
 from PIL import Image
 from typer.testing import CliRunner
 
@@ -18,6 +19,7 @@ from mvpt.cli import app
 from mvpt.compare import metrics, reference
 from mvpt.errors import MvptError
 from mvpt.observers import Observer
+from mvpt.scene.animation import Animation, Keyframe, Track
 
 SCENE_XML = """<scene version="3.0.0">
   <bsdf type="diffuse" id="white"><rgb name="reflectance" value="0.8, 0.8, 0.8"/></bsdf>
@@ -180,6 +182,53 @@ def test_repeats_average_the_errors(tmp_path, cache):
     assert (
         "must be >= 1" in _compare("--scene", "cornell-box", "--time", "1", "--repeats", "0").output
     )
+
+
+def test_animated_job_is_compared_moving(tmp_path, cache):
+    """An animated job (the built-in's own animation, a frames rig) is compared
+    moving: every method's image and the reference match an independent render
+    of the animated job within noise, and the test tells them from the still
+    scene's.  Against independent renders of the job moving (M) and still (S):
+    per view and channel, Student's t of the mean of X - M over the pixels
+    (independent estimates; the lamp seen directly, whose few bright pixels would
+    swamp the spread, left out); of the 4x4 block means, pooled over both views,
+    c = sum w (X - S) / sum w^2 with w = M - S, 1 for the moving scene and 0 for
+    the still one, its standard error from the residuals X - M."""
+    from mvpt import Job, render
+    from mvpt.io import read_exr
+    from mvpt.scene.animation import Animation
+
+    out = tmp_path / "out"
+    args = ["--scene", "cornell-moving-cubes", "--rig", "frames:2:1", "--resolution", "16x16"]
+    _ok(*args, "--time", "0.3", "--no-curves", "--no-denoise", "--reference-spp", "64",
+        "--out", str(out))  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert any("animated" in n for n in s["notes"])
+    assert json.loads((out / "reference" / "reference.json").read_text())["key"]["animation"]
+
+    def independent(animation, seed):
+        job = Job(scene="cornell-moving-cubes", rig="frames:2:1", resolution=(16, 16))
+        job.animation = animation  # None: the scene's own; Animation(): nothing moves
+        job.settings.method, job.settings.spp, job.settings.seed = "independent", 128, seed
+        return render(job, progress=False).images
+
+    moving, still = independent(None, 1), independent(Animation(), 2)
+    views = sorted(moving)
+    M, S = (np.stack([block_means(images[v], 4) for v in views]) for images in (moving, still))
+    w = M - S
+    lamp = [moving[v].mean(axis=-1) > 1.0 for v in views]  # 4 pixels of a view
+    for name in ["path", "independent", "multiview", "reference"]:
+        folder = out / ("reference/views" if name == "reference" else f"images/{name}")
+        images = [read_exr(folder / f"{v}.exr") for v in views]
+        for k, v in enumerate(views):
+            d = (images[k] - moving[v])[~lamp[k]]  # (pixels, 3)
+            t = d.mean(axis=0) / (d.std(axis=0, ddof=1) / np.sqrt(len(d)))
+            assert np.all(np.abs(t) < 4.0), (name, v, t)  # the view's mean
+        X = np.stack([block_means(image, 4) for image in images])
+        c = float((w * (X - S)).sum() / (w * w).sum())
+        se = float(np.sqrt((w * w * (X - M) ** 2).sum()) / (w * w).sum())
+        assert abs(c - 1.0) < 4.0 * se, (name, c, se)  # the moving scene's, within noise
+        assert 4.0 * se < 1.0, (name, c, se)  # and a still image (c = 0) would fail
 
 
 def test_mean_errors_of_nested_evaluations():
@@ -383,6 +432,12 @@ def test_reference_key_and_check(tmp_path):
     moved = Observer(
         name="cam", origin=(0.0, 0.5, 3.5), target=(0.0, 0.0, 0.0), width=16, height=16
     )
+    animation = Animation(tracks=(Track("box", (Keyframe(0.0),)),))
+    moving = reference.job_key(str(scene), {}, [cam], 8, animation) | {
+        "scene_sha256": key["scene_sha256"]}  # fmt: skip
+    assert reference.job_hash(moving) != reference.job_hash(key)
+    with pytest.raises(MvptError, match="of the scene still, but this job animates it"):
+        reference.check(ref, moving, [cam])
     with pytest.raises(MvptError, match="has origin"):
         reference.check(ref, reference.job_key(str(scene), {}, [moved], 8) | {
             "scene_sha256": key["scene_sha256"]}, [moved])  # fmt: skip
