@@ -113,6 +113,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--reference-spp", type=int, default=4096)
     ap.add_argument("--size", type=int, default=64)
+    ap.add_argument(
+        "--multiview", nargs="*", default=[], metavar="KEY=VALUE",
+        help="multi-view switches (e.g. unshared_alpha=0.2), named in the results file",
+    )  # fmt: skip
     args = ap.parse_args()
     select_backend("llvm")
     from mvpt.compare import equal_time, metrics
@@ -138,10 +142,14 @@ def main() -> None:
         np.savez(cache, **ref)
     classes = metrics.pixel_classes(scene, observers)
     features = denoiser_features(scene, observers, 64, 5, 1 << 22)
+    switches = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.multiview)}
+    mv = replace(RenderSettings().multiview, **switches)
     runs: dict[str, list] = {n: [] for n in METHODS}
     for r in range(args.repeats):
         jobs = [
-            RenderSettings(method=m, time=args.seconds, seed=1000 * r + 1, quiet=True).validate()
+            RenderSettings(
+                method=m, time=args.seconds, seed=1000 * r + 1, quiet=True, multiview=mv
+            ).validate()
             for m in METHODS
         ]
         if r == 0:
@@ -155,13 +163,15 @@ def main() -> None:
             })  # fmt: skip
             print(run.method, r, runs[run.method][-1]["denoised"]["mse"], flush=True)
     summary = summarise(runs, metrics.pixel_share(classes))
-    stem = RESULTS / f"denoise-errors-{name}-{args.rig.split(':')[0]}-llvm"
+    tag = "".join(f"-{k}{v}" for k, v in switches.items())
+    stem = RESULTS / f"denoise-errors-{name}-{args.rig.split(':')[0]}{tag}-llvm"
     stem.with_suffix(".json").write_text(
         json.dumps({"args": vars(args), "summary": summary, "runs": runs}, indent=1)
     )
     title = (
         f"Where the error sits after denoising: {name}, {args.rig}, {args.size} x "
         f"{args.size}, {args.seconds:g} s per method, {args.repeats} repeats"
+        + "".join(f", {k} = {v}" for k, v in switches.items())
     )
     stem.with_suffix(".md").write_text(markdown(summary, title))
     print(markdown(summary, title))
