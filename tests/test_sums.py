@@ -69,7 +69,7 @@ def _threads(n: int):
 
 def _renderer_factory(**overrides):
     job = Job(scene="cornell-box", rig="grid:2x2:0.1", resolution=(16, 16))
-    job = job.with_overrides(spp=8, pass_spp=2, quiet=True, **overrides)
+    job = job.with_overrides(**{"spp": 8, "pass_spp": 2, "quiet": True, **overrides})
     settings, _, loaded, _, observers = api._load(job)
 
     def make() -> Renderer:
@@ -132,9 +132,27 @@ def test_passes_rendered_alone_and_merged_equal_one_process():
     assert all(np.array_equal(again.arrays[k], alone.arrays[k]) for k in again.arrays)
 
 
-def test_adaptive_passes_are_not_rendered_alone():
-    make = _renderer_factory(adaptive=True)
-    r = make()
-    r.render_pass_sums(0, 4)
-    with pytest.raises(MvptError, match="adaptive passes after the two pilots"):
-        r.render_pass_sums(2, 4, before=[4, 4])
+def test_adaptive_passes_rendered_alone_with_the_drivers_maps_equal_one_process():
+    """What the Ray driver does: each adaptive pass after the pilots rendered
+    alone with the map and counters of the merged halves (Renderer.adaptive_map)."""
+    make = _renderer_factory(adaptive=True, spp=16)
+    a = make()
+    a.run(False)
+    images, stats = a.finish()
+    plan = stats["pass_spp"]
+    assert len(plan) == 4
+    worker, driver = make(), make()
+    with pytest.raises(MvptError, match="needs its sample map"):
+        worker.render_pass_sums(2, plan[2], before=plan[:2])
+    for p, n in enumerate(plan):
+        given = driver.adaptive_map(p) if p >= 2 else None
+        driver.add_sums(worker.render_pass_sums(p, n, before=plan[:p], adaptive_map=given))
+        driver.measure_error()
+    merged, mstats = driver.finish()
+    for name, image in images.items():
+        np.testing.assert_allclose(merged[name], image, rtol=1e-5, atol=1e-6)
+    for name, spp in stats["_maps"]["samples"].items():
+        assert np.array_equal(mstats["_maps"]["samples"][name], spp), name
+    errors = mstats["adaptive_sampling"]["errors_per_pass"]
+    np.testing.assert_allclose(errors, stats["adaptive_sampling"]["errors_per_pass"], rtol=1e-5)
+    assert len(errors) == 3 and mstats["spp"] == stats["spp"] and mstats["paths"] == stats["paths"]

@@ -281,11 +281,20 @@ def test_time_budget_on_workers_through_the_api(ray_cluster, monkeypatch):
     assert w["pass_loop_seconds"] < 1.5 + 1.0
 
 
-def test_adaptive_renders_are_refused_in_one_line():
-    job = _job(adaptive=True, spp=8)
-    settings, _, _, _, observers = api._load(job)
-    with pytest.raises(MvptError, match="render adaptive jobs in one process"):
-        Pool(Workers.of_job(job), settings, observers)
+def test_adaptive_render_on_two_workers_equals_one_process(ray_cluster):
+    """The pilots on both workers, then each pass with the driver's map."""
+    job = _job(adaptive=True, spp=16)
+    images, stats = _render(job, ray_cluster)
+    reference, ref_stats = _render(job)
+    _assert_same(images, reference)
+    assert stats["pass_spp"] == ref_stats["pass_spp"] == [4, 4, 4, 4]
+    assert stats["spp"] == ref_stats["spp"] and stats["paths"] == ref_stats["paths"]
+    for name, spp in ref_stats["_maps"]["samples"].items():
+        assert np.array_equal(stats["_maps"]["samples"][name], spp), name
+        assert spp.min() < spp.max()  # (the map adapted)
+    errors = stats["adaptive_sampling"]["errors_per_pass"]
+    np.testing.assert_allclose(errors, ref_stats["adaptive_sampling"]["errors_per_pass"], rtol=1e-5)
+    assert stats["workers"]["passes"] == 4 and stats["workers"]["worker_deaths"] == 0
 
 
 def test_full_disk_on_workers_stops_in_one_line_keeping_the_checkpoint(

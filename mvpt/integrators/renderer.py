@@ -296,10 +296,7 @@ class Renderer:
                 pass_index += 1
                 self.count_passes()
                 self.schedule.grow(pass_index, self.pass_cost())
-                error = None
-                if self.adaptive and pass_index >= PILOT_PASSES:
-                    error = self.adaptive_sampler.measure(self.halves)
-                    self.records[-1] = replace(self.records[-1], error=error)
+                error = self.measure_error()
                 if bar is not None:
                     done = min(elapsed(), budget) if self.timed else pass_index
                     bar.update(task, completed=done, description=self.progress_text(error))
@@ -308,6 +305,16 @@ class Renderer:
                 resumed = time.perf_counter()
                 spp = self.next_spp(budget - elapsed())
         self.seconds += time.perf_counter() - resumed
+
+    def measure_error(self) -> float | None:
+        """Adaptive renders, once both pilots are merged: the error estimate of
+        the halves, kept in the last pass's record (what target_error and the
+        progress bar read); None otherwise."""
+        if not self.adaptive or len(self.records) < PILOT_PASSES:
+            return None
+        error = self.adaptive_sampler.measure(self.halves)
+        self.records[-1] = replace(self.records[-1], error=error)
+        return error
 
     def pass_cost(self) -> tuple[float, float]:
         return pass_cost([r.spp for r in self.records], [r.seconds for r in self.records])
@@ -331,13 +338,14 @@ class Renderer:
         return f"{spp:.0f} spp" + (f", rel. error {error:.4f}" if error else "")
 
     # -- one pass -----------------------------------------------------------------
-    def render_pass(self, pass_index: int, spp: int) -> None:
-        """One pass: a sequence of time steps, from the sample map, or uniform."""
+    def render_pass(self, pass_index: int, spp: int, counts: np.ndarray | None = None) -> None:
+        """One pass: a sequence of time steps, from the sample map (``counts``:
+        the map given, else from the halves), or uniform."""
         film = self.halves[pass_index % 2]
         if self.motion:
             self.render_time_steps(film, pass_index, spp)
         elif self.adaptive and pass_index >= PILOT_PASSES:
-            self.render_adaptive(film, pass_index)
+            self.render_adaptive(film, pass_index, counts)
         else:
             self.sample_map.set_uniform(spp)
             self.sample_map.record()
@@ -370,11 +378,15 @@ class Renderer:
             )
             self.render_chunk(Chunk(film, sampler, samples, seed, patterns=patterns))
 
-    def render_adaptive(self, film: Film, pass_index: int) -> None:
-        """An adaptive pass: the sample map from the halves' error estimate,
-        each pixel's film points going on along its half's sequence."""
+    def render_adaptive(self, film: Film, pass_index: int, counts: np.ndarray | None) -> None:
+        """An adaptive pass: the sample map from the halves' error estimate (or
+        ``counts``, the one given), each pixel's film points going on along
+        its half's sequence."""
         sampler, half = self.adaptive_sampler, pass_index % 2
-        sampler.set_map(self.halves, self.schedule.spp_pass)
+        if counts is None:
+            sampler.set_map(self.halves, self.schedule.spp_pass)
+        else:
+            self.sample_map.counts = np.asarray(counts, dtype=np.uint32)
         self.sample_map.record()
         first = sampler.pixel_counters[half]
         strata = self.schedule.map_strata(pass_index, first, self.sample_map.counts)
@@ -512,7 +524,17 @@ class Renderer:
         for side in self.sides:  # (none in motion and adaptive renders)
             side.skip_pass(spp)
 
-    def render_pass_sums(self, pass_index: int, spp: int, before=None) -> PassSums:
+    def adaptive_map(self, pass_index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Adaptive pass ``pass_index`` after the pilots, from the merged halves:
+        its sample map (native samples per global pixel) and its half's
+        per-pixel film-sequence counters, what a worker renders it with."""
+        self.adaptive_sampler.set_map(self.halves, self.schedule.spp_pass)
+        counters = self.adaptive_sampler.pixel_counters[pass_index % 2]
+        return self.sample_map.counts.copy(), counters.copy()
+
+    def render_pass_sums(
+        self, pass_index: int, spp: int, before=None, adaptive_map=None
+    ) -> PassSums:
         """Pass ``pass_index`` of ``spp`` rendered alone, from zeroed sums: its own
         sums (what a worker returns), the renderer's merged state left as it was.
 
@@ -520,13 +542,18 @@ class Renderer:
         renderer's merged passes end (``before`` None), or after passes 0 ..
         pass_index - 1 of the spp in ``before`` (a worker that has not merged
         them).  The side estimators use spp-mode counts (a function of spp).
-        Adaptive passes after the pilots need the merged halves: refused."""
-        if self.adaptive and pass_index >= PILOT_PASSES:
-            raise MvptError(
-                "adaptive passes after the two pilots need the merged half films of every pass"
-                " before: render adaptive jobs in one process",
-                key="adaptive",
-            )
+        Adaptive passes after the pilots: with ``adaptive_map`` = (counts,
+        counters) of :meth:`adaptive_map` (the driver's), else from this
+        renderer's merged halves (``before`` None only)."""
+        mapped = self.adaptive and pass_index >= PILOT_PASSES and not self.motion
+        if mapped and adaptive_map is None:
+            if before is not None:
+                raise MvptError(
+                    f"adaptive pass {pass_index} needs its sample map from the merged half films"
+                    " of the passes before it (Renderer.adaptive_map)",
+                    key="adaptive",
+                )
+            adaptive_map = self.adaptive_map(pass_index)
         live = self.sums()
         self.zero_sums()
         if before is None:
@@ -536,12 +563,16 @@ class Renderer:
                 raise MvptError(f"pass {pass_index} needs the spp of the {pass_index} before it")
             for j, n in enumerate(before):
                 self.skip_pass(j, int(n))
+        counts = None
+        if mapped:
+            counts, counters = adaptive_map
+            self.adaptive_sampler.pixel_counters[pass_index % 2][:] = counters
         cursor = self.sums()
         self.timed_sides = False
         t0 = time.perf_counter()
         try:
             with kernel_log() as log:
-                self.render_pass(pass_index, spp)
+                self.render_pass(pass_index, spp, counts)
             self.compile_seconds += log.compile_seconds
             seconds = time.perf_counter() - t0
             self.seconds += seconds

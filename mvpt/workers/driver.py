@@ -9,8 +9,10 @@ with the same passes, to float tolerance.  The driver writes the
 checkpoints (``on_merged``), shows the one progress bar and finishes the
 images (mvpt.integrators.renderer: AOVs, side estimators, stats).
 
-Adaptive renders are refused: a pass after the pilots needs the merged half
-films of every pass before it (Renderer.render_pass_sums).
+Adaptive renders: the two pilots run at once, then one pass at a time: a
+pass's sample map comes from the merged half films of every pass before it,
+so the driver computes it (and its half's film-sequence counters) once the
+pass before is merged, and ships them with the pass (:class:`Adaptive`).
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from ..adaptive import PILOT_PASSES
 from ..errors import MvptError
 from ..progress import progress_bar
 from . import cluster as ray_cluster
 from .scene_files import pack
 from .scheduler import Done, PassTask, Scheduler
+from .transit import MapPayload
 from .worker import PassWorker, WorkerJob
 
 #: spp mode without pass_spp: passes per worker (the last round's idle share
@@ -65,20 +69,12 @@ class Workers:
         )  # fmt: skip
 
 
-def check_settings(settings) -> None:
-    """What workers cannot render, in one line."""
-    if settings.adaptive:
-        raise MvptError(
-            "adaptive passes need the merged half films of every pass before them: render"
-            " adaptive jobs in one process (drop --workers and --ray-address)",
-            key="workers",
-        )
-
-
 def default_pass_spp(settings, workers: int):
     """Settings whose spp-mode passes give every worker PASSES_PER_WORKER of
-    them (settings.pass_spp where given; time mode sizes its own passes)."""
-    if settings.time is not None or settings.pass_spp is not None or workers < 2:
+    them (settings.pass_spp where given; time mode and adaptive renders size
+    their own passes)."""
+    timed_or_given = settings.time is not None or settings.pass_spp is not None
+    if timed_or_given or settings.adaptive or workers < 2:  # (adaptive: passes of its own)
         return settings
     return replace(settings, pass_spp=max(1, -(-settings.spp // (PASSES_PER_WORKER * workers))))
 
@@ -148,6 +144,59 @@ class Timed:
         return min(self.elapsed(), self.budget), self.budget
 
 
+class Adaptive:
+    """Adaptive renders: the passes of one process (mvpt.integrators.renderer:
+    spp mode's count, time mode's budget, the target error).  The two pilots
+    are dispatched at once (time mode: the second while time is left, before
+    the first's cost is known); pass k >= 2 once passes 0 .. k - 1 are merged,
+    with the sample map and counters of the merged halves (a MapPayload): the
+    map of pass k depends on pass k - 1's result, so one pass is in flight."""
+
+    def __init__(self, renderer, bar):
+        self.renderer, self.bar = renderer, bar
+        self.budget = renderer.settings.time
+        self.sizes = [r.spp for r in renderer.records]
+        self.start = time.perf_counter() - renderer.seconds
+        self.stopped = False
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def next_task(self) -> PassTask | None:
+        r, k = self.renderer, len(self.sizes)
+        if self.stopped:
+            return None
+        left = None if self.budget is None else self.budget - self.elapsed()
+        payload = self.sizes[:k]
+        if k < PILOT_PASSES:
+            go = k < r.schedule.passes_wanted if left is None else left > 0
+            spp = r.schedule.pass_spp(k) if go else 0
+        elif len(r.records) < k:
+            return None  # (its map needs pass k - 1 merged)
+        else:
+            spp = r.next_spp(left or 0.0)
+            if spp > 0:
+                payload = MapPayload.of(payload, r.adaptive_map(k))
+        if spp <= 0:
+            self.stopped = True
+            return None
+        self.sizes.append(spp)
+        return PassTask(k, spp, payload)
+
+    def done(self) -> bool:
+        return self.stopped
+
+    def remaining(self) -> int | None:
+        if self.budget is not None:
+            return None
+        return max(0, self.renderer.schedule.passes_wanted - len(self.sizes))
+
+    def progress(self) -> tuple[float, float]:
+        if self.budget is not None:
+            return min(self.elapsed(), self.budget), self.budget
+        return len(self.renderer.records), self.renderer.schedule.passes_wanted
+
+
 class Merging:
     """A planner's passes merged in pass order, a batch at a time: the passes
     that arrive together are summed host-side (PassSums.merged) and added to
@@ -199,13 +248,14 @@ class Merging:
         r.add_sums(self.batch)
         self.batch = None
         self.batches += 1
+        error = r.measure_error()  # (adaptive: as one process does after each pass)
         self.add_seconds += time.perf_counter() - t0
         r.seconds = time.perf_counter() - self.start
         r.schedule.grow(len(r.records), r.pass_cost())
         if self.bar is not None:
             completed, total = self.planner.progress()
             self.bar.update(self.task, completed=completed, total=total,
-                            description=r.progress_text(None))  # fmt: skip
+                            description=r.progress_text(error))  # fmt: skip
         if self.on_merged is not None:
             self.on_merged()
         if self.driver is not None:
@@ -222,7 +272,6 @@ class Pool:
     leave running: its workers are ended instead), else one started here."""
 
     def __init__(self, workers: Workers, settings, observers, cluster=None):
-        check_settings(settings)
         self.spec = workers
         packed = None
         if workers.address is not None:
@@ -315,7 +364,8 @@ class Pool:
                 else:
                     print(f"mvpt: {line}", file=sys.stderr)
 
-            planner = (Timed if renderer.timed else Planned)(renderer, bar)
+            kind = Adaptive if renderer.adaptive else Timed if renderer.timed else Planned
+            planner = kind(renderer, bar)
             task = None
             if bar is not None:
                 completed, total = planner.progress()
@@ -323,7 +373,7 @@ class Pool:
                 name += f" {self.workers} workers]"
                 task = bar.add_task(name, total=total, completed=completed)
             merging = Merging(planner, renderer, bar, task, driver, on_merged)
-            depth = 1 if renderer.timed else 2
+            depth = 1 if renderer.timed or renderer.adaptive else 2
             scheduler = Scheduler(self.actors, self.replace, depth, notify, len(renderer.records),
                                   lambda actor: actor.setup.remote(self.job_ref))  # fmt: skip
             t_passes = time.perf_counter()

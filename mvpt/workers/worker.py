@@ -18,7 +18,7 @@ from typing import Any
 
 from .scene_files import PackedScene, extra_path, unpack
 from .scheduler import Done, PassTask
-from .transit import InTransit
+from .transit import InTransit, MapPayload
 
 
 @dataclass
@@ -88,12 +88,15 @@ class PassWorker:
 
     def run(self, task: PassTask) -> Done:
         """Pass ``task.index`` of ``task.spp`` alone (``task.payload``: the spp
-        of the passes before it, where its film points start); its sums as
-        they travel (mvpt.workers.transit)."""
+        of the passes before it, where its film points start, or an adaptive
+        pass's MapPayload); its sums as they travel (mvpt.workers.transit)."""
         if self.renderer is None:
             raise RuntimeError("a pass sent to a worker not set up")
         t0 = time.perf_counter()
-        sums = self.renderer.render_pass_sums(task.index, task.spp, before=task.payload)
+        before, adaptive_map = task.payload, None
+        if isinstance(before, MapPayload):
+            before, adaptive_map = before.before, before.adaptive_map()
+        sums = self.renderer.render_pass_sums(task.index, task.spp, before, adaptive_map)
         # Time mode's pass size is the driver's to grow, not this pass's.
         state = {k: v for k, v in sums.state.items() if k != "time_pass_spp"}
         sums = InTransit.of(replace(sums, state=state))
