@@ -347,6 +347,31 @@ def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tm
     _assert_same(resumed.images, _render(job.with_overrides(pass_spp=2))[0])
 
 
+def test_adaptive_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tmp_path):
+    """Ctrl-C once an adaptive pass is merged, resumed on workers: the passes
+    after go on from the checkpoint's halves, as one process's uninterrupted."""
+    _shared(monkeypatch, ray_cluster)
+    job = _job(adaptive=True, spp=20, out=str(tmp_path))  # 5 passes of 4
+    after_pass = Checkpoints.after_pass
+
+    def ctrl_c(self, renderer):
+        if len(renderer.records) >= 3 and not self.stop_requested:
+            os.kill(os.getpid(), signal.SIGINT)
+        return after_pass(self, renderer)
+
+    monkeypatch.setattr(Checkpoints, "after_pass", ctrl_c)
+    first = api.render(job, progress=False, checkpoints=True)
+    done = first.stats["passes"]
+    assert first.interrupted and 3 <= done < 5
+    monkeypatch.setattr(Checkpoints, "after_pass", after_pass)
+    resumed = api.render(job.with_overrides(resume=str(tmp_path)), progress=False, checkpoints=True)
+    assert resumed.stats["workers"]["passes"] == 5 - done
+    reference, ref_stats = _render(_job(adaptive=True, spp=20))
+    _assert_same(resumed.images, reference)
+    errors = resumed.stats["adaptive_sampling"]["errors_per_pass"]
+    np.testing.assert_allclose(errors, ref_stats["adaptive_sampling"]["errors_per_pass"], rtol=1e-5)
+
+
 RUNS = 6
 
 

@@ -13,7 +13,7 @@ Sharing needs all views in one pass: a pass is never split by view or tile.
 
 The renderer side (mvpt.integrators.renderer.Renderer): ``sums()``,
 ``zero_sums()``, ``add_sums(s)``, ``render_pass_sums(pass_index, spp,
-before=None)``.  A driver that merges worker passes in pass order, adds them
+before=None, adaptive_map=None)``.  A driver that merges worker passes in pass order, adds them
 to a renderer and calls ``finish()`` gets the images of one process to float
 tolerance (the float32 sums are added in another order); a render resumed
 from its sums (the checkpoints, mvpt.checkpoint) equals the uninterrupted
@@ -35,9 +35,11 @@ Modes covered:
   share from measured speeds in one process; in ``render_pass_sums`` they use
   the spp-mode counts (a function of the pass's spp), so that the cursor
   before any pass follows from the earlier passes' spp.
-- adaptive: resume, yes (the sample map comes from the restored half films);
-  workers, no: an adaptive pass after the pilots needs the merged halves of
-  every pass before it, so ``render_pass_sums`` refuses it with one line.
+- adaptive: resume (the sample map comes from the restored half films) and
+  workers: an adaptive pass after the pilots draws from a map of the merged
+  halves of every pass before it, so ``render_pass_sums`` takes that map and
+  its half's counters (``adaptive_map``, from ``Renderer.adaptive_map`` of the
+  renderer holding them); its sums carry the pass's sample counts.
 """
 
 from __future__ import annotations
