@@ -281,11 +281,20 @@ def test_time_budget_on_workers_through_the_api(ray_cluster, monkeypatch):
     assert w["pass_loop_seconds"] < 1.5 + 1.0
 
 
-def test_adaptive_renders_are_refused_in_one_line():
-    job = _job(adaptive=True, spp=8)
-    settings, _, _, _, observers = api._load(job)
-    with pytest.raises(MvptError, match="render adaptive jobs in one process"):
-        Pool(Workers.of_job(job), settings, observers)
+def test_adaptive_render_on_two_workers_equals_one_process(ray_cluster):
+    """The pilots on both workers, then each pass with the driver's map."""
+    job = _job(adaptive=True, spp=16)
+    images, stats = _render(job, ray_cluster)
+    reference, ref_stats = _render(job)
+    _assert_same(images, reference)
+    assert stats["pass_spp"] == ref_stats["pass_spp"] == [4, 4, 4, 4]
+    assert stats["spp"] == ref_stats["spp"] and stats["paths"] == ref_stats["paths"]
+    for name, spp in ref_stats["_maps"]["samples"].items():
+        assert np.array_equal(stats["_maps"]["samples"][name], spp), name
+        assert spp.min() < spp.max()  # (the map adapted)
+    errors = stats["adaptive_sampling"]["errors_per_pass"]
+    np.testing.assert_allclose(errors, ref_stats["adaptive_sampling"]["errors_per_pass"], rtol=1e-5)
+    assert stats["workers"]["passes"] == 4 and stats["workers"]["worker_deaths"] == 0
 
 
 def test_full_disk_on_workers_stops_in_one_line_keeping_the_checkpoint(
@@ -336,6 +345,31 @@ def test_ctrl_c_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tm
     assert resumed.stats["checkpoints"]["resumed_passes"] == done
     assert resumed.stats["pass_spp"] == [2] * 8 and resumed.stats["workers"]["passes"] == 8 - done
     _assert_same(resumed.images, _render(job.with_overrides(pass_spp=2))[0])
+
+
+def test_adaptive_on_workers_checkpoints_then_resumes(ray_cluster, monkeypatch, tmp_path):
+    """Ctrl-C once an adaptive pass is merged, resumed on workers: the passes
+    after go on from the checkpoint's halves, as one process's uninterrupted."""
+    _shared(monkeypatch, ray_cluster)
+    job = _job(adaptive=True, spp=20, out=str(tmp_path))  # 5 passes of 4
+    after_pass = Checkpoints.after_pass
+
+    def ctrl_c(self, renderer):
+        if len(renderer.records) >= 3 and not self.stop_requested:
+            os.kill(os.getpid(), signal.SIGINT)
+        return after_pass(self, renderer)
+
+    monkeypatch.setattr(Checkpoints, "after_pass", ctrl_c)
+    first = api.render(job, progress=False, checkpoints=True)
+    done = first.stats["passes"]
+    assert first.interrupted and 3 <= done < 5
+    monkeypatch.setattr(Checkpoints, "after_pass", after_pass)
+    resumed = api.render(job.with_overrides(resume=str(tmp_path)), progress=False, checkpoints=True)
+    assert resumed.stats["workers"]["passes"] == 5 - done
+    reference, ref_stats = _render(_job(adaptive=True, spp=20))
+    _assert_same(resumed.images, reference)
+    errors = resumed.stats["adaptive_sampling"]["errors_per_pass"]
+    np.testing.assert_allclose(errors, ref_stats["adaptive_sampling"]["errors_per_pass"], rtol=1e-5)
 
 
 RUNS = 6
