@@ -208,6 +208,16 @@ class MultiviewSettings:
         metavar="ALPHA",
         panel=STUDY,
     )
+    #: A shared vertex's bounce is drawn from the mixture of the members' lobes:
+    #: on a sharp lobe a view gets its own lobe's samples 1/K of the time.
+    share_min_alpha: float = option(
+        0.0,
+        "Share no glossy vertex whose GGX/Beckmann alpha is below this (0: share every "
+        "glossy lobe); such points are the independent method's, in every view alike.",
+        min=0,
+        metavar="ALPHA",
+        panel=STUDY,
+    )
     #: Lower error per pixel, but correlated between pixels (worse over blocks).
     view_patterns: bool = option(
         False,

@@ -308,6 +308,19 @@ def test_jacobian_selection_on(fused_max_members):
 
 
 @pytest.mark.parametrize("fused_max_members", [25, 0])
+def test_sharp_lobes_not_shared(fused_max_members):
+    """share_min_alpha 0.2: the floor, the gold box and the copper sphere (alpha
+    0.1, 0.1, 0.01) are the independent method's, the large box (0.5) shared."""
+    _assert_unbiased(
+        "cornell-glossy",
+        _rig("cornell-glossy", "stereo:0.065"),
+        share_min_alpha=0.2,
+        fused_max_members=fused_max_members,
+        control_variate=False,  # it would undo much of a weight's error
+    )
+
+
+@pytest.mark.parametrize("fused_max_members", [25, 0])
 def test_material_selection_on(fused_max_members):
     """The roulette on p_mat alone: the O(M^2) denominator on the glossy lanes."""
     _assert_unbiased(

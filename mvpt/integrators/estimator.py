@@ -39,7 +39,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..job import MultiviewSettings
-from ..sharing.materials import NONE
+from ..sharing.materials import DIFFUSE, NONE
 from ..sharing.selection import lobe_peak, p_select
 from ..sharing.shift import PairShift, visible
 from .pathcore import power_heuristic, trace_path
@@ -112,6 +112,8 @@ def trace_prefix(ctx, chunk):
     si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
     mat_mode, alpha = materials.lookup(si, True)
     shareable = si.is_valid() & (mat_mode != NONE)
+    if options.share_min_alpha > 0:  # decided by y alone: the same in every view (unbiased)
+        shareable &= (mat_mode == DIFFUSE) | (alpha >= options.share_min_alpha)
     if not options.share or M == 1:
         shareable &= False
     on_emitter = si.emitter(scene) != None  # noqa: E711 (Dr.Jit pointer comparison)
