@@ -41,6 +41,8 @@ VARIANTS = {
         "emitter_control_variate": False,
     },
     "independent method": {"method": "independent"},
+    # Not a default yet: sharp glossy lobes left to the independent method.
+    "share_min_alpha=0.05": {"multiview": {"share_min_alpha": 0.05}},
 }
 
 
@@ -137,7 +139,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--backend", default="llvm", choices=("llvm", "cuda"))
     p.add_argument("--threads", type=int, help="Dr.Jit CPU threads (default: all cores)")
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
+    p.add_argument("--variants", nargs="*", choices=list(VARIANTS), help="default: all")
+    p.add_argument("--stem", default="defaults", help="results file name: STEM-BACKEND.*")
     args = p.parse_args(argv)
+    for name in set(VARIANTS) - set(args.variants or VARIANTS):
+        del VARIANTS[name]
     variant = select_backend(args.backend)
     if args.threads:
         import drjit as dr
@@ -169,7 +175,7 @@ def main(argv: list[str] | None = None) -> None:
         # Written after every scene: a long run that stops keeps what it measured.
         info = machine_info(variant)
         args.out_dir.mkdir(parents=True, exist_ok=True)
-        stem = f"defaults-{args.backend}"
+        stem = f"{args.stem}-{args.backend}"
         data = {"machine": info, "seconds": args.seconds, "rows": rows}
         (args.out_dir / f"{stem}.json").write_text(json.dumps(data, indent=2) + "\n")
         (args.out_dir / f"{stem}.md").write_text(markdown(rows, info, args.seconds))

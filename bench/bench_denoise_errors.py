@@ -165,7 +165,7 @@ def main() -> None:
     summary = summarise(runs, metrics.pixel_share(classes))
     tag = "".join(f"-{k}{v}" for k, v in switches.items())
     stem = RESULTS / f"denoise-errors-{name}-{args.rig.split(':')[0]}{tag}-llvm"
-    stem.with_suffix(".json").write_text(
+    Path(f"{stem}.json").write_text(
         json.dumps({"args": vars(args), "summary": summary, "runs": runs}, indent=1)
     )
     title = (
@@ -173,7 +173,7 @@ def main() -> None:
         f"{args.size}, {args.seconds:g} s per method, {args.repeats} repeats"
         + "".join(f", {k} = {v}" for k, v in switches.items())
     )
-    stem.with_suffix(".md").write_text(markdown(summary, title))
+    Path(f"{stem}.md").write_text(markdown(summary, title))
     print(markdown(summary, title))
 
 
