@@ -368,3 +368,33 @@ def test_truncated_mesh_is_one_line(tmp_path):
         assert e.value.source == f"{path.resolve()}:2" and "\n" not in msg, msg
         assert "could not read its file (truncated or malformed?)" in msg, msg
         assert "does not exist" not in msg
+
+
+def test_an_exr_loads_with_one_thread(tmp_path):
+    """Mitsuba's OpenEXR reader waits forever with one Dr.Jit thread (an environment
+    map at --threads 1, or in a 1-thread worker): load_scene raises the count while
+    it loads.  In a subprocess, so that a hang fails the test instead of the suite."""
+    import subprocess
+    import sys
+    import textwrap
+
+    xml = tmp_path / "env.xml"
+    xml.write_text(
+        '<scene version="3.0.0"><emitter type="envmap">'
+        '<string name="filename" value="env.exr"/></emitter></scene>'
+    )
+    code = textwrap.dedent(f"""
+        import numpy as np
+        import mvpt.backend
+        mvpt.backend.set_backend("llvm")
+        import drjit as dr
+        from mvpt.io.exr import write_exr
+        from mvpt.scene.loader import load_scene
+        write_exr({str(tmp_path / "env.exr")!r}, np.ones((8, 16, 3), np.float32))
+        dr.set_thread_count(1)
+        load_scene({str(xml)!r})
+        print("threads", dr.thread_count())
+    """)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "threads 1" in done.stdout

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import os
 import re
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -105,6 +106,32 @@ def load_scene(
     ``options`` (an environment map, a named animation) go to the importers of
     glTF files and USD stages (the environment map); built-ins and XML files take none.
     """
+    with _threads_for_loading():
+        return _load_scene(spec, params, options)
+
+
+@contextmanager
+def _threads_for_loading():
+    """At least 2 Dr.Jit threads while Mitsuba loads: with 1, its OpenEXR reader
+    waits forever for a thread pool task (an EXR texture or environment map at
+    ``--threads 1``, or in a 1-thread worker); the count is put back after."""
+    import drjit as dr
+
+    threads = dr.thread_count()
+    if threads >= 2:
+        yield
+        return
+    dr.set_thread_count(2)
+    try:
+        yield
+    finally:
+        dr.set_thread_count(threads)
+
+
+def _load_scene(
+    spec: str, params: dict[str, str] | None, options: ImportOptions | None
+) -> LoadedScene:
+    """:func:`load_scene` itself."""
     import mitsuba as mi
 
     options = options or ImportOptions()
