@@ -20,3 +20,15 @@ if os.environ.get("MVPT_THREADS"):
 @pytest.fixture(scope="session")
 def variant() -> str:
     return VARIANT
+
+
+@pytest.fixture(autouse=True)
+def _thread_count_restored():
+    """A test that renders with --threads N leaves Dr.Jit's thread count at N; put it
+    back, or a later test's EXR read or write in Mitsuba waits forever at 1 thread."""
+    import drjit
+
+    threads = drjit.thread_count()
+    yield
+    if drjit.thread_count() != threads:
+        drjit.set_thread_count(threads)
