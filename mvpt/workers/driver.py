@@ -144,23 +144,14 @@ class Timed:
         return min(self.elapsed(), self.budget), self.budget
 
 
-class Adaptive:
+class Adaptive(Timed):
     """Adaptive renders: the passes of one process (mvpt.integrators.renderer:
     spp mode's count, time mode's budget, the target error).  The two pilots
     are dispatched at once (time mode: the second while time is left, before
     the first's cost is known); pass k >= 2 once passes 0 .. k - 1 are merged,
     with the sample map and counters of the merged halves (a MapPayload): the
-    map of pass k depends on pass k - 1's result, so one pass is in flight."""
-
-    def __init__(self, renderer, bar):
-        self.renderer, self.bar = renderer, bar
-        self.budget = renderer.settings.time
-        self.sizes = [r.spp for r in renderer.records]
-        self.start = time.perf_counter() - renderer.seconds
-        self.stopped = False
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start
+    map of pass k depends on pass k - 1's result, so one pass is in flight.
+    The clock and the stop are Timed's (``budget`` None in spp mode)."""
 
     def next_task(self) -> PassTask | None:
         r, k = self.renderer, len(self.sizes)
@@ -183,9 +174,6 @@ class Adaptive:
         self.sizes.append(spp)
         return PassTask(k, spp, payload)
 
-    def done(self) -> bool:
-        return self.stopped
-
     def remaining(self) -> int | None:
         if self.budget is not None:
             return None
@@ -193,7 +181,7 @@ class Adaptive:
 
     def progress(self) -> tuple[float, float]:
         if self.budget is not None:
-            return min(self.elapsed(), self.budget), self.budget
+            return super().progress()
         return len(self.renderer.records), self.renderer.schedule.passes_wanted
 
 
