@@ -65,6 +65,27 @@ def chi2_limit(n: int, runs: int, sigmas: float = 4.0) -> float:
     return expected + sigmas * float(np.sqrt(variance / n))
 
 
+def compare_views(views_a: list[np.ndarray], views_b: list[np.ndarray], runs: int):
+    """(max |z| over the views' means, chi2 per dof of the 4x4 block means, its
+    limit) of two estimators; each list holds one (runs, H, W, 3) stack per view.
+
+    Blocks of luminance: the three channels of a block are nearly one random
+    variable (the same paths), and counted as three z scores they make the
+    chi-square's spread sqrt(3) times wider than chi2_limit assumes.
+    """
+    z_views, z_blocks = [], []
+    for a, b in zip(views_a, views_b, strict=True):
+        z_views.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
+        z_blocks.append(
+            zscores(
+                np.stack([block_means(x, 4).mean(axis=-1) for x in a]),
+                np.stack([block_means(x, 4).mean(axis=-1) for x in b]),
+            ).ravel()
+        )
+    zb = np.concatenate(z_blocks)
+    return float(np.abs(np.concatenate(z_views)).max()), chi2_per_dof(zb), chi2_limit(zb.size, runs)
+
+
 def weight_sum_check(sums: np.ndarray, floor: float = 1e-5) -> tuple[float, float, float]:
     """Weight sums C / n of R runs, (R, K, H, W, 1), against their expectation 1
     (mvpt.film): (max |z| of the view means, chi2/dof of the 4x4 block means,

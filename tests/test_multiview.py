@@ -30,7 +30,7 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 import pytest
-from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from mcstats import compare_views, zscores
 from scenes import fibonacci_views
 
 from mvpt.integrators import render_job
@@ -127,22 +127,12 @@ def _compare(name, observers, control_variate=True, method="multiview", **option
     """(max |z| over view means, block chi2 per dof, its limit)."""
     ref = _reference(name, observers)
     runs = _runs(name, observers, method, SPP_MULTIVIEW, 0, control_variate, **options)
-    z_views, z_blocks = [], []
-    for v in range(len(observers)):
-        a = np.stack([r[v] for r in runs])
-        b = np.stack([r[v] for r in ref])
-        z_views.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
-        # Blocks of luminance: the three channels of a block are nearly one random
-        # variable (the same paths), and counted as three z scores they make the
-        # chi-square's spread sqrt(3) times wider than chi2_limit assumes.
-        z_blocks.append(
-            zscores(
-                np.stack([block_means(x, 4).mean(axis=-1) for x in a]),
-                np.stack([block_means(x, 4).mean(axis=-1) for x in b]),
-            ).ravel()
-        )
-    zb = np.concatenate(z_blocks)
-    return float(np.abs(np.concatenate(z_views)).max()), chi2_per_dof(zb), chi2_limit(zb.size, RUNS)
+    views = range(len(observers))
+    return compare_views(
+        [np.stack([r[v] for r in runs]) for v in views],
+        [np.stack([r[v] for r in ref]) for v in views],
+        RUNS,
+    )
 
 
 def _assert_unbiased(name, observers, **options):

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from mcstats import compare_views
 
 import mvpt.integrators.sums
 from mvpt import api
@@ -401,22 +401,10 @@ def test_killed_worker_render_is_unbiased(ray_cluster):
         )
         settings, _, loaded, _, observers = api._load(job.with_overrides(settings=settings))
         reference.append(render_job(loaded.scene, observers, settings)[0])
-    z_views, z_blocks = [], []
-    for name in runs[0]:
-        a = np.stack([run[name] for run in runs])
-        b = np.stack([run[name] for run in reference])
-        z_views.append(zscores(a.mean(axis=(1, 2)), b.mean(axis=(1, 2))))
-        z_blocks.append(
-            zscores(
-                np.stack([block_means(x, 4).mean(axis=-1) for x in a]),
-                np.stack([block_means(x, 4).mean(axis=-1) for x in b]),
-            ).ravel()
-        )
-    zb = np.concatenate(z_blocks)
-    z_view, chi2, limit = (
-        np.abs(np.concatenate(z_views)).max(),
-        chi2_per_dof(zb),
-        chi2_limit(zb.size, RUNS),
+    z_view, chi2, limit = compare_views(
+        [np.stack([run[name] for run in runs]) for name in runs[0]],
+        [np.stack([run[name] for run in reference]) for name in runs[0]],
+        RUNS,
     )
     print(f"killed workers: z {z_view:.2f}, chi2/dof {chi2:.2f} < {limit:.2f}")
     assert z_view < 4.5, f"a view mean is off by {z_view:.1f} sigma"
