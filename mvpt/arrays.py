@@ -42,3 +42,10 @@ def jit_array(tp, values):
     changes to ``values`` do not reach it either."""
     dtype = _DTYPES[dr.type_v(tp)]
     return tp(aligned_copy(np.ravel(values), dtype))
+
+
+def opaque(tp, value):
+    """``value`` as an array of type ``tp`` that kernels read from memory: a
+    Python number made opaque (one kernel for every value), a Dr.Jit array (a
+    frozen launch's seed, mvpt.integrators.frozen) converted."""
+    return tp(value) if dr.is_array_v(value) else dr.opaque(tp, value)

@@ -332,6 +332,12 @@ class RenderSettings:
     wavefront_size: int = option(
         1 << 22, "Largest number of samples in one wavefront.", min=1024, metavar="N", panel=TUNING
     )
+    freeze_kernels: bool = option(
+        True,
+        "Record each chunk's kernels once and replay them (Dr.Jit's dr.freeze) instead of "
+        "tracing their Python at every launch; same images.",
+        panel=TUNING,
+    )
     #: Passes are the unit of checkpoints and of workers (mvpt.integrators.sums).
     pass_spp: int | None = option(
         None,

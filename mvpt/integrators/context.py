@@ -6,12 +6,14 @@ signature, ``render_chunk(ctx: RenderContext, chunk: Chunk) -> None``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mitsuba as mi
 
 from ..camera import CameraArray
 from ..film import Film
+from .frozen import traced
 from .pathcore import PathSettings
 from .wavefront import NativeSamples
 
@@ -34,6 +36,9 @@ class RenderContext:
     #: Staged layout: the share of the last chunk's pair lanes that failed the
     #: cheap tests (mvpt.integrators.multiview.candidate_pairs; 1 at first).
     failing_pairs: float = 1.0
+    #: How a method runs its chunk's trace: ``launch(trace, ctx, chunk)``, traced
+    #: every time or frozen (mvpt.integrators.frozen).
+    launch: Callable = traced
 
 
 @dataclass

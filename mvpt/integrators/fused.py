@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from ..arrays import opaque
 from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, MaterialTable
 from ..sharing.shift import shift_to
@@ -56,11 +57,24 @@ def fits(options: MultiviewSettings, materials: MaterialTable, members: int) -> 
 
 def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     """Trace one chunk of shared paths and splat every contribution, in one
-    kernel (arguments as :func:`mvpt.integrators.multiview.render_chunk`)."""
-    scene, path, stats, materials = ctx.scene, ctx.path, ctx.stats, ctx.materials
-    film, samples, step = chunk.film, chunk.samples, chunk.step
-    M, P = chunk.members.count, samples.count
+    kernel (arguments as :func:`mvpt.integrators.multiview.render_chunk`);
+    its counters read back after it."""
+    stats, film, samples, step = ctx.stats, chunk.film, chunk.samples, chunk.step
     timer = est.Timer(stats)
+    counts = ctx.launch(trace_chunk, ctx, chunk)
+    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, *counts)
+    passed, seen, kept, splats, outside, Q = (int(c[0]) for c in counts[:6])
+    shareable = counts[6] if step is not None else None
+    M, P = chunk.members.count, samples.count
+    est.count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside)
+
+
+def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
+    """The chunk's kernel (no host reads: mvpt.integrators.frozen); returns the
+    totals (passed, visible, kept, splats, outside, shareable prefixes) and,
+    in motion passes, the shareable mask."""
+    scene, path, materials = ctx.scene, ctx.path, ctx.materials
+    film, samples, step = chunk.film, chunk.samples, chunk.step
 
     # 1. Prefix: camera ray, hit y, shareable? ------------------------------
     ray, si, mode, alpha, shareable, on_emitter = est.trace_prefix(ctx, chunk)
@@ -92,10 +106,13 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
         counts[3] += splats_per_lane(step, k, s)
         if step is not None:
             counts[4] += closed_per_lane(step, k, s)
-    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, shareable, *counts)
-    passed, seen, kept, splats, outside = (int(dr.sum(c)[0]) for c in counts)
-    Q = int(dr.count(shareable)[0])
-    est.count_stats(stats, step, samples, P, M, Q, shareable, passed, seen, kept, splats, outside)
+    # The counters and the sampler's state with the splats, in one kernel (a
+    # frozen launch writes the state back; sums of unevaluated counters would
+    # be kernels of their own, computing them again).
+    chunk.sampler.schedule_state()
+    dr.eval(film.data, film.weight_sum, film.nonfinite, shareable, *counts)
+    totals = [dr.sum(c) for c in counts] + [mi.UInt32(dr.count(shareable))]
+    return (*totals, shareable) if step is not None else tuple(totals)
 
 
 @dataclass
@@ -142,10 +159,12 @@ def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slo
     wi_l = _native_value(native, [sh.si.wi for sh in shifts], mi.Vector3f(si.wi))
     g_l = g_l if options.jacobian_selection else None
     wi_l = wi_l if use_material else None
-    P = samples.count
+    # (The width of the lanes' arrays, not samples.count: a frozen launch
+    # replays for any width, mvpt.integrators.frozen.)
+    P = dr.width(samples.observer)
     rng = mi.PCG32(
         size=P,
-        initstate=dr.opaque(mi.UInt64, chunk.seed),
+        initstate=opaque(mi.UInt64, chunk.seed),
         initseq=mi.UInt64(dr.arange(mi.UInt32, P)),
     )
     selected = []

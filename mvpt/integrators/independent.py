@@ -22,13 +22,21 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     of coincident observers (multi-view method), splats into each open member
     (mvpt.integrators.timing).
     """
-    scene, cameras, path, stats = ctx.scene, ctx.cameras, ctx.path, ctx.stats
+    ctx.launch(trace_chunk, ctx, chunk)
+    stats, count = ctx.stats, chunk.samples.count
+    stats["paths"] = stats.get("paths", 0) + count
+    stats["camera_rays"] = stats.get("camera_rays", 0) + count
+
+
+def trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
+    """The chunk's kernel (no host reads: mvpt.integrators.frozen)."""
+    scene, cameras, path = ctx.scene, ctx.cameras, ctx.path
     film, sampler, samples, step = chunk.film, chunk.sampler, chunk.samples, chunk.step
     t = 0.0 if step is None else step.t
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex())
     density = samples.density * film.coverage(samples.observer, samples.film)
     splat(film, step, samples.observer, samples.film, L, 1.0 / density)
+    # The sampler's state with the splats, in one kernel (a frozen launch writes it back).
+    sampler.schedule_state()
     dr.eval(film.data, film.weight_sum, film.nonfinite)
-    stats["paths"] = stats.get("paths", 0) + samples.count
-    stats["camera_rays"] = stats.get("camera_rays", 0) + samples.count

@@ -32,6 +32,7 @@ from ..settings import AOVS
 from .aovs import render_aovs
 from .context import Chunk
 from .emitter_cv import emitter_bins
+from .frozen import Launch, traced
 from .methods import METHODS
 from .pathcore import PathSettings
 from .schedule import Schedule, pass_cost
@@ -180,6 +181,8 @@ class Renderer:
         # independent sampler fits them (Mitsuba's stratified samplers do not).
         self.map_sampler = make_sampler("independent", 1)
         self.seen: SeenEmission | None = None
+        #: The chunks' launches, frozen (mvpt.integrators.frozen) or traced each time.
+        self.launch = Launch() if settings.freeze_kernels else traced
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -213,6 +216,10 @@ class Renderer:
         independent_halves = self.adaptive or (self.control_variate and self.weights_vary)
         self.schedule.configure(self.motion, independent_halves, self.method.groups, traced)
         self.ctx = self.method.context(self.scene, self.cameras, self.path, self.stats)
+        # (Recordings refer to the films and tables by identity: new ones, new recordings.)
+        if isinstance(self.launch, Launch):
+            self.launch.clear()
+        self.ctx.launch = self.launch
 
     def set_side_estimators(self) -> None:
         """The side estimators (mvpt.integrators.side) of static, uniform
@@ -233,6 +240,8 @@ class Renderer:
             self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
         if self.seen is not None:
             self.sides.append(self.seen)
+        for side in self.sides:
+            side.launch = self.launch
 
     def make_films(self) -> None:
         """Even and odd passes go to two half films: their difference is the
@@ -628,6 +637,8 @@ class Renderer:
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
         stats.update(self.schedule.stats())
+        if isinstance(self.launch, Launch):
+            stats["frozen"] = self.launch.stats()
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
         per_view_spp = self.sample_map.per_observer(self.sample_map.total)

@@ -52,7 +52,9 @@ from ..adaptive import _box3
 from ..arrays import jit_array
 from ..camera import CameraArray
 from ..film import Film
+from .context import Chunk, RenderContext
 from .emitter_cv import SAME_RADIANCE, corner_radiance, pixel_corners
+from .frozen import traced
 from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
 
@@ -147,6 +149,7 @@ class SeenEmission:
         self.seed = seed
         self.max_lanes = max_lanes
         self.sampler = make_sampler("independent", 1)  # lens samples
+        self.launch = traced
         # Every film point is splatted with weight 1 / cover(x) (density 1);
         # the image divides each pixel by all the film points it got (images()).
         #: Film points per global pixel so far (the next index in its sequence).
@@ -214,17 +217,12 @@ class SeenEmission:
         t0 = time.perf_counter()
         counts = self.pass_counts(spp, path_seconds)
         lanes = int(counts.sum(dtype=np.int64))
+        ctx = RenderContext(self.scene, self.cameras, None)
         for s in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
         ):  # fmt: skip
-            ray = self.cameras.sample_ray(s.observer, s.film, s.lens, 0.0)
-            si = self.scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
-            # (Where the ray leaves the scene: the environment emitter, if any.)
-            Le = si.emitter(self.scene).eval(si)
-            weight = 1.0 / self.film.coverage(s.observer, s.film)
-            self.film.splat(s.observer, s.film, Le, weight)
-            dr.eval(self.film.data, self.film.weight_sum, self.film.nonfinite)
+            self.launch(_trace_chunk, ctx, Chunk(self.film, self.sampler, s, self.seed))
             # Wait for the kernel (it runs asynchronously): the time budget
             # must see it, and the += of the totals below must not race with it.
             dr.sync_thread()
@@ -270,3 +268,15 @@ class SeenEmission:
             if edge < self.edge.size
             else 0.0,
         }
+
+
+def _trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
+    """The emission seen by one chunk's film points, splatted (one kernel)."""
+    s, film, scene = chunk.samples, chunk.film, ctx.scene
+    ray = ctx.cameras.sample_ray(s.observer, s.film, s.lens, 0.0)
+    si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
+    # (Where the ray leaves the scene: the environment emitter, if any.)
+    Le = si.emitter(scene).eval(si)
+    film.splat(s.observer, s.film, Le, 1.0 / film.coverage(s.observer, s.film))
+    chunk.sampler.schedule_state()
+    dr.eval(film.data, film.weight_sum, film.nonfinite)

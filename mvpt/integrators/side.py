@@ -14,6 +14,7 @@ an input of the half films' combination, mvpt.film.combine_halves.)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -22,6 +23,8 @@ import numpy as np
 class SideEstimator(Protocol):
     #: Its entry in the stats (stats.json).
     key: str
+    #: How it launches its chunks' traces (mvpt.integrators.frozen), set by the renderer.
+    launch: Callable
 
     def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
         """Its share of a pass of ``spp`` samples per pixel whose paths took

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 
+from ..arrays import opaque
+
 #: (degree s, coefficients a, initial m_1..m_s) of Sobol dimensions 1..7
 #: (Joe and Kuo's d = 2..8: primitive polynomials x+1, x^2+x+1, x^3+x+1,
 #: x^3+x^2+1, x^4+x+1, x^4+x^3+1, x^5+x^2+1).
@@ -132,7 +134,7 @@ class VertexSamples:
     member: mi.Float
 
 
-def vertex_samples(pixel: mi.UInt32, index: mi.UInt32, seed: int, bits: int) -> VertexSamples:
+def vertex_samples(pixel: mi.UInt32, index: mi.UInt32, seed, bits: int) -> VertexSamples:
     """The first vertex's samples of sample ``index`` of global pixel ``pixel``
     in the sequence seeded by ``seed``: Sobol dimensions ``LIGHT_DIMS``,
     ``BOUNCE_DIMS``, ``LOBE_DIM`` and ``MEMBER_DIM``, each Owen-scrambled and
@@ -140,7 +142,7 @@ def vertex_samples(pixel: mi.UInt32, index: mi.UInt32, seed: int, bits: int) -> 
     state = 0x5EED if BROKEN_SCRAMBLE else seed
     rng = mi.PCG32(
         size=1,
-        initstate=dr.opaque(mi.UInt64, state),
+        initstate=opaque(mi.UInt64, state),
         initseq=mi.UInt64(0) if BROKEN_SCRAMBLE else mi.UInt64(pixel),
     )
 

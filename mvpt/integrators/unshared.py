@@ -54,6 +54,7 @@ from ..sharing.materials import GLOSSY, NONE, MaterialTable
 from . import independent
 from .context import Chunk, RenderContext
 from .emitter_cv import corner_values, pixel_corners
+from .frozen import traced
 from .pathcore import PathSettings
 from .sums import add_stats, prefixed, stats_counters
 from .wavefront import chunk_seed, counted_samples, make_sampler
@@ -142,6 +143,7 @@ class UnsharedPaths:
         self.seed = seed
         self.max_lanes = max_lanes
         self.sampler = make_sampler("independent", 1)
+        self.launch = traced
         self.observer_count = len(cameras.observers)
         #: Extra paths per global pixel so far (the next index in its film sequence).
         self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
@@ -214,7 +216,7 @@ class UnsharedPaths:
         t0 = time.perf_counter()
         counts = np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
         lanes = int(counts.sum(dtype=np.int64))
-        ctx = RenderContext(self.scene, self.cameras, self.path, self.stats)
+        ctx = RenderContext(self.scene, self.cameras, self.path, self.stats, launch=self.launch)
         for samples in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
