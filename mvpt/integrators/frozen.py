@@ -30,6 +30,8 @@ from dataclasses import fields, is_dataclass, replace
 import drjit as dr
 import mitsuba as mi
 
+from .sobol import index_bits
+
 #: A warning from Dr.Jit after this many recordings of one renderer's chunks
 #: (a few are expected: each method, the last chunk's size, each film half).
 WARN_AFTER = 16
@@ -57,8 +59,8 @@ class Launch:
         self.launches += 1
         samples = chunk.samples
         if samples.vertex_seed is not None:
-            # (Any bound above the indices gives the same points: one per 256x.)
-            bits = min(32, -(-max(samples.index_bits, 16) // 8) * 8)
+            # (The bound the Sobol loop runs to: the code's, not the pass's.)
+            bits = index_bits(samples.index_bits)
             seed = dr.opaque(mi.UInt32, samples.vertex_seed)
             samples = replace(samples, vertex_seed=seed, index_bits=bits)
         # (The lane count stays out of the key: a trace reads widths from its arrays.)
