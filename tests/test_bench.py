@@ -31,6 +31,7 @@ def bench_on_path():
         ("bench_speed", "speed-cornell-box-llvm"),
         ("bench_checkpoint", "checkpoint-llvm"),
         ("bench_workers", "workers-llvm"),
+        ("bench_freeze_renderer", "freeze-renderer-llvm"),
     ],
 )
 def test_markdown_from_the_results_json(module, stem):
