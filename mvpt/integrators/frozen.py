@@ -18,8 +18,16 @@ What a recording depends on, so a replay is only made where the code is the same
   Their Python state is fixed for their lifetime, and each renderer has its own
   :class:`Launch`, cleared whenever its films or its motion set-up change.
 
+- the sampler's class and, but for the independent sampler, its sample count
+  (the stratified ones bake it into the code), and Dr.Jit's thread count.
+
+The lane count is not in the key: a recording replays at any width (a trace
+reads widths from its arrays, never ``samples.count``; a film scatter keeps
+the reduce mode its recording chose, the same sums in another order).
 Motion passes (a time and a set of open observers per step) and the view
-patterns (a seed per pass in the code) are launched traced.
+patterns (a seed per pass in the code) are launched traced; so is the staged
+multi-view layout (mvpt.integrators.multiview), whose host-side compaction
+reads counts between its kernels.
 """
 
 from __future__ import annotations
@@ -35,8 +43,7 @@ from .sobol import index_bits
 #: A warning from Dr.Jit after this many recordings of one renderer's chunks
 #: (a few are expected: each method, the last chunk's size, each film half).
 WARN_AFTER = 16
-#: Recordings kept per renderer (the least recently used dropped): time mode's
-#: side estimators take a new lane count, a new recording, now and then.
+#: Recordings kept per renderer, the least recently used dropped beyond (memory).
 LIMIT = 32
 
 
@@ -101,7 +108,9 @@ def _state(trace, ctx, chunk):
     # (The stratified samplers bake their sample count into the code; the
     # traversal does not see it.  The independent one's count is not in its code.)
     name = chunk.sampler.class_name()
-    return leaves, name, None if name == "IndependentSampler" else chunk.sampler.sample_count()
+    count = None if name == "IndependentSampler" else chunk.sampler.sample_count()
+    # (The film's Expand scatters hold a copy per thread: mvpt.film._reduce_mode.)
+    return leaves, name, count, dr.thread_count()
 
 
 def jit_leaves(root) -> list:
