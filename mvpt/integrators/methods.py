@@ -7,6 +7,9 @@ chunk bound) and then renders chunk after chunk into the films:
     ctx = method.context(scene, cameras, path, stats)       # once per render
     method.render_chunk(ctx, chunk)                          # per chunk
 
+A chunk is a *trace* (Dr.Jit work only), launched by ``ctx.launch`` (traced,
+or frozen: mvpt.integrators.frozen), and the host-side counting after it.
+
 The pass schedule, the films and the side estimators are the Renderer's
 (mvpt.integrators.renderer); a method only says how its samples are traced
 and splatted, and which side estimators of its own it needs.

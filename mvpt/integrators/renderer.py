@@ -29,10 +29,10 @@ from ..kernels import kernel_log
 from ..observers import Observer
 from ..progress import progress_bar
 from ..settings import AOVS
+from . import frozen
 from .aovs import render_aovs
 from .context import Chunk
 from .emitter_cv import emitter_bins
-from .frozen import Launch, traced
 from .methods import METHODS
 from .pathcore import PathSettings
 from .schedule import Schedule, pass_cost
@@ -182,7 +182,7 @@ class Renderer:
         self.map_sampler = make_sampler("independent", 1)
         self.seen: SeenEmission | None = None
         #: The chunks' launches, frozen (mvpt.integrators.frozen) or traced each time.
-        self.launch = Launch() if settings.freeze_kernels else traced
+        self.launch = frozen.Launch() if settings.freeze_kernels else frozen.traced
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -217,7 +217,7 @@ class Renderer:
         self.schedule.configure(self.motion, independent_halves, self.method.groups, traced)
         self.ctx = self.method.context(self.scene, self.cameras, self.path, self.stats)
         # (Recordings refer to the films and tables by identity: new ones, new recordings.)
-        if isinstance(self.launch, Launch):
+        if isinstance(self.launch, frozen.Launch):
             self.launch.clear()
         self.ctx.launch = self.launch
 
@@ -637,7 +637,7 @@ class Renderer:
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
         stats.update(self.schedule.stats())
-        if isinstance(self.launch, Launch):
+        if isinstance(self.launch, frozen.Launch):
             stats["frozen"] = self.launch.stats()
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
