@@ -94,15 +94,26 @@ def _box3(img: np.ndarray) -> np.ndarray:
     return sum(p[i : i + h, j : j + w] for i in range(3) for j in range(3)) / 9.0
 
 
-def relative_error(half_a: dict, half_b: dict, cameras: CameraArray) -> np.ndarray:
-    """Smoothed per-pixel relative error estimate, one value per global pixel."""
+def half_error(
+    half_a: dict, half_b: dict, cameras: CameraArray, relative: bool = True, smooth: bool = True
+) -> np.ndarray:
+    """Per global pixel, the half films' error estimate ``|A - B| / 2`` (luminance):
+    over ``|mean| + RELATIVE_EPS`` where ``relative``, smoothed over 3 x 3 pixels
+    where ``smooth`` (the sample map's); unsmoothed, its square estimates the
+    variance of the halves' mean (equal halves; mvpt.integrators.choice)."""
     parts = []
     for obs in cameras.observers:
         a, b = luminance(half_a[obs.name]), luminance(half_b[obs.name])
-        mean = 0.5 * (a + b)
-        err = 0.5 * np.abs(a - b) / (np.abs(mean) + RELATIVE_EPS)
-        parts.append(_box3(err).ravel())
+        err = 0.5 * np.abs(a - b)
+        if relative:
+            err = err / (np.abs(0.5 * (a + b)) + RELATIVE_EPS)
+        parts.append((_box3(err) if smooth else err).ravel())
     return np.concatenate(parts)
+
+
+def relative_error(half_a: dict, half_b: dict, cameras: CameraArray) -> np.ndarray:
+    """Smoothed per-pixel relative error estimate, one value per global pixel."""
+    return half_error(half_a, half_b, cameras)
 
 
 class AdaptiveSampler:

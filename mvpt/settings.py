@@ -27,6 +27,8 @@ METHODS = ("auto", "independent", "multiview")
 WEIGHT_MODES = ("unbiased", "paper", "selected")
 SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 FILM_STRATA = ("shared", "per-pixel", "off")
+#: Whether time-budget multi-view renders measure if sharing pays (mvpt.integrators.choice).
+SHARE_CHOICES = ("measured", "always")
 BACKENDS = ("llvm", "cuda")
 #: Extra channels per view from the first hit of the camera rays (mvpt.integrators.aovs).
 AOVS = ("depth", "normal", "albedo", "alpha")
@@ -281,6 +283,19 @@ class RenderSettings:
         "auto: multiview where more than one observer is open at a time, else independent; "
         "independent: one path per sample per view; multiview: paths shared between views.",
         choices=METHODS,
+    )
+    #: Sharing loses on some scenes and rigs (sharp gloss, fireflies): no fixed
+    #: setting wins everywhere (docs/tuning.md, "The share choice").
+    share_choice: str = option(
+        "measured",
+        "Time-budget multi-view renders: measured: a short pilot of the multi-view method and "
+        "of the independent method (a few per cent of the budget each, discarded) predicts "
+        "each one's error at the budget from its half films and speed, and the rest of the "
+        "budget goes to the better one (stats.json: share_choice); always: share throughout.  "
+        "spp mode, adaptive renders and workers always share.",
+        choices=SHARE_CHOICES,
+        metavar="MODE",
+        panel=TUNING,
     )
     spp: int = option(16, "Samples per pixel per view.", min=1, metavar="N")
     time: float | None = option(

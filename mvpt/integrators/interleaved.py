@@ -15,6 +15,7 @@ from ..job import RenderSettings
 from ..kernels import kernel_log
 from ..observers import Observer
 from ..progress import progress_bar
+from .choice import chosen_renderer
 from .renderer import Renderer, bound_animation
 
 
@@ -29,10 +30,11 @@ def render_interleaved(
     one has finished; returns (images, stats) per job.
 
     ``stats["seconds"]`` is the job's own time, the finishing (image
-    formation) included; ``stats["render_seconds"]``, that less the kernel
-    compile time inside it; ``stats["compile_seconds"]``, all the job's compile
-    time, its set-up's included (:mod:`mvpt.kernels`).  ``progress``: one bar
-    for all the jobs (of their summed budgets where all are timed).
+    formation) and a share choice's pilots (mvpt.integrators.choice) included;
+    ``stats["render_seconds"]``, that less the kernel compile time inside it;
+    ``stats["compile_seconds"]``, all the job's compile time, its set-up's
+    included (:mod:`mvpt.kernels`).  ``progress``: one bar for all the jobs
+    (of their summed budgets where all are timed).
     """
     # One binding for all: each pass poses the geometry at its own step times
     # (a second live binding of the same scene would change the second's images).
@@ -40,10 +42,11 @@ def render_interleaved(
         renderers, setup_compile = [], []
         for s in settings:
             with kernel_log() as log:
-                renderer = Renderer(scene, observers, s, None, False, False)
-                renderer.set_motion(bound)
+                make = lambda s: _renderer(scene, observers, s, bound)  # noqa: E731
+                renderer = chosen_renderer(make, s, observers)
             renderers.append(renderer)
-            setup_compile.append(log.compile_seconds)
+            # (The share choice's pilots are in the renderer's own seconds.)
+            setup_compile.append(log.compile_seconds - renderer.compile_seconds)
         geometry_seconds = _in_turn(renderers, bound, progress)
         results = []
         for r, geometry, setup in zip(renderers, geometry_seconds, setup_compile, strict=True):
@@ -56,6 +59,12 @@ def render_interleaved(
                 stats["seconds_setting_geometry"] = geometry
             results.append((images, stats))
     return results
+
+
+def _renderer(scene, observers, settings: RenderSettings, bound) -> Renderer:
+    r = Renderer(scene, observers, settings, None, False, False)
+    r.set_motion(bound)
+    return r
 
 
 def _in_turn(renderers: list[Renderer], bound, progress: bool) -> list[float]:

@@ -30,6 +30,7 @@ from ..observers import Observer
 from ..progress import progress_bar
 from ..settings import AOVS
 from .aovs import render_aovs
+from .choice import ShareChoice, chosen_renderer
 from .context import Chunk
 from .emitter_cv import emitter_bins
 from .methods import METHODS
@@ -81,6 +82,9 @@ def render_job(
     is a sequence of time steps (mvpt.integrators.timing); the geometry is set
     to each step's time and put back as loaded when rendering ends.
 
+    Time-budget multi-view renders: the share choice first (mvpt.integrators.choice;
+    a resumed render, ``driver.resume``, reuses the checkpoint's).
+
     ``driver`` (mvpt.checkpoint.Checkpoints): ``driver.start(renderer)`` before
     the first pass (a resumed render adds its sums), ``driver.after_pass(renderer)``
     after each (True: stop there, the render interrupted).
@@ -90,13 +94,21 @@ def render_job(
     sharing with observers whose shutter is closed).
     """
     with kernel_log() as log:
-        renderer = Renderer(scene, observers, settings, path, broken_density, broken_time)
         asked = set(settings.aov_names()) | set(aovs)
         channels = tuple(n for n in (*AOVS, "emitter") if n in asked)
         background = settings.rgba or "background" in aovs
         channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
-            renderer.set_motion(bound)
+
+            def make(s: RenderSettings) -> Renderer:
+                r = Renderer(scene, observers, s, path, broken_density, broken_time)
+                r.set_motion(bound)
+                return r
+
+            resumed = getattr(driver, "resume", None)
+            renderer = chosen_renderer(
+                make, settings, observers, resumed, workers=run_passes is not None
+            )
             workers = None
             if driver is not None:
                 driver.start(renderer)
@@ -180,6 +192,8 @@ class Renderer:
         # independent sampler fits them (Mitsuba's stratified samplers do not).
         self.map_sampler = make_sampler("independent", 1)
         self.seen: SeenEmission | None = None
+        #: The share choice made before this renderer (mvpt.integrators.choice; None: none).
+        self.share_choice: ShareChoice | None = None
         self.set_motion(None)
 
     def set_motion(self, bound) -> None:
@@ -460,6 +474,8 @@ class Renderer:
         counters |= {"seconds": self.seconds, "compile_seconds": self.compile_seconds}
         state["time_pass_spp"] = getattr(self.schedule, "time_pass_spp", None)
         state["failing_pairs"] = self.ctx.failing_pairs
+        if self.share_choice is not None:
+            state["share_choice"] = self.share_choice.as_dict()
         return PassSums(arrays, counters, tuple(self.records), state)
 
     def zero_sums(self) -> None:
@@ -628,6 +644,8 @@ class Renderer:
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
         stats.update(self.schedule.stats())
+        if self.share_choice is not None:
+            stats["share_choice"] = self.share_choice.as_dict()
         if "contributions" in stats:
             stats["contributions_per_path"] = stats["contributions"] / max(stats["paths"], 1)
         per_view_spp = self.sample_map.per_observer(self.sample_map.total)

@@ -1,0 +1,259 @@
+"""Whether sharing pays, chosen per render from a pilot of its own (``share_choice``).
+
+Time-budget renders of the multi-view method (static or motion, not adaptive,
+not on workers) with ``share_choice = "measured"`` first render a short
+pilot of each candidate (:data:`CANDIDATES`: the multi-view method as set,
+the independent method), each a renderer of its own with a seed of its own
+(:func:`pilot_seed`): passes of 1, 1, 2, 2, 4, 4, ... spp (PILOT_PLAN) while
+they fit in PILOT_SHARE of the budget, at least the first two.  From each pilot:
+
+- its variance per spp, per pixel, from its two half films
+  (:func:`mvpt.adaptive.half_error`, unsmoothed: E[(A - B)^2] = sigma^2 (1/n_a + 1/n_b)),
+  in luminance, linear and relative (over the pixel's value + RELATIVE_EPS),
+  averaged over every pixel of every view;
+- its cost: seconds per spp and fixed seconds per pass
+  (:func:`mvpt.integrators.schedule.pass_cost`, the first pass, which compiles,
+  left out; where its passes are of one size, the seconds per spp hold the
+  fixed seconds too).
+
+The predicted MSE at the budget is variance / spp, the spp those that fit in
+the time left.  The candidate with the least product of its predicted linear
+and relative MSE is chosen (both errors are judged; for two candidates this is
+also the one whose worse ratio to the other is smaller), and renders what is
+left of the budget with the render's own seed; the pilots' samples are
+discarded.  The choice is a function of the pilots' samples and timings only,
+which are independent of the final render's random numbers: the image is
+unbiased whichever is chosen (docs/derivations.md, "The share choice").
+
+The choice is recorded in stats.json (``share_choice``) and in a checkpoint's
+state; ``--resume`` reuses it.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from contextlib import closing
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..adaptive import half_error
+from ..errors import MvptError
+from ..job import RenderSettings
+from ..kernels import kernel_log
+from .schedule import PASSES_PER_BUDGET
+from .wavefront import chunk_seed
+
+#: The candidates, by name: the settings they change.
+CANDIDATES: dict[str, dict] = {"multiview": {}, "independent": {"method": "independent"}}
+#: Each pilot's share of the budget: its passes of PILOT_PLAN (pairs, one pass
+#: of each pair per half film) go on while the next pair fits in it; the first
+#: pair always (two half films; its second pass is timed, the first compiles).
+PILOT_SHARE = 0.03
+PILOT_PLAN = (1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32)
+#: Chunk index of the pilots' seed (a function of the render's seed).
+PILOT_SEED = 0x51A7C0DE
+#: A deliberately broken choice, for the test that must fail on it: the chosen
+#: candidate's pilot kept in the image (weights that depend on the choice).
+BROKEN_KEEP_PILOT = False
+
+_warned: set[str] = set()
+
+
+def measures(settings: RenderSettings, observers) -> bool:
+    """Whether a render of ``settings`` makes the choice (else it shares always)."""
+    s = settings.for_observers(observers)
+    return (
+        s.share_choice == "measured"
+        and s.method == "multiview"
+        and s.multiview.share
+        and s.time is not None
+        and not s.adaptive
+        and len(observers) > 1
+    )
+
+
+def pilot_seed(seed: int) -> int:
+    """The pilots' seed: none of their random numbers is one of the render's."""
+    return chunk_seed(seed, 0, PILOT_SEED) & 0x7FFFFFFF
+
+
+@dataclass
+class ShareChoice:
+    """What was chosen, the pilots' figures and why; ``pilot_seconds``: their wall time."""
+
+    chosen: str
+    candidates: dict
+    reason: str
+    pilot_seconds: float = 0.0
+    pilot_compile_seconds: float = 0.0
+
+    def settings(self, settings: RenderSettings) -> RenderSettings:
+        """``settings`` as the chosen candidate renders them."""
+        return replace(settings, **CANDIDATES[self.chosen])
+
+    def as_dict(self) -> dict:
+        return {
+            "chosen": self.chosen,
+            "candidates": self.candidates,
+            "reason": self.reason,
+            "pilot_seconds": self.pilot_seconds,
+            "pilot_compile_seconds": self.pilot_compile_seconds,
+        }
+
+    @staticmethod
+    def from_dict(d: dict) -> ShareChoice:
+        if d.get("chosen") not in CANDIDATES:
+            raise MvptError(f"the checkpoint's share choice {d.get('chosen')!r} is unknown")
+        return ShareChoice(
+            d["chosen"],
+            dict(d.get("candidates") or {}),
+            str(d.get("reason", "")),
+            float(d.get("pilot_seconds", 0.0)),
+            float(d.get("pilot_compile_seconds", 0.0)),
+        )
+
+
+def pilot_figures(renderer) -> dict:
+    """A pilot renderer's variance per spp (mean over all pixels; linear and
+    relative luminance) and its cost per pass, a + b spp."""
+    a, b = renderer.halves
+    images_a, images_b = a.images(), b.images()
+    # half_error is |A - B| / 2: sigma^2 = 4 err^2 / (1/n_a + 1/n_b).
+    scale = 4.0 / (1.0 / a.spp + 1.0 / b.spp)
+    cameras = renderer.cameras
+    linear = half_error(images_a, images_b, cameras, relative=False, smooth=False)
+    relative = half_error(images_a, images_b, cameras, relative=True, smooth=False)
+    fixed, per_spp = renderer.pass_cost()
+    return {
+        "variance": {
+            "linear": float(np.mean(np.square(linear, dtype=np.float64)) * scale),
+            "relative": float(np.mean(np.square(relative, dtype=np.float64)) * scale),
+        },
+        "seconds_per_spp": per_spp,
+        "fixed_seconds_per_pass": fixed,
+        "pilot_spp": [r.spp for r in renderer.records],
+    }
+
+
+def _next_pair_fits(renderer, done: int, seconds: float) -> bool:
+    """Whether the pilot's next pair of passes fits in ``seconds`` at its measured cost."""
+    if done >= len(PILOT_PLAN):
+        return False
+    fixed, per_spp = renderer.pass_cost()
+    return renderer.seconds + 2 * (fixed + PILOT_PLAN[done] * per_spp) <= seconds
+
+
+def predict(figures: dict, seconds_left: float) -> dict:
+    """The predicted MSE at the budget: variance / the spp that fit in ``seconds_left``
+    (about PASSES_PER_BUDGET + 3 passes, each paying the fixed seconds)."""
+    fixed, per_spp = figures["fixed_seconds_per_pass"], max(figures["seconds_per_spp"], 1e-12)
+    usable = max(seconds_left - (PASSES_PER_BUDGET + 3) * fixed, 0.5 * seconds_left, 1e-9)
+    spp = usable / per_spp
+    return {
+        "spp": spp,
+        "linear": figures["variance"]["linear"] / spp,
+        "relative": figures["variance"]["relative"] / spp,
+    }
+
+
+def _score(predicted: dict) -> float:
+    """log(linear MSE x relative MSE); inf where the pilot's image was not finite."""
+    values = (predicted["linear"], predicted["relative"])
+    if not all(math.isfinite(v) for v in values):
+        return math.inf
+    return sum(math.log(max(v, 1e-30)) for v in values)
+
+
+def choose(make_renderer: Callable, settings: RenderSettings) -> ShareChoice:
+    """The pilots (each ``make_renderer(settings)``, a Renderer with its motion
+    set), their figures, the candidate chosen."""
+    budget = settings.time
+    pilot = replace(
+        settings, time=None, spp=sum(PILOT_PLAN), seed=pilot_seed(settings.seed), quiet=True,
+        share_choice="always",
+    )  # fmt: skip
+    t_start = time.perf_counter()
+    figures, kept = {}, {}
+    with kernel_log() as log:
+        for name, changes in CANDIDATES.items():
+            t0 = time.perf_counter()
+            renderer = make_renderer(replace(pilot, **changes))
+            renderer.schedule.plan = list(PILOT_PLAN)
+            renderer.schedule.passes_wanted = len(PILOT_PLAN)
+            with closing(renderer.passes()) as passes:
+                for done in passes:
+                    if done % 2 == 0 and not _next_pair_fits(renderer, done, PILOT_SHARE * budget):
+                        break
+            figures[name] = pilot_figures(renderer)
+            figures[name]["pilot_seconds"] = time.perf_counter() - t0
+            if BROKEN_KEEP_PILOT:
+                kept[name] = renderer.sums()
+    pilot_seconds = time.perf_counter() - t_start
+    left = budget - pilot_seconds
+    for f in figures.values():
+        f["predicted_mse"] = predict(f, left)
+    scores = {name: _score(f["predicted_mse"]) for name, f in figures.items()}
+    chosen = min(scores, key=lambda n: (scores[n], n != "multiview"))
+    choice = ShareChoice(
+        chosen, figures, _reason(chosen, figures), pilot_seconds, log.compile_seconds
+    )
+    if BROKEN_KEEP_PILOT:
+        choice.kept = kept[chosen]
+    return choice
+
+
+def _reason(chosen: str, figures: dict) -> str:
+    other = next(n for n in figures if n != chosen)
+    a, b = figures[chosen]["predicted_mse"], figures[other]["predicted_mse"]
+
+    def ratio(key: str) -> str:
+        return f"{a[key] / b[key]:.3g}" if b[key] > 0 else "inf"
+
+    return (
+        f"{chosen}: predicted {ratio('linear')}x the linear and {ratio('relative')}x the"
+        f" relative MSE of {other} at the budget (the least product of the two)"
+    )
+
+
+def chosen_renderer(
+    make_renderer: Callable, settings: RenderSettings, observers, resumed=None, workers=False
+):
+    """The Renderer of a render (``make_renderer(settings)``), its share choice
+    made, or reused from ``resumed`` (the checkpoint's sums being resumed);
+    ``workers``: passes on Ray workers, where the render shares always (said once)."""
+    if not measures(settings, observers):
+        return make_renderer(settings)
+    if workers:
+        line = (
+            "share_choice measured is not made on workers: the multi-view method shares"
+            " throughout (share_choice always)"
+        )
+        if line not in _warned:
+            _warned.add(line)
+            print(f"mvpt: warning: {line}", file=sys.stderr)
+        renderer = make_renderer(settings)
+        renderer.share_choice = ShareChoice("multiview", {}, "workers: not measured")
+        return renderer
+    if resumed is not None:
+        recorded = resumed.state.get("share_choice")
+        if recorded is None:
+            raise MvptError(
+                "--resume: the checkpoint records no share choice; render again without --resume",
+                key="share_choice",
+            )
+        choice = ShareChoice.from_dict(recorded)
+    else:
+        choice = choose(make_renderer, settings)
+    renderer = make_renderer(choice.settings(settings))
+    renderer.share_choice = choice
+    if resumed is None:
+        # The pilots count against the budget (Renderer.passes counts self.seconds).
+        renderer.seconds = choice.pilot_seconds
+        renderer.compile_seconds = choice.pilot_compile_seconds
+        if BROKEN_KEEP_PILOT:
+            renderer.add_sums(choice.kept)
+    return renderer
