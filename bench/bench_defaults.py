@@ -88,6 +88,12 @@ def run_scene(spec: str, rig: str, size: int, seconds: float, seed: int) -> dict
         ib = np.stack([b.images[o.name] for o in observers])
         mse, rel = _mse(ia, ib)
         out[name] = {"mse": mse, "relmse": rel, "spp": float(np.mean(list(a.spp.values())) * 2)}
+        choices = [h.stats.get("share_choice") for h in (a, b)]
+        if all(choices):  # the measured share choice of each half (mvpt.integrators.choice)
+            out[name]["share_choice"] = [c["chosen"] for c in choices]
+            out[name]["pilot_share"] = [
+                c["pilot_seconds"] / h.seconds for c, h in zip(choices, (a, b), strict=True)
+            ]
     return out
 
 

@@ -197,13 +197,18 @@ def choose(make_renderer: Callable, settings: RenderSettings) -> ShareChoice:
     for f in figures.values():
         f["predicted_mse"] = predict(f, left)
     scores = {name: _score(f["predicted_mse"]) for name, f in figures.items()}
-    chosen = min(scores, key=lambda n: (scores[n], n != "multiview"))
+    chosen = _pick(scores)
     choice = ShareChoice(
         chosen, figures, _reason(chosen, figures), pilot_seconds, log.compile_seconds
     )
     if BROKEN_KEEP_PILOT:
         choice.kept = kept[chosen]
     return choice
+
+
+def _pick(scores: dict[str, float]) -> str:
+    """The candidate of the least score (ties: multiview)."""
+    return min(scores, key=lambda n: (scores[n], n != "multiview"))
 
 
 def _reason(chosen: str, figures: dict) -> str:

@@ -1,0 +1,122 @@
+"""The share choice (mvpt.integrators.choice): time-budget multi-view renders
+choose, from pilots of their own, between sharing and the independent method.
+
+Right on two clear cases (a diffuse grid shares; views that see nothing of
+each other's do not), recorded in stats.json with its figures and in the
+checkpoint (a resumed render reuses it), and unbiased whichever is chosen.
+"""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from mcstats import compare_views
+from scenes import builtin_views
+
+from mvpt import api
+from mvpt.integrators import choice as choice_module
+from mvpt.integrators import render_job
+from mvpt.job import Job, RenderSettings
+from mvpt.observers import Observer
+
+
+def _settings(**kw) -> RenderSettings:
+    return RenderSettings(method="multiview", quiet=True, **kw).validate()
+
+
+def test_diffuse_grid_shares():
+    scene, observers = builtin_views("cornell-box", "grid:3x3:0.05", 32)
+    _, stats = render_job(scene, observers, _settings(time=3.0))
+    chosen = stats["share_choice"]
+    assert chosen["chosen"] == "multiview", chosen["reason"]
+    for name in ("multiview", "independent"):
+        figures = chosen["candidates"][name]
+        assert figures["seconds_per_spp"] > 0 and figures["variance"]["linear"] > 0
+        assert figures["predicted_mse"]["relative"] > 0
+    assert 0 < chosen["pilot_seconds"] < 3.0
+    assert stats["contributions_per_path"] > 1.5  # the final render shared
+
+
+def test_views_that_share_nothing_do_not_share():
+    """Six views from the box's centre, each along its own axis: no view sees
+    another's points in front of it, so sharing only adds its cost."""
+    scene, _ = builtin_views("cornell-box", "single", 8)
+    axes = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, -1), (0, 0, 1)]
+    observers = [
+        Observer(
+            name=f"v{i}", origin=(0.0, 0.0, 0.0), target=a, fov=60.0, width=32, height=32,
+            up=(0.0, 0.0, 1.0) if a[1] else (0.0, 1.0, 0.0),
+        )  # fmt: skip
+        for i, a in enumerate(axes)
+    ]
+    _, stats = render_job(scene, observers, _settings(time=3.0))
+    chosen = stats["share_choice"]
+    assert chosen["chosen"] == "independent", chosen["reason"]
+    assert "contributions_per_path" not in stats  # the independent method rendered
+
+
+def test_choice_recorded_and_resumed(monkeypatch, tmp_path):
+    import mvpt.checkpoint
+
+    job = Job(scene="cornell-box", rig="grid:2x2:0.1", resolution=(16, 16), out=str(tmp_path))
+    job = job.with_overrides(method="multiview", time=2.0, threads=2, quiet=True)
+    after_pass = mvpt.checkpoint.Checkpoints.after_pass
+
+    def stop_after_two(self, renderer):
+        if len(renderer.records) == 2:
+            self.stop_requested = True
+        return after_pass(self, renderer)
+
+    monkeypatch.setattr(mvpt.checkpoint.Checkpoints, "after_pass", stop_after_two)
+    first = api.render(job, checkpoints=True)
+    first.save(tmp_path)
+    assert first.interrupted
+    written = json.loads((tmp_path / "stats.json").read_text())["share_choice"]
+    assert written["chosen"] in ("multiview", "independent") and written["reason"]
+    assert set(written["candidates"]) == {"multiview", "independent"}
+    manifest = json.loads((tmp_path / "checkpoint" / "manifest.json").read_text())
+    assert manifest["state"]["share_choice"] == written
+    monkeypatch.undo()
+
+    def no_pilot(*args, **kwargs):
+        raise AssertionError("a resumed render piloted again")
+
+    monkeypatch.setattr(choice_module, "choose", no_pilot)
+    resumed = api.render(replace(job, resume=str(tmp_path)), checkpoints=True)
+    assert resumed.stats["share_choice"] == written
+    assert resumed.stats["checkpoints"]["resumed_passes"] == 2
+
+
+def test_always_and_spp_mode_do_not_measure():
+    scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 8)
+    for s in (_settings(time=0.5, share_choice="always"), _settings(spp=2)):
+        _, stats = render_job(scene, observers, s)
+        assert "share_choice" not in stats and stats["contributions_per_path"] > 1
+
+
+def _forced(monkeypatch, chosen: str) -> None:
+    """The pilots run, but ``chosen`` wins whatever they measure."""
+    monkeypatch.setattr(choice_module, "_pick", lambda scores: chosen)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("chosen", ["multiview", "independent"])
+def test_choice_unbiased(monkeypatch, chosen):
+    """R time-budget renders with the choice forced each way against R
+    independent renders (spp mode): view means and 4x4 blocks within their limits."""
+    if chosen == "independent":
+        _forced(monkeypatch, "independent")
+    scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 16)
+    runs = 8
+    measured, reference = [], []
+    for seed in range(runs):
+        images, stats = render_job(scene, observers, _settings(time=0.8, seed=seed))
+        assert stats["share_choice"]["chosen"] == chosen
+        measured.append(images)
+        ref = replace(_settings(spp=64, seed=100 + seed), method="independent")
+        reference.append(render_job(scene, observers, ref)[0])
+    views_a = [np.stack([m[o.name] for m in measured]) for o in observers]
+    views_b = [np.stack([r[o.name] for r in reference]) for o in observers]
+    z_max, chi2, limit = compare_views(views_a, views_b, runs)
+    assert z_max < 4.0 and chi2 < limit, (z_max, chi2, limit)
