@@ -6,7 +6,8 @@ it, so every read (:func:`flush`) gives the kernels to all open logs at once,
 and an inner block's kernels are also its outer blocks' (a test's log around a
 render, the render's own log around each pass).
 
-Compile time (:func:`compile_ms`) counts, per kernel that was not already in
+Execution time (``KernelLog.execution_seconds``) is the kernels' own running
+time.  Compile time (:func:`compile_ms`) counts, per kernel that was not already in
 Dr.Jit's in-memory cache, its code generation and its backend time (LLVM or
 CUDA compiling it, or reading it back from the on-disk cache).  Tracing (the
 Python that builds the kernels' graphs) is not in it: it runs again every
@@ -44,6 +45,9 @@ class KernelLog:
     entries: list[dict] = field(default_factory=list)
     #: Seconds spent compiling them (:func:`compile_ms`).
     compile_seconds: float = 0.0
+    #: Seconds they ran (Dr.Jit's ``execution_time``): a pass's work without its
+    #: tracing, launching and compiling (mvpt.integrators.choice).
+    execution_seconds: float = 0.0
 
     def add(self, history: list[dict]) -> None:
         for entry in history:
@@ -54,6 +58,7 @@ class KernelLog:
                 entry.pop("ir", None)
             self.entries.append(entry)
             self.compile_seconds += compile_ms(entry) / 1000.0
+            self.execution_seconds += float(entry.get("execution_time", 0.0)) / 1000.0
 
     @property
     def compiled(self) -> list[dict]:

@@ -45,7 +45,12 @@ def test_views_that_share_nothing_do_not_share():
     axes = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, -1), (0, 0, 1)]
     observers = [
         Observer(
-            name=f"v{i}", origin=(0.0, 0.0, 0.0), target=a, fov=60.0, width=32, height=32,
+            name=f"v{i}",
+            origin=(0.0, 0.0, 0.0),
+            target=a,
+            fov=60.0,
+            width=32,
+            height=32,
             up=(0.0, 0.0, 1.0) if a[1] else (0.0, 1.0, 0.0),
         )  # fmt: skip
         for i, a in enumerate(axes)

@@ -11,10 +11,13 @@ they fit in PILOT_SHARE of the budget, at least the first two.  From each pilot:
   (:func:`mvpt.adaptive.half_error`, unsmoothed: E[(A - B)^2] = sigma^2 (1/n_a + 1/n_b)),
   in luminance, linear and relative (over the pixel's value + RELATIVE_EPS),
   averaged over every pixel of every view;
-- its cost: seconds per spp and fixed seconds per pass
-  (:func:`mvpt.integrators.schedule.pass_cost`, the first pass, which compiles,
-  left out; where its passes are of one size, the seconds per spp hold the
-  fixed seconds too).
+- its cost per pass, a + b spp: b the kernels' execution seconds per spp
+  (Dr.Jit's kernel history, mvpt.kernels), a the rest of a pass's seconds
+  (tracing and launching its kernels; the first pass, which compiles, left out).
+
+The pilots render every view on a film of half the width and height (a
+quarter of the pixels, the same cameras; b scaled back by the pixel ratio):
+their fixed costs and set-up stay, their per-spp work shrinks.
 
 The predicted MSE at the budget is variance / spp, the spp those that fit in
 the time left.  The candidate with the least product of its predicted linear
@@ -54,6 +57,10 @@ CANDIDATES: dict[str, dict] = {"multiview": {}, "independent": {"method": "indep
 #: pair always (two half films; its second pass is timed, the first compiles).
 PILOT_SHARE = 0.03
 PILOT_PLAN = (1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32)
+#: The pilots' films: 1 / PILOT_SCALE of the render's width and height (where
+#: that leaves PILOT_MIN_FILM pixels a side), the same cameras.
+PILOT_SCALE = 2
+PILOT_MIN_FILM = 16
 #: Chunk index of the pilots' seed (a function of the render's seed).
 PILOT_SEED = 0x51A7C0DE
 #: A deliberately broken choice, for the test that must fail on it: the chosen
@@ -117,9 +124,34 @@ class ShareChoice:
         )
 
 
-def pilot_figures(renderer) -> dict:
-    """A pilot renderer's variance per spp (mean over all pixels; linear and
-    relative luminance) and its cost per pass, a + b spp."""
+def pilot_observers(observers: list) -> tuple[list, float]:
+    """The pilots' observers: every film at 1 / PILOT_SCALE of its width and
+    height where all are at least PILOT_MIN_FILM pixels a side after it (the
+    same cameras and views), else as they are; and the ratio of the render's
+    pixels to theirs."""
+    if min(min(o.width, o.height) for o in observers) < PILOT_SCALE * PILOT_MIN_FILM:
+        return observers, 1.0
+    scaled = []
+    for o in observers:
+        pp = o.principal_point
+        scaled.append(
+            replace(
+                o,
+                width=max(1, o.width // PILOT_SCALE),
+                height=max(1, o.height // PILOT_SCALE),
+                principal_point=None if pp is None else (pp[0] / PILOT_SCALE, pp[1] / PILOT_SCALE),
+            )  # fmt: skip
+        )
+    ratio = sum(o.pixel_count for o in observers) / sum(o.pixel_count for o in scaled)
+    return scaled, ratio
+
+
+def pilot_figures(renderer, timings: list[tuple[int, float, float]], pixel_ratio: float) -> dict:
+    """A pilot renderer's variance per spp (mean over all its pixels; linear and
+    relative luminance) and the render's cost per pass, a + b spp: b from the
+    kernels' execution seconds per spp (times ``pixel_ratio``), a the rest of a
+    pass's seconds (tracing, launching), the first pass (it compiles) left out.
+    ``timings``: (spp, seconds, execution seconds) of each pass."""
     a, b = renderer.halves
     images_a, images_b = a.images(), b.images()
     # half_error is |A - B| / 2: sigma^2 = 4 err^2 / (1/n_a + 1/n_b).
@@ -127,7 +159,15 @@ def pilot_figures(renderer) -> dict:
     cameras = renderer.cameras
     linear = half_error(images_a, images_b, cameras, relative=False, smooth=False)
     relative = half_error(images_a, images_b, cameras, relative=True, smooth=False)
-    fixed, per_spp = renderer.pass_cost()
+    # (The first pass also runs the set-up's kernels, evaluated lazily, and compiles.)
+    timed = timings[1:]
+    executed = sum(t[2] for t in timed)
+    if executed > 0:
+        per_spp = executed / sum(t[0] for t in timed) * pixel_ratio
+        fixed = max(sum(seconds - ex for _, seconds, ex in timed) / len(timed), 0.0)
+    else:  # (no execution times: a backend without them)
+        fixed, per_spp = renderer.pass_cost()
+        per_spp *= pixel_ratio
     return {
         "variance": {
             "linear": float(np.mean(np.square(linear, dtype=np.float64)) * scale),
@@ -135,16 +175,16 @@ def pilot_figures(renderer) -> dict:
         },
         "seconds_per_spp": per_spp,
         "fixed_seconds_per_pass": fixed,
-        "pilot_spp": [r.spp for r in renderer.records],
+        "pilot_spp": [t[0] for t in timings],
     }
 
 
-def _next_pair_fits(renderer, done: int, seconds: float) -> bool:
+def _next_pair_fits(renderer, done: int, seconds: float, timings) -> bool:
     """Whether the pilot's next pair of passes fits in ``seconds`` at its measured cost."""
     if done >= len(PILOT_PLAN):
         return False
-    fixed, per_spp = renderer.pass_cost()
-    return renderer.seconds + 2 * (fixed + PILOT_PLAN[done] * per_spp) <= seconds
+    per_pass = sum(t[1] for t in timings[1:]) / max(sum(t[0] for t in timings[1:]), 1)
+    return renderer.seconds + 2 * PILOT_PLAN[done] * per_pass <= seconds
 
 
 def predict(figures: dict, seconds_left: float) -> dict:
@@ -168,27 +208,38 @@ def _score(predicted: dict) -> float:
     return sum(math.log(max(v, 1e-30)) for v in values)
 
 
-def choose(make_renderer: Callable, settings: RenderSettings) -> ShareChoice:
-    """The pilots (each ``make_renderer(settings)``, a Renderer with its motion
-    set), their figures, the candidate chosen."""
+def choose(make_renderer: Callable, settings: RenderSettings, observers: list) -> ShareChoice:
+    """The pilots (each ``make_renderer(settings, observers)``, a Renderer with
+    its motion set), their figures, the candidate chosen."""
     budget = settings.time
     pilot = replace(
         settings, time=None, spp=sum(PILOT_PLAN), seed=pilot_seed(settings.seed), quiet=True,
         share_choice="always",
     )  # fmt: skip
+    films, pixel_ratio = pilot_observers(observers)
+    if BROKEN_KEEP_PILOT:  # (kept: the render's own films)
+        films, pixel_ratio = observers, 1.0
     t_start = time.perf_counter()
     figures, kept = {}, {}
     with kernel_log() as log:
         for name, changes in CANDIDATES.items():
             t0 = time.perf_counter()
-            renderer = make_renderer(replace(pilot, **changes))
+            renderer = make_renderer(replace(pilot, **changes), films)
             renderer.schedule.plan = list(PILOT_PLAN)
             renderer.schedule.passes_wanted = len(PILOT_PLAN)
+            timings = []
             with closing(renderer.passes()) as passes:
-                for done in passes:
-                    if done % 2 == 0 and not _next_pair_fits(renderer, done, PILOT_SHARE * budget):
+                while True:
+                    with kernel_log() as pass_log:
+                        done = next(passes, None)
+                    if done is None:
                         break
-            figures[name] = pilot_figures(renderer)
+                    last = renderer.records[-1]
+                    timings.append((last.spp, last.seconds, pass_log.execution_seconds))
+                    share = PILOT_SHARE * budget
+                    if done % 2 == 0 and not _next_pair_fits(renderer, done, share, timings):
+                        break
+            figures[name] = pilot_figures(renderer, timings, pixel_ratio)
             figures[name]["pilot_seconds"] = time.perf_counter() - t0
             if BROKEN_KEEP_PILOT:
                 kept[name] = renderer.sums()
@@ -227,11 +278,11 @@ def _reason(chosen: str, figures: dict) -> str:
 def chosen_renderer(
     make_renderer: Callable, settings: RenderSettings, observers, resumed=None, workers=False
 ):
-    """The Renderer of a render (``make_renderer(settings)``), its share choice
+    """The Renderer of a render (``make_renderer(settings, observers)``), its share choice
     made, or reused from ``resumed`` (the checkpoint's sums being resumed);
     ``workers``: passes on Ray workers, where the render shares always (said once)."""
     if not measures(settings, observers):
-        return make_renderer(settings)
+        return make_renderer(settings, observers)
     if workers:
         line = (
             "share_choice measured is not made on workers: the multi-view method shares"
@@ -240,7 +291,7 @@ def chosen_renderer(
         if line not in _warned:
             _warned.add(line)
             print(f"mvpt: warning: {line}", file=sys.stderr)
-        renderer = make_renderer(settings)
+        renderer = make_renderer(settings, observers)
         renderer.share_choice = ShareChoice("multiview", {}, "workers: not measured")
         return renderer
     if resumed is not None:
@@ -252,8 +303,8 @@ def chosen_renderer(
             )
         choice = ShareChoice.from_dict(recorded)
     else:
-        choice = choose(make_renderer, settings)
-    renderer = make_renderer(choice.settings(settings))
+        choice = choose(make_renderer, settings, observers)
+    renderer = make_renderer(choice.settings(settings), observers)
     renderer.share_choice = choice
     if resumed is None:
         # The pilots count against the budget (Renderer.passes counts self.seconds).

@@ -100,8 +100,8 @@ def render_job(
         channels = channels or (("alpha",) if background else ())
         with bound_animation(animation, scene) as bound:
 
-            def make(s: RenderSettings) -> Renderer:
-                r = Renderer(scene, observers, s, path, broken_density, broken_time)
+            def make(s: RenderSettings, views: list[Observer]) -> Renderer:
+                r = Renderer(scene, views, s, path, broken_density, broken_time)
                 r.set_motion(bound)
                 return r
 
