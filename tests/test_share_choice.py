@@ -22,6 +22,7 @@ from mvpt.observers import Observer
 
 
 def _settings(**kw) -> RenderSettings:
+    kw.setdefault("share_choice", "measured")
     return RenderSettings(method="multiview", quiet=True, **kw).validate()
 
 
@@ -65,7 +66,9 @@ def test_choice_recorded_and_resumed(monkeypatch, tmp_path):
     import mvpt.checkpoint
 
     job = Job(scene="cornell-box", rig="grid:2x2:0.1", resolution=(16, 16), out=str(tmp_path))
-    job = job.with_overrides(method="multiview", time=2.0, threads=2, quiet=True)
+    job = job.with_overrides(
+        method="multiview", time=2.0, threads=2, quiet=True, share_choice="measured"
+    )
     after_pass = mvpt.checkpoint.Checkpoints.after_pass
 
     def stop_after_two(self, renderer):

@@ -9,15 +9,19 @@ they fit in PILOT_SHARE of the budget, at least the first two.  From each pilot:
 
 - its variance per spp, per pixel, from its two half films
   (:func:`mvpt.adaptive.half_error`, unsmoothed: E[(A - B)^2] = sigma^2 (1/n_a + 1/n_b)),
-  in luminance, linear and relative (over the pixel's value + RELATIVE_EPS),
-  averaged over every pixel of every view;
+  in luminance, linear and relative (over the pixel's value squared, from all
+  the pilots' images smoothed, + 1e-2, as comparisons judge it), averaged over
+  every pixel of every view;
 - its cost per pass, a + b spp: b the kernels' execution seconds per spp
   (Dr.Jit's kernel history, mvpt.kernels), a the rest of a pass's seconds
   (tracing and launching its kernels; the first pass, which compiles, left out).
 
 The pilots render every view on a film of half the width and height (a
 quarter of the pixels, the same cameras; b scaled back by the pixel ratio):
-their fixed costs and set-up stay, their per-spp work shrinks.
+their fixed costs and set-up stay, their per-spp work shrinks.  The side
+estimators' films are not in the half films: the multi-view pilot renders
+no unshared paths (mvpt.integrators.unshared), neither their cost nor
+their gain enters its figures.
 
 The predicted MSE at the budget is variance / spp, the spp those that fit in
 the time left.  The candidate with the least product of its predicted linear
@@ -43,7 +47,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..adaptive import half_error
+from ..adaptive import _box3, half_error, luminance
 from ..errors import MvptError
 from ..job import RenderSettings
 from ..kernels import kernel_log
@@ -61,6 +65,9 @@ PILOT_PLAN = (1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32)
 #: that leaves PILOT_MIN_FILM pixels a side), the same cameras.
 PILOT_SCALE = 2
 PILOT_MIN_FILM = 16
+#: The relative MSE's eps, as comparisons judge it (mvpt.compare.metrics.REL_EPS:
+#: that package imports this one).
+REL_EPS = 1e-2
 #: Chunk index of the pilots' seed (a function of the render's seed).
 PILOT_SEED = 0x51A7C0DE
 #: A deliberately broken choice, for the test that must fail on it: the chosen
@@ -146,37 +153,61 @@ def pilot_observers(observers: list) -> tuple[list, float]:
     return scaled, ratio
 
 
-def pilot_figures(renderer, timings: list[tuple[int, float, float]], pixel_ratio: float) -> dict:
-    """A pilot renderer's variance per spp (mean over all its pixels; linear and
-    relative luminance) and the render's cost per pass, a + b spp: b from the
-    kernels' execution seconds per spp (times ``pixel_ratio``), a the rest of a
-    pass's seconds (tracing, launching), the first pass (it compiles) left out.
-    ``timings``: (spp, seconds, execution seconds) of each pass."""
+def _mean_luminance(renderer) -> np.ndarray:
+    """Per global pixel, the luminance of a pilot's image (its two halves by their spp)."""
     a, b = renderer.halves
     images_a, images_b = a.images(), b.images()
-    # half_error is |A - B| / 2: sigma^2 = 4 err^2 / (1/n_a + 1/n_b).
-    scale = 4.0 / (1.0 / a.spp + 1.0 / b.spp)
-    cameras = renderer.cameras
-    linear = half_error(images_a, images_b, cameras, relative=False, smooth=False)
-    relative = half_error(images_a, images_b, cameras, relative=True, smooth=False)
-    # (The first pass also runs the set-up's kernels, evaluated lazily, and compiles.)
-    timed = timings[1:]
-    executed = sum(t[2] for t in timed)
-    if executed > 0:
-        per_spp = executed / sum(t[0] for t in timed) * pixel_ratio
-        fixed = max(sum(seconds - ex for _, seconds, ex in timed) / len(timed), 0.0)
-    else:  # (no execution times: a backend without them)
-        fixed, per_spp = renderer.pass_cost()
-        per_spp *= pixel_ratio
-    return {
-        "variance": {
-            "linear": float(np.mean(np.square(linear, dtype=np.float64)) * scale),
-            "relative": float(np.mean(np.square(relative, dtype=np.float64)) * scale),
-        },
-        "seconds_per_spp": per_spp,
-        "fixed_seconds_per_pass": fixed,
-        "pilot_spp": [t[0] for t in timings],
-    }
+    parts = []
+    for o in renderer.observers:
+        mean = (a.spp * images_a[o.name] + b.spp * images_b[o.name]) / (a.spp + b.spp)
+        parts.append(luminance(mean))
+    return np.concatenate([p.ravel() for p in parts]), [p.shape for p in parts]
+
+
+def pilot_figures(pilots: dict, pixel_ratio: float) -> dict:
+    """Per pilot (``pilots``: name -> (renderer, timings), timings (spp, seconds,
+    execution seconds) per pass): its variance per spp, mean over all pixels,
+    linear and relative (luminance; over the square of the mean of all pilots'
+    images smoothed over 3 x 3 pixels, + REL_EPS: one denominator for every
+    candidate, less noisy than a pilot's own few spp), and the render's cost
+    per pass, a + b spp: b from the kernels' execution seconds per spp (times
+    ``pixel_ratio``), a the rest of a pass's seconds (tracing, launching), the
+    first pass (it compiles) left out."""
+    means = [_mean_luminance(r) for r, _ in pilots.values()]
+    shapes = means[0][1]
+    mean = sum(m for m, _ in means) / len(means)
+    parts, offset = [], 0
+    for shape in shapes:
+        n = int(np.prod(shape))
+        parts.append(_box3(mean[offset : offset + n].reshape(shape)).ravel())
+        offset += n
+    denominator = np.concatenate(parts) ** 2 + REL_EPS
+    out = {}
+    for name, (renderer, timings) in pilots.items():
+        a, b = renderer.halves
+        # half_error is |A - B| / 2: sigma^2 = 4 err^2 / (1/n_a + 1/n_b).
+        scale = 4.0 / (1.0 / a.spp + 1.0 / b.spp)
+        err = half_error(a.images(), b.images(), renderer.cameras, relative=False, smooth=False)
+        err = err.astype(np.float64)
+        # (The first pass also runs the set-up's kernels, evaluated lazily, and compiles.)
+        timed = timings[1:]
+        executed = sum(t[2] for t in timed)
+        if executed > 0:
+            per_spp = executed / sum(t[0] for t in timed) * pixel_ratio
+            fixed = max(sum(seconds - ex for _, seconds, ex in timed) / len(timed), 0.0)
+        else:  # (no execution times: a backend without them)
+            fixed, per_spp = renderer.pass_cost()
+            per_spp *= pixel_ratio
+        out[name] = {
+            "variance": {
+                "linear": float(np.mean(err**2) * scale),
+                "relative": float(np.mean(err**2 / denominator) * scale),
+            },
+            "seconds_per_spp": per_spp,
+            "fixed_seconds_per_pass": fixed,
+            "pilot_spp": [t[0] for t in timings],
+        }
+    return out
 
 
 def _next_pair_fits(renderer, done: int, seconds: float, timings) -> bool:
@@ -212,15 +243,16 @@ def choose(make_renderer: Callable, settings: RenderSettings, observers: list) -
     """The pilots (each ``make_renderer(settings, observers)``, a Renderer with
     its motion set), their figures, the candidate chosen."""
     budget = settings.time
+    # (No unshared paths: their film is not in the half films, their cost would be.)
     pilot = replace(
         settings, time=None, spp=sum(PILOT_PLAN), seed=pilot_seed(settings.seed), quiet=True,
-        share_choice="always",
+        share_choice="always", multiview=replace(settings.multiview, unshared_paths=False),
     )  # fmt: skip
     films, pixel_ratio = pilot_observers(observers)
     if BROKEN_KEEP_PILOT:  # (kept: the render's own films)
         films, pixel_ratio = observers, 1.0
     t_start = time.perf_counter()
-    figures, kept = {}, {}
+    pilots, seconds, kept = {}, {}, {}
     with kernel_log() as log:
         for name, changes in CANDIDATES.items():
             t0 = time.perf_counter()
@@ -239,10 +271,13 @@ def choose(make_renderer: Callable, settings: RenderSettings, observers: list) -
                     share = PILOT_SHARE * budget
                     if done % 2 == 0 and not _next_pair_fits(renderer, done, share, timings):
                         break
-            figures[name] = pilot_figures(renderer, timings, pixel_ratio)
-            figures[name]["pilot_seconds"] = time.perf_counter() - t0
+            pilots[name] = (renderer, timings)
+            seconds[name] = time.perf_counter() - t0
             if BROKEN_KEEP_PILOT:
                 kept[name] = renderer.sums()
+    figures = pilot_figures(pilots, pixel_ratio)
+    for name, f in figures.items():
+        f["pilot_seconds"] = seconds[name]
     pilot_seconds = time.perf_counter() - t_start
     left = budget - pilot_seconds
     for f in figures.values():
