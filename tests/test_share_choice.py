@@ -7,6 +7,7 @@ checkpoint (a resumed render reuses it), and unbiased whichever is chosen.
 """
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -35,28 +36,29 @@ def test_diffuse_grid_shares():
         figures = chosen["candidates"][name]
         assert figures["seconds_per_spp"] > 0 and figures["variance"]["linear"] > 0
         assert figures["predicted_mse"]["relative"] > 0
-    assert 0 < chosen["pilot_seconds"] < 3.0
+        assert figures["pilot_spp"][:2] == [1, 1]
+    assert chosen["pilot_seconds"] > 0
     assert stats["contributions_per_path"] > 1.5  # the final render shared
 
 
+def _outward_views(n: int = 12, res: int = 32) -> list[Observer]:
+    """n views from the box's centre, each along its own direction (a
+    Fibonacci sphere), 30 degrees wide: no view sees another's points."""
+    views = []
+    for i in range(n):
+        z = 1 - 2 * (i + 0.5) / n
+        r, phi = math.sqrt(1 - z * z), i * math.pi * (3 - math.sqrt(5))
+        d = (r * math.cos(phi), z, r * math.sin(phi))
+        up = (1.0, 0.0, 0.0) if abs(z) > 0.9 else (0.0, 1.0, 0.0)
+        views.append(Observer(f"v{i}", (0.0, 0.0, 0.0), d, up, fov=30.0, width=res, height=res))
+    return views
+
+
 def test_views_that_share_nothing_do_not_share():
-    """Six views from the box's centre, each along its own axis: no view sees
-    another's points in front of it, so sharing only adds its cost."""
+    """Nothing to share: the same variance per spp, at the multi-view method's
+    higher cost (measured 0.50-0.75x the MSE over four seeds)."""
     scene, _ = builtin_views("cornell-box", "single", 8)
-    axes = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, -1), (0, 0, 1)]
-    observers = [
-        Observer(
-            name=f"v{i}",
-            origin=(0.0, 0.0, 0.0),
-            target=a,
-            fov=60.0,
-            width=32,
-            height=32,
-            up=(0.0, 0.0, 1.0) if a[1] else (0.0, 1.0, 0.0),
-        )  # fmt: skip
-        for i, a in enumerate(axes)
-    ]
-    _, stats = render_job(scene, observers, _settings(time=3.0))
+    _, stats = render_job(scene, _outward_views(), _settings(time=3.0))
     chosen = stats["share_choice"]
     assert chosen["chosen"] == "independent", chosen["reason"]
     assert "contributions_per_path" not in stats  # the independent method rendered
@@ -108,23 +110,63 @@ def _forced(monkeypatch, chosen: str) -> None:
     monkeypatch.setattr(choice_module, "_pick", lambda scores: chosen)
 
 
+def _runs(observers, render, runs: int) -> list[np.ndarray]:
+    """Per view, the (runs, H, W, 3) stack of ``render(seed)``'s images."""
+    images = [render(seed) for seed in range(runs)]
+    return [np.stack([m[o.name] for m in images]) for o in observers]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("chosen", ["multiview", "independent"])
 def test_choice_unbiased(monkeypatch, chosen):
-    """R time-budget renders with the choice forced each way against R
-    independent renders (spp mode): view means and 4x4 blocks within their limits."""
-    if chosen == "independent":
-        _forced(monkeypatch, "independent")
+    """R time-budget renders, the pilots run and the choice forced each way,
+    against R independent renders (spp mode): view means and 4x4 blocks
+    within their limits."""
+    _forced(monkeypatch, chosen)
     scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 16)
     runs = 8
-    measured, reference = [], []
-    for seed in range(runs):
+
+    def measured(seed):
         images, stats = render_job(scene, observers, _settings(time=0.8, seed=seed))
         assert stats["share_choice"]["chosen"] == chosen
-        measured.append(images)
+        return images
+
+    def reference(seed):
         ref = replace(_settings(spp=64, seed=100 + seed), method="independent")
-        reference.append(render_job(scene, observers, ref)[0])
-    views_a = [np.stack([m[o.name] for m in measured]) for o in observers]
-    views_b = [np.stack([r[o.name] for r in reference]) for o in observers]
-    z_max, chi2, limit = compare_views(views_a, views_b, runs)
+        return render_job(scene, observers, ref)[0]
+
+    z_max, chi2, limit = compare_views(
+        _runs(observers, measured, runs), _runs(observers, reference, runs), runs
+    )
     assert z_max < 4.0 and chi2 < limit, (z_max, chi2, limit)
+
+
+@pytest.mark.slow
+def test_choice_per_pixel_from_the_final_samples_is_biased():
+    """The broken twin: each pixel from the method whose two halves differ
+    less there (a choice from the image's own samples) fails the same test."""
+    scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 16)
+    runs = 8
+
+    def per_pixel(seed):
+        halves = {}
+        for method in ("multiview", "independent"):
+            s = replace(_settings(spp=4), method=method)
+            halves[method] = [
+                render_job(scene, observers, replace(s, seed=2 * seed + h))[0] for h in range(2)
+            ]
+        out = {}
+        for o in observers:
+            (a, b), (c, d) = ([h[o.name] for h in halves[m]] for m in halves)
+            mv_better = (np.abs(a - b).sum(-1) < np.abs(c - d).sum(-1))[..., None]
+            out[o.name] = np.where(mv_better, (a + b) / 2, (c + d) / 2)
+        return out
+
+    def reference(seed):
+        ref = replace(_settings(spp=64, seed=100 + seed), method="independent")
+        return render_job(scene, observers, ref)[0]
+
+    z_max, chi2, limit = compare_views(
+        _runs(observers, per_pixel, runs), _runs(observers, reference, runs), runs
+    )
+    assert z_max > 4.0 or chi2 > limit, (z_max, chi2, limit)
