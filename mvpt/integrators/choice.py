@@ -5,7 +5,11 @@ not on workers) with ``share_choice = "measured"`` first render a short
 pilot of each candidate (:data:`CANDIDATES`: the multi-view method as set,
 the independent method), each a renderer of its own with a seed of its own
 (:func:`pilot_seed`): passes of 1, 1, 2, 2, 4, 4, ... spp (PILOT_PLAN) while
-they fit in PILOT_SHARE of the budget, at least the first two.  From each pilot:
+they fit in PILOT_SHARE of the budget, at least the first two.  Where the
+first pilot (the independent method's) took more than a third of PILOT_CAP of
+the budget, the other is not rendered and the render shares: a pass's fixed
+cost (tracing its kernels) is then too large a share of this budget for
+pilots to pay.  From each pilot:
 
 - its variance per spp, per pixel, from its two half films
   (:func:`mvpt.adaptive.half_error`, unsmoothed: E[(A - B)^2] = sigma^2 (1/n_a + 1/n_b)),
@@ -54,12 +58,20 @@ from ..kernels import kernel_log
 from .schedule import PASSES_PER_BUDGET
 from .wavefront import chunk_seed
 
-#: The candidates, by name: the settings they change.
-CANDIDATES: dict[str, dict] = {"multiview": {}, "independent": {"method": "independent"}}
+#: The candidates, by name: the settings they change; piloted in this order
+#: (the independent method's pilot is the cheaper: it says first whether the
+#: pilots fit in PILOT_CAP).
+CANDIDATES: dict[str, dict] = {"independent": {"method": "independent"}, "multiview": {}}
 #: Each pilot's share of the budget: its passes of PILOT_PLAN (pairs, one pass
 #: of each pair per half film) go on while the next pair fits in it; the first
 #: pair always (two half films; its second pass is timed, the first compiles).
 PILOT_SHARE = 0.03
+#: The most all pilots may take of the budget: where the first pilot took more
+#: than PILOT_CAP / FIRST_PILOT_PARTS of it, the rest are not rendered and the
+#: render shares (the multi-view pilot costs about twice the first: a pass pays
+#: for tracing its kernels, more of them).
+PILOT_CAP = 0.1
+FIRST_PILOT_PARTS = 3
 PILOT_PLAN = (1, 1, 2, 2, 4, 4, 8, 8, 16, 16, 32, 32)
 #: The pilots' films: 1 / PILOT_SCALE of the render's width and height (where
 #: that leaves PILOT_MIN_FILM pixels a side), the same cameras.
@@ -153,8 +165,9 @@ def pilot_observers(observers: list) -> tuple[list, float]:
     return scaled, ratio
 
 
-def _mean_luminance(renderer) -> np.ndarray:
-    """Per global pixel, the luminance of a pilot's image (its two halves by their spp)."""
+def _mean_luminance(renderer) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Per global pixel, the luminance of a pilot's image (its two halves by
+    their spp), and each view's (height, width)."""
     a, b = renderer.halves
     images_a, images_b = a.images(), b.images()
     parts = []
@@ -275,6 +288,8 @@ def choose(make_renderer: Callable, settings: RenderSettings, observers: list) -
             seconds[name] = time.perf_counter() - t0
             if BROKEN_KEEP_PILOT:
                 kept[name] = renderer.sums()
+            if len(pilots) == 1 and seconds[name] > PILOT_CAP / FIRST_PILOT_PARTS * budget:
+                break
     figures = pilot_figures(pilots, pixel_ratio)
     for name, f in figures.items():
         f["pilot_seconds"] = seconds[name]
@@ -282,6 +297,14 @@ def choose(make_renderer: Callable, settings: RenderSettings, observers: list) -
     left = budget - pilot_seconds
     for f in figures.values():
         f["predicted_mse"] = predict(f, left)
+    if len(figures) < len(CANDIDATES):
+        first = next(iter(figures))
+        reason = (
+            f"multiview: the {first} pilot alone took {seconds[first]:.3g} s, more than"
+            f" {PILOT_CAP / FIRST_PILOT_PARTS:.3g} of the budget: no choice (the pilots"
+            f" would take more than {PILOT_CAP:.0%} of it)"
+        )
+        return ShareChoice("multiview", figures, reason, pilot_seconds, log.compile_seconds)
     scores = {name: _score(f["predicted_mse"]) for name, f in figures.items()}
     chosen = _pick(scores)
     choice = ShareChoice(
