@@ -41,8 +41,8 @@ VARIANTS = {
         "emitter_control_variate": False,
     },
     "independent method": {"method": "independent"},
-    # The multi-view method sharing throughout, without its measured choice.
-    "share_choice always": {"share_choice": "always"},
+    # The multi-view method choosing from pilots whether to share (mvpt.integrators.choice).
+    "share_choice measured": {"share_choice": "measured"},
     # Not a default yet: sharp glossy lobes left to the independent method.
     "share_min_alpha=0.05": {"multiview": {"share_min_alpha": 0.05}},
 }

@@ -284,15 +284,17 @@ class RenderSettings:
         "independent: one path per sample per view; multiview: paths shared between views.",
         choices=METHODS,
     )
-    #: Sharing loses on some scenes and rigs (sharp gloss, fireflies): no fixed
-    #: setting wins everywhere (docs/tuning.md, "The share choice").
+    #: Sharing loses on some scenes and rigs (sharp gloss, fireflies), but the
+    #: pilots' fixed costs outweigh the gain at short budgets: not the default
+    #: (docs/tuning.md, "share_choice").
     share_choice: str = option(
-        "measured",
-        "Time-budget multi-view renders: measured: a short pilot of the multi-view method and "
-        "of the independent method (a few per cent of the budget each, discarded) predicts "
-        "each one's error at the budget from its half films and speed, and the rest of the "
-        "budget goes to the better one (stats.json: share_choice); always: share throughout.  "
-        "spp mode, adaptive renders and workers always share.",
+        "always",
+        "Time-budget multi-view renders: measured: a short pilot of the independent method "
+        "and of the multi-view method (on half-size films, discarded) predicts each one's "
+        "error at the budget from its half films and speed, and the rest of the budget goes "
+        "to the better one (stats.json: share_choice; no choice where the pilots would take "
+        "over 10 % of the budget); always: share throughout.  spp mode, adaptive renders and "
+        "workers always share.",
         choices=SHARE_CHOICES,
         metavar="MODE",
         panel=TUNING,

@@ -27,7 +27,13 @@ def _settings(**kw) -> RenderSettings:
     return RenderSettings(method="multiview", quiet=True, **kw).validate()
 
 
-def test_diffuse_grid_shares():
+@pytest.fixture
+def no_cap(monkeypatch):
+    """Both pilots whatever their share of these short budgets (PILOT_CAP)."""
+    monkeypatch.setattr(choice_module, "PILOT_CAP", 1.0)
+
+
+def test_diffuse_grid_shares(no_cap):
     scene, observers = builtin_views("cornell-box", "grid:3x3:0.05", 32)
     _, stats = render_job(scene, observers, _settings(time=3.0))
     chosen = stats["share_choice"]
@@ -54,7 +60,7 @@ def _outward_views(n: int = 12, res: int = 32) -> list[Observer]:
     return views
 
 
-def test_views_that_share_nothing_do_not_share():
+def test_views_that_share_nothing_do_not_share(no_cap):
     """Nothing to share: the same variance per spp, at the multi-view method's
     higher cost (measured 0.50-0.75x the MSE over four seeds)."""
     scene, _ = builtin_views("cornell-box", "single", 8)
@@ -64,7 +70,7 @@ def test_views_that_share_nothing_do_not_share():
     assert "contributions_per_path" not in stats  # the independent method rendered
 
 
-def test_choice_recorded_and_resumed(monkeypatch, tmp_path):
+def test_choice_recorded_and_resumed(no_cap, monkeypatch, tmp_path):
     import mvpt.checkpoint
 
     job = Job(scene="cornell-box", rig="grid:2x2:0.1", resolution=(16, 16), out=str(tmp_path))
@@ -87,7 +93,7 @@ def test_choice_recorded_and_resumed(monkeypatch, tmp_path):
     assert set(written["candidates"]) == {"multiview", "independent"}
     manifest = json.loads((tmp_path / "checkpoint" / "manifest.json").read_text())
     assert manifest["state"]["share_choice"] == written
-    monkeypatch.undo()
+    monkeypatch.setattr(mvpt.checkpoint.Checkpoints, "after_pass", after_pass)
 
     def no_pilot(*args, **kwargs):
         raise AssertionError("a resumed render piloted again")
@@ -96,6 +102,16 @@ def test_choice_recorded_and_resumed(monkeypatch, tmp_path):
     resumed = api.render(replace(job, resume=str(tmp_path)), checkpoints=True)
     assert resumed.stats["share_choice"] == written
     assert resumed.stats["checkpoints"]["resumed_passes"] == 2
+
+
+def test_pilots_too_long_for_the_budget_share():
+    """The independent pilot alone over a third of PILOT_CAP: no multi-view
+    pilot, the render shares, stats.json says why."""
+    scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 16)
+    _, stats = render_job(scene, observers, _settings(time=0.05))
+    chosen = stats["share_choice"]
+    assert chosen["chosen"] == "multiview" and list(chosen["candidates"]) == ["independent"]
+    assert "no choice" in chosen["reason"] and stats["contributions_per_path"] > 1
 
 
 def test_always_and_spp_mode_do_not_measure():
@@ -118,7 +134,7 @@ def _runs(observers, render, runs: int) -> list[np.ndarray]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("chosen", ["multiview", "independent"])
-def test_choice_unbiased(monkeypatch, chosen):
+def test_choice_unbiased(no_cap, monkeypatch, chosen):
     """R time-budget renders, the pilots run and the choice forced each way,
     against R independent renders (spp mode): view means and 4x4 blocks
     within their limits."""
