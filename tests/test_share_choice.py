@@ -186,3 +186,27 @@ def test_choice_per_pixel_from_the_final_samples_is_biased():
         _runs(observers, per_pixel, runs), _runs(observers, reference, runs), runs
     )
     assert z_max > 4.0 or chi2 > limit, (z_max, chi2, limit)
+
+
+def test_equal_time_counts_the_pilots(no_cap, monkeypatch):
+    """mvpt compare's driver (warm-up, then the jobs in turn): the measured
+    job's clock starts at its pilots' seconds (they are in its budget and in
+    its seconds), and it stops at its budget like the others."""
+    from mvpt.compare.equal_time import race
+    from mvpt.integrators.renderer import Renderer
+
+    started = []
+    passes = Renderer.passes
+
+    def recorded(self, progress=False):
+        if self.share_choice is not None:
+            started.append(self.seconds)
+        yield from passes(self, progress)
+
+    monkeypatch.setattr(Renderer, "passes", recorded)
+    scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 16)
+    jobs = [_settings(time=1.5), replace(_settings(time=1.5), method="independent")]
+    measured, independent = race(scene, observers, jobs)
+    pilots = measured.stats["share_choice"]["pilot_seconds"]
+    assert started[-1] == pilots > 0  # (started[0]: the warm-up's)
+    assert abs(measured.seconds - independent.seconds) < 0.5, (measured.seconds, pilots)

@@ -42,7 +42,7 @@ def render_interleaved(
         renderers, setup_compile = [], []
         for s in settings:
             with kernel_log() as log:
-                make = lambda s, views: _renderer(scene, views, s, bound)  # noqa: E731
+                make = lambda job, views: _renderer(scene, views, job, bound)  # noqa: E731
                 renderer = chosen_renderer(make, s, observers)
             renderers.append(renderer)
             # (The share choice's pilots are in the renderer's own seconds.)
