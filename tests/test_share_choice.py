@@ -210,3 +210,23 @@ def test_equal_time_counts_the_pilots(no_cap, monkeypatch):
     pilots = measured.stats["share_choice"]["pilot_seconds"]
     assert started[-1] == pilots > 0  # (started[0]: the warm-up's)
     assert abs(measured.seconds - independent.seconds) < 0.5, (measured.seconds, pilots)
+
+
+def test_on_workers_it_shares_and_says_so_once(monkeypatch, capsys):
+    """Passes on Ray workers: no pilots, the multi-view method as set, one warning line."""
+    monkeypatch.setattr(choice_module, "_warned", set())
+    made = []
+
+    class Made:
+        share_choice = None
+
+    def make(settings, views):
+        made.append(settings)
+        return Made()
+
+    observers = [Observer(f"v{i}", (0.1 * i, 0.0, 4.0), (0.0, 0.0, 0.0)) for i in range(2)]
+    for _ in range(2):
+        r = choice_module.chosen_renderer(make, _settings(time=1.0), observers, workers=True)
+        assert r.share_choice.chosen == "multiview" and "workers" in r.share_choice.reason
+    assert [s.method for s in made] == ["multiview", "multiview"]
+    assert capsys.readouterr().err.count("mvpt: warning: share_choice measured") == 1
