@@ -40,6 +40,7 @@ RIGS = {
     "stereo": lambda d: f"stereo:{STEREO_FRACTION * d:.4g}",
     "grid": lambda d: f"grid:4x4:{GRID_FRACTION * d:.4g}",
     "orbit": lambda d: "orbit:8:30",
+    "sphere": lambda d: "sphere:32",
     # The capture workloads (issue 22): a NeRF/3DGS hemisphere, a Looking Glass quilt.
     "hemisphere": lambda d: "hemisphere:100",
     "quilt": lambda d: "quilt:45",
