@@ -27,6 +27,8 @@ METHODS = ("auto", "independent", "multiview")
 WEIGHT_MODES = ("unbiased", "paper", "selected")
 SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 FILM_STRATA = ("shared", "per-pixel", "off")
+#: Whether time-budget multi-view renders measure if sharing pays (mvpt.integrators.choice).
+SHARE_CHOICES = ("measured", "always")
 BACKENDS = ("llvm", "cuda")
 #: Extra channels per view from the first hit of the camera rays (mvpt.integrators.aovs).
 AOVS = ("depth", "normal", "albedo", "alpha")
@@ -281,6 +283,21 @@ class RenderSettings:
         "auto: multiview where more than one observer is open at a time, else independent; "
         "independent: one path per sample per view; multiview: paths shared between views.",
         choices=METHODS,
+    )
+    #: Sharing loses on some scenes and rigs (sharp gloss, fireflies), but the
+    #: pilots' fixed costs outweigh the gain at short budgets: not the default
+    #: (docs/tuning.md, "share_choice").
+    share_choice: str = option(
+        "always",
+        "Time-budget multi-view renders: measured: a short pilot of the independent method "
+        "and of the multi-view method (on half-size films, discarded) predicts each one's "
+        "error at the budget from its half films and speed, and the rest of the budget goes "
+        "to the better one (stats.json: share_choice; no choice where the pilots would take "
+        "over 10 % of the budget); always: share throughout.  spp mode, adaptive renders and "
+        "workers always share.",
+        choices=SHARE_CHOICES,
+        metavar="MODE",
+        panel=TUNING,
     )
     spp: int = option(16, "Samples per pixel per view.", min=1, metavar="N")
     time: float | None = option(
