@@ -29,8 +29,9 @@ def _settings(**kw) -> RenderSettings:
 
 @pytest.fixture
 def no_cap(monkeypatch):
-    """Both pilots whatever their share of these short budgets (PILOT_CAP)."""
-    monkeypatch.setattr(choice_module, "PILOT_CAP", 1.0)
+    """Both pilots whatever their share of these short budgets (PILOT_CAP): on a
+    cold kernel cache the first pilot's compile alone can take a third of it."""
+    monkeypatch.setattr(choice_module, "PILOT_CAP", float("inf"))
 
 
 def test_diffuse_grid_shares(no_cap):
