@@ -80,12 +80,14 @@ def test_choice_recorded_and_resumed(no_cap, monkeypatch, tmp_path):
     )
     after_pass = mvpt.checkpoint.Checkpoints.after_pass
 
-    def stop_after_two(self, renderer):
-        if len(renderer.records) == 2:
+    # After the first pass: under load the pilots and two passes can take the
+    # whole budget (the render then ends uninterrupted); a first pass is always run.
+    def stop_after_one(self, renderer):
+        if len(renderer.records) == 1:
             self.stop_requested = True
         return after_pass(self, renderer)
 
-    monkeypatch.setattr(mvpt.checkpoint.Checkpoints, "after_pass", stop_after_two)
+    monkeypatch.setattr(mvpt.checkpoint.Checkpoints, "after_pass", stop_after_one)
     first = api.render(job, checkpoints=True)
     first.save(tmp_path)
     assert first.interrupted
@@ -102,7 +104,7 @@ def test_choice_recorded_and_resumed(no_cap, monkeypatch, tmp_path):
     monkeypatch.setattr(choice_module, "choose", no_pilot)
     resumed = api.render(replace(job, resume=str(tmp_path)), checkpoints=True)
     assert resumed.stats["share_choice"] == written
-    assert resumed.stats["checkpoints"]["resumed_passes"] == 2
+    assert resumed.stats["checkpoints"]["resumed_passes"] == 1
 
 
 def test_pilots_too_long_for_the_budget_share():
