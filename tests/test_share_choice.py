@@ -124,6 +124,16 @@ def test_always_and_spp_mode_do_not_measure():
         assert "share_choice" not in stats and stats["contributions_per_path"] > 1
 
 
+def _reference(scene, observers):
+    """Seed -> an independent spp-mode render (the unbiasedness tests' reference)."""
+
+    def reference(seed):
+        ref = replace(_settings(spp=64, seed=100 + seed), method="independent")
+        return render_job(scene, observers, ref)[0]
+
+    return reference
+
+
 def _forced(monkeypatch, chosen: str) -> None:
     """The pilots run, but ``chosen`` wins whatever they measure."""
     monkeypatch.setattr(choice_module, "_pick", lambda scores: chosen)
@@ -150,13 +160,8 @@ def test_choice_unbiased(no_cap, monkeypatch, chosen):
         assert stats["share_choice"]["chosen"] == chosen
         return images
 
-    def reference(seed):
-        ref = replace(_settings(spp=64, seed=100 + seed), method="independent")
-        return render_job(scene, observers, ref)[0]
-
-    z_max, chi2, limit = compare_views(
-        _runs(observers, measured, runs), _runs(observers, reference, runs), runs
-    )
+    reference = _runs(observers, _reference(scene, observers), runs)
+    z_max, chi2, limit = compare_views(_runs(observers, measured, runs), reference, runs)
     assert z_max < 4.0 and chi2 < limit, (z_max, chi2, limit)
 
 
@@ -181,13 +186,8 @@ def test_choice_per_pixel_from_the_final_samples_is_biased():
             out[o.name] = np.where(mv_better, (a + b) / 2, (c + d) / 2)
         return out
 
-    def reference(seed):
-        ref = replace(_settings(spp=64, seed=100 + seed), method="independent")
-        return render_job(scene, observers, ref)[0]
-
-    z_max, chi2, limit = compare_views(
-        _runs(observers, per_pixel, runs), _runs(observers, reference, runs), runs
-    )
+    reference = _runs(observers, _reference(scene, observers), runs)
+    z_max, chi2, limit = compare_views(_runs(observers, per_pixel, runs), reference, runs)
     assert z_max > 4.0 or chi2 > limit, (z_max, chi2, limit)
 
 
