@@ -165,11 +165,10 @@ def pilot_observers(observers: list) -> tuple[list, float]:
     return scaled, ratio
 
 
-def _mean_luminance(renderer) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    """Per global pixel, the luminance of a pilot's image (its two halves by
-    their spp), and each view's (height, width)."""
+def _mean_luminance(renderer, images_a, images_b) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Per global pixel, the luminance of a pilot's image (its two halves'
+    images by their spp), and each view's (height, width)."""
     a, b = renderer.halves
-    images_a, images_b = a.images(), b.images()
     parts = []
     for o in renderer.observers:
         mean = (a.spp * images_a[o.name] + b.spp * images_b[o.name]) / (a.spp + b.spp)
@@ -186,7 +185,9 @@ def pilot_figures(pilots: dict, pixel_ratio: float) -> dict:
     per pass, a + b spp: b from the kernels' execution seconds per spp (times
     ``pixel_ratio``), a the rest of a pass's seconds (tracing, launching), the
     first pass (it compiles) left out."""
-    means = [_mean_luminance(r) for r, _ in pilots.values()]
+    # Each pilot's half images, developed once for the mean and the variance.
+    images = {name: tuple(h.images() for h in r.halves) for name, (r, _) in pilots.items()}
+    means = [_mean_luminance(r, *images[name]) for name, (r, _) in pilots.items()]
     shapes = means[0][1]
     mean = sum(m for m, _ in means) / len(means)
     parts, offset = [], 0
@@ -200,7 +201,7 @@ def pilot_figures(pilots: dict, pixel_ratio: float) -> dict:
         a, b = renderer.halves
         # half_error is |A - B| / 2: sigma^2 = 4 err^2 / (1/n_a + 1/n_b).
         scale = 4.0 / (1.0 / a.spp + 1.0 / b.spp)
-        err = half_error(a.images(), b.images(), renderer.cameras, relative=False, smooth=False)
+        err = half_error(*images[name], renderer.cameras, relative=False, smooth=False)
         err = err.astype(np.float64)
         # (The first pass also runs the set-up's kernels, evaluated lazily, and compiles.)
         timed = timings[1:]
