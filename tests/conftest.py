@@ -11,6 +11,8 @@ from mvpt.backend import set_backend
 
 VARIANT = set_backend()
 
+pytest_plugins = ["kernel_census"]
+
 if os.environ.get("MVPT_THREADS"):
     import drjit
 
