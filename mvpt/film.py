@@ -112,6 +112,11 @@ class Film:
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
 
+    @property
+    def arrays(self) -> tuple:
+        """The Dr.Jit arrays a splat writes (sums S, weights C, non-finite count)."""
+        return self.data, self.weight_sum, self.nonfinite
+
     def pixel_index(self, k: mi.UInt32, film: mi.Point2f) -> tuple[mi.UInt32, mi.Bool]:
         """Global pixel index of film position ``film`` of observer k (box filter)."""
         w, h, offset, _ = self.cameras.film_params(k)
@@ -220,7 +225,7 @@ class Film:
         self.data = self.data + jit_array(mi.Float, arrays["data"])
         self.weight_sum = self.weight_sum + jit_array(mi.Float, arrays["weights"])
         self.nonfinite = self.nonfinite + jit_array(mi.UInt32, arrays["nonfinite"])
-        dr.eval(self.data, self.weight_sum, self.nonfinite)
+        dr.eval(*self.arrays)
         self.spp += counters["spp"]
 
     def zero(self) -> None:

@@ -179,7 +179,7 @@ class AovFilms:
 
     def arrays(self) -> list:
         films = [self.coverage, *self.extra.values()]
-        return [a for f in films for a in (f.data, f.weight_sum, f.nonfinite)]
+        return [a for f in films for a in f.arrays]
 
     def images(self, channels: tuple[str, ...]) -> dict[str, dict[str, np.ndarray]]:
         """Per observer name: the channels as (H, W) or (H, W, 3) float32 arrays."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import drjit as dr
 import mitsuba as mi
 
 from ..camera import CameraArray
@@ -57,3 +58,9 @@ class Chunk:
     members: object | None = None
     #: Multi-view, uniform passes: the shared vertex's samples from one pattern per pass.
     patterns: object | None = None
+
+    def evaluate(self, *more) -> None:
+        """The end of a chunk's trace: its splats, the sampler's next state and
+        ``more`` (counters) in one kernel (a frozen launch writes the state back)."""
+        self.sampler.schedule_state()
+        dr.eval(*self.film.arrays, *more)

@@ -47,9 +47,22 @@ WARN_AFTER = 16
 LIMIT = 32
 
 
-def traced(trace, ctx, chunk):
-    """Run ``trace(ctx, chunk)`` as it is (traced again at every launch)."""
-    return trace(ctx, chunk)
+class Traced:
+    """Chunk launches traced again every time (``freeze_kernels`` off): the
+    same calls as :class:`Launch`, nothing recorded."""
+
+    def __call__(self, trace, ctx, chunk):
+        return trace(ctx, chunk)
+
+    def clear(self) -> None:
+        pass
+
+    def stats(self) -> None:
+        return None
+
+
+#: The launch of renders that do not freeze, and of the side estimators' own.
+traced = Traced()
 
 
 class Launch:

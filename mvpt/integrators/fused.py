@@ -62,7 +62,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     stats, film, samples, step = ctx.stats, chunk.film, chunk.samples, chunk.step
     timer = est.Timer(stats)
     counts = ctx.launch(trace_chunk, ctx, chunk)
-    timer.lap("fused", film.data, film.weight_sum, film.nonfinite, *counts)
+    timer.lap("fused", *film.arrays, *counts)
     passed, seen, kept, splats, outside, Q = (int(c[0]) for c in counts[:6])
     shareable = counts[6] if step is not None else None
     M, P = chunk.members.count, samples.count
@@ -106,11 +106,9 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
         counts[3] += splats_per_lane(step, k, s)
         if step is not None:
             counts[4] += closed_per_lane(step, k, s)
-    # The counters and the sampler's state with the splats, in one kernel (a
-    # frozen launch writes the state back; sums of unevaluated counters would
-    # be kernels of their own, computing them again).
-    chunk.sampler.schedule_state()
-    dr.eval(film.data, film.weight_sum, film.nonfinite, shareable, *counts)
+    # The counters with the splats (sums of unevaluated counters would be
+    # kernels of their own, computing them again).
+    chunk.evaluate(shareable, *counts)
     totals = [dr.sum(c) for c in counts] + [mi.UInt32(dr.count(shareable))]
     return (*totals, shareable) if step is not None else tuple(totals)
 

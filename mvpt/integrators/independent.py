@@ -6,7 +6,6 @@ multi-view method reduces to with sharing off.
 
 from __future__ import annotations
 
-import drjit as dr
 import mitsuba as mi
 
 from .context import Chunk, RenderContext
@@ -37,6 +36,4 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex())
     density = samples.density * film.coverage(samples.observer, samples.film)
     splat(film, step, samples.observer, samples.film, L, 1.0 / density)
-    # The sampler's state with the splats, in one kernel (a frozen launch writes it back).
-    sampler.schedule_state()
-    dr.eval(film.data, film.weight_sum, film.nonfinite)
+    chunk.evaluate()

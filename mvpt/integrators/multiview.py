@@ -89,7 +89,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
         first = samples.vertex()
         L = trace_path(scene, chunk.sampler, ray, path, mi.Bool(True), first_vertex=first)
         est.splat_native(film, step, samples, L)
-        timer.lap("suffix", film.data, film.weight_sum, film.nonfinite)
+        timer.lap("suffix", *film.arrays)
         est.count_stats(stats, step, samples, P, M, 0, None, 0, 0, 0, 0, 0)
         return
 
@@ -117,7 +117,7 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     shared = est.SharedSplat(pl.lanes, v, p_mix, light, free, L_i, on_emitter)
     est.splat_member(scene, path, ctx.materials, film, step, k, sh, selected, pl.weight, shared)
     # The statistics' masks in the splat's kernel.
-    timer.lap("splat", film.data, film.weight_sum, film.nonfinite, *pl.counts)
+    timer.lap("splat", *film.arrays, *pl.counts)
 
     passed, seen, kept = (_count(c) for c in pl.counts)
     outside = 0 if step is None else outside_shutter(step, k, selected)

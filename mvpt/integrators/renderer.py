@@ -231,8 +231,7 @@ class Renderer:
         self.schedule.configure(self.motion, independent_halves, self.method.groups, traced)
         self.ctx = self.method.context(self.scene, self.cameras, self.path, self.stats)
         # (Recordings refer to the films and tables by identity: new ones, new recordings.)
-        if isinstance(self.launch, frozen.Launch):
-            self.launch.clear()
+        self.launch.clear()
         self.ctx.launch = self.launch
 
     def set_side_estimators(self) -> None:
@@ -653,8 +652,8 @@ class Renderer:
         if self.bound is not None:
             stats["seconds_setting_geometry"] = self.bound.seconds_spent()
         stats.update(self.schedule.stats())
-        if isinstance(self.launch, frozen.Launch):
-            stats["frozen"] = self.launch.stats()
+        if (launches := self.launch.stats()) is not None:
+            stats["frozen"] = launches
         if self.share_choice is not None:
             stats["share_choice"] = self.share_choice.as_dict()
         if "contributions" in stats:

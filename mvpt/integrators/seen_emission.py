@@ -278,5 +278,4 @@ def _trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     # (Where the ray leaves the scene: the environment emitter, if any.)
     Le = si.emitter(scene).eval(si)
     film.splat(s.observer, s.film, Le, 1.0 / film.coverage(s.observer, s.film))
-    chunk.sampler.schedule_state()
-    dr.eval(film.data, film.weight_sum, film.nonfinite)
+    chunk.evaluate()

@@ -1,0 +1,72 @@
+"""Summarise a kernel census (tests/kernel_census.py) as a markdown table.
+
+    MVPT_KERNEL_CENSUS=census.json make test        # or pytest with the variable set
+    .venv/bin/python bench/kernel_census.py census.json [--out bench/results/NAME.md]
+
+Says where a cold test suite spends its compile time: per test file, the
+largest kernels, and the *shapes* (IR alike but for its numbers) that were
+compiled in more than one variant, the literals that cost a compile each.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import typer
+
+
+def summarise(records: list[dict], top: int = 15) -> str:
+    compiled = [r for r in records if not r["disk"]]
+    total = sum(r["ms"] for r in compiled) / 1000.0
+    lines = [
+        f"{len(records)} kernels not in memory: {len(compiled)} compiled "
+        f"({total:.1f} s), {len(records) - len(compiled)} read from the disk cache "
+        f"({sum(r['ms'] for r in records if r['disk']) / 1000.0:.1f} s).",
+        f"Distinct kernels compiled: {len({r['hash'] for r in compiled})}; "
+        f"distinct shapes: {len({r['shape'] for r in compiled})}.",
+        "",
+        "| test file | kernels compiled | compile s | share |",
+        "|---|---:|---:|---:|",
+    ]
+    per_file: dict[str, list[dict]] = defaultdict(list)
+    for r in compiled:
+        per_file[r["test"].split("::")[0]].append(r)
+    for name, rs in sorted(per_file.items(), key=lambda kv: -sum(r["ms"] for r in kv[1])):
+        seconds = sum(r["ms"] for r in rs) / 1000.0
+        lines.append(f"| {name} | {len(rs)} | {seconds:.1f} | {seconds / max(total, 1e-9):.0%} |")
+
+    shapes: dict[str, list[dict]] = defaultdict(list)
+    for r in compiled:
+        shapes[r["shape"]].append(r)
+    lines += [
+        "",
+        "Shapes compiled in more than one variant (alike but for literals):",
+        "",
+        "| shape | variants | ops | compile s | tests (first) |",
+        "|---|---:|---:|---:|---|",
+    ]
+    multi = [(k, rs) for k, rs in shapes.items() if len({r["hash"] for r in rs}) > 1]
+    multi.sort(key=lambda kv: -sum(r["ms"] for r in kv[1]))
+    for key, rs in multi[:top]:
+        seconds = sum(r["ms"] for r in rs) / 1000.0
+        tests = sorted({r["test"] for r in rs})
+        lines.append(
+            f"| {key} | {len({r['hash'] for r in rs})} | {max(r['ops'] for r in rs)} | "
+            f"{seconds:.1f} | {len(tests)}: {tests[0]} |"
+        )
+    repeat = sum(sum(r["ms"] for r in rs) - max(r["ms"] for r in rs) for _, rs in multi) / 1000.0
+    lines += ["", f"Compile seconds in repeated shapes beyond their first variant: {repeat:.1f}."]
+    return "\n".join(lines) + "\n"
+
+
+def main(census: Path, out: Path | None = None, top: int = 15) -> None:
+    text = summarise(json.loads(census.read_text()), top)
+    if out:
+        out.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    typer.run(main)
