@@ -34,3 +34,16 @@ def _thread_count_restored():
     yield
     if drjit.thread_count() != threads:
         drjit.set_thread_count(threads)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _module_scenes_freed():
+    """A test module's scenes freed when it ends (tests/scenes.py, scene_cache)."""
+    import gc
+
+    from scenes import SCENE_CACHES
+
+    yield
+    for cached in SCENE_CACHES:
+        cached.cache_clear()
+    gc.collect()

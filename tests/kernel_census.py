@@ -22,7 +22,9 @@ from mvpt.kernels import compile_ms, in_memory, kernel_log
 
 CENSUS = os.environ.get("MVPT_KERNEL_CENSUS")
 
-#: Numbers in LLVM IR or PTX: hex and decimal literals, and the numbered names.
+#: Hashes in names (the kernel's, its callables'), then numbers: hex and
+#: decimal literals and the numbered registers.
+_HASH = re.compile(r"[0-9a-f]{16,}")
 _NUMBER = re.compile(r"0x[0-9a-fA-F]+|\d+(\.\d+)?([eE][-+]?\d+)?")
 
 _records: list[dict] = []
@@ -30,7 +32,7 @@ _records: list[dict] = []
 
 def ir_shape(ir: str) -> str:
     """A hash of the IR with its numbers replaced (kernels alike but for literals)."""
-    return hashlib.blake2b(_NUMBER.sub("#", ir).encode(), digest_size=8).hexdigest()
+    return hashlib.blake2b(_NUMBER.sub("#", _HASH.sub("H", ir)).encode(), digest_size=8).hexdigest()
 
 
 @pytest.fixture(autouse=True)

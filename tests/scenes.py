@@ -1,11 +1,27 @@
-"""A built-in scene and a rig's observers at a test resolution."""
+"""A built-in scene and a rig's observers at a test resolution; the cache
+that keeps one loaded scene alive at a time."""
 
 from dataclasses import replace
+from functools import lru_cache
 
 import mitsuba as mi
 
 from mvpt.observers import Observer, parse_rig
 from mvpt.scene.builtin import get_builtin
+
+#: The scene caches (:func:`scene_cache`), emptied after every test module (conftest).
+SCENE_CACHES: list = []
+
+
+def scene_cache(load):
+    """``load`` cached for one scene (the last one asked for).
+
+    Dr.Jit's virtual calls hold code for every BSDF, emitter and shape alive in
+    the process: scenes kept alive make every kernel larger, and its hash (the
+    on-disk cache's key) depend on the tests that ran before."""
+    cached = lru_cache(maxsize=1)(load)
+    SCENE_CACHES.append(cached)
+    return cached
 
 
 def builtin_views(name: str, rig: str, res: int) -> tuple[mi.Scene, list[Observer]]:

@@ -14,12 +14,12 @@ is test_multiview.py's job (its multi-view renders run with it on).
 """
 
 from dataclasses import replace
-from functools import lru_cache
 
 import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import weight_sum_check, zscores
+from scenes import scene_cache
 from test_multiview import TIRE, TIRE_RES, TIRE_RIG
 from test_multiview import _rig as _scene_rig
 from test_multiview import _scene as _any_scene
@@ -33,7 +33,7 @@ from mvpt.scene.builtin import get_builtin
 RUNS = 8
 
 
-@lru_cache(maxsize=2)
+@scene_cache
 def _scene(name: str = "cornell-box"):
     return mi.load_dict(get_builtin(name).build())
 

@@ -20,6 +20,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import block_means, chi2_limit, chi2_per_dof, zscores
+from scenes import scene_cache
 
 from mvpt.integrators import render_job
 from mvpt.job import RenderSettings
@@ -31,7 +32,7 @@ RUNS, SPP, DEPTH = 8, 64, 3
 FLOOR = 1e-4
 
 
-@lru_cache(maxsize=3)
+@scene_cache
 def _loaded(rfilter: str):
     return load_scene(XML, {"rfilter": rfilter})
 

@@ -31,7 +31,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import compare_views, zscores
-from scenes import fibonacci_views
+from scenes import fibonacci_views, scene_cache
 
 from mvpt.integrators import render_job
 from mvpt.job import RenderSettings
@@ -62,7 +62,7 @@ def closed_sphere(n: int = 14, res: int = 16) -> tuple[Observer, ...]:
     return tuple(fibonacci_views(n, 3.2, (0.1, 0.2, 0.05), res, fov=40.0))
 
 
-@lru_cache(maxsize=4)
+@scene_cache
 def _loaded(name: str) -> tuple[mi.Scene, Observer]:
     """(scene, base camera) of a built-in name or of an XML file's path (its first sensor)."""
     if name.endswith(".xml"):
