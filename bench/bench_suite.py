@@ -332,7 +332,7 @@ def main() -> None:
         "--in-process",
         action="store_true",
         help="run every comparison in this process (default: each in a process of its own; "
-        "a long process once rendered one scene several times slower)",
+        "a scene left alive makes every later kernel larger: docs/tuning.md)",
     )
     p.add_argument("--one", nargs=3, metavar=("SCENE", "RIG", "SIZE"), help=argparse.SUPPRESS)
     args = p.parse_args()
