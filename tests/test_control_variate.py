@@ -19,7 +19,6 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import weight_sum_check, zscores
-from scenes import scene_cache
 from test_multiview import TIRE, TIRE_RES, TIRE_RIG
 from test_multiview import _rig as _scene_rig
 from test_multiview import _scene as _any_scene
@@ -33,9 +32,9 @@ from mvpt.scene.builtin import get_builtin
 RUNS = 8
 
 
-@scene_cache
 def _scene(name: str = "cornell-box"):
-    return mi.load_dict(get_builtin(name).build())
+    # (test_multiview's cache: one scene alive, tests/scenes.py)
+    return _any_scene(name)
 
 
 def _rig(rig: str, res: int, pixel_filter: str = "box"):
