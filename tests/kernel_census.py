@@ -6,7 +6,7 @@ JSON record per compiled kernel (not an in-memory hit): the test, its hash, its
 operation count, its compile milliseconds, whether it came from the disk
 cache, and a *shape* hash of its IR with every number taken out, so that
 kernels which differ only in a literal share a shape.
-``bench/kernel_census.py FILE`` summarises it.
+``bench/census_report.py FILE`` summarises it.
 """
 
 from __future__ import annotations

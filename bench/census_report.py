@@ -1,7 +1,7 @@
 """Summarise a kernel census (tests/kernel_census.py) as a markdown table.
 
     MVPT_KERNEL_CENSUS=census.json make test        # or pytest with the variable set
-    .venv/bin/python bench/kernel_census.py census.json [--out bench/results/NAME.md]
+    .venv/bin/python bench/census_report.py census.json [--out bench/results/NAME.md]
 
 Says where a cold test suite spends its compile time: per test file, the
 largest kernels, and the *shapes* (IR alike but for its numbers) that were
@@ -61,10 +61,31 @@ def summarise(records: list[dict], top: int = 15) -> str:
     return "\n".join(lines) + "\n"
 
 
+def aggregates(records: list[dict]) -> dict:
+    """Per test file: kernels compiled and their compile seconds; the totals."""
+    compiled = [r for r in records if not r["disk"]]
+    per_file: dict[str, dict] = defaultdict(lambda: {"kernels": 0, "compile_seconds": 0.0})
+    for r in compiled:
+        entry = per_file[r["test"].split("::")[0]]
+        entry["kernels"] += 1
+        entry["compile_seconds"] += r["ms"] / 1000.0
+    return {
+        "kernels_compiled": len(compiled),
+        "compile_seconds": sum(r["ms"] for r in compiled) / 1000.0,
+        "distinct_shapes": len({r["shape"] for r in compiled}),
+        "max_ops": max((r["ops"] for r in compiled), default=0),
+        "per_file": dict(sorted(per_file.items(), key=lambda kv: -kv[1]["compile_seconds"])),
+    }
+
+
 def main(census: Path, out: Path | None = None, top: int = 15) -> None:
-    text = summarise(json.loads(census.read_text()), top)
+    """Print the summary; with ``--out NAME.md``, write it there and the
+    aggregates beside it as NAME.json."""
+    records = json.loads(census.read_text())
+    text = summarise(records, top)
     if out:
         out.write_text(text)
+        out.with_suffix(".json").write_text(json.dumps(aggregates(records), indent=1) + "\n")
     print(text)
 
 
