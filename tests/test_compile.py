@@ -23,9 +23,11 @@ def _kernel_hashes(log) -> dict[str, str]:
     return {k["hash"]: f"{k['operation_count']} ops: {k['ir']}" for k in log.entries}
 
 
-def _new_kernels(sampler: str, method: str) -> tuple[set, dict]:
+def _new_kernels(sampler: str, method: str, **options) -> tuple[set, dict]:
     scene, observers = _scene("cornell-glossy"), list(_rig("cornell-glossy", "stereo:0.065"))
-    settings = RenderSettings(method=method, time=1.5, seed=2, sampler=sampler, quiet=True)
+    settings = RenderSettings(
+        method=method, time=1.5, seed=2, sampler=sampler, quiet=True, **options
+    )
     settings = settings.validate()
     with kernel_log(keep_ir=True) as log:
         warm_up(scene, observers, [settings])
@@ -42,6 +44,17 @@ def test_time_budget_meets_no_new_kernel(method):
     sizes = stats["pass_spp"]
     assert len(set(sizes)) >= 2, sizes  # the passes did change size
     assert not new, f"{len(new)} kernels compiled inside the budget (pass spp {sizes}): {new}"
+
+
+def test_measured_share_choice_meets_no_new_kernel(monkeypatch):
+    """Both pilots rendered (no cap): their half-size films are kernels of
+    their own, which the warm-up compiles (mvpt.integrators.choice.warm_up_jobs)."""
+    from mvpt.integrators import choice
+
+    monkeypatch.setattr(choice, "PILOT_CAP", float("inf"))
+    new, stats = _new_kernels("independent", "multiview", share_choice="measured")
+    assert set(stats["share_choice"]["candidates"]) == set(choice.CANDIDATES)
+    assert not new, f"{len(new)} kernels compiled inside the budget: {list(new)}"
 
 
 def test_stratified_sampler_compiles_per_pass_size():

@@ -71,21 +71,28 @@ def warm_up(
 
 
 def _warm_up(scene, observers, jobs, animation=None, fill_spp=None) -> list[dict]:
-    """:func:`warm_up`; per job its seconds and its kernel compile seconds."""
+    """:func:`warm_up`; per job its seconds and its kernel compile seconds.  A
+    measured share choice's pilots get a pass each too (their films are
+    kernels of their own: mvpt.integrators.choice.warm_up_jobs)."""
     from ..integrators import render_interleaved
+    from ..integrators.choice import warm_up_jobs
 
     first = [replace(s, time=WARM_UP_SECONDS, quiet=True).validate() for s in jobs]
     rounds = [render_interleaved(scene, observers, first, animation)]
     if fill_spp:
         fill = [replace(s, time=None, spp=fill_spp).validate() for s in first]
         rounds.append(render_interleaved(scene, observers, fill, animation))
-    return [
-        {
-            "warm_up_seconds": sum(stats["seconds"] for _, stats in done),
-            "compile_seconds": sum(stats["compile_seconds"] for _, stats in done),
-        }
-        for done in zip(*rounds, strict=True)
-    ]
+    out = []
+    for s, done in zip(jobs, zip(*rounds, strict=True), strict=True):
+        for pilot, films in warm_up_jobs(s.validate(), observers):
+            done += tuple(render_interleaved(scene, films, [pilot.validate()], animation))
+        out.append(
+            {
+                "warm_up_seconds": sum(stats["seconds"] for _, stats in done),
+                "compile_seconds": sum(stats["compile_seconds"] for _, stats in done),
+            }
+        )
+    return out
 
 
 def with_warm_up(run: Run, warm: dict) -> Run:

@@ -143,6 +143,29 @@ class ShareChoice:
         )
 
 
+def pilot_settings(settings: RenderSettings) -> dict[str, RenderSettings]:
+    """Each candidate's pilot settings, by name (its own seed, PILOT_PLAN's spp;
+    no unshared paths: their film is not in the half films, their cost would be)."""
+    pilot = replace(
+        settings, time=None, spp=sum(PILOT_PLAN), seed=pilot_seed(settings.seed), quiet=True,
+        share_choice="always", multiview=replace(settings.multiview, unshared_paths=False),
+    )  # fmt: skip
+    return {name: replace(pilot, **changes) for name, changes in CANDIDATES.items()}
+
+
+def warm_up_jobs(settings: RenderSettings, observers: list) -> list[tuple[RenderSettings, list]]:
+    """What an untimed warm-up renders, besides the render itself, so that a
+    measured choice compiles nothing inside its budget whatever it chooses: one
+    pass of every pilot on its films (half-size films are kernels of their
+    own) and of every candidate on the render's."""
+    if not measures(settings, observers):
+        return []
+    films, _ = pilot_observers(observers)
+    pilots = [(replace(s, spp=PILOT_PLAN[0]), films) for s in pilot_settings(settings).values()]
+    one = replace(settings, time=None, spp=PILOT_PLAN[0], share_choice="always")
+    return pilots + [(replace(one, **changes), observers) for changes in CANDIDATES.values()]
+
+
 def pilot_observers(observers: list) -> tuple[list, float]:
     """The pilots' observers: every film at 1 / PILOT_SCALE of its width and
     height where all are at least PILOT_MIN_FILM pixels a side after it (the
@@ -257,20 +280,15 @@ def choose(make_renderer: Callable, settings: RenderSettings, observers: list) -
     """The pilots (each ``make_renderer(settings, observers)``, a Renderer with
     its motion set), their figures, the candidate chosen."""
     budget = settings.time
-    # (No unshared paths: their film is not in the half films, their cost would be.)
-    pilot = replace(
-        settings, time=None, spp=sum(PILOT_PLAN), seed=pilot_seed(settings.seed), quiet=True,
-        share_choice="always", multiview=replace(settings.multiview, unshared_paths=False),
-    )  # fmt: skip
     films, pixel_ratio = pilot_observers(observers)
     if BROKEN_KEEP_PILOT:  # (kept: the render's own films)
         films, pixel_ratio = observers, 1.0
     t_start = time.perf_counter()
     pilots, seconds, kept = {}, {}, {}
     with kernel_log() as log:
-        for name, changes in CANDIDATES.items():
+        for name, pilot in pilot_settings(settings).items():
             t0 = time.perf_counter()
-            renderer = make_renderer(replace(pilot, **changes), films)
+            renderer = make_renderer(pilot, films)
             renderer.schedule.plan = list(PILOT_PLAN)
             renderer.schedule.passes_wanted = len(PILOT_PLAN)
             timings = []
