@@ -18,24 +18,23 @@ import typer
 
 
 def summarise(records: list[dict], top: int = 15) -> str:
+    agg = aggregates(records)
     compiled = [r for r in records if not r["disk"]]
-    total = sum(r["ms"] for r in compiled) / 1000.0
+    total = agg["compile_seconds"]
     lines = [
         f"{len(records)} kernels not in memory: {len(compiled)} compiled "
         f"({total:.1f} s), {len(records) - len(compiled)} read from the disk cache "
         f"({sum(r['ms'] for r in records if r['disk']) / 1000.0:.1f} s).",
         f"Distinct kernels compiled: {len({r['hash'] for r in compiled})}; "
-        f"distinct shapes: {len({r['shape'] for r in compiled})}.",
+        f"distinct shapes: {agg['distinct_shapes']}.",
         "",
         "| test file | kernels compiled | compile s | share |",
         "|---|---:|---:|---:|",
     ]
-    per_file: dict[str, list[dict]] = defaultdict(list)
-    for r in compiled:
-        per_file[r["test"].split("::")[0]].append(r)
-    for name, rs in sorted(per_file.items(), key=lambda kv: -sum(r["ms"] for r in kv[1])):
-        seconds = sum(r["ms"] for r in rs) / 1000.0
-        lines.append(f"| {name} | {len(rs)} | {seconds:.1f} | {seconds / max(total, 1e-9):.0%} |")
+    for name, f in agg["per_file"].items():
+        seconds = f["compile_seconds"]
+        share = seconds / max(total, 1e-9)
+        lines.append(f"| {name} | {f['kernels']} | {seconds:.1f} | {share:.0%} |")
 
     shapes: dict[str, list[dict]] = defaultdict(list)
     for r in compiled:

@@ -83,8 +83,8 @@ def _warm_up(scene, observers, jobs, animation=None, fill_spp=None) -> list[dict
         fill = [replace(s, time=None, spp=fill_spp).validate() for s in first]
         rounds.append(render_interleaved(scene, observers, fill, animation))
     out = []
-    for s, done in zip(jobs, zip(*rounds, strict=True), strict=True):
-        for pilot, films in warm_up_jobs(s.validate(), observers):
+    for s, done in zip(first, zip(*rounds, strict=True), strict=True):
+        for pilot, films in warm_up_jobs(s, observers):
             done += tuple(render_interleaved(scene, films, [pilot.validate()], animation))
         out.append(
             {
