@@ -10,7 +10,7 @@ PYTEST_ARGS ?=
 help:
 	@echo "make setup    libLLVM >= 16, $(VENV), pip install -e '.[dev]' (idempotent)"
 	@echo "make demo     render the demo into demo-out/"
-	@echo "make test     ruff check, ruff format --check, pytest (PYTEST_ARGS=...)"
+	@echo "make test     ruff check, ruff format --check, scripts/test.sh (PYTEST_ARGS=...: one pytest run)"
 	@echo "make lint     ruff check + format check"
 	@echo "make format   ruff format + ruff check --fix"
 	@echo "make bench    bench/run_all.py"
@@ -25,7 +25,7 @@ demo: setup
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/pytest -q $(PYTEST_ARGS)
+	scripts/test.sh $(PYTEST_ARGS)
 
 lint: setup
 	$(BIN)/ruff check .

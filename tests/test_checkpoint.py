@@ -76,6 +76,7 @@ def _same_images(a: dict, b: dict) -> None:
         assert np.array_equal(a[name], b[name]), name
 
 
+@pytest.mark.timing
 def test_unwritable_out_fails_fast_in_one_line(monkeypatch, tmp_path):
     import mvpt.integrators.renderer as renderer
 

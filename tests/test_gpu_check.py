@@ -10,6 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+# Measures time (or starts processes): run alone, not beside other tests (make test).
+pytestmark = pytest.mark.timing
+
 SCRIPT = Path(__file__).resolve().parent.parent / "bench" / "gpu_check.sh"
 
 

@@ -76,6 +76,7 @@ def test_deterministic_for_a_seed():
     assert not np.array_equal(a, c)
 
 
+@pytest.mark.timing
 def test_time_budget_renders_whole_passes():
     builtin = get_builtin("cornell-box")
     scene = mi.load_dict(builtin.build())

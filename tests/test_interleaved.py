@@ -6,11 +6,15 @@ from dataclasses import replace
 
 import mitsuba as mi
 import numpy as np
+import pytest
 
 from mvpt.integrators import Renderer, render_interleaved, render_job
 from mvpt.integrators.schedule import pass_cost, seconds_per_spp
 from mvpt.job import RenderSettings
 from mvpt.scene.builtin import get_builtin
+
+# Measures time (or starts processes): run alone, not beside other tests (make test).
+pytestmark = pytest.mark.timing
 
 
 def _setup(width=24, height=16):

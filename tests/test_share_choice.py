@@ -21,6 +21,9 @@ from mvpt.integrators import render_job
 from mvpt.job import Job, RenderSettings
 from mvpt.observers import Observer
 
+# Measures time (or starts processes): run alone, not beside other tests (make test).
+pytestmark = pytest.mark.timing
+
 
 def _settings(**kw) -> RenderSettings:
     kw.setdefault("share_choice", "measured")

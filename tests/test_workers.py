@@ -36,6 +36,9 @@ from mvpt.workers.driver import Pool, Workers
 from mvpt.workers.scheduler import Done, InOrder, PassTask, Scheduler
 from mvpt.workers.transit import InTransit
 
+# Measures time (or starts processes): run alone, not beside other tests (make test).
+pytestmark = pytest.mark.timing
+
 ray = pytest.importorskip("ray")
 # The stand-in workers below travel by value (the workers cannot import this file).
 ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
