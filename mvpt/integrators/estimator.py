@@ -6,8 +6,8 @@ observers k; a *member lane* holds one (prefix, k).  The staged layout
 (:mod:`mvpt.integrators.multiview`) stores member lanes as pair lanes
 (:mod:`mvpt.sharing.pairs`), the fused one (:mod:`mvpt.integrators.fused`)
 keeps one prefix per lane and runs the member slots one after another in
-straight-line code.  Both call the steps below; only the sums and the choice
-over a prefix's members (a symbolic loop, or unrolled) are the layouts' own.
+symbolic loops.  Both call the steps below; only the sums and the choice
+over a prefix's members are the layouts' own.
 
 Per member lane (prefix p, observer k; the shift to k: x_k, g_k = |dx_k/dA_y|):
 

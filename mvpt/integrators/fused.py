@@ -2,13 +2,14 @@
 
 The steps of :mod:`mvpt.integrators.estimator`, scheduled on the chunk's P
 prefix lanes only: each prefix handles its M members one after another in
-straight-line code (a Python loop over the member slots, unrolled when the
-kernel is traced), so nothing is stored between the steps and the whole
-chunk is one kernel, as in the independent method.  The staged layout
+symbolic loops over the member slots (the slots' values in Dr.Jit local
+memory between the loops), so the whole chunk is one kernel, as in the
+independent method, and its code does not grow with M.  The staged layout
 (:mod:`mvpt.integrators.multiview`) keeps every step's results in arrays and
 launches a dozen kernels per chunk; on small rigs that bookkeeping is most of
-what sharing costs.  The unrolled code grows with M (the denominators with
-M^2 where a selection is on), so the staged layout takes over above
+what sharing costs.  Each prefix runs through all M slots (M^2 where a
+selection roulette is on, for the denominators), so the staged layout, whose
+lanes are only the pairs that pass the cull, takes over above
 ``MultiviewSettings.fused_max_members`` observers.
 
 Per prefix p (native observer l, hit y) and member slot i (observer k_i):
@@ -36,14 +37,14 @@ from ..arrays import opaque
 from ..job import MultiviewSettings
 from ..sharing.materials import GLOSSY, MaterialTable
 from ..sharing.shift import shift_to
-from ..sharing.weights import slot_denominators, technique_density
+from ..sharing.weights import technique_density, term
 from . import estimator as est
 from .context import Chunk, RenderContext
 from .timing import closed_per_lane, splats_per_lane
 
 #: With a selection roulette on (Jacobian, or material in a scene with glossy
-#: lobes) the denominators are O(M^2) unrolled terms: fused up to this many
-#: members only, to keep the kernel's size and compile time in bounds.
+#: lobes) the denominators are O(M^2) terms per prefix: fused up to this many
+#: members only.
 PAIRWISE_MAX_MEMBERS = 9
 
 
@@ -73,7 +74,7 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
     """The chunk's kernel (no host reads: mvpt.integrators.frozen); returns the
     totals (passed, visible, kept, splats, outside, shareable prefixes) and,
     in motion passes, the shareable mask."""
-    scene, path, materials = ctx.scene, ctx.path, ctx.materials
+    scene, path = ctx.scene, ctx.path
     film, samples, step = chunk.film, chunk.samples, chunk.step
 
     # 1. Prefix: camera ray, hit y, shareable? ------------------------------
@@ -94,20 +95,11 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
     est.splat_native(film, step, samples, L_i, ~shareable)
     free = est.view_free_radiance(v, light, p_mix, L_i)
     shared = est.SharedSplat(est.Lanes(), v, p_mix, light, free, L_i, on_emitter)
-    for k, sh, s, w in zip(sl.ks, sl.shifts, sl.selected, sl.weight, strict=True):
-        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
+    _splat_members(ctx, chunk, sl, si, shared)
 
-    # Statistics, counted per prefix in the same kernel.
-    counts = [mi.UInt32(0) for _ in range(5)]
-    for k, o, vis, native, s in zip(sl.ks, sl.other, sl.vis, sl.native, sl.selected, strict=True):
-        counts[0] += mi.UInt32(o)
-        counts[1] += mi.UInt32(vis & ~native)
-        counts[2] += mi.UInt32(s & ~native)
-        counts[3] += splats_per_lane(step, k, s)
-        if step is not None:
-            counts[4] += closed_per_lane(step, k, s)
     # The counters with the splats (sums of unevaluated counters would be
     # kernels of their own, computing them again).
+    counts = sl.counts
     chunk.evaluate(shareable, *counts)
     totals = [dr.sum(c) for c in counts] + [mi.UInt32(dr.count(shareable))]
     return (*totals, shareable) if step is not None else tuple(totals)
@@ -115,48 +107,47 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
 
 @dataclass
 class _Slots:
-    """What steps 2-4 leave per member slot i (one list entry per slot)."""
+    """What steps 2-4 leave per member slot i, in local memory (one entry per
+    slot; flags as UInt32), and per prefix."""
 
-    ks: list  # observer k_i
-    shifts: list  # the shift to k_i
-    native: list  # k_i = l
-    other: list  # k_i != l passed the cheap tests
-    vis: list  # V_i
-    selected: list  # k_i in S
-    weight: list  # w_i
+    count: mi.UInt32  # M (opaque)
+    ids: mi.UInt32  # k_i, the chunk's member observers
+    selected: dr.Local  # [k_i in S]
+    g: dr.Local  # g_i
+    wi: dr.Local  # k_i's view direction at y (local frame)
+    denominators: dr.Local | None  # d_i (a selection roulette on), else all are `denominator`
+    denominator: mi.Float | None  # sum_j a_j (no roulette: every slot's)
+    n_selected: mi.UInt32  # n_S
+    counts: list  # per prefix: passed, visible, kept, splats, outside (motion)
+
+
+def _shift(ctx: RenderContext, chunk: Chunk, si, k):
+    """The shift of each lane's prefix to observer ``k`` (the same in every loop)."""
+    samples = chunk.samples
+    return shift_to(ctx.cameras, si, samples.observer, samples.film, samples.lens, k, None)
 
 
 def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slots:
-    """Steps 2-4 for every member slot, unrolled: shift, cheap tests,
-    visibility, D_i, the roulette and the MIS weights."""
+    """Steps 2-4, one loop over the member slots: shift, cheap tests,
+    visibility, D_i, the roulette, a_i; then the MIS denominators."""
     options, materials, samples = ctx.options, ctx.materials, chunk.samples
-    use_material = options.material_selection and materials.has_glossy
-    lanes = est.Lanes()  # every value is the lane's own prefix's
-    # (Opaque: one kernel for every member set of M observers, not one per set.)
-    ks = [dr.opaque(mi.UInt32, k) for k in chunk.members.ids]
-    l, film_l, lens = samples.observer, samples.film, samples.lens
-    shifts = [shift_to(ctx.cameras, si, l, film_l, lens, k, None) for k in ks]
     film, density_map, step = chunk.film, chunk.density_map, chunk.step
-    native, candidate, other, vis, density = [], [], [], [], []
-    glossy, rho_peak = [], []
-    for k, sh in zip(ks, shifts, strict=True):
-        native.append(shareable & sh.native)
-        candidate.append(shareable & sh.candidate)
-        v, o = est.visibility(ctx.scene, sh, native[-1], candidate[-1])
-        vis.append(v)
-        other.append(o)
-        density.append(
-            est.member_density(film, density_map, step, k, sh, lanes, samples.density, o)
-        )
-        if use_material:
-            glossy.append(candidate[-1] & (mode >= GLOSSY))
-            rho_peak.append(est.peak_pdf(sh, glossy[-1]))
+    use_material = options.material_selection and materials.has_glossy
+    # The member count opaque and the slots' memory sized for the most members
+    # a chunk runs fused with: one kernel for every member set of any size.
+    M = dr.opaque(mi.UInt32, chunk.members.count)
+    capacity = max(chunk.members.count, options.fused_max_members)
+    ids = chunk.members.observer
+    lanes = est.Lanes()  # every value is the lane's own prefix's
+    l = samples.observer
 
-    # 3. Selection: one roulette per member on p_sel(l -> k_i).
-    g_l = _native_value(native, [sh.g for sh in shifts], mi.Float(0.0))
-    wi_l = _native_value(native, [sh.si.wi for sh in shifts], mi.Vector3f(si.wi))
-    g_l = g_l if options.jacobian_selection else None
-    wi_l = wi_l if use_material else None
+    # The native observer's own g_l and view direction (the roulette's p_sel(l -> k)).
+    g_l = wi_l = None
+    if options.jacobian_selection:
+        is_member = dr.gather(mi.UInt32, chunk.members.slot, l) < M
+        g_l = dr.select(shareable & is_member, _shift(ctx, chunk, si, l).g, 0.0)
+    if use_material:
+        wi_l = mi.Vector3f(si.wi)  # (the native shift keeps y's own wi)
     # (The width of the lanes' arrays, not samples.count: a frozen launch
     # replays for any width, mvpt.integrators.frozen.)
     P = dr.width(samples.observer)
@@ -165,54 +156,127 @@ def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slo
         initstate=opaque(mi.UInt64, chunk.seed),
         initseq=mi.UInt64(dr.arange(mi.UInt32, P)),
     )
-    selected = []
-    for i, sh in enumerate(shifts):
-        g_i, rho_i = (glossy[i], rho_peak[i]) if use_material else (None, None)
-        u = rng.next_float32()
-        selected.append(est.roulette(sh, native[i], vis[i], u, g_l, wi_l, g_i, rho_i, mode, alpha))
+    selected = dr.alloc_local(mi.UInt32, capacity, dr.zeros(mi.UInt32))
+    g = dr.alloc_local(mi.Float, capacity, dr.zeros(mi.Float))
+    wi = dr.alloc_local(mi.Vector3f, capacity, dr.zeros(mi.Vector3f))
+    a = dr.alloc_local(mi.Float, capacity, dr.zeros(mi.Float))
+    rho = dr.alloc_local(mi.Float, capacity, dr.zeros(mi.Float)) if use_material else None
+    counts = [mi.UInt32(0) for _ in range(5)]
 
-    # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible].
-    a = [
-        technique_density(est.eligible_observers(options, v, c, s), d, sh.g)
-        for v, c, s, d, sh in zip(vis, candidate, selected, density, shifts, strict=True)
-    ]
-    denoms = slot_denominators(
-        a, shifts, rho_peak, mode, alpha, options.jacobian_selection, use_material
+    def body(i, rng, selected, g, wi, a, rho, sum_a, n_sel, counts):
+        k = dr.gather(mi.UInt32, ids, i)
+        sh = _shift(ctx, chunk, si, k)
+        native = shareable & sh.native
+        candidate = shareable & sh.candidate
+        vis, other = est.visibility(ctx.scene, sh, native, candidate)
+        density = est.member_density(film, density_map, step, k, sh, lanes, samples.density, other)
+        glossy = rho_i = None
+        if use_material:
+            glossy = candidate & (mode >= GLOSSY)
+            rho_i = est.peak_pdf(sh, glossy)
+            rho[i] = rho_i
+        # 3. Selection: one roulette per member on p_sel(l -> k_i).
+        u = rng.next_float32()
+        s = est.roulette(sh, native, vis, u, g_l, wi_l, glossy, rho_i, mode, alpha)
+        # a_i = D_i g_i [i eligible], the terms of the denominators.
+        a_i = technique_density(est.eligible_observers(options, vis, candidate, s), density, sh.g)
+        selected[i], g[i], wi[i], a[i] = mi.UInt32(s), sh.g, sh.si.wi, a_i
+        counts[0] += mi.UInt32(other)
+        counts[1] += mi.UInt32(vis & ~native)
+        counts[2] += mi.UInt32(s & ~native)
+        counts[3] += splats_per_lane(step, k, s)
+        if step is not None:
+            counts[4] += closed_per_lane(step, k, s)
+        return i + 1, rng, selected, g, wi, a, rho, sum_a + a_i, n_sel + mi.UInt32(s), counts
+
+    state = (mi.UInt32(0), rng, selected, g, wi, a, rho, mi.Float(0.0), mi.UInt32(0), counts)
+    state = dr.while_loop(state, lambda i, *_: i < M, body, label="fused_slots")
+    _, _, selected, g, wi, a, rho, sum_a, n_sel, counts = state
+
+    # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible]:
+    # without a roulette p_sel = 1 and every slot's sum is sum_j a_j.
+    if not (options.jacobian_selection or use_material):
+        return _Slots(M, ids, selected, g, wi, None, sum_a, n_sel, counts)
+    denominators = _pairwise_denominators(
+        si, mode, alpha, M, capacity, g, wi, a, rho, options.jacobian_selection, use_material
     )
-    weight = [est.mis_weight(s, sh.g, d) for s, sh, d in zip(selected, shifts, denoms, strict=True)]
-    return _Slots(ks, shifts, native, other, vis, selected, weight)
+    return _Slots(M, ids, selected, g, wi, denominators, None, n_sel, counts)
+
+
+def _pairwise_denominators(si, mode, alpha, M, capacity, g, wi, a, rho, use_jacobian, use_material):
+    """d_i = a_i + sum_{j != i} a_j p_sel(j -> k_i) for every slot i (a selection
+    roulette on), j in slot order; in local memory."""
+    bsdf = si.bsdf()
+    denominators = dr.alloc_local(mi.Float, capacity, dr.zeros(mi.Float))
+
+    def outer(i, denominators):
+        si_i = mi.SurfaceInteraction3f(si)
+        si_i.wi = wi[i]
+        g_i, rho_i = g[i], rho[i] if use_material else None
+
+        def inner(j, denom):
+            a_j = a[j]
+            glossy = (a_j > 0) & (mode >= GLOSSY) & (j != i) if use_material else None
+            g_j = g[j] if use_jacobian else None
+            wi_j = wi[j] if use_material else None
+            t = term(a_j, False, g_j, wi_j, glossy, g_i, si_i, bsdf, rho_i, mode, alpha)
+            return j + 1, dr.select(j != i, denom + t, denom)
+
+        state = (mi.UInt32(0), mi.Float(a[i]))
+        _, denominators[i] = dr.while_loop(state, lambda j, _: j < M, inner, label="fused_pairs")
+        return i + 1, denominators
+
+    _, denominators = dr.while_loop(
+        (mi.UInt32(0), denominators), lambda i, _: i < M, outer, label="fused_denominators"
+    )
+    return denominators
 
 
 def _shared_vertex(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shareable):
     """Step 5 per prefix: the member choice, the mixture bounce, the shared
     light sample; returns (vertex, p_mix, Le G / p_L w_L)."""
+    M = sl.count
     u_member, u_lobe, u_bounce, u_light = est.vertex_samples_of(
         chunk.sampler, chunk.samples, None, chunk.patterns
     )
     # The floor(u n_S)-th selected member's view direction.
-    n_sel = mi.UInt32(0)
-    for s in sl.selected:
-        n_sel += mi.UInt32(s)
+    n_sel = sl.n_selected
     pick = dr.minimum(mi.UInt32(u_member * mi.Float(n_sel)), dr.maximum(n_sel, 1) - 1)
-    wi_m, seen = mi.Vector3f(si.wi), mi.UInt32(0)
-    for s, sh in zip(sl.selected, sl.shifts, strict=True):
-        wi_m = dr.select(s & (seen == pick), sh.si.wi, wi_m)
-        seen += mi.UInt32(s)
+
+    def choose(i, wi_m, seen):
+        s = sl.selected[i]
+        return i + 1, dr.select((s != 0) & (seen == pick), sl.wi[i], wi_m), seen + s
+
+    state = (mi.UInt32(0), mi.Vector3f(si.wi), mi.UInt32(0))
+    _, wi_m, _ = dr.while_loop(state, lambda i, *_: i < M, choose, label="fused_member")
     v = est.sample_shared_vertex(
         ctx.scene, ctx.path, ctx.materials, si, wi_m, shareable, u_lobe, u_bounce, u_light
     )
-    sum_bounce, sum_light = mi.Float(0.0), mi.Float(0.0)
-    for s, sh in zip(sl.selected, sl.shifts, strict=True):
-        pdf, pdf_light = est.member_pdfs(v, si, sh.si.wi, s)
-        sum_bounce += pdf
-        sum_light += pdf_light
+
+    # p_mix's sums over S: sum pdf_k(w_o), sum pdf_k(w_L).
+    def add(i, sum_bounce, sum_light):
+        pdf, pdf_light = est.member_pdfs(v, si, sl.wi[i], sl.selected[i] != 0)
+        return i + 1, sum_bounce + pdf, sum_light + pdf_light
+
+    state = (mi.UInt32(0), mi.Float(0.0), mi.Float(0.0))
+    _, sum_bounce, sum_light = dr.while_loop(state, lambda i, *_: i < M, add, label="fused_pdfs")
     p_mix, light = est.mixture(v, shareable, sum_bounce, sum_light, n_sel)
     return v, p_mix, light
 
 
-def _native_value(native: list, values: list, default):
-    """The value of the member slot that is the prefix's own observer l."""
-    out = default
-    for is_native, v in zip(native, values, strict=True):
-        out = dr.select(is_native, v, out)
-    return out
+def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared) -> None:
+    """Step 6 per member slot: w_i (Le_i + f_i(w_L) Le G / p_L w_L + f_i(w_o) L_i / p_mix)
+    into k_i's film, the shift to k_i computed again (cheaper than kept)."""
+    M = sl.count
+    scene, path, materials, film, step = ctx.scene, ctx.path, ctx.materials, chunk.film, chunk.step
+
+    def body(i):
+        k = dr.gather(mi.UInt32, sl.ids, i)
+        sh = _shift(ctx, chunk, si, k)
+        s = sl.selected[i] != 0
+        d = sl.denominator if sl.denominators is None else sl.denominators[i]
+        w = est.mis_weight(s, sh.g, d)
+        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
+        return (i + 1,)
+
+    dr.while_loop((mi.UInt32(0),), lambda i: i < M, body, label="fused_splats")

@@ -172,7 +172,7 @@ def candidate_pairs(
     record = PrefixRecord.of(si_q, dr.gather(mi.Point2f, samples.lens, q_index), l)
     cull = ctx.cull
     if cull is None:
-        entries = mi.UInt32(members.ids)
+        entries = members.observer
         start, length = dr.zeros(mi.UInt32, Q), dr.full(mi.UInt32, M, Q)
     else:
         b = cull.bin_of(si_q.p, record.n_side)

@@ -26,11 +26,13 @@ from .pairs import PairLanes
 
 @dataclass(frozen=True)
 class Members:
-    """The observers sharing paths in one chunk: ``ids[i]`` for slot i < count;
-    ``slot[k]`` is the slot of observer k (``count`` for non-members)."""
+    """The observers sharing paths in one chunk: ``ids[i]`` for slot i < count
+    (``observer``: the same as an array); ``slot[k]`` is the slot of observer k
+    (``count`` for non-members)."""
 
     ids: tuple[int, ...]
     slot: mi.UInt32
+    observer: mi.UInt32
 
     @property
     def count(self) -> int:
@@ -41,7 +43,11 @@ class Members:
         ids = np.flatnonzero(member_mask).astype(np.uint32)
         slot = np.full(len(member_mask), len(ids), dtype=np.uint32)
         slot[ids] = np.arange(len(ids), dtype=np.uint32)
-        return Members(ids=tuple(map(int, ids)), slot=jit_array(mi.UInt32, slot))
+        return Members(
+            ids=tuple(map(int, ids)),
+            slot=jit_array(mi.UInt32, slot),
+            observer=jit_array(mi.UInt32, ids),
+        )
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""The multi-view MIS weight: its denominators, on pair lanes or per member slot.
+"""The multi-view MIS weight: its denominators, on pair lanes or per member slot
+(the fused layout sums :func:`term` over its slots, mvpt.integrators.fused).
 
 Every observer j is a sampling technique with native density D_j per unit of
 film area, lens sample and time (relative units: 1 for uniform spp).  In the
@@ -128,30 +129,6 @@ def _pairwise_sums(
         total += term(a_j, same, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha)
         j += 1
     return total
-
-
-def slot_denominators(a, shifts, rho_peak, mode, alpha, use_jacobian, use_material) -> list:
-    """sum_j a_j p_sel(j -> k_i) for every member slot i of a prefix lane, the
-    slots unrolled (:mod:`mvpt.integrators.fused`): ``a`` and ``shifts`` (the
-    shift to k_i) per slot, ``rho_peak`` (rho_k(w_k)) per slot with the
-    material selection.  Without a selection roulette every slot's sum is the
-    same, O(M); with one each slot sums its own terms, O(M^2)."""
-    if not (use_jacobian or use_material):
-        return [sum(a[1:], a[0])] * len(a)
-    out = []
-    for i, sh in enumerate(shifts):
-        bsdf_i = sh.si.bsdf() if use_material else None
-        denom = mi.Float(a[i])  # (a copy: += on a[i] itself would change it in place)
-        for j, sh_j in enumerate(shifts):
-            if j == i:
-                continue
-            glossy = (a[j] > 0) & (mode >= GLOSSY) if use_material else None
-            g_j = sh_j.g if use_jacobian else None
-            wi_j = sh_j.si.wi if use_material else None
-            rho_i = rho_peak[i] if use_material else None
-            denom += term(a[j], False, g_j, wi_j, glossy, sh.g, sh.si, bsdf_i, rho_i, mode, alpha)
-        out.append(denom)
-    return out
 
 
 def term(a_j, same, g_j, wi_j, glossy, g_k, si_k, bsdf, rho_peak_k, mode, alpha) -> mi.Float:
