@@ -240,7 +240,8 @@ class MultiviewSettings:
         "pixel, added to each open frame).",
         panel=STUDY,
     )
-    #: The same estimator either way; a fused kernel costs compile time per rig size.
+    #: The same estimator either way (the fused kernel's size does not grow with the rig;
+    #: each of its prefixes runs through every member, the stages only the culled pairs).
     fused_max_members: int = option(
         25,
         "Chunks shared among at most this many observers run as one fused kernel, larger ones in "

@@ -265,19 +265,38 @@ def takes_view_free_value(view_free, side, wi_k) -> mi.Bool:
     return view_free & (mi.Frame3f.cos_theta(wi_k) * side > 0)
 
 
-def member_pdfs(v: SharedVertex, si, wi_k, on_k) -> tuple[mi.Float, mi.Float]:
+@dataclass
+class OwnLobe:
+    """f_k(w_o) and f_k(w_L) of member k where it evaluates its own lobe, kept
+    from the evaluation of its pdfs (:func:`member_pdfs` with ``values``)."""
+
+    f_bounce: mi.Spectrum
+    f_light: mi.Spectrum
+
+
+def member_pdfs(v: SharedVertex, si, wi_k, on_k, values: bool = False):
     """pdf_k(w_o) and pdf_k(w_L) of member k (view direction ``wi_k``), 0 where
     k does not receive the prefix (``on_k``): the terms of p_mix.  View-free
-    lobes take pdf_n from the native's side; the others evaluate k's lobe."""
+    lobes take pdf_n from the native's side; the others evaluate k's lobe,
+    with ``values`` its f_k at both directions too (one ``eval_pdf`` each, an
+    :class:`OwnLobe` returned third: the splat then evaluates nothing again)."""
     ctx = mi.BSDFContext()
     si_k = mi.SurfaceInteraction3f(si)
     si_k.wi = wi_k
     bsdf = v.bsdf
     front = takes_view_free_value(v.view_free, v.side, wi_k)
     own = on_k & ~front
-    pdf = dr.select(front, v.pdf_n_bounce, bsdf.pdf(ctx, si_k, v.bs.wo, own))
-    pdf_light = dr.select(front, v.pdf_n_light, bsdf.pdf(ctx, si_k, v.wo_light, own & v.active_em))
-    return dr.select(on_k, pdf, 0.0), dr.select(on_k & v.active_em, pdf_light, 0.0)
+    own_light = own & v.active_em
+    if values:
+        f_bounce, pdf_own = bsdf.eval_pdf(ctx, si_k, v.bs.wo, own)
+        f_light, pdf_light_own = bsdf.eval_pdf(ctx, si_k, v.wo_light, own_light)
+    else:
+        pdf_own = bsdf.pdf(ctx, si_k, v.bs.wo, own)
+        pdf_light_own = bsdf.pdf(ctx, si_k, v.wo_light, own_light)
+    pdf = dr.select(front, v.pdf_n_bounce, pdf_own)
+    pdf_light = dr.select(front, v.pdf_n_light, pdf_light_own)
+    pdfs = dr.select(on_k, pdf, 0.0), dr.select(on_k & v.active_em, pdf_light, 0.0)
+    return (*pdfs, OwnLobe(f_bounce, f_light)) if values else pdfs
 
 
 def mixture(v: SharedVertex, active, sum_bounce, sum_light, n_sel):
@@ -321,14 +340,18 @@ def view_free_radiance(v: SharedVertex, light, p_mix, L_i) -> mi.Spectrum:
 # 5. Splat ------------------------------------------------------------------
 
 
-def own_lobes(si_k, on, em_on, wo, wo_light, L_i, light, p_mix) -> mi.Spectrum:
+def own_lobes(si_k, on, em_on, wo, wo_light, L_i, light, p_mix, values=None) -> mi.Spectrum:
     """f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix on the lanes ``on`` whose
     member k evaluates its own lobe (not view-free): ``si_k`` with wi towards
-    k, the prefix's values per lane (``light`` = Le G / p_L w_L)."""
-    ctx = mi.BSDFContext()
-    bsdf_k = si_k.bsdf()
-    f_bounce = bsdf_k.eval(ctx, si_k, wo, on)
-    f_light = bsdf_k.eval(ctx, si_k, wo_light, em_on)
+    k, the prefix's values per lane (``light`` = Le G / p_L w_L); ``values``:
+    f_k at both directions already evaluated (an :class:`OwnLobe`)."""
+    if values is None:
+        ctx = mi.BSDFContext()
+        bsdf_k = si_k.bsdf()
+        f_bounce = bsdf_k.eval(ctx, si_k, wo, on)
+        f_light = bsdf_k.eval(ctx, si_k, wo_light, em_on)
+    else:
+        f_bounce, f_light = values.f_bounce, values.f_light
     # Where the bounce failed (p_mix = 0) the indirect term is 0, not 0 / 0:
     # a NaN would drop the whole contribution, its light sample and emission too.
     indirect = dr.select(p_mix > 0, f_bounce * L_i / p_mix, 0.0)
@@ -350,11 +373,14 @@ class SharedSplat:
     on_emitter: mi.Bool
 
 
-def splat_member(scene, path, materials, film, step, k, sh: PairShift, on, weight, shared):
+def splat_member(
+    scene, path, materials, film, step, k, sh: PairShift, on, weight, shared, values=None
+):
     """Splat w_k (Le_k + f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix) into
     k's film at x_k on the lanes ``on`` (k in S).  ``shared``: the prefix's
     values (:class:`SharedSplat`).  View-free lobes take the prefix's one
-    value where k is in front of y; the others evaluate k's own lobe."""
+    value where k is in front of y; the others evaluate k's own lobe, or take
+    ``values`` (:class:`OwnLobe`, from :func:`member_pdfs`)."""
     s, lanes = shared, shared.lanes
     free_k = mi.Bool(True) if materials.all_view_free else lanes.of_vertex(mi.Bool, s.v.view_free)
     side = lanes.of_vertex(mi.Float, s.v.side, on)
@@ -373,6 +399,7 @@ def splat_member(scene, path, materials, film, step, k, sh: PairShift, on, weigh
             lanes.of_chunk(mi.Spectrum, s.L_i, own),
             lanes.of_vertex(mi.Spectrum, s.light, em_own),
             lanes.of_vertex(mi.Float, s.p_mix, own),
+            values,
         )
     # Emission of y towards k, unless the emission seen directly is estimated
     # on its own (mvpt.integrators.seen_emission).

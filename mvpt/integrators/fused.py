@@ -84,7 +84,7 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
     sl = _slots(ctx, chunk, si, mode, alpha, shareable)
 
     # 5. Shared vertex and the suffix ----------------------------------------
-    v, p_mix, light = _shared_vertex(ctx, chunk, sl, si, shareable)
+    v, p_mix, light, own = _shared_vertex(ctx, chunk, sl, si, shareable)
     # Unshared prefixes take their first vertex's own samples.
     first_vertex = samples.vertex()
     L_i = est.continue_path(
@@ -95,7 +95,7 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
     est.splat_native(film, step, samples, L_i, ~shareable)
     free = est.view_free_radiance(v, light, p_mix, L_i)
     shared = est.SharedSplat(est.Lanes(), v, p_mix, light, free, L_i, on_emitter)
-    _splat_members(ctx, chunk, sl, si, shared)
+    _splat_members(ctx, chunk, sl, si, shared, own)
 
     # The counters with the splats (sums of unevaluated counters would be
     # kernels of their own, computing them again).
@@ -234,7 +234,8 @@ def _pairwise_denominators(si, mode, alpha, M, capacity, g, wi, a, rho, use_jaco
 
 def _shared_vertex(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shareable):
     """Step 5 per prefix: the member choice, the mixture bounce, the shared
-    light sample; returns (vertex, p_mix, Le G / p_L w_L)."""
+    light sample; returns (vertex, p_mix, Le G / p_L w_L, and per slot f_i(w_o),
+    f_i(w_L) in local memory, or None where every lobe is view-free)."""
     M = sl.count
     u_member, u_lobe, u_bounce, u_light = est.vertex_samples_of(
         chunk.sampler, chunk.samples, None, chunk.patterns
@@ -253,20 +254,35 @@ def _shared_vertex(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shareable):
         ctx.scene, ctx.path, ctx.materials, si, wi_m, shareable, u_lobe, u_bounce, u_light
     )
 
-    # p_mix's sums over S: sum pdf_k(w_o), sum pdf_k(w_L).
-    def add(i, sum_bounce, sum_light):
-        pdf, pdf_light = est.member_pdfs(v, si, sl.wi[i], sl.selected[i] != 0)
-        return i + 1, sum_bounce + pdf, sum_light + pdf_light
+    # p_mix's sums over S: sum pdf_k(w_o), sum pdf_k(w_L); with lobes that are
+    # not view-free, each member's f_k at both directions from the same
+    # evaluations, kept for its splat.
+    keep = not ctx.materials.all_view_free
+    capacity = max(chunk.members.count, ctx.options.fused_max_members)
+    zero = dr.zeros(mi.Spectrum)
+    f_bounce = dr.alloc_local(mi.Spectrum, capacity, zero) if keep else None
+    f_light = dr.alloc_local(mi.Spectrum, capacity, zero) if keep else None
 
-    state = (mi.UInt32(0), mi.Float(0.0), mi.Float(0.0))
-    _, sum_bounce, sum_light = dr.while_loop(state, lambda i, *_: i < M, add, label="fused_pdfs")
+    def add(i, sum_bounce, sum_light, f_bounce, f_light):
+        on = sl.selected[i] != 0
+        if keep:
+            pdf, pdf_light, own = est.member_pdfs(v, si, sl.wi[i], on, values=True)
+            f_bounce[i], f_light[i] = own.f_bounce, own.f_light
+        else:
+            pdf, pdf_light = est.member_pdfs(v, si, sl.wi[i], on)
+        return i + 1, sum_bounce + pdf, sum_light + pdf_light, f_bounce, f_light
+
+    state = (mi.UInt32(0), mi.Float(0.0), mi.Float(0.0), f_bounce, f_light)
+    state = dr.while_loop(state, lambda i, *_: i < M, add, label="fused_pdfs")
+    _, sum_bounce, sum_light, f_bounce, f_light = state
     p_mix, light = est.mixture(v, shareable, sum_bounce, sum_light, n_sel)
-    return v, p_mix, light
+    return v, p_mix, light, ((f_bounce, f_light) if keep else None)
 
 
-def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared) -> None:
+def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared, own) -> None:
     """Step 6 per member slot: w_i (Le_i + f_i(w_L) Le G / p_L w_L + f_i(w_o) L_i / p_mix)
-    into k_i's film, the shift to k_i computed again (cheaper than kept)."""
+    into k_i's film, the shift to k_i computed again (cheaper than kept);
+    ``own``: the slots' f_i from step 5."""
     M = sl.count
     scene, path, materials, film, step = ctx.scene, ctx.path, ctx.materials, chunk.film, chunk.step
 
@@ -276,7 +292,8 @@ def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared) -> 
         s = sl.selected[i] != 0
         d = sl.denominator if sl.denominators is None else sl.denominators[i]
         w = est.mis_weight(s, sh.g, d)
-        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared)
+        values = None if own is None else est.OwnLobe(own[0][i], own[1][i])
+        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared, values)
         return (i + 1,)
 
     dr.while_loop((mi.UInt32(0),), lambda i: i < M, body, label="fused_splats")
