@@ -108,7 +108,9 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
 @dataclass
 class _Slots:
     """What steps 2-4 leave per member slot i, in local memory (one entry per
-    slot; flags as UInt32), and per prefix."""
+    slot; flags as UInt32: a Bool buffer gives invalid LLVM IR in Dr.Jit 1.5),
+    and per prefix.  A loop that writes a buffer carries it in its state (one
+    it only captured would be dropped with the loop's body)."""
 
     count: mi.UInt32  # M (opaque)
     ids: mi.UInt32  # k_i, the chunk's member observers
