@@ -149,3 +149,22 @@ def test_which_chunks_are_fused():
     assert fused.fits(jacobian, materials, 9) and not fused.fits(jacobian, materials, 10)
     with pytest.raises(MvptError, match="fused_max_members"):
         MultiviewSettings.from_dict({"fused_max_members": -1})
+
+
+def test_the_fused_kernel_does_not_grow_with_the_rig():
+    """The member slots are loops (their values in local memory), not code
+    unrolled per member: a chunk of 9 members is a kernel of the same size as
+    one of 2, and a shift to one more member costs no code."""
+    from mvpt.kernels import kernel_log
+
+    def largest_kernel(rig: str) -> int:
+        observers = _rig("cornell-glossy", rig, 16)
+        with kernel_log() as log:
+            render_job(_scene("cornell-glossy"), list(observers), RenderSettings(
+                method="multiview", seed=1, spp=1, freeze_kernels=False
+            ))  # fmt: skip
+        return max(e.get("operation_count", 0) for e in log.entries)
+
+    stereo, grid = largest_kernel("stereo:0.065"), largest_kernel("grid:3x3:0.05")
+    # (Unrolled, the 3 x 3 grid's kernel was about 2,500 operations larger.)
+    assert abs(grid - stereo) <= 20, (stereo, grid)
