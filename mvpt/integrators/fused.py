@@ -113,6 +113,7 @@ class _Slots:
     it only captured would be dropped with the loop's body)."""
 
     count: mi.UInt32  # M (opaque)
+    capacity: int  # the buffers' entries (>= M)
     ids: mi.UInt32  # k_i, the chunk's member observers
     selected: dr.Local  # [k_i in S]
     g: dr.Local  # g_i
@@ -198,11 +199,11 @@ def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slo
     # 4. MIS weights w_i = g_i / sum_j D_j g_j p_sel(j -> k_i) [j eligible]:
     # without a roulette p_sel = 1 and every slot's sum is sum_j a_j.
     if not (options.jacobian_selection or use_material):
-        return _Slots(M, ids, selected, g, wi, None, sum_a, n_sel, counts)
+        return _Slots(M, capacity, ids, selected, g, wi, None, sum_a, n_sel, counts)
     denominators = _pairwise_denominators(
         si, mode, alpha, M, capacity, g, wi, a, rho, options.jacobian_selection, use_material
     )
-    return _Slots(M, ids, selected, g, wi, denominators, None, n_sel, counts)
+    return _Slots(M, capacity, ids, selected, g, wi, denominators, None, n_sel, counts)
 
 
 def _pairwise_denominators(si, mode, alpha, M, capacity, g, wi, a, rho, use_jacobian, use_material):
@@ -260,10 +261,9 @@ def _shared_vertex(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shareable):
     # not view-free, each member's f_k at both directions from the same
     # evaluations, kept for its splat.
     keep = not ctx.materials.all_view_free
-    capacity = max(chunk.members.count, ctx.options.fused_max_members)
     zero = dr.zeros(mi.Spectrum)
-    f_bounce = dr.alloc_local(mi.Spectrum, capacity, zero) if keep else None
-    f_light = dr.alloc_local(mi.Spectrum, capacity, zero) if keep else None
+    f_bounce = dr.alloc_local(mi.Spectrum, sl.capacity, zero) if keep else None
+    f_light = dr.alloc_local(mi.Spectrum, sl.capacity, zero) if keep else None
 
     def add(i, sum_bounce, sum_light, f_bounce, f_light):
         on = sl.selected[i] != 0
