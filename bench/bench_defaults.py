@@ -43,8 +43,10 @@ VARIANTS = {
     "independent method": {"method": "independent"},
     # The multi-view method choosing from pilots whether to share (mvpt.integrators.choice).
     "share_choice measured": {"share_choice": "measured"},
-    # Not a default yet: sharp glossy lobes left to the independent method.
+    # Not a default: every glossy lobe below this alpha left to the independent method.
     "share_min_alpha=0.05": {"multiview": {"share_min_alpha": 0.05}},
+    # Lobes sharper than the rig's angle between views shared all the same.
+    "share_sharp_lobes on": {"multiview": {"share_sharp_lobes": True}},
 }
 
 

@@ -133,6 +133,13 @@ class CameraArray:
         codes = np.array([filter_code(o) for o in observers], dtype=np.uint32)
         film = np.stack([width, height, offsets, codes], axis=1)
         self.film_record = jit_array(mi.UInt32, film.astype(np.uint32).ravel())
+        # The rig's centre c, radius r (farthest camera from c) and smallest
+        # spacing s (between a camera and its nearest neighbour), for spread_at.
+        centre = org.mean(axis=0)
+        spacing = np.linalg.norm(org[:, None, :] - org[None, :, :], axis=-1)
+        np.fill_diagonal(spacing, np.inf)
+        rig = [*centre, np.linalg.norm(org - centre, axis=1).max(), min(spacing.min(), 1e30)]
+        self.rig = jit_array(mi.Float, np.array(rig, dtype=np.float32))
 
     def split_pixels(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Per observer name: its rows of a (pixel_total, C) host array as (H, W, C)."""
@@ -165,6 +172,15 @@ class CameraArray:
             radius=e.z,
             shift=shift,
         )
+
+    def spread_at(self, p: mi.Point3f) -> mi.Float:
+        """A lower bound on the angle under which p sees any camera and its
+        nearest neighbour, a function of p alone: s / (|p - c| + r) <= s / |p - o_k|
+        for every camera k (|p - o_k| <= |p - c| + r).  (The rig's numbers are
+        read from an array: one kernel for every rig.)"""
+        centre = mi.Point3f(*(dr.gather(mi.Float, self.rig, i) for i in range(3)))
+        radius, spacing = dr.gather(mi.Float, self.rig, 3), dr.gather(mi.Float, self.rig, 4)
+        return spacing / (dr.norm(p - centre) + radius)
 
     def film_params(self, k: mi.UInt32) -> mi.Vector4u:
         """(width, height, first global pixel, filter code) of observer k, one packet

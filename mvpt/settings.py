@@ -205,9 +205,18 @@ class MultiviewSettings:
     )
     unshared_alpha: float = option(
         0.05,
-        "GGX/Beckmann alpha below which a glossy lobe counts as not shared.",
+        "GGX/Beckmann alpha below which a glossy lobe sharper than the angle between "
+        "neighbouring views is not shared (share_sharp_lobes) and gets more paths "
+        "(unshared_paths).",
         min=0,
         metavar="ALPHA",
+        panel=STUDY,
+    )
+    share_sharp_lobes: bool = option(
+        False,
+        "Share the glossy vertices of a two-view rig whose lobe is dark and sharp: alpha below "
+        "unshared_alpha and half the angle between the views seen from the vertex, diffuse "
+        "albedo below 0.1 (off: such points are the independent method's, in both views alike).",
         panel=STUDY,
     )
     #: A shared vertex's bounce is drawn from the mixture of the members' lobes:

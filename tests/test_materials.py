@@ -141,3 +141,47 @@ def test_selection_probabilities():
     assert abs(pm[0] - 0.5**4) < 1e-6
     assert p_material(mi.Float(0.5), mi.Float(1.0), mi.Float(0.25), mi.UInt32(DIFFUSE))[0] == 1.0
     assert dr.all(p_material(mi.Float(0.0), mi.Float(1.0), mi.Float(0.1), mi.UInt32(GLOSSY)) == 0)
+
+
+def _rgb(v: float) -> dict:
+    return {"type": "rgb", "value": [v, v, v]}
+
+
+SHARP = {"alpha": 0.01}
+PRINCIPLED_SHARP = {"type": "principled", "roughness": 0.1}
+
+
+@pytest.mark.parametrize(
+    "bsdf,albedo",
+    [
+        ({"type": "roughconductor", **SHARP}, 0.0),
+        ({"type": "roughdielectric", **SHARP}, 0.0),
+        ({"type": "twosided", "bsdf": {"type": "roughconductor", **SHARP}}, 0.0),
+        ({"type": "roughplastic", **SHARP, "diffuse_reflectance": _rgb(0.6)}, 0.6),
+        ({"type": "roughplastic", **SHARP, "diffuse_reflectance": _rgb(0.02)}, 0.02),
+        ({**PRINCIPLED_SHARP, "base_color": _rgb(0.8)}, 0.8),
+        ({**PRINCIPLED_SHARP, "base_color": _rgb(0.8), "metallic": 0.75}, 0.2),
+        ({"type": "twosided", "bsdf": {**PRINCIPLED_SHARP, "base_color": _rgb(0.03)}}, 0.03),
+        ({"type": "diffuse", "reflectance": _rgb(0.4)}, 0.4),
+    ],
+    ids=lambda v: v["type"] if isinstance(v, dict) else str(v),
+)
+def test_diffuse_albedo_decides_whether_a_sharp_lobe_is_shared(bsdf, albedo):
+    """A lobe sharper than the views' spread (times SHARP_SPREAD) is left out
+    only where the diffuse albedo is below SHARP_DIFFUSE_LIMIT (all-specular
+    lobes: 0), and only with alpha below unshared_alpha; the unshared pixels'
+    map (sharp_for_rig) asks for the alphas alone."""
+    from mvpt.sharing.materials import SHARP_DIFFUSE_LIMIT
+
+    scene = _scene_with(bsdf)
+    table = MaterialTable(scene)
+    si = _hit(scene)
+    assert float(table.diffuse_albedo(si, True)[0]) == pytest.approx(albedo, rel=1e-5, abs=1e-7)
+    mode, alpha = table.lookup(si, True)
+    glossy = int(mode[0]) >= GLOSSY
+    dark = albedo < SHARP_DIFFUSE_LIMIT
+    sharp = table.too_sharp_to_share(si, mode, alpha, mi.Float(0.05), 0.05)
+    assert bool(sharp[0]) == (glossy and dark)
+    assert bool(table.sharp_for_rig(mode, alpha, mi.Float(0.05), 0.05)[0]) == glossy
+    assert not table.too_sharp_to_share(si, mode, alpha, mi.Float(0.005), 0.05)[0]  # views close
+    assert not table.too_sharp_to_share(si, mode, alpha, mi.Float(0.05), 0.005)[0]  # limit

@@ -310,6 +310,40 @@ def test_sharp_lobes_not_shared(fused_max_members):
     )
 
 
+#: Views 1 apart see the cornell-glossy box's points about 0.25 rad apart:
+#: with unshared_alpha 0.2, the floor, the gold box and the copper sphere
+#: (conductors of alpha 0.1, 0.1, 0.01, under half that) are too sharp to
+#: share, the large box (plastic, 0.5) shared.
+WIDE_STEREO = "stereo:1.0"
+SHARP = {"unshared_alpha": 0.2, "control_variate": False}
+
+
+@pytest.mark.parametrize("fused_max_members", [25, 0])
+def test_sharp_lobes_left_to_each_view(fused_max_members):
+    """Lobes sharper than the angle between the views are not shared
+    (MaterialTable.too_sharp_to_share), decided by y alone."""
+    rig = _rig("cornell-glossy", WIDE_STEREO)
+    _assert_unbiased("cornell-glossy", rig, fused_max_members=fused_max_members, **SHARP)
+
+
+def test_sharp_lobes_shared():
+    """share_sharp_lobes: the same rig with every glossy lobe shared."""
+    _assert_unbiased(
+        "cornell-glossy", _rig("cornell-glossy", WIDE_STEREO), share_sharp_lobes=True, **SHARP
+    )
+
+
+def test_a_sharp_lobe_choice_by_view_is_detected(monkeypatch):
+    """The sharp lobes left unshared only where view 0 traced them (a choice
+    that depends on the native view, not on y alone): the check fails."""
+    from mvpt.integrators import estimator
+
+    monkeypatch.setattr(estimator, "BROKEN_SHARP", True)
+    z_view, chi2, limit = _compare("cornell-glossy", _rig("cornell-glossy", WIDE_STEREO), **SHARP)
+    print(f"sharp lobes by view: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
 @pytest.mark.parametrize("fused_max_members", [25, 0])
 def test_material_selection_on(fused_max_members):
     """The roulette on p_mat alone: the O(M^2) denominator on the glossy lanes."""

@@ -57,6 +57,54 @@ def test_a_dense_rig_shares_the_sharp_lobe():
     assert unshared_pixels(scene, CameraArray(observers), MaterialTable(scene), 0.05).any()
 
 
+def test_the_estimator_leaves_out_the_sharpest_lobes():
+    """The paths that hit the copper sphere (alpha 0.01) are not shared where
+    the views are 0.05 rad apart (stereo 0.2 at about 4 units; unless
+    share_sharp_lobes); 0.016 rad apart (stereo 0.065) its lobes overlap and it
+    is shared, though its pixels get the extra paths; 0.0025 rad apart
+    neither; on a rig of four views it is shared however far apart."""
+    for rig, fewer, extra in (
+        ("stereo:0.2", True, True),
+        ("stereo:0.065", False, True),
+        ("grid:2x2:0.01", False, False),
+        ("grid:2x2:0.2", False, True),  # four views: shared (SHARP_MAX_VIEWS)
+    ):
+        scene, observers = builtin_views("cornell-glossy", rig, 32)
+        shareable, stats = [], None
+        for sharp in (False, True):
+            settings = RenderSettings(
+                method="multiview", spp=4, multiview={"share_sharp_lobes": sharp}
+            )
+            stats = render_job(scene, observers, settings.validate())[1]
+            shareable.append(stats["shareable_paths"])
+        paths = 4 * 32 * 32 * len(observers)
+        if fewer:  # the sphere: a few per cent of the paths
+            assert 0.005 * paths < shareable[1] - shareable[0] < 0.1 * paths, rig
+        else:
+            assert shareable[0] == shareable[1], rig
+        assert ("unshared_paths" in stats) == extra, rig
+
+
+def test_spread_is_a_lower_bound_of_every_views_angle():
+    """CameraArray.spread_at(p) <= s / |p - o_k| for every camera k (s: the
+    smallest spacing of the rig), at points near and far, inside the rig too;
+    close to it far from the rig."""
+    _, observers = builtin_views("cornell-glossy", "grid:3x3:0.3", 8)
+    cameras = CameraArray(observers)
+    origins = np.array([o.origin for o in observers])
+    d = np.linalg.norm(origins[:, None] - origins[None], axis=-1)
+    s = d[d > 0].min()
+    rng = np.random.default_rng(1)
+    points = origins.mean(0) + rng.normal(size=(500, 3)) * rng.choice([0.1, 1, 10], (500, 1))
+    spread = np.array(cameras.spread_at(mi.Point3f(*(points.T.astype(np.float32)))))
+    nearest = np.linalg.norm(points[:, None] - origins[None], axis=-1).min(axis=1)
+    assert np.all(spread <= s / nearest * (1 + 1e-5))
+    # Close to the bound where the rig is small seen from p (as from a scene's points).
+    radius = np.linalg.norm(origins - origins.mean(0), axis=1).max()
+    far = np.linalg.norm(points - origins.mean(0), axis=1) > 10 * radius
+    assert far.sum() > 50 and np.all(spread[far] >= 0.8 * s / nearest[far])
+
+
 def test_extra_paths_where_the_method_cannot_share():
     """spp mode: (sqrt(2 K) - 1) spp extra paths per unshared pixel (K = 2
     views: 1 x 16); none for the independent method, with the switch

@@ -39,13 +39,18 @@ import drjit as dr
 import mitsuba as mi
 
 from ..job import MultiviewSettings
-from ..sharing.materials import DIFFUSE, NONE
+from ..sharing.materials import DIFFUSE, NONE, SHARP_MAX_VIEWS
 from ..sharing.selection import lobe_peak, p_select
 from ..sharing.shift import PairShift, visible
 from .pathcore import power_heuristic, trace_path
 from .timing import contributions, outside_shutter, splat
 from .view_patterns import BOUNCE, LIGHT
 from .wavefront import NativeSamples
+
+#: A deliberately broken estimator, for the test that must fail on it: sharp
+#: lobes left unshared only where observer 0 traced them (a choice that
+#: depends on the native view, not on y alone).
+BROKEN_SHARP = False
 
 STAT_KEYS = (
     "paths",
@@ -114,6 +119,13 @@ def trace_prefix(ctx, chunk):
     shareable = si.is_valid() & (mat_mode != NONE)
     if options.share_min_alpha > 0:  # decided by y alone: the same in every view (unbiased)
         shareable &= (mat_mode == DIFFUSE) | (alpha >= options.share_min_alpha)
+    few_views = ctx.cameras.count <= SHARP_MAX_VIEWS
+    if materials.has_glossy and few_views and not options.share_sharp_lobes:  # likewise
+        spread = ctx.cameras.spread_at(si.p)
+        sharp = materials.too_sharp_to_share(si, mat_mode, alpha, spread, options.unshared_alpha)
+        if BROKEN_SHARP:
+            sharp &= samples.observer == 0
+        shareable &= ~sharp
     if not options.share or M == 1:
         shareable &= False
     on_emitter = si.emitter(scene) != None  # noqa: E711 (Dr.Jit pointer comparison)

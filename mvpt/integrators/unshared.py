@@ -10,8 +10,8 @@ pixels can hold most of the multi-view method's variance).
 
 So the *unshared pixels* U, those with a corner whose ray (lens centre, time
 0; :func:`~mvpt.integrators.emitter_cv.corner_values`) meets such a surface
-(a glossy one is sharp where its alpha is below the angle between the
-view and its nearest neighbour, :func:`unshared_pixels`),
+(a glossy one where :meth:`~mvpt.sharing.materials.MaterialTable.sharp_for_rig`
+holds; :func:`unshared_pixels`),
 get (u - 1) spp more paths per pass than the pass's spp, traced by the
 independent method into a film of their own; every pixel q of U is then
 
@@ -50,7 +50,7 @@ import numpy as np
 
 from ..camera import CameraArray
 from ..film import Film
-from ..sharing.materials import GLOSSY, NONE, MaterialTable
+from ..sharing.materials import NONE, MaterialTable
 from . import independent
 from .context import Chunk, RenderContext
 from .emitter_cv import corner_values, pixel_corners
@@ -73,48 +73,26 @@ MIN_LAUNCH_LANES = 1 << 16
 BROKEN_COUNTS = False
 
 
-def neighbour_spacing(cameras: CameraArray) -> np.ndarray:
-    """Per observer, the distance from its camera to the nearest other one (inf alone)."""
-    origins = np.array([o.origin for o in cameras.observers], dtype=np.float64)
-    d = np.linalg.norm(origins[:, None, :] - origins[None, :, :], axis=-1)
-    np.fill_diagonal(d, np.inf)
-    return d.min(axis=1)
-
-
 def unshared_pixels(
     scene: mi.Scene, cameras: CameraArray, materials: MaterialTable, alpha_limit: float
 ) -> np.ndarray:
     """Per global pixel: does a ray through one of its corners meet a surface
-    that is not shared (NONE) or glossy with a lobe too sharp for the rig?
+    that is not shared (NONE) or a glossy lobe too sharp for the rig
+    (:meth:`~mvpt.sharing.materials.MaterialTable.sharp_for_rig`; the estimator
+    leaves the sharpest of them out, ``too_sharp_to_share``)?"""
 
-    Sharp: alpha < ``alpha_limit`` and alpha < s_k / t, the angle under which
-    y (at distance t) sees observer k and its nearest neighbour (s_k apart).
-    A lobe alpha wide reaches only the views within about alpha of the
-    native one: where the nearest neighbour is farther than that, y's
-    shared contributions are little but noise, and the pixel needs paths of
-    its own; where it is nearer (a dense grid, a lobe of alpha 0.04 seen
-    from 0.01 rad apart), sharing works and the extra paths cost for
-    nothing."""
-    spacing = neighbour_spacing(cameras)
-
-    def unshared_for(s_k: float):
-        def unshared(si: mi.SurfaceInteraction3f) -> mi.Color3f:
-            mode, alpha = materials.lookup(si, True)
-            # (Opaque: one kernel for every view, not one per spacing.)
-            spread = dr.opaque(mi.Float, min(s_k, 1e30)) / dr.maximum(si.t, 1e-30)
-            sharp = (mode >= GLOSSY) & (alpha < alpha_limit) & (alpha < spread)
-            hit = si.is_valid() & ((mode == NONE) | sharp)
-            return mi.Color3f(dr.select(hit, 1.0, 0.0))
-
-        return unshared
+    def unshared(si: mi.SurfaceInteraction3f) -> mi.Color3f:
+        mode, alpha = materials.lookup(si, True)
+        sharp = materials.sharp_for_rig(mode, alpha, cameras.spread_at(si.p), alpha_limit)
+        hit = si.is_valid() & ((mode == NONE) | sharp)
+        return mi.Color3f(dr.select(hit, 1.0, 0.0))
 
     flags = []
     for k, obs in enumerate(cameras.observers):
         if obs.pixel_filter != "box":
             flags.append(np.zeros(obs.pixel_count, dtype=bool))
             continue
-        value = unshared_for(float(spacing[k]))
-        hits = corner_values(scene, cameras, k, obs.width, obs.height, 1, value)[..., 0]
+        hits = corner_values(scene, cameras, k, obs.width, obs.height, 1, unshared)[..., 0]
         flags.append((sum(pixel_corners(hits)) > 0).ravel())
     return np.concatenate(flags)
 

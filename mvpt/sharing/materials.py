@@ -33,6 +33,24 @@ import drjit as dr
 import mitsuba as mi
 
 NONE, DIFFUSE, GLOSSY, GLOSSY_ROUGHNESS = 0, 1, 2, 3
+#: How a BSDF's diffuse albedo is read (MaterialTable.diffuse_albedo): none
+#: (a lobe that is all specular), Mitsuba's eval_diffuse_reflectance, or that
+#: times (1 - metallic) (principled).
+SPECULAR_ONLY, DIFFUSE_REFLECTANCE, PRINCIPLED_DIFFUSE = 0, 1, 2
+#: A sharp lobe is left unshared only where the surface's diffuse albedo is
+#: below this: where the lobe carries about as much light as a dielectric
+#: coat's reflection (about 0.04-0.1) or more.  A plastic or principled
+#: surface with a brighter base keeps sharing its diffuse part.
+SHARP_DIFFUSE_LIMIT = 0.1
+#: ... and only where alpha is below this share of the angle between
+#: neighbouring views: a GGX lobe's reflected directions fall to half their
+#: peak density about 1.3 alpha from it, so two views' lobes overlap until
+#: they are about 2.6 alpha apart.
+SHARP_SPREAD = 0.5
+#: ... and only on rigs of at most this many views.  With more, the shared
+#: vertex's light sample serves more views than the mixture bounce wastes
+#: (measured: docs/derivations.md, "Sharp lobes").
+SHARP_MAX_VIEWS = 2
 
 _GLOSSY_PLUGINS = {"RoughConductor", "RoughPlastic", "RoughDielectric"}
 _DIFFUSE_PLUGINS = {"SmoothDiffuse"}
@@ -44,6 +62,8 @@ _BLEND = {"BlendBSDF"}
 #: cos(theta_o) / pi) where cos(theta_i) > 0 and cos(theta_o) > 0, else 0;
 #: twosided diffuse is the front or the back diffuse lobe by that sign.
 _VIEW_FREE_PLUGINS = {"SmoothDiffuse"}
+#: Glossy BSDFs without a diffuse part.
+_SPECULAR_ONLY = {"RoughConductor", "RoughDielectric"}
 
 
 def plugin_name(bsdf: mi.BSDF) -> str:
@@ -80,6 +100,16 @@ def _alphas(bsdf: mi.BSDF) -> list[float]:
     return out
 
 
+def diffuse_kind(bsdf: mi.BSDF) -> int:
+    """How MaterialTable.diffuse_albedo reads the BSDF's diffuse albedo."""
+    names = {plugin_name(bsdf)}
+    if names <= _TWOSIDED:
+        names = wrapped_names(bsdf) or names
+    if names <= _SPECULAR_ONLY:
+        return SPECULAR_ONLY
+    return PRINCIPLED_DIFFUSE if names <= _PRINCIPLED else DIFFUSE_REFLECTANCE
+
+
 def classify(bsdf: mi.BSDF) -> tuple[int, float]:
     """(mode, constant alpha or -1 to read it per lane) for one BSDF instance."""
     flags = bsdf.flags()
@@ -111,6 +141,7 @@ class MaterialTable:
 
     def __init__(self, scene: mi.Scene):
         entries: dict[int, tuple[int, float]] = {}
+        kinds: dict[int, int] = {}
         view_free_ids, one_sided = set(), set()
         unknown = set()
         for shape in scene.shapes():
@@ -124,6 +155,7 @@ class MaterialTable:
             if mode == NONE and not (bsdf.flags() & mi.BSDFFlags.Delta) and name not in known:
                 unknown.add(name)
             entries[rid] = (mode, alpha)
+            kinds[rid] = diffuse_kind(bsdf)
             if is_view_free(bsdf):
                 view_free_ids.add(rid)
                 if name not in _TWOSIDED:
@@ -140,6 +172,7 @@ class MaterialTable:
             modes[rid], alphas[rid] = mode, alpha
             view_free[rid] = rid in view_free_ids
         self.mode = mi.UInt32(modes)
+        self._diffuse_kind = mi.UInt32([kinds.get(rid, SPECULAR_ONLY) for rid in range(size)])
         self.alpha = mi.Float(alphas)
         self._view_free = mi.Bool(view_free)
         self.entries = entries
@@ -168,6 +201,40 @@ class MaterialTable:
         # A glossy lobe with alpha 0 would be a mirror: do not share it.
         mode = dr.select((mode >= GLOSSY) & ~(alpha > 0), NONE, mode)
         return mode, alpha
+
+    def diffuse_albedo(self, si: mi.SurfaceInteraction3f, active) -> mi.Float:
+        """The largest channel of the diffuse albedo of the BSDF at each lane (0
+        for a lobe that is all specular; a principled BSDF's base colour times
+        1 - metallic)."""
+        bsdf = si.bsdf()
+        rid = dr.reinterpret_array(mi.UInt32, bsdf)
+        active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._diffuse_kind))
+        kind = dr.gather(mi.UInt32, self._diffuse_kind, rid, active)
+        c = bsdf.eval_diffuse_reflectance(si, active & (kind != SPECULAR_ONLY))
+        albedo = dr.maximum(dr.maximum(c[0], c[1]), c[2])
+        principled = active & (kind == PRINCIPLED_DIFFUSE)
+        metallic = bsdf.eval_attribute_1("metallic", si, principled)
+        albedo = dr.select(principled, albedo * (1.0 - metallic), albedo)
+        return dr.select(active & (kind != SPECULAR_ONLY), albedo, 0.0)
+
+    @staticmethod
+    def sharp_for_rig(mode, alpha, spread, alpha_limit: float) -> mi.Bool:
+        """A glossy lobe narrower than the rig: alpha below ``alpha_limit`` and
+        below ``spread``, the angle between neighbouring views seen from the
+        point.  A lobe about alpha wide reaches only the views within about
+        alpha of the native one, so such a point gets little from the other
+        views' paths (the unshared pixels' extra paths go there)."""
+        return (mode >= GLOSSY) & (alpha < alpha_limit) & (alpha < spread)
+
+    def too_sharp_to_share(self, si, mode, alpha, spread, alpha_limit: float) -> mi.Bool:
+        """A point the multi-view method does not share: its lobe is sharp for
+        a rig SHARP_SPREAD times as dense (the views' lobes then hardly
+        overlap: the mixture bounce gives each view its own lobe's samples
+        1 / K of the time, the other views' contributions are mostly noise),
+        and its diffuse albedo is below SHARP_DIFFUSE_LIMIT (the lobe carries
+        the light; docs/derivations.md, "Sharp lobes")."""
+        sharp = self.sharp_for_rig(mode, alpha, SHARP_SPREAD * spread, alpha_limit)
+        return sharp & (self.diffuse_albedo(si, sharp) < SHARP_DIFFUSE_LIMIT)
 
     def view_free(self, si: mi.SurfaceInteraction3f, active) -> mi.Bool:
         """Whether the BSDF at each lane depends on wi only through the sign of
