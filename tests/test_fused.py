@@ -159,9 +159,11 @@ def test_the_fused_kernel_does_not_grow_with_the_rig():
 
     def largest_kernel(rig: str) -> int:
         observers = _rig("cornell-glossy", rig, 16)
+        # (share_sharp_lobes: without it stereo alone has the sharp-lobe test's code.)
         with kernel_log() as log:
             render_job(_scene("cornell-glossy"), list(observers), RenderSettings(
-                method="multiview", seed=1, spp=1, freeze_kernels=False
+                method="multiview", seed=1, spp=1, freeze_kernels=False,
+                multiview={"share_sharp_lobes": True},
             ))  # fmt: skip
         return max(e.get("operation_count", 0) for e in log.entries)
 
