@@ -206,8 +206,8 @@ class MultiviewSettings:
     unshared_alpha: float = option(
         0.05,
         "GGX/Beckmann alpha below which a glossy lobe sharper than the angle between "
-        "neighbouring views is not shared (share_sharp_lobes) and gets more paths "
-        "(unshared_paths).",
+        "neighbouring views gets more paths (unshared_paths) and, if dark and on a two-view "
+        "rig, is not shared (share_sharp_lobes).",
         min=0,
         metavar="ALPHA",
         panel=STUDY,
