@@ -10,7 +10,10 @@ two independent halves whose difference estimates its MSE without a reference:
 
 The ratio MSE(variant) / MSE(default) > 1 says the default wins there.  Both
 linear and relative (over the halves' mean squared + 1e-2) MSE, over
-``--repeats`` seeds (their geometric mean and spread are reported).
+``--repeats`` seeds (their geometric mean and spread are reported).  The
+views keep each scene's own pixel filter unless ``--pixel-filter`` says
+otherwise (bench_suite sets box): the unshared pixels' extra paths are for
+box filters only.
 
     .venv/bin/python bench/bench_defaults.py --seconds 10
     .venv/bin/python bench/bench_defaults.py --scenes tire cornell-box --seconds 4 --repeats 1
@@ -69,7 +72,9 @@ def _mse(a, b) -> tuple[float, float]:
     return float(d2.mean()), float((d2 / (mean**2 + 1e-2)).mean())
 
 
-def run_scene(spec: str, rig: str, size: int, seconds: float, seed: int) -> dict:
+def run_scene(
+    spec: str, rig: str, size: int, seconds: float, seed: int, pixel_filter: str | None = None
+) -> dict:
     import numpy as np
 
     from mvpt.compare.equal_time import halves
@@ -79,7 +84,10 @@ def run_scene(spec: str, rig: str, size: int, seconds: float, seed: int) -> dict
 
     loaded = load_scene(spec, {})
     base_obs = replace(loaded.cameras[0], width=size, height=size)
+    if pixel_filter:
+        base_obs = replace(base_obs, pixel_filter=pixel_filter)
     observers = parse_rig(rig, base_obs)
+    filters = sorted({o.pixel_filter for o in observers})
     base = RenderSettings(method="multiview", seed=seed, quiet=True).validate()
     names = ["default", *VARIANTS]
     jobs = [base] + [_settings(base, VARIANTS[n]) for n in VARIANTS]
@@ -89,7 +97,10 @@ def run_scene(spec: str, rig: str, size: int, seconds: float, seed: int) -> dict
         ia = np.stack([a.images[o.name] for o in observers])
         ib = np.stack([b.images[o.name] for o in observers])
         mse, rel = _mse(ia, ib)
-        out[name] = {"mse": mse, "relmse": rel, "spp": float(np.mean(list(a.spp.values())) * 2)}
+        out[name] = {
+            "mse": mse, "relmse": rel, "spp": float(np.mean(list(a.spp.values())) * 2),
+            "pixel_filters": filters,
+        }  # fmt: skip
         choices = [h.stats.get("share_choice") for h in (a, b)]
         if all(choices):  # the measured share choice of each half (mvpt.integrators.choice)
             out[name]["share_choice"] = [c["chosen"] for c in choices]
@@ -127,14 +138,15 @@ def markdown(rows: list[dict], info: dict, seconds: float) -> str:
         "",
     ]
     table = [
-        [r["scene"], r["rig"], str(r["size"])]
+        [r["scene"], r["rig"], str(r["size"]), r.get("pixel_filter", "")]
         + [
             f"{r['ratios'][n]['mse_ratio']:.2f} / {r['ratios'][n]['relmse_ratio']:.2f}"
             for n in VARIANTS
         ]
         for r in rows
     ]
-    lines.append(markdown_table(["scene", "rig", "size", *VARIANTS], table).rstrip("\n"))
+    head = ["scene", "rig", "size", "pixel filter", *VARIANTS]
+    lines.append(markdown_table(head, table).rstrip("\n"))
     lines.append(machine_line(info))
     return "\n".join(lines) + "\n"
 
@@ -151,6 +163,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out-dir", type=Path, default=RESULTS_DIR)
     p.add_argument("--variants", nargs="*", choices=list(VARIANTS), help="default: all")
     p.add_argument("--stem", default="defaults", help="results file name: STEM-BACKEND.*")
+    p.add_argument(
+        "--pixel-filter", choices=("box", "tent", "gaussian"),
+        help="every view's pixel filter (default: each scene's own; bench_suite uses box)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     for name in set(VARIANTS) - set(args.variants or VARIANTS):
         del VARIANTS[name]
@@ -166,13 +182,15 @@ def main(argv: list[str] | None = None) -> None:
     for name, spec in suite_scenes(args.scenes).items():
         rig = RIGS[args.rig](centre_distance(spec))
         results = [
-            run_scene(spec, rig, args.size, args.seconds, seed) for seed in range(args.repeats)
+            run_scene(spec, rig, args.size, args.seconds, seed, args.pixel_filter)
+            for seed in range(args.repeats)
         ]
         rows.append(
             {
                 "scene": name,
                 "rig": rig,
                 "size": args.size,
+                "pixel_filter": "/".join(results[0]["default"]["pixel_filters"]),
                 "runs": results,
                 "ratios": summarise(results),
             }
