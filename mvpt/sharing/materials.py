@@ -186,11 +186,16 @@ class MaterialTable:
             rid in one_sided for rid, (mode, _) in entries.items() if mode != NONE
         )
 
-    def lookup(self, si: mi.SurfaceInteraction3f, active) -> tuple[mi.UInt32, mi.Float]:
-        """(mode, alpha) of the BSDF at each lane's surface point (NONE where invalid)."""
+    def _entry(self, si: mi.SurfaceInteraction3f, active) -> tuple:
+        """(BSDF, registry id: the tables' index, the lanes whose BSDF is in the
+        tables) at each lane's surface point; every table has one size."""
         bsdf = si.bsdf()
         rid = dr.reinterpret_array(mi.UInt32, bsdf)
-        active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self.mode))
+        return bsdf, rid, mi.Bool(active) & si.is_valid() & (rid < dr.width(self.mode))
+
+    def lookup(self, si: mi.SurfaceInteraction3f, active) -> tuple[mi.UInt32, mi.Float]:
+        """(mode, alpha) of the BSDF at each lane's surface point (NONE where invalid)."""
+        bsdf, rid, active = self._entry(si, active)
         mode = dr.gather(mi.UInt32, self.mode, rid, active)
         alpha_const = dr.gather(mi.Float, self.alpha, rid, active)
         alpha_attr = bsdf.eval_attribute_1("alpha", si, active & (mode == GLOSSY))
@@ -206,9 +211,7 @@ class MaterialTable:
         """The largest channel of the diffuse albedo of the BSDF at each lane (0
         for a lobe that is all specular; a principled BSDF's base colour times
         1 - metallic)."""
-        bsdf = si.bsdf()
-        rid = dr.reinterpret_array(mi.UInt32, bsdf)
-        active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._diffuse_kind))
+        bsdf, rid, active = self._entry(si, active)
         kind = dr.gather(mi.UInt32, self._diffuse_kind, rid, active)
         c = bsdf.eval_diffuse_reflectance(si, active & (kind != SPECULAR_ONLY))
         albedo = dr.maximum(dr.maximum(c[0], c[1]), c[2])
@@ -240,6 +243,5 @@ class MaterialTable:
         """Whether the BSDF at each lane depends on wi only through the sign of
         cos(theta_i) (:func:`is_view_free`): the members of a shared vertex then need no
         evaluation of their own (mvpt.integrators.estimator.SharedVertex)."""
-        rid = dr.reinterpret_array(mi.UInt32, si.bsdf())
-        active = mi.Bool(active) & si.is_valid() & (rid < dr.width(self._view_free))
+        _, rid, active = self._entry(si, active)
         return dr.gather(mi.Bool, self._view_free, rid, active)
