@@ -12,8 +12,9 @@ The ratio MSE(variant) / MSE(default) > 1 says the default wins there.  Both
 linear and relative (over the halves' mean squared + 1e-2) MSE, over
 ``--repeats`` seeds (their geometric mean and spread are reported).  The
 views keep each scene's own pixel filter unless ``--pixel-filter`` says
-otherwise (bench_suite sets box): the unshared pixels' extra paths are for
-box filters only.
+otherwise (bench_suite's comparisons run box views: ``mvpt compare`` gives
+every method the box where it compares the adaptive one); the unshared
+pixels' extra paths are for box filters only.
 
     .venv/bin/python bench/bench_defaults.py --seconds 10
     .venv/bin/python bench/bench_defaults.py --scenes tire cornell-box --seconds 4 --repeats 1
@@ -74,7 +75,8 @@ def _mse(a, b) -> tuple[float, float]:
 
 def run_scene(
     spec: str, rig: str, size: int, seconds: float, seed: int, pixel_filter: str | None = None
-) -> dict:
+) -> tuple[dict, list[str]]:
+    """(per variant its errors and spp, the views' pixel filters)."""
     import numpy as np
 
     from mvpt.compare.equal_time import halves
@@ -97,17 +99,14 @@ def run_scene(
         ia = np.stack([a.images[o.name] for o in observers])
         ib = np.stack([b.images[o.name] for o in observers])
         mse, rel = _mse(ia, ib)
-        out[name] = {
-            "mse": mse, "relmse": rel, "spp": float(np.mean(list(a.spp.values())) * 2),
-            "pixel_filters": filters,
-        }  # fmt: skip
+        out[name] = {"mse": mse, "relmse": rel, "spp": float(np.mean(list(a.spp.values())) * 2)}
         choices = [h.stats.get("share_choice") for h in (a, b)]
         if all(choices):  # the measured share choice of each half (mvpt.integrators.choice)
             out[name]["share_choice"] = [c["chosen"] for c in choices]
             out[name]["pilot_share"] = [
                 c["pilot_seconds"] / h.seconds for c, h in zip(choices, (a, b), strict=True)
             ]
-    return out
+    return out, filters
 
 
 def _geo(values: list[float]) -> float:
@@ -165,7 +164,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--stem", default="defaults", help="results file name: STEM-BACKEND.*")
     p.add_argument(
         "--pixel-filter", choices=("box", "tent", "gaussian"),
-        help="every view's pixel filter (default: each scene's own; bench_suite uses box)",
+        help="every view's pixel filter (default: each scene's own; bench_suite's are box)",
     )  # fmt: skip
     args = p.parse_args(argv)
     for name in set(VARIANTS) - set(args.variants or VARIANTS):
@@ -181,16 +180,17 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for name, spec in suite_scenes(args.scenes).items():
         rig = RIGS[args.rig](centre_distance(spec))
-        results = [
+        runs = [
             run_scene(spec, rig, args.size, args.seconds, seed, args.pixel_filter)
             for seed in range(args.repeats)
         ]
+        results = [r for r, _ in runs]
         rows.append(
             {
                 "scene": name,
                 "rig": rig,
                 "size": args.size,
-                "pixel_filter": "/".join(results[0]["default"]["pixel_filters"]),
+                "pixel_filter": "/".join(runs[0][1]),
                 "runs": results,
                 "ratios": summarise(results),
             }
