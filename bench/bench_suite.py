@@ -110,6 +110,9 @@ def mv_over_independent(m: dict) -> dict:
         out[key] = mv[key] / ind[key]
         out[key + "_range"] = [min(ratios), max(ratios)]
     out["repeats"] = max(len(reps), 1)
+    if "seeds" in mv and "seeds" in ind:  # the same from the repeats' spread, no reference
+        for key in ("speedup", "speedup_relmse"):
+            out[key + "_seeds"] = mv["seeds"][key] / ind["seeds"][key]
     return out
 
 
@@ -184,7 +187,7 @@ def row(summary: dict, scene: str, rig: str, size: int) -> dict:
 COLUMNS = (
     "scene", "rig", "size", "S [s]", "ref. noise-limited", "independent MSE / relMSE",
     "multi-view MSE / relMSE",
-    "mv over ind MSE [range] / relMSE [range]",
+    "mv over ind MSE [range] / relMSE [range]", "mv over ind, no reference, MSE / relMSE",
     "adaptive MSE / relMSE", "block MSE ind / mv / ad", "spp ind / mv", "contrib./path",
     "mv cost/path", "mv cost/traced path", "mv kernel cost/path", "pixels emit/edge/sharp %",
     "path error emit/edge/sharp %", "mv error emit/edge/sharp %",
@@ -206,6 +209,13 @@ def _over(v: dict | None) -> str:
     )
 
 
+def _over_seeds(v: dict | None) -> str:
+    """Multi-view over independent from the spread of each method's repeats."""
+    if not v or "speedup_seeds" not in v:
+        return "n/a"
+    return f"{v['speedup_seeds']:.2f} / {v['speedup_relmse_seeds']:.2f}"
+
+
 def _cells(r: dict) -> list[str]:
     def pair(k: str) -> str:
         v = r.get(k)
@@ -217,6 +227,7 @@ def _cells(r: dict) -> list[str]:
         r["scene"], r["rig"], str(r["size"]), f"{r['seconds']:g}",
         {True: "yes", False: "no"}.get(r.get("reference_noise_limited"), "n/a"),
         pair("independent"), pair("multiview"), _over(r.get("mv_over_independent")),
+        _over_seeds(r.get("mv_over_independent")),
         pair("multiview-adaptive"), " / ".join(blocks),
         f"{ind['spp']:.0f} / {mv['spp']:.0f}", f"{mv['contributions_per_path'] or 0:.2f}",
         optional_text(mv["cost_per_path"]), optional_text(mv.get("cost_per_traced_path")),
@@ -242,7 +253,10 @@ def markdown(rows: list[dict], info: dict) -> str:
         "share or a sharp gloss (the classes overlap); pixels: their fractions of the pixels. "
         "Errors and seconds are the means of R renders of each method, in turn (R in the "
         "JSON); mv over ind: the multi-view method's speed-up over the independent one, with "
-        "the range of the R renders' own ratios. Ref. noise-limited: the reference's own noise "
+        "the range of the R renders' own ratios; no reference: the same ratio from each "
+        "method's MSE estimated by the variance between its R renders (blind to a bias, free "
+        "of the reference's noise, which a scene of rare, very bright paths puts in every "
+        "reference). Ref. noise-limited: the reference's own noise "
         "(from its halves) is most of some view's squared error, so that view's MSE is only "
         "bounded (metrics.NOISE_FLOOR): read its speed-ups as noise.",
         "",

@@ -103,6 +103,15 @@ def test_suite_row_and_markdown():
     over = row(summary, "box", "stereo:0.1", 16)["mv_over_independent"]
     assert over["speedup"] == pytest.approx(8 / 3) and over["repeats"] == 2
     assert over["speedup_range"] == pytest.approx([1.5, 4.0])
+    assert "speedup_seeds" not in over
+    # With the errors from the repeats' spread: their ratio too, in its own column.
+    for name, up in (("independent", 2.0), ("multiview", 5.0)):
+        summary["methods"][name]["seeds"] = {"speedup": up, "speedup_relmse": up * 3}
+    r = row(summary, "box", "stereo:0.1", 16)
+    assert r["mv_over_independent"]["speedup_seeds"] == pytest.approx(2.5)
+    assert r["mv_over_independent"]["speedup_relmse_seeds"] == pytest.approx(2.5)
+    assert "mv over ind, no reference" in markdown([r], info).splitlines()[4]
+    assert "| 2.50 / 2.50 |" in markdown([r], info).splitlines()[6]
 
 
 def test_suite_markdown_of_older_rows():

@@ -174,6 +174,9 @@ def test_repeats_average_the_errors(tmp_path, cache):
         assert m["mse"] == pytest.approx(np.mean([r["mse"] for r in reps]), rel=1e-9)
         assert m["seconds"] == pytest.approx(np.mean([r["seconds"] for r in reps]), rel=1e-9)
         assert len(m["repeat_speedups"]) == 3
+        assert m["seeds"]["renders"] == 3 and m["seeds"]["mse"] > 0
+    assert s["methods"]["path"]["seeds"]["speedup"] == pytest.approx(1.0)
+    assert "Without the reference" in (out / "summary.md").read_text()
     path = s["methods"]["path"]
     mv = s["methods"]["multiview"]
     assert mv["speedup"] == pytest.approx(
@@ -310,6 +313,26 @@ def test_block_mse_noise_correction_is_unbiased():
     assert abs(e["block_mse_raw"] - true) > 4 * se  # (the reference's noise is large here)
     pixel = metrics.view_errors(x, 0.5 * (h1 + h2), (h1, h2))
     assert pixel["mse"] == pytest.approx(sx**2, rel=0.05) and pixel["block_mse"] == e["block_mse"]
+
+
+def test_seed_errors_estimate_the_variance():
+    """Three renders = truth + white noise of sigma (different per view): the spread
+    between them gives sigma^2 within four standard errors, and the relative MSE
+    divides by ref^2 + eps; a bias is not seen (the measure is blind to it)."""
+    rng = np.random.default_rng(11)
+    shape = (64, 64, 3)
+    truth = {"a": np.full(shape, 0.5), "b": np.full(shape, 2.0)}
+    sigma = {"a": 0.1, "b": 0.3}
+    renders = [{n: t + rng.normal(0, sigma[n], shape) for n, t in truth.items()} for _ in range(3)]
+    e = metrics.seed_errors(renders, truth)
+    want = (sigma["a"] ** 2 + sigma["b"] ** 2) / 2
+    # Var of s^2 (ddof 1, R = 3) is 2 sigma^4 / (R - 1) per pixel.
+    se = np.sqrt((sigma["a"] ** 4 + sigma["b"] ** 4) / 2 / (shape[0] * shape[1] * 3) / 2)
+    assert e["renders"] == 3 and abs(e["mse"] - want) < 4 * se
+    rel = (sigma["a"] ** 2 / (0.25 + metrics.REL_EPS) + sigma["b"] ** 2 / (4 + metrics.REL_EPS)) / 2
+    assert e["relmse"] == pytest.approx(rel, rel=0.05)
+    biased = [{n: v + 1.0 for n, v in r.items()} for r in renders]
+    assert metrics.seed_errors(biased, truth)["mse"] == pytest.approx(e["mse"])
 
 
 def test_error_shares_of_overlapping_classes():

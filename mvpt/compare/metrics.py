@@ -23,6 +23,13 @@ Error shares by pixel class (:func:`pixel_classes`, :func:`error_sums`): which
 pixels hold a method's squared error; lights seen directly, geometric edges,
 surfaces the multi-view method does not share, or the rest.
 
+Without a reference (:func:`seed_errors`): with R >= 2 renders of a method at
+independent seeds, the per-pixel sample variance across them estimates, without
+bias, the MSE of one render of an unbiased method (``seeds``).  It does not see a
+bias, but neither does it carry the reference's noise, which a heavy-tailed
+scene (a rare, very bright path) puts in every reference of the independent method
+that is not many times longer than its fireflies' rate.
+
 After denoising, the same errors of each method's denoised views against the
 (not denoised) reference, and a structural metric, HDR-FLIP (NVIDIA's
 perceptual error, :func:`flip`; 0 is identical), of the noisy and of the
@@ -294,6 +301,22 @@ def mean_errors(evals: list[dict]) -> dict:
         else:
             out[k] = v
     return out
+
+
+def seed_errors(images: list[dict[str, np.ndarray]], ref: dict[str, np.ndarray]) -> dict:
+    """MSE and relative MSE of one render from R >= 2 renders at independent seeds
+    (``images``: per render, view name -> (H, W, 3)): the mean over the pixels of every
+    view of the sample variance across the renders (ddof 1; E[s^2] = Var = MSE for an
+    unbiased estimator); the reference only normalises the relative MSE."""
+    mse = rel = 0.0
+    pixels = 0
+    for name, r in ref.items():
+        stack = np.stack([im[name] for im in images]).astype(np.float64)
+        var = stack.var(axis=0, ddof=1)
+        mse += float(var.sum())
+        rel += float((var / (r.astype(np.float64) ** 2 + REL_EPS)).sum())
+        pixels += var.size
+    return {"mse": mse / pixels, "relmse": rel / pixels, "renders": len(images)}
 
 
 def optional_text(v, spec: str = ".2f") -> str:

@@ -113,11 +113,13 @@ def _evaluate(
     return {"per_view": per_view, "overall": overall}, denoised
 
 
-def _merge_repeats(runs: list[Run], evals: list[dict], repeats: int) -> None:
+def _merge_repeats(runs: list[Run], evals: list[dict], repeats: int, ref) -> None:
     """The last ``repeats`` runs (all at S) become one: mean errors, seconds and spp,
-    the first one's images and stats; each repeat's overall errors are kept."""
+    the first one's images and stats; each repeat's overall errors are kept, and the
+    errors from the spread between the repeats (``seeds``, no reference: metrics.seed_errors)."""
     rs, es = runs[-repeats:], evals[-repeats:]
     merged = metrics.mean_errors(es)
+    merged["overall"]["seeds"] = metrics.seed_errors([r.images for r in rs], ref.images)
     merged["overall"]["repeats"] = [
         {"seconds": r.seconds, **{k: e["overall"][k] for k in ("mse", "relmse", "block_mse")}}
         for r, e in zip(rs, es, strict=True)
@@ -297,7 +299,7 @@ def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
         log(f"compare: round {j + 1} of {len(rounds)} ({b:.3g} s) done")
     if options.repeats > 1:
         for n in runs:
-            _merge_repeats(runs[n], evals[n], options.repeats)
+            _merge_repeats(runs[n], evals[n], options.repeats, ref)
 
     from .summary import build, write
 

@@ -69,6 +69,12 @@ def build(
             methods[name]["denoised"] = _denoised(base, base_run, ev, run)
         if "flip" in ev["overall"] and base["overall"].get("flip"):
             methods[name]["flip_ratio"] = base["overall"]["flip"] / ev["overall"]["flip"]
+        if "seeds" in ev["overall"]:  # the errors from the repeats' spread, no reference
+            seeds, b = ev["overall"]["seeds"], base["overall"]["seeds"]
+            methods[name]["seeds"] = {
+                **seeds,
+                **metrics.speedup(b, base_run.seconds, seeds, run.seconds),
+            }
         if "repeats" in ev["overall"]:  # each repeat against the path run of its round
             methods[name]["repeat_speedups"] = [
                 metrics.speedup(b, b["seconds"], e, e["seconds"])
@@ -168,6 +174,18 @@ def markdown(s: dict) -> str:
             f" {v['speedup_relmse']:.2f} | {optional_text(v.get('speedup_block'), '.2f')} |"
             f" {metrics.share_text(v.get('error_share'))} |"
         )
+    if all("seeds" in v for v in m.values()):
+        lines += [
+            "",
+            "Without the reference: each method's MSE from the spread of its"
+            f" {m['path']['seeds']['renders']} renders at other seeds (blind to a bias,"
+            " free of the reference's noise), speed-up (MSE) / (relMSE): "
+            + ", ".join(
+                f"{v['label']} {v['seeds']['speedup']:.2f} / {v['seeds']['speedup_relmse']:.2f}"
+                for v in m.values()
+            )
+            + ".",
+        ]
     if any("denoised" in v for v in m.values()):
         lines += [
             "",
