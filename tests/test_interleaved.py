@@ -131,6 +131,25 @@ def test_time_mode_grows_passes_past_a_large_fixed_cost():
     assert sched.fit_time_pass(256, 3.0, (0.5, 0.01), (100, 2.5)) == 117
 
 
+def test_time_mode_first_passes_fit_large_jobs():
+    """The first passes of a time-budget render trace at most FIRST_PASS_PATHS
+    paths (at least 1 spp): 16 views of 256 x 256 keep 4 spp a pass, 100 views
+    of 256 x 256 (the default film) start at 1 spp; then the passes grow as before."""
+    from mvpt.integrators.schedule import FIRST_PASS_PATHS, Schedule, first_pass_spp
+    from mvpt.observers import Observer
+
+    assert first_pass_spp(16 * 256 * 256) == 4
+    assert first_pass_spp(100 * 256 * 256) == 1
+    assert first_pass_spp(FIRST_PASS_PATHS // 2) == 2
+    settings = RenderSettings(method="multiview", time=30.0).validate()
+    views = [Observer(f"v{i}", (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)) for i in range(100)]
+    sched = Schedule(settings, views, False)
+    sched.configure(False, False, None, None)
+    assert sched.pass_spp(0) == sched.pass_spp(1) == 1
+    sched.grow(2, (0.0, 1.0))
+    assert sched.pass_spp(2) == 2
+
+
 def test_interleaved_motion_renders_equal_the_renders_alone():
     """Each job of an animated scene poses the geometry at its own step times
     (one binding each): in turn they give what they give alone, and the

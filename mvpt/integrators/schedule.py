@@ -4,7 +4,8 @@ Three modes (:class:`Schedule`):
 
 - spp mode: one pass of ``settings.spp``, or two equal half passes and the
   remainder where the weight-sum control variate needs both half films;
-- time mode: two passes of TIME_MODE_PASS_SPP and one of twice that, then
+- time mode: two passes of TIME_MODE_PASS_SPP (fewer where those would
+  trace more than FIRST_PASS_PATHS paths) and one of twice that, then
   passes as large as fit in 1 / PASSES_PER_BUDGET of the budget (or larger,
   where a pass's fixed cost would be more than FIXED_COST_SHARE of it), the
   last one cut to the time left;
@@ -40,6 +41,10 @@ from .wavefront import (
 #: Mitsuba's samplers stratify a pixel's samples within a pass only, and each
 #: pass has a fixed cost: a few large passes beat many small ones.
 TIME_MODE_PASS_SPP = 4
+#: Time mode's first passes trace at most this many paths (all views' pixels
+#: x spp, at least 1 spp): their cost is not known yet, and a pass is not cut
+#: (100 views at 256 x 256 took 268 s for one pass of 4 spp against a 30 s budget).
+FIRST_PASS_PATHS = 1 << 22
 PASSES_PER_BUDGET = 4
 MAX_PASS_SPP = 256
 #: Motion time steps: each traced pixel takes s native samples at the step's
@@ -104,6 +109,12 @@ def samples_per_step(traced_pixels: int, spp: int) -> int:
     return int(max(1, min(want, MAX_SAMPLES_PER_STEP, spp // 2)))
 
 
+def first_pass_spp(pixels: int) -> int:
+    """Time mode's first pass size: TIME_MODE_PASS_SPP, fewer where that many
+    samples of every pixel of every view would be more than FIRST_PASS_PATHS."""
+    return int(max(1, min(TIME_MODE_PASS_SPP, FIRST_PASS_PATHS // max(1, pixels))))
+
+
 class Schedule:
     """The passes of one render: their spp, samplers, seeds, film sequences and time steps."""
 
@@ -111,7 +122,11 @@ class Schedule:
         self.settings, self.observers, self.broken_time = settings, observers, broken_time
         self.timed = settings.time is not None
         self.adaptive = settings.adaptive
-        spp = TIME_MODE_PASS_SPP if (self.timed or self.adaptive) else settings.spp
+        spp = settings.spp
+        if self.adaptive:
+            spp = TIME_MODE_PASS_SPP
+        elif self.timed:
+            spp = first_pass_spp(sum(o.pixel_count for o in observers))
         self.sampler = make_sampler(settings.sampler, spp)
         # Some samplers round the count (multijitter: 32 -> 35); use what they give.
         self.spp_pass = self.sampler.sample_count()
