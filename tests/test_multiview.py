@@ -31,7 +31,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 from mcstats import compare_views, zscores
-from scenes import fibonacci_views, scene_cache
+from scenes import builtin_views, fibonacci_views, scene_cache
 
 from mvpt.integrators import render_job
 from mvpt.job import RenderSettings
@@ -271,6 +271,43 @@ def test_broken_vertex_strata_are_detected(monkeypatch):
     z_view, chi2, limit = _compare("cornell-box", _rig("cornell-box", "stereo:0.065"))
     print(f"broken vertex strata: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+def _behind_the_opening(fused_max_members: int) -> list[np.ndarray]:
+    """cornell-box sphere:32 at 24 x 24, 8 spp: the views whose camera is behind
+    the plane of the box's open side.  Everything they see is the back of a
+    one-sided wall or of the light, black, so their images are exactly 0."""
+    scene, observers = builtin_views("cornell-box", "sphere:32", 24)
+    observers = parse_rig("sphere:32", observers[0], target=(0.0, 0.0, 0.0))
+    settings = RenderSettings(
+        method="multiview",
+        spp=8,
+        seed=1,
+        freeze_kernels=False,
+        multiview={"fused_max_members": fused_max_members},
+    )
+    images, _ = render_job(scene, list(observers), settings)
+    return [images[o.name] for o in observers if o.origin[2] < 1.0]
+
+
+@pytest.mark.parametrize("fused_max_members", [25, 0])
+def test_no_view_sees_through_the_foot_of_a_wall(fused_max_members):
+    """A shared hit next to a wall's foot is not seen from behind the wall: the
+    visibility ray ends at the hit (mvpt.sharing.shift.visible)."""
+    behind = _behind_the_opening(fused_max_members)
+    assert len(behind) == 20
+    lit = sum(int(np.count_nonzero(np.asarray(im))) for im in behind)
+    assert lit == 0, f"{lit} pixel values above 0 in views that see only black"
+
+
+def test_a_shortened_visibility_ray_is_detected(monkeypatch):
+    """The ray shortened by ShadowEpsilon (as before 2026-12-24): light leaks."""
+    from mvpt.sharing import shift
+
+    monkeypatch.setattr(shift, "BROKEN_SHORTENED", True)
+    lit = sum(int(np.count_nonzero(np.asarray(im))) for im in _behind_the_opening(25))
+    print(f"shortened visibility ray: {lit} pixel values above 0")
+    assert lit > 0
 
 
 def test_sharing_off_is_the_independent_method():

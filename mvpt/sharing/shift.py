@@ -23,6 +23,11 @@ from ..arrays import jit_array
 from ..camera import CameraArray, Projection
 from .pairs import PairLanes
 
+#: A deliberately broken visibility test, for the test that must fail on it: the
+#: ray shortened by Mitsuba's relative ShadowEpsilon, which lets k see y through
+#: the foot of an occluder standing on y's surface.
+BROKEN_SHORTENED = False
+
 
 @dataclass(frozen=True)
 class Members:
@@ -176,22 +181,24 @@ def shift_to(
 
 
 def visible(scene: mi.Scene, shift: PairShift, active: mi.Bool) -> mi.Bool:
-    """Is y the first hit of k's camera ray through it?  The shadow ray runs from
-    k's near plane (where that camera ray starts, with no epsilon) to y offset off
-    its surface, shortened there by Mitsuba's relative ShadowEpsilon.  (From y to
-    the near plane instead, that shortening would skip a wall a few thousandths
-    of the distance in front of the camera.)"""
+    """Is y the first hit of k's camera ray through it?  The shadow ray runs from y,
+    offset off its surface towards k as Mitsuba spawns rays (Interaction::offset_p),
+    to the point of k's near plane where that camera ray starts, and is not
+    shortened: nothing of the scene is at its end, and the offset, scaled to y's
+    coordinates, keeps it off y's own surface.  (Shortened by Mitsuba's relative
+    ShadowEpsilon at y's end, it skipped an occluder within a thousandth of the
+    distance of y: k saw y through the foot of a wall or object standing on y's
+    surface, a bright line along the occluder's silhouette.)"""
     si = shift.si
-    # Interaction::offset_p (not bound in Python): y moved off its surface towards k.
     mag = (1 + dr.max(dr.abs(si.p))) * mi.math.RayEpsilon
     y = dr.fma(dr.mulsign(mag, dr.dot(si.n, shift.near_point - si.p)), si.n, si.p)
-    d = y - shift.near_point
+    d = shift.near_point - y
     dist = dr.norm(d)
-    ray = mi.Ray3f(
-        mi.Point3f(shift.near_point),
-        d / dist,
-        dist * (1 - mi.math.ShadowEpsilon),
-        si.time,
-        si.wavelengths,
-    )
+    if BROKEN_SHORTENED:
+        # The old ray: from the near plane to y, ShadowEpsilon short of it.
+        ray = mi.Ray3f(
+            shift.near_point, -d / dist, dist * (1 - mi.math.ShadowEpsilon), si.time, si.wavelengths
+        )
+    else:
+        ray = mi.Ray3f(y, d / dist, dist, si.time, si.wavelengths)
     return ~scene.ray_test(ray, active)
