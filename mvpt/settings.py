@@ -28,7 +28,7 @@ WEIGHT_MODES = ("unbiased", "paper", "selected")
 SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 FILM_STRATA = ("shared", "per-pixel", "off")
 #: Whether time-budget multi-view renders measure if sharing pays (mvpt.integrators.choice).
-SHARE_CHOICES = ("measured", "always")
+SHARE_CHOICES = ("spread", "measured", "always")
 BACKENDS = ("llvm", "cuda")
 #: Extra channels per view from the first hit of the camera rays (mvpt.integrators.aovs).
 AOVS = ("depth", "normal", "albedo", "alpha")
@@ -294,17 +294,19 @@ class RenderSettings:
         "independent: one path per sample per view; multiview: paths shared between views.",
         choices=METHODS,
     )
-    #: Sharing loses on some scenes and rigs (sharp gloss, fireflies), but the
-    #: pilots' fixed costs outweigh the gain at short budgets: not the default
-    #: (docs/tuning.md, "share_choice").
+    #: Sharing loses on spheres of views (each pair too far apart) and on some
+    #: scenes (sharp gloss); the pilots' fixed costs outweigh their gain at short
+    #: budgets: the rig's spread decides by default (docs/tuning.md, "share_choice").
     share_choice: str = option(
-        "always",
-        "Time-budget multi-view renders: measured: a short pilot of the independent method "
-        "and of the multi-view method (on half-size films, discarded) predicts each one's "
-        "error at the budget from its half films and speed, and the rest of the budget goes "
-        "to the better one (stats.json: share_choice; no choice where the pilots would take "
-        "over 10 % of the budget); always: share throughout.  spp mode, adaptive renders and "
-        "workers always share.",
+        "spread",
+        "Time-budget multi-view renders: spread: views whose optical axes are, on median, "
+        "more than 30 degrees from their nearest neighbour's (spheres and hemispheres of "
+        "few views, wide orbits) render with the independent method, the others share; "
+        "measured: a short pilot of the independent method and of the multi-view method "
+        "(on half-size films, discarded) predicts each one's error at the budget from its "
+        "half films and speed, and the rest of the budget goes to the better one (no choice "
+        "where the pilots would take over 10 % of the budget); always: share throughout.  "
+        "stats.json: share_choice.  spp mode, adaptive renders and workers always share.",
         choices=SHARE_CHOICES,
         metavar="MODE",
         panel=TUNING,

@@ -19,7 +19,7 @@ from mvpt import api
 from mvpt.integrators import choice as choice_module
 from mvpt.integrators import render_job
 from mvpt.job import Job, RenderSettings
-from mvpt.observers import Observer
+from mvpt.observers import Observer, parse_rig
 
 # Measures time (or starts processes): run alone, not beside other tests (make test).
 pytestmark = pytest.mark.timing
@@ -236,3 +236,24 @@ def test_on_workers_it_shares_and_says_so_once(monkeypatch, capsys):
         assert r.share_choice.chosen == "multiview" and "workers" in r.share_choice.reason
     assert [s.method for s in made] == ["multiview", "multiview"]
     assert capsys.readouterr().err.count("mvpt: warning: share_choice measured") == 1
+
+
+def test_spread_views_render_independently():
+    """share_choice spread (the default): a sphere of 32 views (axes about 34
+    degrees apart) renders with the independent method, no pilot; a grid shares;
+    stats.json says why."""
+    scene, observers = builtin_views("cornell-box", "grid:2x2:0.1", 16)
+    sphere = parse_rig("sphere:32", observers[0], target=(0.0, 0.0, 0.0))
+    assert choice_module.axis_spread(sphere) == pytest.approx(34.25, abs=0.5)
+    assert choice_module.axis_spread(observers) == 0.0
+    default = RenderSettings(method="multiview", quiet=True, time=0.3).validate()
+    assert default.share_choice == "spread"
+    _, stats = render_job(scene, sphere, default)
+    chosen = stats["share_choice"]
+    assert chosen["chosen"] == "independent" and "34.3 degrees" in chosen["reason"]
+    assert chosen["pilot_seconds"] == 0 and "candidate_shifts" not in stats  # (not shared)
+    _, stats = render_job(scene, observers, default)
+    assert stats["share_choice"]["chosen"] == "multiview"
+    assert stats["contributions_per_path"] > 1
+    _, stats = render_job(scene, sphere, replace(default, time=None, spp=1))
+    assert "share_choice" not in stats and stats["contributions_per_path"] > 1

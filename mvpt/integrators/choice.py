@@ -36,6 +36,14 @@ discarded.  The choice is a function of the pilots' samples and timings only,
 which are independent of the final render's random numbers: the image is
 unbiased whichever is chosen (docs/derivations.md, "The share choice").
 
+With ``share_choice = "spread"`` (the default) no pilot is rendered: where the
+views' optical axes are, on median, more than SPREAD_MAX_DEGREES from their
+nearest neighbour's (:func:`axis_spread`: full spheres of views, wide orbits),
+the render is the independent method's, else it shares.  A shared contribution
+is worth less the further apart the two views are, and at that spread less
+than it costs (docs/tuning.md, "share_choice").  The rule reads the observers
+only, so the image is unbiased either way.
+
 The choice is recorded in stats.json (``share_choice``) and in a checkpoint's
 state; ``--resume`` reuses it.
 """
@@ -82,6 +90,9 @@ PILOT_MIN_FILM = 16
 REL_EPS = 1e-2
 #: Chunk index of the pilots' seed (a function of the render's seed).
 PILOT_SEED = 0x51A7C0DE
+#: share_choice "spread": views whose axes are, on median, further than this
+#: (degrees) from their nearest neighbour's render independently.
+SPREAD_MAX_DEGREES = 30.0
 #: A deliberately broken choice, for the test that must fail on it: the chosen
 #: candidate's pilot kept in the image (weights that depend on the choice).
 BROKEN_KEEP_PILOT = False
@@ -89,17 +100,53 @@ BROKEN_KEEP_PILOT = False
 _warned: set[str] = set()
 
 
-def measures(settings: RenderSettings, observers) -> bool:
-    """Whether a render of ``settings`` makes the choice (else it shares always)."""
+def _chooses(settings: RenderSettings, observers) -> str | None:
+    """The share choice a render of ``settings`` makes ("measured", "spread"), None
+    where it makes none (it shares)."""
     s = settings.for_observers(observers)
-    return (
-        s.share_choice == "measured"
+    makes = (
+        s.share_choice != "always"
         and s.method == "multiview"
         and s.multiview.share
         and s.time is not None
         and not s.adaptive
         and len(observers) > 1
     )
+    return s.share_choice if makes else None
+
+
+def measures(settings: RenderSettings, observers) -> bool:
+    """Whether a render of ``settings`` pilots the candidates (share_choice measured)."""
+    return _chooses(settings, observers) == "measured"
+
+
+def axis_spread(observers) -> float:
+    """The median over views of the angle (degrees) between its optical axis and
+    its nearest neighbour's: 0 for parallel axes (stereo pairs, grids, quilts),
+    about 34 for a sphere of 32 views."""
+    axes = np.array([np.subtract(o.target, o.origin) for o in observers], dtype=np.float64)
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    cos = axes @ axes.T
+    np.fill_diagonal(cos, -1.0)
+    return float(np.degrees(np.median(np.arccos(np.clip(cos.max(axis=1), -1.0, 1.0)))))
+
+
+def by_spread(observers) -> ShareChoice:
+    """share_choice "spread": independent where the axes are spread wider than
+    SPREAD_MAX_DEGREES, else multiview."""
+    spread = axis_spread(observers)
+    figures = {"axis_spread_degrees": spread, "max_degrees": SPREAD_MAX_DEGREES}
+    if spread > SPREAD_MAX_DEGREES:
+        reason = (
+            f"independent: the views' axes are {spread:.3g} degrees from their nearest"
+            f" neighbour's (median), more than {SPREAD_MAX_DEGREES:g}: sharing does not pay"
+        )
+        return ShareChoice("independent", figures, reason)
+    reason = (
+        f"multiview: the views' axes are {spread:.3g} degrees from their nearest"
+        f" neighbour's (median), at most {SPREAD_MAX_DEGREES:g}"
+    )
+    return ShareChoice("multiview", figures, reason)
 
 
 def pilot_seed(seed: int) -> int:
@@ -358,11 +405,17 @@ def chosen_renderer(
     """The Renderer of a render (``make_renderer(settings, observers)``), its share choice
     made, or reused from ``resumed`` (the checkpoint's sums being resumed);
     ``workers``: passes on Ray workers, where the render shares always (said once)."""
-    if not measures(settings, observers):
+    mode = _chooses(settings, observers)
+    if mode is None:
         return make_renderer(settings, observers)
+    if mode == "spread" and not workers:
+        choice = by_spread(observers)
+        renderer = make_renderer(choice.settings(settings), observers)
+        renderer.share_choice = choice
+        return renderer
     if workers:
         line = (
-            "share_choice measured is not made on workers: the multi-view method shares"
+            f"share_choice {mode} is not made on workers: the multi-view method shares"
             " throughout (share_choice always)"
         )
         if line not in _warned:
