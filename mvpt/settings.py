@@ -300,8 +300,9 @@ class RenderSettings:
     share_choice: str = option(
         "spread",
         "Time-budget multi-view renders: spread: views whose optical axes are, on median, "
-        "more than 30 degrees from their nearest neighbour's (spheres and hemispheres of "
-        "few views, wide orbits) render with the independent method, the others share; "
+        "more than 30 degrees from their nearest neighbour's (wide orbits, spheres of few "
+        "views), or more than 5 in a rig of more views than run fused (a capture around an "
+        "object), render with the independent method, the others share; "
         "measured: a short pilot of the independent method and of the multi-view method "
         "(on half-size films, discarded) predicts each one's error at the budget from its "
         "half films and speed, and the rest of the budget goes to the better one (no choice "

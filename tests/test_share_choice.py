@@ -257,3 +257,20 @@ def test_spread_views_render_independently():
     assert stats["contributions_per_path"] > 1
     _, stats = render_job(scene, sphere, replace(default, time=None, spp=1))
     assert "share_choice" not in stats and stats["contributions_per_path"] > 1
+
+
+def test_spread_of_a_staged_rig():
+    """A rig of more views than run fused shares only where its axes are within
+    SPREAD_MAX_DEGREES_STAGED (an array of views), not a hemisphere of 100."""
+    camera = builtin_views("cornell-box", "single", 8)[1][0]
+    default = RenderSettings(method="multiview", quiet=True, time=1.0).validate()
+    hemisphere = parse_rig("hemisphere:100", camera, target=(0.0, 0.0, 0.0))
+    quilt = parse_rig("quilt:45", camera, target=(0.0, 0.0, 0.0))
+    assert choice_module.axis_spread(hemisphere) == pytest.approx(13.7, abs=0.2)
+    chosen = choice_module.by_spread(default, hemisphere)
+    assert chosen.chosen == "independent" and chosen.candidates["staged"]
+    assert choice_module.by_spread(default, quilt).chosen == "multiview"
+    # The same spread in a rig that runs fused shares.
+    orbit = parse_rig("orbit:8:96", camera, target=(0.0, 0.0, 0.0))
+    assert choice_module.axis_spread(orbit) == pytest.approx(13.7, abs=0.1)
+    assert choice_module.by_spread(default, orbit).chosen == "multiview"

@@ -38,8 +38,10 @@ unbiased whichever is chosen (docs/derivations.md, "The share choice").
 
 With ``share_choice = "spread"`` (the default) no pilot is rendered: where the
 views' optical axes are, on median, more than SPREAD_MAX_DEGREES from their
-nearest neighbour's (:func:`axis_spread`: full spheres of views, wide orbits),
-the render is the independent method's, else it shares.  A shared contribution
+nearest neighbour's (:func:`axis_spread`: spheres of few views, wide orbits),
+or more than SPREAD_MAX_DEGREES_STAGED in a rig of more views than run fused
+(spheres and hemispheres of captures), the render is the independent
+method's, else it shares.  A shared contribution
 is worth less the further apart the two views are, and at that spread less
 than it costs (docs/tuning.md, "share_choice").  The rule reads the observers
 only, so the image is unbiased either way.
@@ -91,8 +93,12 @@ REL_EPS = 1e-2
 #: Chunk index of the pilots' seed (a function of the render's seed).
 PILOT_SEED = 0x51A7C0DE
 #: share_choice "spread": views whose axes are, on median, further than this
-#: (degrees) from their nearest neighbour's render independently.
+#: (degrees) from their nearest neighbour's render independently ...
 SPREAD_MAX_DEGREES = 30.0
+#: ... and further than this where the rig runs in stages (more views than
+#: ``fused_max_members``), whose contributions cost more: a capture around an
+#: object shares no more, an array of views (a quilt, a light-field grid) does.
+SPREAD_MAX_DEGREES_STAGED = 5.0
 #: A deliberately broken choice, for the test that must fail on it: the chosen
 #: candidate's pilot kept in the image (weights that depend on the choice).
 BROKEN_KEEP_PILOT = False
@@ -131,22 +137,19 @@ def axis_spread(observers) -> float:
     return float(np.degrees(np.median(np.arccos(np.clip(cos.max(axis=1), -1.0, 1.0)))))
 
 
-def by_spread(observers) -> ShareChoice:
+def by_spread(settings: RenderSettings, observers) -> ShareChoice:
     """share_choice "spread": independent where the axes are spread wider than
-    SPREAD_MAX_DEGREES, else multiview."""
+    SPREAD_MAX_DEGREES (SPREAD_MAX_DEGREES_STAGED for a staged rig), else multiview."""
     spread = axis_spread(observers)
-    figures = {"axis_spread_degrees": spread, "max_degrees": SPREAD_MAX_DEGREES}
-    if spread > SPREAD_MAX_DEGREES:
-        reason = (
-            f"independent: the views' axes are {spread:.3g} degrees from their nearest"
-            f" neighbour's (median), more than {SPREAD_MAX_DEGREES:g}: sharing does not pay"
-        )
+    staged = len(observers) > settings.multiview.fused_max_members
+    limit = SPREAD_MAX_DEGREES_STAGED if staged else SPREAD_MAX_DEGREES
+    figures = {"axis_spread_degrees": spread, "max_degrees": limit, "staged": staged}
+    rig = f"{len(observers)} views{' (staged)' if staged else ''}"
+    apart = f"their axes {spread:.3g} degrees from their nearest neighbour's (median)"
+    if spread > limit:
+        reason = f"independent: {rig}, {apart}, more than {limit:g}: sharing does not pay"
         return ShareChoice("independent", figures, reason)
-    reason = (
-        f"multiview: the views' axes are {spread:.3g} degrees from their nearest"
-        f" neighbour's (median), at most {SPREAD_MAX_DEGREES:g}"
-    )
-    return ShareChoice("multiview", figures, reason)
+    return ShareChoice("multiview", figures, f"multiview: {rig}, {apart}, at most {limit:g}")
 
 
 def pilot_seed(seed: int) -> int:
@@ -409,7 +412,7 @@ def chosen_renderer(
     if mode is None:
         return make_renderer(settings, observers)
     if mode == "spread" and not workers:
-        choice = by_spread(observers)
+        choice = by_spread(settings.for_observers(observers), observers)
         renderer = make_renderer(choice.settings(settings), observers)
         renderer.share_choice = choice
         return renderer
