@@ -132,15 +132,23 @@ def test_time_mode_grows_passes_past_a_large_fixed_cost():
 
 
 def test_time_mode_first_passes_fit_large_jobs():
-    """The first passes of a time-budget render trace at most FIRST_PASS_PATHS
-    paths (at least 1 spp): 16 views of 256 x 256 keep 4 spp a pass, 100 views
-    of 256 x 256 (the default film) start at 1 spp; then the passes grow as before."""
+    """The first passes of a time-budget render cost at most FIRST_PASS_PATHS
+    independent paths (at least 1 spp): 16 views of 256 x 256 keep 4 spp a pass
+    with the independent method and start at 1 with the multi-view one, 100
+    views of 256 x 256 (the default film) start at 1 spp; then the passes grow
+    as before."""
     from mvpt.integrators.schedule import FIRST_PASS_PATHS, Schedule, first_pass_spp
     from mvpt.observers import Observer
 
     assert first_pass_spp(16 * 256 * 256) == 4
     assert first_pass_spp(100 * 256 * 256) == 1
     assert first_pass_spp(FIRST_PASS_PATHS // 2) == 2
+    # A multi-view path of 16 views counts as 2.5 paths: 16 views of 256 x 256 start at 1 spp.
+    assert first_pass_spp(16 * 256 * 256, 2.5) == 1
+    views16 = [Observer(f"v{i}", (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)) for i in range(16)]
+    for method, spp in (("multiview", 1), ("independent", 4)):
+        s = RenderSettings(method=method, time=10.0).validate()
+        assert Schedule(s, views16, False).spp_pass == spp
     settings = RenderSettings(method="multiview", time=30.0).validate()
     views = [Observer(f"v{i}", (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)) for i in range(100)]
     sched = Schedule(settings, views, False)

@@ -5,7 +5,7 @@ Three modes (:class:`Schedule`):
 - spp mode: one pass of ``settings.spp``, or two equal half passes and the
   remainder where the weight-sum control variate needs both half films;
 - time mode: two passes of TIME_MODE_PASS_SPP (fewer where those would
-  trace more than FIRST_PASS_PATHS paths) and one of twice that, then
+  cost more than FIRST_PASS_PATHS independent paths) and one of twice that, then
   passes as large as fit in 1 / PASSES_PER_BUDGET of the budget (or larger,
   where a pass's fixed cost would be more than FIXED_COST_SHARE of it), the
   last one cut to the time left;
@@ -19,6 +19,8 @@ function of the render's seed and the pass, step and chunk indices only.
 """
 
 from __future__ import annotations
+
+import math
 
 import mitsuba as mi
 import numpy as np
@@ -45,6 +47,11 @@ TIME_MODE_PASS_SPP = 4
 #: x spp, at least 1 spp): their cost is not known yet, and a pass is not cut
 #: (100 views at 256 x 256 took 268 s for one pass of 4 spp against a 30 s budget).
 FIRST_PASS_PATHS = 1 << 22
+#: There a multi-view path of K views counts as 1 + MULTIVIEW_PATH_COST (K - 1)
+#: paths, about its cost against an independent one (grid:4x4 2.0-3.1,
+#: hemisphere:100 9-13): bistro-chalice grid:4x4 at 256 x 256 took 21 s for
+#: one pass of 4 spp against a 10 s budget.
+MULTIVIEW_PATH_COST = 0.1
 PASSES_PER_BUDGET = 4
 MAX_PASS_SPP = 256
 #: Motion time steps: each traced pixel takes s native samples at the step's
@@ -109,10 +116,19 @@ def samples_per_step(traced_pixels: int, spp: int) -> int:
     return int(max(1, min(want, MAX_SAMPLES_PER_STEP, spp // 2)))
 
 
-def first_pass_spp(pixels: int) -> int:
+def first_pass_spp(pixels: int, path_cost: float = 1.0) -> int:
     """Time mode's first pass size: TIME_MODE_PASS_SPP, fewer where that many
-    samples of every pixel of every view would be more than FIRST_PASS_PATHS."""
-    return int(max(1, min(TIME_MODE_PASS_SPP, FIRST_PASS_PATHS // max(1, pixels))))
+    samples of every pixel of every view, each costing ``path_cost``
+    independent paths, would be more than FIRST_PASS_PATHS."""
+    paths = FIRST_PASS_PATHS // max(1, math.ceil(pixels * path_cost))
+    return int(max(1, min(TIME_MODE_PASS_SPP, paths)))
+
+
+def path_cost(settings: RenderSettings, observers: list[Observer]) -> float:
+    """What one native path of the render costs, a priori, in independent paths."""
+    if settings.method == "multiview" and settings.multiview.share:
+        return 1.0 + MULTIVIEW_PATH_COST * (len(observers) - 1)
+    return 1.0
 
 
 class Schedule:
@@ -126,7 +142,8 @@ class Schedule:
         if self.adaptive:
             spp = TIME_MODE_PASS_SPP
         elif self.timed:
-            spp = first_pass_spp(sum(o.pixel_count for o in observers))
+            pixels = sum(o.pixel_count for o in observers)
+            spp = first_pass_spp(pixels, path_cost(settings, observers))
         self.sampler = make_sampler(settings.sampler, spp)
         # Some samplers round the count (multijitter: 32 -> 35); use what they give.
         self.spp_pass = self.sampler.sample_count()
