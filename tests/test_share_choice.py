@@ -238,7 +238,7 @@ def test_on_workers_it_shares_and_says_so_once(monkeypatch, capsys):
     assert capsys.readouterr().err.count("mvpt: warning: share_choice measured") == 1
 
 
-def test_spread_views_render_independently():
+def test_spread_views_render_independently(capsys):
     """share_choice spread (the default): a sphere of 32 views (axes about 34
     degrees apart) renders with the independent method, no pilot; a grid shares;
     stats.json says why."""
@@ -257,6 +257,10 @@ def test_spread_views_render_independently():
     assert stats["contributions_per_path"] > 1
     _, stats = render_job(scene, sphere, replace(default, time=None, spp=1))
     assert "share_choice" not in stats and stats["contributions_per_path"] > 1
+    # Said once on the console where not quiet.
+    capsys.readouterr()
+    render_job(scene, sphere, replace(default, quiet=False, time=0.1))
+    assert capsys.readouterr().err.count("mvpt: independent: 32 views") == 1
 
 
 def test_spread_of_a_staged_rig():
