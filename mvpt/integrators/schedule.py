@@ -48,9 +48,8 @@ TIME_MODE_PASS_SPP = 4
 #: (100 views at 256 x 256 took 268 s for one pass of 4 spp against a 30 s budget).
 FIRST_PASS_PATHS = 1 << 22
 #: There a multi-view path of K views counts as 1 + MULTIVIEW_PATH_COST (K - 1)
-#: paths, about its cost against an independent one (grid:4x4 2.0-3.1,
-#: hemisphere:100 9-13): bistro-chalice grid:4x4 at 256 x 256 took 21 s for
-#: one pass of 4 spp against a 10 s budget.
+#: paths, about what it costs against an independent one (grid:4x4 1.4-3.1,
+#: hemisphere:100 9-13), so that its first passes fit the budget as well.
 MULTIVIEW_PATH_COST = 0.1
 PASSES_PER_BUDGET = 4
 MAX_PASS_SPP = 256
