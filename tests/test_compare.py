@@ -158,6 +158,9 @@ def test_builtin_scene_block_mse_and_error_shares(builtin_run):
     for k in ("seconds_split", "seen_emission"):
         assert k in s["methods"]["multiview"]["stats"], k
     assert "speed-up (block)" in (out / "summary.md").read_text()
+    # The stereo pair's spread: it shares, and the summary says why.
+    assert s["methods"]["multiview"]["stats"]["share_choice"]["chosen"] == "multiview"
+    assert "Share choice of mvpt multi-view: multiview: 2 views" in (out / "summary.md").read_text()
 
 
 def test_repeats_average_the_errors(tmp_path, cache):

@@ -53,6 +53,7 @@ STAT_KEYS = (
     "nonfinite_samples",
     "seen_emission",
     "unshared_paths",
+    "share_choice",
 )
 
 

@@ -174,6 +174,13 @@ def markdown(s: dict) -> str:
             f" {v['speedup_relmse']:.2f} | {optional_text(v.get('speedup_block'), '.2f')} |"
             f" {metrics.share_text(v.get('error_share'))} |"
         )
+    choices = [
+        (v["label"], v["stats"]["share_choice"])
+        for v in m.values()
+        if "share_choice" in v.get("stats", {})
+    ]
+    if choices:  # a time-budget multi-view render chose whether to share (mvpt.integrators.choice)
+        lines += ["", *(f"Share choice of {label}: {c['reason']}." for label, c in choices)]
     if all("seeds" in v for v in m.values()):
         lines += [
             "",
