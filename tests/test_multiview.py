@@ -277,8 +277,8 @@ def _behind_the_opening(fused_max_members: int) -> list[np.ndarray]:
     """cornell-box sphere:32 at 24 x 24, 8 spp: the views whose camera is behind
     the plane of the box's open side.  Everything they see is the back of a
     one-sided wall or of the light, black, so their images are exactly 0."""
-    scene, observers = builtin_views("cornell-box", "sphere:32", 24)
-    observers = parse_rig("sphere:32", observers[0], target=(0.0, 0.0, 0.0))
+    scene, (camera,) = builtin_views("cornell-box", "single", 24)
+    observers = parse_rig("sphere:32", camera, target=(0.0, 0.0, 0.0))
     settings = RenderSettings(
         method="multiview",
         spp=8,

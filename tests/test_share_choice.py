@@ -266,7 +266,7 @@ def test_spread_views_render_independently(capsys):
 def test_spread_of_a_staged_rig():
     """A rig of more views than run fused shares only where its axes are within
     SPREAD_MAX_DEGREES_STAGED (an array of views), not a hemisphere of 100."""
-    camera = builtin_views("cornell-box", "single", 8)[1][0]
+    _, (camera,) = builtin_views("cornell-box", "single", 8)
     default = RenderSettings(method="multiview", quiet=True, time=1.0).validate()
     hemisphere = parse_rig("hemisphere:100", camera, target=(0.0, 0.0, 0.0))
     quilt = parse_rig("quilt:45", camera, target=(0.0, 0.0, 0.0))

@@ -412,7 +412,7 @@ def chosen_renderer(
     if mode is None:
         return make_renderer(settings, observers)
     if mode == "spread" and not workers:
-        choice = by_spread(settings.for_observers(observers), observers)
+        choice = by_spread(settings, observers)
         if choice.chosen != "multiview" and not settings.quiet and resumed is None:
             print(f"mvpt: {choice.reason} (--share-choice always shares)", file=sys.stderr)
         renderer = make_renderer(choice.settings(settings), observers)
