@@ -27,7 +27,7 @@ def test_edge_pixels_hold_every_partly_lit_pixel():
     scene, observers = _setup()
     cameras = CameraArray(observers)
     dense = SeenEmission(scene, cameras, 0.03, 0, 1 << 22)
-    dense.edge[:] = True  # 256 film points in every pixel
+    dense.weights[:] = 1.0  # 256 film points in every pixel
     dense.edge_count = lambda spp, path_seconds=None: 256
     dense.render_pass(1)
     red = np.concatenate([img[..., 0].ravel() for img in dense.images().values()])
@@ -156,7 +156,7 @@ def test_small_lights_are_edge_pixels():
     scene, observers = _small_lights_scene()
     cameras = CameraArray(observers)
     dense = SeenEmission(scene, cameras, 0.03, 0, 1 << 22)
-    dense.edge[:] = True
+    dense.weights[:] = 1.0
     dense.edge_count = lambda spp, path_seconds=None: 1024
     dense.render_pass(1)
     lit = dense.images()["cam"][..., 0].ravel() > 0.2 + 1e-3  # above the sky-lit wall
@@ -195,3 +195,69 @@ def test_small_lights_are_no_worse_than_the_paths():
         seen_emission.SMALL_LIGHT_PIXELS = saved
         seen_emission.ONE_A_PASS_ELSEWHERE = False
     assert broken > limit * paths, f"broken twin {broken:.3g} against the paths' {paths:.3g}"
+
+
+# -- the sky seen directly past an object's border ------------------------------
+
+
+def _sky_scene():
+    """A dark square before a bright constant sky, its border across the view."""
+    import mitsuba as mi
+
+    from mvpt.observers import Observer
+
+    scene = {
+        "type": "scene",
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 10.0}},
+        "square": {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f().translate([-1.03, -0.41, 0]),
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.05}},
+        },
+    }
+    observer = Observer(
+        name="cam", origin=(0, 0, SMALL_DISTANCE), target=(0, 0, 0), fov=SMALL_FOV,
+        width=SMALL_RES, height=SMALL_RES,
+    )  # fmt: skip
+    return mi.load_dict(scene), [observer]
+
+
+def test_the_sky_past_a_border_is_an_edge():
+    """The environment seen directly counts in the edge map: the pixels its
+    border with the square crosses are edge pixels, and they get more film
+    points and less variance than the map without the sky gave them (the
+    broken twin: rays that leave the scene seeing no emission)."""
+    from mvpt.integrators import emitter_cv
+
+    scene, observers = _sky_scene()
+    cameras = CameraArray(observers)
+    dense = SeenEmission(scene, cameras, 0.03, 0, 1 << 22)
+    dense.weights[:] = 1.0
+    dense.edge_count = lambda spp, path_seconds=None: 1024
+    dense.render_pass(1)
+    red = dense.images()["cam"][..., 0].ravel()
+    partly = (red > 0.1) & (red < 10.0 - 0.1)  # the sky and the square share the pixel
+    assert partly.sum() >= 20
+    edge = edge_pixels(scene, cameras)
+    assert edge[partly].all() and edge.mean() < 0.25
+    # A share that gives the edge pixels extra points in spp mode (0.03 x 16
+    # spp x 1024 pixels over about 150 edge pixels is fewer than 16).
+    runs = 12
+    limit = 1 + 3 * np.sqrt(2 / (runs - 1))
+    fixed = _variance(scene, observers, 0.5, runs)
+    saved = emitter_cv.corner_radiance
+
+    def without_sky(*args, environment=False):
+        return saved(*args)
+
+    try:
+        emitter_cv.corner_radiance = without_sky
+        from mvpt.integrators import seen_emission
+
+        seen_emission.corner_radiance = without_sky
+        assert not edge_pixels(scene, cameras).any()
+        broken = _variance(scene, observers, 0.5, runs)
+    finally:
+        emitter_cv.corner_radiance = saved
+        seen_emission.corner_radiance = saved
+    assert broken > limit * fixed, f"without the sky {broken:.3g}, with it {fixed:.3g}"

@@ -40,14 +40,24 @@ MAX_LANES = 1 << 20
 
 
 def corner_radiance(
-    scene: mi.Scene, cameras: CameraArray, k: int, nx: int, ny: int, side: int
+    scene: mi.Scene,
+    cameras: CameraArray,
+    k: int,
+    nx: int,
+    ny: int,
+    side: int,
+    environment: bool = False,
 ) -> np.ndarray:
     """Le (ny + 1, nx + 1, 3) seen through the bin corners of observer k (0 where
-    the ray hits no emitter), traced in bands of at most MAX_LANES rays."""
+    the ray hits no emitter), traced in bands of at most MAX_LANES rays.
+    ``environment``: a ray that leaves the scene sees the environment emitter
+    (else 0 there)."""
 
     def emitted(si: mi.SurfaceInteraction3f) -> mi.Color3f:
         emitter = si.emitter(scene)
-        on = si.is_valid() & (emitter != None)  # noqa: E711 (Dr.Jit pointer comparison)
+        on = emitter != None  # noqa: E711 (Dr.Jit pointer comparison)
+        if not environment:
+            on &= si.is_valid()
         return dr.select(on, emitter.eval(si, on), 0.0)
 
     return corner_values(scene, cameras, k, nx, ny, side, emitted)

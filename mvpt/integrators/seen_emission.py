@@ -22,22 +22,26 @@ Where the film points go: the map is fixed by the scene, the cameras, the
 pass sizes and the paths' time, never by this estimator's own random
 numbers, so any map is unbiased as long as every pixel gets >= 1 point per
 pass.  The *edge pixels*, those within one pixel of a pixel whose four
-corners see different emission (rays through the corners, lens centre, time
-0: :func:`~mvpt.integrators.emitter_cv.corner_radiance`), and the pixels of a
-light small enough on the film to slip between the corner rays
-(:func:`small_light_pixels`: its bounding box projected), get in time mode
-as many as fit in ``share`` of the time the pass's paths took, at the speed
-measured on the passes before (the same share of its time for either
-method), in spp mode (reproducible) and on the first pass ``share`` times
-the pass's path samples, and never fewer than the paths had.  The other
-pixels, where the emission seen is constant as far as the corners tell (0
-almost everywhere), get as many as the paths had (one camera ray each: a
-light or a sun that slips between the corners is no worse off than with the
-paths; with one a pass, a sunlit gap in an interior made the error 5x the
-paths' own).  Tent and gaussian observers get the edge
-rate everywhere (a wide filter's sample density must be N cover(x), the same N in
-every pixel).  Each pixel's film points follow its own Sobol (0, 2)-sequence
-over all the passes (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
+corners see emission that differs by more than EDGE_CONTRAST (rays through
+the corners, lens centre, time 0, the environment seen where they leave the
+scene: :func:`~mvpt.integrators.emitter_cv.corner_radiance`), and the pixels
+of a light small enough on the film to slip between the corner rays
+(:func:`small_light_pixels`: its bounding box projected), share the points
+that fit in ``share`` of the time the pass's paths took (time mode, the
+speed measured on the passes before, on the first pass the corner rays'),
+or ``share`` times the pass's path samples (spp mode, reproducible): half
+of them evenly, half in proportion to each pixel's contrast (the corners'
+spread: a window's bar against the sky gets far more than a dim lamp's
+border), and never fewer than the paths had.  The other pixels, where the
+emission seen is constant as far as the corners tell (0 almost
+everywhere), get as many as the paths had (one camera ray each: a light or
+a sun that slips between the corners is no worse off than with the paths;
+with one a pass, a sunlit gap in an interior made the error 5x the paths'
+own).  A tent or gaussian observer's pixels all get the mean of its edge
+pixels' share (a wide filter's sample density must be N cover(x), the same
+N in every pixel).  Each pixel's film points follow its own Sobol (0,
+2)-sequence over all the passes
+(:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
 
 from __future__ import annotations
@@ -48,18 +52,21 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..adaptive import _box3
 from ..arrays import jit_array
 from ..camera import CameraArray
 from ..film import Film
 from .context import Chunk, RenderContext
-from .emitter_cv import SAME_RADIANCE, corner_radiance, pixel_corners
+from .emitter_cv import corner_radiance, pixel_corners
 from .frozen import traced
 from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
 
 #: Chunk index of the per-render seed of this estimator's film sequence.
 SEQUENCE_SEED = 0x5EE7
+#: A pixel is an edge pixel where its corners' emission spreads over more than
+#: this share of the brightest corner's: a border crosses it, a sky's smooth
+#: gradient does not.
+EDGE_CONTRAST = 0.05
 #: A deliberately broken estimator, for the test that must fail on it: every
 #: pixel divided by the number of passes, not of its film points.
 BROKEN_DENSITY = False
@@ -77,19 +84,43 @@ LENS_EXTREMES = ((0.5, 0.5), (0.0, 0.5), (1.0, 0.5), (0.5, 0.0), (0.5, 1.0))
 
 def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
     """Per global pixel: may a border of the emission seen directly cross it?"""
-    flags = []
+    return edge_weights(scene, cameras)[0] > 0
+
+
+def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int]:
+    """(weights, rays traced): per global pixel, the contrast of the emission
+    seen across it, 0 where no border of it may cross the pixel.
+
+    The contrast is the largest spread (max - min, over the channels) of its
+    four corners' emission, the environment's included, grown by one pixel
+    (the largest of its 3 x 3 neighbours': a border that slips between two
+    corners); an edge where it is over EDGE_CONTRAST of the brightest corner.
+    A small light's pixels (:func:`small_light_pixels`) take the largest
+    contrast of the render; a tent or gaussian observer's pixels all take
+    the mean of its edge pixels' (its density must be the same in every pixel)."""
+    weights, rays = [], 0
     for k, obs in enumerate(cameras.observers):
-        if obs.pixel_filter != "box":
-            flags.append(np.ones(obs.pixel_count, dtype=bool))
-            continue
-        le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1)
+        le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1, environment=True)
+        rays += le.shape[0] * le.shape[1]
         corners = np.stack(pixel_corners(le))
         spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
-        edge = spread > SAME_RADIANCE * corners.max(axis=(0, 3))
-        # Grown by one pixel (any of the 3 x 3 neighbours): a light's edge
-        # that slips between two corners.
-        flags.append((_box3(edge.astype(np.float32)) > 0).ravel())
-    return np.concatenate(flags) | small_light_pixels(scene, cameras)
+        spread = np.where(spread > EDGE_CONTRAST * corners.max(axis=(0, 3)), spread, 0.0)
+        weights.append(_max3(spread).ravel().astype(np.float32))
+    weights = np.concatenate(weights)
+    small = small_light_pixels(scene, cameras)
+    weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)
+    for k, obs in enumerate(cameras.observers):
+        if obs.pixel_filter != "box":
+            view = weights[cameras.pixel_offsets_host[k] :][: obs.pixel_count]
+            view[:] = view[view > 0].mean() if (view > 0).any() else 0.0
+    return weights, rays
+
+
+def _max3(img: np.ndarray) -> np.ndarray:
+    """The largest of each pixel's 3 x 3 neighbours (edges replicated)."""
+    p = np.pad(img, 1, mode="edge")
+    h, w = img.shape
+    return np.max([p[i : i + h, j : j + w] for i in range(3) for j in range(3)], axis=0)
 
 
 def small_light_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
@@ -144,7 +175,12 @@ class SeenEmission:
     ):
         self.scene, self.cameras, self.share = scene, cameras, share
         self.film = Film(cameras, sub_bins=False, weights=False)
-        self.edge = edge_pixels(scene, cameras)
+        t0 = time.perf_counter()
+        #: Per global pixel, its share of the edge film points (edge_weights; 0: not an edge).
+        self.weights, corner_rays = edge_weights(scene, cameras)
+        #: Seconds per ray of the corner rays (their compilation included): the
+        #: first pass's speed, before one of its own is measured.
+        self.prior_ray_seconds = (time.perf_counter() - t0) / max(corner_rays, 1)
         self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
         self.seed = seed
         self.max_lanes = max_lanes
@@ -189,11 +225,25 @@ class SeenEmission:
         self.film.add_samples(1)
         self.passes += 1
 
+    @property
+    def edge(self) -> np.ndarray:
+        """Per global pixel: is it an edge pixel?"""
+        return self.weights > 0
+
     def pass_counts(self, spp: int, path_seconds: float | None) -> np.ndarray:
-        """Film points per global pixel of a pass (see :meth:`render_pass`)."""
-        n_edge = self.edge_count(spp, path_seconds)
+        """Film points per global pixel of a pass (see :meth:`render_pass`):
+        in the edge pixels :meth:`edge_count` on average, half of them spread
+        evenly and half in proportion to each one's contrast (its weight),
+        never fewer than ``spp``."""
+        edge = self.edge
+        mean = self.edge_count(spp, path_seconds)
         other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
-        return np.where(self.edge, np.uint32(n_edge), np.uint32(other))
+        counts = np.full(self.weights.size, other, dtype=np.uint32)
+        if edge.any():
+            w = self.weights[edge]
+            n = np.floor(mean * (1 + w / w.mean()) / 2)
+            counts[edge] = np.maximum(n, max(1, spp)).astype(np.uint32)
+        return counts
 
     def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
         """Film points per edge pixel for a pass of ``spp`` path samples per
@@ -202,10 +252,10 @@ class SeenEmission:
         at the speed measured so far.  Otherwise (and on the first pass):
         ``share`` times the pass's path samples, spread over the edge pixels."""
         edges = max(1, int(self.edge.sum()))
-        if path_seconds is None or self.ray_seconds is None:
-            rays = self.share * spp * self.edge.size
+        if path_seconds is None:
+            rays = self.share * spp * self.weights.size
         else:
-            rays = self.share * path_seconds / self.ray_seconds
+            rays = self.share * path_seconds / (self.ray_seconds or self.prior_ray_seconds)
         return max(1, spp, int(rays / edges))
 
     def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
