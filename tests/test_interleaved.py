@@ -129,6 +129,10 @@ def test_time_mode_grows_passes_past_a_large_fixed_cost():
     # took 1.5 s (b = 0.01) cuts it to the same, one that took 2.5 s to 117.
     assert sched.fit_time_pass(256, 3.0, (0.5, 0.01), (100, 1.5)) == 234
     assert sched.fit_time_pass(256, 3.0, (0.5, 0.01), (100, 2.5)) == 117
+    # Not even 1 spp fits (0.5 + 4 s a spp): a pass of 1 spp where it ends
+    # nearer the budget than stopping (4.5 s against 3 s left), none where not.
+    assert sched.fit_time_pass(256, 3.0, (0.5, 4.0)) == 1
+    assert sched.fit_time_pass(256, 2.0, (0.5, 4.0)) == 0
 
 
 def test_time_mode_first_passes_fit_large_jobs():

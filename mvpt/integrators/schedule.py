@@ -233,10 +233,11 @@ class Schedule:
     ) -> int:
         """Time mode: the next pass's spp, cut to what fits in the time left (at
         the measured cost a + b n, with a 5 % margin), so that the budget is
-        spent; 0 where not even 1 spp fits.  ``last``: (spp, seconds) of the
-        last pass; b is at least what it paid per spp beyond a (the fit lags
-        when the machine slows down).  The film points follow their sequence
-        whatever the pass sizes."""
+        spent; where not even 1 spp fits, 1 if that pass would end nearer the
+        budget than stopping now, else 0 (stop).  ``last``: (spp, seconds) of
+        the last pass; b is at least what it paid per spp beyond a (the fit
+        lags when the machine slows down).  The film points follow their
+        sequence whatever the pass sizes."""
         a, b = cost
         if last is not None and last[0] > 0:
             b = max(b, (last[1] - a) / last[0])
@@ -244,7 +245,9 @@ class Schedule:
         if fit >= spp:
             return spp
         if fit < 1:
-            return 0
+            # Not even 1 spp fits: one more pass where it ends nearer the budget
+            # than stopping now does (a pass of 1 spp can be a third of it).
+            return 1 if a + b < 2 * seconds_left else 0
         return self.exact_time_pass(fit)
 
     def next_spp(
