@@ -106,12 +106,21 @@ LIGHT_PIXELS = (0.3, 1.0, 3.0)
 SMALL_RES, SMALL_FOV, SMALL_DISTANCE = 32, 40.0, 5.0
 
 
+def _camera():
+    """The camera of the small-lights and sky scenes: SMALL_DISTANCE in front of
+    the origin, looking at it."""
+    from mvpt.observers import Observer
+
+    return Observer(
+        name="cam", origin=(0, 0, SMALL_DISTANCE), target=(0, 0, 0), fov=SMALL_FOV,
+        width=SMALL_RES, height=SMALL_RES,
+    )  # fmt: skip
+
+
 def _small_lights_scene():
     """A grey wall with a row of square lights facing the camera, each
     LIGHT_PIXELS[i] pixels across, off the pixel grid; a dim sky lights the wall."""
     import mitsuba as mi
-
-    from mvpt.observers import Observer
 
     pixel = 2 * SMALL_DISTANCE * np.tan(np.radians(SMALL_FOV / 2)) / SMALL_RES
     scene = {
@@ -132,11 +141,7 @@ def _small_lights_scene():
             .scale([side * pixel / 2] * 3),
             "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 50.0}},
         }
-    observer = Observer(
-        name="cam", origin=(0, 0, SMALL_DISTANCE), target=(0, 0, 0), fov=SMALL_FOV,
-        width=SMALL_RES, height=SMALL_RES,
-    )  # fmt: skip
-    return mi.load_dict(scene), [observer]
+    return mi.load_dict(scene), [_camera()]
 
 
 def _variance(scene, observers, seen_emission: float, runs: int = 12) -> float:
@@ -204,8 +209,6 @@ def _sky_scene():
     """A dark square before a bright constant sky, its border across the view."""
     import mitsuba as mi
 
-    from mvpt.observers import Observer
-
     scene = {
         "type": "scene",
         "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 10.0}},
@@ -215,19 +218,15 @@ def _sky_scene():
             "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.05}},
         },
     }
-    observer = Observer(
-        name="cam", origin=(0, 0, SMALL_DISTANCE), target=(0, 0, 0), fov=SMALL_FOV,
-        width=SMALL_RES, height=SMALL_RES,
-    )  # fmt: skip
-    return mi.load_dict(scene), [observer]
+    return mi.load_dict(scene), [_camera()]
 
 
-def test_the_sky_past_a_border_is_an_edge():
+def test_the_sky_past_a_border_is_an_edge(monkeypatch):
     """The environment seen directly counts in the edge map: the pixels its
     border with the square crosses are edge pixels, and they get more film
     points and less variance than the map without the sky gave them (the
     broken twin: rays that leave the scene seeing no emission)."""
-    from mvpt.integrators import emitter_cv
+    from mvpt.integrators import seen_emission
 
     scene, observers = _sky_scene()
     cameras = CameraArray(observers)
@@ -245,19 +244,10 @@ def test_the_sky_past_a_border_is_an_edge():
     runs = 12
     limit = 1 + 3 * np.sqrt(2 / (runs - 1))
     fixed = _variance(scene, observers, 0.5, runs)
-    saved = emitter_cv.corner_radiance
-
-    def without_sky(*args, environment=False):
-        return saved(*args)
-
-    try:
-        emitter_cv.corner_radiance = without_sky
-        from mvpt.integrators import seen_emission
-
-        seen_emission.corner_radiance = without_sky
-        assert not edge_pixels(scene, cameras).any()
-        broken = _variance(scene, observers, 0.5, runs)
-    finally:
-        emitter_cv.corner_radiance = saved
-        seen_emission.corner_radiance = saved
+    with_sky = seen_emission.corner_radiance
+    monkeypatch.setattr(
+        seen_emission, "corner_radiance", lambda *args, environment=False: with_sky(*args)
+    )
+    assert not edge_pixels(scene, cameras).any()
+    broken = _variance(scene, observers, 0.5, runs)
     assert broken > limit * fixed, f"without the sky {broken:.3g}, with it {fixed:.3g}"
