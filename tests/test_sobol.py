@@ -57,17 +57,32 @@ def test_direction_numbers_are_sobols():
 @pytest.mark.parametrize("m", [4, 6, 8])
 def test_the_points_are_nets(m):
     """Film (0, 1): a (0, m, 2)-net; the bounce sample a (t <= 1, m, 2)-net,
-    the light sample t <= 3; with the film's x or y, each a 3D net with t <= 3
+    the light sample t <= 2; with the film's x or y, each a 3D net with t <= 3
     (the samples whose film point lies in a part of the pixel are spread over
     the light and the lobe)."""
     index = np.arange(2**m)
     u = {d: _fractions(index, d) for d in range(8)}
     assert _t_value(np.stack([u[0], u[1]], axis=1)) == 0
-    # (Measured at 2^4, 2^6, 2^8 points: bounce 0, 1, 1; light 0, 1, 3.)
-    for (a, b), bound in ((S.BOUNCE_DIMS, 1), (S.LIGHT_DIMS, 3)):
+    # (Measured at 2^4, 2^6, 2^8 points: bounce 0, 1, 1; light 0, 2, 2.)
+    for (a, b), bound in ((S.BOUNCE_DIMS, 1), (S.LIGHT_DIMS, 2)):
         assert _t_value(np.stack([u[a], u[b]], axis=1)) <= bound
         for film in (0, 1):
             assert _t_value(np.stack([u[film], u[a], u[b]], axis=1)) <= 3
+
+
+@pytest.mark.parametrize("m", [2, 3, 4])
+def test_few_light_samples_are_stratified(m):
+    """A pixel's first 4, 8 and 16 light samples are a (0, m, 2)-net: the few
+    samples of a short render or of a pixel's extra paths (mvpt.integrators.
+    unshared) each fall in their own stratum of the light's sample square.
+    The pair (4, 5) this replaced is a (2, 3, 2)-net at 8 points: on the tire's
+    glossy highlights the independent method's variance at 8 spp was 1.2x that
+    with (4, 6), and the extra paths' stratified samples lost to random ones."""
+    index = np.arange(2**m)
+    a, b = S.LIGHT_DIMS
+    assert _t_value(np.stack([_fractions(index, a), _fractions(index, b)], axis=1)) == 0
+    old = np.stack([_fractions(index, 4), _fractions(index, 5)], axis=1)
+    assert m == 4 or _t_value(old) > 0  # (the broken twin: the old pair)
 
 
 def test_the_scramble_keeps_the_nets():

@@ -151,3 +151,45 @@ def test_extra_count_from_the_costs(monkeypatch):
     extra.render_pass(16, 1.0)  # a small launch: not timed either
     assert extra.owed == 0 and extra.path_seconds is None
     assert extra.total[pixels].min() == extra.total.max() == 3 * n
+
+
+def test_extra_paths_light_samples_are_stratified_across_launches():
+    """With vertex strata, a pixel's extra paths of two launches (4 + 4, as
+    time mode launches them pass by pass) continue one sequence: their 8 light
+    samples are a (0, 3, 2)-net, one in each of the 8 cells of every 2^a x 2^b
+    grid (a + b = 3).  Without, they are the sampler's random points."""
+    from mvpt.integrators.wavefront import counted_samples, make_sampler
+
+    _, observers = _setup(res=8)
+    cameras = CameraArray(observers)
+    n = cameras.pixel_total
+    sampler = make_sampler("independent", 1)
+
+    def light_points(vertex_strata):
+        points, first = [], np.zeros(n, dtype=np.uint32)
+        for launch in range(2):
+            counts = np.full(n, 4, dtype=np.uint32)
+            for s in counted_samples(
+                cameras, sampler, counts, first, 7, 3, launch, 11, 1 << 20, vertex_strata
+            ):
+                v = s.vertex()
+                u = v.light if v is not None else sampler.next_2d()
+                points.append(np.stack([np.array(s.pixel), np.array(u.x), np.array(u.y)], 1))
+            first += counts
+        return np.concatenate(points)
+
+    def nets(points):
+        ok = []
+        for q in range(n):
+            u = points[points[:, 0] == q][:, 1:]
+            assert len(u) == 8
+            ok.append(
+                all(
+                    len({(int(x * 2**a), int(y * 2 ** (3 - a))) for x, y in u}) == 8
+                    for a in range(4)
+                )
+            )
+        return np.mean(ok)
+
+    assert nets(light_points(True)) == 1.0
+    assert nets(light_points(False)) < 0.2

@@ -56,9 +56,12 @@ JOE_KUO = (
 )
 
 #: The first vertex's samples: dimensions of the film point's Sobol point.
-LIGHT_DIMS = (4, 5)
+#: The light pair (4, 6) is a (0, m, 2)-net for the first 4 to 16 points
+#: ((4, 5) is a (2, 3, 2)-net at 8): a pixel's first few light samples, and
+#: the few extra paths of mvpt.integrators.unshared, are stratified too.
+LIGHT_DIMS = (4, 6)
 BOUNCE_DIMS = (2, 3)
-LOBE_DIM = 6  # the BSDF's lobe choice
+LOBE_DIM = 5  # the BSDF's lobe choice
 MEMBER_DIM = 7  # the multi-view method's choice of the member whose lobe is sampled
 
 

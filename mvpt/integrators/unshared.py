@@ -36,7 +36,10 @@ MIN_TIMED_LANES paths or more); until then and in spp mode (reproducible)
 c_mv / c_ind = DEFAULT_COST_RATIO.  The
 counts depend on timings, never on the estimator's random numbers.
 Box-filter observers only (a tent or gaussian sample's density must be the same N
-cover(x) in every pixel).
+cover(x) in every pixel).  The extra paths' film points follow each pixel's
+own sequence, and where the main paths' do (``vertex_strata``) so do their
+first vertex's light, bounce and lobe samples: a sharp highlight's light
+samples are stratified over the pixel's extra paths, not drawn at random.
 """
 
 from __future__ import annotations
@@ -115,6 +118,8 @@ class UnsharedPaths:
         self.scene, self.cameras = scene, cameras
         #: The settings of its paths (the main paths').
         self.path = path or PathSettings()
+        #: The first vertex's samples on the film points' sequences (as the main paths').
+        self.vertex_strata = False
         self.pixels = pixels
         self.film = Film(cameras, sub_bins=False, weights=False)
         self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
@@ -197,7 +202,7 @@ class UnsharedPaths:
         ctx = RenderContext(self.scene, self.cameras, self.path, self.stats, launch=self.launch)
         for samples in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
-            self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
+            self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes, self.vertex_strata,
         ):  # fmt: skip
             independent.render_chunk(ctx, Chunk(self.film, self.sampler, samples, self.seed))
             dr.sync_thread()  # (the kernels run asynchronously: the time must see them)

@@ -160,6 +160,9 @@ class FilmStrata:
     first_by_pixel: bool  # which of the two ``first`` is
     per_pixel: bool  # one pattern per pixel (else one per stream)
     bits: int  # every index is below 2^bits
+    #: The first vertex's samples from the same points of the sequence too
+    #: (:func:`~mvpt.integrators.sobol.vertex_samples`; else the sampler's).
+    vertex: bool = False
 
 
 def mapped_samples(
@@ -197,7 +200,11 @@ def mapped_samples(
             local, stream_k, index, strata.seed, strata.per_pixel, strata.bits
         )
     density = dr.gather(mi.Float, density, pixel)
-    return _samples_in(cameras, sampler, pixel, count, density, film_u, where)
+    samples = _samples_in(cameras, sampler, pixel, count, density, film_u, where)
+    if strata is not None and strata.vertex:
+        samples.vertex_seed = chunk_seed(strata.seed, 1, 0)
+        samples.index, samples.index_bits = index, strata.bits
+    return samples
 
 
 def counted_samples(
@@ -210,19 +217,22 @@ def counted_samples(
     pass_index: int,
     chunk_base: int,
     max_lanes: int,
+    vertex_strata: bool = False,
 ) -> Iterator[NativeSamples]:
     """A pass that gives global pixel q ``counts[q]`` film points, points
     ``first[q]``, ``first[q] + 1``, ... of q's own sequence (one pattern per
     pixel, :func:`stratified_offsets`), density 1, in chunks of at most
     ``max_lanes`` lanes (chunk c seeded by ``chunk_seed(seed, pass_index,
-    chunk_base + c)``).  For the estimators with a map of their own
-    (mvpt.integrators.seen_emission, mvpt.integrators.unshared)."""
+    chunk_base + c)``); with ``vertex_strata`` the first vertex's samples on
+    the same points of the sequence.  For the estimators with a map of their
+    own (mvpt.integrators.seen_emission, mvpt.integrators.unshared)."""
     cumulative = jit_array(mi.UInt32, np.concatenate([[0], np.cumsum(counts)[:-1]]))
     ends = first.astype(np.int64) + counts
     bits = max(1, int(ends.max() - 1).bit_length())
     observers = jit_array(mi.UInt32, np.arange(len(cameras.observers)))
     # (A copy: the callers update their counters in place.)
-    strata = FilmStrata(sequence_seed, observers, jit_array(mi.UInt32, first), True, True, bits)
+    first_ids = jit_array(mi.UInt32, first)
+    strata = FilmStrata(sequence_seed, observers, first_ids, True, True, bits, vertex_strata)
     density = dr.full(mi.Float, 1.0, cameras.pixel_total)
     lanes = int(counts.sum(dtype=np.int64))
     for ci, (start, count) in enumerate(chunks(lanes, 1, max_lanes)):
