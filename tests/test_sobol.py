@@ -75,9 +75,8 @@ def test_few_light_samples_are_stratified(m):
     """A pixel's first 4, 8 and 16 light samples are a (0, m, 2)-net: the few
     samples of a short render or of a pixel's extra paths (mvpt.integrators.
     unshared) each fall in their own stratum of the light's sample square.
-    The pair (4, 5) this replaced is a (2, 3, 2)-net at 8 points: on the tire's
-    glossy highlights the independent method's variance at 8 spp was 1.2x that
-    with (4, 6), and the extra paths' stratified samples lost to random ones."""
+    The broken twin: the pair (4, 5) it replaced, a (2, 3, 2)-net at 8 points
+    (docs/derivations.md)."""
     index = np.arange(2**m)
     a, b = S.LIGHT_DIMS
     assert _t_value(np.stack([_fractions(index, a), _fractions(index, b)], axis=1)) == 0

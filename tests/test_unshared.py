@@ -13,6 +13,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 from scenes import builtin_views
+from test_sobol import _t_value
 
 from mvpt.camera import CameraArray
 from mvpt.integrators import render_job
@@ -179,16 +180,12 @@ def test_extra_paths_light_samples_are_stratified_across_launches():
         return np.concatenate(points)
 
     def nets(points):
+        """The share of pixels whose 8 light samples are a (0, 3, 2)-net."""
         ok = []
         for q in range(n):
             u = points[points[:, 0] == q][:, 1:]
             assert len(u) == 8
-            ok.append(
-                all(
-                    len({(int(x * 2**a), int(y * 2 ** (3 - a))) for x, y in u}) == 8
-                    for a in range(4)
-                )
-            )
+            ok.append(_t_value((u * 2**24).astype(np.uint64) << np.uint64(8)) == 0)
         return np.mean(ok)
 
     assert nets(light_points(True)) == 1.0

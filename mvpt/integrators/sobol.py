@@ -56,9 +56,9 @@ JOE_KUO = (
 )
 
 #: The first vertex's samples: dimensions of the film point's Sobol point.
-#: The light pair (4, 6) is a (0, m, 2)-net for the first 4 to 16 points
-#: ((4, 5) is a (2, 3, 2)-net at 8): a pixel's first few light samples, and
-#: the few extra paths of mvpt.integrators.unshared, are stratified too.
+#: The light pair (4, 6) is a (0, m, 2)-net for the first 4 to 16 points, so a
+#: pixel's first few light samples (and the few extra paths of
+#: mvpt.integrators.unshared) are stratified too (docs/derivations.md).
 LIGHT_DIMS = (4, 6)
 BOUNCE_DIMS = (2, 3)
 LOBE_DIM = 5  # the BSDF's lobe choice

@@ -89,6 +89,12 @@ class NativeSamples:
             pixel, index = dr.gather(mi.UInt32, pixel, lanes), dr.gather(mi.UInt32, index, lanes)
         return vertex_samples(pixel, index, self.vertex_seed, self.index_bits)
 
+    def on_sequence(self, sequence_seed: int, index: mi.UInt32, bits: int) -> None:
+        """Take the first vertex's samples from points ``index`` (< 2^bits) of the
+        film points' sequence ``sequence_seed`` (vertex strata)."""
+        self.vertex_seed = chunk_seed(sequence_seed, 1, 0)
+        self.index, self.index_bits = index, bits
+
 
 def chunks(total_lanes: int, spp: int, max_lanes: int) -> Iterator[tuple[int, int]]:
     """(start, count) ranges of whole pixels covering ``total_lanes``."""
@@ -143,8 +149,7 @@ def native_samples(
         film_u = stratified_offsets(local, k, index, sequence_seed, per_pixel, bits)
         samples = _samples_in(cameras, sampler, pixel, count, 1.0, film_u, where)
         if vertex_strata:
-            samples.vertex_seed = chunk_seed(sequence_seed, 1, 0)
-            samples.index, samples.index_bits = index, bits
+            samples.on_sequence(sequence_seed, index, bits)
     samples.sample = sample
     return samples
 
@@ -202,8 +207,7 @@ def mapped_samples(
     density = dr.gather(mi.Float, density, pixel)
     samples = _samples_in(cameras, sampler, pixel, count, density, film_u, where)
     if strata is not None and strata.vertex:
-        samples.vertex_seed = chunk_seed(strata.seed, 1, 0)
-        samples.index, samples.index_bits = index, strata.bits
+        samples.on_sequence(strata.seed, index, strata.bits)
     return samples
 
 
