@@ -7,8 +7,10 @@ estimators compute regenerates them:
 
     MVPT_WRITE_GOLDEN=1 .venv/bin/pytest tests/test_golden.py
 
-and says why in the commit message.  The tolerance only absorbs the order of
-parallel atomic additions in the film (a few ulps per pixel).
+and says why in the commit message.  The tolerance absorbs the order of
+parallel atomic additions in the film (a few ulps per pixel) and what another
+CPU's vector width changes: on an AVX-512 machine a few pixels (under 0.4 %
+of the values, at most 1 % apart) take a path that rounded the other way.
 """
 
 import os
@@ -170,6 +172,12 @@ CASES = {
 }
 
 GOLDEN_SAMPLER = "multijitter"
+#: At most this share of an image's values may differ by more than a few ulps
+#: (rtol 1e-4), none of them by more than OUTLIER_RTOL: a path rounded the
+#: other way on another CPU.  A change of the samples or the estimator moves
+#: nearly every pixel.
+OUTLIER_SHARE = 0.01
+OUTLIER_RTOL = 0.05
 
 #: Counts that a refactor must not change either.
 COUNTS = ("paths", "contributions", "passes")
@@ -183,6 +191,25 @@ def _render(name: str, tmp_path: Path) -> mvpt.RenderResult:
     # independent one took over, so that kernels do not depend on the spp).
     job = mvpt.load_job(job_file).with_overrides(sampler=GOLDEN_SAMPLER)
     return mvpt.render(job, progress=False)
+
+
+def assert_same_image(actual: np.ndarray, expected: np.ndarray, name: str) -> None:
+    """Equal to a few ulps but for OUTLIER_SHARE of the values, those within OUTLIER_RTOL."""
+    off = ~np.isclose(actual, expected, rtol=1e-4, atol=1e-6)
+    assert off.mean() <= OUTLIER_SHARE, f"{name}: {off.mean():.2%} of the values differ"
+    np.testing.assert_allclose(
+        actual[off], expected[off], rtol=OUTLIER_RTOL, atol=1e-6, err_msg=name
+    )
+
+
+def test_a_changed_estimator_is_not_the_same_image():
+    """The broken twin of the tolerance: another seed's image of the same case fails."""
+    stored = np.load(GOLDEN / "box-stereo-independent.npz")
+    job = mvpt.Job(scene="cornell-box", rig="stereo:0.065", resolution=(32, 24))
+    job = job.with_overrides(method="independent", spp=8, seed=1, sampler=GOLDEN_SAMPLER)
+    result = mvpt.render(job, progress=False)
+    with pytest.raises(AssertionError):
+        assert_same_image(result.images["cam-left"], stored["image/cam-left"], "cam-left")
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -202,6 +229,6 @@ def test_same_images_as_stored(name, tmp_path):
     for n in names:
         expected = stored[f"image/{n}"]
         assert expected.mean() > 0, n
-        np.testing.assert_allclose(result.images[n], expected, rtol=1e-4, atol=1e-6, err_msg=n)
+        assert_same_image(result.images[n], expected, n)
     for k in (f.removeprefix("count/") for f in stored.files if f.startswith("count/")):
         assert counts[k] == stored[f"count/{k}"], k
