@@ -198,11 +198,20 @@ class Film:
             return
         # A symbolic loop over the taps x taps pixels: the kernels keep one copy
         # of its body (unrolled, a gaussian's 16 per splat made compiling slow).
+        # The 2 x taps weights f1 are computed once, before it; the body picks them.
         x0, y0 = f.first_tap(film.x), f.first_tap(film.y)
+        wxs = [f.tap_weight(film.x, x0 + i, w) for i in range(taps)]
+        wys = [f.tap_weight(film.y, y0 + i, h) for i in range(taps)]
+
+        def pick(weights, i):
+            out = weights[0]
+            for j in range(1, taps):
+                out = dr.select(i == j, weights[j], out)
+            return out
 
         def body(t):
-            qx, qy = x0 + mi.Int32(t % taps), y0 + mi.Int32(t // taps)
-            add(qx, f.tap_weight(film.x, qx, w), qy, f.tap_weight(film.y, qy, h))
+            i, j = t % taps, t // taps
+            add(x0 + mi.Int32(i), pick(wxs, i), y0 + mi.Int32(j), pick(wys, j))
             return (t + 1,)
 
         dr.while_loop(state=(mi.UInt32(0),), cond=lambda t: t < taps * taps, body=body)
