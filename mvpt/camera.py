@@ -195,14 +195,16 @@ class CameraArray:
             stddev = self.filters.stddev or GAUSSIAN_STDDEV
         return LaneFilter(self.filters, code, stddev)
 
-    def film_offset(self, k: mi.UInt32, u: mi.Point2f) -> mi.Point2f:
-        """Film sample relative to its pixel's corner from a canonical 2D sample:
-        uniform in the pixel (box) or the pixel centre plus an offset drawn from the
-        observer's filter (:meth:`mvpt.filters.LaneFilter.offset`)."""
+    def film_offset(self, k: mi.UInt32, u: mi.Point2f, x: mi.UInt32, y: mi.UInt32) -> mi.Point2f:
+        """Film sample of pixel (x, y) relative to its corner from a canonical 2D
+        sample: uniform in the pixel, but in the film's outer columns and rows
+        of a wider filter than the box the pixel centre plus an offset drawn
+        from the filter (:meth:`mvpt.filters.LaneFilter.offset`)."""
         if not self.filters.any:
             return mi.Point2f(u)
-        code = self.film_params(k)[3]  # (width, height, first pixel, filter code)
-        return dr.select(code != 0, self.lane_filter(k, code).offset(u), u)
+        w, h, _, code = self.film_params(k)  # (width, height, first pixel, filter code)
+        edge = ((x == 0) | (x + 1 == w), (y == 0) | (y + 1 == h))
+        return dr.select(code != 0, self.lane_filter(k, code).offset(u, edge), u)
 
     def lens_offset(self, k: mi.UInt32, lens_u: mi.Point2f) -> mi.Point2f:
         """Lens point in the camera frame (x, y; z = 0): R_k * concentric_disk(u)."""

@@ -2,20 +2,26 @@
 
 A filter is separable: pixel q takes f1(x - c_qx) f1(y - c_qy) of a
 contribution at film point (x, y), c_q the pixel's centre, with f1
-integrating to one.  Native film points of pixel p are c_p + d with d drawn
-from p1 x p1 (:meth:`LaneFilter.offset`), so n samples per pixel put film
-points at x with the density n cover(x),
+integrating to one.  Along each axis, native film points of pixel p are
+uniform on its square, except in the film's first and last column (row),
+whose points are c_p + d with d drawn from p1 and so reach beyond the edge
+(:meth:`LaneFilter.offset`).  n samples per pixel put film points at x with
+the density n cover(x),
 
-    cover(x, y) = cover1(x, W) cover1(y, H),   cover1(x, W) = sum_{0 <= q < W} p1(x - c_q),
+    cover(x, y) = cover1(x, W) cover1(y, H),
+    cover1(x, W) = [1 <= x < W - 1] + p1(x - c_0) + p1(x - c_{W-1})  (one p1 term if W = 1).
 
 and a contribution at x splatted with f(x - c_q) / cover(x) to every pixel q
 within the filter's radius (:meth:`mvpt.film.Film.splat`) has the
 expectation of pixel q's filtered integral, int f(x - c_q) L(x) dx.
 
+Uniform points tile the film, so the splats a pixel takes from its
+neighbours' points are as evenly spread as its own: less variance at equal
+spp than p1 points in every pixel (docs/derivations.md, "Pixel filters").
+
 =========  ==================================================================
 box        f1 = p1 = 1 on [-1/2, 1/2): the pixel's square; cover = 1
-tent       f1 = p1 = max(0, 1 - |d|), radius 1 (Mitsuba's ``warp.square_to_tent``);
-           cover1 = clip(min(x + 1/2, W + 1/2 - x), 0, 1)
+tent       f1 = p1 = max(0, 1 - |d|), radius 1 (Mitsuba's ``warp.square_to_tent``)
 gaussian   Mitsuba 3's ``gaussian``: f1 = max(0, exp(-d^2 / 2s^2) - e^-8) / A on
            |d| < r = 4s (s the stddev, 0.5 by default; A = s (sqrt(2 pi) E - 8 e^-8),
            E = erf(2 sqrt 2)); p1 the normal density cut at r,
@@ -117,15 +123,18 @@ class LaneFilter:
         return out
 
     # -- film points ---------------------------------------------------------
-    def offset(self, u: mi.Point2f) -> mi.Point2f:
-        """Film point relative to the pixel's corner from a canonical sample: c + d."""
+    def offset(self, u: mi.Point2f, edge: tuple[mi.Bool, mi.Bool]) -> mi.Point2f:
+        """Film point relative to the pixel's corner from a canonical sample: u
+        (uniform on the square), or c + d with d from p1 along an axis where
+        the pixel is in the film's first or last column (row)."""
         s = self.stddev
-        return self._pick(
+        drawn = self._pick(
             {
                 TENT: lambda: 0.5 + mi.warp.square_to_tent(u),
                 GAUSSIAN: lambda: 0.5 + s * math.sqrt(2.0) * dr.erfinv((2.0 * u - 1.0) * _E),
             }
         )
+        return mi.Point2f(dr.select(edge[0], drawn.x, u.x), dr.select(edge[1], drawn.y, u.y))
 
     def margin(self) -> mi.Float | float:
         """How far beyond the film's edge native film points reach (pixels).  Without
@@ -184,19 +193,13 @@ class LaneFilter:
         return [first + i for i in range(self.kinds.taps)]
 
     def cover1(self, x: mi.Float, size: mi.Float) -> mi.Float:
-        """cover1(x): the density of native film points along one axis, per sample per pixel."""
-
-        def tent():  # the sum in closed form
-            return dr.clip(dr.minimum(x + 0.5, size + 0.5 - x), 0.0, 1.0)
-
-        def summed():
-            out = mi.Float(0.0)
-            for q in self._taps(x):
-                on = (q >= 0) & (mi.Float(q) < size)
-                out += dr.select(on, self._density(x - (mi.Float(q) + 0.5)), 0.0)
-            return out
-
-        return self._pick({TENT: tent, GAUSSIAN: summed})
+        """cover1(x): the density of native film points along one axis, per sample
+        per pixel: p1 about the first and last pixel's centres, 1 on the others."""
+        interior = (x >= 1.0) & (x < size - 1.0)
+        out = dr.select(interior, 1.0, 0.0)
+        out += self._density(x - 0.5)
+        out += dr.select(size > 1.0, self._density(x - (size - 0.5)), 0.0)
+        return out
 
     def tap_weight(self, x: mi.Float, q: mi.Int32, size: mi.UInt32) -> mi.Float:
         """f1(x - c_q) along one axis (q may lie off the film: the caller masks

@@ -304,7 +304,7 @@ def _samples_in(
     k, x, y = cameras.pixel_of(pixel) if where is None else where
     corner = mi.Point2f(mi.Float(x), mi.Float(y))
     u = sampler.next_2d()  # drawn anyway: the lens sample keeps its dimension
-    film = corner + cameras.film_offset(k, u if film_u is None else film_u)
+    film = corner + cameras.film_offset(k, u if film_u is None else film_u, x, y)
     # x + u with u < 1 can round up to x + 1 in float32 (24 + 0.99999994 = 25):
     # keep box samples inside their own pixel (one ulp below its far edge).
     far = corner + 1.0
