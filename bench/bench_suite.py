@@ -318,6 +318,7 @@ def _passed_on(args) -> list[str]:
     out += ["--backend", args.backend, "--scenes", *suite_scenes(args.scenes)]
     out += ["--rigs", *args.rigs, "--sizes", *map(str, args.sizes)]
     out += ["--reference-factor", str(args.reference_factor)]
+    out += ["--no-adaptive"] if args.no_adaptive else []
     return out + (["--threads", str(args.threads)] if args.threads else [])
 
 
@@ -348,6 +349,13 @@ def main() -> None:
         help="run every comparison in this process (default: each in a process of its own; "
         "a scene left alive makes every later kernel larger: docs/tuning.md)",
     )
+    p.add_argument(
+        "--no-adaptive",
+        action="store_true",
+        help="leave the adaptive method out, so that every method renders with the scene's "
+        "own pixel filter (adaptive sampling takes the box filter only, and where it is "
+        "compared every method takes the box)",
+    )
     p.add_argument("--one", nargs=3, metavar=("SCENE", "RIG", "SIZE"), help=argparse.SUPPRESS)
     args = p.parse_args()
     variant = select_backend(args.backend)
@@ -374,7 +382,7 @@ def main() -> None:
                     seconds=args.seconds,
                     out=str(out),
                     curves=False,
-                    adaptive=True,
+                    adaptive=not args.no_adaptive,
                     repeats=args.repeats,
                     reference_factor=args.reference_factor,
                 )
