@@ -464,6 +464,12 @@ class RenderSettings:
         self.aov_names()
         return self
 
+    @property
+    def first_vertex_strata(self) -> bool:
+        """Whether the first vertex's samples come from the film points' Sobol
+        sequences: ``vertex_strata``, which needs ``film_strata``."""
+        return self.vertex_strata and self.film_strata != "off"
+
     def aov_names(self) -> tuple[str, ...]:
         """The channels of the AOV pass, in AOVS order: ``aov`` parsed, and alpha
         for ``rgba``; () for none.  Raises MvptError for an unknown name."""

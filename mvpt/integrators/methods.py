@@ -147,7 +147,7 @@ class Multiview:
                 )
         for u in self.unshared:
             u.path = path
-            u.vertex_strata = settings.vertex_strata and settings.film_strata != "off"
+            u.vertex_strata = settings.first_vertex_strata
         return self.unshared
 
     def render_chunk(self, ctx: RenderContext, chunk: Chunk) -> None:

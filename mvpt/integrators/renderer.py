@@ -390,7 +390,7 @@ class Renderer:
         film points on their sequences (Schedule.film_sequence)."""
         sampler = self.schedule.pass_sampler(spp)
         strata = self.schedule.uniform_strata(pass_index, film, self.halves)
-        vertex_strata = strata is not None and self.settings.vertex_strata
+        vertex_strata = self.settings.first_vertex_strata
         patterns = self.method.patterns(self.schedule.view_pattern_seed(pass_index), spp)
         total = self.cameras.pixel_total * spp
         for ci, (start, count) in enumerate(chunks(total, spp, self.method.max_lanes)):
