@@ -126,6 +126,23 @@ def test_extra_paths_where_the_method_cannot_share():
         assert "unshared_paths" not in stats
 
 
+def test_wider_filters_classify_but_get_no_extra_paths():
+    """With a gaussian the sharp sphere's pixels are still unshared (and
+    compare's ``sharp`` class says so), but get no extra paths: those are
+    for box views only (docs/tuning.md, ``unshared_paths``)."""
+    from dataclasses import replace
+
+    from mvpt.compare.metrics import pixel_classes
+
+    scene, observers = _setup()
+    wide = [replace(o, pixel_filter="gaussian") for o in observers]
+    assert unshared_pixels(scene, CameraArray(wide), MaterialTable(scene), 0.05).any()
+    classes = pixel_classes(scene, wide)
+    assert all(classes[o.name]["sharp"].any() for o in wide)
+    _, stats = render_job(scene, wide, RenderSettings(method="multiview", spp=4).validate())
+    assert "unshared_paths" not in stats
+
+
 def test_extra_count_from_the_costs(monkeypatch):
     """u = sqrt(K c_mv / c_ind): the default cost ratio until c_ind is
     measured; small or first passes leave the estimate alone; in time mode the

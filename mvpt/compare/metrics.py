@@ -240,8 +240,8 @@ def pixel_classes(
       one shape whose normal turns by more than acos(EDGE_COS);
     * ``sharp``: a corner sees a surface the multi-view method does not share
       or glossy with alpha < ``alpha_limit``
-      (:func:`~mvpt.integrators.unshared.unshared_pixels`; none for tent-filter
-      observers, which it skips);
+      (:func:`~mvpt.integrators.unshared.unshared_pixels`, whatever the
+      view's pixel filter);
     * ``other``: none of these.
 
     They depend on the scene and the observers alone: one set per comparison."""

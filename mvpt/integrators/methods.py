@@ -33,7 +33,7 @@ from . import fused, independent, multiview
 from .context import Chunk, RenderContext
 from .pathcore import PathSettings
 from .timing import coincidence_groups
-from .unshared import UnsharedPaths, unshared_pixels
+from .unshared import UnsharedPaths, box_pixels, unshared_pixels
 from .view_patterns import ViewPatterns
 
 #: XORed into a multi-view chunk's seed (its random numbers differ from an
@@ -140,6 +140,7 @@ class Multiview:
             return []
         if self.unshared is None:
             pixels = unshared_pixels(scene, cameras, self.materials, o.unshared_alpha)
+            pixels &= box_pixels(cameras)
             self.unshared = []
             if pixels.any():
                 self.unshared.append(

@@ -92,12 +92,16 @@ def unshared_pixels(
 
     flags = []
     for k, obs in enumerate(cameras.observers):
-        if obs.pixel_filter != "box":
-            flags.append(np.zeros(obs.pixel_count, dtype=bool))
-            continue
         hits = corner_values(scene, cameras, k, obs.width, obs.height, 1, unshared)[..., 0]
         flags.append((sum(pixel_corners(hits)) > 0).ravel())
     return np.concatenate(flags)
+
+
+def box_pixels(cameras: CameraArray) -> np.ndarray:
+    """Per global pixel: is its view's filter the box (the only one the extra paths take)?"""
+    return np.concatenate(
+        [np.full(o.pixel_count, o.pixel_filter == "box") for o in cameras.observers]
+    )
 
 
 class UnsharedPaths:
