@@ -156,14 +156,17 @@ class Film:
             dr.scatter_add(self.weight_sum, weight, index, active, mode=mode)
 
     def splat(
-        self, k: mi.UInt32, film: mi.Point2f, radiance: mi.Spectrum, weight, active=True
-    ) -> None:
+        self, k: mi.UInt32, film: mi.Point2f, radiance: mi.Spectrum, weight, active=True,
+        tap_map: mi.Float | None = None,
+    ) -> None:  # fmt: skip
         """Add ``weight * radiance`` at ``film`` of observer k (and ``weight`` to C).
 
         ``weight`` is the estimator's factor per unit radiance: the MIS weight
         over the sample density (1 / D for a native sample of the independent
         method).  Non-finite values never reach the film: they are counted and
-        dropped.
+        dropped.  ``tap_map`` (per global pixel, a wider filter's points per
+        pixel, equal within the filter's reach of the film's edge): each pixel q
+        a splat reaches takes m_q / m_p more, p the pixel of x.
         """
         active = mi.Bool(active)
         weight = mi.Float(weight)
@@ -180,6 +183,9 @@ class Film:
             return
         # Wider filters: the pixels whose centres lie within the radius of x.
         f = cams.lane_filter(k, code)
+        if tap_map is not None:
+            source = dr.select(active & wide, dr.gather(mi.Float, tap_map, index, active), 1.0)
+            value, weight = value / source, weight / source
         if cams.filters.cut:  # without sample_border, film points off the film count for nothing
             active &= ~f.cut | inside
         active &= wide
@@ -187,7 +193,10 @@ class Film:
         def add(qx, wx, qy, wy):
             ok = active & (qx >= 0) & (qy >= 0) & (qx < mi.Int32(w)) & (qy < mi.Int32(h))
             q = offset + mi.UInt32(dr.maximum(qy, 0)) * w + mi.UInt32(dr.maximum(qx, 0))
-            self._add(q, value * (wx * wy), weight * (wx * wy), ok)
+            tap = wx * wy
+            if tap_map is not None:
+                tap = tap * dr.gather(mi.Float, tap_map, q, ok)
+            self._add(q, value * tap, weight * tap, ok)
 
         taps = cams.filters.taps
         if taps <= UNROLLED_TAPS:

@@ -112,6 +112,42 @@ def test_filter_matches_quadrature(name, sample_border, method):
         assert stats["kept_by_roulette"] > 0
 
 
+def _emission_rows(name: str, seen_emission: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Row means (runs, width) of a 24 x 12 view of the quad, interior rows, and the stats."""
+    cam = Observer("cam", (0, 0, 1.2), (0, 0, 0), fov=40, width=24, height=12, pixel_filter=name)
+    rows, stats = [], {}
+    for r in range(RUNS):
+        settings = RenderSettings(
+            method="independent", spp=16, seed=r, sampler="independent", max_depth=1,
+            seen_emission=seen_emission,
+        )  # fmt: skip
+        images, stats = render_job(_scene(), [cam], settings)
+        rows.append(images["cam"][3:9].mean(axis=(0, 2)))
+    return np.array(rows), _expected(cam, name), stats
+
+
+def _z(rows: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    se = rows.std(axis=0, ddof=1) / np.sqrt(RUNS)
+    return np.abs(rows.mean(axis=0) - expected) / np.sqrt(se**2 + (1e-3 * RADIANCE) ** 2)
+
+
+@pytest.mark.parametrize("name", ["tent", "gaussian"])
+def test_emission_map_with_a_wider_filter(name, monkeypatch):
+    """The emission seen directly with more film points in the quad's edge
+    pixels than elsewhere (a large share): with a wider filter each splat
+    weighs the counts' ratio m_q / m_p, and matches quadrature; without it
+    (the broken twin) the pixels about the edge are off."""
+    from mvpt.integrators import seen_emission
+
+    rows, expected, stats = _emission_rows(name, 1.0)
+    summary = stats["seen_emission"]
+    assert summary["edge_film_points_per_pixel"] > 1.5 * summary["other_film_points_per_pixel"]
+    z = _z(rows, expected)
+    assert z.max() < 4.5, f"max |z| {z.max():.1f} at {z.argmax()}"
+    monkeypatch.setattr(seen_emission, "BROKEN_TAP_MAP", True)
+    assert _z(*_emission_rows(name, 1.0)[:2]).max() > 4.5
+
+
 def test_adaptive_takes_the_box_filter_of_a_scene_camera():
     """A scene camera's own filter (an XML film's) falls back to box for adaptive
     sampling, with a warning; one the job asks for stays (the renderer refuses it)."""

@@ -37,9 +37,13 @@ emission seen is constant as far as the corners tell (0 almost
 everywhere), get as many as the paths had (one camera ray each: a light or
 a sun that slips between the corners is no worse off than with the paths;
 with one a pass, a sunlit gap in an interior made the error 5x the paths'
-own).  A tent or gaussian observer's pixels all get the mean of its edge
-pixels' share (a wide filter's sample density must be N cover(x), the same
-N in every pixel).  Each pixel's film points follow its own Sobol (0,
+own).  A tent or gaussian observer's pixels within the filter's reach of the
+film's edge all get their mean (:func:`band_pixels`: the edge pixels' film
+points, drawn from the filter, land there); inside, film points are uniform
+on each pixel's square, so a pass's density at x is m_p cover(x), m_p the
+count of the pixel p that x lies in, and pixel q takes the splat with
+m_q / m_p (Film.splat's ``tap_map``) so that :meth:`images` divides by q's own
+count.  Each pixel's film points follow its own Sobol (0,
 2)-sequence over all the passes
 (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
@@ -70,6 +74,8 @@ EDGE_CONTRAST = 0.05
 #: A deliberately broken estimator, for the test that must fail on it: every
 #: pixel divided by the number of passes, not of its film points.
 BROKEN_DENSITY = False
+#: Another: a wider filter's splats without the counts' ratio m_q / m_p.
+BROKEN_TAP_MAP = False
 #: A light whose projected bounding box is at most this many pixels across in
 #: its narrower direction may fall between the corner rays: its pixels are edge pixels too (0: the
 #: corner rays only, a deliberately broken map for the test that must fail on it).
@@ -96,8 +102,7 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     (the largest of its 3 x 3 neighbours': a border that slips between two
     corners); an edge where it is over EDGE_CONTRAST of the brightest corner.
     A small light's pixels (:func:`small_light_pixels`) take the largest
-    contrast of the render; a tent or gaussian observer's pixels all take
-    the mean of its edge pixels' (its density must be the same in every pixel)."""
+    contrast of the render."""
     weights, rays = [], 0
     for k, obs in enumerate(cameras.observers):
         le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1, environment=True)
@@ -109,11 +114,23 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     weights = np.concatenate(weights)
     small = small_light_pixels(scene, cameras)
     weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)
-    for k, obs in enumerate(cameras.observers):
-        if obs.pixel_filter != "box":
-            view = weights[cameras.pixel_offsets_host[k] :][: obs.pixel_count]
-            view[:] = view[view > 0].mean() if (view > 0).any() else 0.0
     return weights, rays
+
+
+def band_pixels(cameras: CameraArray) -> list[np.ndarray]:
+    """Per observer of a wider filter than the box: the global indices of its
+    pixels within the filter's reach of the film's edge, where the edge
+    pixels' film points (drawn from the filter) land: they must all get one
+    count (Film.splat, ``tap_map``).  Box observers: none."""
+    out = []
+    for k, obs in enumerate(cameras.observers):
+        if obs.pixel_filter == "box":
+            continue
+        b = int(np.floor(0.5 + obs.filter_radius)) + 1  # pixels 0 .. b - 1 from each edge
+        y, x = np.mgrid[: obs.height, : obs.width]
+        band = (x < b) | (y < b) | (x >= obs.width - b) | (y >= obs.height - b)
+        out.append(cameras.pixel_offsets_host[k] + np.flatnonzero(band))
+    return out
 
 
 def _max3(img: np.ndarray) -> np.ndarray:
@@ -178,6 +195,8 @@ class SeenEmission:
         t0 = time.perf_counter()
         #: Per global pixel, its share of the edge film points (edge_weights; 0: not an edge).
         self.weights, corner_rays = edge_weights(scene, cameras)
+        #: Per wider-filter observer, the pixels that share one count (band_pixels).
+        self.bands = band_pixels(cameras)
         #: Seconds per ray of the corner rays (their compilation included): the
         #: first pass's speed, before one of its own is measured.
         self.prior_ray_seconds = (time.perf_counter() - t0) / max(corner_rays, 1)
@@ -243,6 +262,8 @@ class SeenEmission:
             w = self.weights[edge]
             n = np.floor(mean * (1 + w / w.mean()) / 2)
             counts[edge] = np.maximum(n, max(1, spp)).astype(np.uint32)
+        for band in self.bands:
+            counts[band] = np.ceil(counts[band].mean())
         return counts
 
     def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
@@ -268,11 +289,13 @@ class SeenEmission:
         counts = self.pass_counts(spp, path_seconds)
         lanes = int(counts.sum(dtype=np.int64))
         ctx = RenderContext(self.scene, self.cameras, None)
+        tap_map = jit_array(mi.Float, counts.astype(np.float32)) if self.bands else None
         for s in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
         ):  # fmt: skip
-            self.launch(_trace_chunk, ctx, Chunk(self.film, self.sampler, s, self.seed))
+            chunk = Chunk(self.film, self.sampler, s, self.seed, density_map=tap_map)
+            self.launch(_trace_chunk, ctx, chunk)
             # Wait for the kernel (it runs asynchronously): the time budget
             # must see it, and the += of the totals below must not race with it.
             dr.sync_thread()
@@ -327,5 +350,8 @@ def _trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True)
     # (Where the ray leaves the scene: the environment emitter, if any.)
     Le = si.emitter(scene).eval(si)
-    film.splat(s.observer, s.film, Le, 1.0 / film.coverage(s.observer, s.film))
+    # A wider filter's point at x of pixel p: pass density m_p cover(x); pixel q
+    # takes it with m_q / m_p, so that the image divides by q's own count.
+    tap_map = None if BROKEN_TAP_MAP else chunk.density_map
+    film.splat(s.observer, s.film, Le, 1.0 / film.coverage(s.observer, s.film), tap_map=tap_map)
     chunk.evaluate()
