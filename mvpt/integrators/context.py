@@ -50,7 +50,8 @@ class Chunk:
     sampler: mi.Sampler
     samples: NativeSamples
     seed: int
-    #: Adaptive passes: the native density n(p) / n_ref of every pixel (None: D = 1).
+    #: Adaptive passes: the native density n(p) / n_ref of every pixel (None: D = 1);
+    #: the emission seen directly: its pass's film points per pixel (Film.splat's tap_map).
     density_map: mi.Float | None = None
     #: Motion passes: the chunk's time, who is open, the time weights.
     step: object | None = None

@@ -35,8 +35,10 @@ pass's multi-view paths; this estimator's earlier passes but the first, of
 MIN_TIMED_LANES paths or more); until then and in spp mode (reproducible)
 c_mv / c_ind = DEFAULT_COST_RATIO.  The
 counts depend on timings, never on the estimator's random numbers.
-Box-filter observers only (a tent or gaussian sample's density must be the same N
-cover(x) in every pixel).  The extra paths' film points follow each pixel's
+Box-filter observers only (:func:`box_pixels`): a tent or gaussian sample
+splats into neighbours too, and for a neighbour outside U the extra film is
+no estimate of I_q (docs/tuning.md, ``unshared_paths``, has what was tried).
+The extra paths' film points follow each pixel's
 own sequence, and where the main paths' do (``vertex_strata``) so do their
 first vertex's light, bounce and lobe samples: a sharp highlight's light
 samples are stratified over the pixel's extra paths, not drawn at random.
