@@ -149,6 +149,22 @@ class CameraArray:
             out[obs.name] = data[int(off) : int(off) + n].reshape(obs.height, obs.width, -1)
         return out
 
+    def edge_band(self) -> list[np.ndarray]:
+        """Per observer of a wider filter than the box: the global indices of its
+        pixels within the filter's reach of the film's edge, where the edge
+        pixels' film points (drawn from the filter) land.  A pass whose counts
+        per pixel vary must give them all one count: only then is its density
+        at x the count of x's pixel times the filter's cover.  Box observers: none."""
+        out = []
+        for k, obs in enumerate(self.observers):
+            if obs.pixel_filter == "box":
+                continue
+            b = int(np.floor(0.5 + obs.filter_radius)) + 1  # pixels 0 .. b - 1 from each edge
+            y, x = np.mgrid[: obs.height, : obs.width]
+            band = (x < b) | (y < b) | (x >= obs.width - b) | (y >= obs.height - b)
+            out.append(self.pixel_offsets_host[k] + np.flatnonzero(band))
+        return out
+
     # -- helpers -----------------------------------------------------------
     def params(self, k: mi.UInt32) -> CameraParams:
         """Observer k's parameters per lane, in five packet gathers (six off-axis)."""

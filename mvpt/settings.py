@@ -199,8 +199,9 @@ class MultiviewSettings:
     share_emitters: bool = option(True, "Share points on emitters seen directly.", panel=STUDY)
     unshared_paths: bool = option(
         True,
-        "More paths, by the independent method, in pixels that see a surface the method cannot "
-        "share (delta, or glossy below unshared_alpha); static renders.",
+        "More paths in pixels that see a surface the method cannot share (delta, or glossy "
+        "below unshared_alpha): extra independent paths in box views, more native samples in "
+        "tent and gaussian views; static renders.",
         panel=STUDY,
     )
     unshared_alpha: float = option(

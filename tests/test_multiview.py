@@ -93,6 +93,7 @@ def _runs(
     control_variate=True,
     seen_emission=0.03,
     vertex_strata=True,
+    broken_density=False,
     **multiview,
 ) -> np.ndarray:
     """(runs, views, H, W, 3) for views of equal size, else a list per run."""
@@ -108,7 +109,9 @@ def _runs(
             vertex_strata=vertex_strata,
             multiview=multiview,
         )
-        images, _ = render_job(_scene(name), list(observers), settings)
+        images, _ = render_job(
+            _scene(name), list(observers), settings, broken_density=broken_density
+        )
         out.append([images[o.name] for o in observers])
     return out
 
@@ -240,6 +243,41 @@ def test_broken_unshared_paths_are_detected(monkeypatch):
     monkeypatch.setattr(unshared, "BROKEN_COUNTS", True)
     z_view, chi2, limit = _compare("cornell-glossy", _rig("cornell-glossy", "stereo:0.065"))
     print(f"broken unshared paths: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
+
+
+#: Wider filters: the unshared pixels get more native samples
+#: (mvpt.integrators.unshared.native_counts).
+WIDE_CASES = [
+    pytest.param("cornell-glossy", "stereo:0.065", RES, "gaussian", id="cornell-glossy-gaussian"),
+    pytest.param(TIRE, TIRE_RIG, 24, "tent", id="tire-small-tent"),
+]
+
+
+def _wide(name, rig, res, pixel_filter):
+    return tuple(replace(o, pixel_filter=pixel_filter) for o in _rig(name, rig, res))
+
+
+@pytest.mark.parametrize("name, rig, res, pixel_filter", WIDE_CASES)
+def test_unbiased_with_more_native_samples_where_unshared(name, rig, res, pixel_filter):
+    """Tent and gaussian views, whose unshared pixels get m spp native samples
+    where the others get spp: the weights divide by that density (checked
+    without the weight-sum control variate, which would undo a density off
+    by one factor in a pixel)."""
+    observers = _wide(name, rig, res, pixel_filter)
+    settings = RenderSettings(method="multiview", spp=4).validate()
+    _, stats = render_job(_scene(name), list(observers), settings)
+    assert stats["unshared_native_samples"]["pixels"] > 0.03 * len(observers) * res * res
+    _assert_unbiased(name, observers, control_variate=False)
+
+
+def test_broken_native_counts_are_detected():
+    """The same, the weights dividing by a uniform density: the check fails."""
+    observers = _wide(*WIDE_CASES[0].values)
+    z_view, chi2, limit = _compare(
+        "cornell-glossy", observers, control_variate=False, broken_density=True
+    )
+    print(f"broken native counts: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 

@@ -126,21 +126,42 @@ def test_extra_paths_where_the_method_cannot_share():
         assert "unshared_paths" not in stats
 
 
-def test_wider_filters_classify_but_get_no_extra_paths():
+def test_wider_filters_take_more_native_samples():
     """With a gaussian the sharp sphere's pixels are still unshared (and
-    compare's ``sharp`` class says so), but get no extra paths: those are
-    for box views only (docs/tuning.md, ``unshared_paths``)."""
+    compare's ``sharp`` class says so), but get no extra paths (box views
+    only): m = round(sqrt(2 K)) = 2 spp of the pass's own native samples
+    instead, but within the filter's reach of the film's edge; none for the
+    independent method or with the switch off."""
     from dataclasses import replace
 
     from mvpt.compare.metrics import pixel_classes
+    from mvpt.integrators.unshared import native_counts
 
     scene, observers = _setup()
     wide = [replace(o, pixel_filter="gaussian") for o in observers]
-    assert unshared_pixels(scene, CameraArray(wide), MaterialTable(scene), 0.05).any()
+    cameras = CameraArray(wide)
+    pixels = unshared_pixels(scene, cameras, MaterialTable(scene), 0.05)
     classes = pixel_classes(scene, wide)
     assert all(classes[o.name]["sharp"].any() for o in wide)
-    _, stats = render_job(scene, wide, RenderSettings(method="multiview", spp=4).validate())
+    counts = native_counts(pixels, cameras)
+    band = np.zeros(pixels.size, dtype=bool)
+    band[np.concatenate(cameras.edge_band())] = True
+    assert set(np.unique(counts)) == {1, 2}
+    assert np.array_equal(counts == 2, pixels & ~band)
+    assert native_counts(pixels, CameraArray(observers)) is None  # box views: extra paths
+    settings = RenderSettings(method="multiview", spp=4).validate()
+    _, stats = render_job(scene, wide, settings)
     assert "unshared_paths" not in stats
+    more = stats["unshared_native_samples"]
+    assert more == {"pixels": int((counts == 2).sum()), "samples_per_spp": 2}
+    spp = np.mean(list(stats["spp"].values()))
+    assert spp == 4 * (1 + more["pixels"] / pixels.size)
+    for off in (
+        replace(settings, method="independent"),
+        RenderSettings(method="multiview", spp=4, multiview={"unshared_paths": False}),
+    ):
+        _, stats = render_job(scene, wide, off.validate())
+        assert "unshared_native_samples" not in stats
 
 
 def test_extra_count_from_the_costs(monkeypatch):

@@ -251,6 +251,8 @@ class Renderer:
         self.sides = []
         if static_uniform:
             self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
+        #: Native samples per spp of each global pixel (None: spp everywhere).
+        self.native_counts = self.method.native_counts() if static_uniform else None
         if self.seen is not None:
             self.sides.append(self.seen)
         for side in self.sides:
@@ -369,10 +371,13 @@ class Renderer:
         elif self.adaptive and pass_index >= PILOT_PASSES:
             self.render_adaptive(film, pass_index, counts)
         else:
-            self.sample_map.set_uniform(spp)
-            self.sample_map.record()
             t_paths = time.perf_counter()
-            self.render_uniform(film, pass_index, spp)
+            if self.native_counts is None:
+                self.sample_map.set_uniform(spp)
+                self.sample_map.record()
+                self.render_uniform(film, pass_index, spp)
+            else:
+                self.render_counted(film, pass_index, spp)
             path_seconds = time.perf_counter() - t_paths if self.timed_sides else None
             for side in self.sides:
                 side.render_pass(spp, path_seconds)
@@ -399,6 +404,20 @@ class Renderer:
                 self.cameras, sampler, spp, start, count, seed, strata, vertex_strata
             )
             self.render_chunk(Chunk(film, sampler, samples, seed, patterns=patterns))
+
+    def render_counted(self, film: Film, pass_index: int, spp: int) -> None:
+        """A static pass of native_counts x spp samples per pixel: a mapped pass
+        with n_ref = spp (mvpt.integrators.unshared.native_counts); each pixel's
+        film points go on along its sequence, where its earlier passes left it."""
+        counts = self.native_counts * np.uint32(spp)
+        self.sample_map.counts = counts
+        self.sample_map.record()
+        start = self.schedule.film_sequence_start(film, self.halves)
+        first = self.native_counts * np.uint32(start)
+        strata = self.schedule.map_strata(pass_index, first, counts)
+        if strata is not None:
+            strata = replace(strata, vertex=self.settings.first_vertex_strata)
+        self.render_mapped(film, pass_index, 0, spp, None, strata)
 
     def render_adaptive(self, film: Film, pass_index: int, counts: np.ndarray | None) -> None:
         """An adaptive pass: the sample map from the halves' error estimate (or
@@ -663,4 +682,10 @@ class Renderer:
         if self.adaptive:
             stats["adaptive_sampling"] = self.adaptive_sampler.stats()
             stats["_maps"] = self.adaptive_sampler.maps(self.halves, per_view_spp)
+        if self.native_counts is not None:
+            more = self.native_counts > 1
+            stats["unshared_native_samples"] = {
+                "pixels": int(more.sum()),
+                "samples_per_spp": int(self.native_counts.max()),
+            }
         return images, stats

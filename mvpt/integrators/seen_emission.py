@@ -38,13 +38,13 @@ everywhere), get as many as the paths had (one camera ray each: a light or
 a sun that slips between the corners is no worse off than with the paths;
 with one a pass, a sunlit gap in an interior made the error 5x the paths'
 own).  A tent or gaussian observer's pixels within the filter's reach of the
-film's edge all get their mean (:func:`band_pixels`: the edge pixels' film
-points, drawn from the filter, land there); inside, film points are uniform
-on each pixel's square, so a pass's density at x is m_p cover(x), m_p the
-count of the pixel p that x lies in, and pixel q takes the splat with
-m_q / m_p (Film.splat's ``tap_map``) so that :meth:`images` divides by q's own
-count.  Each pixel's film points follow its own Sobol (0,
-2)-sequence over all the passes
+film's edge all get their mean (:meth:`~mvpt.camera.CameraArray.edge_band`:
+the edge pixels' film points, drawn from the filter, land there); inside,
+film points are uniform on each pixel's square, so a pass's density at x is
+m_p cover(x), m_p the count of the pixel p that x lies in, and pixel q takes
+the splat with m_q / m_p (Film.splat's ``tap_map``) so that :meth:`images`
+divides by q's own count.  Each pixel's film points follow its own Sobol
+(0, 2)-sequence over all the passes
 (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
 
@@ -117,22 +117,6 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     return weights, rays
 
 
-def band_pixels(cameras: CameraArray) -> list[np.ndarray]:
-    """Per observer of a wider filter than the box: the global indices of its
-    pixels within the filter's reach of the film's edge, where the edge
-    pixels' film points (drawn from the filter) land: they must all get one
-    count (Film.splat, ``tap_map``).  Box observers: none."""
-    out = []
-    for k, obs in enumerate(cameras.observers):
-        if obs.pixel_filter == "box":
-            continue
-        b = int(np.floor(0.5 + obs.filter_radius)) + 1  # pixels 0 .. b - 1 from each edge
-        y, x = np.mgrid[: obs.height, : obs.width]
-        band = (x < b) | (y < b) | (x >= obs.width - b) | (y >= obs.height - b)
-        out.append(cameras.pixel_offsets_host[k] + np.flatnonzero(band))
-    return out
-
-
 def _max3(img: np.ndarray) -> np.ndarray:
     """The largest of each pixel's 3 x 3 neighbours (edges replicated)."""
     p = np.pad(img, 1, mode="edge")
@@ -195,8 +179,8 @@ class SeenEmission:
         t0 = time.perf_counter()
         #: Per global pixel, its share of the edge film points (edge_weights; 0: not an edge).
         self.weights, corner_rays = edge_weights(scene, cameras)
-        #: Per wider-filter observer, the pixels that share one count (band_pixels).
-        self.bands = band_pixels(cameras)
+        #: Per wider-filter observer, the pixels that share one count (CameraArray.edge_band).
+        self.bands = cameras.edge_band()
         #: Seconds per ray of the corner rays (their compilation included): the
         #: first pass's speed, before one of its own is measured.
         self.prior_ray_seconds = (time.perf_counter() - t0) / max(corner_rays, 1)

@@ -42,6 +42,21 @@ The extra paths' film points follow each pixel's
 own sequence, and where the main paths' do (``vertex_strata``) so do their
 first vertex's light, bounce and lobe samples: a sharp highlight's light
 samples are stratified over the pixel's extra paths, not drawn at random.
+
+Tent and gaussian observers: more native samples instead
+(:func:`native_counts`).  Their unshared pixels, but for those within the
+filter's reach of the film's edge (:meth:`~mvpt.camera.CameraArray.edge_band`),
+get m spp of the pass's own native samples where the others get spp: a
+static pass is then a mapped pass (mvpt.adaptive) with n_ref = spp, and the
+multi-view weights divide by D_j = n_j / n_ref as an adaptive pass's do, so
+the image is unbiased whatever the map.  Interior film points are uniform on
+each pixel's square and the band keeps one count, so n(p(x)) cover(x) is the
+density at x everywhere.  Such a sample costs a multi-view path, not an
+independent one, but is splatted over the filter as every native sample is
+(a sample of an extra film could only be kept in its own pixel, worth the
+filter's int f^2 of one); with equal costs Neyman gives
+m = sqrt(K r), r = NATIVE_VARIANCE_RATIO the unshared pixels' variance per
+sample over K times the shared ones' (docs/tuning.md, ``unshared_paths``).
 """
 
 from __future__ import annotations
@@ -73,6 +88,9 @@ DEFAULT_COST_RATIO = 2.0
 MIN_TIMED_LANES = 1 << 16
 #: Time mode: the fewest extra paths a launch takes but the first (render_pass).
 MIN_LAUNCH_LANES = 1 << 16
+#: Tent and gaussian views: the unshared pixels' variance per native sample
+#: over K times the shared pixels' (m = sqrt(K r), module docstring).
+NATIVE_VARIANCE_RATIO = 2.0
 #: A deliberately broken estimator, for the test that must fail on it: the
 #: unshared pixels divided by the multi-view samples alone.
 BROKEN_COUNTS = False
@@ -104,6 +122,20 @@ def box_pixels(cameras: CameraArray) -> np.ndarray:
     return np.concatenate(
         [np.full(o.pixel_count, o.pixel_filter == "box") for o in cameras.observers]
     )
+
+
+def native_counts(pixels: np.ndarray, cameras: CameraArray) -> np.ndarray | None:
+    """Per global pixel, the native samples per spp of a static pass: m =
+    round(sqrt(K NATIVE_VARIANCE_RATIO)) in the unshared pixels (``pixels``)
+    of tent and gaussian observers but for their edge bands, 1 elsewhere;
+    None where no pixel gets more (module docstring)."""
+    m = round(math.sqrt(len(cameras.observers) * NATIVE_VARIANCE_RATIO))
+    more = pixels & ~box_pixels(cameras)
+    for band in cameras.edge_band():
+        more[band] = False
+    if m <= 1 or not more.any():
+        return None
+    return np.where(more, np.uint32(m), np.uint32(1))
 
 
 class UnsharedPaths:
