@@ -157,7 +157,7 @@ class Film:
 
     def splat(
         self, k: mi.UInt32, film: mi.Point2f, radiance: mi.Spectrum, weight, active=True,
-        tap_map: mi.Float | None = None,
+        tap_map: mi.Float | None = None, point_density: mi.Float | None = None,
     ) -> None:  # fmt: skip
         """Add ``weight * radiance`` at ``film`` of observer k (and ``weight`` to C).
 
@@ -166,7 +166,9 @@ class Film:
         method).  Non-finite values never reach the film: they are counted and
         dropped.  ``tap_map`` (per global pixel, a wider filter's points per
         pixel, equal within the filter's reach of the film's edge): each pixel q
-        a splat reaches takes m_q / m_p more, p the pixel of x.
+        a splat reaches takes m_q / m_p more, p the pixel of x.  ``point_density``
+        (per global pixel, static passes with extra paths, mvpt.integrators.unshared):
+        the weight is divided by the one of the pixel of x (1 off the film).
         """
         active = mi.Bool(active)
         weight = mi.Float(weight)
@@ -178,6 +180,9 @@ class Film:
         w, h, offset, code = cams.film_params(k)
         wide = (code != 0) if cams.filters.any else mi.Bool(False)
         index, inside = self.pixel_index(k, film)
+        if point_density is not None:
+            d = dr.select(inside, dr.gather(mi.Float, point_density, index, active & inside), 1.0)
+            value, weight = value / d, weight / d
         self._add(index, value, weight, active & inside & ~wide, self.sub_bin(film))
         if not cams.filters.any:
             return

@@ -223,6 +223,6 @@ def test_every_method_of_a_job_has_its_renderer():
 
     assert set(REGISTRY) == set(METHODS) - {"auto"}  # (auto: resolved for the rig)
     for side in (SeenEmission, UnsharedPaths):
-        for name in ("key", "render_pass", "add_to", "summary", "nonfinite_count"):
+        for name in ("key", "plan", "render_pass", "add_to", "summary", "nonfinite_count"):
             assert hasattr(side, name), (side.__name__, name)
             assert hasattr(SideEstimator, name) or name in SideEstimator.__annotations__

@@ -10,7 +10,7 @@ per case) and the block chi-square per degree of freedom under its limit.
 The broken variants below (visibility left out of the denominator, the sum
 over the selected observers only) fail the same check: see
 test_broken_weights_are_detected; so do a broken seen-emission estimator,
-uncounted unshared paths, view patterns with a fixed shift and the first
+unshared paths not divided by their map, view patterns with a fixed shift and the first
 vertex's Sobol samples scrambled alike everywhere.
 
 A scene is a built-in name or the path of a Mitsuba XML file (its first
@@ -93,7 +93,6 @@ def _runs(
     control_variate=True,
     seen_emission=0.03,
     vertex_strata=True,
-    broken_density=False,
     **multiview,
 ) -> np.ndarray:
     """(runs, views, H, W, 3) for views of equal size, else a list per run."""
@@ -109,9 +108,7 @@ def _runs(
             vertex_strata=vertex_strata,
             multiview=multiview,
         )
-        images, _ = render_job(
-            _scene(name), list(observers), settings, broken_density=broken_density
-        )
+        images, _ = render_job(_scene(name), list(observers), settings)
         out.append([images[o.name] for o in observers])
     return out
 
@@ -236,48 +233,40 @@ def test_broken_seen_emission_is_detected(monkeypatch):
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 
-def test_broken_unshared_paths_are_detected(monkeypatch):
-    """The unshared pixels' extra paths added without counting them: the check fails."""
-    from mvpt.integrators import unshared
-
-    monkeypatch.setattr(unshared, "BROKEN_COUNTS", True)
-    z_view, chi2, limit = _compare("cornell-glossy", _rig("cornell-glossy", "stereo:0.065"))
-    print(f"broken unshared paths: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
-    assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
-
-
-#: Wider filters: the unshared pixels get more native samples
-#: (mvpt.integrators.unshared.native_counts).
-WIDE_CASES = [
+#: The unshared pixels' extra paths, splatted into the pass's film
+#: (mvpt.integrators.unshared): box, gaussian and tent views.
+EXTRA_CASES = [
+    pytest.param("cornell-glossy", "stereo:0.065", RES, "box", id="cornell-glossy-box"),
     pytest.param("cornell-glossy", "stereo:0.065", RES, "gaussian", id="cornell-glossy-gaussian"),
     pytest.param(TIRE, TIRE_RIG, 24, "tent", id="tire-small-tent"),
 ]
 
 
-def _wide(name, rig, res, pixel_filter):
+def _filtered(name, rig, res, pixel_filter):
     return tuple(replace(o, pixel_filter=pixel_filter) for o in _rig(name, rig, res))
 
 
-@pytest.mark.parametrize("name, rig, res, pixel_filter", WIDE_CASES)
-def test_unbiased_with_more_native_samples_where_unshared(name, rig, res, pixel_filter):
-    """Tent and gaussian views, whose unshared pixels get m spp native samples
-    where the others get spp: the weights divide by that density (checked
-    without the weight-sum control variate, which would undo a density off
-    by one factor in a pixel)."""
-    observers = _wide(name, rig, res, pixel_filter)
+@pytest.mark.parametrize("name, rig, res, pixel_filter", EXTRA_CASES)
+def test_unbiased_with_extra_paths(name, rig, res, pixel_filter):
+    """Every splat of a pass, the extra paths' included, takes its film
+    point's share (checked without the weight-sum control variate, which
+    would undo a share off by one factor in a pixel)."""
+    observers = _filtered(name, rig, res, pixel_filter)
     settings = RenderSettings(method="multiview", spp=4).validate()
     _, stats = render_job(_scene(name), list(observers), settings)
-    assert stats["unshared_native_samples"]["pixels"] > 0.03 * len(observers) * res * res
+    assert stats["unshared_paths"]["pixels"] > 0.03 * len(observers) * res * res
     _assert_unbiased(name, observers, control_variate=False)
 
 
-def test_broken_native_counts_are_detected():
-    """The same, the weights dividing by a uniform density: the check fails."""
-    observers = _wide(*WIDE_CASES[0].values)
-    z_view, chi2, limit = _compare(
-        "cornell-glossy", observers, control_variate=False, broken_density=True
-    )
-    print(f"broken native counts: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+@pytest.mark.parametrize("pixel_filter", ["box", "gaussian"])
+def test_broken_unshared_paths_are_detected(pixel_filter, monkeypatch):
+    """The same, the splats not divided by the extra paths' map: the check fails."""
+    from mvpt.integrators import unshared
+
+    monkeypatch.setattr(unshared, "BROKEN_COUNTS", True)
+    observers = _filtered("cornell-glossy", "stereo:0.065", RES, pixel_filter)
+    z_view, chi2, limit = _compare("cornell-glossy", observers, control_variate=False)
+    print(f"broken unshared paths: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
     assert chi2 > limit or z_view > 4.5, f"chi2 {chi2:.2f}, z {z_view:.1f} passed"
 
 

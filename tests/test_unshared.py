@@ -126,16 +126,15 @@ def test_extra_paths_where_the_method_cannot_share():
         assert "unshared_paths" not in stats
 
 
-def test_wider_filters_take_more_native_samples():
+def test_wider_filters_take_extra_paths_but_at_the_edge():
     """With a gaussian the sharp sphere's pixels are still unshared (and
-    compare's ``sharp`` class says so), but get no extra paths (box views
-    only): m = round(sqrt(2 K)) = 2 spp of the pass's own native samples
-    instead, but within the filter's reach of the film's edge; none for the
-    independent method or with the switch off."""
+    compare's ``sharp`` class says so), and take extra paths but within the
+    filter's reach of the film's edge; the pass's splats divide by the map."""
     from dataclasses import replace
 
     from mvpt.compare.metrics import pixel_classes
-    from mvpt.integrators.unshared import native_counts
+    from mvpt.film import Film
+    from mvpt.integrators.unshared import UnsharedPaths, extra_pixels
 
     scene, observers = _setup()
     wide = [replace(o, pixel_filter="gaussian") for o in observers]
@@ -143,53 +142,52 @@ def test_wider_filters_take_more_native_samples():
     pixels = unshared_pixels(scene, cameras, MaterialTable(scene), 0.05)
     classes = pixel_classes(scene, wide)
     assert all(classes[o.name]["sharp"].any() for o in wide)
-    counts = native_counts(pixels, cameras)
     band = np.zeros(pixels.size, dtype=bool)
     band[np.concatenate(cameras.edge_band())] = True
-    assert set(np.unique(counts)) == {1, 2}
-    assert np.array_equal(counts == 2, pixels & ~band)
-    assert native_counts(pixels, CameraArray(observers)) is None  # box views: extra paths
-    settings = RenderSettings(method="multiview", spp=4).validate()
-    _, stats = render_job(scene, wide, settings)
-    assert "unshared_paths" not in stats
-    more = stats["unshared_native_samples"]
-    assert more == {"pixels": int((counts == 2).sum()), "samples_per_spp": 2}
-    spp = np.mean(list(stats["spp"].values()))
-    assert spp == 4 * (1 + more["pixels"] / pixels.size)
-    for off in (
-        replace(settings, method="independent"),
-        RenderSettings(method="multiview", spp=4, multiview={"unshared_paths": False}),
-    ):
-        _, stats = render_job(scene, wide, off.validate())
-        assert "unshared_native_samples" not in stats
+    assert band.any() and not band.all()
+    assert np.array_equal(extra_pixels(pixels | band, cameras), pixels & ~band)
+    assert np.array_equal(extra_pixels(pixels, CameraArray(observers)), pixels)  # the box
+    _, stats = render_job(scene, wide, RenderSettings(method="multiview", spp=16).validate())
+    assert stats["unshared_paths"]["pixels"] == int((pixels & ~band).sum())
+    assert stats["unshared_paths"]["extra_paths_per_pixel"] == 16
+    # The map of a pass: 1 + e / spp on the pixels that take them, 1 elsewhere.
+    extra = UnsharedPaths(scene, cameras, pixels & ~band, 0, 1 << 20)
+    share = np.array(extra.plan(Film(cameras, sub_bins=False, weights=False), 16, False))
+    assert np.array_equal(share, np.where(pixels & ~band, 2.0, 1.0).astype(np.float32))
 
 
 def test_extra_count_from_the_costs(monkeypatch):
     """u = sqrt(K c_mv / c_ind): the default cost ratio until c_ind is
-    measured; small or first passes leave the estimate alone; in time mode the
-    paths wait for a launch of MIN_LAUNCH_LANES."""
+    measured, and at least that ratio after (c_mv: the last pass's multi-view
+    seconds per path); fixed before
+    each pass; in time mode a pass of fewer than MIN_LAUNCH_LANES extra paths
+    takes none, but the first (its launch compiles the kernel)."""
+    from mvpt.film import Film
     from mvpt.integrators import unshared
 
     scene, observers = _setup(rig="grid:2x2:0.05", res=32)
     cameras = CameraArray(observers)
+    film = Film(cameras, sub_bins=False, weights=False)
     pixels = unshared_pixels(scene, cameras, MaterialTable(scene), 0.05)
     extra = unshared.UnsharedPaths(scene, cameras, pixels, 0, 1 << 20)
     # K = 4, ratio 2: u = sqrt(8) = 2.83 -> 1.83 x 16 = 29.
-    assert extra.extra_count(16, None) == extra.extra_count(16, 1.0) == 29
-    extra.path_seconds = 1e-6  # c_mv = 1 s / (16 x 4096 pixels) = 15.3 us: ratio 15.3
-    assert extra.extra_count(16, 1.0) == round((np.sqrt(4 * 1.0 / (16 * 4096) / 1e-6) - 1) * 16)
-    # Time mode: the first launch at once (not timed: it compiles), then the paths
-    # are owed until a launch has MIN_LAUNCH_LANES of them.
+    assert extra.extra_count(16, None) == extra.extra_count(16, 15e-6) == 29
+    extra.path_seconds = 1e-6  # c_mv 15 us, c_ind 1 us: ratio 15
+    assert extra.extra_count(16, 15e-6) == round((np.sqrt(4 * 15.0) - 1) * 16)
+    extra.path_seconds = 1e-5  # ratio 1.5: the default's 2
+    assert extra.extra_count(16, 15e-6) == 29
+    # Time mode: the first pass's paths at once (not timed: it compiles), sized
+    # with the default ratio; the next from the pass's measured c_mv.
     extra.path_seconds = None
-    n = extra.extra_count(16, 1.0)
+    assert extra.plan(film, 16, True) is not None and extra.planned == 29
     extra.render_pass(16, 1.0)
-    assert (extra.owed, extra.total.max(), extra.path_seconds) == (0, n, None)
-    monkeypatch.setattr(unshared, "MIN_LAUNCH_LANES", 2 * n * int(pixels.sum()))
-    extra.render_pass(16, 1.0)
-    assert (extra.owed, extra.total.max()) == (n, n)
-    extra.render_pass(16, 1.0)  # a small launch: not timed either
-    assert extra.owed == 0 and extra.path_seconds is None
-    assert extra.total[pixels].min() == extra.total.max() == 3 * n
+    assert (extra.total.max(), extra.path_seconds) == (29, None)
+    assert extra.mv_path_seconds == 1.0 / (16 * pixels.size)
+    monkeypatch.setattr(unshared, "MIN_LAUNCH_LANES", 2 * 29 * int(pixels.sum()))
+    assert np.all(np.array(extra.plan(film, 16, True)) == 1.0) and extra.planned == 0
+    extra.render_pass(16, 1.0)  # nothing this pass
+    assert extra.total.max() == 29 and extra.passes == 1
+    assert extra.plan(film, 16, False) is not None  # spp mode: always
 
 
 def test_extra_paths_light_samples_are_stratified_across_launches():

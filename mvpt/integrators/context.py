@@ -59,6 +59,10 @@ class Chunk:
     members: object | None = None
     #: Multi-view, uniform passes: the shared vertex's samples from one pattern per pass.
     patterns: object | None = None
+    #: Static passes with extra paths in the unshared pixels (mvpt.integrators.unshared):
+    #: per global pixel, the pass's film points over its native ones (1 + e_p / spp);
+    #: every splat at a point of pixel p is divided by it (Film.splat).
+    extra_map: mi.Float | None = None
 
     def evaluate(self, *more) -> None:
         """The end of a chunk's trace: its splats, the sampler's next state and

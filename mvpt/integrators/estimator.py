@@ -386,13 +386,15 @@ class SharedSplat:
 
 
 def splat_member(
-    scene, path, materials, film, step, k, sh: PairShift, on, weight, shared, values=None
-):
+    scene, path, materials, film, step, k, sh: PairShift, on, weight, shared, values=None,
+    point_density=None,
+):  # fmt: skip
     """Splat w_k (Le_k + f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix) into
     k's film at x_k on the lanes ``on`` (k in S).  ``shared``: the prefix's
     values (:class:`SharedSplat`).  View-free lobes take the prefix's one
     value where k is in front of y; the others evaluate k's own lobe, or take
-    ``values`` (:class:`OwnLobe`, from :func:`member_pdfs`)."""
+    ``values`` (:class:`OwnLobe`, from :func:`member_pdfs`); ``point_density``:
+    the chunk's ``extra_map`` (Film.splat)."""
     s, lanes = shared, shared.lanes
     free_k = mi.Bool(True) if materials.all_view_free else lanes.of_vertex(mi.Bool, s.v.view_free)
     side = lanes.of_vertex(mi.Float, s.v.side, on)
@@ -418,14 +420,14 @@ def splat_member(
     if path.emission_seen_directly:
         emitter_on = on & lanes.of_chunk(mi.Bool, s.on_emitter)
         radiance += sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
-    splat(film, step, k, sh.film, radiance, weight, on)
+    splat(film, step, k, sh.film, radiance, weight, on, point_density)
 
 
-def splat_native(film, step, samples: NativeSamples, L, active=True) -> None:
+def splat_native(film, step, samples: NativeSamples, L, active=True, point_density=None) -> None:
     """An unshared prefix's path into its own pixel, with 1 / D_l (D_l: its
     pixel's native density times the filter's cover of x_l)."""
     density = samples.density * film.coverage(samples.observer, samples.film)
-    splat(film, step, samples.observer, samples.film, L, 1.0 / density, active)
+    splat(film, step, samples.observer, samples.film, L, 1.0 / density, active, point_density)
 
 
 # Statistics ------------------------------------------------------------------

@@ -92,7 +92,7 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
     )
 
     # 6. Splat: unshared prefixes into their own pixel, shared ones into S --
-    est.splat_native(film, step, samples, L_i, ~shareable)
+    est.splat_native(film, step, samples, L_i, ~shareable, chunk.extra_map)
     free = est.view_free_radiance(v, light, p_mix, L_i)
     shared = est.SharedSplat(est.Lanes(), v, p_mix, light, free, L_i, on_emitter)
     _splat_members(ctx, chunk, sl, si, shared, own)
@@ -295,7 +295,9 @@ def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared, own
         d = sl.denominator if sl.denominators is None else sl.denominators[i]
         w = est.mis_weight(s, sh.g, d)
         values = None if own is None else est.OwnLobe(own[0][i], own[1][i])
-        est.splat_member(scene, path, materials, film, step, k, sh, s, w, shared, values)
+        est.splat_member(
+            scene, path, materials, film, step, k, sh, s, w, shared, values, chunk.extra_map
+        )
         return (i + 1,)
 
     dr.while_loop((mi.UInt32(0),), lambda i: i < M, body, label="fused_splats")

@@ -35,5 +35,5 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
     L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex())
     density = samples.density * film.coverage(samples.observer, samples.film)
-    splat(film, step, samples.observer, samples.film, L, 1.0 / density)
+    splat(film, step, samples.observer, samples.film, L, 1.0 / density, True, chunk.extra_map)
     chunk.evaluate()

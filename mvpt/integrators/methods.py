@@ -33,7 +33,7 @@ from . import fused, independent, multiview
 from .context import Chunk, RenderContext
 from .pathcore import PathSettings
 from .timing import coincidence_groups
-from .unshared import UnsharedPaths, box_pixels, native_counts, unshared_pixels
+from .unshared import UnsharedPaths, extra_pixels, unshared_pixels
 from .view_patterns import ViewPatterns
 
 #: XORed into a multi-view chunk's seed (its random numbers differ from an
@@ -60,10 +60,6 @@ class Method(Protocol):
     def side_estimators(self, scene, cameras, settings: RenderSettings, path) -> list:
         """Its own side estimators of static, uniform renders (mvpt.integrators.side)."""
 
-    def native_counts(self) -> np.ndarray | None:
-        """Native samples per spp of each global pixel in a static, uniform
-        render's passes (after side_estimators); None: spp everywhere."""
-
     def render_chunk(self, ctx: RenderContext, chunk: Chunk) -> None: ...
 
 
@@ -84,9 +80,6 @@ class Independent:
 
     def side_estimators(self, scene, cameras, settings, path) -> list:
         return []
-
-    def native_counts(self) -> None:
-        return None
 
     def render_chunk(self, ctx: RenderContext, chunk: Chunk) -> None:
         independent.render_chunk(ctx, chunk)
@@ -122,9 +115,6 @@ class Multiview:
         self.observer_count = len(observers)
         #: The unshared pixels' extra paths, built once (their pixels trace rays).
         self.unshared: list | None = None
-        #: Tent and gaussian views: the unshared pixels' native samples per spp
-        #: (mvpt.integrators.unshared.native_counts), built with them.
-        self.unshared_counts: np.ndarray | None = None
         #: The staged layout's view table, built once (None: off, or every chunk fused).
         self.cull: ViewCull | None = None
 
@@ -144,16 +134,13 @@ class Multiview:
     def side_estimators(
         self, scene, cameras: CameraArray, settings: RenderSettings, path: PathSettings
     ) -> list:
-        """More paths in the pixels it cannot share (mvpt.integrators.unshared):
-        extra paths in box views, more native samples in the others
-        (native_counts)."""
+        """More paths in the pixels it cannot share (mvpt.integrators.unshared)."""
         o = self.options
         if not (o.unshared_paths and o.share and self.observer_count > 1):
             return []
         if self.unshared is None:
             pixels = unshared_pixels(scene, cameras, self.materials, o.unshared_alpha)
-            self.unshared_counts = native_counts(pixels, cameras)
-            pixels &= box_pixels(cameras)
+            pixels = extra_pixels(pixels, cameras)
             self.unshared = []
             if pixels.any():
                 self.unshared.append(
@@ -163,11 +150,6 @@ class Multiview:
             u.path = path
             u.vertex_strata = settings.first_vertex_strata
         return self.unshared
-
-    def native_counts(self) -> np.ndarray | None:
-        o = self.options
-        on = o.unshared_paths and o.share and self.observer_count > 1
-        return self.unshared_counts if on else None
 
     def render_chunk(self, ctx: RenderContext, chunk: Chunk) -> None:
         step, stats = chunk.step, ctx.stats

@@ -112,10 +112,13 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     timer.lap("suffix", L_i, light)
 
     # 6. Splat --------------------------------------------------------------
-    est.splat_native(film, step, samples, L_i, ~shareable)
+    est.splat_native(film, step, samples, L_i, ~shareable, chunk.extra_map)
     free = est.view_free_radiance(v, light, p_mix, dr.gather(mi.Spectrum, L_i, q_index))
     shared = est.SharedSplat(pl.lanes, v, p_mix, light, free, L_i, on_emitter)
-    est.splat_member(scene, path, ctx.materials, film, step, k, sh, selected, pl.weight, shared)
+    est.splat_member(
+        scene, path, ctx.materials, film, step, k, sh, selected, pl.weight, shared,
+        point_density=chunk.extra_map,
+    )  # fmt: skip
     # The statistics' masks in the splat's kernel.
     timer.lap("splat", *film.arrays, *pl.counts)
 

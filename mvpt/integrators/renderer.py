@@ -251,8 +251,6 @@ class Renderer:
         self.sides = []
         if static_uniform:
             self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
-        #: Native samples per spp of each global pixel (None: spp everywhere).
-        self.native_counts = self.method.native_counts() if static_uniform else None
         if self.seen is not None:
             self.sides.append(self.seen)
         for side in self.sides:
@@ -371,13 +369,13 @@ class Renderer:
         elif self.adaptive and pass_index >= PILOT_PASSES:
             self.render_adaptive(film, pass_index, counts)
         else:
+            # A side estimator whose paths join the pass's film fixes their map first.
+            maps = [side.plan(film, spp, self.timed_sides) for side in self.sides]
+            extra_map = next((m for m in maps if m is not None), None)
+            self.sample_map.set_uniform(spp)
+            self.sample_map.record()
             t_paths = time.perf_counter()
-            if self.native_counts is None:
-                self.sample_map.set_uniform(spp)
-                self.sample_map.record()
-                self.render_uniform(film, pass_index, spp)
-            else:
-                self.render_counted(film, pass_index, spp)
+            self.render_uniform(film, pass_index, spp, extra_map)
             path_seconds = time.perf_counter() - t_paths if self.timed_sides else None
             for side in self.sides:
                 side.render_pass(spp, path_seconds)
@@ -390,9 +388,10 @@ class Renderer:
         dr.eval()
         dr.sync_thread()
 
-    def render_uniform(self, film: Film, pass_index: int, spp: int) -> None:
+    def render_uniform(self, film: Film, pass_index: int, spp: int, extra_map=None) -> None:
         """spp samples in every pixel, stratified by the configured sampler; the
-        film points on their sequences (Schedule.film_sequence)."""
+        film points on their sequences (Schedule.film_sequence); ``extra_map``:
+        the pass's extra paths' (Chunk.extra_map)."""
         sampler = self.schedule.pass_sampler(spp)
         strata = self.schedule.uniform_strata(pass_index, film, self.halves)
         vertex_strata = self.settings.first_vertex_strata
@@ -403,21 +402,8 @@ class Renderer:
             samples = native_samples(
                 self.cameras, sampler, spp, start, count, seed, strata, vertex_strata
             )
-            self.render_chunk(Chunk(film, sampler, samples, seed, patterns=patterns))
-
-    def render_counted(self, film: Film, pass_index: int, spp: int) -> None:
-        """A static pass of native_counts x spp samples per pixel: a mapped pass
-        with n_ref = spp (mvpt.integrators.unshared.native_counts); each pixel's
-        film points go on along its sequence, where its earlier passes left it."""
-        counts = self.native_counts * np.uint32(spp)
-        self.sample_map.counts = counts
-        self.sample_map.record()
-        start = self.schedule.film_sequence_start(film, self.halves)
-        first = self.native_counts * np.uint32(start)
-        strata = self.schedule.map_strata(pass_index, first, counts)
-        if strata is not None:
-            strata = replace(strata, vertex=self.settings.first_vertex_strata)
-        self.render_mapped(film, pass_index, 0, spp, None, strata)
+            chunk = Chunk(film, sampler, samples, seed, patterns=patterns, extra_map=extra_map)
+            self.render_chunk(chunk)
 
     def render_adaptive(self, film: Film, pass_index: int, counts: np.ndarray | None) -> None:
         """An adaptive pass: the sample map from the halves' error estimate (or
@@ -682,10 +668,4 @@ class Renderer:
         if self.adaptive:
             stats["adaptive_sampling"] = self.adaptive_sampler.stats()
             stats["_maps"] = self.adaptive_sampler.maps(self.halves, per_view_spp)
-        if self.native_counts is not None:
-            more = self.native_counts > 1
-            stats["unshared_native_samples"] = {
-                "pixels": int(more.sum()),
-                "samples_per_spp": int(self.native_counts.max()),
-            }
         return images, stats

@@ -263,6 +263,9 @@ class SeenEmission:
             rays = self.share * path_seconds / (self.ray_seconds or self.prior_ray_seconds)
         return max(1, spp, int(rays / edges))
 
+    def plan(self, film, spp: int, timed: bool) -> None:
+        return None  # (a film of its own)
+
     def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
         """Film points for a pass of ``spp`` path samples per pixel (that
         took ``path_seconds`` in time mode): :meth:`edge_count` in each edge

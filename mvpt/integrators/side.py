@@ -6,7 +6,8 @@ own and, when the render finishes, folds its estimate into the images:
 - :class:`~mvpt.integrators.seen_emission.SeenEmission`: the emission seen
   directly (the paths then estimate the light reflected);
 - :class:`~mvpt.integrators.unshared.UnsharedPaths`: multi-view, more
-  independent paths in the pixels it cannot share.
+  independent paths in the pixels it cannot share, splatted into the pass's
+  own film (its images need nothing folded in).
 
 (The emitter control variate has no pass share nor film: its fixed beta is
 an input of the half films' combination, mvpt.film.combine_halves.)
@@ -25,6 +26,11 @@ class SideEstimator(Protocol):
     key: str
     #: How it launches its chunks' traces (mvpt.integrators.frozen), set by the renderer.
     launch: Callable
+
+    def plan(self, film, spp: int, timed: bool):
+        """Before a pass of ``spp`` into ``film`` (``timed``: time mode): where
+        its paths join that film, the map the pass's splats divide by
+        (Chunk.extra_map); None where its film is its own."""
 
     def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
         """Its share of a pass of ``spp`` samples per pixel whose paths took

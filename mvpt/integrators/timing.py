@@ -253,13 +253,15 @@ def splat(
     radiance: mi.Spectrum,
     weight,
     active=True,
+    point_density: mi.Float | None = None,
 ) -> None:
     """Splat a contribution for observer k at ``step``'s time: times the time
     weight w_k(t); with groups, into every receiver r of k's group, each time
     with its own w_r(t) (identical cameras: the same film point).  Static
-    passes (``step`` None) splat as they are."""
+    passes (``step`` None) splat as they are, over ``point_density`` where
+    given (their extra paths, Film.splat)."""
     if step is None:
-        film.splat(k, film_point, radiance, weight, active)
+        film.splat(k, film_point, radiance, weight, active, point_density=point_density)
         return
     if step.receivers is None:
         film.splat(k, film_point, radiance, weight * dr.gather(mi.Float, step.weight, k), active)

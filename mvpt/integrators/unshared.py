@@ -11,16 +11,22 @@ pixels can hold most of the multi-view method's variance).
 So the *unshared pixels* U, those with a corner whose ray (lens centre, time
 0; :func:`~mvpt.integrators.emitter_cv.corner_values`) meets such a surface
 (a glossy one where :meth:`~mvpt.sharing.materials.MaterialTable.sharp_for_rig`
-holds; :func:`unshared_pixels`),
-get (u - 1) spp more paths per pass than the pass's spp, traced by the
-independent method into a film of their own; every pixel q of U is then
-
-    I_q = (S_mv,q + S_extra,q) / (n_mv + n_extra,q),
-
-S the sums of each film and n their samples per pixel: two unbiased
-estimates of I_q weighted by counts that the map fixes, so I_q is unbiased
-whatever U and u are.  (A pixel of U that also receives shared
-contributions keeps them; its weight is then not the best one, but fixed.)
+holds; :func:`unshared_pixels`), get e = (u - 1) spp more paths per pass than
+the pass's spp, traced by the independent method into the pass's own film.
+Two techniques then place film points: the pass's samples, density D(x) =
+cover(x) (in units of the pass's spp; 1 but near a wide filter's film edge),
+and the extra paths, density E(x) = e / spp on the squares of U.  Every
+contribution that lands at x, a native path's, a shifted one's or an extra
+path's, takes the share of its technique, D / (D + E) or E / (D + E): the
+multi-view weights sum to 1 over the views' native samples, and these split
+that 1 with the extra path, so the image is unbiased whatever U and u are.
+U leaves out a tent or gaussian view's pixels within the filter's reach of
+the film's edge (:meth:`~mvpt.camera.CameraArray.edge_band`: the edge
+pixels' film points, drawn from the filter, land there), so D = 1 wherever
+E > 0 and every splat at a point of pixel p is divided by 1 + e_p / spp
+(Chunk.extra_map, Film.splat).  With the box this is
+(S_mv,q + S_extra,q) / (n_mv + n_extra,q) per pixel; with a wider filter the
+share is that of the point, whichever pixels its splat reaches.
 
 How many: the allocation that minimises variance x time gives a pixel
 samples in proportion to sigma / sqrt(cost) (Neyman).  A shared pixel's
@@ -30,33 +36,18 @@ one's is sigma^2 at the independent cost c_ind:
 
     u = sqrt(K c_mv / c_ind).
 
-In time mode c_mv and c_ind are this render's measured seconds per path (the
-pass's multi-view paths; this estimator's earlier passes but the first, of
-MIN_TIMED_LANES paths or more); until then and in spp mode (reproducible)
-c_mv / c_ind = DEFAULT_COST_RATIO.  The
-counts depend on timings, never on the estimator's random numbers.
-Box-filter observers only (:func:`box_pixels`): a tent or gaussian sample
-splats into neighbours too, and for a neighbour outside U the extra film is
-no estimate of I_q (docs/tuning.md, ``unshared_paths``, has what was tried).
-The extra paths' film points follow each pixel's
-own sequence, and where the main paths' do (``vertex_strata``) so do their
-first vertex's light, bounce and lobe samples: a sharp highlight's light
-samples are stratified over the pixel's extra paths, not drawn at random.
-
-Tent and gaussian observers: more native samples instead
-(:func:`native_counts`).  Their unshared pixels, but for those within the
-filter's reach of the film's edge (:meth:`~mvpt.camera.CameraArray.edge_band`),
-get m spp of the pass's own native samples where the others get spp: a
-static pass is then a mapped pass (mvpt.adaptive) with n_ref = spp, and the
-multi-view weights divide by D_j = n_j / n_ref as an adaptive pass's do, so
-the image is unbiased whatever the map.  Interior film points are uniform on
-each pixel's square and the band keeps one count, so n(p(x)) cover(x) is the
-density at x everywhere.  Such a sample costs a multi-view path, not an
-independent one, but is splatted over the filter as every native sample is
-(a sample of an extra film could only be kept in its own pixel, worth the
-filter's int f^2 of one); with equal costs Neyman gives
-m = sqrt(K r), r = NATIVE_VARIANCE_RATIO the unshared pixels' variance per
-sample over K times the shared ones' (docs/tuning.md, ``unshared_paths``).
+e is fixed before each pass (the pass's own splats divide by it): in time
+mode from this render's measured seconds per path (c_mv: the last pass's
+multi-view paths; c_ind: this estimator's earlier passes but the first, of
+MIN_TIMED_LANES paths or more), the ratio never below DEFAULT_COST_RATIO
+(an unshared pixel's highlight is noisier per path than a shared pixel, so
+the equal-variance u is too small there: docs/tuning.md); until then and in
+spp mode (reproducible) c_mv / c_ind = DEFAULT_COST_RATIO.  The counts
+depend on timings, never on the estimator's random numbers.  The extra
+paths' film points follow each pixel's own sequence, and where the main
+paths' do (``vertex_strata``) so do their first vertex's light, bounce and
+lobe samples: a sharp highlight's light samples are stratified over the
+pixel's extra paths, not drawn at random.
 """
 
 from __future__ import annotations
@@ -68,6 +59,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..arrays import jit_array
 from ..camera import CameraArray
 from ..film import Film
 from ..sharing.materials import NONE, MaterialTable
@@ -82,17 +74,15 @@ from .wavefront import chunk_seed, counted_samples, make_sampler
 #: Chunk index of the per-render seed of this estimator's film sequence.
 SEQUENCE_SEED = 0xE57A
 #: c_mv / c_ind before any pass is measured, and in spp mode (about what a
-#: glossy grid rig measures).
+#: glossy grid rig measures); the least one time mode takes.
 DEFAULT_COST_RATIO = 2.0
 #: Fewest extra paths in a pass whose time measures c_ind.
 MIN_TIMED_LANES = 1 << 16
 #: Time mode: the fewest extra paths a launch takes but the first (render_pass).
 MIN_LAUNCH_LANES = 1 << 16
-#: Tent and gaussian views: the unshared pixels' variance per native sample
-#: over K times the shared pixels' (m = sqrt(K r), module docstring).
-NATIVE_VARIANCE_RATIO = 2.0
 #: A deliberately broken estimator, for the test that must fail on it: the
-#: unshared pixels divided by the multi-view samples alone.
+#: pass's splats not divided by the extra paths' map (each pixel of U then
+#: counts its extra paths as if they were all of its samples).
 BROKEN_COUNTS = False
 
 
@@ -117,30 +107,19 @@ def unshared_pixels(
     return np.concatenate(flags)
 
 
-def box_pixels(cameras: CameraArray) -> np.ndarray:
-    """Per global pixel: is its view's filter the box (the only one the extra paths take)?"""
-    return np.concatenate(
-        [np.full(o.pixel_count, o.pixel_filter == "box") for o in cameras.observers]
-    )
-
-
-def native_counts(pixels: np.ndarray, cameras: CameraArray) -> np.ndarray | None:
-    """Per global pixel, the native samples per spp of a static pass: m =
-    round(sqrt(K NATIVE_VARIANCE_RATIO)) in the unshared pixels (``pixels``)
-    of tent and gaussian observers but for their edge bands, 1 elsewhere;
-    None where no pixel gets more (module docstring)."""
-    m = round(math.sqrt(len(cameras.observers) * NATIVE_VARIANCE_RATIO))
-    more = pixels & ~box_pixels(cameras)
+def extra_pixels(pixels: np.ndarray, cameras: CameraArray) -> np.ndarray:
+    """The unshared ``pixels`` that take extra paths: all but a tent or
+    gaussian view's within the filter's reach of its film's edge (module
+    docstring)."""
+    out = pixels.copy()
     for band in cameras.edge_band():
-        more[band] = False
-    if m <= 1 or not more.any():
-        return None
-    return np.where(more, np.uint32(m), np.uint32(1))
+        out[band] = False
+    return out
 
 
 class UnsharedPaths:
-    """Extra independent paths in the unshared pixels, in a film of their own;
-    a side estimator (mvpt.integrators.side)."""
+    """Extra independent paths in the unshared pixels, splatted into the pass's
+    own film (module docstring); a side estimator (mvpt.integrators.side)."""
 
     key = "unshared_paths"
 
@@ -159,7 +138,6 @@ class UnsharedPaths:
         #: The first vertex's samples on the film points' sequences (as the main paths').
         self.vertex_strata = False
         self.pixels = pixels
-        self.film = Film(cameras, sub_bins=False, weights=False)
         self.sequence = chunk_seed(seed, 0, SEQUENCE_SEED)
         self.seed = seed
         self.max_lanes = max_lanes
@@ -173,30 +151,32 @@ class UnsharedPaths:
         self.seconds = 0.0
         #: Seconds per extra path (see render_pass); None: not measured yet.
         self.path_seconds: float | None = None
-        #: Time mode: extra paths per unshared pixel owed to the next launch.
-        self.owed = 0
+        #: Seconds per multi-view path of the last pass (time mode; None: not yet).
+        self.mv_path_seconds: float | None = None
+        #: The pass planned (plan): its film, extra paths per unshared pixel, map.
+        self.film: Film | None = None
+        self.planned = 0
+        self.extra_map: mi.Float | None = None
 
     # -- pass sums (mvpt.integrators.side) -------------------------------------------
     def sums(self) -> tuple[dict, dict, dict]:
-        arrays, counters = self.film.sums()
-        arrays = {**prefixed("film", arrays), "total": self.total.copy()}
-        counters = {**prefixed("film", counters), "passes": self.passes}
-        counters.update(seconds=self.seconds, **prefixed("stats", stats_counters(self.stats)))
-        return arrays, counters, {"path_seconds": self.path_seconds, "owed": self.owed}
+        arrays = {"total": self.total.copy()}
+        counters = {"passes": self.passes, "seconds": self.seconds}
+        counters.update(prefixed("stats", stats_counters(self.stats)))
+        state = {"path_seconds": self.path_seconds, "mv_path_seconds": self.mv_path_seconds}
+        return arrays, counters, state
 
     def add_sums(self, arrays: dict, counters: dict, state: dict | None) -> None:
-        film = {k[5:]: v for k, v in arrays.items() if k.startswith("film/")}
-        self.film.add_sums(film, {"spp": counters["film/spp"]})
         self.total += arrays["total"]
         self.passes += counters["passes"]
         self.seconds += counters["seconds"]
         stats = {k[6:]: v for k, v in counters.items() if k.startswith("stats/")}
         add_stats(self.stats, stats)
         if state is not None:
-            self.path_seconds, self.owed = state["path_seconds"], state["owed"]
+            self.path_seconds = state["path_seconds"]
+            self.mv_path_seconds = state["mv_path_seconds"]
 
     def zero_sums(self) -> None:
-        self.film.zero()
         self.total[:] = 0
         self.passes = 0
         self.seconds = 0.0
@@ -208,30 +188,41 @@ class UnsharedPaths:
             self.total += np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
             self.passes += 1
 
-    def extra_count(self, spp: int, mv_seconds: float | None) -> int:
+    def extra_count(self, spp: int, mv_path_seconds: float | None) -> int:
         """Extra paths per unshared pixel for a pass of ``spp`` multi-view
-        samples per pixel that took ``mv_seconds`` (None: spp mode):
-        (u - 1) spp with u = sqrt(K c_mv / c_ind) (module docstring)."""
+        samples per pixel, a multi-view path costing ``mv_path_seconds`` (None:
+        spp mode): (u - 1) spp with u = sqrt(K c_mv / c_ind), c_mv / c_ind at
+        least DEFAULT_COST_RATIO (module docstring)."""
         ratio = DEFAULT_COST_RATIO
-        if mv_seconds is not None and self.path_seconds is not None:
-            c_mv = mv_seconds / (spp * self.pixels.size)
-            ratio = c_mv / self.path_seconds
+        if mv_path_seconds is not None and self.path_seconds is not None:
+            ratio = max(ratio, mv_path_seconds / self.path_seconds)
         u = math.sqrt(self.observer_count * ratio)
         return max(0, round((u - 1.0) * spp))
 
+    def plan(self, film: Film, spp: int, timed: bool) -> mi.Float:
+        """Before a pass of ``spp`` into ``film``: its extra paths per unshared
+        pixel, fixed from the costs measured so far (``timed``; else the
+        default ratio), and the map every splat of the pass divides by,
+        1 + e_p / spp (1 everywhere in a pass that takes none).  In time mode,
+        after the first pass (its launch compiles the kernel), a pass of fewer
+        than MIN_LAUNCH_LANES extra paths takes none: a launch has a fixed cost
+        (tracing the path kernel) that a few thousand paths do not pay for."""
+        n = self.extra_count(spp, self.mv_path_seconds if timed else None)
+        if timed and self.passes > 0 and n * int(self.pixels.sum()) < MIN_LAUNCH_LANES:
+            n = 0
+        self.film, self.planned = film, n
+        # (A map of 1 where none: every pass of the render one kernel, the warm-up's.)
+        e = 0 if BROKEN_COUNTS else n
+        share = np.where(self.pixels, np.float32(1.0 + e / spp), np.float32(1.0))
+        self.extra_map = jit_array(mi.Float, share)
+        return self.extra_map
+
     def render_pass(self, spp: int, mv_seconds: float | None = None) -> None:
-        """:meth:`extra_count` more paths in every unshared pixel (the pass's
-        multi-view paths took ``mv_seconds``).  In time mode, after the first
-        launch (a warm-up pass compiles its kernel), they are owed until there are
-        MIN_LAUNCH_LANES of them: a launch has a fixed cost (tracing the path
-        kernel) that a few thousand paths do not pay for.  What is still owed at
-        the end is not rendered; the counts depend on timings only."""
-        n_extra = self.extra_count(spp, mv_seconds)
+        """The planned extra paths into the pass's film, each splat divided by
+        the pass's map (the pass's multi-view paths took ``mv_seconds``)."""
         if mv_seconds is not None:
-            self.owed += n_extra
-            if self.passes > 0 and self.owed * int(self.pixels.sum()) < MIN_LAUNCH_LANES:
-                return
-            n_extra, self.owed = self.owed, 0
+            self.mv_path_seconds = mv_seconds / (spp * self.pixels.size)
+        n_extra = self.planned
         if n_extra == 0:
             return
         t0 = time.perf_counter()
@@ -242,7 +233,8 @@ class UnsharedPaths:
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes, self.vertex_strata,
         ):  # fmt: skip
-            independent.render_chunk(ctx, Chunk(self.film, self.sampler, samples, self.seed))
+            chunk = Chunk(self.film, self.sampler, samples, self.seed, extra_map=self.extra_map)
+            independent.render_chunk(ctx, chunk)
             dr.sync_thread()  # (the kernels run asynchronously: the time must see them)
         self.total += counts
         seconds = time.perf_counter() - t0
@@ -257,21 +249,11 @@ class UnsharedPaths:
         self.seconds += seconds
 
     def add_to(self, images: dict[str, np.ndarray], n_mv: float) -> dict[str, np.ndarray]:
-        """The multi-view images (``n_mv`` samples per pixel) with the extra
-        paths added in: (n_mv I_mv + S_extra) / (n_mv + n_extra) per pixel."""
-        n_extra = self.total.astype(np.float32)[:, None]
-        if BROKEN_COUNTS:
-            n_extra = np.zeros_like(n_extra)
-        extra = self.cameras.split_pixels(self.film.pixel_sums())
-        counts = self.cameras.split_pixels(np.repeat(n_extra, 3, axis=1))
-        out = {}
-        for name, image in images.items():
-            n = counts[name]
-            out[name] = (np.float32(n_mv) * image + extra[name]) / (np.float32(n_mv) + n)
-        return out
+        """The images as they are: its paths are in the pass's film."""
+        return images
 
     def nonfinite_count(self) -> int:
-        return self.film.nonfinite_count()
+        return 0  # (counted by the pass's film)
 
     def summary(self) -> dict:
         unshared = int(self.pixels.sum())
@@ -280,5 +262,4 @@ class UnsharedPaths:
             "paths": int(self.stats.get("paths", 0)),
             "seconds": self.seconds,
             "extra_paths_per_pixel": float(self.total[self.pixels].mean()) if unshared else 0.0,
-            "owed_at_the_end": self.owed,
         }
