@@ -352,9 +352,9 @@ def main() -> None:
     p.add_argument(
         "--no-adaptive",
         action="store_true",
-        help="leave the adaptive method out, so that every method renders with the scene's "
-        "own pixel filter (adaptive sampling takes the box filter only, and where it is "
-        "compared every method takes the box)",
+        help="leave the adaptive method out (each method renders with the scene's own pixel "
+        "filter either way; before 2026-12-24 comparing the adaptive method gave every "
+        "method the box)",
     )
     p.add_argument("--one", nargs=3, metavar=("SCENE", "RIG", "SIZE"), help=argparse.SUPPRESS)
     args = p.parse_args()

@@ -22,7 +22,12 @@ Unbiasedness
     provided every estimator divides by the densities it sampled with: native
     density ``D_j(p) = n_j(p) / n_ref`` enters the multi-view weights exactly
     (mvpt.sharing.weights).  Passes are averaged with weights n_ref fixed
-    before each pass, so the result stays unbiased.
+    before each pass, so the result stays unbiased.  Tent and gaussian views:
+    interior film points are uniform on each pixel's square, so the density at
+    x is n(p(x)) cover(x) / n_ref where the pixels within the filter's reach of
+    the film's edge (CameraArray.edge_band: the edge pixels' film points,
+    drawn from the filter, land there) share one count; the map gives each
+    such band the ceiling of its mean.
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ PILOT_PASSES = 2
 MAX_RATIO = 16.0
 #: Added to the pixel value in the relative error (avoids dividing by 0).
 RELATIVE_EPS = 0.01
+#: A deliberately broken map, for the test that must fail on it: a wide
+#: filter's edge band left with counts of its own.
+BROKEN_BAND = False
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
@@ -52,6 +60,8 @@ class SampleMap:
         self.cameras = cameras
         self.total = np.zeros(cameras.pixel_total, dtype=np.float64)
         self.counts: np.ndarray | None = None
+        #: Per tent or gaussian view, the pixels that share one count.
+        self.bands = cameras.edge_band()
 
     def set_uniform(self, spp: int) -> None:
         self.counts = np.full(self.cameras.pixel_total, spp, dtype=np.uint32)
@@ -68,7 +78,14 @@ class SampleMap:
         share = np.minimum(e / e.sum() * extra, MAX_RATIO * mean_spp)
         # Stochastic rounding keeps the expected budget without a bias in the map.
         rng = np.random.default_rng(int(e.size + extra))
-        n = 1 + np.floor(share + rng.random(e.size))
+        self.set_counts(1 + np.floor(share + rng.random(e.size)))
+
+    def set_counts(self, n: np.ndarray) -> None:
+        """``n`` samples per global pixel, each wide filter's edge band on the
+        ceiling of its mean (module docstring)."""
+        n = np.asarray(n, dtype=np.float64).copy()
+        for band in [] if BROKEN_BAND else self.bands:
+            n[band] = np.ceil(n[band].mean())
         self.counts = n.astype(np.uint32)
 
     def record(self) -> None:

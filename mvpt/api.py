@@ -194,22 +194,6 @@ def resolve_observers(
     return validate_observers(observers)
 
 
-def box_for_adaptive(
-    job: Job, cameras: list[Observer], adaptive: bool
-) -> tuple[list[Observer], str | None]:
-    """(cameras, the warning or None): adaptive sampling takes the box filter only,
-    so the scene cameras' own filter (an XML film's) falls back to it; a filter
-    the job asks for (--pixel-filter, [[observers]]) stays, and is an error."""
-    wide = sorted({c.pixel_filter for c in cameras if c.pixel_filter != "box"})
-    if not adaptive or job.pixel_filter is not None or not wide:
-        return cameras, None
-    note = (
-        f"adaptive sampling takes the box filter only: the scene's {' and '.join(wide)} "
-        "filter replaced by box"
-    )
-    return [replace(c, pixel_filter="box") for c in cameras], note
-
-
 def rig_target(job: Job, loaded) -> Target | None:
     """The point the job's rig turns about (None for rigs without one):
     ``job.target``, else what the scene's first camera looks at (mvpt.scene.target)."""
@@ -224,13 +208,10 @@ def rig_target(job: Job, loaded) -> Target | None:
     return look_at_point(loaded.scene, base, job.target, loaded.aimed)
 
 
-def _load(job: Job, adaptive: bool | None = None):
+def _load(job: Job):
     """(settings, Mitsuba variant, loaded scene, animation, observers) of a job;
     the settings' method is "independent" or "multiview" ("auto" resolved).
-    ``loaded.rig_target`` is the rig's target (:func:`rig_target`), for stats.json.
-    ``adaptive``: whether views are rendered adaptively, with the box filter only
-    (:func:`box_for_adaptive`; None: the job's setting; ``mvpt compare``: its
-    ``--adaptive``)."""
+    ``loaded.rig_target`` is the rig's target (:func:`rig_target`), for stats.json."""
     settings = job.validate().settings
     variant = backend.set_backend(settings.backend)
     if settings.threads is not None:
@@ -245,12 +226,8 @@ def _load(job: Job, adaptive: bool | None = None):
     # The job file's animation replaces the scene's own.
     animation = job.animation or loaded.animation
     loaded.rig_target = rig_target(job, loaded)
-    adaptive = settings.adaptive if adaptive is None else adaptive
-    cameras, note = box_for_adaptive(job, loaded.cameras, adaptive)
-    if note:
-        print(f"mvpt: warning: {note}", file=sys.stderr)
     time_range = loaded.time_range if animation is loaded.animation else None
-    observers = resolve_observers(job, cameras, animation, loaded.rig_target, time_range)
+    observers = resolve_observers(job, loaded.cameras, animation, loaded.rig_target, time_range)
     return settings.for_observers(observers), variant, loaded, animation, observers
 
 

@@ -39,8 +39,8 @@ def _adaptive_runs(name, observers, method, broken=False, control_variate=True):
     return runs, stats
 
 
-def _compare(name, rig, method, broken=False, control_variate=True, res=RES):
-    observers = _rig(name, rig, res)
+def _compare(name, rig, method, broken=False, control_variate=True, res=RES, pixel_filter="box"):
+    observers = tuple(replace(o, pixel_filter=pixel_filter) for o in _rig(name, rig, res))
     ref = _reference(name, observers)
     runs, stats = _adaptive_runs(name, observers, method, broken, control_variate)
     counts = stats["_maps"]["samples"][observers[0].name]
@@ -85,6 +85,56 @@ def test_uniform_densities_with_an_adaptive_map_are_detected():
         spread[broken] = stats["control_variate"]["weight_sum_rms_deviation"]
     # Measured: 0.084 (right densities: the shared counts vary), 0.226 (broken).
     assert spread[True] > 2 * spread[False], f"weight-sum spread {spread}"
+
+
+def _checkerboard_map(monkeypatch):
+    """Every adaptive pass's map 1 and 16 samples on alternate pixels (through
+    SampleMap.set_counts, so that each edge band still gets one count): the
+    densities vary as much as a map lets them, at the film's edge too."""
+    from mvpt import adaptive
+
+    def checkerboard(self, rel_error, mean_spp):
+        n = np.where(np.arange(rel_error.size) % 2 == 0, 1.0, 16.0)
+        self.set_counts(n)
+
+    monkeypatch.setattr(adaptive.SampleMap, "set_from_error", checkerboard)
+
+
+@pytest.mark.parametrize("pixel_filter", ["tent", "gaussian"])
+def test_adaptive_with_a_wider_filter_is_unbiased(pixel_filter, monkeypatch):
+    """Interior film points uniform on each pixel's square, the edge band on
+    one count (mvpt.adaptive): the density at x is n(p(x)) cover(x) / n_ref.
+    Without the weight-sum control variate, which would undo a density off
+    by one factor in a pixel."""
+    _checkerboard_map(monkeypatch)
+    z_view, chi2, limit = _compare(
+        "cornell-glossy", "stereo:0.065", "multiview", control_variate=False,
+        pixel_filter=pixel_filter,
+    )  # fmt: skip
+    assert z_view < 4.5 and chi2 < limit, f"z {z_view:.1f}, chi2 {chi2:.2f} >= {limit:.2f}"
+
+
+@pytest.mark.parametrize("broken", [False, True])
+def test_adaptive_weight_sums_with_a_wider_filter(broken, monkeypatch):
+    """The weights' own check (tests/test_control_variate.py), sharper than
+    the images' at the film's edge: with the gaussian and the checkerboard map
+    the weight sums are one in expectation; with the edge band's pixels left
+    on counts of their own (the edge pixels' film points, drawn from the
+    filter, land in neighbours of another density) they are not (measured:
+    z 8.2, chi2/dof 41.6 against a limit of 2.0)."""
+    from test_control_variate import _renders, weight_sum_check
+    from test_control_variate import _rig as box_rig
+
+    from mvpt import adaptive
+
+    _checkerboard_map(monkeypatch)
+    monkeypatch.setattr(adaptive, "BROKEN_BAND", broken)
+    observers = box_rig("grid:3x3:0.05", 24, "gaussian")
+    _, sums = _renders(observers, "multiview", 16, adaptive=True, film_strata="per-pixel")
+    assert sums.std() > 1e-3, "the weight sums do vary: the check has something to check"
+    z_view, chi2, limit = weight_sum_check(sums)
+    print(f"broken {broken}: z {z_view:.2f} chi2 {chi2:.2f} (limit {limit:.2f})")
+    assert (z_view > 4.5 or chi2 > limit) == broken, f"z {z_view:.1f}, chi2 {chi2:.2f}"
 
 
 def _bokeh_scene():

@@ -148,14 +148,22 @@ def test_emission_map_with_a_wider_filter(name, monkeypatch):
     assert _z(*_emission_rows(name, 1.0)[:2]).max() > 4.5
 
 
-def test_adaptive_takes_the_box_filter_of_a_scene_camera():
-    """A scene camera's own filter (an XML film's) falls back to box for adaptive
-    sampling, with a warning; one the job asks for stays (the renderer refuses it)."""
-    from mvpt.api import box_for_adaptive
-    from mvpt.job import Job
+def test_adaptive_keeps_a_wider_filter_and_its_edge_band_on_one_count():
+    """Adaptive sampling renders tent and gaussian views as they are; each
+    view's pixels within the filter's reach of its edge share one count in
+    every adaptive pass's map (mvpt.adaptive; its unbiasedness and weight-sum
+    checks: tests/test_adaptive.py)."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators import render_job
+    from mvpt.job import RenderSettings
+    from mvpt.scene.builtin import get_builtin
 
-    cam = Observer("cam", (0, 0, 1), (0, 0, 0), pixel_filter="gaussian")
-    cameras, note = box_for_adaptive(Job(), [cam], adaptive=True)
-    assert cameras[0].pixel_filter == "box" and "gaussian filter replaced by box" in note
-    assert box_for_adaptive(Job(), [cam], adaptive=False) == ([cam], None)
-    assert box_for_adaptive(Job(pixel_filter="gaussian"), [cam], adaptive=True) == ([cam], None)
+    builtin = get_builtin("cornell-glossy")
+    scene = mi.load_dict(builtin.build())
+    cam = replace(builtin.camera.resized(24, 24), pixel_filter="gaussian")
+    settings = RenderSettings(method="independent", spp=16, adaptive=True).validate()
+    _, stats = render_job(scene, [cam], settings)
+    spp = stats["_maps"]["samples"][cam.name].ravel()  # the passes' totals
+    band = CameraArray([cam]).edge_band()[0]
+    inside = np.setdiff1d(np.arange(spp.size), band)
+    assert np.unique(spp[band]).size == 1 and np.unique(spp[inside]).size > 3

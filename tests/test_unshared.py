@@ -117,6 +117,7 @@ def test_extra_paths_where_the_method_cannot_share():
     assert extra["pixels"] > 0
     assert extra["extra_paths_per_pixel"] == 16
     assert extra["paths"] == 16 * extra["pixels"]
+    assert (extra["u"], extra["cost_ratio_measured"]) == (2.0, None)  # sqrt(2 x 2)
     for off in (
         RenderSettings(method="independent", spp=16),
         RenderSettings(method="multiview", spp=16, multiview={"unshared_paths": False}),

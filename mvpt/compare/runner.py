@@ -239,21 +239,16 @@ def _sampler_trial(paths: dict, budget: float, seed: int, ref, observers, classe
 def compare(job: Job, options: CompareOptions, log=_stderr) -> dict:
     """Run the comparison; writes into ``options.out`` and returns the summary dict."""
     seconds = _seconds(options, job.settings.validate())
-    from ..api import _load, box_for_adaptive
+    from ..api import _load
 
-    # As mvpt render loads a job (import options, the job's or the scene's animation),
-    # the views with one filter for every method where the adaptive method is compared.
-    asked = options.adaptive and has_adaptive()
-    settings, variant, loaded, animation, observers = _load(job, adaptive=asked)
+    # As mvpt render loads a job (import options, the job's or the scene's animation).
+    settings, variant, loaded, animation, observers = _load(job)
     key = reference.job_key(
         loaded.source, job.params, observers, settings.max_depth, animation, job.envmap,
         job.animation_name,
     )  # fmt: skip
     given = _given_reference(options, key, observers)
     notes, adaptive = _notes(options, animation, observers, log)
-    box_note = box_for_adaptive(job, loaded.cameras, asked)[1]  # said on stderr by _load
-    if box_note:
-        notes.append(box_note)
     scene = loaded.scene
     ours = ["independent", "multiview"] + (["multiview-adaptive"] if adaptive else [])
 

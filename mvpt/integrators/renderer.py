@@ -151,12 +151,6 @@ class Renderer:
     """Passes of native samples over all observers, with any method (METHODS)."""
 
     def __init__(self, scene, observers, settings, path, broken_density, broken_time):
-        if settings.adaptive and any(o.pixel_filter != "box" for o in observers):
-            raise MvptError(
-                "adaptive sampling with the tent or gaussian filter is not available yet; "
-                "use the box filter (--pixel-filter box)",
-                key="pixel_filter",
-            )
         settings = settings.for_observers(observers)  # method "auto" resolved for the rig
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)

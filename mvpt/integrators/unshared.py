@@ -153,6 +153,9 @@ class UnsharedPaths:
         self.path_seconds: float | None = None
         #: Seconds per multi-view path of the last pass (time mode; None: not yet).
         self.mv_path_seconds: float | None = None
+        #: The last count's c_mv / c_ind as measured (None: not yet) and its u.
+        self.measured_ratio: float | None = None
+        self.u: float | None = None
         #: The pass planned (plan): its film, extra paths per unshared pixel, map.
         self.film: Film | None = None
         self.planned = 0
@@ -195,9 +198,10 @@ class UnsharedPaths:
         least DEFAULT_COST_RATIO (module docstring)."""
         ratio = DEFAULT_COST_RATIO
         if mv_path_seconds is not None and self.path_seconds is not None:
-            ratio = max(ratio, mv_path_seconds / self.path_seconds)
-        u = math.sqrt(self.observer_count * ratio)
-        return max(0, round((u - 1.0) * spp))
+            self.measured_ratio = mv_path_seconds / self.path_seconds
+            ratio = max(ratio, self.measured_ratio)
+        self.u = math.sqrt(self.observer_count * ratio)
+        return max(0, round((self.u - 1.0) * spp))
 
     def plan(self, film: Film, spp: int, timed: bool) -> mi.Float:
         """Before a pass of ``spp`` into ``film``: its extra paths per unshared
@@ -262,4 +266,7 @@ class UnsharedPaths:
             "paths": int(self.stats.get("paths", 0)),
             "seconds": self.seconds,
             "extra_paths_per_pixel": float(self.total[self.pixels].mean()) if unshared else 0.0,
+            # Why that many: u = sqrt(K max(DEFAULT_COST_RATIO, c_mv / c_ind)), the last pass's.
+            "u": self.u,
+            "cost_ratio_measured": self.measured_ratio,
         }
