@@ -26,6 +26,7 @@ from pathlib import Path
 from common import machine_info, machine_line, markdown_table, select_backend
 
 from mvpt.compare.metrics import CLASSES, optional_text, share_text
+from mvpt.observers import PIXEL_FILTERS
 
 ROOT = Path(__file__).resolve().parent.parent
 SUITE = ROOT.parent / "shared" / "scenes"
@@ -319,6 +320,7 @@ def _passed_on(args) -> list[str]:
     out += ["--rigs", *args.rigs, "--sizes", *map(str, args.sizes)]
     out += ["--reference-factor", str(args.reference_factor)]
     out += ["--no-adaptive"] if args.no_adaptive else []
+    out += ["--pixel-filter", args.pixel_filter] if args.pixel_filter else []
     return out + (["--threads", str(args.threads)] if args.threads else [])
 
 
@@ -356,6 +358,11 @@ def main() -> None:
         "filter either way; before 2026-12-24 comparing the adaptive method gave every "
         "method the box)",
     )
+    p.add_argument(
+        "--pixel-filter",
+        choices=PIXEL_FILTERS,
+        help="every view's pixel filter (default: each scene's own; README's first table: box)",
+    )
     p.add_argument("--one", nargs=3, metavar=("SCENE", "RIG", "SIZE"), help=argparse.SUPPRESS)
     args = p.parse_args()
     variant = select_backend(args.backend)
@@ -376,7 +383,10 @@ def main() -> None:
             rig = RIGS[rig_name](distance)
             for size in args.sizes:
                 settings = RenderSettings(backend=args.backend, quiet=True)
-                job = Job(scene=spec, rig=rig, resolution=(size, size), settings=settings)
+                job = Job(
+                    scene=spec, rig=rig, resolution=(size, size), settings=settings,
+                    pixel_filter=args.pixel_filter,
+                )  # fmt: skip
                 out = CACHE_DIR / f"{name}-{rig_name}-{size}"
                 options = CompareOptions(
                     seconds=args.seconds,
