@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from .camera import CameraArray
+from .camera import CameraArray, level_edge_bands
 
 #: Pilot passes before the map adapts (one per half film).
 PILOT_PASSES = 2
@@ -84,8 +84,7 @@ class SampleMap:
         """``n`` samples per global pixel, each wide filter's edge band on the
         ceiling of its mean (module docstring)."""
         n = np.asarray(n, dtype=np.float64).copy()
-        for band in [] if BROKEN_BAND else self.bands:
-            n[band] = np.ceil(n[band].mean())
+        level_edge_bands(n, [] if BROKEN_BAND else self.bands)
         self.counts = n.astype(np.uint32)
 
     def record(self) -> None:

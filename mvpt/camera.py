@@ -310,6 +310,13 @@ class CameraArray:
         return proj.scale2 * proj.distance * cos_y / (proj.q_z * proj.q_z * proj.q_z)
 
 
+def level_edge_bands(counts: np.ndarray, bands: list[np.ndarray]) -> None:
+    """In place: each edge band's pixels (:meth:`CameraArray.edge_band`) on
+    the ceiling of their mean count, the one count a varying map gives them."""
+    for band in bands:
+        counts[band] = np.ceil(counts[band].mean())
+
+
 def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> dict:
     """A Mitsuba sensor dict for ``obs`` (same camera and pixel filter), for comparisons
     with Mitsuba's ``path``.

@@ -57,7 +57,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..arrays import jit_array
-from ..camera import CameraArray
+from ..camera import CameraArray, level_edge_bands
 from ..film import Film
 from .context import Chunk, RenderContext
 from .emitter_cv import corner_radiance, pixel_corners
@@ -246,8 +246,7 @@ class SeenEmission:
             w = self.weights[edge]
             n = np.floor(mean * (1 + w / w.mean()) / 2)
             counts[edge] = np.maximum(n, max(1, spp)).astype(np.uint32)
-        for band in self.bands:
-            counts[band] = np.ceil(counts[band].mean())
+        level_edge_bands(counts, self.bands)
         return counts
 
     def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
