@@ -200,8 +200,8 @@ class MultiviewSettings:
     unshared_paths: bool = option(
         True,
         "More paths in pixels that see a surface the method cannot share (delta, or glossy "
-        "below unshared_alpha): extra independent paths in box views, more native samples in "
-        "tent and gaussian views; static renders.",
+        "below unshared_alpha): extra independent paths, splatted into the pass's film with "
+        "its shared paths; static renders.",
         panel=STUDY,
     )
     unshared_alpha: float = option(
