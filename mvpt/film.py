@@ -1,13 +1,16 @@
 """One accumulation buffer for every pixel of every observer.
 
-The films of all observers are concatenated into one flat RGB buffer (pixel
+The films of all observers are concatenated into one flat buffer (pixel
 ``p`` of observer ``k`` at ``offset_k + p``) so that a wavefront mixing
-observers splats with one scatter.  Contributions are *density-normalised*:
-each splatted value is ``f / D`` with ``D`` the sample density per pixel area,
-expressed in units of one sample per pixel per pass.  The image is the sum
-divided by the number of passes' worth of samples recorded with
-:meth:`Film.add_samples` (for the independent method: the spp), never by a
-sum of weights (a ratio estimator would be biased at edges; docs/derivations.md).
+observers splats with one scatter; each slot holds 4 floats, the RGB sum and
+the weight sum C below, so that a splat is one packet scatter (Dr.Jit turns
+the 4 contiguous additions into one, with ReduceMode.Expand on LLVM).
+Contributions are *density-normalised*: each splatted value is ``f / D``
+with ``D`` the sample density per pixel area, expressed in units of one
+sample per pixel per pass.  The image is the sum divided by the number of
+passes' worth of samples recorded with :meth:`Film.add_samples` (for the
+independent method: the spp), never by a sum of weights (a ratio estimator
+would be biased at edges; docs/derivations.md).
 
 Each splat also adds its weight W (the value per unit radiance, f / D with f
 = 1, times the filter weight) to a weight sum C, kept per 2 x 2 sub-pixel bin
@@ -51,6 +54,8 @@ EXPAND_BUDGET_BYTES = 256 << 20
 SUB_SIDE = 2
 SUB_BINS = SUB_SIDE * SUB_SIDE
 SUB_BIN_BUDGET_BYTES = 128 << 20
+#: Floats per accumulator slot: S (RGB) and C.
+SLOT_FLOATS = 4
 #: Filters reaching at most this many pixels per axis splat in unrolled code
 #: (the tent: 2 x 2), wider ones in a loop over their pixels.
 UNROLLED_TAPS = 2
@@ -101,21 +106,21 @@ class Film:
         #: (asked for, or over SUB_BIN_BUDGET_BYTES).
         small = 2 * 16 * SUB_BINS * self.pixel_total <= SUB_BIN_BUDGET_BYTES
         self.bins = SUB_BINS if sub_bins and small else 1
-        slots = self.pixel_total * self.bins
-        self.data = dr.zeros(mi.Float, 3 * slots)
-        #: Sum of the splatted weights W per bin (the control variates' C), or
-        #: one unused entry where no one reads it (``weights`` False: a fourth
-        #: of the splats' scatters saved; see Renderer.make_films).
+        self.slots = self.pixel_total * self.bins
+        #: Per bin: the sums of the splatted values S (RGB) and of their weights
+        #: W (the control variates' C), 4 floats.
+        self.acc = dr.zeros(mi.Float, SLOT_FLOATS * self.slots)
+        #: Whether anyone reads C (Renderer.make_films); it is added either way
+        #: (the fourth float of the slot's one packet scatter).
         self.has_weights = weights
-        self.weight_sum = dr.zeros(mi.Float, slots if weights else 1)
         self.nonfinite = dr.zeros(mi.UInt32, 1)
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
 
     @property
     def arrays(self) -> tuple:
-        """The Dr.Jit arrays a splat writes (sums S, weights C, non-finite count)."""
-        return self.data, self.weight_sum, self.nonfinite
+        """The Dr.Jit arrays a splat writes (sums S and C, non-finite count)."""
+        return self.acc, self.nonfinite
 
     def pixel_index(self, k: mi.UInt32, film: mi.Point2f) -> tuple[mi.UInt32, mi.Bool]:
         """Global pixel index of film position ``film`` of observer k (box filter)."""
@@ -146,14 +151,9 @@ class Film:
 
     def _add(self, index, value: mi.Spectrum, weight: mi.Float, active, bin=0) -> None:
         index = index * self.bins + bin if self.bins > 1 else index
-        base = index * 3
-        slots = dr.width(self.data) // 3
-        mode = _reduce_mode(slots, slots * (4 if self.has_weights else 3), dr.width(index))
-        dr.scatter_add(self.data, value.x, base, active, mode=mode)
-        dr.scatter_add(self.data, value.y, base + 1, active, mode=mode)
-        dr.scatter_add(self.data, value.z, base + 2, active, mode=mode)
-        if self.has_weights:
-            dr.scatter_add(self.weight_sum, weight, index, active, mode=mode)
+        mode = _reduce_mode(self.slots, self.slots * SLOT_FLOATS, dr.width(index))
+        slot = mi.Vector4f(value.x, value.y, value.z, weight)
+        dr.scatter_add(self.acc, slot, index, active, mode=mode)
 
     def splat(
         self, k: mi.UInt32, film: mi.Point2f, radiance: mi.Spectrum, weight, active=True,
@@ -236,38 +236,46 @@ class Film:
     # -- pass sums (mvpt.integrators.sums) ----------------------------------------
     def sums(self) -> tuple[dict, dict]:
         """Host copies of the running sums: (arrays S, C, non-finite count; counters n)."""
+        acc = self._host_acc()
+        weights = np.ascontiguousarray(acc[:, 3]) if self.has_weights else np.zeros(1, np.float32)
         arrays = {
-            "data": np.array(self.data, dtype=np.float32),
-            "weights": np.array(self.weight_sum, dtype=np.float32),
+            "data": np.ascontiguousarray(acc[:, :3]).ravel(),
+            "weights": weights,
             "nonfinite": np.array(self.nonfinite, dtype=np.uint32),
         }
         return arrays, {"spp": self.spp}
 
     def add_sums(self, arrays: dict, counters: dict) -> None:
         """Add sums of :meth:`sums`'s layout into the accumulators (0 + x is x: exact)."""
-        self.data = self.data + jit_array(mi.Float, arrays["data"])
-        self.weight_sum = self.weight_sum + jit_array(mi.Float, arrays["weights"])
+        acc = np.zeros((self.slots, SLOT_FLOATS), dtype=np.float32)
+        acc[:, :3] = arrays["data"].reshape(self.slots, 3)
+        if self.has_weights:
+            acc[:, 3] = arrays["weights"]
+        self.acc = self.acc + jit_array(mi.Float, acc.ravel())
         self.nonfinite = self.nonfinite + jit_array(mi.UInt32, arrays["nonfinite"])
         dr.eval(*self.arrays)
         self.spp += counters["spp"]
 
     def zero(self) -> None:
         """Every sum back to 0 (a film of the same layout)."""
-        self.data = dr.zeros(mi.Float, dr.width(self.data))
-        self.weight_sum = dr.zeros(mi.Float, dr.width(self.weight_sum))
+        self.acc = dr.zeros(mi.Float, dr.width(self.acc))
         self.nonfinite = dr.zeros(mi.UInt32, 1)
         self.spp = 0.0
 
     def nonfinite_count(self) -> int:
         return int(self.nonfinite[0])
 
+    def _host_acc(self) -> np.ndarray:
+        """S and C per bin, a float32 host copy, (slots, 4)."""
+        return np.array(self.acc, dtype=np.float32).reshape(self.slots, SLOT_FLOATS)
+
     def _host_data(self) -> np.ndarray:
         """S per bin, a float32 host copy, (pixels, bins, 3)."""
-        return np.array(self.data, dtype=np.float32).reshape(self.pixel_total, self.bins, 3)
+        return self._host_acc()[:, :3].reshape(self.pixel_total, self.bins, 3)
 
     def _host_weights(self) -> np.ndarray:
         """C per bin, a float32 host copy, (pixels, bins)."""
-        return np.array(self.weight_sum, dtype=np.float32).reshape(self.pixel_total, self.bins)
+        return np.ascontiguousarray(self._host_acc()[:, 3]).reshape(self.pixel_total, self.bins)
 
     def _divisor(self) -> np.float32:
         return np.float32(self.spp if self.spp > 0 else np.inf)

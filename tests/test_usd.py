@@ -357,8 +357,8 @@ def test_time_samples_match_the_job_files_track(tmp_path, how):
     theirs = frames(_moving_box(tmp_path, "static"), Animation(tracks=(track,)))
     assert not np.array_equal(ours[0], ours[2])  # it moves
     for a, b in zip(ours, theirs, strict=True):
-        if how == "xform":
-            np.testing.assert_array_equal(a, b)
+        if how == "xform":  # the same samples; the splats' float sums in any order
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
         else:  # USD interpolates the points in float32: last-bit differences
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
