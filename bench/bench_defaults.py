@@ -12,9 +12,7 @@ The ratio MSE(variant) / MSE(default) > 1 says the default wins there.  Both
 linear and relative (over the halves' mean squared + 1e-2) MSE, over
 ``--repeats`` seeds (their geometric mean and spread are reported).  The
 views keep each scene's own pixel filter unless ``--pixel-filter`` says
-otherwise (bench_suite's comparisons run box views: ``mvpt compare`` gives
-every method the box where it compares the adaptive one); the unshared
-pixels' extra paths are for box filters only.
+otherwise.
 
     .venv/bin/python bench/bench_defaults.py --seconds 10
     .venv/bin/python bench/bench_defaults.py --scenes tire cornell-box --seconds 4 --repeats 1
@@ -53,6 +51,8 @@ VARIANTS = {
     "share_min_alpha=0.05": {"multiview": {"share_min_alpha": 0.05}},
     # Lobes sharper than the rig's angle between views shared all the same.
     "share_sharp_lobes on": {"multiview": {"share_sharp_lobes": True}},
+    # Not a default: the roulette on the lobes' overlap (paper eqs. 15-17).
+    "material_selection on": {"multiview": {"material_selection": True}},
 }
 
 
