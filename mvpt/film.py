@@ -35,6 +35,8 @@ unbiased up to the image border.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -116,6 +118,18 @@ class Film:
         self.nonfinite = dr.zeros(mi.UInt32, 1)
         #: Samples per pixel recorded so far (the divisor of the image).
         self.spp = 0.0
+        #: Splats per lane in the kernel being traced (repeated_splats).
+        self.splats_per_lane = 1
+
+    @contextmanager
+    def repeated_splats(self, n: int):
+        """Kernels traced inside splat about ``n`` times per lane (the fused
+        layout's member loop): their scatter mode is chosen for that many."""
+        before, self.splats_per_lane = self.splats_per_lane, n
+        try:
+            yield
+        finally:
+            self.splats_per_lane = before
 
     @property
     def arrays(self) -> tuple:
@@ -151,7 +165,8 @@ class Film:
 
     def _add(self, index, value: mi.Spectrum, weight: mi.Float, active, bin=0) -> None:
         index = index * self.bins + bin if self.bins > 1 else index
-        mode = _reduce_mode(self.slots, self.slots * SLOT_FLOATS, dr.width(index))
+        lanes = dr.width(index) * self.splats_per_lane
+        mode = _reduce_mode(self.slots, self.slots * SLOT_FLOATS, lanes)
         slot = mi.Vector4f(value.x, value.y, value.z, weight)
         dr.scatter_add(self.acc, slot, index, active, mode=mode)
 
@@ -283,7 +298,9 @@ class Film:
     def bin_sums(self) -> tuple[np.ndarray, np.ndarray]:
         """(S, C) per bin divided by n, shapes (pixels, bins, 3) and (pixels, bins);
         zeros while n = 0."""
-        data, weight = self._host_data(), self._host_weights()
+        acc = self._host_acc()  # (one copy from the device for both)
+        data = acc[:, :3].reshape(self.pixel_total, self.bins, 3)
+        weight = np.ascontiguousarray(acc[:, 3]).reshape(self.pixel_total, self.bins)
         data /= self._divisor()
         weight /= self._divisor()
         return data, weight

@@ -62,7 +62,9 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     its counters read back after it."""
     stats, film, samples, step = ctx.stats, chunk.film, chunk.samples, chunk.step
     timer = est.Timer(stats)
-    counts = ctx.launch(trace_chunk, ctx, chunk)
+    # Each lane splats once per member: the film's scatter mode is chosen for that.
+    with film.repeated_splats(1 + chunk.members.count):
+        counts = ctx.launch(trace_chunk, ctx, chunk)
     timer.lap("fused", *film.arrays, *counts)
     passed, seen, kept, splats, outside, Q = (int(c[0]) for c in counts[:6])
     shareable = counts[6] if step is not None else None

@@ -264,7 +264,7 @@ class Renderer:
             shifted = len(set(groups.tolist())) > 1
         # The weight sums C serve the control variates (and their tests' weight-sum
         # check); with the emission seen directly on its own neither runs, and
-        # the splats skip a fourth of their scatters.
+        # the pass sums carry no C.
         weights = self.control_variate or self.seen is None
         layout = (shifted, weights)
         if self.halves is None or self.film_layout != layout:
