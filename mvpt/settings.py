@@ -253,7 +253,7 @@ class MultiviewSettings:
     #: The same estimator either way (the fused kernel's size does not grow with the rig;
     #: each of its prefixes runs through every member, the stages only the culled pairs).
     fused_max_members: int = option(
-        25,
+        64,
         "Chunks shared among at most this many observers run as one fused kernel, larger ones in "
         "stages; 0: always in stages.",
         min=0,

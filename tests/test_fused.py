@@ -141,8 +141,8 @@ def test_fused_equals_staged_in_motion_passes(monkeypatch, compact_above):
 def test_which_chunks_are_fused():
     materials = MaterialTable(_scene("cornell-glossy"))
     default = MultiviewSettings()
-    assert fused.fits(default, materials, 2) and fused.fits(default, materials, 25)
-    assert not fused.fits(default, materials, 26)
+    assert fused.fits(default, materials, 2) and fused.fits(default, materials, 64)
+    assert not fused.fits(default, materials, 65)
     assert not fused.fits(MultiviewSettings(fused_max_members=0), materials, 2)
     # The O(M^2) denominators of a selection roulette: fused for small rigs only.
     jacobian = MultiviewSettings(jacobian_selection=True)

@@ -170,19 +170,19 @@ def test_unbiased_in_stages(name, rig, res):
 
 #: Many views about the target, and off-axis views (principal points shifted).
 TARGET_CASES = [
-    pytest.param(TIRE, "sphere:32", 8, id="tire-small-sphere:32"),
-    pytest.param("cornell-box", "quilt:8", RES, id="cornell-box-quilt:8"),
+    pytest.param(TIRE, "sphere:32", 8, 64, id="tire-small-sphere:32"),
+    pytest.param(TIRE, "sphere:32", 8, 0, id="tire-small-sphere:32-staged"),
+    pytest.param("cornell-box", "quilt:8", RES, 64, id="cornell-box-quilt:8"),
 ]
 
 
-@pytest.mark.parametrize("name, rig, res", TARGET_CASES)
-def test_unbiased_about_the_target(name, rig, res):
-    """A sphere of views about the tire (the first hit of its camera's centre ray;
-    staged: more than fused_max_members views) and a light-field display's quilt
-    of off-axis views (fused)."""
+@pytest.mark.parametrize("name, rig, res, fused_max_members", TARGET_CASES)
+def test_unbiased_about_the_target(name, rig, res, fused_max_members):
+    """A sphere of views about the tire (the first hit of its camera's centre ray),
+    fused and in stages, and a light-field display's quilt of off-axis views."""
     observers = _rig(name, rig, res)
     assert any(o.principal_point for o in observers) == rig.startswith("quilt")
-    _assert_unbiased(name, observers)
+    _assert_unbiased(name, observers, fused_max_members=fused_max_members)
 
 
 @pytest.mark.parametrize("fused_max_members", [25, 0])

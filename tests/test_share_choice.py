@@ -263,18 +263,18 @@ def test_spread_views_render_independently(capsys):
     assert capsys.readouterr().err.count("mvpt: independent: 32 views") == 1
 
 
-def test_spread_of_a_staged_rig():
-    """A rig of more views than run fused shares only where its axes are within
-    SPREAD_MAX_DEGREES_STAGED (an array of views), not a hemisphere of 100."""
+def test_spread_of_a_rig_of_many_views():
+    """A rig of more than MANY_VIEWS views shares only where its axes are within
+    SPREAD_MAX_DEGREES_MANY (an array of views), not a hemisphere of 100."""
     _, (camera,) = builtin_views("cornell-box", "single", 8)
     default = RenderSettings(method="multiview", quiet=True, time=1.0).validate()
     hemisphere = parse_rig("hemisphere:100", camera, target=(0.0, 0.0, 0.0))
     quilt = parse_rig("quilt:45", camera, target=(0.0, 0.0, 0.0))
     assert choice_module.axis_spread(hemisphere) == pytest.approx(13.7, abs=0.2)
     chosen = choice_module.by_spread(default, hemisphere)
-    assert chosen.chosen == "independent" and chosen.candidates["staged"]
+    assert chosen.chosen == "independent" and chosen.candidates["many_views"]
     assert choice_module.by_spread(default, quilt).chosen == "multiview"
-    # The same spread in a rig that runs fused shares.
+    # The same spread in a rig of few views shares.
     orbit = parse_rig("orbit:8:96", camera, target=(0.0, 0.0, 0.0))
     assert choice_module.axis_spread(orbit) == pytest.approx(13.7, abs=0.1)
     assert choice_module.by_spread(default, orbit).chosen == "multiview"

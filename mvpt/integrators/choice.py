@@ -39,7 +39,7 @@ unbiased whichever is chosen (docs/derivations.md, "The share choice").
 With ``share_choice = "spread"`` (the default) no pilot is rendered: where the
 views' optical axes are, on median, more than SPREAD_MAX_DEGREES from their
 nearest neighbour's (:func:`axis_spread`: spheres of few views, wide orbits),
-or more than SPREAD_MAX_DEGREES_STAGED in a rig of more views than run fused
+or more than SPREAD_MAX_DEGREES_MANY in a rig of more than MANY_VIEWS views
 (spheres and hemispheres of captures), the render is the independent
 method's, else it shares.  A shared contribution
 is worth less the further apart the two views are, and at that spread less
@@ -95,10 +95,11 @@ PILOT_SEED = 0x51A7C0DE
 #: share_choice "spread": views whose axes are, on median, further than this
 #: (degrees) from their nearest neighbour's render independently ...
 SPREAD_MAX_DEGREES = 30.0
-#: ... and further than this where the rig runs in stages (more views than
-#: ``fused_max_members``), whose contributions cost more: a capture around an
-#: object shares no more, an array of views (a quilt, a light-field grid) does.
-SPREAD_MAX_DEGREES_STAGED = 5.0
+#: ... and further than this in a rig of more than MANY_VIEWS views (measured
+#: when such rigs ran in stages): a capture around an object shares no more,
+#: an array of views (a quilt, a light-field grid) does.
+SPREAD_MAX_DEGREES_MANY = 5.0
+MANY_VIEWS = 25
 #: A deliberately broken choice, for the test that must fail on it: the chosen
 #: candidate's pilot kept in the image (weights that depend on the choice).
 BROKEN_KEEP_PILOT = False
@@ -139,12 +140,13 @@ def axis_spread(observers) -> float:
 
 def by_spread(settings: RenderSettings, observers) -> ShareChoice:
     """share_choice "spread": independent where the axes are spread wider than
-    SPREAD_MAX_DEGREES (SPREAD_MAX_DEGREES_STAGED for a staged rig), else multiview."""
+    SPREAD_MAX_DEGREES (SPREAD_MAX_DEGREES_MANY for a rig of more than MANY_VIEWS), else
+    multiview."""
     spread = axis_spread(observers)
-    staged = len(observers) > settings.multiview.fused_max_members
-    limit = SPREAD_MAX_DEGREES_STAGED if staged else SPREAD_MAX_DEGREES
-    figures = {"axis_spread_degrees": spread, "max_degrees": limit, "staged": staged}
-    rig = f"{len(observers)} views{' (staged)' if staged else ''}"
+    many = len(observers) > MANY_VIEWS
+    limit = SPREAD_MAX_DEGREES_MANY if many else SPREAD_MAX_DEGREES
+    figures = {"axis_spread_degrees": spread, "max_degrees": limit, "many_views": many}
+    rig = f"{len(observers)} views"
     apart = f"their axes {spread:.3g} degrees from their nearest neighbour's (median)"
     if spread > limit:
         reason = f"independent: {rig}, {apart}, more than {limit:g}: sharing does not pay"

@@ -46,6 +46,9 @@ from .timing import closed_per_lane, splats_per_lane
 #: lobes) the denominators are O(M^2) terms per prefix: fused up to this many
 #: members only.
 PAIRWISE_MAX_MEMBERS = 9
+#: The member slots' memory holds at least this many entries, so that rigs of
+#: up to that many views share one kernel; a larger rig's holds its own count.
+SLOTS_MIN_CAPACITY = 25
 
 
 def fits(options: MultiviewSettings, materials: MaterialTable, members: int) -> bool:
@@ -138,10 +141,12 @@ def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slo
     options, materials, samples = ctx.options, ctx.materials, chunk.samples
     film, density_map, step = chunk.film, chunk.density_map, chunk.step
     use_material = options.material_selection and materials.has_glossy
-    # The member count opaque and the slots' memory sized for the most members
-    # a chunk runs fused with: one kernel for every member set of any size.
+    # The member count opaque and the slots' memory sized for the rig (every
+    # member set of a render fits) and at least SLOTS_MIN_CAPACITY: one kernel
+    # for every member set of any rig up to that size.  (Sized for the bound
+    # instead, a 16-view grid's slots cost 10 % of its time at a bound of 64.)
     M = dr.opaque(mi.UInt32, chunk.members.count)
-    capacity = max(chunk.members.count, options.fused_max_members)
+    capacity = max(ctx.cameras.count, SLOTS_MIN_CAPACITY)
     ids = chunk.members.observer
     lanes = est.Lanes()  # every value is the lane's own prefix's
     l = samples.observer
