@@ -284,13 +284,20 @@ class Film:
         """S and C per bin, a float32 host copy, (slots, 4)."""
         return np.array(self.acc, dtype=np.float32).reshape(self.slots, SLOT_FLOATS)
 
+    def _host_split(self) -> tuple[np.ndarray, np.ndarray]:
+        """(S per bin, (pixels, bins, 3); C per bin, (pixels, bins)), float32,
+        from one host copy."""
+        acc = self._host_acc()
+        data = acc[:, :3].reshape(self.pixel_total, self.bins, 3)
+        return data, np.ascontiguousarray(acc[:, 3]).reshape(self.pixel_total, self.bins)
+
     def _host_data(self) -> np.ndarray:
         """S per bin, a float32 host copy, (pixels, bins, 3)."""
-        return self._host_acc()[:, :3].reshape(self.pixel_total, self.bins, 3)
+        return self._host_split()[0]
 
     def _host_weights(self) -> np.ndarray:
         """C per bin, a float32 host copy, (pixels, bins)."""
-        return np.ascontiguousarray(self._host_acc()[:, 3]).reshape(self.pixel_total, self.bins)
+        return self._host_split()[1]
 
     def _divisor(self) -> np.float32:
         return np.float32(self.spp if self.spp > 0 else np.inf)
@@ -298,16 +305,15 @@ class Film:
     def bin_sums(self) -> tuple[np.ndarray, np.ndarray]:
         """(S, C) per bin divided by n, shapes (pixels, bins, 3) and (pixels, bins);
         zeros while n = 0."""
-        acc = self._host_acc()  # (one copy from the device for both)
-        data = acc[:, :3].reshape(self.pixel_total, self.bins, 3)
-        weight = np.ascontiguousarray(acc[:, 3]).reshape(self.pixel_total, self.bins)
+        data, weight = self._host_split()
         data /= self._divisor()
         weight /= self._divisor()
         return data, weight
 
-    def pixel_sums(self) -> np.ndarray:
-        """S per pixel (not divided), float32, (pixels, 3)."""
-        data = self._host_data()
+    def pixel_sums(self, host_data: np.ndarray | None = None) -> np.ndarray:
+        """S per pixel (not divided), float32, (pixels, 3); from ``host_data``
+        (:meth:`_host_data`) where the caller has that copy."""
+        data = self._host_data() if host_data is None else host_data
         return data[:, 0, :] if self.bins == 1 else _sum_bins(data)
 
     def pixel_weights(self, host_weights: np.ndarray | None = None) -> np.ndarray:
@@ -393,11 +399,16 @@ def combine_halves(
     else:
         # The plain estimate: sum of both halves over their samples (lean: the
         # largest films are 16.7M pixels).
-        image = a.pixel_sums()
-        image += b.pixel_sums()
+        # (One host copy of each half for its S and C, one half at a time.)
+        data, weights_a = a._host_split()
+        image = a.pixel_sums(data)
+        data, weights_b = b._host_split()
+        image += b.pixel_sums(data)
+        del data
         if n > 0:
             image /= np.float32(n)
-        weights = [(h, h._host_weights()) for h in (a, b) if h.spp > 0 and h.has_weights]
+        halves = ((a, weights_a), (b, weights_b))
+        weights = [(h, w) for h, w in halves if h.spp > 0 and h.has_weights]
         if fixed_beta is not None and n > 0:
             rows, beta = fixed_beta
             assert beta.shape[1] == a.bins, "fixed beta for another bin layout"

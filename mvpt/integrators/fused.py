@@ -142,9 +142,9 @@ def _slots(ctx: RenderContext, chunk: Chunk, si, mode, alpha, shareable) -> _Slo
     film, density_map, step = chunk.film, chunk.density_map, chunk.step
     use_material = options.material_selection and materials.has_glossy
     # The member count opaque and the slots' memory sized for the rig (every
-    # member set of a render fits) and at least SLOTS_MIN_CAPACITY: one kernel
-    # for every member set of any rig up to that size.  (Sized for the bound
-    # instead, a 16-view grid's slots cost 10 % of its time at a bound of 64.)
+    # member set of a render fits; slots for the bound would cost small rigs
+    # time) and at least SLOTS_MIN_CAPACITY: one kernel for every member set of
+    # any rig up to that size.
     M = dr.opaque(mi.UInt32, chunk.members.count)
     capacity = max(ctx.cameras.count, SLOTS_MIN_CAPACITY)
     ids = chunk.members.observer

@@ -160,6 +160,8 @@ class UnsharedPaths:
         self.film: Film | None = None
         self.planned = 0
         self.extra_map: mi.Float | None = None
+        #: The spp and count the map was made for (a pass like the last one reuses it).
+        self.map_key: tuple[int, int] | None = None
 
     # -- pass sums (mvpt.integrators.side) -------------------------------------------
     def sums(self) -> tuple[dict, dict, dict]:
@@ -215,10 +217,11 @@ class UnsharedPaths:
         if timed and self.passes > 0 and n * int(self.pixels.sum()) < MIN_LAUNCH_LANES:
             n = 0
         self.film, self.planned = film, n
-        # (A map of 1 where none: every pass of the render one kernel, the warm-up's.)
-        e = 0 if BROKEN_COUNTS else n
-        share = np.where(self.pixels, np.float32(1.0 + e / spp), np.float32(1.0))
-        self.extra_map = jit_array(mi.Float, share)
+        if self.map_key != (spp, n):
+            # (A map of 1 where none: every pass of the render one kernel, the warm-up's.)
+            e = 0 if BROKEN_COUNTS else n
+            share = np.where(self.pixels, np.float32(1.0 + e / spp), np.float32(1.0))
+            self.extra_map, self.map_key = jit_array(mi.Float, share), (spp, n)
         return self.extra_map
 
     def render_pass(self, spp: int, mv_seconds: float | None = None) -> None:
