@@ -144,6 +144,13 @@ class Film:
         inside = (film.x >= 0) & (film.y >= 0) & (film.x < mi.Float(w)) & (film.y < mi.Float(h))
         return offset + y * w + x, inside
 
+    def pixel_value(self, values: mi.Float, k: mi.UInt32, film: mi.Point2f, active=True):
+        """``values`` (one per global pixel) at film position ``film`` of observer k: the
+        value of the pixel it lies in, 0 off the film."""
+        index, inside = self.pixel_index(k, film)
+        active = mi.Bool(active) & inside
+        return dr.select(active, dr.gather(mi.Float, values, index, active), 0.0)
+
     def coverage(self, k: mi.UInt32, film: mi.Point2f) -> mi.Float | float:
         """Native film-sample density at ``film`` per sample per pixel: 1 (box) or cover(x)."""
         cams = self.cameras

@@ -141,7 +141,9 @@ def test_emission_map_with_a_wider_filter(name, monkeypatch):
 
     rows, expected, stats = _emission_rows(name, 1.0)
     summary = stats["seen_emission"]
-    assert summary["edge_film_points_per_pixel"] > 1.5 * summary["other_film_points_per_pixel"]
+    # (16 spp: the points of a pixel that is no edge; the paths' where it sees no emission.)
+    assert summary["edge_film_points_per_pixel"] > 1.5 * 16
+    assert summary["pixels_left_to_paths"] > 0
     z = _z(rows, expected)
     assert z.max() < 4.5, f"max |z| {z.max():.1f} at {z.argmax()}"
     monkeypatch.setattr(seen_emission, "BROKEN_TAP_MAP", True)

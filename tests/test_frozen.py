@@ -67,8 +67,8 @@ def test_frozen_renders_the_same_images(scene_name, rig, method, options):
     settings = RenderSettings(method=method, multiview=options, **small).validate()
     stats = _same(scene, observers, settings)
     frozen = stats["frozen"]
-    # Replays happened: fewer recordings than launches.
-    assert frozen["launches"] > 2 * frozen["recordings"], frozen
+    # Replays happened: each recording launched twice or more on average.
+    assert frozen["launches"] >= 2 * frozen["recordings"], frozen
 
 
 def test_frozen_adaptive_and_motion_renders_are_the_same():

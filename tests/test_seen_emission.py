@@ -251,3 +251,34 @@ def test_the_sky_past_a_border_is_an_edge(monkeypatch):
     assert not edge_pixels(scene, cameras).any()
     broken = _variance(scene, observers, 0.5, runs)
     assert broken > limit * fixed, f"without the sky {broken:.3g}, with it {fixed:.3g}"
+
+
+def _image_sums(scene, observers, seen_emission: float, runs: int = 12) -> np.ndarray:
+    """Each seed's sum over the image's pixels (red), at 64 spp."""
+    sums = []
+    for seed in range(runs):
+        s = RenderSettings(method="independent", spp=64, seed=seed, seen_emission=seen_emission)
+        sums.append(render_job(scene, observers, s)[0]["cam"][..., 0].sum())
+    return np.array(sums)
+
+
+def test_a_light_the_corner_rays_miss_is_the_paths(monkeypatch):
+    """With the corner rays alone (no small-light boxes), the light smaller
+    than a pixel slips between them and its pixel is left to the paths
+    (RenderContext.emission_map): the image's sum matches the paths' own
+    (seen_emission 0) within 4 sigma of the seeds' spread; with the paths
+    adding the emission seen directly nowhere (the broken twin) the light is
+    lost."""
+    from mvpt.integrators import seen_emission
+
+    scene, observers = _small_lights_scene()
+    monkeypatch.setattr(seen_emission, "SMALL_LIGHT_PIXELS", 0.0)
+    paths = _image_sums(scene, observers, 0.0)
+
+    def z(sums):
+        se = np.sqrt(sums.var(ddof=1) / sums.size + paths.var(ddof=1) / paths.size)
+        return abs(sums.mean() - paths.mean()) / se
+
+    assert z(_image_sums(scene, observers, 0.03)) < 4.0
+    monkeypatch.setattr(seen_emission, "BROKEN_PATHS_MAP", True)
+    assert z(_image_sums(scene, observers, 0.03)) > 4.0

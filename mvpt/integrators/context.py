@@ -40,6 +40,18 @@ class RenderContext:
     #: How a method runs its chunk's trace: ``launch(trace, ctx, chunk)``, traced
     #: every time or frozen (mvpt.integrators.frozen).
     launch: Callable = traced
+    #: Static passes with the emission seen directly on its own
+    #: (mvpt.integrators.seen_emission): per global pixel, 1 where the paths
+    #: add a camera ray's own hit's emission, 0 where that estimator does;
+    #: None: the paths add it everywhere.
+    emission_map: mi.Float | None = None
+
+    def first_emission(self, film: Film, k: mi.UInt32, x: mi.Point2f, active=True):
+        """The weight of the emission seen directly by a path whose film point is
+        x in observer k (``emission_map`` at x's pixel; 0 off the film), or None: 1."""
+        if self.emission_map is None:
+            return None
+        return film.pixel_value(self.emission_map, k, x, active)
 
 
 @dataclass

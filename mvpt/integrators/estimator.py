@@ -321,10 +321,13 @@ def mixture(v: SharedVertex, active, sum_bounce, sum_light, n_sel):
     return p_mix, v.em_weight * w_light
 
 
-def continue_path(scene, sampler, path, ray, si, shareable, wo, p_mix, first_vertex):
+def continue_path(
+    scene, sampler, path, ray, si, shareable, wo, p_mix, first_vertex, first_emission=None
+):  # fmt: skip
     """The suffix, one lane per native sample: shareable prefixes continue
     from y along the mixture sample ``wo`` (local, pdf ``p_mix``, 0 where none
-    was sampled), the others are ordinary paths from their camera ray."""
+    was sampled), the others are ordinary paths from their camera ray
+    (``first_emission``: RenderContext.first_emission of their film points)."""
     bounce_ray = si.spawn_ray(si.to_world(wo))
     go = ~shareable | ((path.max_depth > 1) & (p_mix > 0))
     return trace_path(
@@ -338,6 +341,7 @@ def continue_path(scene, sampler, path, ray, si, shareable, wo, p_mix, first_ver
         prev_pdf=dr.select(shareable, p_mix, 1.0),
         prev_delta=~shareable,
         first_vertex=first_vertex,
+        first_emission=first_emission,
     )
 
 
@@ -386,15 +390,15 @@ class SharedSplat:
 
 
 def splat_member(
-    scene, path, materials, film, step, k, sh: PairShift, on, weight, shared, values=None,
-    point_density=None,
+    scene, materials, film, step, k, sh: PairShift, on, weight, shared, values=None,
+    point_density=None, emission_map=None,
 ):  # fmt: skip
     """Splat w_k (Le_k + f_k(w_L) Le G / p_L w_L + f_k(w_o) L_i / p_mix) into
     k's film at x_k on the lanes ``on`` (k in S).  ``shared``: the prefix's
     values (:class:`SharedSplat`).  View-free lobes take the prefix's one
     value where k is in front of y; the others evaluate k's own lobe, or take
     ``values`` (:class:`OwnLobe`, from :func:`member_pdfs`); ``point_density``:
-    the chunk's ``extra_map`` (Film.splat)."""
+    the chunk's ``extra_map`` (Film.splat); ``emission_map``: RenderContext's."""
     s, lanes = shared, shared.lanes
     free_k = mi.Bool(True) if materials.all_view_free else lanes.of_vertex(mi.Bool, s.v.view_free)
     side = lanes.of_vertex(mi.Float, s.v.side, on)
@@ -415,11 +419,13 @@ def splat_member(
             lanes.of_vertex(mi.Float, s.p_mix, own),
             values,
         )
-    # Emission of y towards k, unless the emission seen directly is estimated
-    # on its own (mvpt.integrators.seen_emission).
-    if path.emission_seen_directly:
-        emitter_on = on & lanes.of_chunk(mi.Bool, s.on_emitter)
-        radiance += sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
+    # Emission of y towards k, but where k's pixel at x_k has the emission seen
+    # directly estimated on its own (mvpt.integrators.seen_emission).
+    emitter_on = on & lanes.of_chunk(mi.Bool, s.on_emitter)
+    emission = sh.si.emitter(scene, emitter_on).eval(sh.si, emitter_on)
+    if emission_map is not None:
+        emission *= film.pixel_value(emission_map, k, sh.film, emitter_on)
+    radiance += emission
     splat(film, step, k, sh.film, radiance, weight, on, point_density)
 
 

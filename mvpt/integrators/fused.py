@@ -92,9 +92,11 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> tuple:
     v, p_mix, light, own = _shared_vertex(ctx, chunk, sl, si, shareable)
     # Unshared prefixes take their first vertex's own samples.
     first_vertex = samples.vertex()
+    first_emission = ctx.first_emission(film, samples.observer, samples.film)
     L_i = est.continue_path(
-        scene, chunk.sampler, path, ray, si, shareable, v.bs.wo, p_mix, first_vertex
-    )
+        scene, chunk.sampler, path, ray, si, shareable, v.bs.wo, p_mix, first_vertex,
+        first_emission,
+    )  # fmt: skip
 
     # 6. Splat: unshared prefixes into their own pixel, shared ones into S --
     est.splat_native(film, step, samples, L_i, ~shareable, chunk.extra_map)
@@ -293,7 +295,7 @@ def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared, own
     into k_i's film, the shift to k_i computed again (cheaper than kept);
     ``own``: the slots' f_i from step 5."""
     M = sl.count
-    scene, path, materials, film, step = ctx.scene, ctx.path, ctx.materials, chunk.film, chunk.step
+    scene, materials, film, step = ctx.scene, ctx.materials, chunk.film, chunk.step
 
     def body(i):
         k = dr.gather(mi.UInt32, sl.ids, i)
@@ -303,8 +305,9 @@ def _splat_members(ctx: RenderContext, chunk: Chunk, sl: _Slots, si, shared, own
         w = est.mis_weight(s, sh.g, d)
         values = None if own is None else est.OwnLobe(own[0][i], own[1][i])
         est.splat_member(
-            scene, path, materials, film, step, k, sh, s, w, shared, values, chunk.extra_map
-        )
+            scene, materials, film, step, k, sh, s, w, shared, values, chunk.extra_map,
+            ctx.emission_map,
+        )  # fmt: skip
         return (i + 1,)
 
     dr.while_loop((mi.UInt32(0),), lambda i: i < M, body, label="fused_splats")

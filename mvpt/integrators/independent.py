@@ -33,7 +33,11 @@ def trace_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     film, sampler, samples, step = chunk.film, chunk.sampler, chunk.samples, chunk.step
     t = 0.0 if step is None else step.t
     ray = cameras.sample_ray(samples.observer, samples.film, samples.lens, time=t)
-    L = trace_path(scene, sampler, ray, path, active=mi.Bool(True), first_vertex=samples.vertex())
+    first = ctx.first_emission(film, samples.observer, samples.film)
+    L = trace_path(
+        scene, sampler, ray, path, mi.Bool(True), first_vertex=samples.vertex(),
+        first_emission=first,
+    )  # fmt: skip
     density = samples.density * film.coverage(samples.observer, samples.film)
     splat(film, step, samples.observer, samples.film, L, 1.0 / density, True, chunk.extra_map)
     chunk.evaluate()

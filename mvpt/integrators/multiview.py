@@ -87,7 +87,11 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     timer.lap("prefix", si, mode, alpha, shareable, on_emitter, q_index)
     if Q == 0:
         first = samples.vertex()
-        L = trace_path(scene, chunk.sampler, ray, path, mi.Bool(True), first_vertex=first)
+        first_emission = ctx.first_emission(film, samples.observer, samples.film)
+        L = trace_path(
+            scene, chunk.sampler, ray, path, mi.Bool(True), first_vertex=first,
+            first_emission=first_emission,
+        )  # fmt: skip
         est.splat_native(film, step, samples, L)
         timer.lap("suffix", *film.arrays)
         est.count_stats(stats, step, samples, P, M, 0, None, 0, 0, 0, 0, 0)
@@ -106,9 +110,11 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     p_mix_p = dr.zeros(mi.Float, P)
     dr.scatter(p_mix_p, p_mix, q_index)
     first_vertex = unshared_vertex(samples, shareable)
+    first_emission = ctx.first_emission(film, samples.observer, samples.film)
     L_i = est.continue_path(
-        scene, chunk.sampler, path, ray, si, shareable, wo_p, p_mix_p, first_vertex
-    )
+        scene, chunk.sampler, path, ray, si, shareable, wo_p, p_mix_p, first_vertex,
+        first_emission,
+    )  # fmt: skip
     timer.lap("suffix", L_i, light)
 
     # 6. Splat --------------------------------------------------------------
@@ -116,8 +122,8 @@ def render_chunk(ctx: RenderContext, chunk: Chunk) -> None:
     free = est.view_free_radiance(v, light, p_mix, dr.gather(mi.Spectrum, L_i, q_index))
     shared = est.SharedSplat(pl.lanes, v, p_mix, light, free, L_i, on_emitter)
     est.splat_member(
-        scene, path, ctx.materials, film, step, k, sh, selected, pl.weight, shared,
-        point_density=chunk.extra_map,
+        scene, ctx.materials, film, step, k, sh, selected, pl.weight, shared,
+        point_density=chunk.extra_map, emission_map=ctx.emission_map,
     )  # fmt: skip
     # The statistics' masks in the splat's kernel.
     timer.lap("splat", *film.arrays, *pl.counts)

@@ -31,10 +31,6 @@ from .sobol import VertexSamples
 class PathSettings:
     max_depth: int = 8
     rr_depth: int = 5
-    #: Whether a camera ray's own hit adds its emission (depth 0).  False where
-    #: that term, the emission seen directly, is estimated on its own
-    #: (:mod:`mvpt.integrators.seen_emission`).
-    emission_seen_directly: bool = True
     #: A deliberately broken estimator, for tests that must fail on it:
     #: "no-light-mis" (light samples unweighted) or "no-bsdf-mis" (emission hit
     #: by BSDF samples unweighted).  None in every real render.
@@ -60,6 +56,7 @@ def trace_path(
     prev_pdf: mi.Float | None = None,
     prev_delta: mi.Bool | None = None,
     first_vertex: VertexSamples | None = None,
+    first_emission: mi.Float | None = None,
 ) -> mi.Spectrum:
     """Radiance arriving along ``ray`` (towards its origin), by path tracing.
 
@@ -72,6 +69,10 @@ def trace_path(
     ``first_vertex``: the light, bounce and lobe samples of the vertex at
     depth 0 (the camera ray's hit; mvpt.integrators.sobol) in place of the
     sampler's, which are drawn all the same (every vertex keeps its dimensions).
+
+    ``first_emission``: per lane, the weight of a camera ray's own hit's
+    emission (depth 0): 0 where the emission seen directly is estimated on its
+    own there (:mod:`mvpt.integrators.seen_emission`); None: 1.
     """
     bsdf_ctx = mi.BSDFContext()
     ray = mi.Ray3f(ray)
@@ -87,7 +88,6 @@ def trace_path(
     rr_depth = settings.rr_depth
     mis_light = settings.broken != "no-light-mis"
     mis_bsdf = settings.broken != "no-bsdf-mis"
-    seen_directly = settings.emission_seen_directly
     given = first_vertex is not None
 
     while dr.hint(active, max_iterations=-1, label="mvpt path"):
@@ -97,8 +97,8 @@ def trace_path(
         ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
         p_light = scene.pdf_emitter_direction(prev_si, ds, ~prev_delta)
         w_bsdf = dr.select(prev_delta | (not mis_bsdf), 1.0, power_heuristic(prev_pdf, p_light))
-        if not seen_directly:
-            w_bsdf = dr.select(depth == 0, 0.0, w_bsdf)
+        if first_emission is not None:
+            w_bsdf = dr.select(depth == 0, first_emission, w_bsdf)
         L += beta * w_bsdf * ds.emitter.eval(si, active)
 
         active_next = active & si.is_valid() & (depth + 1 < max_depth)

@@ -155,11 +155,7 @@ class Renderer:
         self.scene, self.observers, self.settings = scene, observers, settings
         self.cameras = CameraArray(observers)
         self.halves: tuple[Film, Film] | None = None
-        #: The path settings as given; set_motion decides who estimates the
-        #: emission seen directly (self.path: the ones the passes use).
-        self.path_given = path or PathSettings(
-            max_depth=settings.max_depth, rr_depth=settings.rr_depth
-        )
+        self.path = path or PathSettings(max_depth=settings.max_depth, rr_depth=settings.rr_depth)
         self.broken_density = broken_density
         self.stats: dict = {"passes": 0}
         #: Seconds spent rendering passes so far (what a time budget counts).
@@ -224,6 +220,7 @@ class Renderer:
         independent_halves = self.adaptive or (self.control_variate and self.weights_vary)
         self.schedule.configure(self.motion, independent_halves, self.method.groups, traced)
         self.ctx = self.method.context(self.scene, self.cameras, self.path, self.stats)
+        self.ctx.emission_map = self.emission_map
         # (Recordings refer to the films and tables by identity: new ones, new recordings.)
         self.launch.clear()
         self.ctx.launch = self.launch
@@ -241,7 +238,8 @@ class Renderer:
             self.seen = SeenEmission(
                 self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size
             )
-        self.path = replace(self.path_given, emission_seen_directly=self.seen is None)
+        #: Where the paths add the emission seen directly (RenderContext.emission_map).
+        self.emission_map = self.seen.paths_map() if self.seen is not None else None
         self.sides = []
         if static_uniform:
             self.sides = list(self.method.side_estimators(self.scene, self.cameras, s, self.path))
@@ -249,6 +247,7 @@ class Renderer:
             self.sides.append(self.seen)
         for side in self.sides:
             side.launch = self.launch
+            side.emission_map = self.emission_map
 
     def make_films(self) -> None:
         """Even and odd passes go to two half films: their difference is the

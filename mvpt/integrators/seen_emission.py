@@ -32,19 +32,30 @@ speed measured on the passes before, on the first pass the corner rays'),
 or ``share`` times the pass's path samples (spp mode, reproducible): half
 of them evenly, half in proportion to each pixel's contrast (the corners'
 spread: a window's bar against the sky gets far more than a dim lamp's
-border), and never fewer than the paths had.  The other pixels, where the
-emission seen is constant as far as the corners tell (0 almost
-everywhere), get as many as the paths had (one camera ray each: a light or
-a sun that slips between the corners is no worse off than with the paths;
-with one a pass, a sunlit gap in an interior made the error 5x the paths'
-own).  A tent or gaussian observer's pixels within the filter's reach of the
-film's edge all get their mean (:meth:`~mvpt.camera.CameraArray.edge_band`:
-the edge pixels' film points, drawn from the filter, land there); inside,
-film points are uniform on each pixel's square, so a pass's density at x is
-m_p cover(x), m_p the count of the pixel p that x lies in, and pixel q takes
-the splat with m_q / m_p (Film.splat's ``tap_map``) so that :meth:`images`
-divides by q's own count.  Each pixel's film points follow its own Sobol
-(0, 2)-sequence over all the passes
+border), and never fewer than the paths had.  The pixels whose corners all
+see the same emission, a light's inside or the sky, get as many as the
+paths had (one camera ray each, each of weight 1: a multi-view path's share
+there would bring its weight sum's noise).  The rest, the pixels whose
+corners see no emission (most of a film), are left to the paths: their
+camera rays' own hits add their emission there
+(:attr:`~mvpt.integrators.context.RenderContext.emission_map`, 1 at the
+points of those pixels), as they would without this estimator (a light or
+a sun that slips between the corners is no worse off; with one film point
+a pass of this estimator instead, a sunlit gap in an interior made the
+error 5x the paths' own).  So the two split the film's area: each point x
+is this estimator's or the paths', by the pixel it lies in, and their sum
+is unbiased.
+
+A tent or gaussian observer's pixels within the filter's reach of the
+film's edge are all this estimator's and all get their mean count
+(:meth:`~mvpt.camera.CameraArray.edge_band`: the edge pixels' film points,
+drawn from the filter, land there); inside, film points are uniform on each
+pixel's square, so a pass's density at x is m_p cover(x), m_p the count of
+the pixel p that x lies in, and pixel q takes the splat with n_q / m_p
+(Film.splat's ``tap_map``) so that :meth:`images` divides by q's own count
+n_q: m_q where it traces, the paths' spp where it leaves q to them (q then
+holds only what its neighbours' points splat into it).  Each pixel's film
+points follow its own Sobol (0, 2)-sequence over all the passes
 (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
 
@@ -76,6 +87,9 @@ EDGE_CONTRAST = 0.05
 BROKEN_DENSITY = False
 #: Another: a wider filter's splats without the counts' ratio m_q / m_p.
 BROKEN_TAP_MAP = False
+#: Another: the paths add the emission seen directly nowhere (RenderContext.emission_map
+#: all 0), so a light that slips between the corner rays is lost.
+BROKEN_PATHS_MAP = False
 #: A light whose projected bounding box is at most this many pixels across in
 #: its narrower direction may fall between the corner rays: its pixels are edge pixels too (0: the
 #: corner rays only, a deliberately broken map for the test that must fail on it).
@@ -93,9 +107,10 @@ def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
     return edge_weights(scene, cameras)[0] > 0
 
 
-def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int]:
-    """(weights, rays traced): per global pixel, the contrast of the emission
-    seen across it, 0 where no border of it may cross the pixel.
+def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int, np.ndarray]:
+    """(weights, rays traced, lit): per global pixel, the contrast of the emission
+    seen across it, 0 where no border of it may cross the pixel; whether a
+    corner of it sees emission.
 
     The contrast is the largest spread (max - min, over the channels) of its
     four corners' emission, the environment's included, grown by one pixel
@@ -103,7 +118,7 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     corners); an edge where it is over EDGE_CONTRAST of the brightest corner.
     A small light's pixels (:func:`small_light_pixels`) take the largest
     contrast of the render."""
-    weights, rays = [], 0
+    weights, lit, rays = [], [], 0
     for k, obs in enumerate(cameras.observers):
         le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1, environment=True)
         rays += le.shape[0] * le.shape[1]
@@ -111,10 +126,11 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
         spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
         spread = np.where(spread > EDGE_CONTRAST * corners.max(axis=(0, 3)), spread, 0.0)
         weights.append(_max3(spread).ravel().astype(np.float32))
+        lit.append((corners.max(axis=(0, 3)) > 0).ravel())
     weights = np.concatenate(weights)
     small = small_light_pixels(scene, cameras)
     weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)
-    return weights, rays
+    return weights, rays, np.concatenate(lit)
 
 
 def _max3(img: np.ndarray) -> np.ndarray:
@@ -177,10 +193,14 @@ class SeenEmission:
         self.scene, self.cameras, self.share = scene, cameras, share
         self.film = Film(cameras, sub_bins=False, weights=False)
         t0 = time.perf_counter()
-        #: Per global pixel, its share of the edge film points (edge_weights; 0: not an edge).
-        self.weights, corner_rays = edge_weights(scene, cameras)
+        #: Per global pixel, its share of the edge film points (edge_weights; 0: not
+        #: an edge), and whether a corner of it sees emission.
+        self.weights, corner_rays, self.lit = edge_weights(scene, cameras)
         #: Per wider-filter observer, the pixels that share one count (CameraArray.edge_band).
         self.bands = cameras.edge_band()
+        self.in_band = np.zeros(cameras.pixel_total, dtype=bool)
+        for band in self.bands:
+            self.in_band[band] = True
         #: Seconds per ray of the corner rays (their compilation included): the
         #: first pass's speed, before one of its own is measured.
         self.prior_ray_seconds = (time.perf_counter() - t0) / max(corner_rays, 1)
@@ -189,6 +209,7 @@ class SeenEmission:
         self.max_lanes = max_lanes
         self.sampler = make_sampler("independent", 1)  # lens samples
         self.launch = traced
+        self.emission_map = None  # (the renderer's; this estimator traces the rest)
         # Every film point is splatted with weight 1 / cover(x) (density 1);
         # the image divides each pixel by all the film points it got (images()).
         #: Film points per global pixel so far (the next index in its sequence).
@@ -233,11 +254,26 @@ class SeenEmission:
         """Per global pixel: is it an edge pixel?"""
         return self.weights > 0
 
+    @property
+    def traced(self) -> np.ndarray:
+        """Per global pixel: does this estimator trace its film points (else the
+        paths add its emission seen directly)?  Edge pixels, pixels a corner of
+        which sees emission, and the wider filters' edge bands (module docstring)."""
+        if ONE_A_PASS_ELSEWHERE:
+            return np.ones(self.weights.size, dtype=bool)
+        return self.edge | self.lit | self.in_band
+
+    def paths_map(self) -> mi.Float:
+        """RenderContext.emission_map: 1 where the paths add the emission seen directly."""
+        left = ~self.traced & (not BROKEN_PATHS_MAP)
+        return jit_array(mi.Float, left.astype(np.float32))
+
     def pass_counts(self, spp: int, path_seconds: float | None) -> np.ndarray:
         """Film points per global pixel of a pass (see :meth:`render_pass`):
         in the edge pixels :meth:`edge_count` on average, half of them spread
         evenly and half in proportion to each one's contrast (its weight),
-        never fewer than ``spp``."""
+        never fewer than ``spp``; ``spp`` elsewhere (the count a pixel left to
+        the paths divides by: they are not traced there)."""
         edge = self.edge
         mean = self.edge_count(spp, path_seconds)
         other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
@@ -268,16 +304,16 @@ class SeenEmission:
     def render_pass(self, spp: int, path_seconds: float | None = None) -> None:
         """Film points for a pass of ``spp`` path samples per pixel (that
         took ``path_seconds`` in time mode): :meth:`edge_count` in each edge
-        pixel, ``spp`` in the others, as many as the paths would have had
-        there (a light the corner rays do not see, a sun through a gap, is
-        then no worse off than with the paths)."""
+        pixel, ``spp`` in the other pixels it traces (:attr:`traced`), as many
+        as the paths would have had there, none in the pixels left to the paths."""
         t0 = time.perf_counter()
         counts = self.pass_counts(spp, path_seconds)
-        lanes = int(counts.sum(dtype=np.int64))
+        traced = np.where(self.traced, counts, np.uint32(0))
+        lanes = int(traced.sum(dtype=np.int64))
         ctx = RenderContext(self.scene, self.cameras, None)
         tap_map = jit_array(mi.Float, counts.astype(np.float32)) if self.bands else None
         for s in counted_samples(
-            self.cameras, self.sampler, counts, self.total, self.sequence,
+            self.cameras, self.sampler, traced, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
         ):  # fmt: skip
             chunk = Chunk(self.film, self.sampler, s, self.seed, density_map=tap_map)
@@ -317,15 +353,17 @@ class SeenEmission:
         return self.film.nonfinite_count()
 
     def summary(self) -> dict:
-        edge = int(self.edge.sum())
+        edge, other = self.edge, self.traced & ~self.edge
         return {
             "rays": self.rays,
             "seconds": self.seconds,
-            "edge_pixels": edge,
-            "edge_film_points_per_pixel": float(self.total[self.edge].mean()) if edge else 0.0,
-            "other_film_points_per_pixel": float(self.total[~self.edge].mean())
-            if edge < self.edge.size
-            else 0.0,
+            "edge_pixels": int(edge.sum()),
+            "edge_film_points_per_pixel": float(self.total[edge].mean()) if edge.any() else 0.0,
+            # The other pixels it traces: a light's inside, the sky, wider filters' edge bands.
+            "other_traced_pixels": int(other.sum()),
+            "other_film_points_per_pixel": float(self.total[other].mean()) if other.any() else 0.0,
+            # Where the paths add the emission seen directly.
+            "pixels_left_to_paths": int((~self.traced).sum()),
         }
 
 

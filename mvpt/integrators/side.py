@@ -26,6 +26,9 @@ class SideEstimator(Protocol):
     key: str
     #: How it launches its chunks' traces (mvpt.integrators.frozen), set by the renderer.
     launch: Callable
+    #: Where paths it traces add the emission seen directly
+    #: (RenderContext.emission_map), set by the renderer.
+    emission_map: object
 
     def plan(self, film, spp: int, timed: bool):
         """Before a pass of ``spp`` into ``film`` (``timed``: time mode): where

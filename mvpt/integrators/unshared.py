@@ -143,6 +143,8 @@ class UnsharedPaths:
         self.max_lanes = max_lanes
         self.sampler = make_sampler("independent", 1)
         self.launch = traced
+        #: Where its paths add the emission seen directly (set by the renderer).
+        self.emission_map: mi.Float | None = None
         self.observer_count = len(cameras.observers)
         #: Extra paths per global pixel so far (the next index in its film sequence).
         self.total = np.zeros(cameras.pixel_total, dtype=np.uint32)
@@ -235,7 +237,10 @@ class UnsharedPaths:
         t0 = time.perf_counter()
         counts = np.where(self.pixels, np.uint32(n_extra), np.uint32(0))
         lanes = int(counts.sum(dtype=np.int64))
-        ctx = RenderContext(self.scene, self.cameras, self.path, self.stats, launch=self.launch)
+        ctx = RenderContext(
+            self.scene, self.cameras, self.path, self.stats, launch=self.launch,
+            emission_map=self.emission_map,
+        )  # fmt: skip
         for samples in counted_samples(
             self.cameras, self.sampler, counts, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes, self.vertex_strata,
