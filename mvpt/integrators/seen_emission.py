@@ -32,30 +32,31 @@ speed measured on the passes before, on the first pass the corner rays'),
 or ``share`` times the pass's path samples (spp mode, reproducible): half
 of them evenly, half in proportion to each pixel's contrast (the corners'
 spread: a window's bar against the sky gets far more than a dim lamp's
-border), and never fewer than the paths had.  The pixels whose corners all
-see the same emission, a light's inside or the sky, get as many as the
-paths had (one camera ray each, each of weight 1: a multi-view path's share
-there would bring its weight sum's noise).  The rest, the pixels whose
-corners see no emission (most of a film), are left to the paths: their
-camera rays' own hits add their emission there
-(:attr:`~mvpt.integrators.context.RenderContext.emission_map`, 1 at the
-points of those pixels), as they would without this estimator (a light or
-a sun that slips between the corners is no worse off; with one film point
-a pass of this estimator instead, a sunlit gap in an interior made the
-error 5x the paths' own).  So the two split the film's area: each point x
-is this estimator's or the paths', by the pixel it lies in, and their sum
+border), and never fewer than the paths had.  The pixels a corner of which
+sees an emitting surface (a light's inside) get as many as the paths had
+(one camera ray each, each of weight 1: a multi-view path's share there
+would bring its weight sum's noise).  The rest are left to the paths: the
+pixels whose corners see no emission (most of a film), or the environment
+only (a ray that leaves the scene is never shared, so the paths' estimate
+there is this estimator's); their camera rays' own hits add their emission
+there (:attr:`~mvpt.integrators.context.RenderContext.emission_map`, 1 at
+the points of those pixels), as they would without this estimator (a light
+or a sun that slips between the corners is no worse off; with one film
+point a pass of this estimator instead, a sunlit gap in an interior made
+the error 5x the paths' own).  So the two split the film's area: each point
+x is this estimator's or the paths', by the pixel it lies in, and their sum
 is unbiased.
 
 A tent or gaussian observer's pixels within the filter's reach of the
-film's edge are all this estimator's and all get their mean count
-(:meth:`~mvpt.camera.CameraArray.edge_band`: the edge pixels' film points,
-drawn from the filter, land there); inside, film points are uniform on each
-pixel's square, so a pass's density at x is m_p cover(x), m_p the count of
-the pixel p that x lies in, and pixel q takes the splat with n_q / m_p
-(Film.splat's ``tap_map``) so that :meth:`images` divides by q's own count
-n_q: m_q where it traces, the paths' spp where it leaves q to them (q then
-holds only what its neighbours' points splat into it).  Each pixel's film
-points follow its own Sobol (0, 2)-sequence over all the passes
+film's edge are all the paths' (:meth:`~mvpt.camera.CameraArray.edge_band`:
+the edge pixels' film points, drawn from the filter, land anywhere there);
+inside, film points are uniform on each pixel's square, so a pass's density
+at x is m_p cover(x), m_p the count of the pixel p that x lies in, and
+pixel q takes the splat with n_q / m_p (Film.splat's ``tap_map``) so that
+:meth:`images` divides by q's own count n_q: m_q where it traces, the
+paths' spp where it leaves q to them (q then holds only what its
+neighbours' points splat into it).  Each pixel's film points follow its own
+Sobol (0, 2)-sequence over all the passes
 (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
 
@@ -71,7 +72,7 @@ from ..arrays import jit_array
 from ..camera import CameraArray, level_edge_bands
 from ..film import Film
 from .context import Chunk, RenderContext
-from .emitter_cv import corner_radiance, pixel_corners
+from .emitter_cv import corner_radiance, corner_values, pixel_corners
 from .frozen import traced
 from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
@@ -110,7 +111,7 @@ def edge_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:
 def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int, np.ndarray]:
     """(weights, rays traced, lit): per global pixel, the contrast of the emission
     seen across it, 0 where no border of it may cross the pixel; whether a
-    corner of it sees emission.
+    corner of it sees an emitting surface (not the environment).
 
     The contrast is the largest spread (max - min, over the channels) of its
     four corners' emission, the environment's included, grown by one pixel
@@ -118,6 +119,11 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     corners); an edge where it is over EDGE_CONTRAST of the brightest corner.
     A small light's pixels (:func:`small_light_pixels`) take the largest
     contrast of the render."""
+
+    def emitting_surface(si: mi.SurfaceInteraction3f) -> mi.Color3f:  # (not the environment)
+        on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711 (Dr.Jit pointer comparison)
+        return mi.Color3f(dr.select(on, 1.0, 0.0))
+
     weights, lit, rays = [], [], 0
     for k, obs in enumerate(cameras.observers):
         le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1, environment=True)
@@ -126,7 +132,9 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
         spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
         spread = np.where(spread > EDGE_CONTRAST * corners.max(axis=(0, 3)), spread, 0.0)
         weights.append(_max3(spread).ravel().astype(np.float32))
-        lit.append((corners.max(axis=(0, 3)) > 0).ravel())
+        on_surface = corner_values(scene, cameras, k, obs.width, obs.height, 1, emitting_surface)
+        rays += le.shape[0] * le.shape[1]
+        lit.append((np.stack(pixel_corners(on_surface[..., 0])).max(axis=0) > 0).ravel())
     weights = np.concatenate(weights)
     small = small_light_pixels(scene, cameras)
     weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)
@@ -257,11 +265,12 @@ class SeenEmission:
     @property
     def traced(self) -> np.ndarray:
         """Per global pixel: does this estimator trace its film points (else the
-        paths add its emission seen directly)?  Edge pixels, pixels a corner of
-        which sees emission, and the wider filters' edge bands (module docstring)."""
+        paths add its emission seen directly)?  Edge pixels and pixels a corner
+        of which sees an emitting surface, but for the wider filters' edge
+        bands (module docstring)."""
         if ONE_A_PASS_ELSEWHERE:
             return np.ones(self.weights.size, dtype=bool)
-        return self.edge | self.lit | self.in_band
+        return (self.edge | self.lit) & ~self.in_band
 
     def paths_map(self) -> mi.Float:
         """RenderContext.emission_map: 1 where the paths add the emission seen directly."""
@@ -274,7 +283,7 @@ class SeenEmission:
         evenly and half in proportion to each one's contrast (its weight),
         never fewer than ``spp``; ``spp`` elsewhere (the count a pixel left to
         the paths divides by: they are not traced there)."""
-        edge = self.edge
+        edge = self.edge & self.traced
         mean = self.edge_count(spp, path_seconds)
         other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
         counts = np.full(self.weights.size, other, dtype=np.uint32)
@@ -291,7 +300,7 @@ class SeenEmission:
         paths took ``path_seconds``): as many as fit in ``share`` of that time
         at the speed measured so far.  Otherwise (and on the first pass):
         ``share`` times the pass's path samples, spread over the edge pixels."""
-        edges = max(1, int(self.edge.sum()))
+        edges = max(1, int((self.edge & self.traced).sum()))
         if path_seconds is None:
             rays = self.share * spp * self.weights.size
         else:
@@ -353,13 +362,13 @@ class SeenEmission:
         return self.film.nonfinite_count()
 
     def summary(self) -> dict:
-        edge, other = self.edge, self.traced & ~self.edge
+        edge, other = self.edge & self.traced, self.traced & ~self.edge
         return {
             "rays": self.rays,
             "seconds": self.seconds,
-            "edge_pixels": int(edge.sum()),
+            "edge_pixels": int(edge.sum()),  # (those it traces)
             "edge_film_points_per_pixel": float(self.total[edge].mean()) if edge.any() else 0.0,
-            # The other pixels it traces: a light's inside, the sky, wider filters' edge bands.
+            # The other pixels it traces: a light's inside.
             "other_traced_pixels": int(other.sum()),
             "other_film_points_per_pixel": float(self.total[other].mean()) if other.any() else 0.0,
             # Where the paths add the emission seen directly.
