@@ -35,8 +35,9 @@ RESULTS_DIR = Path(__file__).resolve().parent / "results"
 #: name -> the settings that differ from the defaults.
 VARIANTS = {
     "seen_emission=0": {"seen_emission": 0.0},
-    # More of the time for the emission seen directly than the default 0.03.
+    # More of the time for the emission seen directly than the default 0.03, and less.
     "seen_emission=0.1": {"seen_emission": 0.1},
+    "seen_emission=0.01": {"seen_emission": 0.01},
     "unshared_paths off": {"multiview": {"unshared_paths": False}},
     "film_strata off": {"film_strata": "off"},
     "vertex_strata off": {"vertex_strata": False},

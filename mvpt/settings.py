@@ -412,9 +412,9 @@ class RenderSettings:
     seen_emission: float = option(
         0.03,
         "Share of the time (or of the path samples) for camera rays that estimate the emission "
-        "seen directly, in pixels a light's edge may cross (pixels inside a light or the sky get "
-        "one such ray a path sample, pixels that see no emission are the paths'); 0: the paths "
-        "do it everywhere.",
+        "seen directly, in pixels a light's edge may cross (pixels inside a light get one such "
+        "ray a path sample; elsewhere, the sky included, the paths do it); 0: the paths do it "
+        "everywhere.",
         min=0,
         metavar="SHARE",
         panel=TUNING,

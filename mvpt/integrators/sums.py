@@ -60,8 +60,10 @@ from ..errors import MvptError
 
 #: The manifest of a saved PassSums (and of a checkpoint: mvpt.checkpoint adds its fields).
 MANIFEST = "manifest.json"
-#: Version of the on-disk layout (docs/checkpoints.md).
-FORMAT = 1
+#: Version of the on-disk layout and of what the sums hold (docs/checkpoints.md):
+#: 2 since the paths' films hold the emission seen directly where the
+#: seen-emission estimator leaves a pixel to them.
+FORMAT = 2
 #: Last path component of the cursor fields (see the module docstring).
 CURSOR_NAMES = ("spp", "total", "passes", "counters0", "counters1")
 
