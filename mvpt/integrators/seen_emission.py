@@ -32,7 +32,9 @@ speed measured on the passes before, on the first pass the corner rays'),
 or ``share`` times the pass's path samples (spp mode, reproducible): half
 of them evenly, half in proportion to each pixel's contrast (the corners'
 spread: a window's bar against the sky gets far more than a dim lamp's
-border), and never fewer than the paths had.  The pixels a corner of which
+border), and never fewer than the paths would have brought them (spp
+times the views where the multi-view method shares: a shared point brings
+one emission sample to every view that sees it).  The pixels a corner of which
 sees an emitting surface (a light's inside) get as many as the paths had
 (one camera ray each, each of weight 1: a multi-view path's share there
 would bring its weight sum's noise).  The rest are left to the paths: the
@@ -196,9 +198,15 @@ class SeenEmission:
     key = "seen_emission"
 
     def __init__(
-        self, scene: mi.Scene, cameras: CameraArray, share: float, seed: int, max_lanes: int
-    ):
+        self, scene: mi.Scene, cameras: CameraArray, share: float, seed: int, max_lanes: int,
+        samples_per_path: int = 1,
+    ):  # fmt: skip
         self.scene, self.cameras, self.share = scene, cameras, share
+        #: Emission samples a pixel gets from each path sample where the paths
+        #: estimate it: 1 (independent), the views (multi-view: a shared point
+        #: brings one to every view that sees it). An edge pixel gets at least
+        #: that many film points per path sample.
+        self.samples_per_path = samples_per_path
         self.film = Film(cameras, sub_bins=False, weights=False)
         t0 = time.perf_counter()
         #: Per global pixel, its share of the edge film points (edge_weights; 0: not
@@ -281,8 +289,9 @@ class SeenEmission:
         """Film points per global pixel of a pass (see :meth:`render_pass`):
         in the edge pixels :meth:`edge_count` on average, half of them spread
         evenly and half in proportion to each one's contrast (its weight),
-        never fewer than ``spp``; ``spp`` elsewhere (the count a pixel left to
-        the paths divides by: they are not traced there)."""
+        never fewer than ``spp`` times samples_per_path (what the paths would
+        have brought them); ``spp`` elsewhere (the count a pixel left to the
+        paths divides by: they are not traced there)."""
         edge = self.edge & self.traced
         mean = self.edge_count(spp, path_seconds)
         other = 1 if ONE_A_PASS_ELSEWHERE else max(1, spp)
@@ -290,7 +299,7 @@ class SeenEmission:
         if edge.any():
             w = self.weights[edge]
             n = np.floor(mean * (1 + w / w.mean()) / 2)
-            counts[edge] = np.maximum(n, max(1, spp)).astype(np.uint32)
+            counts[edge] = np.maximum(n, max(1, spp) * self.samples_per_path).astype(np.uint32)
         level_edge_bands(counts, self.bands)
         return counts
 
