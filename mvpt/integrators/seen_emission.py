@@ -305,7 +305,8 @@ class SeenEmission:
 
     def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
         """Film points per edge pixel for a pass of ``spp`` path samples per
-        pixel, never fewer than the paths had (``spp``).  Time mode (the
+        pixel, on average, at least ``spp`` (:meth:`pass_counts` raises each
+        edge pixel to spp times samples_per_path).  Time mode (the
         paths took ``path_seconds``): as many as fit in ``share`` of that time
         at the speed measured so far.  Otherwise (and on the first pass):
         ``share`` times the pass's path samples, spread over the edge pixels."""
