@@ -110,8 +110,10 @@ class Film:
         self.bins = SUB_BINS if sub_bins and small else 1
         self.slots = self.pixel_total * self.bins
         #: Per bin: the sums of the splatted values S (RGB) and of their weights
-        #: W (the control variates' C), 4 floats.
+        #: W (the control variates' C), 4 floats: this pass's in ``acc``, the
+        #: passes' before it in ``settled`` (:meth:`add_samples`).
         self.acc = dr.zeros(mi.Float, SLOT_FLOATS * self.slots)
+        self.settled = dr.zeros(mi.Float, SLOT_FLOATS * self.slots)
         #: Whether anyone reads C (Renderer.make_films); it is added either way
         #: (the fourth float of the slot's one packet scatter).
         self.has_weights = weights
@@ -253,7 +255,15 @@ class Film:
         dr.while_loop(state=(mi.UInt32(0),), cond=lambda t: t < taps * taps, body=body)
 
     def add_samples(self, spp: float) -> None:
+        """The end of a pass of ``spp``: its sums join the settled ones and ``acc``
+        starts again from 0.  So a float32 sum never grows to many thousand
+        times the values added to it, where each addition's rounding (half a
+        unit in the last place of the sum) would bias it: summed in one, a
+        light's pixels of a 33,000-spp reference came out 0.2 % too red."""
         self.spp += spp
+        self.settled = self.settled + self.acc
+        self.acc = dr.zeros(mi.Float, dr.width(self.acc))
+        dr.eval(self.settled, self.acc)
 
     # -- pass sums (mvpt.integrators.sums) ----------------------------------------
     def sums(self) -> tuple[dict, dict]:
@@ -273,14 +283,15 @@ class Film:
         acc[:, :3] = arrays["data"].reshape(self.slots, 3)
         if self.has_weights:
             acc[:, 3] = arrays["weights"]
-        self.acc = self.acc + jit_array(mi.Float, acc.ravel())
+        self.settled = self.settled + jit_array(mi.Float, acc.ravel())
         self.nonfinite = self.nonfinite + jit_array(mi.UInt32, arrays["nonfinite"])
-        dr.eval(*self.arrays)
+        dr.eval(self.settled, *self.arrays)
         self.spp += counters["spp"]
 
     def zero(self) -> None:
         """Every sum back to 0 (a film of the same layout)."""
         self.acc = dr.zeros(mi.Float, dr.width(self.acc))
+        self.settled = dr.zeros(mi.Float, dr.width(self.acc))
         self.nonfinite = dr.zeros(mi.UInt32, 1)
         self.spp = 0.0
 
@@ -289,7 +300,8 @@ class Film:
 
     def _host_acc(self) -> np.ndarray:
         """S and C per bin, a float32 host copy, (slots, 4)."""
-        return np.array(self.acc, dtype=np.float32).reshape(self.slots, SLOT_FLOATS)
+        total = self.settled + self.acc
+        return np.array(total, dtype=np.float32).reshape(self.slots, SLOT_FLOATS)
 
     def _host_split(self) -> tuple[np.ndarray, np.ndarray]:
         """(S per bin, (pixels, bins, 3); C per bin, (pixels, bins)), float32,

@@ -10,8 +10,8 @@ DIR`` also accepts the output of ``mvpt render`` (``views/*.exr`` and
 Cache: ``$MVPT_CACHE/references/HASH/`` (default ``~/.cache/mvpt``); the hash
 covers the scene source (for a file its path, its content's SHA-256 and that of
 the files an XML names; the ``-D`` parameters; ``--animation`` and
-``--envmap``: mvpt.jobkey), the observers, ``max_depth`` and the animation
-(an animated job's reference is rendered with it).  A cached reference is
+``--envmap``: mvpt.jobkey), the observers, ``max_depth``, the animation
+(an animated job's reference is rendered with it) and :data:`EPOCH`.  A cached reference is
 reused when it was rendered for at least the budget now asked for.
 """
 
@@ -30,6 +30,10 @@ from ..jobkey import animation_key, key_hash, observers_key, plain, scene_key
 from ..observers import Observer
 
 REFERENCE_SEEDS = (1_000_001, 1_000_002)
+#: In every key: raised where references rendered before are no longer right
+#: (2: before 2026-12-25 the film summed all passes in one float32 sum, and a
+#: long reference's lights came out up to 0.2 % off: mvpt.film.Film.add_samples).
+EPOCH = 2
 #: Observer fields that must agree between a reference and the job.
 GEOMETRY = ("origin", "target", "up", "fov", "aperture_radius", "focus_distance")
 
@@ -58,6 +62,7 @@ def job_key(
     expectation): the scene and its content and import options (mvpt.jobkey),
     observers, max_depth, the animation (where there is one)."""
     key = {**scene_key(source, params, envmap, animation_name), "max_depth": max_depth}
+    key["epoch"] = EPOCH
     key["observers"] = observers_key(observers)
     if animation is not None:
         key["animation"] = animation_key(animation)
