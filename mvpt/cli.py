@@ -86,6 +86,7 @@ Examples:
   mvpt render --scene cornell-box --rig stereo:0.065 --spp 64
   mvpt render --scene cornell-moving-cubes --rig frames:24:24 --time 60
   mvpt render job.toml --spp 256 --out out/final -q
+  mvpt render scenes/room.xml --rig grid:4x4:0.05 --resolution 256x256
 """
 
 app = typer.Typer(
@@ -265,7 +266,8 @@ JobFile = Annotated[
     typer.Argument(
         metavar="JOB.toml",
         help="TOML job file (scene, rig, [render], [[observers]], ...); its relative"
-        " paths are relative to its folder.",
+        " paths are relative to its folder.  A scene file (.xml, .gltf, .glb, .usd,"
+        " .usda, .usdc, .usdz) or a built-in scene's name here is the scene, as --scene.",
         show_default=False,
     ),
 ]
@@ -280,10 +282,31 @@ Defines = Annotated[
 ]
 
 
+def _scene_as_argument(job_file: Path | None, options: dict) -> tuple[Path | None, dict]:
+    """``mvpt render scene.xml`` as ``mitsuba scene.xml``: a scene file (by its
+    suffix), or a built-in scene's name that is no file, where the job file
+    goes is the job's scene."""
+    from .scene.loader import BUILTIN_SCENES, SCENE_FORMATS
+
+    if job_file is None:
+        return job_file, options
+    builtin = str(job_file) in BUILTIN_SCENES and not job_file.exists()
+    if not builtin and job_file.suffix.lower() not in SCENE_FORMATS:
+        return job_file, options
+    if options.get("scene") is not None:
+        raise MvptError(
+            f"{job_file} is a scene and --scene names another: give one of them"
+            " (a job file ends in .toml)",
+            key="--scene",
+        )
+    return None, {**options, "scene": str(job_file)}
+
+
 def _job(ctx: typer.Context, job_file: Path | None, define: list[str] | None, options: dict) -> Job:
     """The job file's job (or the defaults) with the flags on top, validated."""
     if options.get("spp") is not None and options.get("time") is not None:
         raise MvptError("give either --spp N or --time SECONDS, not both", key="--spp")
+    job_file, options = _scene_as_argument(job_file, options)
     job = load_job(job_file) if job_file is not None else Job()
     global_backend = (ctx.obj or {}).get("backend")
     options = {**options, "backend": options.get("backend") or global_backend}

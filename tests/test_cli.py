@@ -117,6 +117,20 @@ def test_render_default_out_is_scene_stem(fake_api, tmp_path, monkeypatch):
     assert fake_api["result"].saved_to.replace("\\", "/") == "out/room"
 
 
+def test_render_takes_a_scene_file_where_the_job_file_goes(fake_api, tmp_path, monkeypatch):
+    # `mvpt render room.xml`, as `mitsuba room.xml`: not parsed as TOML.
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "room.xml").write_text("<scene version='3.0.0'/>")
+    r = invoke("render", "room.xml", "--rig", "single")
+    assert r.exit_code == 0, r.output
+    assert Path(fake_api["job"].scene).name == "room.xml"
+    assert fake_api["result"].saved_to.replace("\\", "/") == "out/room"
+    r = invoke("render", "room.xml", "--scene", "cornell-box")
+    assert_clean_error(r, "--scene", "room.xml", "one of them")
+    assert invoke("render", "cornell-glossy").exit_code == 0
+    assert fake_api["job"].scene == "cornell-glossy"
+
+
 def test_render_backend_flag_is_applied_first(fake_api):
     assert invoke("render", "--backend", "cuda").exit_code == 0
     assert fake_api["backend"] == ["cuda"]
