@@ -255,11 +255,15 @@ def _check_orbit(count: int, degrees: float) -> None:
         raise MvptError(f"orbit arc must lie in [0, 360] degrees, got {degrees}", key="rig")
 
 
-def _check_sphere(count: int, radius: float | None = None) -> None:
+def _check_sphere(count: int, radius: float | None = None, rig: str = "sphere") -> None:
     if count < 1:
-        raise MvptError(f"sphere needs at least 1 camera, got {count}", key="rig")
+        raise MvptError(f"{rig} needs at least 1 camera, got {count}", key="rig")
     if radius is not None and not radius > 0:
-        raise MvptError(f"sphere radius must be > 0, got {radius}", key="rig")
+        raise MvptError(f"{rig} radius must be > 0, got {radius}", key="rig")
+
+
+def _check_hemisphere(count: int, radius: float | None = None) -> None:
+    _check_sphere(count, radius, "hemisphere")
 
 
 def _check_quilt(count: int, cone: float = 35.0) -> None:
@@ -386,7 +390,8 @@ def _fibonacci(
     the base's up; within POLE_DEGREES of the axis, with the horizontal direction from
     the base camera to the target as up (so that up is never along the view).
     """
-    _check_sphere(count, radius)
+    rig = "hemisphere" if hemisphere else "sphere"
+    _check_sphere(count, radius, rig)
     t = _target(base, target)
     rel = np.asarray(base.origin, dtype=float) - t
     if radius is None:
@@ -394,7 +399,7 @@ def _fibonacci(
         if not radius > 0:
             raise MvptError(
                 "the camera sits on the target, so there is no default radius; give "
-                "sphere:N:RADIUS",
+                f"{rig}:N:RADIUS",
                 key="rig",
             )
     axis = np.asarray(base.up, dtype=float)
@@ -406,7 +411,6 @@ def _fibonacci(
     y = np.cross(axis, x)
     golden = math.pi * (3.0 - math.sqrt(5.0))
     pole = math.cos(math.radians(POLE_DEGREES))
-    rig = "hemisphere" if hemisphere else "sphere"
     out = []
     for i in range(count):
         z = 1.0 - (i + 0.5) / count if hemisphere else 1.0 - (2 * i + 1) / count
@@ -609,7 +613,7 @@ _RIGS = {
     "grid": (_check_grid, rig_grid),
     "orbit": (_check_orbit, rig_orbit),
     "sphere": (_check_sphere, rig_sphere),
-    "hemisphere": (_check_sphere, rig_hemisphere),
+    "hemisphere": (_check_hemisphere, rig_hemisphere),
     "quilt": (_check_quilt, rig_quilt),
     "frames": (_check_frames, rig_frames),
 }
