@@ -478,7 +478,7 @@ def _on(value: bool) -> str:
     return "on" if value else "off"
 
 
-COMPARE_HELP = """\\
+COMPARE_HELP = """\
 Does it help on my scene?  Render the job at equal wall time with Mitsuba's
 'path' (its better sampler of multijitter and ldsampler), the independent and
 the multi-view method; measure their errors against a reference (a long

@@ -207,6 +207,14 @@ def test_demo(fake_api, tmp_path):
     assert "stereo.png" in r.stdout
 
 
+@pytest.mark.parametrize("command", ["render", "compare", "inspect", "demo", "scenes"])
+def test_help_reads_as_text(command):
+    # (A stray backslash of the help's source once opened 'mvpt compare --help'.)
+    r = invoke(command, "--help")
+    assert r.exit_code == 0, r.output
+    assert not [line for line in r.stdout.splitlines() if line.strip().startswith("\\")]
+
+
 def test_help_teaches_the_rig_syntax():
     for args in (["--help"], ["render", "--help"]):
         r = invoke(*args)
