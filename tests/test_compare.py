@@ -250,23 +250,22 @@ def test_pixel_classes_of_the_cornell_box():
     """The light's pixels are ``emitter`` (against rays through 8 x 8 points per pixel),
     its outline and the walls' corners ``edge``; the box is diffuse: nothing ``sharp``."""
     import drjit as dr
-    import mitsuba as mi
     from scenes import builtin_views
 
     from mvpt.camera import CameraArray
-    from mvpt.integrators.emitter_cv import corner_values
+    from mvpt.integrators.emitter_cv import corner_grids
 
     scene, observers = builtin_views("cornell-box", "stereo:0.065", 16)
     classes = metrics.pixel_classes(scene, observers)
 
     def lit(si):
         on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711
-        return mi.Color3f(dr.select(on, 1.0, 0.0))
+        return (dr.select(on, 1.0, 0.0),)
 
-    cameras = CameraArray(observers)
-    for k, o in enumerate(observers):
+    grids = corner_grids(scene, CameraArray(observers), lit, 8)
+    for o, grid in zip(observers, grids, strict=True):
         c = classes[o.name]
-        dense = corner_values(scene, cameras, k, 128, 128, 8, lit)[..., 0]
+        dense = grid[..., 0]
         cover = dense[:-1, :-1].reshape(16, 8, 16, 8).mean(axis=(1, 3))
         # Any of the 9 x 9 points of the pixel, its edges included.
         touch = np.lib.stride_tricks.sliding_window_view(dense, (9, 9))[::8, ::8].max((-2, -1))

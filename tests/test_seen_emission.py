@@ -244,10 +244,7 @@ def test_the_sky_past_a_border_is_an_edge(monkeypatch):
     runs = 12
     limit = 1 + 3 * np.sqrt(2 / (runs - 1))
     fixed = _variance(scene, observers, 0.5, runs)
-    with_sky = seen_emission.corner_radiance
-    monkeypatch.setattr(
-        seen_emission, "corner_radiance", lambda *args, environment=False: with_sky(*args)
-    )
+    monkeypatch.setattr(seen_emission, "BROKEN_NO_SKY", True)
     assert not edge_pixels(scene, cameras).any()
     broken = _variance(scene, observers, 0.5, runs)
     assert broken > limit * fixed, f"without the sky {broken:.3g}, with it {fixed:.3g}"

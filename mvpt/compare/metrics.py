@@ -186,26 +186,24 @@ def speedup(base: dict, base_s: float, errors: dict, seconds: float) -> dict:
     return out
 
 
-def _point_hits(scene, cameras, k: int, obs, side: int) -> tuple[np.ndarray, np.ndarray]:
-    """(shape id + 1 (0: miss), emitter flag) and the hit normal facing the camera,
-    at the (side * H + 1, side * W + 1) points of observer k (lens centre, time 0)."""
+def _point_hits(scene, cameras, side: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per observer: (shape id + 1 (0: miss), emitter flag) and the hit normal
+    facing the camera, at its (side * H + 1, side * W + 1) points (lens centre,
+    time 0)."""
     import drjit as dr
     import mitsuba as mi
 
-    from ..integrators.emitter_cv import corner_values
+    from ..integrators.emitter_cv import corner_grids
 
-    def ids(si):
+    def value(si):
         valid = si.is_valid()
         lit = valid & (si.emitter(scene) != None)  # noqa: E711 (Dr.Jit pointer comparison)
         shape = mi.Float(dr.reinterpret_array(mi.UInt32, si.shape)) + 1.0
-        return mi.Color3f(dr.select(valid, shape, 0.0), dr.select(lit, 1.0, 0.0), 0.0)
+        n = dr.mulsign(si.n, dr.dot(si.n, si.to_world(si.wi)))
+        return dr.select(valid, shape, 0.0), dr.select(lit, 1.0, 0.0), n.x, n.y, n.z
 
-    def normal(si):
-        n = si.n
-        return mi.Color3f(dr.mulsign(n, dr.dot(n, si.to_world(si.wi))))
-
-    nx, ny = obs.width * side, obs.height * side
-    return tuple(corner_values(scene, cameras, k, nx, ny, side, f) for f in (ids, normal))
+    grids = corner_grids(scene, cameras, value, side)
+    return [(g[..., :2], g[..., 2:]) for g in grids]
 
 
 def _per_pixel(grid: np.ndarray, side: int) -> np.ndarray:
@@ -257,8 +255,8 @@ def pixel_classes(
         materials = MaterialTable(scene)
     sharp = cameras.split_pixels(unshared_pixels(scene, cameras, materials, alpha_limit)[:, None])
     out = {}
-    for k, o in enumerate(observers):
-        c = _view_classes(*_point_hits(scene, cameras, k, o, side), side)
+    for o, hits in zip(observers, _point_hits(scene, cameras, side), strict=True):
+        c = _view_classes(*hits, side)
         c["sharp"] = sharp[o.name][..., 0]
         c["other"] = ~(c["emitter"] | c["edge"] | c["sharp"])
         out[o.name] = c

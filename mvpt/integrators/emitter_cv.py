@@ -39,51 +39,67 @@ SAME_RADIANCE = 1e-4
 MAX_LANES = 1 << 20
 
 
-def corner_radiance(
-    scene: mi.Scene,
-    cameras: CameraArray,
-    k: int,
-    nx: int,
-    ny: int,
-    side: int,
-    environment: bool = False,
-) -> np.ndarray:
-    """Le (ny + 1, nx + 1, 3) seen through the bin corners of observer k (0 where
-    the ray hits no emitter), traced in bands of at most MAX_LANES rays.
+def emitted(scene: mi.Scene, environment: bool = False):
+    """A :func:`corner_grids` value: Le of the emitter a ray hits (0 where none).
     ``environment``: a ray that leaves the scene sees the environment emitter
     (else 0 there)."""
 
-    def emitted(si: mi.SurfaceInteraction3f) -> mi.Color3f:
+    def value(si: mi.SurfaceInteraction3f) -> mi.Color3f:
         emitter = si.emitter(scene)
         on = emitter != None  # noqa: E711 (Dr.Jit pointer comparison)
         if not environment:
             on &= si.is_valid()
         return dr.select(on, emitter.eval(si, on), 0.0)
 
-    return corner_values(scene, cameras, k, nx, ny, side, emitted)
+    return value
 
 
-def corner_values(
-    scene: mi.Scene, cameras: CameraArray, k: int, nx: int, ny: int, side: int, value
-) -> np.ndarray:
-    """``value(si)`` (a Color3f) of the hits of rays through the bin corners of
-    observer k (lens centre, time 0), (ny + 1, nx + 1, 3), traced in bands of
-    at most MAX_LANES rays."""
-    out = np.zeros((ny + 1, nx + 1, 3), np.float32)
-    rows = max(1, MAX_LANES // (nx + 1))
-    for y0 in range(0, ny + 1, rows):
-        y1 = min(ny + 1, y0 + rows)
-        gy, gx = np.meshgrid(
-            np.arange(y0, y1, dtype=np.float32) / side,
-            np.arange(nx + 1, dtype=np.float32) / side,
-            indexing="ij",
-        )
+def corner_grids(
+    scene: mi.Scene, cameras: CameraArray, value, side: int = 1, views=None
+) -> list[np.ndarray | None]:
+    """``value(si)`` of the hits of rays through the bin corners (``side`` x
+    ``side`` bins a pixel; lens centre, time 0) of every observer of ``views``
+    (indices; default all): per observer a (side H + 1, side W + 1, C) array,
+    None for the others.  ``value`` returns a Dr.Jit vector (Color3f, ...) or a
+    tuple of Floats, C channels.  One wavefront for all the views, in bands of
+    at most MAX_LANES rays (a launch per view cost 100-view rigs most of a
+    second)."""
+    observers = cameras.observers
+    views = range(len(observers)) if views is None else list(views)
+    shapes = {k: (observers[k].height * side + 1, observers[k].width * side + 1) for k in views}
+    sizes = [shapes[k][0] * shapes[k][1] for k in views]
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    total = int(starts[-1])
+    out = None
+    for b0 in range(0, total, MAX_LANES):
+        b1 = min(total, b0 + MAX_LANES)
+        ks, gx, gy = [], [], []
+        for k, v0, v1 in zip(views, starts[:-1], starts[1:], strict=True):
+            lo, hi = max(b0, v0), min(b1, v1)
+            if lo >= hi:
+                continue
+            local = np.arange(lo - v0, hi - v0, dtype=np.int64)
+            ks.append(np.full(local.size, k, dtype=np.uint32))
+            gy.append((local // shapes[k][1]).astype(np.float32) / side)
+            gx.append((local % shapes[k][1]).astype(np.float32) / side)
+        observer = jit_array(mi.UInt32, np.concatenate(ks))
+        gx, gy = np.concatenate(gx), np.concatenate(gy)
         film = mi.Point2f(jit_array(mi.Float, gx), jit_array(mi.Float, gy))
-        observer = dr.opaque(mi.UInt32, k, gx.size)  # not a literal: one kernel for all views
         ray = cameras.sample_ray(observer, film, mi.Point2f(0.5, 0.5))
-        band = np.array(value(scene.ray_intersect(ray)), dtype=np.float32).T  # (3, n) -> (n, 3)
-        out[y0:y1] = band.reshape(y1 - y0, nx + 1, 3)
-    return out
+        band = value(scene.ray_intersect(ray))
+        dr.eval(band)
+        if isinstance(band, tuple | list):
+            band = np.stack([np.asarray(c, dtype=np.float32) for c in band])
+        else:
+            band = np.asarray(band, dtype=np.float32)
+        band = band.reshape(-1, b1 - b0).T  # (C, n) -> (n, C)
+        if out is None:
+            out = np.zeros((total, band.shape[1]), np.float32)
+        out[b0:b1] = band
+    grids: list[np.ndarray | None] = [None] * len(observers)
+    for k, v0, v1 in zip(views, starts[:-1], starts[1:], strict=True):
+        grids[k] = out[v0:v1].reshape(*shapes[k], -1)
+    return grids
 
 
 def pixel_corners(le: np.ndarray) -> list[np.ndarray]:
@@ -100,14 +116,11 @@ def emitter_bins(
     bin of a box-filter observer is inside one."""
     side = math.isqrt(bins)
     rows, betas = [], []
-    for k, (obs, offset) in enumerate(
-        zip(cameras.observers, cameras.pixel_offsets_host, strict=True)
-    ):
-        if obs.pixel_filter != "box":
-            continue
-        nx, ny = obs.width * side, obs.height * side
-        le = corner_radiance(scene, cameras, k, nx, ny, side)
-        corners = pixel_corners(le)
+    box = [k for k, o in enumerate(cameras.observers) if o.pixel_filter == "box"]
+    grids = corner_grids(scene, cameras, emitted(scene), side, box) if box else []
+    for k in box:
+        obs, offset = cameras.observers[k], cameras.pixel_offsets_host[k]
+        corners = pixel_corners(grids[k])
         lum = corners[0].sum(-1)
         inside = lum > 0
         for c in corners[1:]:

@@ -24,7 +24,7 @@ numbers, so any map is unbiased as long as every pixel gets >= 1 point per
 pass.  The *edge pixels*, those within one pixel of a pixel whose four
 corners see emission that differs by more than EDGE_CONTRAST (rays through
 the corners, lens centre, time 0, the environment seen where they leave the
-scene: :func:`~mvpt.integrators.emitter_cv.corner_radiance`), and the pixels
+scene: :func:`~mvpt.integrators.emitter_cv.corner_grids`), and the pixels
 of a light small enough on the film to slip between the corner rays
 (:func:`small_light_pixels`: its bounding box projected), share the points
 that fit in ``share`` of the time the pass's paths took (time mode, the
@@ -74,7 +74,7 @@ from ..arrays import jit_array
 from ..camera import CameraArray, level_edge_bands
 from ..film import Film
 from .context import Chunk, RenderContext
-from .emitter_cv import corner_radiance, corner_values, pixel_corners
+from .emitter_cv import corner_grids, emitted, pixel_corners
 from .frozen import traced
 from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
@@ -93,6 +93,9 @@ BROKEN_TAP_MAP = False
 #: Another: the paths add the emission seen directly nowhere (RenderContext.emission_map
 #: all 0), so a light that slips between the corner rays is lost.
 BROKEN_PATHS_MAP = False
+#: Another: the corner rays see no environment where they leave the scene, so
+#: a silhouette against the sky is no edge.
+BROKEN_NO_SKY = False
 #: A light whose projected bounding box is at most this many pixels across in
 #: its narrower direction may fall between the corner rays: its pixels are edge pixels too (0: the
 #: corner rays only, a deliberately broken map for the test that must fail on it).
@@ -122,21 +125,24 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     A small light's pixels (:func:`small_light_pixels`) take the largest
     contrast of the render."""
 
-    def emitting_surface(si: mi.SurfaceInteraction3f) -> mi.Color3f:  # (not the environment)
-        on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711 (Dr.Jit pointer comparison)
-        return mi.Color3f(dr.select(on, 1.0, 0.0))
+    environment = not BROKEN_NO_SKY
+    sky_or_light = emitted(scene, environment)
 
-    weights, lit, rays = [], [], 0
-    for k, obs in enumerate(cameras.observers):
-        le = corner_radiance(scene, cameras, k, obs.width, obs.height, 1, environment=True)
-        rays += le.shape[0] * le.shape[1]
-        corners = np.stack(pixel_corners(le))
+    def value(si: mi.SurfaceInteraction3f) -> tuple:
+        """Le (the environment's included) and whether an emitting surface is hit."""
+        le = sky_or_light(si)
+        on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711 (Dr.Jit pointer comparison)
+        return le.x, le.y, le.z, dr.select(on, 1.0, 0.0)
+
+    grids = corner_grids(scene, cameras, value)
+    weights, lit = [], []
+    rays = sum(g.shape[0] * g.shape[1] for g in grids)
+    for grid in grids:
+        corners = np.stack(pixel_corners(grid[..., :3]))
         spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
         spread = np.where(spread > EDGE_CONTRAST * corners.max(axis=(0, 3)), spread, 0.0)
         weights.append(_max3(spread).ravel().astype(np.float32))
-        on_surface = corner_values(scene, cameras, k, obs.width, obs.height, 1, emitting_surface)
-        rays += le.shape[0] * le.shape[1]
-        lit.append((np.stack(pixel_corners(on_surface[..., 0])).max(axis=0) > 0).ravel())
+        lit.append((np.stack(pixel_corners(grid[..., 3])).max(axis=0) > 0).ravel())
     weights = np.concatenate(weights)
     small = small_light_pixels(scene, cameras)
     weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)

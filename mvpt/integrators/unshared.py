@@ -9,7 +9,7 @@ their costs per path (on a sharp glossy sphere, a few per cent of the
 pixels can hold most of the multi-view method's variance).
 
 So the *unshared pixels* U, those with a corner whose ray (lens centre, time
-0; :func:`~mvpt.integrators.emitter_cv.corner_values`) meets such a surface
+0; :func:`~mvpt.integrators.emitter_cv.corner_grids`) meets such a surface
 (a glossy one where :meth:`~mvpt.sharing.materials.MaterialTable.sharp_for_rig`
 holds; :func:`unshared_pixels`), get e = (u - 1) spp more paths per pass than
 the pass's spp, traced by the independent method into the pass's own film.
@@ -65,7 +65,7 @@ from ..film import Film
 from ..sharing.materials import NONE, MaterialTable
 from . import independent
 from .context import Chunk, RenderContext
-from .emitter_cv import corner_values, pixel_corners
+from .emitter_cv import corner_grids, pixel_corners
 from .frozen import traced
 from .pathcore import PathSettings
 from .sums import add_stats, prefixed, stats_counters
@@ -94,17 +94,14 @@ def unshared_pixels(
     (:meth:`~mvpt.sharing.materials.MaterialTable.sharp_for_rig`; the estimator
     leaves the sharpest of them out, ``too_sharp_to_share``)?"""
 
-    def unshared(si: mi.SurfaceInteraction3f) -> mi.Color3f:
+    def unshared(si: mi.SurfaceInteraction3f) -> tuple:
         mode, alpha = materials.lookup(si, True)
         sharp = materials.sharp_for_rig(mode, alpha, cameras.spread_at(si.p), alpha_limit)
         hit = si.is_valid() & ((mode == NONE) | sharp)
-        return mi.Color3f(dr.select(hit, 1.0, 0.0))
+        return (dr.select(hit, 1.0, 0.0),)
 
-    flags = []
-    for k, obs in enumerate(cameras.observers):
-        hits = corner_values(scene, cameras, k, obs.width, obs.height, 1, unshared)[..., 0]
-        flags.append((sum(pixel_corners(hits)) > 0).ravel())
-    return np.concatenate(flags)
+    grids = corner_grids(scene, cameras, unshared)
+    return np.concatenate([(sum(pixel_corners(g[..., 0])) > 0).ravel() for g in grids])
 
 
 def extra_pixels(pixels: np.ndarray, cameras: CameraArray) -> np.ndarray:
