@@ -468,6 +468,12 @@ class RenderSettings:
         return self
 
     @property
+    def shares_paths(self) -> bool:
+        """Whether the render shares paths between views: the multi-view method
+        with ``multiview.share`` on (resolve "auto" with :meth:`for_observers` first)."""
+        return self.method == "multiview" and self.multiview.share
+
+    @property
     def first_vertex_strata(self) -> bool:
         """Whether the first vertex's samples come from the film points' Sobol
         sequences: ``vertex_strata``, which needs ``film_strata``."""

@@ -113,8 +113,7 @@ def _chooses(settings: RenderSettings, observers) -> str | None:
     s = settings.for_observers(observers)
     makes = (
         s.share_choice != "always"
-        and s.method == "multiview"
-        and s.multiview.share
+        and s.shares_paths
         and s.time is not None
         and not s.adaptive
         and len(observers) > 1

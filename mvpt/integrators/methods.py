@@ -45,7 +45,8 @@ class Method(Protocol):
     """Built once per render, its prepare step:
     ``(scene, observers, settings, spp_pass, broken_time)``."""
 
-    #: Its samples land in other views' pixels: the pixels' weight sums vary.
+    #: Its samples land in other views' pixels (it shares paths between two
+    #: views or more): the pixels' weight sums vary.
     shifts_samples: bool
     #: Motion: coincident observers traced as one (None: each on its own).
     groups: np.ndarray | None
@@ -90,8 +91,6 @@ class Multiview:
     rig is small enough (mvpt.integrators.fused), in stages otherwise
     (mvpt.integrators.multiview)."""
 
-    shifts_samples = True
-
     def __init__(
         self,
         scene: mi.Scene,
@@ -102,9 +101,10 @@ class Multiview:
     ):
         #: The only place the multi-view options are read.
         self.options = settings.multiview
+        self.shifts_samples = settings.shares_paths and len(observers) > 1
         self.broken_time = broken_time
         self.groups = None
-        if self.options.merge_coincident and self.options.share:
+        if self.options.merge_coincident and self.shifts_samples:
             self.groups = coincidence_groups(observers)
         self.materials = MaterialTable(scene)
         #: Static passes share among every observer.
@@ -120,7 +120,7 @@ class Multiview:
 
     def context(self, scene, cameras, path, stats) -> RenderContext:
         staged = not fused.fits(self.options, self.materials, self.observer_count)
-        if self.options.view_cull and self.options.share and staged and self.cull is None:
+        if self.options.view_cull and self.shifts_samples and staged and self.cull is None:
             self.cull = ViewCull.for_scene(cameras, scene)
         if self.cull is not None:
             stats["view_cull"] = self.cull.stats()
@@ -136,7 +136,7 @@ class Multiview:
     ) -> list:
         """More paths in the pixels it cannot share (mvpt.integrators.unshared)."""
         o = self.options
-        if not (o.unshared_paths and o.share and self.observer_count > 1):
+        if not (o.unshared_paths and self.shifts_samples):
             return []
         if self.unshared is None:
             pixels = unshared_pixels(scene, cameras, self.materials, o.unshared_alpha)

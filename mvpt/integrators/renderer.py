@@ -235,10 +235,9 @@ class Renderer:
         if not (s.seen_emission > 0 and static_uniform):
             self.seen = None
         elif self.seen is None:
-            shares = self.method.shifts_samples and s.multiview.share
             self.seen = SeenEmission(
                 self.scene, self.cameras, s.seen_emission, s.seed, s.wavefront_size,
-                samples_per_path=self.cameras.count if shares else 1,
+                samples_per_path=self.cameras.count if self.method.shifts_samples else 1,
             )  # fmt: skip
         #: Where the paths add the emission seen directly (RenderContext.emission_map).
         self.emission_map = self.seen.paths_map() if self.seen is not None else None

@@ -125,7 +125,7 @@ def first_pass_spp(pixels: int, path_cost: float = 1.0) -> int:
 
 def path_cost(settings: RenderSettings, observers: list[Observer]) -> float:
     """What one native path of the render costs, a priori, in independent paths."""
-    if settings.method == "multiview" and settings.multiview.share:
+    if settings.shares_paths:
         return 1.0 + MULTIVIEW_PATH_COST * (len(observers) - 1)
     return 1.0
 
