@@ -159,11 +159,44 @@ class CameraArray:
         for k, obs in enumerate(self.observers):
             if obs.pixel_filter == "box":
                 continue
-            b = int(np.floor(0.5 + obs.filter_radius)) + 1  # pixels 0 .. b - 1 from each edge
-            y, x = np.mgrid[: obs.height, : obs.width]
-            band = (x < b) | (y < b) | (x >= obs.width - b) | (y >= obs.height - b)
-            out.append(self.pixel_offsets_host[k] + np.flatnonzero(band))
+            out.append(self.pixel_offsets_host[k] + edge_band_local(obs))
         return out
+
+    def edge_groups(self) -> np.ndarray:
+        """Per global pixel, its group of the edge bands (:meth:`edge_band`),
+        -1 outside them: per wider-filter observer, the first and the last b
+        pixels of each row and of each column, and the four b x b corners (b
+        the band's width; a film under 2 b pixels across is one group).  A
+        pixel in the film's first or last column draws its points' x from the
+        filter, its y uniform on its row (LaneFilter.offset), so its points
+        land in its row's first b pixels only: a pass whose counts vary gives
+        each group one count, and its density at x is still the count of x's
+        pixel times the cover.  Labels are unique over all the observers."""
+        labels = np.full(self.pixel_total, -1, dtype=np.int64)
+        n = 0
+        for k, obs in enumerate(self.observers):
+            if obs.pixel_filter == "box":
+                continue
+            w, h, b = obs.width, obs.height, band_width(obs)
+            local = np.full((h, w), -1, dtype=np.int64)
+            if w < 2 * b or h < 2 * b:
+                local.ravel()[edge_band_local(obs)] = n
+                n += 1
+            else:
+                for ys in (slice(0, b), slice(h - b, h)):  # the corners
+                    for xs in (slice(0, b), slice(w - b, w)):
+                        local[ys, xs] = n
+                        n += 1
+                rows, cols = h - 2 * b, w - 2 * b
+                for xs in (slice(0, b), slice(w - b, w)):  # each row's ends
+                    local[b : h - b, xs] = (n + np.arange(rows))[:, None]
+                    n += rows
+                for ys in (slice(0, b), slice(h - b, h)):  # each column's ends
+                    local[ys, b : w - b] = (n + np.arange(cols))[None, :]
+                    n += cols
+            offset = int(self.pixel_offsets_host[k])
+            labels[offset : offset + obs.pixel_count] = local.ravel()
+        return labels
 
     # -- helpers -----------------------------------------------------------
     def params(self, k: mi.UInt32) -> CameraParams:
@@ -308,6 +341,31 @@ class CameraArray:
         """g = |d film / d A_y| = s^2 |q| |cos_y| / q_z^3 (pixels^2 per unit area)."""
         cos_y = dr.abs(dr.dot(normal, proj.direction))
         return proj.scale2 * proj.distance * cos_y / (proj.q_z * proj.q_z * proj.q_z)
+
+
+def band_width(obs) -> int:
+    """How many pixels from each edge of a wider filter's film its edge band
+    spans (pixels 0 .. b - 1): those whose centres lie within the filter's
+    reach of the first column's film points."""
+    return int(np.floor(0.5 + obs.filter_radius)) + 1
+
+
+def edge_band_local(obs) -> np.ndarray:
+    """:meth:`CameraArray.edge_band` of one observer, as indices into its own film."""
+    b = band_width(obs)
+    y, x = np.mgrid[: obs.height, : obs.width]
+    band = (x < b) | (y < b) | (x >= obs.width - b) | (y >= obs.height - b)
+    return np.flatnonzero(band)
+
+
+def level_edge_groups(counts: np.ndarray, labels: np.ndarray) -> None:
+    """In place: each edge group's pixels (:meth:`CameraArray.edge_groups`
+    labels) on the largest count among them."""
+    inside = labels >= 0
+    if inside.any():
+        top = np.zeros(int(labels.max()) + 1, dtype=counts.dtype)
+        np.maximum.at(top, labels[inside], counts[inside])
+        counts[inside] = top[labels[inside]]
 
 
 def level_edge_bands(counts: np.ndarray, bands: list[np.ndarray]) -> None:

@@ -183,3 +183,35 @@ def test_shift_jacobian_matches_finite_differences(seed, shifted):
     assert rel[ok].max() < 2e-2
     # A wrong Jacobian (the inverse ratio) is far off, so this test can fail.
     assert np.median(np.abs(g_l / g_k - det)[ok] / det[ok]) > 5e-2
+
+
+def test_edge_groups_cut_the_band_where_film_points_mix():
+    """A wider filter's edge band in groups: each row's and each column's first
+    and last b pixels, the b x b corners; together the band, nothing else, and
+    labels unique over the observers.  A drawn film point (x from the filter in
+    the first column, y uniform on its row) stays in its pixel's group."""
+    from mvpt.camera import level_edge_groups
+
+    box = Observer("box", (0, 0, 1), (0, 0, 0), fov=40, width=10, height=8)
+    gauss = replace(box, name="gauss", pixel_filter="gaussian")  # reach 2: b = 3
+    tent = replace(box, name="tent", width=6, height=6, pixel_filter="tent")  # b = 2
+    tiny = replace(box, name="tiny", width=5, height=4, pixel_filter="gaussian")
+    cams = CameraArray([box, gauss, tent, tiny])
+    labels = cams.edge_groups()
+    bands = np.concatenate(cams.edge_band())
+    assert np.array_equal(np.flatnonzero(labels >= 0), np.sort(bands))
+    assert (labels[:80] == -1).all()  # the box view has no band
+    g = labels[80:160].reshape(8, 10)
+    assert (g[:3, :3] == g[0, 0]).all() and np.unique(g[:3, :3]).size == 1  # a corner
+    assert (g[3, :3] == g[3, 0]).all() and g[3, 0] != g[4, 0] != g[0, 0]  # rows' ends
+    assert (g[:3, 3] == g[0, 3]).all() and g[0, 3] != g[0, 4]  # columns' ends
+    assert (g[3:5, 3:7] == -1).all()
+    t = labels[160:196].reshape(6, 6)
+    assert np.unique(t[t >= 0]).size == 4 + 2 * 2 + 2 * 2  # 4 corners, 2 x 2 rows and columns
+    assert np.unique(labels[196:]).size == 1  # under 2 b across: one group
+    assert not set(g.ravel()) & set(t.ravel()) - {-1}
+    counts = np.arange(cams.pixel_total)
+    level_edge_groups(counts, labels)
+    c = counts[80:160].reshape(8, 10)
+    assert (c[:3, :3] == 80 + 2 * 10 + 2).all() and (c[3, :3] == 80 + 3 * 10 + 2).all()
+    assert c[3, 4] == 80 + 3 * 10 + 4  # inside: unchanged

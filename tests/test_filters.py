@@ -112,9 +112,15 @@ def test_filter_matches_quadrature(name, sample_border, method):
         assert stats["kept_by_roulette"] > 0
 
 
-def _emission_rows(name: str, seen_emission: float) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Row means (runs, width) of a 24 x 12 view of the quad, interior rows, and the stats."""
-    cam = Observer("cam", (0, 0, 1.2), (0, 0, 0), fov=40, width=24, height=12, pixel_filter=name)
+def _emission_rows(
+    name: str, seen_emission: float, sample_border: bool = True
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Column means (runs, width) over every row of a 24 x 12 view of the quad
+    (it spans the film's height: every row has one expectation), and the stats."""
+    cam = Observer(
+        "cam", (0, 0, 1.2), (0, 0, 0), fov=40, width=24, height=12, pixel_filter=name,
+        sample_border=sample_border,
+    )  # fmt: skip
     rows, stats = [], {}
     for r in range(RUNS):
         settings = RenderSettings(
@@ -122,8 +128,8 @@ def _emission_rows(name: str, seen_emission: float) -> tuple[np.ndarray, np.ndar
             seen_emission=seen_emission,
         )  # fmt: skip
         images, stats = render_job(_scene(), [cam], settings)
-        rows.append(images["cam"][3:9].mean(axis=(0, 2)))
-    return np.array(rows), _expected(cam, name), stats
+        rows.append(images["cam"].mean(axis=(0, 2)))
+    return np.array(rows), _expected(cam, name, sample_border), stats
 
 
 def _z(rows: np.ndarray, expected: np.ndarray) -> np.ndarray:
@@ -131,23 +137,38 @@ def _z(rows: np.ndarray, expected: np.ndarray) -> np.ndarray:
     return np.abs(rows.mean(axis=0) - expected) / np.sqrt(se**2 + (1e-3 * RADIANCE) ** 2)
 
 
-@pytest.mark.parametrize("name", ["tent", "gaussian"])
-def test_emission_map_with_a_wider_filter(name, monkeypatch):
+@pytest.mark.parametrize(("name", "sample_border"), [("tent", True), ("gaussian", False)])
+def test_emission_map_with_a_wider_filter(name, sample_border, monkeypatch):
     """The emission seen directly with more film points in the quad's edge
     pixels than elsewhere (a large share): with a wider filter each splat
-    weighs the counts' ratio m_q / m_p, and matches quadrature; without it
-    (the broken twin) the pixels about the edge are off."""
+    weighs the counts' ratio m_q / m_p, and matches quadrature, the edge
+    band's traced groups included (the quad's edges cross the band: in its
+    left columns, and in the top and bottom rows); without the ratio, or with
+    a group's pixels on counts of their own (the broken twins; the second
+    only with the gaussian, whose groups are wider than the edge pixels'
+    one-pixel growth, so that a group holds unequal counts), the pixels about
+    the edge are off."""
     from mvpt.integrators import seen_emission
 
-    rows, expected, stats = _emission_rows(name, 1.0)
+    # A share large enough that the edge pixels take far more points than the
+    # others (76 against 16 at a share of 1; about 1500 here), so a density
+    # that mixes their counts is off by more than the noise.
+    SHARE = 20.0
+
+    rows, expected, stats = _emission_rows(name, SHARE, sample_border)
     summary = stats["seen_emission"]
     # (16 spp: the points of a pixel that is no edge; the paths' where it sees no emission.)
     assert summary["edge_film_points_per_pixel"] > 1.5 * 16
     assert summary["pixels_left_to_paths"] > 0
+    assert 0 < summary["band_pixels_traced"] < summary["band_pixels"]
     z = _z(rows, expected)
     assert z.max() < 4.5, f"max |z| {z.max():.1f} at {z.argmax()}"
-    monkeypatch.setattr(seen_emission, "BROKEN_TAP_MAP", True)
-    assert _z(*_emission_rows(name, 1.0)[:2]).max() > 4.5
+    twins = ("BROKEN_TAP_MAP", "BROKEN_GROUP_COUNTS") if name == "gaussian" else ("BROKEN_TAP_MAP",)
+    for broken in twins:
+        with monkeypatch.context() as m:
+            m.setattr(seen_emission, broken, True)
+            z = _z(*_emission_rows(name, SHARE, sample_border)[:2])
+            assert z.max() > 4.5, f"{broken}: max |z| {z.max():.1f}"
 
 
 def test_adaptive_keeps_a_wider_filter_and_its_edge_band_on_one_count():

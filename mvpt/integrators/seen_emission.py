@@ -50,16 +50,19 @@ x is this estimator's or the paths', by the pixel it lies in, and their sum
 is unbiased.
 
 A tent or gaussian observer's pixels within the filter's reach of the
-film's edge are all the paths' (:meth:`~mvpt.camera.CameraArray.edge_band`:
-the edge pixels' film points, drawn from the filter, land anywhere there);
-inside, film points are uniform on each pixel's square, so a pass's density
-at x is m_p cover(x), m_p the count of the pixel p that x lies in, and
-pixel q takes the splat with n_q / m_p (Film.splat's ``tap_map``) so that
-:meth:`images` divides by q's own count n_q: m_q where it traces, the
-paths' spp where it leaves q to them (q then holds only what its
-neighbours' points splat into it).  Each pixel's film points follow its own
-Sobol (0, 2)-sequence over all the passes
-(:func:`~mvpt.integrators.wavefront.stratified_offsets`).
+film's edge (:meth:`~mvpt.camera.CameraArray.edge_band`: the edge pixels'
+film points, drawn from the filter, land anywhere there) come in groups
+whose points mix (:meth:`~mvpt.camera.CameraArray.edge_groups`: each row's
+and column's first and last pixels, the corners): a group that holds a pixel
+to trace is traced whole on one count, its largest, the others are the
+paths' (:func:`traced_pixels`).  Inside, film points
+are uniform on each pixel's square, so a pass's density at x is m_p
+cover(x), m_p the count of the pixel p that x lies in, and pixel q takes
+the splat with n_q / m_p (Film.splat's ``tap_map``) so that :meth:`images`
+divides by q's own count n_q: m_q where it traces, the paths' spp where it
+leaves q to them (q then holds only what its neighbours' points splat into
+it).  Each pixel's film points follow its own Sobol (0, 2)-sequence over
+all the passes (:func:`~mvpt.integrators.wavefront.stratified_offsets`).
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..arrays import jit_array
-from ..camera import CameraArray, level_edge_bands
+from ..camera import CameraArray, level_edge_groups
 from ..film import Film
 from .context import Chunk, RenderContext
 from .emitter_cv import corner_grids, emitted, pixel_corners
@@ -96,6 +99,12 @@ BROKEN_PATHS_MAP = False
 #: Another: the corner rays see no environment where they leave the scene, so
 #: a silhouette against the sky is no edge.
 BROKEN_NO_SKY = False
+#: Another: an edge band's groups traced with their pixels' own counts, not
+#: one (a drawn film point's density is then not its pixel's count).
+BROKEN_GROUP_COUNTS = False
+#: Leave every wider filter's edge band to the paths (the estimator before it
+#: traced bands; unbiased too, for comparisons).
+BANDS_TO_PATHS = False
 #: A light whose projected bounding box is at most this many pixels across in
 #: its narrower direction may fall between the corner rays: its pixels are edge pixels too (0: the
 #: corner rays only, a deliberately broken map for the test that must fail on it).
@@ -147,6 +156,24 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     small = small_light_pixels(scene, cameras)
     weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)
     return weights, rays, np.concatenate(lit)
+
+
+def traced_pixels(wanted: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """The pixels the estimator traces: the ``wanted`` ones (edges, lights'
+    insides), and each group of a wider filter's edge band
+    (:meth:`~mvpt.camera.CameraArray.edge_groups` labels) whole where it holds
+    one of them, else none of it: a group's film points, drawn from the
+    filter, land on any of its pixels, so it is traced on one count
+    (level_edge_groups) or left to the paths.  (BANDS_TO_PATHS: every band the
+    paths', whose few native samples then held most of a 100-view capture's
+    variance where small lights lie at the films' borders.)"""
+    inside = groups >= 0
+    out = wanted & ~inside
+    if inside.any() and not BANDS_TO_PATHS:
+        hit = np.zeros(int(groups.max()) + 1, dtype=bool)
+        hit[groups[inside & wanted]] = True
+        out[inside] = hit[groups[inside]]
+    return out
 
 
 def _max3(img: np.ndarray) -> np.ndarray:
@@ -223,6 +250,10 @@ class SeenEmission:
         self.in_band = np.zeros(cameras.pixel_total, dtype=bool)
         for band in self.bands:
             self.in_band[band] = True
+        #: Per global pixel, its group of a wider filter's edge band (-1: none).
+        self.groups = cameras.edge_groups()
+        #: Per global pixel: traced here (see traced).
+        self._traced = traced_pixels(self.edge | self.lit, self.groups)
         #: Seconds per ray of the corner rays (their compilation included): the
         #: first pass's speed, before one of its own is measured.
         self.prior_ray_seconds = (time.perf_counter() - t0) / max(corner_rays, 1)
@@ -280,11 +311,11 @@ class SeenEmission:
     def traced(self) -> np.ndarray:
         """Per global pixel: does this estimator trace its film points (else the
         paths add its emission seen directly)?  Edge pixels and pixels a corner
-        of which sees an emitting surface, but for the wider filters' edge
-        bands (module docstring)."""
+        of which sees an emitting surface, and a wider filter's whole edge band
+        where it holds one of them (:func:`traced_pixels`)."""
         if ONE_A_PASS_ELSEWHERE:
             return np.ones(self.weights.size, dtype=bool)
-        return (self.edge | self.lit) & ~self.in_band
+        return self._traced
 
     def paths_map(self) -> mi.Float:
         """RenderContext.emission_map: 1 where the paths add the emission seen directly."""
@@ -306,7 +337,8 @@ class SeenEmission:
             w = self.weights[edge]
             n = np.floor(mean * (1 + w / w.mean()) / 2)
             counts[edge] = np.maximum(n, max(1, spp) * self.samples_per_path).astype(np.uint32)
-        level_edge_bands(counts, self.bands)
+        if not BROKEN_GROUP_COUNTS:
+            level_edge_groups(counts, self.groups)
         return counts
 
     def edge_count(self, spp: int, path_seconds: float | None = None) -> int:
@@ -384,11 +416,14 @@ class SeenEmission:
             "seconds": self.seconds,
             "edge_pixels": int(edge.sum()),  # (those it traces)
             "edge_film_points_per_pixel": float(self.total[edge].mean()) if edge.any() else 0.0,
-            # The other pixels it traces: a light's inside.
+            # The other pixels it traces: a light's inside, a traced edge band's.
             "other_traced_pixels": int(other.sum()),
             "other_film_points_per_pixel": float(self.total[other].mean()) if other.any() else 0.0,
             # Where the paths add the emission seen directly.
             "pixels_left_to_paths": int((~self.traced).sum()),
+            # Pixels of wider filters' edge bands traced (in groups of one count), of all theirs.
+            "band_pixels_traced": int((self.traced & self.in_band).sum()),
+            "band_pixels": int(self.in_band.sum()),
         }
 
 
