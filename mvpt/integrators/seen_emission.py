@@ -311,8 +311,8 @@ class SeenEmission:
     def traced(self) -> np.ndarray:
         """Per global pixel: does this estimator trace its film points (else the
         paths add its emission seen directly)?  Edge pixels and pixels a corner
-        of which sees an emitting surface, and a wider filter's whole edge band
-        where it holds one of them (:func:`traced_pixels`)."""
+        of which sees an emitting surface, and each group of a wider filter's
+        edge band that holds one of them (:func:`traced_pixels`)."""
         if ONE_A_PASS_ELSEWHERE:
             return np.ones(self.weights.size, dtype=bool)
         return self._traced
