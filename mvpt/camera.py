@@ -358,6 +358,20 @@ def edge_band_local(obs) -> np.ndarray:
     return np.flatnonzero(band)
 
 
+def whole_edge_groups(wanted: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """The ``wanted`` pixels off the edge bands, and every edge group
+    (:meth:`CameraArray.edge_groups` labels) that holds a wanted pixel, whole:
+    a group's film points land on any of its pixels, so an estimator whose
+    counts vary takes a group on one count or not at all."""
+    inside = labels >= 0
+    out = wanted & ~inside
+    if inside.any():
+        hit = np.zeros(int(labels.max()) + 1, dtype=bool)
+        hit[labels[inside & wanted]] = True
+        out[inside] = hit[labels[inside]]
+    return out
+
+
 def level_edge_groups(counts: np.ndarray, labels: np.ndarray) -> None:
     """In place: each edge group's pixels (:meth:`CameraArray.edge_groups`
     labels) on the largest count among them."""

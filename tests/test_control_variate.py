@@ -378,3 +378,21 @@ def test_emitter_bins_in_bands_match_one_wavefront(monkeypatch):
     rows_b, beta_b = emitter_cv.emitter_bins(_light_edge(), cameras, 4)
     np.testing.assert_array_equal(rows, rows_b)
     np.testing.assert_array_equal(beta, beta_b)
+
+
+@pytest.mark.parametrize("broken", [False, True])
+def test_weight_sums_with_extra_paths_in_the_edge_band(broken, monkeypatch):
+    """The suite's tire (tests/scenes/tire-small) with the gaussian: unshared
+    pixels in the edge band, whose groups take the extra paths whole
+    (mvpt.integrators.unshared.extra_pixels).  The weight sums are one in
+    expectation; with the band's unshared pixels taking them each on its own
+    (the broken twin) a drawn film point's share is not its pixel's, and the
+    check fails (the image check is too coarse for a few border pixels)."""
+    from mvpt.integrators import unshared
+
+    monkeypatch.setattr(unshared, "BROKEN_BAND_PIXELS", broken)
+    observers = [replace(o, pixel_filter="gaussian") for o in _scene_rig(TIRE, TIRE_RIG, TIRE_RES)]
+    _, sums = _renders(observers, "multiview", 16, _any_scene(TIRE), film_strata="per-pixel")
+    z_view, chi2, limit = weight_sum_check(sums)
+    failed = z_view > 4.5 or chi2 > limit
+    assert failed == broken, f"z {z_view:.1f}, chi2/dof {chi2:.2f} (limit {limit:.2f})"

@@ -239,6 +239,9 @@ EXTRA_CASES = [
     pytest.param("cornell-glossy", "stereo:0.065", RES, "box", id="cornell-glossy-box"),
     pytest.param("cornell-glossy", "stereo:0.065", RES, "gaussian", id="cornell-glossy-gaussian"),
     pytest.param(TIRE, TIRE_RIG, 24, "tent", id="tire-small-tent"),
+    # (Unshared pixels in the edge band: their groups take extra paths whole;
+    # the weight-sum check of tests/test_control_variate.py sees a broken twin.)
+    pytest.param(TIRE, TIRE_RIG, 24, "gaussian", id="tire-small-gaussian"),
 ]
 
 

@@ -127,10 +127,12 @@ def test_extra_paths_where_the_method_cannot_share():
         assert "unshared_paths" not in stats
 
 
-def test_wider_filters_take_extra_paths_but_at_the_edge():
+def test_wider_filters_take_extra_paths_by_whole_edge_groups():
     """With a gaussian the sharp sphere's pixels are still unshared (and
-    compare's ``sharp`` class says so), and take extra paths but within the
-    filter's reach of the film's edge; the pass's splats divide by the map."""
+    compare's ``sharp`` class says so) and take extra paths; within the
+    filter's reach of the film's edge, every group of the band
+    (CameraArray.edge_groups) that holds an unshared pixel takes them whole,
+    the others none; the pass's splats divide by the map."""
     from dataclasses import replace
 
     from mvpt.compare.metrics import pixel_classes
@@ -146,15 +148,27 @@ def test_wider_filters_take_extra_paths_but_at_the_edge():
     band = np.zeros(pixels.size, dtype=bool)
     band[np.concatenate(cameras.edge_band())] = True
     assert band.any() and not band.all()
-    assert np.array_equal(extra_pixels(pixels | band, cameras), pixels & ~band)
     assert np.array_equal(extra_pixels(pixels, CameraArray(observers)), pixels)  # the box
+    groups = cameras.edge_groups()
+    # One unshared pixel in the band: its group takes extra paths, all of it.
+    one = np.flatnonzero(band)[len(np.flatnonzero(band)) // 2]
+    marked = pixels.copy()
+    marked[one] = True
+    taken = extra_pixels(marked, cameras)
+    assert np.array_equal(taken & ~band, pixels & ~band)
+    assert taken[groups == groups[one]].all() and 1 < (groups == groups[one]).sum() < band.sum()
+    for g in np.unique(groups[band]):  # each group all or none, by whether it holds one
+        inside = groups == g
+        held = marked[inside].any()
+        assert taken[inside].all() == held and taken[inside].any() == held
+    taken = extra_pixels(pixels, cameras)
     _, stats = render_job(scene, wide, RenderSettings(method="multiview", spp=16).validate())
-    assert stats["unshared_paths"]["pixels"] == int((pixels & ~band).sum())
+    assert stats["unshared_paths"]["pixels"] == int(taken.sum())
     assert stats["unshared_paths"]["extra_paths_per_pixel"] == 16
     # The map of a pass: 1 + e / spp on the pixels that take them, 1 elsewhere.
-    extra = UnsharedPaths(scene, cameras, pixels & ~band, 0, 1 << 20)
+    extra = UnsharedPaths(scene, cameras, taken, 0, 1 << 20)
     share = np.array(extra.plan(Film(cameras, sub_bins=False, weights=False), 16, False))
-    assert np.array_equal(share, np.where(pixels & ~band, 2.0, 1.0).astype(np.float32))
+    assert np.array_equal(share, np.where(taken, 2.0, 1.0).astype(np.float32))
 
 
 def test_extra_count_from_the_costs(monkeypatch):

@@ -74,7 +74,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..arrays import jit_array
-from ..camera import CameraArray, level_edge_groups
+from ..camera import CameraArray, level_edge_groups, whole_edge_groups
 from ..film import Film
 from .context import Chunk, RenderContext
 from .emitter_cv import corner_grids, emitted, pixel_corners
@@ -167,13 +167,9 @@ def traced_pixels(wanted: np.ndarray, groups: np.ndarray) -> np.ndarray:
     (level_edge_groups) or left to the paths.  (BANDS_TO_PATHS: every band the
     paths', whose few native samples then held most of a 100-view capture's
     variance where small lights lie at the films' borders.)"""
-    inside = groups >= 0
-    out = wanted & ~inside
-    if inside.any() and not BANDS_TO_PATHS:
-        hit = np.zeros(int(groups.max()) + 1, dtype=bool)
-        hit[groups[inside & wanted]] = True
-        out[inside] = hit[groups[inside]]
-    return out
+    if BANDS_TO_PATHS:
+        return wanted & (groups < 0)
+    return whole_edge_groups(wanted, groups)
 
 
 def _max3(img: np.ndarray) -> np.ndarray:

@@ -15,14 +15,17 @@ holds; :func:`unshared_pixels`), get e = (u - 1) spp more paths per pass than
 the pass's spp, traced by the independent method into the pass's own film.
 Two techniques then place film points: the pass's samples, density D(x) =
 cover(x) (in units of the pass's spp; 1 but near a wide filter's film edge),
-and the extra paths, density E(x) = e / spp on the squares of U.  Every
+and the extra paths, density E(x) = e / spp on the squares of U (times
+cover(x) in an edge band, below).  Every
 contribution that lands at x, a native path's, a shifted one's or an extra
 path's, takes the share of its technique, D / (D + E) or E / (D + E): the
 multi-view weights sum to 1 over the views' native samples, and these split
 that 1 with the extra path, so the image is unbiased whatever U and u are.
-U leaves out a tent or gaussian view's pixels within the filter's reach of
-the film's edge (:meth:`~mvpt.camera.CameraArray.edge_band`: the edge
-pixels' film points, drawn from the filter, land there), so D = 1 wherever
+Within a tent or gaussian view's edge band (:meth:`~mvpt.camera.CameraArray.edge_band`)
+D = cover(x), and the film points of the first and last column (row) are
+drawn from the filter and land on the other pixels of their group
+(:meth:`~mvpt.camera.CameraArray.edge_groups`): U takes a group that holds
+an unshared pixel whole (:func:`extra_pixels`), so E / D = e / spp wherever
 E > 0 and every splat at a point of pixel p is divided by 1 + e_p / spp
 (Chunk.extra_map, Film.splat).  With the box this is
 (S_mv,q + S_extra,q) / (n_mv + n_extra,q) per pixel; with a wider filter the
@@ -60,7 +63,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..arrays import jit_array
-from ..camera import CameraArray
+from ..camera import CameraArray, whole_edge_groups
 from ..film import Film
 from ..sharing.materials import NONE, MaterialTable
 from . import independent
@@ -84,6 +87,9 @@ MIN_LAUNCH_LANES = 1 << 16
 #: pass's splats not divided by the extra paths' map (each pixel of U then
 #: counts its extra paths as if they were all of its samples).
 BROKEN_COUNTS = False
+#: Another: the edge band's unshared pixels take extra paths each on its own,
+#: not by whole groups (a drawn film point's E / D is then not its pixel's).
+BROKEN_BAND_PIXELS = False
 
 
 def unshared_pixels(
@@ -105,13 +111,12 @@ def unshared_pixels(
 
 
 def extra_pixels(pixels: np.ndarray, cameras: CameraArray) -> np.ndarray:
-    """The unshared ``pixels`` that take extra paths: all but a tent or
-    gaussian view's within the filter's reach of its film's edge (module
-    docstring)."""
-    out = pixels.copy()
-    for band in cameras.edge_band():
-        out[band] = False
-    return out
+    """The pixels that take extra paths: the unshared ``pixels``, and in a
+    tent or gaussian view's edge band every group that holds one, whole
+    (module docstring; BROKEN_BAND_PIXELS: the band's unshared pixels alone)."""
+    if BROKEN_BAND_PIXELS:
+        return pixels.copy()
+    return whole_edge_groups(pixels, cameras.edge_groups())
 
 
 class UnsharedPaths:
