@@ -172,13 +172,13 @@ class CameraArray:
         land in its row's first b pixels only: a pass whose counts vary gives
         each group one count, and its density at x is still the count of x's
         pixel times the cover.  Labels are unique over all the observers."""
-        labels = np.full(self.pixel_total, -1, dtype=np.int64)
+        labels = np.full(self.pixel_total, -1, dtype=np.int32)
         n = 0
         for k, obs in enumerate(self.observers):
             if obs.pixel_filter == "box":
                 continue
             w, h, b = obs.width, obs.height, band_width(obs)
-            local = np.full((h, w), -1, dtype=np.int64)
+            local = np.full((h, w), -1, dtype=np.int32)
             if w < 2 * b or h < 2 * b:
                 local.ravel()[edge_band_local(obs)] = n
                 n += 1
