@@ -15,6 +15,7 @@ is test_multiview.py's job (its multi-view renders run with it on).
 
 from dataclasses import replace
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -396,3 +397,26 @@ def test_weight_sums_with_extra_paths_in_the_edge_band(broken, monkeypatch):
     z_view, chi2, limit = weight_sum_check(sums)
     failed = z_view > 4.5 or chi2 > limit
     assert failed == broken, f"z {z_view:.1f}, chi2/dof {chi2:.2f} (limit {limit:.2f})"
+
+
+def test_corner_grids_in_bands_that_cross_views(monkeypatch):
+    """The corner rays of several views in one wavefront, in bands of at most
+    MAX_LANES rays that split views and span them: the same values, view by
+    view, as with every view in one band."""
+    from mvpt.camera import CameraArray
+    from mvpt.integrators import emitter_cv
+
+    scene = _scene()
+    observers = [replace(o, width=8, height=6) for o in _rig("grid:3x1:0.05", 8)]
+    cameras = CameraArray(observers)
+
+    def value(si):  # two channels that differ from ray to ray
+        return dr.select(si.is_valid(), si.t, 0.0), si.p.x
+
+    whole = emitter_cv.corner_grids(scene, cameras, value, 2)
+    monkeypatch.setattr(emitter_cv, "MAX_LANES", 50)  # a view has 13 x 17 = 221 corners
+    banded = list(emitter_cv.iter_corner_grids(scene, cameras, value, 2, [2, 0]))
+    assert [k for k, _ in banded] == [2, 0]
+    for k, grid in banded:
+        assert grid.shape == (13, 17, 2) and np.array_equal(grid, whole[k])
+    assert np.unique(whole[0][..., 0]).size > 50  # the rays hit, at many distances

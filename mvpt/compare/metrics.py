@@ -186,14 +186,14 @@ def speedup(base: dict, base_s: float, errors: dict, seconds: float) -> dict:
     return out
 
 
-def _point_hits(scene, cameras, side: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per observer: (shape id + 1 (0: miss), emitter flag) and the hit normal
-    facing the camera, at its (side * H + 1, side * W + 1) points (lens centre,
-    time 0)."""
+def _point_hits(scene, cameras, side: int):
+    """Per observer, in order: (shape id + 1 (0: miss), emitter flag) and the
+    hit normal facing the camera, at its (side * H + 1, side * W + 1) points
+    (lens centre, time 0)."""
     import drjit as dr
     import mitsuba as mi
 
-    from ..integrators.emitter_cv import corner_grids
+    from ..integrators.emitter_cv import iter_corner_grids
 
     def value(si):
         valid = si.is_valid()
@@ -202,8 +202,8 @@ def _point_hits(scene, cameras, side: int) -> list[tuple[np.ndarray, np.ndarray]
         n = dr.mulsign(si.n, dr.dot(si.n, si.to_world(si.wi)))
         return dr.select(valid, shape, 0.0), dr.select(lit, 1.0, 0.0), n.x, n.y, n.z
 
-    grids = corner_grids(scene, cameras, value, side)
-    return [(g[..., :2], g[..., 2:]) for g in grids]
+    for _, g in iter_corner_grids(scene, cameras, value, side):
+        yield g[..., :2], g[..., 2:]
 
 
 def _per_pixel(grid: np.ndarray, side: int) -> np.ndarray:

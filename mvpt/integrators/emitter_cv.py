@@ -57,20 +57,31 @@ def emitted(scene: mi.Scene, environment: bool = False):
 def corner_grids(
     scene: mi.Scene, cameras: CameraArray, value, side: int = 1, views=None
 ) -> list[np.ndarray | None]:
+    """The grids of :func:`iter_corner_grids` as a list by observer (None for
+    those not in ``views``): all of them in memory at once."""
+    grids: list[np.ndarray | None] = [None] * len(cameras.observers)
+    for k, grid in iter_corner_grids(scene, cameras, value, side, views):
+        grids[k] = grid
+    return grids
+
+
+def iter_corner_grids(scene: mi.Scene, cameras: CameraArray, value, side: int = 1, views=None):
     """``value(si)`` of the hits of rays through the bin corners (``side`` x
     ``side`` bins a pixel; lens centre, time 0) of every observer of ``views``
-    (indices; default all): per observer a (side H + 1, side W + 1, C) array,
-    None for the others.  ``value`` returns a Dr.Jit vector (Color3f, ...) or a
-    tuple of Floats, C channels.  One wavefront for all the views, in bands of
-    at most MAX_LANES rays (a launch per view cost 100-view rigs most of a
-    second)."""
+    (indices; default all), yielded as (k, (side H + 1, side W + 1, C) array)
+    in order.  ``value`` returns a Dr.Jit vector (Color3f, ...) or a tuple of
+    Floats, C channels.  One wavefront for many views, in bands of at most
+    MAX_LANES rays (a launch per view cost 100-view rigs most of a second);
+    only the views a band has not finished are held (200 views at 800 x 800
+    would take 2 GB at once)."""
     observers = cameras.observers
-    views = range(len(observers)) if views is None else list(views)
+    views = list(range(len(observers)) if views is None else views)
     shapes = {k: (observers[k].height * side + 1, observers[k].width * side + 1) for k in views}
     sizes = [shapes[k][0] * shapes[k][1] for k in views]
     starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     total = int(starts[-1])
-    out = None
+    pending: list[np.ndarray] = []  # the next view's values so far
+    view = 0  # the next view to yield
     for b0 in range(0, total, MAX_LANES):
         b1 = min(total, b0 + MAX_LANES)
         ks, gx, gy = [], [], []
@@ -93,13 +104,17 @@ def corner_grids(
         else:
             band = np.asarray(band, dtype=np.float32)
         band = band.reshape(-1, b1 - b0).T  # (C, n) -> (n, C)
-        if out is None:
-            out = np.zeros((total, band.shape[1]), np.float32)
-        out[b0:b1] = band
-    grids: list[np.ndarray | None] = [None] * len(observers)
-    for k, v0, v1 in zip(views, starts[:-1], starts[1:], strict=True):
-        grids[k] = out[v0:v1].reshape(*shapes[k], -1)
-    return grids
+        at = b0
+        while view < len(views) and at < b1:
+            end = min(b1, int(starts[view + 1]))
+            pending.append(band[at - b0 : end - b0])
+            at = end
+            if end == starts[view + 1]:  # the view is whole
+                k = views[view]
+                grid = np.concatenate(pending) if len(pending) > 1 else pending[0].copy()
+                pending = []
+                view += 1
+                yield k, grid.reshape(*shapes[k], -1)
 
 
 def pixel_corners(le: np.ndarray) -> list[np.ndarray]:
@@ -117,10 +132,9 @@ def emitter_bins(
     side = math.isqrt(bins)
     rows, betas = [], []
     box = [k for k, o in enumerate(cameras.observers) if o.pixel_filter == "box"]
-    grids = corner_grids(scene, cameras, emitted(scene), side, box) if box else []
-    for k in box:
+    for k, grid in iter_corner_grids(scene, cameras, emitted(scene), side, box):
         obs, offset = cameras.observers[k], cameras.pixel_offsets_host[k]
-        corners = pixel_corners(grids[k])
+        corners = pixel_corners(grid)
         lum = corners[0].sum(-1)
         inside = lum > 0
         for c in corners[1:]:

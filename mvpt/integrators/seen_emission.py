@@ -24,7 +24,7 @@ numbers, so any map is unbiased as long as every pixel gets >= 1 point per
 pass.  The *edge pixels*, those within one pixel of a pixel whose four
 corners see emission that differs by more than EDGE_CONTRAST (rays through
 the corners, lens centre, time 0, the environment seen where they leave the
-scene: :func:`~mvpt.integrators.emitter_cv.corner_grids`), and the pixels
+scene: :func:`~mvpt.integrators.emitter_cv.iter_corner_grids`), and the pixels
 of a light small enough on the film to slip between the corner rays
 (:func:`small_light_pixels`: its bounding box projected), share the points
 that fit in ``share`` of the time the pass's paths took (time mode, the
@@ -77,7 +77,7 @@ from ..arrays import jit_array
 from ..camera import CameraArray, level_edge_groups, whole_edge_groups
 from ..film import Film
 from .context import Chunk, RenderContext
-from .emitter_cv import corner_grids, emitted, pixel_corners
+from .emitter_cv import emitted, iter_corner_grids, pixel_corners
 from .frozen import traced
 from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
@@ -143,10 +143,9 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
         on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711 (Dr.Jit pointer comparison)
         return le.x, le.y, le.z, dr.select(on, 1.0, 0.0)
 
-    grids = corner_grids(scene, cameras, value)
-    weights, lit = [], []
-    rays = sum(g.shape[0] * g.shape[1] for g in grids)
-    for grid in grids:
+    weights, lit, rays = [], [], 0
+    for _, grid in iter_corner_grids(scene, cameras, value):
+        rays += grid.shape[0] * grid.shape[1]
         corners = np.stack(pixel_corners(grid[..., :3]))
         spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
         spread = np.where(spread > EDGE_CONTRAST * corners.max(axis=(0, 3)), spread, 0.0)

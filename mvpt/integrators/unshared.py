@@ -9,7 +9,7 @@ their costs per path (on a sharp glossy sphere, a few per cent of the
 pixels can hold most of the multi-view method's variance).
 
 So the *unshared pixels* U, those with a corner whose ray (lens centre, time
-0; :func:`~mvpt.integrators.emitter_cv.corner_grids`) meets such a surface
+0; :func:`~mvpt.integrators.emitter_cv.iter_corner_grids`) meets such a surface
 (a glossy one where :meth:`~mvpt.sharing.materials.MaterialTable.sharp_for_rig`
 holds; :func:`unshared_pixels`), get e = (u - 1) spp more paths per pass than
 the pass's spp, traced by the independent method into the pass's own film.
@@ -68,7 +68,7 @@ from ..film import Film
 from ..sharing.materials import NONE, MaterialTable
 from . import independent
 from .context import Chunk, RenderContext
-from .emitter_cv import corner_grids, pixel_corners
+from .emitter_cv import iter_corner_grids, pixel_corners
 from .frozen import traced
 from .pathcore import PathSettings
 from .sums import add_stats, prefixed, stats_counters
@@ -106,8 +106,8 @@ def unshared_pixels(
         hit = si.is_valid() & ((mode == NONE) | sharp)
         return (dr.select(hit, 1.0, 0.0),)
 
-    grids = corner_grids(scene, cameras, unshared)
-    return np.concatenate([(sum(pixel_corners(g[..., 0])) > 0).ravel() for g in grids])
+    grids = iter_corner_grids(scene, cameras, unshared)
+    return np.concatenate([(sum(pixel_corners(g[..., 0])) > 0).ravel() for _, g in grids])
 
 
 def extra_pixels(pixels: np.ndarray, cameras: CameraArray) -> np.ndarray:
