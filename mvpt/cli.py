@@ -392,6 +392,9 @@ def _render_job(
         define = recipe.get("defines") or []
         options = {**{k: None for k in options}, **recipe.get("options", {}), **given}
     else:
+        # (A scene given as the argument is stored as the scene it is.)
+        job_file, options = _scene_as_argument(job_file, options)
+        given = {k: v for k, v in options.items() if v is not None}
         stored = {k: v for k, v in given.items() if k not in ("resume", "out")}
         recipe = {
             "job_file": str(job_file.resolve()) if job_file is not None else None,

@@ -129,6 +129,13 @@ def test_render_takes_a_scene_file_where_the_job_file_goes(fake_api, tmp_path, m
     assert_clean_error(r, "--scene", "room.xml", "one of them")
     assert invoke("render", "cornell-glossy").exit_code == 0
     assert fake_api["job"].scene == "cornell-glossy"
+    # The checkpoints' recipe stores it as the scene, so --resume finds it.
+    from mvpt import cli
+
+    options = {"scene": None, "spp": 4, "resume": None, "out": None}
+    ctx = types.SimpleNamespace(obj={})
+    _, recipe = cli._render_job(ctx, Path("cornell-glossy"), None, options)
+    assert recipe["job_file"] is None and recipe["options"] == {"scene": "cornell-glossy", "spp": 4}
 
 
 def test_render_backend_flag_is_applied_first(fake_api):
