@@ -240,13 +240,9 @@ class SeenEmission:
         #: Per global pixel, its share of the edge film points (edge_weights; 0: not
         #: an edge), and whether a corner of it sees emission.
         self.weights, corner_rays, self.lit = edge_weights(scene, cameras)
-        #: Per wider-filter observer, the pixels that share one count (CameraArray.edge_band).
-        self.bands = cameras.edge_band()
-        self.in_band = np.zeros(cameras.pixel_total, dtype=bool)
-        for band in self.bands:
-            self.in_band[band] = True
         #: Per global pixel, its group of a wider filter's edge band (-1: none).
         self.groups = cameras.edge_groups()
+        self.in_band = self.groups >= 0
         #: Per global pixel: traced here (see traced).
         self._traced = traced_pixels(self.edge | self.lit, self.groups)
         #: Seconds per ray of the corner rays (their compilation included): the
@@ -363,7 +359,7 @@ class SeenEmission:
         traced = np.where(self.traced, counts, np.uint32(0))
         lanes = int(traced.sum(dtype=np.int64))
         ctx = RenderContext(self.scene, self.cameras, None)
-        tap_map = jit_array(mi.Float, counts.astype(np.float32)) if self.bands else None
+        tap_map = jit_array(mi.Float, counts.astype(np.float32)) if self.in_band.any() else None
         for s in counted_samples(
             self.cameras, self.sampler, traced, self.total, self.sequence,
             self.seed, self.passes, SEQUENCE_SEED + 1, self.max_lanes,
