@@ -24,10 +24,10 @@ Unbiasedness
     (mvpt.sharing.weights).  Passes are averaged with weights n_ref fixed
     before each pass, so the result stays unbiased.  Tent and gaussian views:
     interior film points are uniform on each pixel's square, so the density at
-    x is n(p(x)) cover(x) / n_ref where the pixels within the filter's reach of
-    the film's edge (CameraArray.edge_band: the edge pixels' film points,
-    drawn from the filter, land there) share one count; the map gives each
-    such band the ceiling of its mean.
+    x is n(p(x)) cover(x) / n_ref where the pixels of each group of the
+    filter's edge band (CameraArray.edge_groups: the edge pixels' film points,
+    drawn from the filter, land in their own group) share one count; the map
+    gives each group the largest count among its pixels.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from .camera import CameraArray, level_edge_bands
+from .camera import CameraArray, level_edge_groups
 
 #: Pilot passes before the map adapts (one per half film).
 PILOT_PASSES = 2
@@ -45,7 +45,7 @@ MAX_RATIO = 16.0
 #: Added to the pixel value in the relative error (avoids dividing by 0).
 RELATIVE_EPS = 0.01
 #: A deliberately broken map, for the test that must fail on it: a wide
-#: filter's edge band left with counts of its own.
+#: filter's edge groups left with counts of their own.
 BROKEN_BAND = False
 
 
@@ -60,8 +60,8 @@ class SampleMap:
         self.cameras = cameras
         self.total = np.zeros(cameras.pixel_total, dtype=np.float64)
         self.counts: np.ndarray | None = None
-        #: Per tent or gaussian view, the pixels that share one count.
-        self.bands = cameras.edge_band()
+        #: Per global pixel, its group of the wider filters' edge bands (one count each).
+        self.groups = cameras.edge_groups()
 
     def set_uniform(self, spp: int) -> None:
         self.counts = np.full(self.cameras.pixel_total, spp, dtype=np.uint32)
@@ -81,10 +81,11 @@ class SampleMap:
         self.set_counts(1 + np.floor(share + rng.random(e.size)))
 
     def set_counts(self, n: np.ndarray) -> None:
-        """``n`` samples per global pixel, each wide filter's edge band on the
-        ceiling of its mean (module docstring)."""
+        """``n`` samples per global pixel, each group of a wide filter's edge
+        band on its largest count (module docstring)."""
         n = np.asarray(n, dtype=np.float64).copy()
-        level_edge_bands(n, [] if BROKEN_BAND else self.bands)
+        if not BROKEN_BAND:
+            level_edge_groups(n, self.groups)
         self.counts = n.astype(np.uint32)
 
     def record(self) -> None:

@@ -140,6 +140,7 @@ class CameraArray:
         np.fill_diagonal(spacing, np.inf)
         rig = [*centre, np.linalg.norm(org - centre, axis=1).max(), min(spacing.min(), 1e30)]
         self.rig = jit_array(mi.Float, np.array(rig, dtype=np.float32))
+        self._edge_groups: np.ndarray | None = None
 
     def split_pixels(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Per observer name: its rows of a (pixel_total, C) host array as (H, W, C)."""
@@ -149,29 +150,25 @@ class CameraArray:
             out[obs.name] = data[int(off) : int(off) + n].reshape(obs.height, obs.width, -1)
         return out
 
-    def edge_band(self) -> list[np.ndarray]:
-        """Per observer of a wider filter than the box: the global indices of its
-        pixels within the filter's reach of the film's edge, where the edge
-        pixels' film points (drawn from the filter) land.  A pass whose counts
-        per pixel vary must give them all one count: only then is its density
-        at x the count of x's pixel times the filter's cover.  Box observers: none."""
-        out = []
-        for k, obs in enumerate(self.observers):
-            if obs.pixel_filter == "box":
-                continue
-            out.append(self.pixel_offsets_host[k] + edge_band_local(obs))
-        return out
-
     def edge_groups(self) -> np.ndarray:
-        """Per global pixel, its group of the edge bands (:meth:`edge_band`),
-        -1 outside them: per wider-filter observer, the first and the last b
-        pixels of each row and of each column, and the four b x b corners (b
-        the band's width; a film under 2 b pixels across is one group).  A
-        pixel in the film's first or last column draws its points' x from the
-        filter, its y uniform on its row (LaneFilter.offset), so its points
-        land in its row's first b pixels only: a pass whose counts vary gives
-        each group one count, and its density at x is still the count of x's
-        pixel times the cover.  Labels are unique over all the observers."""
+        """Per global pixel, its group of the edge bands, -1 outside them.
+
+        A wider filter's edge band: its pixels within the filter's reach of the
+        film's edge (:func:`band_width`), where the edge pixels' film points,
+        drawn from the filter, land.  Its groups, per wider-filter observer:
+        the first and the last b pixels of each row and of each column, and
+        the four b x b corners (a film under 2 b pixels across is one group).
+        A pixel in the film's first or last column draws its points' x from
+        the filter, its y uniform on its row (LaneFilter.offset), so its
+        points land in its row's first b pixels only: a pass whose counts
+        vary gives each group one count, and its density at x is still the
+        count of x's pixel times the cover.  Box observers: none.  Labels are
+        unique over all the observers; computed once (read-only)."""
+        if self._edge_groups is None:
+            self._edge_groups = self._make_edge_groups()
+        return self._edge_groups
+
+    def _make_edge_groups(self) -> np.ndarray:
         labels = np.full(self.pixel_total, -1, dtype=np.int32)
         n = 0
         for k, obs in enumerate(self.observers):
@@ -196,6 +193,7 @@ class CameraArray:
                     n += cols
             offset = int(self.pixel_offsets_host[k])
             labels[offset : offset + obs.pixel_count] = local.ravel()
+        labels.setflags(write=False)
         return labels
 
     # -- helpers -----------------------------------------------------------
@@ -351,7 +349,7 @@ def band_width(obs) -> int:
 
 
 def edge_band_local(obs) -> np.ndarray:
-    """:meth:`CameraArray.edge_band` of one observer, as indices into its own film."""
+    """One observer's edge band (:meth:`CameraArray.edge_groups`), as indices into its own film."""
     b = band_width(obs)
     y, x = np.mgrid[: obs.height, : obs.width]
     band = (x < b) | (y < b) | (x >= obs.width - b) | (y >= obs.height - b)
@@ -380,13 +378,6 @@ def level_edge_groups(counts: np.ndarray, labels: np.ndarray) -> None:
         top = np.zeros(int(labels.max()) + 1, dtype=counts.dtype)
         np.maximum.at(top, labels[inside], counts[inside])
         counts[inside] = top[labels[inside]]
-
-
-def level_edge_bands(counts: np.ndarray, bands: list[np.ndarray]) -> None:
-    """In place: each edge band's pixels (:meth:`CameraArray.edge_band`) on
-    the ceiling of their mean count, the one count a varying map gives them."""
-    for band in bands:
-        counts[band] = np.ceil(counts[band].mean())
 
 
 def sensor_dict(obs: Observer, spp: int = 16, sampler: str = "independent") -> dict:

@@ -198,8 +198,12 @@ def test_edge_groups_cut_the_band_where_film_points_mix():
     tiny = replace(box, name="tiny", width=5, height=4, pixel_filter="gaussian")
     cams = CameraArray([box, gauss, tent, tiny])
     labels = cams.edge_groups()
-    bands = np.concatenate(cams.edge_band())
-    assert np.array_equal(np.flatnonzero(labels >= 0), np.sort(bands))
+    band = []  # pixels within b of an edge, per view, b = 3 (gaussian), 2 (tent)
+    for o, b in ((box, 0), (gauss, 3), (tent, 2), (tiny, 3)):
+        y, x = np.mgrid[: o.height, : o.width]
+        band.append((x < b) | (y < b) | (x >= o.width - b) | (y >= o.height - b))
+    assert np.array_equal(labels >= 0, np.concatenate([m.ravel() for m in band]))
+    assert cams.edge_groups() is labels and not labels.flags.writeable  # computed once
     assert (labels[:80] == -1).all()  # the box view has no band
     g = labels[80:160].reshape(8, 10)
     assert (g[:3, :3] == g[0, 0]).all() and np.unique(g[:3, :3]).size == 1  # a corner

@@ -171,10 +171,11 @@ def test_emission_map_with_a_wider_filter(name, sample_border, monkeypatch):
             assert z.max() > 4.5, f"{broken}: max |z| {z.max():.1f}"
 
 
-def test_adaptive_keeps_a_wider_filter_and_its_edge_band_on_one_count():
+def test_adaptive_keeps_each_edge_group_of_a_wider_filter_on_one_count():
     """Adaptive sampling renders tent and gaussian views as they are; each
-    view's pixels within the filter's reach of its edge share one count in
-    every adaptive pass's map (mvpt.adaptive; its unbiasedness and weight-sum
+    group of a view's edge band (CameraArray.edge_groups: pixels whose film
+    points mix) shares one count in every adaptive pass's map, while the
+    interior's counts vary (mvpt.adaptive; its unbiasedness and weight-sum
     checks: tests/test_adaptive.py)."""
     from mvpt.camera import CameraArray
     from mvpt.integrators import render_job
@@ -187,6 +188,7 @@ def test_adaptive_keeps_a_wider_filter_and_its_edge_band_on_one_count():
     settings = RenderSettings(method="independent", spp=16, adaptive=True).validate()
     _, stats = render_job(scene, [cam], settings)
     spp = stats["_maps"]["samples"][cam.name].ravel()  # the passes' totals
-    band = CameraArray([cam]).edge_band()[0]
-    inside = np.setdiff1d(np.arange(spp.size), band)
-    assert np.unique(spp[band]).size == 1 and np.unique(spp[inside]).size > 3
+    groups = CameraArray([cam]).edge_groups()
+    inside = groups < 0
+    assert all(np.unique(spp[groups == g]).size == 1 for g in np.unique(groups[~inside]))
+    assert np.unique(spp[~inside]).size > 1 and np.unique(spp[inside]).size > 3

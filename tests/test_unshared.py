@@ -145,11 +145,10 @@ def test_wider_filters_take_extra_paths_by_whole_edge_groups():
     pixels = unshared_pixels(scene, cameras, MaterialTable(scene), 0.05)
     classes = pixel_classes(scene, wide)
     assert all(classes[o.name]["sharp"].any() for o in wide)
-    band = np.zeros(pixels.size, dtype=bool)
-    band[np.concatenate(cameras.edge_band())] = True
+    groups = cameras.edge_groups()
+    band = groups >= 0
     assert band.any() and not band.all()
     assert np.array_equal(extra_pixels(pixels, CameraArray(observers)), pixels)  # the box
-    groups = cameras.edge_groups()
     # One unshared pixel in the band: its group takes extra paths, all of it.
     one = np.flatnonzero(band)[len(np.flatnonzero(band)) // 2]
     marked = pixels.copy()

@@ -50,8 +50,8 @@ x is this estimator's or the paths', by the pixel it lies in, and their sum
 is unbiased.
 
 A tent or gaussian observer's pixels within the filter's reach of the
-film's edge (:meth:`~mvpt.camera.CameraArray.edge_band`: the edge pixels'
-film points, drawn from the filter, land anywhere there) come in groups
+film's edge (its edge band: the edge pixels' film points, drawn from the
+filter, land anywhere there) come in groups
 whose points mix (:meth:`~mvpt.camera.CameraArray.edge_groups`: each row's
 and column's first and last pixels, the corners): a group that holds a pixel
 to trace is traced whole on one count, its largest, the others are the

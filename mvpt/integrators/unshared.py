@@ -21,9 +21,9 @@ contribution that lands at x, a native path's, a shifted one's or an extra
 path's, takes the share of its technique, D / (D + E) or E / (D + E): the
 multi-view weights sum to 1 over the views' native samples, and these split
 that 1 with the extra path, so the image is unbiased whatever U and u are.
-Within a tent or gaussian view's edge band (:meth:`~mvpt.camera.CameraArray.edge_band`)
-D = cover(x), and the film points of the first and last column (row) are
-drawn from the filter and land on the other pixels of their group
+Within a tent or gaussian view's edge band D = cover(x), and the film
+points of the first and last column (row) are drawn from the filter and
+land on the other pixels of their group
 (:meth:`~mvpt.camera.CameraArray.edge_groups`): U takes a group that holds
 an unshared pixel whole (:func:`extra_pixels`), so E / D = e / spp wherever
 E > 0 and every splat at a point of pixel p is divided by 1 + e_p / spp
