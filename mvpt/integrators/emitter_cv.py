@@ -35,8 +35,9 @@ from ..camera import CameraArray
 
 #: Corners whose Le differs by less than this (relative) count as one light.
 SAME_RADIANCE = 1e-4
-#: Rays per wavefront (bounds memory on very large films).
-MAX_LANES = 1 << 20
+#: Rays per wavefront: a larger band raises a many-view render's peak memory
+#: for the whole render (docs/benchmarks.md, 200 views).
+MAX_LANES = 1 << 18
 
 
 def emitted(scene: mi.Scene, environment: bool = False):
