@@ -253,7 +253,7 @@ def test_pixel_classes_of_the_cornell_box():
     from scenes import builtin_views
 
     from mvpt.camera import CameraArray
-    from mvpt.integrators.emitter_cv import corner_grids
+    from mvpt.integrators.emitter_cv import iter_corner_grids
 
     scene, observers = builtin_views("cornell-box", "stereo:0.065", 16)
     classes = metrics.pixel_classes(scene, observers)
@@ -262,8 +262,8 @@ def test_pixel_classes_of_the_cornell_box():
         on = si.is_valid() & (si.emitter(scene) != None)  # noqa: E711
         return (dr.select(on, 1.0, 0.0),)
 
-    grids = corner_grids(scene, CameraArray(observers), lit, 8)
-    for o, grid in zip(observers, grids, strict=True):
+    grids = iter_corner_grids(scene, CameraArray(observers), lit, 8)
+    for o, (_, grid) in zip(observers, grids, strict=True):
         c = classes[o.name]
         dense = grid[..., 0]
         cover = dense[:-1, :-1].reshape(16, 8, 16, 8).mean(axis=(1, 3))

@@ -413,7 +413,7 @@ def test_corner_grids_in_bands_that_cross_views(monkeypatch):
     def value(si):  # two channels that differ from ray to ray
         return dr.select(si.is_valid(), si.t, 0.0), si.p.x
 
-    whole = emitter_cv.corner_grids(scene, cameras, value, 2)
+    whole = dict(emitter_cv.iter_corner_grids(scene, cameras, value, 2))  # one band
     monkeypatch.setattr(emitter_cv, "MAX_LANES", 50)  # a view has 13 x 17 = 221 corners
     banded = list(emitter_cv.iter_corner_grids(scene, cameras, value, 2, [2, 0]))
     assert [k for k, _ in banded] == [2, 0]

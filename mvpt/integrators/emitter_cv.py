@@ -41,7 +41,7 @@ MAX_LANES = 1 << 18
 
 
 def emitted(scene: mi.Scene, environment: bool = False):
-    """A :func:`corner_grids` value: Le of the emitter a ray hits (0 where none).
+    """A :func:`iter_corner_grids` value: Le of the emitter a ray hits (0 where none).
     ``environment``: a ray that leaves the scene sees the environment emitter
     (else 0 there)."""
 
@@ -53,17 +53,6 @@ def emitted(scene: mi.Scene, environment: bool = False):
         return dr.select(on, emitter.eval(si, on), 0.0)
 
     return value
-
-
-def corner_grids(
-    scene: mi.Scene, cameras: CameraArray, value, side: int = 1, views=None
-) -> list[np.ndarray | None]:
-    """The grids of :func:`iter_corner_grids` as a list by observer (None for
-    those not in ``views``): all of them in memory at once."""
-    grids: list[np.ndarray | None] = [None] * len(cameras.observers)
-    for k, grid in iter_corner_grids(scene, cameras, value, side, views):
-        grids[k] = grid
-    return grids
 
 
 def iter_corner_grids(scene: mi.Scene, cameras: CameraArray, value, side: int = 1, views=None):
