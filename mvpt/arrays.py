@@ -49,3 +49,10 @@ def opaque(tp, value):
     Python number made opaque (one kernel for every value), a Dr.Jit array (a
     frozen launch's seed, mvpt.integrators.frozen) converted."""
     return tp(value) if dr.is_array_v(value) else dr.opaque(tp, value)
+
+
+def exclusive_sums(tp, counts: np.ndarray):
+    """C(p) = sum_{q < p} counts[q] as a Dr.Jit array of type ``tp`` (the first
+    lane of each pixel in a map of counts), summed by a kernel: NumPy's cumsum
+    of a film-sized map took 80 ms a pass beside the render's kernels."""
+    return dr.prefix_sum(jit_array(tp, counts))

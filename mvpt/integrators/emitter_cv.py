@@ -24,6 +24,7 @@ just gets a less useful correction.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import drjit as dr
@@ -111,6 +112,19 @@ def pixel_corners(le: np.ndarray) -> list[np.ndarray]:
     """The four corners' values of every bin, from values at the (ny + 1, nx + 1)
     corner grid: [top left, top right, bottom left, bottom right], each (ny, nx, ...)."""
     return [le[:-1, :-1], le[:-1, 1:], le[1:, :-1], le[1:, 1:]]
+
+
+def largest(arrays: list[np.ndarray]) -> np.ndarray:
+    """Elementwise maximum of equally shaped arrays (such as :func:`pixel_corners`).
+    Pairwise ``np.maximum``, not ``np.max`` of their stack: NumPy's reductions
+    over a leading or middle axis ran 10x slower (a 45-view film's corner grids
+    took a second)."""
+    return functools.reduce(np.maximum, arrays)
+
+
+def smallest(arrays: list[np.ndarray]) -> np.ndarray:
+    """Elementwise minimum of equally shaped arrays (see :func:`largest`)."""
+    return functools.reduce(np.minimum, arrays)
 
 
 def emitter_bins(

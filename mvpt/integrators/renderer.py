@@ -19,7 +19,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..adaptive import PILOT_PASSES, AdaptiveSampler, SampleMap
-from ..arrays import jit_array
+from ..arrays import exclusive_sums, jit_array
 from ..camera import CameraArray
 from ..errors import MvptError
 from ..film import Film, combine_halves
@@ -434,7 +434,7 @@ class Renderer:
         spp; or the open observers, n_ref None); ``strata``: see
         :func:`~mvpt.integrators.wavefront.mapped_samples`."""
         counts = self.sample_map.counts
-        cumulative = jit_array(mi.UInt32, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+        cumulative = exclusive_sums(mi.UInt32, counts)
         # D = n(p) / n_ref: the native density each estimator divides by.
         density_host = counts.astype(np.float32) / np.float32(n_ref or 1)
         if self.broken_density:

@@ -77,7 +77,7 @@ from ..arrays import jit_array
 from ..camera import CameraArray, level_edge_groups, whole_edge_groups
 from ..film import Film
 from .context import Chunk, RenderContext
-from .emitter_cv import emitted, iter_corner_grids, pixel_corners
+from .emitter_cv import emitted, iter_corner_grids, largest, pixel_corners, smallest
 from .frozen import traced
 from .sums import prefixed
 from .wavefront import chunk_seed, counted_samples, make_sampler
@@ -146,11 +146,13 @@ def edge_weights(scene: mi.Scene, cameras: CameraArray) -> tuple[np.ndarray, int
     weights, lit, rays = [], [], 0
     for _, grid in iter_corner_grids(scene, cameras, value):
         rays += grid.shape[0] * grid.shape[1]
-        corners = np.stack(pixel_corners(grid[..., :3]))
-        spread = (corners.max(axis=0) - corners.min(axis=0)).max(axis=-1)
-        spread = np.where(spread > EDGE_CONTRAST * corners.max(axis=(0, 3)), spread, 0.0)
+        corners = pixel_corners(grid[..., :3])
+        high, low = largest(corners), smallest(corners)
+        spread = largest([high[..., c] - low[..., c] for c in range(3)])
+        brightest = largest([high[..., c] for c in range(3)])
+        spread = np.where(spread > EDGE_CONTRAST * brightest, spread, 0.0)
         weights.append(_max3(spread).ravel().astype(np.float32))
-        lit.append((np.stack(pixel_corners(grid[..., 3])).max(axis=0) > 0).ravel())
+        lit.append((largest(pixel_corners(grid[..., 3])) > 0).ravel())
     weights = np.concatenate(weights)
     small = small_light_pixels(scene, cameras)
     weights[small] = np.maximum(weights[small], weights.max(initial=0.0) or 1.0)
@@ -175,7 +177,7 @@ def _max3(img: np.ndarray) -> np.ndarray:
     """The largest of each pixel's 3 x 3 neighbours (edges replicated)."""
     p = np.pad(img, 1, mode="edge")
     h, w = img.shape
-    return np.max([p[i : i + h, j : j + w] for i in range(3) for j in range(3)], axis=0)
+    return largest([p[i : i + h, j : j + w] for i in range(3) for j in range(3)])
 
 
 def small_light_pixels(scene: mi.Scene, cameras: CameraArray) -> np.ndarray:

@@ -23,7 +23,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..arrays import jit_array
+from ..arrays import exclusive_sums, jit_array
 from ..backend import mitsuba_warnings_off
 from ..camera import CameraArray
 from .sobol import VertexSamples, sobol, unit_float, vertex_samples
@@ -230,7 +230,7 @@ def counted_samples(
     chunk_base + c)``); with ``vertex_strata`` the first vertex's samples on
     the same points of the sequence.  For the estimators with a map of their
     own (mvpt.integrators.seen_emission, mvpt.integrators.unshared)."""
-    cumulative = jit_array(mi.UInt32, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+    cumulative = exclusive_sums(mi.UInt32, counts)
     ends = first.astype(np.int64) + counts
     bits = max(1, int(ends.max() - 1).bit_length())
     observers = jit_array(mi.UInt32, np.arange(len(cameras.observers)))
