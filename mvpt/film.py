@@ -68,10 +68,11 @@ UNROLLED_TAPS = 2
 #: slots / EXPAND_MIN_SLOTS_PER_LANE lanes (small scatters, such as the motion
 #: steps of small films, are cheaper with atomics).
 EXPAND_MIN_SLOTS_PER_LANE = 16
-#: Nor where one film copy is larger than EXPAND_MAX_COPY_BYTES (larger ones
-#: untried).  In the multi-view splat kernels (millions of pair lanes each)
-#: the copies win over atomics wherever they fit.
-EXPAND_MAX_COPY_BYTES = 64 << 20
+#: Nor where one film copy is larger than EXPAND_MAX_COPY_BYTES.  In the
+#: multi-view splat kernels (millions of pair lanes each) the copies win over
+#: atomics wherever they fit; 105 MB copies (100 views at 256 x 256) rendered
+#: 1.34x faster than atomics.
+EXPAND_MAX_COPY_BYTES = 128 << 20
 
 
 def _sum_bins(x: np.ndarray) -> np.ndarray:
