@@ -54,5 +54,5 @@ def opaque(tp, value):
 def exclusive_sums(tp, counts: np.ndarray):
     """C(p) = sum_{q < p} counts[q] as a Dr.Jit array of type ``tp`` (the first
     lane of each pixel in a map of counts), summed by a kernel: NumPy's cumsum
-    of a film-sized map took 80 ms a pass beside the render's kernels."""
+    over a film-sized map is slow beside the render's kernels (docs/benchmarks.md)."""
     return dr.prefix_sum(jit_array(tp, counts))

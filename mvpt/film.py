@@ -70,8 +70,7 @@ UNROLLED_TAPS = 2
 EXPAND_MIN_SLOTS_PER_LANE = 16
 #: Nor where one film copy is larger than EXPAND_MAX_COPY_BYTES.  In the
 #: multi-view splat kernels (millions of pair lanes each) the copies win over
-#: atomics wherever they fit; 105 MB copies (100 views at 256 x 256) rendered
-#: 1.34x faster than atomics.
+#: atomics wherever they fit, 100 views at 256 x 256 included (docs/benchmarks.md).
 EXPAND_MAX_COPY_BYTES = 128 << 20
 
 

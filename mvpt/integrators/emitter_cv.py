@@ -117,8 +117,7 @@ def pixel_corners(le: np.ndarray) -> list[np.ndarray]:
 def largest(arrays: list[np.ndarray]) -> np.ndarray:
     """Elementwise maximum of equally shaped arrays (such as :func:`pixel_corners`).
     Pairwise ``np.maximum``, not ``np.max`` of their stack: NumPy's reductions
-    over a leading or middle axis ran 10x slower (a 45-view film's corner grids
-    took a second)."""
+    over a leading or middle axis are many times slower (docs/benchmarks.md)."""
     return functools.reduce(np.maximum, arrays)
 
 
