@@ -20,13 +20,13 @@ Writes ``equal-spp-CELL-SPP-BACKEND.{json,md}`` into ``--out-dir``.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 from bench_suite import CACHE_DIR
 from common import (
+    RESULTS_DIR,
     machine_info,
     machine_line,
     markdown_table,
@@ -35,7 +35,6 @@ from common import (
     write_text,
 )
 
-RESULTS_DIR = Path(__file__).resolve().parent / "results"
 #: name -> (Mitsuba sampler, None) or (None, our settings beyond the defaults).
 METHODS = {
     "path (ldsampler)": ("ldsampler", None),
@@ -61,14 +60,13 @@ def main(argv=None) -> None:
     variant = select_backend(args.backend)
     import mitsuba as mi
 
-    import mvpt
-    import mvpt.api as api
     from mvpt.camera import sensor_dict
+    from mvpt.compare import reference
     from mvpt.compare.metrics import view_errors
     from mvpt.integrators import render_job
-    from mvpt.io.exr import read_exr
     from mvpt.job import RenderSettings
     from mvpt.observers import Observer
+    from mvpt.scene.loader import load_scene
 
     base = CACHE_DIR / args.cell / "reference"
     if not (base / "reference.json").is_file():
@@ -77,20 +75,17 @@ def main(argv=None) -> None:
             f"no reference in {base}: render it first with bench/bench_suite.py "
             f"--scenes {scene} --rigs {rig} --sizes {size}"
         )
-    key = json.loads((base / "reference.json").read_text())["key"]
+    ref = reference.load(base)
+    key = ref.meta["key"]
     observers = [
         Observer(**{k: tuple(v) if isinstance(v, list) else v for k, v in o.items()})
         for o in key["observers"]
     ]
     if args.views:
         observers = [observers[i] for i in args.views]
-    refs = [read_exr(base / "views" / f"{o.name}.exr")[..., :3] for o in observers]
-    halves = [
-        tuple(read_exr(base / "halves" / f"{o.name}-{h}.exr")[..., :3] for h in "ab")
-        for o in observers
-    ]
-    loaded = api._load(mvpt.Job(scene=key["scene"], observers=observers))[2]
-    scene, depth = loaded.scene, key["max_depth"]
+    refs = [ref.images[o.name][..., :3] for o in observers]
+    halves = [tuple(h[o.name][..., :3] for h in ref.halves) for o in observers]
+    scene, depth = load_scene(key["scene"], key["params"]).scene, key["max_depth"]
 
     def method(sampler, ours):
         if sampler is not None:
